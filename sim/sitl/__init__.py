@@ -1,0 +1,16 @@
+"""The built-in SITL: simulated vehicles that speak real MAVLink 2 (``skyform sim``)."""
+
+from sim.sitl.fleet import FleetConfig, SimFleet, grid_homes
+from sim.sitl.modes import Flavour, Mode
+from sim.sitl.vehicle import Kinematics, Vehicle, VehicleConfig
+
+__all__ = [
+    "Flavour",
+    "FleetConfig",
+    "Kinematics",
+    "Mode",
+    "SimFleet",
+    "Vehicle",
+    "VehicleConfig",
+    "grid_homes",
+]

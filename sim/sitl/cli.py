@@ -1,0 +1,204 @@
+"""``skyform sim``: run N simulated vehicles that speak MAVLink 2 (see README, "SITL")."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import errno
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.errors import ConfigError
+from shared.frames import F64
+from shared.geodesy import GeoOrigin, parse_origin
+from sim.sitl.fleet import FleetConfig, SimFleet, grid_homes
+from sim.sitl.link import Addr
+from sim.sitl.modes import Flavour
+
+__all__ = ["build_config", "register", "run"]
+
+MAX_VEHICLES = 254  # system ids 1..254; 255 is the GCS's by convention
+DEFAULT_ORIGIN = "47.397742,8.545594,488.0"
+
+
+def register(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "sim",
+        help="run simulated vehicles that speak MAVLink (PX4 / ArduCopter flavour)",
+        description="Run N simulated multirotors in one process. Vehicle i has system id i+1, "
+        "an API link on --base-port+i and a GCS link on --gcs-base-port+i (127.0.0.1); "
+        "clients connect by sending to the port (udpout).",
+    )
+    p.add_argument("--vehicles", "-n", type=int, default=1, help="number of vehicles (1..254)")
+    p.add_argument("--base-port", type=int, default=14540, help="API link of vehicle 0")
+    p.add_argument("--gcs-base-port", type=int, default=14640, help="GCS link of vehicle 0")
+    p.add_argument("--autopilot", choices=[f.value for f in Flavour], default="px4")
+    p.add_argument("--origin", default=None, help="LAT,LON[,ALT]: the local frame's origin")
+    homes = p.add_mutually_exclusive_group()
+    homes.add_argument("--home-grid", type=float, metavar="SPACING", help="grid spacing (m)")
+    homes.add_argument("--show", type=Path, help="homes from a show's t = 0 positions")
+    p.add_argument("--wind", default=None, help="wind spec (see skyform rehearse --help)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the wind realisation")
+    p.add_argument("--plant", choices=["multirotor", "seed"], default="multirotor")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated s per wall s")
+    p.add_argument("--rate-scale", type=float, default=1.0, help="scale every stream rate")
+    p.add_argument("--gcs-out", metavar="HOST:PORT", help="also push the GCS link there")
+    p.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key (64 hex digits)")
+    p.add_argument("--gps-delay", type=float, default=0.0, help="seconds without a GPS fix")
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="override a parameter"
+    )
+    p.add_argument("--duration", type=float, default=None, help="stop after this many wall s")
+    p.set_defaults(func=run)
+
+
+def _addr(spec: str) -> Addr:
+    host, sep, port = spec.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"bad address {spec!r}", where="--gcs-out", why="expected HOST:PORT")
+    return host, int(port)
+
+
+def _key(spec: str | None) -> bytes | None:
+    if spec is None:
+        return None
+    try:
+        key = bytes.fromhex(spec)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ConfigError("bad signing key", where="--signing-key", why="expected 64 hex digits")
+    return key
+
+
+def _homes(args: argparse.Namespace, n: int) -> tuple[F64, GeoOrigin | None]:
+    if args.show is None:
+        spacing = 3.0 if args.home_grid is None else float(args.home_grid)
+        if not math.isfinite(spacing) or spacing <= 0.0:
+            raise ConfigError(f"bad spacing {spacing}", where="--home-grid", why="must be > 0 m")
+        return grid_homes(n, spacing), None
+    from shared.show import compile_show, load_show
+
+    show = load_show(args.show)
+    if show.drones != n:
+        raise ConfigError(
+            f"{args.show} has {show.drones} drones but --vehicles is {n}",
+            where="--vehicles",
+            why="the show's t = 0 positions are the homes, one per vehicle",
+        )
+    pos = np.array(compile_show(show).homes, dtype=np.float64).reshape(n, 3)
+    pos[:, 2] = 0.0  # homes are on the ground below the t = 0 positions
+    origin = None
+    if show.origin is not None:
+        origin = GeoOrigin(show.origin.lat, show.origin.lon, show.origin.alt_amsl)
+    return pos, origin
+
+
+def _params(specs: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for spec in specs:
+        name, sep, value = spec.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = math.nan
+        if not sep or not name or not math.isfinite(v):
+            raise ConfigError(f"bad parameter {spec!r}", where="--param", why="NAME=NUMBER")
+        out[name.strip().upper()] = v
+    return out
+
+
+def build_config(args: argparse.Namespace) -> FleetConfig:
+    """Validate the command line into a :class:`FleetConfig` (ConfigError on bad input)."""
+    n = int(args.vehicles)
+    if not 1 <= n <= MAX_VEHICLES:
+        raise ConfigError(f"bad vehicle count {n}", where="--vehicles", why="must be 1..254")
+    for name, base in (("--base-port", args.base_port), ("--gcs-base-port", args.gcs_base_port)):
+        if not base >= 1024 or base + n - 1 > 65535:
+            raise ConfigError(
+                f"bad port {base}",
+                where=name,
+                why=f"ports {base}..{base + n - 1} not in 1024..65535",
+            )
+    api = range(args.base_port, args.base_port + n)
+    gcs = range(args.gcs_base_port, args.gcs_base_port + n)
+    if set(api) & set(gcs):
+        raise ConfigError(
+            "port ranges overlap",
+            where="--base-port/--gcs-base-port",
+            why=f"API {api.start}..{api.stop - 1} and GCS {gcs.start}..{gcs.stop - 1}",
+        )
+    if not math.isfinite(args.speedup) or not 0.01 <= args.speedup <= 100:
+        raise ConfigError(f"bad speedup {args.speedup}", where="--speedup", why="0.01..100")
+    if not math.isfinite(args.rate_scale) or not 0.01 <= args.rate_scale <= 10:
+        raise ConfigError(f"bad rate scale {args.rate_scale}", where="--rate-scale", why="0.01..10")
+    if not math.isfinite(args.gps_delay) or args.gps_delay < 0:
+        raise ConfigError(f"bad GPS delay {args.gps_delay}", where="--gps-delay", why=">= 0 s")
+    homes, show_origin = _homes(args, n)
+    origin = parse_origin(args.origin) if args.origin else show_origin
+    if origin is None:
+        origin = parse_origin(DEFAULT_ORIGIN)
+    return FleetConfig(
+        n=n,
+        flavour=Flavour(args.autopilot),
+        base_port=args.base_port,
+        gcs_base_port=args.gcs_base_port,
+        origin=origin,
+        homes=homes,
+        plant=args.plant,
+        speedup=float(args.speedup),
+        rate_scale=float(args.rate_scale),
+        wind=args.wind,
+        seed=int(args.seed),
+        gcs_out=_addr(args.gcs_out) if args.gcs_out else None,
+        signing_key=_key(args.signing_key),
+        gps_delay_s=float(args.gps_delay),
+        params=_params(args.param),
+    )
+
+
+async def _serve(config: FleetConfig, duration: float | None) -> None:
+    try:
+        fleet = SimFleet(config)
+        await fleet.open()
+    except OSError as exc:
+        why = "in use" if exc.errno == errno.EADDRINUSE else exc.strerror or str(exc)
+        raise ConfigError(
+            "cannot bind the vehicle ports",
+            where=f"{config.host}:{config.base_port}/{config.gcs_base_port}",
+            why=why,
+        ) from None
+    try:
+        n = config.n
+        print(
+            f"skyform sim: {n} {config.flavour.value} vehicle(s), sysid 1..{n}, "
+            f"API udp {config.host}:{fleet.api_ports[0]}..{fleet.api_ports[-1]}, "
+            f"GCS udp {config.host}:{fleet.gcs_ports[0]}..{fleet.gcs_ports[-1]}"
+            + (
+                f", pushing GCS to {config.gcs_out[0]}:{config.gcs_out[1]}"
+                if config.gcs_out
+                else ""
+            ),
+            flush=True,
+        )
+        if duration is None:
+            await fleet.wait()
+        else:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fleet.wait(), duration)
+    finally:
+        await fleet.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    config = build_config(args)
+    if args.duration is not None and (not math.isfinite(args.duration) or args.duration <= 0):
+        raise ConfigError(f"bad duration {args.duration}", where="--duration", why="must be > 0 s")
+    asyncio.run(_serve(config, args.duration))
+    print("skyform sim: stopped", file=sys.stderr)
+    return 0

@@ -1,0 +1,305 @@
+"""N simulated vehicles in one asyncio process, one vectorised plant for all of them.
+
+>>> async with SimFleet(FleetConfig(n=3, base_port=0, gcs_base_port=0)) as fleet:
+...     fleet.api_ports, fleet.gcs_ports      # where to send (udpout://127.0.0.1:PORT)
+...     fleet.positions()                     # true local positions (N, 3), z up
+
+The tick loop steps the plant at ``tick_hz`` simulated Hz, runs every vehicle's
+autopilot, and sends the telemetry due; simulated time runs ``speedup`` times
+faster than the event loop's clock. Inbound datagrams are handled as they arrive.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any, Protocol
+
+import numpy as np
+
+from shared.control.types import Command
+from shared.frames import F64, polar_from_velocity
+from shared.geodesy import GeoOrigin, local_to_geodetic
+from sim.plant import MultirotorPlant, SeedPlant
+from sim.sitl.inbound import decode
+from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
+from sim.sitl.modes import Flavour
+from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
+
+__all__ = ["FleetConfig", "FleetStats", "SimFleet", "grid_homes"]
+
+
+DEFAULT_ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)  # PX4 SITL's default home
+
+
+class WindField(Protocol):
+    def velocity(self, t: float, pos: F64) -> F64: ...
+
+
+class _NoWind:
+    def velocity(self, t: float, pos: F64) -> F64:
+        return np.zeros_like(pos)
+
+
+def grid_homes(n: int, spacing: float) -> F64:
+    """Homes on a square-ish grid, rows northwards, columns eastwards, z = 0 [m]."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    i = np.arange(n)
+    return np.stack(((i // cols) * spacing, (i % cols) * spacing, np.zeros(n)), axis=-1)
+
+
+def load_wind(spec: str | None, n: int, seed: int) -> WindField:
+    """``sim.wind.parse_wind`` when that module is present; zero wind otherwise.
+
+    A malformed spec raises :class:`shared.errors.ConfigError` (from sim.wind).
+    """
+    if not spec:
+        return _NoWind()
+    try:
+        mod = importlib.import_module("sim.wind")
+    except ModuleNotFoundError:
+        return _NoWind()
+    model: WindField = mod.parse_wind(spec, n, seed)
+    return model
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """What ``skyform sim`` runs. Ports 0 mean OS-chosen (tests)."""
+
+    n: int = 1
+    flavour: Flavour = Flavour.PX4
+    base_port: int = 14540
+    gcs_base_port: int = 14640
+    host: str = "127.0.0.1"
+    origin: GeoOrigin = DEFAULT_ORIGIN
+    homes: F64 | None = None  # (N, 3) local; default a 3 m grid
+    plant: str = "multirotor"
+    speedup: float = 1.0
+    tick_hz: float = 25.0
+    rate_scale: float = 1.0
+    wind: str | None = None
+    seed: int = 0
+    gcs_out: Addr | None = None
+    signing_key: bytes | None = None
+    gps_delay_s: float = 0.0
+    gcs_link: bool = True
+    params: dict[str, float] = field(default_factory=dict)  # overrides for every vehicle
+
+
+@dataclass
+class FleetStats:
+    ticks: int = 0
+    late_ticks: int = 0
+    dropped_steps: int = 0
+
+
+class SimFleet:
+    """Async context manager running the fleet (see module docstring)."""
+
+    def __init__(self, config: FleetConfig, *, wind: WindField | None = None) -> None:
+        if config.n < 1:
+            raise ValueError("a fleet needs at least one vehicle")
+        self.config = config
+        homes = config.homes if config.homes is not None else grid_homes(config.n, 3.0)
+        self.homes = np.asarray(homes, dtype=np.float64).reshape(config.n, 3)
+        self.plant: MultirotorPlant | SeedPlant = (
+            SeedPlant(self.homes.copy())
+            if config.plant == "seed"
+            else MultirotorPlant(self.homes.copy())
+        )
+        self.wind = wind if wind is not None else load_wind(config.wind, config.n, config.seed)
+        self.dt = 1.0 / config.tick_hz
+        self.sim_time = 0.0
+        self.stats = FleetStats()
+        vcfg = VehicleConfig(
+            flavour=config.flavour, gps_delay_s=config.gps_delay_s, rate_scale=config.rate_scale
+        )
+        n_links = 2 if config.gcs_link else 1
+        self.vehicles = [
+            Vehicle(i + 1, tuple(self.homes[i].tolist()), config.origin, vcfg, 0.0, n_links)
+            for i in range(config.n)
+        ]
+        hlat, hlon, halt = local_to_geodetic(config.origin, self.homes)
+        for i, v in enumerate(self.vehicles):
+            v.set_home_geo(float(hlat[i]), float(hlon[i]), float(halt[i]))
+            for name, value in config.params.items():
+                v.params.set(name, value)
+            v.tuning = type(v.tuning).from_params(v.flavour, v.params)
+        self.links: list[list[MavlinkEndpoint]] = []
+        self._sp = np.zeros((config.n, 3))
+        self._prev_vel = np.zeros((config.n, 3))
+        self._task: asyncio.Task[None] | None = None
+        self._update_kinematics()
+
+    # ---- public view -----------------------------------------------------------------------
+
+    @property
+    def api_ports(self) -> list[int]:
+        return [links[0].port for links in self.links]
+
+    @property
+    def gcs_ports(self) -> list[int]:
+        return [links[1].port for links in self.links if len(links) > 1]
+
+    def positions(self) -> F64:
+        """True local positions (N, 3): x north, y east, z up [m]."""
+        return np.array(self.plant.pos, dtype=np.float64, copy=True)
+
+    def velocities(self) -> F64:
+        return np.array(self.plant.vel, dtype=np.float64, copy=True)
+
+    # ---- lifecycle ---------------------------------------------------------------------------
+
+    async def __aenter__(self) -> SimFleet:
+        await self.open()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    async def open(self) -> None:
+        cfg = self.config
+        try:
+            for i, v in enumerate(self.vehicles):
+                links = []
+                ports = [cfg.base_port]
+                if cfg.gcs_link:
+                    ports.append(cfg.gcs_base_port)
+                for k, base in enumerate(ports):
+                    port = base + i if base else 0
+                    push = cfg.gcs_out if k == 1 else None
+                    ep = await open_endpoint(
+                        cfg.host, port, v.sysid, self._receiver(i, k), push, cfg.signing_key, k
+                    )
+                    links.append(ep)
+                self.links.append(links)
+        except OSError:
+            self._close_links()
+            raise
+        self._task = asyncio.create_task(self._run(), name="sitl-fleet")
+
+    async def close(self) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._close_links()
+
+    def _close_links(self) -> None:
+        for links in self.links:
+            for ep in links:
+                ep.close()
+        self.links = []
+
+    async def wait(self) -> None:
+        """Run until cancelled (the CLI); re-raises a failure of the tick loop."""
+        assert self._task is not None
+        await asyncio.shield(self._task)
+
+    # ---- inbound -----------------------------------------------------------------------------
+
+    def _receiver(self, i: int, link: int) -> Callable[[Any, Addr], None]:
+        vehicle = self.vehicles[i]
+
+        def on_message(raw: Any, addr: Addr) -> None:
+            msg = decode(raw)
+            if msg is None:
+                return
+            self._dispatch(i, vehicle.handle(msg, link, self.sim_time))
+
+        return on_message
+
+    def _dispatch(self, i: int, replies: list[Reply]) -> None:
+        links = self.links[i]
+        for r in replies:
+            if r.link is None:
+                for ep in links:
+                    ep.send(r.message)
+            else:
+                links[r.link].send(r.message)
+
+    # ---- the tick loop -----------------------------------------------------------------------
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        cfg = self.config
+        wall_dt = self.dt / cfg.speedup
+        t0 = loop.time()
+        k = 0
+        while True:
+            k += 1
+            target = t0 + k * wall_dt
+            delay = target - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            else:
+                self.stats.late_ticks += 1
+                if delay < -5 * wall_dt:  # fell behind: drop steps rather than spiral
+                    skipped = int(-delay / wall_dt)
+                    self.stats.dropped_steps += skipped
+                    k += skipped
+                await asyncio.sleep(0)
+            self.step()
+
+    def step(self) -> None:
+        """One tick: plant → autopilots → telemetry (public so benchmarks can drive it)."""
+        dt = self.dt
+        plant = self.plant
+        wind = self.wind.velocity(self.sim_time, plant.pos)
+        if isinstance(plant, MultirotorPlant):
+            plant.step_velocity(dt, self._sp, wind)
+        else:
+            speed, gamma, chi = polar_from_velocity(self._sp)
+            plant.step(dt, Command(speed, gamma, chi), wind)
+        self.sim_time += dt
+        self.stats.ticks += 1
+        kins = self._update_kinematics()
+        now = self.sim_time
+        sp = self._sp
+        for i, v in enumerate(self.vehicles):
+            sp[i] = v.control(now, dt, kins[i])
+        for i, v in enumerate(self.vehicles):
+            for k, ep in enumerate(self.links[i] if self.links else ()):
+                if ep.has_peers:
+                    for m in v.telemetry(now, k):
+                        ep.send(m)
+
+    def _update_kinematics(self) -> list[Kinematics]:
+        plant = self.plant
+        pos = plant.pos
+        vel = plant.vel
+        if isinstance(plant, MultirotorPlant):
+            acc = plant.accel
+        else:
+            acc = (vel - self._prev_vel) / self.dt
+        self._prev_vel = np.array(vel, copy=True)
+        lat, lon, alt = local_to_geodetic(self.config.origin, pos)
+        ground = plant.on_ground.tolist()
+        kins = [
+            Kinematics(tuple(p), tuple(v), tuple(a), g, la, lo, al)
+            for p, v, a, g, la, lo, al in zip(
+                pos.tolist(),
+                vel.tolist(),
+                acc.tolist(),
+                ground,
+                lat.tolist(),
+                lon.tolist(),
+                alt.tolist(),
+                strict=True,
+            )
+        ]
+        for v, kin in zip(self.vehicles, kins, strict=True):
+            v.observe(kin)
+        return kins

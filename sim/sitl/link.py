@@ -1,0 +1,141 @@
+"""Asyncio UDP transport for one MAVLink link of one vehicle.
+
+A :class:`MavlinkEndpoint` binds a local port, learns its peers from who sends to
+it ("answer the sender", as PX4 SITL does) and optionally pushes to a fixed peer
+(``--gcs-out``). Each endpoint has its own pymavlink codec, so sequence numbers
+are per link like a real autopilot's channels. Optional MAVLink 2 signing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sim.sitl.telemetry import WireMessage
+
+__all__ = ["Addr", "MavlinkEndpoint", "open_endpoint"]
+
+Addr = tuple[str, int]
+MAX_PEERS = 8
+_SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count from here
+
+
+class MavlinkEndpoint(asyncio.DatagramProtocol):
+    """One UDP MAVLink link. ``on_message(msg, addr)`` gets every decoded message."""
+
+    def __init__(
+        self,
+        sysid: int,
+        on_message: Callable[[Any, Addr], None],
+        push_to: Addr | None = None,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+    ) -> None:
+        self.codec: Any = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.codec.robust_parsing = True
+        self._on_message = on_message
+        self._peers: dict[Addr, float] = {}
+        self._push = push_to
+        self.transport: asyncio.DatagramTransport | None = None
+        self.received = 0
+        self.sent = 0
+        self.rejected = 0
+        if signing_key is not None:
+            sg = self.codec.signing
+            sg.secret_key = signing_key
+            sg.sign_outgoing = True
+            sg.link_id = link_id
+            sg.timestamp = int((max(time.time(), _SIGNING_EPOCH) - _SIGNING_EPOCH) * 1e5)
+
+    # asyncio.DatagramProtocol --------------------------------------------------------------
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]  # a datagram transport
+
+    def datagram_received(self, data: bytes, addr: Addr) -> None:
+        try:
+            msgs = self.codec.parse_buffer(data)
+        except mav.MAVError:
+            self.rejected += 1
+            return
+        if not msgs:
+            return
+        addr = (addr[0], addr[1])
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.rejected += 1
+                continue
+            self.received += 1
+            self._remember(addr)
+            self._on_message(m, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable from a departed peer: nothing to do, UDP is best effort.
+        return
+
+    # sending -----------------------------------------------------------------------------------
+
+    def _remember(self, addr: Addr) -> None:
+        peers = self._peers
+        if addr not in peers and len(peers) >= MAX_PEERS:
+            del peers[min(peers, key=peers.__getitem__)]
+        peers[addr] = time.monotonic()
+
+    @property
+    def peers(self) -> list[Addr]:
+        out = list(self._peers)
+        if self._push is not None and self._push not in self._peers:
+            out.append(self._push)
+        return out
+
+    @property
+    def has_peers(self) -> bool:
+        return bool(self._peers) or self._push is not None
+
+    @property
+    def port(self) -> int:
+        assert self.transport is not None
+        return int(self.transport.get_extra_info("sockname")[1])
+
+    def encode(self, msg: WireMessage) -> bytes:
+        buf = msg.pack(self.codec)
+        self.codec.seq = (self.codec.seq + 1) % 256
+        return buf
+
+    def send(self, msg: WireMessage) -> None:
+        """Encode once and send to every peer of this link."""
+        if self.transport is None or self.transport.is_closing():
+            return
+        peers = self.peers
+        if not peers:
+            return
+        buf = self.encode(msg)
+        for addr in peers:
+            self.transport.sendto(buf, addr)
+        self.sent += 1
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+
+async def open_endpoint(
+    host: str,
+    port: int,
+    sysid: int,
+    on_message: Callable[[Any, Addr], None],
+    push_to: Addr | None = None,
+    signing_key: bytes | None = None,
+    link_id: int = 0,
+) -> MavlinkEndpoint:
+    """Bind ``host:port`` (0: the OS picks) and return the endpoint."""
+    loop = asyncio.get_running_loop()
+    _, proto = await loop.create_datagram_endpoint(
+        lambda: MavlinkEndpoint(sysid, on_message, push_to, signing_key, link_id),
+        local_addr=(host, port),
+    )
+    return proto

@@ -1,0 +1,749 @@
+"""One simulated vehicle's autopilot: modes, arming, commands, setpoints, failsafes, battery.
+
+Sans-io: :meth:`Vehicle.handle` takes a typed inbound message and the simulated
+time and returns the replies; :meth:`Vehicle.control` takes the vehicle's true
+kinematics and returns the velocity setpoint for the plant; :meth:`Vehicle.telemetry`
+returns the messages due on one link. No sockets, no clocks read here.
+
+Frames: the fleet's local frame (x north, y east, z up, m) for kinematics; the
+vehicle's MAVLink local frame is NED around its own home (its EKF origin), as on
+PX4 and ArduPilot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from shared.geodesy import GeoOrigin, geodetic_to_local
+from sim.sitl import telemetry as tm
+from sim.sitl.inbound import (
+    CommandIn,
+    GcsHeartbeat,
+    Inbound,
+    LedControlIn,
+    MissionIn,
+    ParamIn,
+    PingIn,
+    RequestStreamIn,
+    SetModeIn,
+    SetpointIn,
+    TimesyncIn,
+)
+from sim.sitl.modes import Flavour, Mode, ModeCodec
+from sim.sitl.params import ParamStore, Tuning, default_params
+
+__all__ = ["Kinematics", "Reply", "Vehicle", "VehicleConfig"]
+
+Vec3 = tuple[float, float, float]
+
+# MAV_RESULT / MAV_CMD / MAV_LANDED_STATE / MAV_STATE values used below.
+ACCEPTED, DENIED, UNSUPPORTED, FAILED = 0, 2, 3, 4
+CMD_NAV_WAYPOINT = 16
+CMD_NAV_LOITER_UNLIM = 17
+CMD_NAV_RTL = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_SET_MODE = 176
+CMD_DO_CHANGE_SPEED = 178
+CMD_DO_SET_HOME = 179
+CMD_DO_REPOSITION = 192
+CMD_GET_HOME_POSITION = 410
+CMD_ARM_DISARM = 400
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+CMD_REQUEST_PROTOCOL_VERSION = 519
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+FORCE_MAGIC = 21196
+ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
+STANDBY, ACTIVE, CRITICAL = 3, 4, 5
+MISSION_ACCEPTED, MISSION_UNSUPPORTED = 0, 3
+
+# Position loop gain [1/s] and the acceleration feed-forward lead [s].
+KP_POS = 1.0
+ACC_LEAD = 0.35
+YAW_RATE_MAX = math.radians(90.0)
+G = 9.80665
+
+# SET_POSITION_TARGET type_mask bits.
+IGNORE_POS = 0x7
+IGNORE_VEL = 0x38
+IGNORE_ACC = 0x1C0
+IGNORE_YAW = 0x400
+IGNORE_YAW_RATE = 0x800
+
+
+@dataclass(frozen=True)
+class Reply:
+    """A message to send; ``link`` None means on every link (a state change everyone sees)."""
+
+    message: tm.WireMessage
+    link: int | None
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """True state from the plant: local frame (x north, y east, z up) [m, m/s, m/s²]."""
+
+    pos: Vec3
+    vel: Vec3
+    accel: Vec3
+    on_ground: bool
+    lat: float
+    lon: float
+    alt_amsl: float
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Per-vehicle settings that are not MAVLink parameters."""
+
+    flavour: Flavour = Flavour.PX4
+    gps_delay_s: float = 0.0  # no GPS fix (arming denied) for this long after boot
+    rate_scale: float = 1.0  # multiplies every default stream rate
+    unix_epoch: float = 1.7e9  # SYSTEM_TIME at boot [s]
+    cells: int = 4
+
+
+@dataclass
+class _Setpoint:
+    pos: Vec3 | None = None  # local frame
+    vel: Vec3 | None = None
+    acc: Vec3 | None = None
+    yaw: float | None = None
+    yaw_rate: float | None = None
+
+
+def _clamp(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+def _finite(v: float) -> bool:
+    return math.isfinite(v)
+
+
+def _i(v: float) -> int:
+    """A float command parameter as an int; -1 for NaN/inf (never matches a real value)."""
+    return int(v) if math.isfinite(v) and abs(v) < 2**53 else -1
+
+
+@dataclass
+class Vehicle:
+    """Autopilot behaviour of one vehicle (system id ``sysid``, component 1)."""
+
+    sysid: int
+    home: Vec3  # local frame, m
+    origin: GeoOrigin
+    config: VehicleConfig = field(default_factory=VehicleConfig)
+    boot_time: float = 0.0
+    n_links: int = 2
+
+    def __post_init__(self) -> None:
+        self.codec = ModeCodec(self.config.flavour)
+        self.params = ParamStore(default_params(self.config.flavour, self.sysid))
+        self.tuning = Tuning.from_params(self.config.flavour, self.params)
+        px4 = self.config.flavour is Flavour.PX4
+        self.mode = Mode.HOLD if px4 else Mode.GUIDED
+        self.armed = False
+        self.led_rgb = 0
+        self.soc = 1.0
+        self.consumed_mah = 0.0
+        self.current = 0.0
+        self.yaw = 0.0
+        self.yaw_rate = 0.0
+        self.failsafe = ""
+        self.schedules = [
+            tm.StreamSchedule(rate_scale=self.config.rate_scale) for _ in range(self.n_links)
+        ]
+        self._sp = _Setpoint()
+        self._sp_time = -math.inf
+        self._sp_streamed = False  # setpoints arrived since GUIDED was entered
+        self._target: Vec3 = self.home  # hold / land / takeoff point, local frame
+        self._takeoff_alt = 0.0
+        self._rtl_phase = 0
+        self._landed_since: float | None = None
+        self._armed_at = 0.0
+        self._flying = False
+        self._kin = Kinematics(self.home, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0)
+        self._now = self.boot_time
+        self.home_geo = (self.origin.lat, self.origin.lon, self.origin.alt)
+        self._speed_limit: float | None = None
+
+    # ---- state -------------------------------------------------------------------------
+
+    @property
+    def flavour(self) -> Flavour:
+        return self.config.flavour
+
+    def set_home_geo(self, lat: float, lon: float, alt: float) -> None:
+        self.home_geo = (lat, lon, alt)
+
+    def observe(self, kin: Kinematics) -> None:
+        """Take the true state (the fleet calls this after each plant step)."""
+        self._kin = kin
+
+    def gps_ok(self, now: float) -> bool:
+        return now - self.boot_time >= self.config.gps_delay_s
+
+    def landed_state(self) -> int:
+        if not self._flying:
+            return ON_GROUND
+        if self.mode is Mode.TAKEOFF or self._takeoff_alt > 0.0:
+            return TAKING_OFF
+        if self.mode is Mode.LAND or (self.mode is Mode.RTL and self._rtl_phase == 3):
+            return LANDING
+        return IN_AIR
+
+    def mode_name(self) -> str:
+        return self.codec.name(self.mode)
+
+    # ---- inbound -----------------------------------------------------------------------
+
+    def accepts(self, msg: Inbound) -> bool:
+        """Whether ``msg`` is for this vehicle (target system 0 = broadcast)."""
+        if isinstance(msg, GcsHeartbeat | TimesyncIn):
+            return True
+        if msg.target_system not in (0, self.sysid):
+            return False
+        return msg.target_component in (0, 1) or isinstance(msg, SetModeIn)
+
+    def handle(self, msg: Inbound, link: int, now: float) -> list[Reply]:
+        """React to one inbound message; the replies go back on ``link`` unless marked all."""
+        self._now = now
+        if not self.accepts(msg):
+            return []
+        match msg:
+            case CommandIn():
+                return self._command(msg, link, now)
+            case SetpointIn():
+                self._setpoint(msg, now)
+                return []
+            case SetModeIn():
+                result = self._set_mode(self.codec.decode_custom(msg.custom_mode), now)
+                return [self._ack(CMD_DO_SET_MODE, result, msg, link)]
+            case ParamIn():
+                return self._param(msg, link)
+            case MissionIn():
+                return self._mission(msg, link)
+            case TimesyncIn():
+                if msg.tc1 == 0:
+                    tc = int((now - self.boot_time) * 1e9)
+                    return [
+                        Reply(tm.timesync(tc, msg.ts1, msg.src_system, msg.src_component), link)
+                    ]
+                return []
+            case PingIn():
+                if msg.target_system == 0:
+                    ping = tm.ping(msg.time_usec, msg.seq, msg.src_system, msg.src_component)
+                    return [Reply(ping, link)]
+                return []
+            case LedControlIn():
+                self._led(msg)
+                return []
+            case RequestStreamIn():
+                return []
+            case GcsHeartbeat():
+                return []
+        return []
+
+    def _ack(self, command: int, result: int, msg: Inbound, link: int) -> Reply:
+        return Reply(tm.command_ack(command, result, msg.src_system, msg.src_component), link)
+
+    def _led(self, msg: LedControlIn) -> None:
+        # ArduPilot's convention: pattern 255 (custom) with 3 bytes = R, G, B; pattern 0 = off.
+        if msg.pattern == 0:
+            self.led_rgb = 0
+        elif len(msg.custom) >= 3:
+            r, g, b = msg.custom[0], msg.custom[1], msg.custom[2]
+            self.led_rgb = r << 16 | g << 8 | b
+
+    def _command(self, c: CommandIn, link: int, now: float) -> list[Reply]:
+        p = c.params
+        cmd = c.command
+        out: list[Reply] = []
+        if cmd == CMD_ARM_DISARM:
+            result = self._arm(_finite(p[0]) and p[0] > 0.5, _i(p[1]) == FORCE_MAGIC, now)
+        elif cmd == CMD_NAV_TAKEOFF:
+            result = self._takeoff(p[6], now)
+        elif cmd == CMD_NAV_LAND:
+            result = self._set_mode(Mode.LAND, now)
+        elif cmd == CMD_NAV_RTL:
+            result = self._set_mode(Mode.RTL, now)
+        elif cmd == CMD_NAV_LOITER_UNLIM:
+            result = self._set_mode(Mode.HOLD, now)
+        elif cmd == CMD_DO_SET_MODE:
+            result = self._set_mode(self.codec.decode_do_set_mode(p[0], p[1], p[2]), now)
+        elif cmd == CMD_DO_CHANGE_SPEED:
+            self._speed_limit = p[1] if _finite(p[1]) and p[1] > 0 else None
+            result = ACCEPTED
+        elif cmd == CMD_DO_REPOSITION:
+            result = self._reposition(c, now)
+        elif cmd in (
+            CMD_GET_HOME_POSITION,
+            CMD_REQUEST_MESSAGE,
+            CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        ):
+            mid = (
+                _i(p[0])
+                if cmd == CMD_REQUEST_MESSAGE
+                else tm.AUTOPILOT_VERSION
+                if cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES
+                else tm.HOME_POSITION
+            )
+            one = self.build(mid)
+            result = ACCEPTED if one is not None else UNSUPPORTED
+            out.append(self._ack(cmd, result, c, link))
+            if one is not None:
+                out.append(Reply(one, link))
+            return out
+        elif cmd == CMD_SET_MESSAGE_INTERVAL:
+            ok = self.schedules[link].set_interval(_i(p[0]), p[1] if _finite(p[1]) else 0.0)
+            result = ACCEPTED if ok else UNSUPPORTED
+        else:
+            result = UNSUPPORTED
+        return [self._ack(cmd, result, c, link)]
+
+    def _arm(self, arm: bool, force: bool, now: float) -> int:
+        if arm:
+            if self.armed:
+                return ACCEPTED
+            if not force:
+                if not self.gps_ok(now) or self.soc < 0.15:
+                    return DENIED
+                if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
+                    return DENIED
+                stale = now - self._sp_time > self.tuning.setpoint_timeout
+                if self.flavour is Flavour.PX4 and self.mode is Mode.GUIDED and stale:
+                    return DENIED
+            self.armed = True
+            self._armed_at = now
+            self._landed_since = None
+            self._target = self._kin.pos
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if self._flying and not force:
+            return DENIED
+        self._disarm()
+        return ACCEPTED
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self._takeoff_alt = 0.0
+        self._landed_since = None
+        if self.flavour is Flavour.PX4 and self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
+            self.mode = Mode.HOLD
+
+    def _takeoff(self, alt_param: float, now: float) -> int:
+        t = self.tuning
+        home_z = self.home[2]
+        if self.flavour is Flavour.PX4:
+            rel = t.takeoff_alt if not _finite(alt_param) else alt_param - self.home_geo[2]
+            if rel < 1.0:
+                rel = t.takeoff_alt
+        else:
+            rel = alt_param if _finite(alt_param) and alt_param > 0 else t.takeoff_alt
+            if self.mode not in (Mode.GUIDED, Mode.HOLD, Mode.ALTCTL, Mode.POSCTL):
+                return FAILED
+        if not self.armed:
+            return DENIED
+        target = home_z + rel
+        if self._takeoff_alt > 0.0:  # already taking off: a resend, or a new height
+            self._takeoff_alt = target
+            return ACCEPTED
+        if self._flying:
+            if self.flavour is Flavour.ARDUPILOT:
+                return FAILED
+            if self._kin.pos[2] >= target:
+                return ACCEPTED
+        x, y, _ = self._kin.pos
+        self._target = (x, y, target)
+        self._takeoff_alt = target
+        if self.flavour is Flavour.PX4:
+            self.mode = Mode.TAKEOFF
+        else:
+            self._sp = _Setpoint(pos=self._target)
+            self._sp_streamed = False
+        return ACCEPTED
+
+    def _set_mode(self, mode: Mode | None, now: float) -> int:
+        if mode is None:
+            return UNSUPPORTED
+        if mode is self.mode:
+            return ACCEPTED
+        if mode is Mode.MISSION:
+            return DENIED  # no mission loaded
+        px4 = self.flavour is Flavour.PX4
+        if mode is Mode.GUIDED and px4 and now - self._sp_time > self.tuning.setpoint_timeout:
+            return DENIED  # PX4: OFFBOARD needs a setpoint stream first
+        if mode is Mode.TAKEOFF:
+            return ACCEPTED if self._takeoff(math.nan, now) == ACCEPTED else DENIED
+        self._enter(mode, now)
+        return ACCEPTED
+
+    def _enter(self, mode: Mode, now: float) -> None:
+        self.mode = mode
+        self.failsafe = "" if mode is Mode.GUIDED else self.failsafe
+        if mode is not Mode.TAKEOFF:
+            self._takeoff_alt = 0.0
+        x, y, z = self._kin.pos
+        if mode in (Mode.HOLD, Mode.BRAKE, Mode.POSCTL, Mode.ALTCTL, Mode.MANUAL, Mode.LAND):
+            self._target = (x, y, z)
+        elif mode is Mode.GUIDED:
+            self._sp_streamed = now - self._sp_time <= self.tuning.setpoint_timeout
+            if not self._sp_streamed:
+                self._sp = _Setpoint(pos=(x, y, z))
+        elif mode is Mode.RTL:
+            self._rtl_phase = 0
+
+    def _reposition(self, c: CommandIn, now: float) -> int:
+        p = c.params
+        if not self._flying:
+            return DENIED
+        x, y, z = self._kin.pos
+        if c.is_int and p[4] != 0 and p[5] != 0:
+            lat, lon = p[4] * 1e-7, p[5] * 1e-7
+        elif not c.is_int and _finite(p[4]) and _finite(p[5]):
+            lat, lon = p[4], p[5]
+        else:
+            lat = lon = math.nan
+        if _finite(lat):
+            alt = self.origin.alt + z if not _finite(p[6]) else self._alt_to_amsl(p[6], c.frame)
+            loc = geodetic_to_local(self.origin, lat, lon, alt)  # type: ignore[arg-type]
+            x, y, z = float(loc[0]), float(loc[1]), float(loc[2])
+        self._enter(Mode.HOLD, now)
+        self._target = (x, y, z)
+        return ACCEPTED
+
+    def _alt_to_amsl(self, alt: float, frame: int) -> float:
+        if frame in (3, 6, 10, 11):  # relative to home (terrain taken as flat)
+            return self.home_geo[2] + alt
+        return alt
+
+    def _setpoint(self, s: SetpointIn, now: float) -> None:
+        frame = s.frame
+        m = s.type_mask
+        yaw0 = self.yaw
+        pos: Vec3 | None = None
+        if s.is_global:
+            if frame not in (0, 3, 5, 6, 10, 11):
+                return
+            if m & IGNORE_POS != IGNORE_POS:
+                alt = self._alt_to_amsl(s.z, frame)
+                loc = geodetic_to_local(self.origin, s.x * 1e-7, s.y * 1e-7, alt)  # type: ignore[arg-type]
+                pos = (float(loc[0]), float(loc[1]), float(loc[2]))
+            rot = 0.0
+        else:
+            if frame not in (1, 7, 8, 9):
+                return
+            rot = yaw0 if frame in (8, 9) else 0.0
+            if m & IGNORE_POS != IGNORE_POS:
+                n, e = self._rotate(s.x, s.y, rot)
+                if frame in (7, 9):
+                    cx, cy, cz = self._kin.pos
+                    pos = (cx + n, cy + e, cz - s.z)
+                else:
+                    hx, hy, hz = self.home
+                    pos = (hx + n, hy + e, hz - s.z)
+        vel = acc = None
+        if m & IGNORE_VEL != IGNORE_VEL:
+            vn, ve = self._rotate(s.vx, s.vy, rot)
+            vel = (vn, ve, -s.vz)
+        if m & IGNORE_ACC != IGNORE_ACC and not m & 0x200:
+            an, ae = self._rotate(s.afx, s.afy, rot)
+            acc = (an, ae, -s.afz)
+        yaw = s.yaw + rot if not m & IGNORE_YAW and _finite(s.yaw) else None
+        yaw_rate = s.yaw_rate if not m & IGNORE_YAW_RATE and _finite(s.yaw_rate) else None
+        if pos is None and vel is None and acc is None and yaw is None and yaw_rate is None:
+            return
+        vals = [*(pos or ()), *(vel or ()), *(acc or ())]
+        if not all(_finite(v) for v in vals):
+            return  # NaN in a used field: the autopilots reject the setpoint
+        self._sp = _Setpoint(pos, vel, acc, yaw, yaw_rate)
+        self._sp_time = now
+        if self.mode is Mode.GUIDED:
+            self._sp_streamed = True
+            self._takeoff_alt = 0.0 if self.flavour is Flavour.PX4 else self._takeoff_alt
+            if self.flavour is Flavour.ARDUPILOT and pos is None:
+                self._takeoff_alt = 0.0
+
+    @staticmethod
+    def _rotate(n: float, e: float, yaw: float) -> tuple[float, float]:
+        if yaw == 0.0:
+            return n, e
+        c, s = math.cos(yaw), math.sin(yaw)
+        return c * n - s * e, s * n + c * e
+
+    def _param(self, p: ParamIn, link: int) -> list[Reply]:
+        store = self.params
+        count = len(store)
+        if p.kind == "list":
+            return [
+                Reply(tm.param_value(n, v, count, i), link)
+                for i, (n, v) in enumerate(store.items())
+            ]
+        if p.kind == "read":
+            hit = store.by_index(p.index) if p.index >= 0 else None
+            if hit is None and p.name in store:
+                hit = (p.name, store.get(p.name))
+            if hit is None:
+                return []
+            return [Reply(tm.param_value(hit[0], hit[1], count, store.index(hit[0])), link)]
+        if not _finite(p.value) or not store.set(p.name, p.value):
+            return []
+        self.tuning = Tuning.from_params(self.flavour, store)
+        msg = tm.param_value(p.name, store.get(p.name), count, store.index(p.name))
+        return [Reply(msg, None)]
+
+    def _mission(self, m: MissionIn, link: int) -> list[Reply]:
+        if m.kind == "list":
+            return [Reply(tm.mission_count(m.src_system, m.src_component, m.mission_type), link)]
+        if m.kind == "clear" or (m.kind == "count" and m.count == 0):
+            ack = tm.mission_ack(m.src_system, m.src_component, MISSION_ACCEPTED, m.mission_type)
+            return [Reply(ack, link)]
+        if m.kind in ("count", "request"):
+            ack = tm.mission_ack(m.src_system, m.src_component, MISSION_UNSUPPORTED, m.mission_type)
+            return [Reply(ack, link)]
+        return []
+
+    # ---- control -----------------------------------------------------------------------
+
+    def control(self, now: float, dt: float, kin: Kinematics) -> Vec3:
+        """Advance the autopilot by ``dt`` at ``now`` and give the plant's velocity setpoint."""
+        self._kin = kin
+        self._now = now
+        self._battery(dt, kin)
+        if not self.armed:
+            self._flying = not kin.on_ground
+            return (0.0, 0.0, -G if self._flying else 0.0)
+        if kin.on_ground and self._takeoff_alt <= 0.0 and not self._wants_up():
+            return self._on_ground(now)
+        self._flying = True
+        self._landed_since = None
+        self._failsafes(now)
+        v = self._behaviour(kin)
+        self._yaw_step(dt)
+        return v
+
+    def _wants_up(self) -> bool:
+        if self.mode is not Mode.GUIDED or self.flavour is not Flavour.PX4:
+            return False
+        vel = self._sp.vel
+        return (vel is not None and vel[2] > 0.1) or (
+            self._sp.pos is not None and self._sp.pos[2] > self._kin.pos[2] + 0.2
+        )
+
+    def _on_ground(self, now: float) -> Vec3:
+        if self._flying:  # touchdown
+            self._flying = False
+            self._landed_since = now
+        t = self.tuning
+        if (self._landed_since is not None and now - self._landed_since >= t.disarm_after_land) or (
+            self._landed_since is None
+            and t.disarm_preflight > 0
+            and now - self._armed_at >= t.disarm_preflight
+        ):
+            self._disarm()
+        return (0.0, 0.0, 0.0)
+
+    def _failsafes(self, now: float) -> None:
+        t = self.tuning
+        if self.soc < 0.05 and self.mode not in (Mode.LAND, Mode.RTL):
+            self.failsafe = "battery"
+            self._enter(Mode.LAND, now)
+            return
+        if self.mode is Mode.GUIDED and self._sp_streamed:
+            if now - self._sp_time > t.setpoint_timeout:
+                self.failsafe = "setpoint timeout"
+                self._enter(Mode.HOLD if self.flavour is Flavour.PX4 else Mode.BRAKE, now)
+        elif (
+            self.failsafe == "setpoint timeout"
+            and self.mode in (Mode.HOLD, Mode.BRAKE)
+            and now - self._sp_time > t.setpoint_timeout + t.setpoint_land_after
+        ):
+            self._enter(Mode.LAND, now)
+
+    def _limit(self, v: Vec3, xy_max: float) -> Vec3:
+        t = self.tuning
+        if self._speed_limit is not None:
+            xy_max = min(xy_max, self._speed_limit)
+        vx, vy, vz = v
+        h = math.hypot(vx, vy)
+        if h > xy_max:
+            k = xy_max / h
+            vx, vy = vx * k, vy * k
+        return (vx, vy, _clamp(vz, -t.down_vel_max, t.up_vel_max))
+
+    def _goto(self, target: Vec3, xy_max: float) -> Vec3:
+        px, py, pz = self._kin.pos
+        tx, ty, tz = target
+        return self._limit((KP_POS * (tx - px), KP_POS * (ty - py), KP_POS * (tz - pz)), xy_max)
+
+    def _behaviour(self, kin: Kinematics) -> Vec3:
+        t = self.tuning
+        mode = self.mode
+        if self._takeoff_alt > 0.0:
+            tx, ty, _ = self._target
+            if kin.pos[2] >= self._takeoff_alt - 0.1:
+                self._target = (tx, ty, self._takeoff_alt)
+                self._takeoff_alt = 0.0
+                if self.flavour is Flavour.PX4:
+                    self.mode = Mode.HOLD
+                return self._goto(self._target, t.cruise)
+            px, py, pz = kin.pos
+            vz = _clamp(KP_POS * (self._takeoff_alt - pz) + 0.3, 0.3, t.takeoff_speed)
+            return self._limit((KP_POS * (tx - px), KP_POS * (ty - py), vz), t.cruise)
+        if mode is Mode.GUIDED:
+            return self._track()
+        if mode is Mode.LAND:
+            return self._land(kin, self._target)
+        if mode is Mode.RTL:
+            return self._rtl(kin)
+        return self._goto(self._target, t.cruise)
+
+    def _track(self) -> Vec3:
+        sp = self._sp
+        t = self.tuning
+        vx = vy = vz = 0.0
+        if sp.vel is not None:
+            vx, vy, vz = sp.vel
+        if sp.pos is not None:
+            px, py, pz = self._kin.pos
+            tx, ty, tz = sp.pos
+            vx += KP_POS * (tx - px)
+            vy += KP_POS * (ty - py)
+            vz += KP_POS * (tz - pz)
+        if sp.acc is not None:
+            ax, ay, az = sp.acc
+            vx += ACC_LEAD * ax
+            vy += ACC_LEAD * ay
+            vz += ACC_LEAD * az
+        return self._limit((vx, vy, vz), t.xy_vel_max if sp.pos is None else max(t.cruise, 12.0))
+
+    def _land(self, kin: Kinematics, over: Vec3) -> Vec3:
+        t = self.tuning
+        px, py, pz = kin.pos
+        above = pz - self.home[2]
+        vz = -(t.land_speed_high if above > 10.0 else t.land_speed)
+        return self._limit((KP_POS * (over[0] - px), KP_POS * (over[1] - py), vz), t.cruise)
+
+    def _rtl(self, kin: Kinematics) -> Vec3:
+        t = self.tuning
+        hx, hy, hz = self.home
+        px, py, pz = kin.pos
+        safe = max(hz + t.rtl_alt, pz) if self._rtl_phase == 0 else self._target[2]
+        if self._rtl_phase == 0:
+            self._target = (px, py, safe)
+            self._rtl_phase = 1
+        if self._rtl_phase == 1:  # climb to the return altitude
+            if pz >= self._target[2] - 0.3:
+                self._rtl_phase = 2
+                self._target = (hx, hy, self._target[2])
+            return self._goto(self._target, t.cruise)
+        if self._rtl_phase == 2:  # fly home at altitude
+            if math.hypot(hx - px, hy - py) < 0.5:
+                self._rtl_phase = 3
+            return self._goto(self._target, t.cruise)
+        return self._land(kin, (hx, hy, hz))
+
+    def _yaw_step(self, dt: float) -> None:
+        sp = self._sp
+        if self.mode is Mode.GUIDED and sp.yaw_rate is not None and sp.yaw is None:
+            rate = _clamp(sp.yaw_rate, -YAW_RATE_MAX, YAW_RATE_MAX)
+        elif self.mode is Mode.GUIDED and sp.yaw is not None:
+            err = (sp.yaw - self.yaw + math.pi) % (2 * math.pi) - math.pi
+            rate = _clamp(2.0 * err, -YAW_RATE_MAX, YAW_RATE_MAX)
+        else:
+            rate = 0.0
+        self.yaw_rate = rate
+        self.yaw = (self.yaw + rate * dt + math.pi) % (2 * math.pi) - math.pi
+
+    def _battery(self, dt: float, kin: Kinematics) -> None:
+        if not self.armed:
+            current = 0.4
+        elif kin.on_ground:
+            current = 2.0
+        else:
+            vx, vy, vz = kin.vel
+            ax, ay, az = kin.accel
+            current = 14.0 + 0.6 * math.sqrt(vx * vx + vy * vy + vz * vz) + 1.5 * abs(az)
+            current += 0.5 * math.hypot(ax, ay)
+        self.current = current
+        used = current * dt / 3.6  # mAh
+        self.consumed_mah += used
+        self.soc = max(0.0, self.soc - used / self.tuning.capacity_mah)
+
+    def voltage(self) -> float:
+        cell = 3.45 + 0.75 * self.soc - 0.004 * self.current
+        return cell * self.config.cells
+
+    # ---- telemetry ---------------------------------------------------------------------
+
+    def snapshot(self) -> tm.VehicleSnapshot:
+        kin = self._kin
+        now = self._now
+        hx, hy, hz = self.home
+        px, py, pz = kin.pos
+        vx, vy, vz = kin.vel
+        ax, ay, az = kin.accel
+        # Tilt that produces the commanded acceleration (small drag ignored), yaw rotated in.
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        a_fwd = c * ax + s * ay
+        a_right = -s * ax + c * ay
+        lift = max(G + az, 1.0)
+        pitch = -math.atan2(a_fwd, lift) if self._flying else 0.0
+        roll = math.atan2(a_right * math.cos(pitch), lift) if self._flying else 0.0
+        gps = self.gps_ok(now)
+        health = tm.SENSORS_PRESENT
+        if not gps:
+            health &= ~(tm.GPS_BIT | tm.PREARM_BIT)
+        if self.soc < 0.15:
+            health &= ~(tm.BATTERY_BIT | tm.PREARM_BIT)
+        status = CRITICAL if self.failsafe else ACTIVE if self.armed else STANDBY
+        lat, lon, alt = (kin.lat, kin.lon, kin.alt_amsl) if gps else (0.0, 0.0, 0.0)
+        return tm.VehicleSnapshot(
+            time_boot_ms=int((now - self.boot_time) * 1000),
+            time_unix_usec=int((self.config.unix_epoch + now) * 1e6),
+            custom_mode=self.codec.custom_mode(self.mode),
+            base_mode=self.codec.base_mode(self.mode, self.armed),
+            system_status=status,
+            autopilot=self.codec.autopilot,
+            ned=(px - hx, py - hy, -(pz - hz)),
+            vel_ned=(vx, vy, -vz),
+            lat=lat,
+            lon=lon,
+            alt_amsl=alt,
+            alt_rel=pz - hz,
+            roll=roll,
+            pitch=pitch,
+            yaw=self.yaw,
+            rates=(0.0, 0.0, self.yaw_rate),
+            gps_fix=(6 if gps else 1),
+            sensors_health=health,
+            voltage=self.voltage(),
+            current=self.current,
+            remaining=self.soc,
+            consumed_mah=self.consumed_mah,
+            cells=self.config.cells,
+            landed_state=self.landed_state(),
+            home_lat=self.home_geo[0],
+            home_lon=self.home_geo[1],
+            home_alt=self.home_geo[2],
+            led_rgb=self.led_rgb,
+        )
+
+    def build(self, msg_id: int, snap: tm.VehicleSnapshot | None = None) -> tm.WireMessage | None:
+        """One message by id (REQUEST_MESSAGE), or None when this vehicle cannot send it."""
+        s = snap or self.snapshot()
+        if msg_id == tm.AUTOPILOT_VERSION:
+            return tm.autopilot_version(s, self.sysid, self.flavour is Flavour.PX4)
+        builder = tm.BUILDERS.get(msg_id)
+        return builder(s) if builder is not None else None
+
+    def telemetry(self, now: float, link: int) -> list[tm.WireMessage]:
+        """Streamed messages due on ``link`` at ``now``."""
+        due = self.schedules[link].due(now)
+        if not due:
+            return []
+        snap = self.snapshot()
+        return [tm.BUILDERS[mid](snap) for mid in due]

@@ -1,0 +1,69 @@
+"""MAVSDK-Python 4.x against the SITL, in the style of MAVSDK's own examples."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from sim.sitl import Flavour, FleetConfig, SimFleet
+from tests.sitl.helpers import eventually
+
+mavsdk = pytest.importorskip("mavsdk.asyncio")
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+
+pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
+
+SPEEDUP = 2.0
+
+
+@pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
+async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
+    cfg = FleetConfig(n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    async with SimFleet(cfg) as fleet:
+        conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(conf) as sdk:
+            await sdk.add_any_connection(f"udpout://127.0.0.1:{fleet.api_ports[0]}")
+            system = await sdk.first_autopilot(timeout_s=10)
+            assert system is not None
+            telemetry = TelemetryAsync(system)
+            action = ActionAsync(system)
+            offboard = OffboardAsync(system)
+            async with asyncio.timeout(10):
+                async for health in telemetry.subscribe_health():
+                    if health.is_global_position_ok and health.is_home_position_ok:
+                        break
+            await action.arm()
+            await action.takeoff()
+            await eventually(lambda: fleet.positions()[0, 2] > 2.0, 15, "takeoff")
+            await asyncio.sleep(1.0)
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await offboard.start()
+            p0 = fleet.positions()[0].copy()
+            t0 = fleet.sim_time
+            for _ in range(40):  # 2 s of wall time at 20 Hz: north 2 m/s, east 1 m/s
+                await offboard.set_velocity_ned(VelocityNedYaw(2.0, 1.0, 0.0, 0.0))
+                await asyncio.sleep(0.05)
+            p1 = fleet.positions()[0].copy()
+            elapsed = fleet.sim_time - t0
+            mode = fleet.vehicles[0].mode.value
+            assert mode == "guided"
+            d = p1 - p0
+            # First-order velocity loop: lag ~ tau (0.35 s) of the commanded motion.
+            assert d[0] == pytest.approx(2.0 * (elapsed - 0.35), abs=0.8)
+            assert d[1] == pytest.approx(1.0 * (elapsed - 0.35), abs=0.5)
+            assert abs(d[2]) < 0.3
+            v = fleet.velocities()[0]
+            assert math.hypot(v[0] - 2.0, v[1] - 1.0) < 0.3
+            await offboard.stop()
+            await action.land()
+            await eventually(lambda: not fleet.vehicles[0].armed, 30, "land and disarm")
+            assert fleet.positions()[0, 2] == pytest.approx(0.0, abs=1e-6)
+            async with asyncio.timeout(5):
+                async for armed in telemetry.subscribe_armed():
+                    if not armed:
+                        break

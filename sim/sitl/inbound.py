@@ -13,6 +13,7 @@ from typing import Any
 
 __all__ = [
     "CommandIn",
+    "FtpIn",
     "GcsHeartbeat",
     "Inbound",
     "LedControlIn",
@@ -126,8 +127,18 @@ class RequestStreamIn(_Header):
     start: bool
 
 
+@dataclass(frozen=True)
+class FtpIn(_Header):
+    """FILE_TRANSFER_PROTOCOL request header (the vehicle has no file system: it NAKs)."""
+
+    seq: int
+    session: int
+    opcode: int
+
+
 Inbound = (
-    GcsHeartbeat
+    FtpIn
+    | GcsHeartbeat
     | CommandIn
     | SetModeIn
     | SetpointIn
@@ -254,6 +265,12 @@ def decode(m: Any) -> Inbound | None:
         return LedControlIn(
             s, c, m.target_system, m.target_component, int(m.instance), int(m.pattern), custom
         )
+    if t == "FILE_TRANSFER_PROTOCOL":
+        pl = bytes(m.payload)
+        if len(pl) < 4:
+            return None
+        seq = pl[0] | pl[1] << 8
+        return FtpIn(s, c, m.target_system, m.target_component, seq, pl[2], pl[3])
     if t == "REQUEST_DATA_STREAM":
         return RequestStreamIn(
             s,

@@ -281,13 +281,31 @@ def mission_ack(
     return m
 
 
-def timesync(tc1: int, ts1: int, target_system: int, target_component: int) -> WireMessage:
-    m: WireMessage = mav.MAVLink_timesync_message(tc1, ts1, target_system, target_component)
+def timesync(tc1: int, ts1: int) -> WireMessage:
+    m: WireMessage = mav.MAVLink_timesync_message(tc1, ts1)
     return m
 
 
 def ping(time_usec: int, seq: int, target_system: int, target_component: int) -> WireMessage:
     m: WireMessage = mav.MAVLink_ping_message(time_usec, seq, target_system, target_component)
+    return m
+
+
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
+FTP_ERR_FILE_NOT_FOUND = 10
+
+
+def ftp_nak(
+    seq: int, session: int, req_opcode: int, error: int, target_system: int, target_component: int
+) -> WireMessage:
+    """A FILE_TRANSFER_PROTOCOL NAK (so GCSs fall back to the parameter protocol at once)."""
+    seq = (seq + 1) & 0xFFFF
+    payload = [seq & 0xFF, seq >> 8, session, FTP_NAK, 1, req_opcode, 0, 0, 0, 0, 0, 0, error]
+    payload += [0] * (251 - len(payload))
+    m: WireMessage = mav.MAVLink_file_transfer_protocol_message(
+        0, target_system, target_component, payload
+    )
     return m
 
 

@@ -19,6 +19,7 @@ from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl import telemetry as tm
 from sim.sitl.inbound import (
     CommandIn,
+    FtpIn,
     GcsHeartbeat,
     Inbound,
     LedControlIn,
@@ -228,9 +229,7 @@ class Vehicle:
             case TimesyncIn():
                 if msg.tc1 == 0:
                     tc = int((now - self.boot_time) * 1e9)
-                    return [
-                        Reply(tm.timesync(tc, msg.ts1, msg.src_system, msg.src_component), link)
-                    ]
+                    return [Reply(tm.timesync(tc, msg.ts1), link)]
                 return []
             case PingIn():
                 if msg.target_system == 0:
@@ -240,6 +239,13 @@ class Vehicle:
             case LedControlIn():
                 self._led(msg)
                 return []
+            case FtpIn():
+                opens = msg.opcode in (4, 6, 7)
+                err = tm.FTP_ERR_FILE_NOT_FOUND if opens else tm.FTP_ERR_UNKNOWN_COMMAND
+                nak = tm.ftp_nak(
+                    msg.seq, msg.session, msg.opcode, err, msg.src_system, msg.src_component
+                )
+                return [Reply(nak, link)]
             case RequestStreamIn():
                 return []
             case GcsHeartbeat():

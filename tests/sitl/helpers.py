@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import os
 import socket
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -34,7 +35,7 @@ class Client:
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = 10**9
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
         self.inbox: list[Any] = []
 
     def close(self) -> None:

@@ -1,0 +1,82 @@
+"""``skyform sim`` on the command line: bad input is a clean error (exit 2), never a traceback."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import sys
+
+import pytest
+
+from sim.cli import main
+from tests.sitl.helpers import Client
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--vehicles", "0"], "--vehicles"),
+        (["--vehicles", "300"], "--vehicles"),
+        (["--origin", "north,east"], "--origin"),
+        (["--origin", "95,0,0"], "latitude"),
+        (["--base-port", "14540", "--gcs-base-port", "14541", "-n", "3"], "overlap"),
+        (["--base-port", "65535", "-n", "2"], "--base-port"),
+        (["--speedup", "0"], "--speedup"),
+        (["--home-grid", "-1"], "--home-grid"),
+        (["--gcs-out", "nowhere"], "--gcs-out"),
+        (["--signing-key", "abc"], "--signing-key"),
+        (["--param", "RTL_ALT"], "--param"),
+        (["--wind", "gale=9"], "--wind"),
+        (["--show", "/nonexistent/show.json"], "show"),
+    ],
+)
+def test_bad_input_is_a_clean_error(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["sim", *argv, "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("skyform sim: error:")
+    assert needle in err
+    assert "Traceback" not in err
+
+
+def test_busy_port_is_a_clean_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        code = main(["sim", "--base-port", str(port), "--gcs-base-port", str(port + 100),
+                     "--duration", "0.2"])  # fmt: skip
+    assert code == 2
+    assert "in use" in capsys.readouterr().err
+
+
+async def test_cli_process_serves_its_ports() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        base = s.getsockname()[1]
+    base = min(base, 65000)
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "sim.cli", "sim", "-n", "2", "--autopilot", "ardupilot",
+        "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        env={**os.environ, "MAVLINK20": "1"},
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        banner = await asyncio.wait_for(proc.stdout.readline(), 15)
+        assert b"2 ardupilot vehicle(s)" in banner
+        for port, sysid in ((base + 1, 2), (base + 11, 2), (base, 1)):
+            c = Client(port)
+            try:
+                c.hello()
+                hb = await c.recv("HEARTBEAT", within=5)
+                assert hb.get_srcSystem() == sysid
+                assert hb.autopilot == 3
+            finally:
+                c.close()
+    finally:
+        proc.terminate()
+        await asyncio.wait_for(proc.wait(), 10)

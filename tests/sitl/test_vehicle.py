@@ -1,0 +1,196 @@
+"""The autopilot state machine without sockets: the fleet is stepped by hand (fast)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared.geodesy import local_to_geodetic
+from sim.sitl import Flavour, FleetConfig, Mode, SimFleet, Vehicle
+from sim.sitl.inbound import CommandIn, LedControlIn, SetpointIn
+
+NAN = math.nan
+VEL_YAW = 0x9C7  # velocity + yaw, as MAVSDK sends
+POS_ONLY = 0xDF8
+POS_VEL = 0xDC0
+
+
+def fleet(flavour: Flavour = Flavour.PX4, n: int = 1, **kw: object) -> SimFleet:
+    return SimFleet(FleetConfig(n=n, flavour=flavour, base_port=0, gcs_base_port=0, **kw))  # type: ignore[arg-type]
+
+
+def cmd(command: int, *p: float, target: int = 1) -> CommandIn:
+    params = (*p, *([0.0] * (7 - len(p))))
+    return CommandIn(255, 190, target, 1, command, params, 0, False, 0)  # type: ignore[arg-type]
+
+
+def sp(
+    frame: int, mask: int, x: float = 0, y: float = 0, z: float = 0,
+    vx: float = 0, vy: float = 0, vz: float = 0, yaw: float = 0, is_global: bool = False,
+) -> SetpointIn:  # fmt: skip
+    return SetpointIn(255, 190, 1, 1, is_global, frame, mask, x, y, z, vx, vy, vz, 0, 0, 0, yaw, 0)
+
+
+def send(f: SimFleet, msg: object, i: int = 0) -> int | None:
+    """Hand a message to vehicle i; the COMMAND_ACK result when there is one."""
+    replies = f.vehicles[i].handle(msg, 0, f.sim_time)  # type: ignore[arg-type]
+    for r in replies:
+        if r.message.get_type() == "COMMAND_ACK":
+            return int(r.message.result)  # type: ignore[attr-defined]
+    return None
+
+
+def mode(v: Vehicle) -> Mode:
+    return v.mode
+
+
+def run(f: SimFleet, seconds: float) -> None:
+    for _ in range(round(seconds / f.dt)):
+        f.step()
+
+
+def airborne(f: SimFleet, alt: float = 2.5) -> Vehicle:
+    v = f.vehicles[0]
+    assert send(f, cmd(400, 1)) == 0
+    assert send(f, cmd(22, 0, 0, 0, NAN, NAN, NAN, NAN)) == 0
+    run(f, 4.0)
+    assert f.positions()[0, 2] == pytest.approx(alt, abs=0.15)
+    return v
+
+
+def offboard(f: SimFleet) -> None:
+    send(f, sp(1, VEL_YAW))
+    assert send(f, cmd(176, 1, 6, 0)) == 0 if f.vehicles[0].flavour is Flavour.PX4 else True
+
+
+def test_setpoint_timeout_holds_then_lands() -> None:
+    f = fleet(params={"COM_OF_LOSS_T": 0.5, "SIM_SP_LAND_T": 2.0})
+    v = airborne(f)
+    offboard(f)
+    for _ in range(20):  # 1 s of 1 m/s north at 20 Hz
+        send(f, sp(1, VEL_YAW, vx=1.0))
+        run(f, 0.05)
+    assert mode(v) is Mode.GUIDED
+    run(f, 0.6)
+    assert mode(v) is Mode.HOLD
+    assert v.failsafe == "setpoint timeout"
+    x_hold = f.positions()[0, 0]
+    run(f, 1.0)
+    assert f.positions()[0, 0] == pytest.approx(x_hold, abs=0.6)  # braked and held
+    run(f, 1.0)
+    assert mode(v) is Mode.LAND
+    run(f, 8.0)
+    assert f.positions()[0, 2] == 0.0
+    assert not v.armed
+
+
+def test_ardupilot_guided_position_and_global_setpoints() -> None:
+    f = fleet(Flavour.ARDUPILOT)
+    v = airborne(f)
+    assert mode(v) is Mode.GUIDED  # ArduCopter takes off inside GUIDED
+    for _ in range(160):
+        send(f, sp(1, POS_ONLY, x=5.0, y=-3.0, z=-6.0))  # NED around home
+        run(f, 0.05)
+    np.testing.assert_allclose(f.positions()[0], [5.0, -3.0, 6.0], atol=0.2)
+    lat, lon, _ = local_to_geodetic(f.config.origin, np.array([[0.0, 4.0, 0.0]]))
+    for _ in range(160):
+        send(f, sp(6, POS_ONLY, x=lat[0] * 1e7, y=lon[0] * 1e7, z=3.0, is_global=True))
+        run(f, 0.05)
+    np.testing.assert_allclose(f.positions()[0], [0.0, 4.0, 3.0], atol=0.25)
+
+
+def test_body_frame_velocity_follows_yaw() -> None:
+    f = fleet()
+    v = airborne(f)
+    offboard(f)
+    for _ in range(60):  # turn to face east
+        send(f, sp(1, VEL_YAW, yaw=math.pi / 2))
+        run(f, 0.05)
+    assert v.yaw == pytest.approx(math.pi / 2, abs=0.05)
+    p0 = f.positions()[0].copy()
+    for _ in range(40):  # body forward 2 m/s → east
+        send(f, sp(8, 0x5C7, vx=2.0))
+        run(f, 0.05)
+    d = f.positions()[0] - p0
+    # The plant's velocity loop lags (τ 0.35 s); drag costs ~8 % until its integrator catches up.
+    assert d[1] > 2.0
+    assert abs(d[0]) < 0.3
+
+
+def test_rtl_returns_home_and_lands() -> None:
+    f = fleet(params={"RTL_RETURN_ALT": 5.0})
+    v = airborne(f)
+    offboard(f)
+    for _ in range(60):
+        send(f, sp(1, POS_VEL, x=8.0, y=6.0, z=-3.0))
+        run(f, 0.05)
+    assert send(f, cmd(20)) == 0
+    run(f, 3.0)
+    assert f.positions()[0, 2] == pytest.approx(5.0, abs=0.5)  # climbed first
+    run(f, 25.0)
+    np.testing.assert_allclose(f.positions()[0], [0.0, 0.0, 0.0], atol=0.3)
+    assert not v.armed
+    assert v.landed_state() == 1
+
+
+def test_attitude_tilts_into_acceleration_and_battery_drains() -> None:
+    f = fleet()
+    v = airborne(f)
+    offboard(f)
+    soc0 = v.soc
+    send(f, sp(1, VEL_YAW, vx=5.0))
+    run(f, 0.3)
+    s = v.snapshot()
+    assert s.pitch < -0.1
+    assert abs(s.roll) < 0.02
+    assert s.vel_ned[0] > 1.0
+    assert v.soc < soc0
+    assert s.current > 10.0
+    run(f, 5.0)
+    assert abs(v.snapshot().pitch) < 0.05  # steady speed: level (no drag model in tilt)
+
+
+def test_never_below_ground_and_forced_disarm_falls() -> None:
+    f = fleet()
+    v = airborne(f)
+    assert send(f, cmd(400, 0)) == 2  # in the air: denied
+    assert send(f, cmd(400, 0, 21196)) == 0  # forced
+    run(f, 3.0)
+    assert f.positions()[0, 2] == 0.0
+    assert not v.armed
+
+
+def test_led_pattern_off_and_seed_plant() -> None:
+    f = fleet(plant="seed")
+    v = f.vehicles[0]
+    send(f, LedControlIn(255, 190, 1, 1, 0, 255, bytes([1, 2, 3])))
+    assert v.led_rgb == 0x010203
+    send(f, LedControlIn(255, 190, 1, 1, 0, 0, b""))
+    assert v.led_rgb == 0
+    airborne(f)
+
+
+def test_commands_for_other_systems_are_ignored() -> None:
+    f = fleet(n=2)
+    assert send(f, cmd(400, 1, target=2), i=0) is None
+    assert not f.vehicles[0].armed
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    command=st.sampled_from([16, 17, 20, 21, 22, 176, 178, 192, 400, 410, 511, 512, 520, 999]),
+    params=st.lists(
+        st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=7, max_size=7
+    ),
+)
+def test_any_command_gets_one_ack_and_never_raises(command: int, params: list[float]) -> None:
+    f = fleet(Flavour.PX4)
+    f.step()
+    replies = f.vehicles[0].handle(cmd(command, *params), 0, f.sim_time)
+    acks = [r for r in replies if r.message.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 1
+    f.step()

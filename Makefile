@@ -1,0 +1,40 @@
+# Two commands set everything up on a fresh machine (Python 3.11+):
+#   make rehearse   - headless rehearsal of the default show, prints the report
+#   make test       - lint, type-check and the whole test suite
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.skyform-installed
+SHOW   ?= shows/default.json
+REHEARSE_ARGS ?=
+export MAVLINK20 := 1
+
+.PHONY: rehearse test lint typecheck unit bench clean setup
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[test]'
+	@touch $(STAMP)
+
+rehearse: $(STAMP)
+	$(VENV)/bin/skyform rehearse $(SHOW) $(REHEARSE_ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+unit: $(STAMP)
+	$(PY) -m pytest -q
+
+test: lint typecheck unit
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

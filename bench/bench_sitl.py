@@ -1,0 +1,182 @@
+"""Benchmark of the built-in SITL (``skyform sim``).
+
+    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py                 # all three parts
+    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --floor         # pymavlink floor only
+    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --n 50,100,200 --seconds 5
+
+1. pymavlink floor: µs to pack / to parse one message of each streamed type.
+2. Real-time runs: N vehicles at real time (speedup 1, default stream rates), with a
+   GCS process (another core) that heartbeats every link and counts what arrives.
+   Reported: the simulator's CPU per vehicle per simulated second, the CPU share of
+   one core, late/dropped ticks, and the telemetry rate delivered versus expected.
+3. The largest N that holds real time: no dropped steps, ≥ 95 % of the expected
+   telemetry delivered and < 90 % of one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import multiprocessing as mp
+import os
+import socket
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from shared.geodesy import GeoOrigin
+from sim.sitl import FleetConfig, SimFleet
+from sim.sitl.telemetry import BUILDERS, DEFAULT_RATES_HZ
+from sim.sitl.vehicle import Vehicle
+
+
+def floor(repeat: int = 20000) -> dict[str, tuple[float, float]]:
+    """µs to (pack, parse) one message, per streamed type, with this pymavlink."""
+    v = Vehicle(1, (0.0, 0.0, 0.0), GeoOrigin(47.0, 8.0, 400.0))
+    snap = v.snapshot()
+    codec: Any = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    rx: Any = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    out: dict[str, tuple[float, float]] = {}
+    for mid in DEFAULT_RATES_HZ:
+        msg = BUILDERS[mid](snap)
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            buf = BUILDERS[mid](snap).pack(codec)
+        t1 = time.perf_counter()
+        for _ in range(repeat):
+            rx.parse_buffer(buf)
+        t2 = time.perf_counter()
+        out[msg.get_type()] = ((t1 - t0) / repeat * 1e6, (t2 - t1) / repeat * 1e6)
+    return out
+
+
+def _gcs(ports: list[int], seconds: float, conn: Connection) -> None:
+    """A GCS on one socket: heartbeat every port at 1 Hz, count datagrams for ``seconds``."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 << 20)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.05)
+    codec: Any = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    hb = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(codec)
+    conn.send("ready")
+    start = time.monotonic()
+    next_hb = start
+    counting_from = start + 1.0  # let every vehicle learn its peer first
+    count = 0
+    while True:
+        now = time.monotonic()
+        if now >= next_hb:
+            for p in ports:
+                s.sendto(hb, ("127.0.0.1", p))
+            next_hb += 1.0
+        if now >= counting_from + seconds:
+            break
+        try:
+            s.recv(4096)
+        except TimeoutError:
+            continue
+        if now >= counting_from:
+            count += 1
+    s.close()
+    conn.send(count / seconds)
+
+
+async def realtime(n: int, seconds: float, links: int) -> dict[str, float]:
+    cfg = FleetConfig(n=n, base_port=0, gcs_base_port=0, gcs_link=links == 2)
+    async with SimFleet(cfg) as fleet:
+        ports = fleet.api_ports + (fleet.gcs_ports if links == 2 else [])
+        parent, child = mp.Pipe()
+        proc = mp.get_context("spawn").Process(target=_gcs, args=(ports, seconds, child))
+        proc.start()
+        loop = asyncio.get_running_loop()
+        await loop.run_in_executor(None, parent.recv)  # "ready"
+        await asyncio.sleep(1.0)
+        c0, w0, s0 = time.process_time(), time.monotonic(), fleet.sim_time
+        st0 = (fleet.stats.late_ticks, fleet.stats.dropped_steps)
+        await asyncio.sleep(seconds)
+        c1, w1, s1 = time.process_time(), time.monotonic(), fleet.sim_time
+        late = fleet.stats.late_ticks - st0[0]
+        dropped = fleet.stats.dropped_steps - st0[1]
+        rate = float(await loop.run_in_executor(None, parent.recv))
+        proc.join(5)
+    expected = sum(DEFAULT_RATES_HZ.values()) * n * links
+    sim_s = s1 - s0
+    return {
+        "n": n,
+        "cpu_share": (c1 - c0) / (w1 - w0),
+        "cpu_us_per_vehicle_s": (c1 - c0) / (n * sim_s) * 1e6,
+        "rtf": sim_s / (w1 - w0),
+        "late_ticks": late,
+        "dropped_steps": dropped,
+        "rx_rate": rate,
+        "rx_expected": expected,
+    }
+
+
+def holds(r: dict[str, float]) -> bool:
+    return (
+        r["dropped_steps"] == 0
+        and r["rx_rate"] >= 0.95 * r["rx_expected"]
+        and r["cpu_share"] < 0.9
+        and r["rtf"] > 0.98
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--floor", action="store_true", help="only the pymavlink floor")
+    ap.add_argument("--n", default="25,50,100,200,300,400", help="fleet sizes to run")
+    ap.add_argument("--seconds", type=float, default=5.0, help="measured wall seconds per run")
+    ap.add_argument("--links", type=int, choices=(1, 2), default=2, help="links with a GCS")
+    args = ap.parse_args()
+
+    print(f"pymavlink floor ({mav.__name__}; fastcrc {'on' if _fastcrc() else 'off'}):")
+    fl = floor()
+    for name, (pack, parse) in fl.items():
+        print(f"  {name:22s} build+pack {pack:6.1f} µs   parse {parse:6.1f} µs")
+    rates = DEFAULT_RATES_HZ
+    names = {
+        BUILDERS[m](Vehicle(1, (0, 0, 0), GeoOrigin(0, 0, 0)).snapshot()).get_type(): m
+        for m in rates
+    }
+    pack_per_link_s = sum(fl[name][0] * rates[mid] for name, mid in names.items())
+    print(
+        f"  floor at default rates ({sum(rates.values()):.1f} msg/s per link): "
+        f"{pack_per_link_s:.0f} µs CPU per link-second to pack"
+    )
+    if args.floor:
+        return
+    print(f"\nreal-time runs ({args.links} link(s) per vehicle with a GCS, {args.seconds} s each):")
+    best = 0
+    for n in (int(x) for x in args.n.split(",")):
+        r = asyncio.run(realtime(n, args.seconds, args.links))
+        ok = holds(r)
+        best = n if ok else best
+        floor_share = pack_per_link_s * args.links / 1e6 / (r["cpu_us_per_vehicle_s"] / 1e6)
+        print(
+            f"  N={n:4d}: CPU {r['cpu_share'] * 100:5.1f} % of a core, "
+            f"{r['cpu_us_per_vehicle_s']:6.0f} µs per vehicle-second "
+            f"(pack floor {floor_share * 100:4.1f} % of it), RTF {r['rtf']:.3f}, "
+            f"late {r['late_ticks']:.0f}, dropped {r['dropped_steps']:.0f}, "
+            f"telemetry {r['rx_rate']:.0f}/{r['rx_expected']:.0f} msg/s "
+            f"({r['rx_rate'] / r['rx_expected'] * 100:.0f} %) {'holds' if ok else 'FALLS BEHIND'}"
+        )
+        if not ok:
+            break
+    print(f"\nlargest N holding real time here: {best}")
+
+
+def _fastcrc() -> bool:
+    try:
+        import fastcrc  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Skyform shared package."""

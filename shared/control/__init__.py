@@ -1,0 +1,1 @@
+"""Control core: SMDO (super-twisting) + DSC formation law and baselines. Pure numpy."""

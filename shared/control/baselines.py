@@ -1,0 +1,40 @@
+"""Baseline controllers for comparison (same interface as the formation law).
+
+``pd``: what existing show systems do — each drone follows its own planned
+trajectory with position feedback and velocity feed-forward, the way an
+autopilot's position controller is fed a trajectory. No neighbours, no observer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.control.gains import CommandLimits, Gains
+from shared.control.saturation import clip_velocity, to_command
+from shared.control.types import Command, FleetState, NeighbourInputs, Reference
+from shared.frames import F64, polar_from_velocity
+
+__all__ = ["PDController"]
+
+
+class PDController:
+    """V_sp = ṙ_i + kp (r_i − x_i), clipped to the limits."""
+
+    def __init__(self, n: int, gains: Gains, limits: CommandLimits) -> None:
+        self.n = n
+        self.g = gains
+        self.lim = limits
+        self.chi_cmd = np.zeros(n)
+
+    @property
+    def estimates(self) -> F64:
+        return np.zeros((self.n, 0))
+
+    def reset(self, state: FleetState) -> None:
+        self.chi_cmd = polar_from_velocity(state.vel)[2]
+
+    def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
+        vel_c = clip_velocity(ref.vel + self.g.kp * (ref.pos - state.pos), self.lim)
+        cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, self.g.hover_speed)
+        self.chi_cmd = cmd.chi
+        return cmd

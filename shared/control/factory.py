@@ -1,0 +1,44 @@
+"""Controllers by name behind one protocol: the rehearsal, the agent and the tests share them."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from shared.control.baselines import PDController
+from shared.control.dsc import FormationController
+from shared.control.gains import CommandLimits, Gains
+from shared.control.seed_law import SeedController
+from shared.control.types import Command, FleetState, NeighbourInputs, Reference
+from shared.frames import F64
+
+__all__ = ["CONTROLLERS", "Controller", "make_controller"]
+
+CONTROLLERS = ("smdo-dsc", "dsc", "pd", "seed")
+
+
+class Controller(Protocol):
+    """Measured state, reference and neighbour data in; (v_c, γ_c, χ_c) out."""
+
+    n: int
+
+    @property
+    def estimates(self) -> F64: ...
+
+    def reset(self, state: FleetState) -> None: ...
+
+    def step(
+        self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float
+    ) -> Command: ...
+
+
+def make_controller(name: str, n: int, gains: Gains, limits: CommandLimits) -> Controller:
+    """``smdo-dsc`` (default), ``dsc`` (no observer), ``pd`` or the literal ``seed`` law."""
+    if name == "smdo-dsc":
+        return FormationController(n, gains, limits, use_observer=True)
+    if name == "dsc":
+        return FormationController(n, gains, limits, use_observer=False)
+    if name == "pd":
+        return PDController(n, gains, limits)
+    if name == "seed":
+        return SeedController(n, gains, limits)
+    raise ValueError(f"unknown controller {name!r}: expected one of {', '.join(CONTROLLERS)}")

@@ -1,0 +1,68 @@
+"""Controller gains and command limits (units in each field's comment)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from shared.show.model import ControllerOverrides, Limits
+
+__all__ = ["CommandLimits", "Gains", "ObserverFn"]
+
+ObserverFn = Literal["sgn", "sat", "tanh"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """SMDO + DSC parameters.
+
+    Observer gains follow the super-twisting rule from a bound L on the
+    disturbance's rate of change: λ1 = 1.5·√L, λ2 = 1.1·L.
+    """
+
+    k1: float = 2.5  # 1/s, step 1: formation/pinning error → desired velocity
+    k2: float = 6.0  # 1/s, step 2: velocity error → command
+    tau_f: float = 0.05  # s, DSC first-order filter (its own constant, not τ_v)
+    tau_v: float = 0.35  # s, nominal speed lag (along the velocity)
+    tau_gamma: float = 0.30  # s, nominal flight-path-angle lag (vertical cross-track)
+    tau_chi: float = 0.35  # s, nominal course lag (horizontal cross-track)
+    L_pos: float = 0.5  # m/s², bound on d/dt of the position-channel disturbance
+    L_vel: float = 8.0  # m/s³, bound on d/dt of the velocity-channel disturbance
+    observer: ObserverFn = "sat"
+    boundary: float = 0.02  # boundary-layer width of sat/tanh (m or m/s)
+    hover_speed: float = 0.3  # m/s, below it γ and χ are not trusted (see docs)
+    kp: float = 1.5  # 1/s, PD baseline position gain
+
+    @property
+    def lambda_pos(self) -> tuple[float, float]:
+        return 1.5 * math.sqrt(self.L_pos), 1.1 * self.L_pos
+
+    @property
+    def lambda_vel(self) -> tuple[float, float]:
+        return 1.5 * math.sqrt(self.L_vel), 1.1 * self.L_vel
+
+    def with_overrides(self, o: ControllerOverrides | None) -> Gains:
+        if o is None:
+            return self
+        changes = {k: v for k, v in o.model_dump().items() if v is not None}
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """What a command may ask for: m/s, m/s², derived from the show's limits."""
+
+    max_speed_xy: float = 8.0
+    max_speed_up: float = 4.0
+    max_speed_down: float = 3.0
+    max_accel: float = 4.0
+
+    @staticmethod
+    def from_show(limits: Limits) -> CommandLimits:
+        return CommandLimits(
+            max_speed_xy=limits.max_speed_xy,
+            max_speed_up=limits.max_speed_up,
+            max_speed_down=limits.max_speed_down,
+            max_accel=limits.max_accel,
+        )

@@ -1,0 +1,39 @@
+"""Command limits shared by every controller: speed, climb/descent and turn rate."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.control.gains import CommandLimits
+from shared.control.types import Command
+from shared.frames import F64, polar_from_velocity, wrap_angle
+
+__all__ = ["clip_velocity", "to_command"]
+
+
+def clip_velocity(vel: F64, lim: CommandLimits) -> F64:
+    """Limit local-frame velocities (…, 3): horizontal norm, climb and descent rate."""
+    out = np.array(vel, dtype=np.float64, copy=True)
+    vxy = np.hypot(out[..., 0], out[..., 1])
+    k = np.minimum(1.0, lim.max_speed_xy / np.maximum(vxy, 1e-12))
+    out[..., 0] *= k
+    out[..., 1] *= k
+    out[..., 2] = np.clip(out[..., 2], -lim.max_speed_down, lim.max_speed_up)
+    return out
+
+
+def to_command(
+    vel_c: F64, chi_prev: F64, dt: float, lim: CommandLimits, hover_speed: float
+) -> Command:
+    """Express a (clipped) velocity command as (v_c, γ_c, χ_c).
+
+    The course is held at its previous value when the horizontal command is
+    too small to define one, and its rate is limited to what max_accel allows
+    at the commanded horizontal speed (a·= v·dχ/dt) once above hover speed.
+    """
+    v, gamma, chi = polar_from_velocity(vel_c, chi_hold=chi_prev, min_xy=1e-3)
+    vxy = v * np.cos(gamma)
+    max_step = np.where(vxy > hover_speed, lim.max_accel * dt / np.maximum(vxy, 1e-9), np.inf)
+    dchi = np.clip(wrap_angle(chi - chi_prev), -max_step, max_step)
+    chi = wrap_angle(chi_prev + dchi)
+    return Command(speed=v, gamma=gamma, chi=chi)

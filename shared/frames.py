@@ -1,0 +1,116 @@
+"""Frames, angles and the (v, γ, χ) ↔ velocity-vector conversions.
+
+Local frame everywhere inside Skyform: x = north, y = east, z = up (metres).
+Course χ is measured from north, clockwise (rad); flight-path angle γ is
+positive climbing (rad). MAVLink uses NED: :func:`enu_up_to_ned` and
+:func:`ned_to_local` are the only crossings and are used at the MAVLink edge only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "F64",
+    "body_to_local",
+    "local_to_ned",
+    "ned_to_local",
+    "polar_from_velocity",
+    "rotation_and_derivatives",
+    "velocity_from_polar",
+    "wrap_angle",
+]
+
+
+def wrap_angle(a: F64 | float) -> F64:
+    """Wrap angles (rad) to [-π, π)."""
+    return np.asarray((np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+def velocity_from_polar(v: F64, gamma: F64, chi: F64) -> F64:
+    """Velocity vector (…, 3) in the local frame from speed v (m/s), γ and χ (rad)."""
+    cg = np.cos(gamma)
+    return np.stack((v * cg * np.cos(chi), v * cg * np.sin(chi), v * np.sin(gamma)), axis=-1)
+
+
+def polar_from_velocity(
+    vel: F64, chi_hold: F64 | None = None, min_xy: float = 1e-3
+) -> tuple[F64, F64, F64]:
+    """Speed (m/s), flight-path angle and course (rad) of local-frame velocities (…, 3).
+
+    Where the horizontal speed is below ``min_xy`` the course is undefined; it is
+    taken from ``chi_hold`` (e.g. the previous course) when given, else 0.
+    """
+    vxy = np.hypot(vel[..., 0], vel[..., 1])
+    v = np.sqrt(vxy * vxy + vel[..., 2] * vel[..., 2])
+    gamma = np.arctan2(vel[..., 2], vxy)
+    chi = np.arctan2(vel[..., 1], vel[..., 0])
+    if chi_hold is not None:
+        chi = np.where(vxy < min_xy, chi_hold, chi)
+    else:
+        chi = np.where(vxy < min_xy, 0.0, chi)
+    return v, gamma, chi
+
+
+def rotation_and_derivatives(
+    chi: F64, gamma: F64, chi_d: F64, gamma_d: F64, chi_dd: F64, gamma_dd: F64
+) -> tuple[F64, F64, F64]:
+    """T(χ0, γ0) and its first two time derivatives, each shaped (…, 3, 3).
+
+    The columns of T are the virtual structure's body axes expressed in the local
+    frame: forward (along heading and flight-path angle), right, up. A body
+    offset ``p_body = [forward, right, up]`` maps to ``T @ p_body``.
+    """
+    cx, sx, cg, sg = np.cos(chi), np.sin(chi), np.cos(gamma), np.sin(gamma)
+    z = np.zeros_like(cx)
+
+    def mat(f: tuple[F64, F64, F64], r: tuple[F64, F64, F64], u: tuple[F64, F64, F64]) -> F64:
+        cols = [np.stack(c, axis=-1) for c in (f, r, u)]
+        return np.stack(cols, axis=-1)
+
+    # Partial derivatives of each column with respect to χ and γ.
+    f = (cg * cx, cg * sx, sg)
+    r = (-sx, cx, z)
+    u = (-sg * cx, -sg * sx, cg)
+    f_x, f_g = (-cg * sx, cg * cx, z), (-sg * cx, -sg * sx, cg)
+    r_x, r_g = (-cx, -sx, z), (z, z, z)
+    u_x, u_g = (sg * sx, -sg * cx, z), (-cg * cx, -cg * sx, -sg)
+    f_xx, f_xg, f_gg = (-cg * cx, -cg * sx, z), (sg * sx, -sg * cx, z), (-cg * cx, -cg * sx, -sg)
+    r_xx = (sx, -cx, z)
+    u_xx, u_xg, u_gg = (sg * cx, sg * sx, z), (cg * sx, -cg * cx, z), (sg * cx, sg * sx, -cg)
+    zero3 = (z, z, z)
+    T = mat(f, r, u)
+    Tx, Tg = mat(f_x, r_x, u_x), mat(f_g, r_g, u_g)
+    Txx, Txg, Tgg = mat(f_xx, r_xx, u_xx), mat(f_xg, zero3, u_xg), mat(f_gg, zero3, u_gg)
+    a = chi_d[..., None, None]
+    b = gamma_d[..., None, None]
+    Td = Tx * a + Tg * b
+    Tdd = (
+        Txx * a * a
+        + 2.0 * Txg * a * b
+        + Tgg * b * b
+        + Tx * chi_dd[..., None, None]
+        + Tg * gamma_dd[..., None, None]
+    )
+    return T, Td, Tdd
+
+
+def body_to_local(T: F64, p_body: F64) -> F64:
+    """Apply T (…, 3, 3) to body offsets (…, N, 3) → local offsets (…, N, 3)."""
+    out: F64 = np.einsum("...ij,...nj->...ni", T, p_body)
+    return out
+
+
+def local_to_ned(v: F64) -> F64:
+    """Local (north, east, up) vectors → NED (north, east, down)."""
+    out: F64 = np.array(v, dtype=np.float64, copy=True)
+    out[..., 2] = -out[..., 2]
+    return out
+
+
+def ned_to_local(v: F64) -> F64:
+    """NED (north, east, down) vectors → local (north, east, up)."""
+    return local_to_ned(v)

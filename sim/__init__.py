@@ -1,0 +1,1 @@
+"""Skyform sim package."""

@@ -1,0 +1,346 @@
+"""Show generators: valid ``skyform-show/1`` shows of any size, with lights.
+
+Kinds: ``demo`` (≈10 drones, two shapes, leader flying a curve), ``ring``
+(a vertical ring that turns about the vertical axis), ``grid`` (a launch grid
+that morphs into letters and back) and ``sphere``. Slots are matched to the
+next shape by a minimum-sum-of-squares assignment so that synchronous
+straight-line morphs do not cross.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from shared.errors import ConfigError
+from shared.frames import F64
+
+__all__ = ["KINDS", "generate"]
+
+KINDS = ("demo", "ring", "grid", "sphere")
+
+_FONT = {
+    "S": ["01111", "10000", "10000", "01110", "00001", "00001", "11110"],
+    "K": ["10001", "10010", "10100", "11000", "10100", "10010", "10001"],
+    "Y": ["10001", "10001", "01010", "00100", "00100", "00100", "00100"],
+    "F": ["11111", "10000", "10000", "11110", "10000", "10000", "10000"],
+    "O": ["01110", "10001", "10001", "10001", "10001", "10001", "01110"],
+    "R": ["11110", "10001", "10001", "11110", "10100", "10010", "10001"],
+    "M": ["10001", "11011", "10101", "10101", "10001", "10001", "10001"],
+}
+
+
+def _ground_grid(n: int, spacing: float) -> F64:
+    """Homes: a near-square grid on the ground (body forward/right, up = 0), centred."""
+    cols = math.ceil(math.sqrt(n))
+    rows = math.ceil(n / cols)
+    k = np.arange(n)
+    fwd = (k // cols - (rows - 1) / 2) * spacing
+    right = (k % cols - (cols - 1) / 2) * spacing
+    return np.column_stack((fwd, right, np.zeros(n)))
+
+
+def _word(text: str, n: int, spacing: float) -> F64:
+    """n points on the word's bitmap in the vertical (right, up) plane, ≥ spacing apart."""
+    for f in range(1, 12):
+        pts = []
+        for li, ch in enumerate(text):
+            rows = _FONT[ch]
+            for r, row in enumerate(rows):
+                for c, bit in enumerate(row):
+                    if bit == "1":
+                        for a in range(f):
+                            for b in range(f):
+                                pts.append(((li * 6 + c) * f + a, (6 - r) * f + b))
+        if len(pts) >= n:
+            break
+    p = np.array(sorted(pts), dtype=float)
+    pick = p[np.round(np.linspace(0, len(p) - 1, n)).astype(int)] * spacing
+    pick -= pick.mean(axis=0)
+    return np.column_stack((np.zeros(n), pick[:, 0], pick[:, 1]))
+
+
+def _ring(n: int, radius: float, vertical: bool = True) -> F64:
+    a = 2 * math.pi * np.arange(n) / n
+    if vertical:
+        return np.column_stack((np.zeros(n), radius * np.cos(a), radius * np.sin(a)))
+    return np.column_stack((radius * np.cos(a), radius * np.sin(a), np.zeros(n)))
+
+
+def _sphere(n: int, radius: float) -> F64:
+    k = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * k / n)
+    th = math.pi * (1 + 5**0.5) * k
+    return radius * np.column_stack(
+        (np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi))
+    )
+
+
+def _match(prev: F64, nxt: F64) -> F64:
+    """Reorder ``nxt`` so slot i goes where the squared-distance assignment sends it."""
+    cost = ((prev[:, None, :] - nxt[None, :, :]) ** 2).sum(-1)
+    _, col = linear_sum_assignment(cost)
+    out: F64 = nxt[col]
+    return out
+
+
+def _colors_hsv(n: int, hue0: float, spread: float, v: float = 1.0) -> list[list[int]]:
+    h = (hue0 + spread * np.arange(n) / max(n, 1)) % 1.0
+    i = np.floor(h * 6).astype(int) % 6
+    f = h * 6 - np.floor(h * 6)
+    p, q, t = np.zeros(n), v * (1 - f), v * f
+    vv = np.full(n, v)
+    r = np.choose(i, [vv, q, p, p, t, vv])
+    g = np.choose(i, [t, vv, vv, q, p, p])
+    b = np.choose(i, [p, p, t, vv, vv, q])
+    rgb: list[list[int]] = (
+        np.clip(np.rint(np.column_stack((r, g, b)) * 255), 0, 255).astype(int).tolist()
+    )
+    return rgb
+
+
+def _solid(n: int, rgb: tuple[int, int, int]) -> list[list[int]]:
+    return [list(rgb)] * n
+
+
+def _show(
+    name: str,
+    n: int,
+    duration: float,
+    leader: dict[str, Any],
+    shapes: Sequence[tuple[float, F64]],
+    lights: Sequence[tuple[float, list[list[int]]]],
+    min_sep: float,
+) -> dict[str, Any]:
+    return {
+        "format": "skyform-show/1",
+        "name": name,
+        "drones": n,
+        "duration": duration,
+        "origin": {"lat": 47.3977, "lon": 8.5456, "alt_amsl": 488.0, "heading_deg": 0.0},
+        "leader": leader,
+        "formations": {
+            "interp": "smooth",
+            "keyframes": [{"t": t, "offsets": np.round(p, 4).tolist()} for t, p in shapes],
+        },
+        "lights": {
+            "interp": "linear",
+            "keyframes": [{"t": t, "colors": c} for t, c in lights],
+        },
+        "limits": {
+            "min_separation": min_sep,
+            "max_speed_xy": 8.0,
+            "max_speed_up": 4.0,
+            "max_speed_down": 3.0,
+            "max_accel": 4.0,
+            "max_altitude": 120.0,
+            "min_altitude": 0.0,
+        },
+        "geofence": {"polygon": [[-150, -150], [-150, 150], [150, 150], [150, -150]]},
+        "topology": {"kind": "knn", "k": 4, "pinned": "all"},
+    }
+
+
+def _demo(n: int) -> dict[str, Any]:
+    spacing = 2.5
+    grid = _ground_grid(n, spacing)
+    ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
+    arrow_r = np.linspace(-1, 1, n) * max(6.0, spacing * n / 2.2)
+    arrow = np.column_stack((np.zeros(n), arrow_r, -0.6 * np.abs(arrow_r) + 2.0))
+    arrow = _match(ring, arrow)
+    alt = 15.0
+    leader = {
+        "interp": "smooth",
+        "orientation": "velocity",
+        "keyframes": [
+            {"t": 0, "pos": [0, 0, 0]},
+            {"t": 8, "pos": [0, 0, alt]},
+            {"t": 18, "pos": [15, 10, alt]},
+            {"t": 30, "pos": [20, 30, alt]},
+            {"t": 42, "pos": [5, 40, alt]},
+            {"t": 52, "pos": [0, 40, alt]},
+            {"t": 60, "pos": [0, 40, 0]},
+        ],
+    }
+    shapes = [
+        (0, grid),
+        (8, grid),
+        (14, ring),
+        (24, ring),
+        (32, arrow),
+        (44, arrow),
+        (52, grid),
+        (60, grid),
+    ]
+    lights = [
+        (0, _solid(n, (40, 40, 40))),
+        (8, _solid(n, (255, 255, 255))),
+        (14, _colors_hsv(n, 0.55, 0.3)),
+        (24, _colors_hsv(n, 0.55, 0.3)),
+        (32, _solid(n, (255, 120, 0))),
+        (44, _solid(n, (255, 40, 0))),
+        (52, _solid(n, (255, 255, 255))),
+        (60, _solid(n, (40, 40, 40))),
+    ]
+    return _show("demo: ring and arrow on a curve", n, 60.0, leader, shapes, lights, 1.0)
+
+
+def _ring_show(n: int) -> dict[str, Any]:
+    spacing = 2.5
+    radius = max(6.0, spacing * n / (2 * math.pi) * 1.25)
+    ground = _ring(n, radius, vertical=False)
+    ring = _ring(n, radius, vertical=True)
+    alt = radius + 8.0
+    leader = {
+        "interp": "smooth",
+        "orientation": "keyframes",
+        "keyframes": [
+            {"t": 0, "pos": [0, 0, 0], "heading_deg": 0},
+            {"t": 12, "pos": [0, 0, alt], "heading_deg": 0},
+            {"t": 20, "pos": [0, 0, alt], "heading_deg": 0},
+            {"t": 50, "pos": [0, 0, alt], "heading_deg": 360},
+            {"t": 58, "pos": [0, 0, alt], "heading_deg": 360},
+            {"t": 70, "pos": [0, 0, 0], "heading_deg": 360},
+        ],
+    }
+    shapes = [(0, ground), (12, ground), (20, ring), (50, ring), (58, ground), (70, ground)]
+    lights = [
+        (0, _solid(n, (30, 30, 30))),
+        (12, _solid(n, (255, 255, 255))),
+        (20, _colors_hsv(n, 0.0, 1.0)),
+        (50, _colors_hsv(n, 0.5, 1.0)),
+        (58, _solid(n, (255, 255, 255))),
+        (70, _solid(n, (30, 30, 30))),
+    ]
+    return _show("rotating ring", n, 70.0, leader, shapes, lights, 1.5)
+
+
+def _grid_show(n: int) -> dict[str, Any]:
+    spacing = 2.5
+    grid = _ground_grid(n, spacing)
+    w1 = _match(grid, _word("SKY", n, spacing))
+    w2 = _match(w1, _word("FORM", n, spacing))
+    back = grid
+    h = float(max(w1[:, 2].max() - w1[:, 2].min(), w2[:, 2].max() - w2[:, 2].min()))
+    alt = h / 2 + 10.0
+    climb = max(15.0, alt / 2.0)
+    t1 = climb
+    leader = {
+        "interp": "smooth",
+        "orientation": "keyframes",
+        "keyframes": [
+            {"t": 0, "pos": [0, 0, 0], "heading_deg": 0},
+            {"t": t1, "pos": [0, 0, alt], "heading_deg": 0},
+            {"t": t1 + 60, "pos": [0, 0, alt], "heading_deg": 0},
+            {"t": t1 + 60 + climb, "pos": [0, 0, 0], "heading_deg": 0},
+        ],
+    }
+    shapes = [
+        (0, grid),
+        (t1, grid),
+        (t1 + 16, w1),
+        (t1 + 26, w1),
+        (t1 + 38, w2),
+        (t1 + 48, w2),
+        (t1 + 60, back),
+        (t1 + 60 + climb, back),
+    ]
+    lights = [
+        (0, _solid(n, (30, 30, 30))),
+        (t1, _solid(n, (255, 255, 255))),
+        (t1 + 12, _colors_hsv(n, 0.6, 0.25)),
+        (t1 + 24, _colors_hsv(n, 0.6, 0.25)),
+        (t1 + 36, _colors_hsv(n, 0.05, 0.15)),
+        (t1 + 48, _colors_hsv(n, 0.05, 0.15)),
+        (t1 + 60, _solid(n, (255, 255, 255))),
+        (t1 + 60 + climb, _solid(n, (30, 30, 30))),
+    ]
+    return _show("grid to SKY / FORM", n, t1 + 60 + climb, leader, shapes, lights, 1.0)
+
+
+def _sphere_show(n: int) -> dict[str, Any]:
+    spacing = 2.5
+    grid = _ground_grid(n, spacing)
+    radius = max(5.0, spacing * math.sqrt(n / (4 * math.pi)) * 1.3)
+    sph = _match(grid, _sphere(n, radius))
+    alt = radius + 10.0
+    climb = max(15.0, alt / 2.0)
+    leader = {
+        "interp": "smooth",
+        "orientation": "keyframes",
+        "keyframes": [
+            {"t": 0, "pos": [0, 0, 0], "heading_deg": 0},
+            {"t": climb, "pos": [0, 0, alt], "heading_deg": 0},
+            {"t": climb + 40, "pos": [0, 0, alt], "heading_deg": 180},
+            {"t": 2 * climb + 40, "pos": [0, 0, 0], "heading_deg": 180},
+        ],
+    }
+    t1 = climb
+    shapes = [
+        (0, grid),
+        (t1, grid),
+        (t1 + 12, sph),
+        (t1 + 30, sph),
+        (t1 + 40, grid),
+        (2 * t1 + 40, grid),
+    ]
+    lights = [
+        (0, _solid(n, (30, 30, 30))),
+        (t1 + 12, _colors_hsv(n, 0.0, 1.0)),
+        (t1 + 30, _colors_hsv(n, 0.3, 1.0)),
+        (2 * t1 + 40, _solid(n, (30, 30, 30))),
+    ]
+    return _show("sphere", n, 2 * climb + 40, leader, shapes, lights, 1.5)
+
+
+HEADROOM = 0.6
+"""Generated shows use at most this fraction of each speed / acceleration limit."""
+
+
+def _fit_to_limits(show: dict[str, Any]) -> dict[str, Any]:
+    """Stretch the show's time axis until every planned speed and acceleration has headroom."""
+    from shared.show import compile_show, parse_show
+
+    lim = show["limits"]
+    for _ in range(4):
+        cs = compile_show(parse_show(show))
+        ts = np.arange(0.0, cs.duration, 0.1)
+        ratio = 0.0
+        for k in range(0, len(ts), 200):
+            smp = cs.sample(ts[k : k + 200])
+            v, a = smp.vel, smp.acc
+            ratio = max(
+                ratio,
+                float(np.hypot(v[..., 0], v[..., 1]).max()) / lim["max_speed_xy"],
+                float(v[..., 2].max()) / lim["max_speed_up"],
+                float(-v[..., 2].min()) / lim["max_speed_down"],
+                (float(np.linalg.norm(a, axis=-1).max()) / lim["max_accel"]) ** 0.5,
+            )
+        stretch = ratio / HEADROOM
+        if stretch <= 1.0:
+            break
+        stretch = round(stretch * 1.02, 3)
+        show["duration"] = round(show["duration"] * stretch, 3)
+        for part in ("leader", "formations", "lights"):
+            for kf in show[part]["keyframes"]:
+                kf["t"] = round(kf["t"] * stretch, 3)
+    return show
+
+
+def generate(kind: str, n: int) -> dict[str, Any]:
+    """A show dict of the given kind and size (validate it with ``parse_show``)."""
+    if n < 2 or n > 20_000:
+        raise ConfigError("drone count out of range", where="--drones", why="2..20000")
+    if kind == "demo":
+        return _fit_to_limits(_demo(n))
+    if kind == "ring":
+        return _fit_to_limits(_ring_show(n))
+    if kind == "grid":
+        return _fit_to_limits(_grid_show(n))
+    if kind == "sphere":
+        return _fit_to_limits(_sphere_show(n))
+    raise ConfigError(f"unknown show kind {kind!r}", where="KIND", why=f"one of {', '.join(KINDS)}")

@@ -1,0 +1,248 @@
+"""Plant models: what the vehicles do with the controller's (v_c, γ_c, χ_c).
+
+Two plants, same interface, vectorised over the fleet (arrays (N,) / (N, 3)),
+local frame x = north, y = east, z = up (m, m/s, rad):
+
+* :class:`MultirotorPlant` (default for light shows): the autopilot's velocity
+  loop — per-axis first-order response to a velocity setpoint with a weak
+  integral term and acceleration limits, as ArduCopter GUIDED / PX4 OFFBOARD
+  velocity control behaves. Wind acts as a drag force ``c_d (W - V)`` on the
+  airframe, i.e. through the velocity response.
+* :class:`SeedPlant`: the design paper's six-state model (x, y, z, v, γ, χ)
+  with actuator lags τ_v, τ_γ, τ_χ; wind adds to the kinematics as in the paper.
+
+Both take the same disturbance input: the air velocity at each drone (N, 3),
+and both keep drones on or above the ground (z ≥ 0, landed drones sit still).
+They integrate with classical RK4 at a fixed inner step; the command is held
+(zero-order hold) over :meth:`step`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from shared.control.types import Command, FleetState
+from shared.frames import F64, polar_from_velocity, velocity_from_polar, wrap_angle
+
+__all__ = [
+    "MultirotorParams",
+    "MultirotorPlant",
+    "Plant",
+    "SeedParams",
+    "SeedPlant",
+    "make_plant",
+]
+
+GROUND_Z = 0.0
+
+
+class Plant(Protocol):
+    """What the rehearsal and the SITL need from a plant."""
+
+    n: int
+
+    def state(self) -> FleetState: ...
+
+    def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None: ...
+
+    @property
+    def on_ground(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class MultirotorParams:
+    """Autopilot velocity-loop model. Times in s, accelerations in m/s², drag in 1/s."""
+
+    tau_xy: float = 0.35
+    tau_z: float = 0.30
+    integral_time: float = math.inf  # velocity-loop I-term off by default (see docstring)
+    accel_max_xy: float = 6.0
+    accel_max_z: float = 4.0
+    drag: float = 0.25
+
+
+@dataclass(frozen=True)
+class SeedParams:
+    """The paper's actuator time constants (s)."""
+
+    tau_v: float = 0.35
+    tau_gamma: float = 0.30
+    tau_chi: float = 0.30
+
+
+def _scale(n: int, spread: F64 | None) -> F64:
+    return np.ones(n) if spread is None else np.asarray(spread, dtype=np.float64).reshape(n)
+
+
+def _clip_accel(a: F64, a_xy: float, a_z: float) -> tuple[F64, np.ndarray]:
+    """Limit horizontal norm and vertical magnitude; also say which drones saturate."""
+    axy = np.hypot(a[:, 0], a[:, 1])
+    k = np.minimum(1.0, a_xy / np.maximum(axy, 1e-12))
+    out = a.copy()
+    out[:, 0] *= k
+    out[:, 1] *= k
+    out[:, 2] = np.clip(a[:, 2], -a_z, a_z)
+    sat = (k < 1.0) | (np.abs(a[:, 2]) > a_z)
+    return out, sat
+
+
+@dataclass
+class MultirotorPlant:
+    """Fleet of multirotors under velocity control (see module docstring).
+
+    ``tau_scale`` multiplies each drone's time constants (parameter spread).
+    """
+
+    pos: F64
+    params: MultirotorParams = field(default_factory=MultirotorParams)
+    tau_scale: F64 | None = None
+
+    def __post_init__(self) -> None:
+        self.pos = np.array(self.pos, dtype=np.float64).reshape(-1, 3)
+        self.n = self.pos.shape[0]
+        self.vel = np.zeros((self.n, 3))
+        self.integ = np.zeros((self.n, 3))
+        self.accel = np.zeros((self.n, 3))
+        s = _scale(self.n, self.tau_scale)
+        p = self.params
+        self._inv_tau = np.stack((1 / (p.tau_xy * s), 1 / (p.tau_xy * s), 1 / (p.tau_z * s)), -1)
+        self._ground = self.pos[:, 2] <= GROUND_Z + 1e-9
+
+    @property
+    def on_ground(self) -> np.ndarray:
+        return self._ground
+
+    def state(self) -> FleetState:
+        return FleetState(pos=self.pos.copy(), vel=self.vel.copy(), on_ground=self._ground.copy())
+
+    def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
+        """Advance ``dt`` seconds holding the velocity setpoint from ``command``."""
+        sp = command.velocity()
+        self.step_velocity(dt, sp, wind, substeps)
+
+    def step_velocity(self, dt: float, vel_sp: F64, wind: F64, substeps: int = 2) -> None:
+        """Advance ``dt`` seconds holding a local-frame velocity setpoint (N, 3)."""
+        p = self.params
+        h = dt / substeps
+        inv_ti = 0.0 if math.isinf(p.integral_time) else 1.0 / p.integral_time
+        for _ in range(substeps):
+            err = (vel_sp - self.vel) * self._inv_tau
+            a_cmd, sat = _clip_accel(err + self.integ, p.accel_max_xy, p.accel_max_z)
+            # Anti-windup: the integrator only runs on drones whose command is not limited.
+            self.integ += np.where(sat[:, None], 0.0, h * inv_ti * err)
+            air = np.where(self._ground[:, None], 0.0, 1.0)
+
+            def f(vel: F64, a_cmd: F64 = a_cmd, air: F64 = air) -> F64:
+                return a_cmd + air * p.drag * (wind - vel)
+
+            v0 = self.vel
+            k1 = f(v0)
+            k2 = f(v0 + 0.5 * h * k1)
+            k3 = f(v0 + 0.5 * h * k2)
+            k4 = f(v0 + h * k3)
+            dv = (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            # Position is the integral of a velocity that is (to RK4 order) a cubic in time.
+            self.pos = self.pos + h * (v0 + (h / 6.0) * (k1 + k2 + k3))
+            self.vel = v0 + dv
+            self.accel = a_cmd
+            self._contact(vel_sp)
+
+    def _contact(self, vel_sp: F64) -> None:
+        below = self.pos[:, 2] <= GROUND_Z
+        wants_up = vel_sp[:, 2] > 0.05
+        landed = below & ~wants_up
+        self.pos[below, 2] = GROUND_Z
+        self.vel[below, 2] = np.maximum(self.vel[below, 2], 0.0)
+        # A landed drone sits still: friction holds it and its integrator is reset.
+        self.vel[landed] = 0.0
+        self.integ[landed] = 0.0
+        self._ground = landed
+
+
+@dataclass
+class SeedPlant:
+    """The paper's point-mass model: state (x, y, z, v, γ, χ) per drone."""
+
+    pos: F64
+    params: SeedParams = field(default_factory=SeedParams)
+    tau_scale: F64 | None = None
+
+    def __post_init__(self) -> None:
+        self.pos = np.array(self.pos, dtype=np.float64).reshape(-1, 3)
+        self.n = self.pos.shape[0]
+        self.v = np.zeros(self.n)
+        self.gamma = np.zeros(self.n)
+        self.chi = np.zeros(self.n)
+        s = _scale(self.n, self.tau_scale)
+        p = self.params
+        self._tv, self._tg, self._tc = p.tau_v * s, p.tau_gamma * s, p.tau_chi * s
+        self._ground = self.pos[:, 2] <= GROUND_Z + 1e-9
+        self._wind = np.zeros((self.n, 3))
+
+    @property
+    def on_ground(self) -> np.ndarray:
+        return self._ground
+
+    @property
+    def vel(self) -> F64:
+        """Ground velocity (m/s): the kinematics plus the wind the drone is in."""
+        air = np.where(self._ground[:, None], 0.0, 1.0)
+        vel: F64 = velocity_from_polar(self.v, self.gamma, self.chi) + air * self._wind
+        return vel
+
+    def state(self) -> FleetState:
+        return FleetState(pos=self.pos.copy(), vel=self.vel, on_ground=self._ground.copy())
+
+    def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
+        h = dt / substeps
+        vc = command.speed
+        gc, cc = command.gamma, command.chi
+        self._wind = np.asarray(wind, dtype=np.float64)
+        for _ in range(substeps):
+            air = np.where(self._ground[:, None], 0.0, 1.0)
+
+            def f(s: F64, air: F64 = air) -> F64:
+                v, g, c = s[:, 3], s[:, 4], s[:, 5]
+                d = np.empty_like(s)
+                d[:, :3] = velocity_from_polar(v, g, c) + air * self._wind
+                d[:, 3] = (vc - v) / self._tv
+                d[:, 4] = wrap_angle(gc - g) / self._tg
+                d[:, 5] = wrap_angle(cc - c) / self._tc
+                return d
+
+            s0 = np.column_stack((self.pos, self.v, self.gamma, self.chi))
+            k1 = f(s0)
+            k2 = f(s0 + 0.5 * h * k1)
+            k3 = f(s0 + 0.5 * h * k2)
+            k4 = f(s0 + h * k3)
+            s1 = s0 + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.pos = s1[:, :3]
+            self.v, self.gamma, self.chi = s1[:, 3], s1[:, 4], wrap_angle(s1[:, 5])
+            self._contact(vc * np.sin(gc))
+
+    def _contact(self, climb_cmd: F64) -> None:
+        below = self.pos[:, 2] <= GROUND_Z
+        self.pos[below, 2] = GROUND_Z
+        landed = below & (climb_cmd <= 0.05)
+        down = below & (self.gamma < 0)
+        self.gamma[down] = 0.0
+        self.v[landed] = 0.0
+        self._ground = landed
+
+
+def make_plant(kind: str, pos0: F64, tau_scale: F64 | None = None) -> MultirotorPlant | SeedPlant:
+    """Build a plant by name: ``multirotor`` (default) or ``seed``."""
+    if kind == "multirotor":
+        return MultirotorPlant(pos0, tau_scale=tau_scale)
+    if kind == "seed":
+        return SeedPlant(pos0, tau_scale=tau_scale)
+    raise ValueError(f"unknown plant {kind!r}: expected 'multirotor' or 'seed'")
+
+
+def polar_state(state: FleetState) -> tuple[F64, F64, F64]:
+    """(v, γ, χ) of a measured fleet state."""
+    return polar_from_velocity(state.vel)

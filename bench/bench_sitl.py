@@ -129,7 +129,7 @@ def holds(r: dict[str, float]) -> bool:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--floor", action="store_true", help="only the pymavlink floor")
-    ap.add_argument("--n", default="25,50,100,200,300,400", help="fleet sizes to run")
+    ap.add_argument("--n", default="50,100,200,254", help="fleet sizes (≤ 254 per process)")
     ap.add_argument("--seconds", type=float, default=5.0, help="measured wall seconds per run")
     ap.add_argument("--links", type=int, choices=(1, 2), default=2, help="links with a GCS")
     args = ap.parse_args()
@@ -152,10 +152,12 @@ def main() -> None:
         return
     print(f"\nreal-time runs ({args.links} link(s) per vehicle with a GCS, {args.seconds} s each):")
     best = 0
+    last: dict[str, float] | None = None
     for n in (int(x) for x in args.n.split(",")):
         r = asyncio.run(realtime(n, args.seconds, args.links))
         ok = holds(r)
         best = n if ok else best
+        last = r if ok else last
         floor_share = pack_per_link_s * args.links / 1e6 / (r["cpu_us_per_vehicle_s"] / 1e6)
         print(
             f"  N={n:4d}: CPU {r['cpu_share'] * 100:5.1f} % of a core, "
@@ -167,7 +169,15 @@ def main() -> None:
         )
         if not ok:
             break
-    print(f"\nlargest N holding real time here: {best}")
+    print(f"\nlargest N run that holds real time: {best} (254 is MAVLink's limit per network)")
+    if last is not None:
+        per_vehicle = last["cpu_us_per_vehicle_s"] * 1e-6
+        print(
+            f"projected from N={last['n']:.0f}: one core saturates (90 %) at "
+            f"N ≈ {0.9 / per_vehicle:.0f}; {os.cpu_count()} cores with one process per "
+            f"254-vehicle network ≈ {0.9 / per_vehicle * (os.cpu_count() or 1) // 2:.0f} "
+            "(half the cores left to the clients)"
+        )
 
 
 def _fastcrc() -> bool:

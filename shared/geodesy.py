@@ -52,7 +52,9 @@ def local_to_geodetic(origin: GeoOrigin, pos: F64) -> tuple[F64, F64, F64]:
     return lat, lon, np.asarray(alt, dtype=np.float64)
 
 
-def geodetic_to_local(origin: GeoOrigin, lat: F64, lon: F64, alt: F64) -> F64:
+def geodetic_to_local(
+    origin: GeoOrigin, lat: F64 | float, lon: F64 | float, alt: F64 | float
+) -> F64:
     """Inverse of :func:`local_to_geodetic`: (lat, lon [deg], alt AMSL [m]) → local (…, 3) [m]."""
     rn, re = origin.radii()
     la = np.asarray(lat, dtype=np.float64)

@@ -16,13 +16,12 @@ import numpy as np
 from shared.errors import ConfigError
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
-from sim.sitl.fleet import FleetConfig, SimFleet, grid_homes
+from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
 
 __all__ = ["build_config", "register", "run"]
 
-MAX_VEHICLES = 254  # system ids 1..254; 255 is the GCS's by convention
 DEFAULT_ORIGIN = "47.397742,8.545594,488.0"
 
 

@@ -34,6 +34,7 @@ from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
 __all__ = ["FleetConfig", "FleetStats", "SimFleet", "grid_homes"]
 
 
+MAX_VEHICLES = 254  # system ids 1..254 on one MAVLink network; 255 is the GCS's
 DEFAULT_ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)  # PX4 SITL's default home
 
 
@@ -103,8 +104,8 @@ class SimFleet:
     """Async context manager running the fleet (see module docstring)."""
 
     def __init__(self, config: FleetConfig, *, wind: WindField | None = None) -> None:
-        if config.n < 1:
-            raise ValueError("a fleet needs at least one vehicle")
+        if not 1 <= config.n <= MAX_VEHICLES:
+            raise ValueError(f"a fleet has 1..{MAX_VEHICLES} vehicles (MAVLink system ids)")
         self.config = config
         homes = config.homes if config.homes is not None else grid_homes(config.n, 3.0)
         self.homes = np.asarray(homes, dtype=np.float64).reshape(config.n, 3)
@@ -270,11 +271,16 @@ class SimFleet:
         sp = self._sp
         for i, v in enumerate(self.vehicles):
             sp[i] = v.control(now, dt, kins[i])
-        for i, v in enumerate(self.vehicles):
-            for k, ep in enumerate(self.links[i] if self.links else ()):
-                if ep.has_peers:
-                    for m in v.telemetry(now, k):
-                        ep.send(m)
+        if not self.links:
+            return
+        for v, eps in zip(self.vehicles, self.links, strict=True):
+            active = tuple(k for k, ep in enumerate(eps) if ep.has_peers)
+            if not active:
+                continue
+            for k, msgs in zip(active, v.telemetry_links(now, active), strict=True):
+                ep = eps[k]
+                for m in msgs:
+                    ep.send(m)
 
     def _update_kinematics(self) -> list[Kinematics]:
         plant = self.plant

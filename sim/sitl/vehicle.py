@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl import telemetry as tm
+from sim.sitl.battery import Battery
 from sim.sitl.inbound import (
     CommandIn,
     FtpIn,
@@ -33,10 +34,9 @@ from sim.sitl.inbound import (
 )
 from sim.sitl.modes import Flavour, Mode, ModeCodec
 from sim.sitl.params import ParamStore, Tuning, default_params
+from sim.sitl.setpoints import Setpoint, Vec3, alt_to_amsl, interpret
 
 __all__ = ["Kinematics", "Reply", "Vehicle", "VehicleConfig"]
-
-Vec3 = tuple[float, float, float]
 
 # MAV_RESULT / MAV_CMD / MAV_LANDED_STATE / MAV_STATE values used below.
 ACCEPTED, DENIED, UNSUPPORTED, FAILED = 0, 2, 3, 4
@@ -65,13 +65,6 @@ KP_POS = 1.0
 ACC_LEAD = 0.35
 YAW_RATE_MAX = math.radians(90.0)
 G = 9.80665
-
-# SET_POSITION_TARGET type_mask bits.
-IGNORE_POS = 0x7
-IGNORE_VEL = 0x38
-IGNORE_ACC = 0x1C0
-IGNORE_YAW = 0x400
-IGNORE_YAW_RATE = 0x800
 
 
 @dataclass(frozen=True)
@@ -106,15 +99,6 @@ class VehicleConfig:
     cells: int = 4
 
 
-@dataclass
-class _Setpoint:
-    pos: Vec3 | None = None  # local frame
-    vel: Vec3 | None = None
-    acc: Vec3 | None = None
-    yaw: float | None = None
-    yaw_rate: float | None = None
-
-
 def _clamp(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
@@ -147,16 +131,14 @@ class Vehicle:
         self.mode = Mode.HOLD if px4 else Mode.GUIDED
         self.armed = False
         self.led_rgb = 0
-        self.soc = 1.0
-        self.consumed_mah = 0.0
-        self.current = 0.0
+        self.battery = Battery(self.tuning.capacity_mah, self.config.cells)
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.failsafe = ""
         self.schedules = [
             tm.StreamSchedule(rate_scale=self.config.rate_scale) for _ in range(self.n_links)
         ]
-        self._sp = _Setpoint()
+        self._sp = Setpoint()
         self._sp_time = -math.inf
         self._sp_streamed = False  # setpoints arrived since GUIDED was entered
         self._target: Vec3 = self.home  # hold / land / takeoff point, local frame
@@ -314,7 +296,7 @@ class Vehicle:
             if self.armed:
                 return ACCEPTED
             if not force:
-                if not self.gps_ok(now) or self.soc < 0.15:
+                if not self.gps_ok(now) or self.battery.soc < 0.15:
                     return DENIED
                 if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
                     return DENIED
@@ -368,7 +350,7 @@ class Vehicle:
         if self.flavour is Flavour.PX4:
             self.mode = Mode.TAKEOFF
         else:
-            self._sp = _Setpoint(pos=self._target)
+            self._sp = Setpoint(pos=self._target)
             self._sp_streamed = False
         return ACCEPTED
 
@@ -398,7 +380,7 @@ class Vehicle:
         elif mode is Mode.GUIDED:
             self._sp_streamed = now - self._sp_time <= self.tuning.setpoint_timeout
             if not self._sp_streamed:
-                self._sp = _Setpoint(pos=(x, y, z))
+                self._sp = Setpoint(pos=(x, y, z))
         elif mode is Mode.RTL:
             self._rtl_phase = 0
 
@@ -414,71 +396,35 @@ class Vehicle:
         else:
             lat = lon = math.nan
         if _finite(lat):
-            alt = self.origin.alt + z if not _finite(p[6]) else self._alt_to_amsl(p[6], c.frame)
-            loc = geodetic_to_local(self.origin, lat, lon, alt)  # type: ignore[arg-type]
+            alt = (
+                self.origin.alt + z
+                if not _finite(p[6])
+                else alt_to_amsl(p[6], c.frame, self.home_geo[2])
+            )
+            loc = geodetic_to_local(self.origin, lat, lon, alt)
             x, y, z = float(loc[0]), float(loc[1]), float(loc[2])
         self._enter(Mode.HOLD, now)
         self._target = (x, y, z)
         return ACCEPTED
 
-    def _alt_to_amsl(self, alt: float, frame: int) -> float:
-        if frame in (3, 6, 10, 11):  # relative to home (terrain taken as flat)
-            return self.home_geo[2] + alt
-        return alt
-
     def _setpoint(self, s: SetpointIn, now: float) -> None:
-        frame = s.frame
-        m = s.type_mask
-        yaw0 = self.yaw
-        pos: Vec3 | None = None
-        if s.is_global:
-            if frame not in (0, 3, 5, 6, 10, 11):
-                return
-            if m & IGNORE_POS != IGNORE_POS:
-                alt = self._alt_to_amsl(s.z, frame)
-                loc = geodetic_to_local(self.origin, s.x * 1e-7, s.y * 1e-7, alt)  # type: ignore[arg-type]
-                pos = (float(loc[0]), float(loc[1]), float(loc[2]))
-            rot = 0.0
-        else:
-            if frame not in (1, 7, 8, 9):
-                return
-            rot = yaw0 if frame in (8, 9) else 0.0
-            if m & IGNORE_POS != IGNORE_POS:
-                n, e = self._rotate(s.x, s.y, rot)
-                if frame in (7, 9):
-                    cx, cy, cz = self._kin.pos
-                    pos = (cx + n, cy + e, cz - s.z)
-                else:
-                    hx, hy, hz = self.home
-                    pos = (hx + n, hy + e, hz - s.z)
-        vel = acc = None
-        if m & IGNORE_VEL != IGNORE_VEL:
-            vn, ve = self._rotate(s.vx, s.vy, rot)
-            vel = (vn, ve, -s.vz)
-        if m & IGNORE_ACC != IGNORE_ACC and not m & 0x200:
-            an, ae = self._rotate(s.afx, s.afy, rot)
-            acc = (an, ae, -s.afz)
-        yaw = s.yaw + rot if not m & IGNORE_YAW and _finite(s.yaw) else None
-        yaw_rate = s.yaw_rate if not m & IGNORE_YAW_RATE and _finite(s.yaw_rate) else None
-        if pos is None and vel is None and acc is None and yaw is None and yaw_rate is None:
+        sp = interpret(
+            s,
+            yaw=self.yaw,
+            pos=self._kin.pos,
+            home=self.home,
+            home_amsl=self.home_geo[2],
+            origin=self.origin,
+        )
+        if sp is None:
             return
-        vals = [*(pos or ()), *(vel or ()), *(acc or ())]
-        if not all(_finite(v) for v in vals):
-            return  # NaN in a used field: the autopilots reject the setpoint
-        self._sp = _Setpoint(pos, vel, acc, yaw, yaw_rate)
+        self._sp = sp
         self._sp_time = now
         if self.mode is Mode.GUIDED:
             self._sp_streamed = True
-            self._takeoff_alt = 0.0 if self.flavour is Flavour.PX4 else self._takeoff_alt
-            if self.flavour is Flavour.ARDUPILOT and pos is None:
+            # A stream cancels a takeoff in progress (ArduCopter: unless it only sets a position).
+            if self.flavour is Flavour.PX4 or sp.pos is None:
                 self._takeoff_alt = 0.0
-
-    @staticmethod
-    def _rotate(n: float, e: float, yaw: float) -> tuple[float, float]:
-        if yaw == 0.0:
-            return n, e
-        c, s = math.cos(yaw), math.sin(yaw)
-        return c * n - s * e, s * n + c * e
 
     def _param(self, p: ParamIn, link: int) -> list[Reply]:
         store = self.params
@@ -518,7 +464,7 @@ class Vehicle:
         """Advance the autopilot by ``dt`` at ``now`` and give the plant's velocity setpoint."""
         self._kin = kin
         self._now = now
-        self._battery(dt, kin)
+        self.battery.step(dt, self.armed, kin.on_ground, kin.vel, kin.accel)
         if not self.armed:
             self._flying = not kin.on_ground
             return (0.0, 0.0, -G if self._flying else 0.0)
@@ -554,7 +500,7 @@ class Vehicle:
 
     def _failsafes(self, now: float) -> None:
         t = self.tuning
-        if self.soc < 0.05 and self.mode not in (Mode.LAND, Mode.RTL):
+        if self.battery.soc < 0.05 and self.mode not in (Mode.LAND, Mode.RTL):
             self.failsafe = "battery"
             self._enter(Mode.LAND, now)
             return
@@ -664,25 +610,6 @@ class Vehicle:
         self.yaw_rate = rate
         self.yaw = (self.yaw + rate * dt + math.pi) % (2 * math.pi) - math.pi
 
-    def _battery(self, dt: float, kin: Kinematics) -> None:
-        if not self.armed:
-            current = 0.4
-        elif kin.on_ground:
-            current = 2.0
-        else:
-            vx, vy, vz = kin.vel
-            ax, ay, az = kin.accel
-            current = 14.0 + 0.6 * math.sqrt(vx * vx + vy * vy + vz * vz) + 1.5 * abs(az)
-            current += 0.5 * math.hypot(ax, ay)
-        self.current = current
-        used = current * dt / 3.6  # mAh
-        self.consumed_mah += used
-        self.soc = max(0.0, self.soc - used / self.tuning.capacity_mah)
-
-    def voltage(self) -> float:
-        cell = 3.45 + 0.75 * self.soc - 0.004 * self.current
-        return cell * self.config.cells
-
     # ---- telemetry ---------------------------------------------------------------------
 
     def snapshot(self) -> tm.VehicleSnapshot:
@@ -703,7 +630,7 @@ class Vehicle:
         health = tm.SENSORS_PRESENT
         if not gps:
             health &= ~(tm.GPS_BIT | tm.PREARM_BIT)
-        if self.soc < 0.15:
+        if self.battery.soc < 0.15:
             health &= ~(tm.BATTERY_BIT | tm.PREARM_BIT)
         status = CRITICAL if self.failsafe else ACTIVE if self.armed else STANDBY
         lat, lon, alt = (kin.lat, kin.lon, kin.alt_amsl) if gps else (0.0, 0.0, 0.0)
@@ -726,10 +653,10 @@ class Vehicle:
             rates=(0.0, 0.0, self.yaw_rate),
             gps_fix=(6 if gps else 1),
             sensors_health=health,
-            voltage=self.voltage(),
-            current=self.current,
-            remaining=self.soc,
-            consumed_mah=self.consumed_mah,
+            voltage=self.battery.voltage,
+            current=self.battery.current,
+            remaining=self.battery.soc,
+            consumed_mah=self.battery.consumed_mah,
             cells=self.config.cells,
             landed_state=self.landed_state(),
             home_lat=self.home_geo[0],
@@ -748,8 +675,22 @@ class Vehicle:
 
     def telemetry(self, now: float, link: int) -> list[tm.WireMessage]:
         """Streamed messages due on ``link`` at ``now``."""
-        due = self.schedules[link].due(now)
-        if not due:
-            return []
+        return self.telemetry_links(now, (link,))[0]
+
+    def telemetry_links(self, now: float, links: tuple[int, ...]) -> list[list[tm.WireMessage]]:
+        """Streamed messages due on each of ``links``; one snapshot, each message built once."""
+        dues = [self.schedules[k].due(now) for k in links]
+        if not any(dues):
+            return [[] for _ in links]
         snap = self.snapshot()
-        return [tm.BUILDERS[mid](snap) for mid in due]
+        built: dict[int, tm.WireMessage] = {}
+        out: list[list[tm.WireMessage]] = []
+        for due in dues:
+            msgs = []
+            for mid in due:
+                m = built.get(mid)
+                if m is None:
+                    m = built[mid] = tm.BUILDERS[mid](snap)
+                msgs.append(m)
+            out.append(msgs)
+        return out

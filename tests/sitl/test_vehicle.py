@@ -141,14 +141,14 @@ def test_attitude_tilts_into_acceleration_and_battery_drains() -> None:
     f = fleet()
     v = airborne(f)
     offboard(f)
-    soc0 = v.soc
+    soc0 = v.battery.soc
     send(f, sp(1, VEL_YAW, vx=5.0))
     run(f, 0.3)
     s = v.snapshot()
     assert s.pitch < -0.1
     assert abs(s.roll) < 0.02
     assert s.vel_ned[0] > 1.0
-    assert v.soc < soc0
+    assert v.battery.soc < soc0
     assert s.current > 10.0
     run(f, 5.0)
     assert abs(v.snapshot().pitch) < 0.05  # steady speed: level (no drag model in tilt)

@@ -1,0 +1,157 @@
+"""The agent's small autopilot interface, the telemetry it needs, and ``--fc`` URLs.
+
+Two implementations sit behind :class:`Autopilot`: ``companion.pymavlink_fc``
+(default, asyncio transport + pymavlink codec) and ``companion.mavsdk_fc``
+(MAVSDK-Python 4.x). Everything is NED at this edge; the agent converts.
+"""
+
+from __future__ import annotations
+
+import enum
+import re
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Protocol
+
+from shared.errors import ConfigError
+
+__all__ = ["Autopilot", "FcUrl", "Flavour", "Telemetry", "flavour_from_heartbeat", "parse_fc_url"]
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+
+
+class Flavour(enum.StrEnum):
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+
+
+def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
+    """HEARTBEAT.autopilot (MAV_AUTOPILOT) → flavour; None for anything else."""
+    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return Flavour.ARDUPILOT
+    if autopilot == MAV_AUTOPILOT_PX4:
+        return Flavour.PX4
+    return None
+
+
+@dataclass
+class Telemetry:
+    """Latest autopilot state. NED [m, m/s] relative to the autopilot's home."""
+
+    pos_ned: tuple[float, float, float] | None = None
+    vel_ned: tuple[float, float, float] | None = None
+    pos_time: float = -1e18  # monotonic s when pos_ned arrived
+    armed: bool = False
+    mode: str = ""  # flavour-neutral: "guided", "hold", "land", "rtl", "takeoff", "other"
+    landed: bool | None = None  # EXTENDED_SYS_STATE on ground (None: unknown)
+    battery: float | None = None  # remaining 0..1
+    gps_ok: bool = False
+    home_amsl: float | None = None  # m, from GLOBAL_POSITION_INT (alt - relative_alt)
+    fc_unix: float | None = None  # s, SYSTEM_TIME.time_unix_usec
+    fc_unix_at: float = 0.0  # local unix s when fc_unix arrived
+    heartbeat_time: float = -1e18  # monotonic s of the last autopilot HEARTBEAT
+
+    def clock_offset(self) -> float | None:
+        """Local clock minus autopilot clock [s] (at the last SYSTEM_TIME)."""
+        if self.fc_unix is None or self.fc_unix <= 0:
+            return None
+        return self.fc_unix_at - self.fc_unix
+
+
+@dataclass(frozen=True)
+class FcUrl:
+    """A parsed ``--fc``: scheme udpin / udpout / tcp / serial."""
+
+    scheme: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+    def mavsdk(self) -> str:
+        """The same link in MAVSDK's spelling."""
+        if self.scheme == "serial":
+            return f"serial://{self.device}:{self.baud}"
+        if self.scheme == "tcp":
+            return f"tcpout://{self.host}:{self.port}"
+        return f"{self.scheme}://{self.host}:{self.port}"
+
+    def __str__(self) -> str:
+        if self.scheme == "serial":
+            return f"serial:{self.device}:{self.baud}"
+        return f"{self.scheme}://{self.host}:{self.port}"
+
+
+_NET = re.compile(r"^(udpin|udpout|tcp)://(\[[^\]]+\]|[^:/]*):(\d{1,5})$")
+_SERIAL = re.compile(r"^serial:(/[^:]+)(?::(\d+))?$")
+
+
+def parse_fc_url(url: str) -> FcUrl:
+    """``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcp://HOST:PORT`` or
+    ``serial:/dev/ttyAMA0:921600``; anything else is a :class:`ConfigError`."""
+    m = _NET.match(url.strip())
+    if m:
+        scheme, host, port = m.group(1), m.group(2).strip("[]"), int(m.group(3))
+        if not 0 <= port <= 65535 or (scheme != "udpin" and port == 0):
+            raise ConfigError(f"bad port {port}", where=f"--fc {url}", why="0..65535")
+        if not host:
+            host = "0.0.0.0" if scheme == "udpin" else "127.0.0.1"
+        return FcUrl(scheme, host, port)
+    m = _SERIAL.match(url.strip())
+    if m:
+        baud = int(m.group(2) or 57600)
+        if baud <= 0:
+            raise ConfigError("bad baud rate", where=f"--fc {url}")
+        return FcUrl("serial", device=m.group(1), baud=baud)
+    raise ConfigError(
+        "unrecognised flight-controller URL",
+        where=f"--fc {url}",
+        why="expected udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:DEV[:BAUD]",
+    )
+
+
+class Autopilot(Protocol):
+    """What the agent asks of a flight controller. Commands return True when accepted.
+
+    ``run()`` owns the link (receive, heartbeat, handshake and re-handshake after a
+    loss) until cancelled; the agent runs it in its task group. ``send_velocity``
+    never blocks (fire and forget, the agent streams at its control rate).
+    """
+
+    telemetry: Telemetry
+    flavour: Flavour | None
+    handshakes: int  # completed handshakes (1 after connect, +1 per link recovery)
+
+    async def __aenter__(self) -> Autopilot: ...
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+    async def run(self) -> None: ...
+
+    def link_ok(self) -> bool: ...
+
+    async def wait_connected(self) -> None: ...
+
+    async def arm(self) -> bool: ...
+
+    async def takeoff(self, rel_alt: float) -> bool: ...
+
+    async def start_offboard(self) -> bool: ...
+
+    def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None: ...
+
+    async def hold(self) -> bool: ...
+
+    async def land(self) -> bool: ...
+
+    async def rtl(self) -> bool: ...
+
+    def set_led(self, rgb: tuple[int, int, int]) -> None: ...

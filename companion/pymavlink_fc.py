@@ -1,0 +1,354 @@
+"""The :class:`~companion.autopilot.Autopilot` over pymavlink's codec and asyncio transports.
+
+Identifies as MAV_TYPE_ONBOARD_CONTROLLER (component 191), detects the flavour from
+the first autopilot HEARTBEAT, asks for the streams it needs with
+SET_MESSAGE_INTERVAL (falling back to REQUEST_DATA_STREAM on ArduPilot when a
+rate is refused or unanswered) and redoes that handshake whenever the link returns
+after a loss. Every received and sent packet can be written to a ``.tlog``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from companion.autopilot import (
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    FcUrl,
+    Flavour,
+    Telemetry,
+    flavour_from_heartbeat,
+)
+from companion.tlog import TlogWriter
+
+__all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
+
+LINK_TIMEOUT_S = 1.5  # no HEARTBEAT/position for this long: the link is lost
+STREAM_RATES_HZ: dict[int, float] = {
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    mav.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+}
+# Velocity only (ignore position, acceleration, yaw rate); yaw used (see README, yaw policy).
+VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
+_APM_MODES = {4: "guided", 5: "hold", 17: "hold", 6: "rtl", 9: "land"}
+_PX4_MODES = {(6, 0): "guided", (4, 3): "hold", (4, 5): "rtl", (4, 6): "land", (4, 2): "takeoff"}
+
+
+def decode_mode(flavour: Flavour | None, custom_mode: int) -> str:
+    """HEARTBEAT.custom_mode → "guided" / "hold" / "land" / "rtl" / "takeoff" / "other"."""
+    if flavour is Flavour.ARDUPILOT:
+        return _APM_MODES.get(custom_mode, "other")
+    if flavour is Flavour.PX4:
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        return _PX4_MODES.get((main, sub if main == 4 else 0), "other")
+    return "other"
+
+
+class _Datagram(asyncio.DatagramProtocol):
+    def __init__(self, on_data: Callable[[bytes, tuple[str, int]], None]) -> None:
+        self.on_data = on_data
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.on_data(data, (addr[0], addr[1]))
+
+    def error_received(self, exc: Exception) -> None:
+        return  # ICMP unreachable while the autopilot is away: keep trying
+
+
+class PymavlinkAutopilot:
+    """Async context manager; ``run()`` must be running for anything to happen."""
+
+    def __init__(
+        self,
+        url: FcUrl,
+        sysid: int,
+        *,
+        expect: Flavour | None = None,
+        tlog: TlogWriter | None = None,
+        monotonic: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
+        self.url = url
+        self.sysid = sysid  # the vehicle's system id; the agent uses the same one
+        self.expect = expect
+        self.telemetry = Telemetry()
+        self.flavour: Flavour | None = None
+        self.handshakes = 0
+        self.codec: Any = mav.MAVLink(
+            None, srcSystem=sysid, srcComponent=MAV_COMP_ID_ONBOARD_COMPUTER
+        )
+        self.codec.robust_parsing = True
+        self._mono = monotonic
+        self._wall = wall
+        self._tlog = tlog
+        self._transport: asyncio.DatagramTransport | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._reader: asyncio.StreamReader | None = None
+        self._peer: tuple[str, int] | None = None
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._connected = asyncio.Event()
+        self._was_ok = False
+        self.sent = 0
+        self.received = 0
+        self.bad = 0
+
+    # ---- lifecycle ---------------------------------------------------------------------
+
+    async def __aenter__(self) -> PymavlinkAutopilot:
+        loop = asyncio.get_running_loop()
+        u = self.url
+        if u.scheme == "udpout":
+            self._peer = (u.host, u.port)
+            tr, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self._on_datagram), local_addr=("0.0.0.0", 0)
+            )
+            self._transport = tr
+        elif u.scheme == "udpin":
+            tr, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self._on_datagram), local_addr=(u.host, u.port)
+            )
+            self._transport = tr
+        elif u.scheme == "tcp":
+            async with asyncio.timeout(5.0):
+                self._reader, self._writer = await asyncio.open_connection(u.host, u.port)
+        else:
+            raise NotImplementedError("serial links: use --api mavsdk (serial://) for now")
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._transport is not None:
+            self._transport.close()
+        if self._writer is not None:
+            self._writer.close()
+            with contextlib.suppress(OSError, asyncio.TimeoutError):
+                async with asyncio.timeout(1.0):
+                    await self._writer.wait_closed()
+
+    @property
+    def local_port(self) -> int:
+        assert self._transport is not None
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._heartbeat_loop(), name="fc-heartbeat")
+            tg.create_task(self._watch_loop(), name="fc-watch")
+            if self._reader is not None:
+                tg.create_task(self._tcp_rx(), name="fc-tcp-rx")
+
+    async def _tcp_rx(self) -> None:
+        assert self._reader is not None
+        while True:
+            data = await self._reader.read(4096)
+            if not data:
+                raise ConnectionError(f"{self.url}: the autopilot closed the TCP link")
+            self._on_datagram(data, ("tcp", 0))
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            self._send(
+                mav.MAVLink_heartbeat_message(
+                    MAV_TYPE_ONBOARD_CONTROLLER,
+                    mav.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mav.MAV_STATE_ACTIVE,
+                    3,
+                )
+            )
+            await asyncio.sleep(1.0)
+
+    async def _watch_loop(self) -> None:
+        """Handshake when the autopilot appears, again after each loss."""
+        while True:
+            ok = self.link_ok()
+            if ok and not self._was_ok:
+                await self._handshake()
+                self.handshakes += 1
+                self._connected.set()
+            self._was_ok = ok
+            if not ok:
+                self._connected.clear()
+            await asyncio.sleep(0.1)
+
+    async def _handshake(self) -> None:
+        refused = False
+        for msg_id, hz in STREAM_RATES_HZ.items():
+            res = await self._command(
+                mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz, tries=2, wait=0.3
+            )
+            refused |= res != mav.MAV_RESULT_ACCEPTED
+        if refused and self.flavour is Flavour.ARDUPILOT:
+            for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, 50), (mav.MAV_DATA_STREAM_ALL, 4)):
+                self._send(mav.MAVLink_request_data_stream_message(self.sysid, 1, stream, hz, 1))
+
+    async def wait_connected(self) -> None:
+        await self._connected.wait()
+
+    def link_ok(self) -> bool:
+        now = self._mono()
+        t = self.telemetry
+        return now - t.heartbeat_time < LINK_TIMEOUT_S and (
+            self.handshakes == 0 or now - t.pos_time < LINK_TIMEOUT_S
+        )
+
+    # ---- receive -----------------------------------------------------------------------
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            msgs = self.codec.parse_buffer(data)
+        except mav.MAVError:
+            self.bad += 1
+            return
+        for m in msgs or ():
+            if m.get_type() == "BAD_DATA" or m.get_srcSystem() != self.sysid:
+                continue
+            if self.url.scheme == "udpin" and addr[0] != "tcp":
+                self._peer = addr
+            self.received += 1
+            if self._tlog is not None:
+                self._tlog.write(m.get_msgbuf(), self._wall())
+            self._handle(m)
+
+    def _handle(self, m: Any) -> None:
+        t = self.telemetry
+        typ = m.get_type()
+        if typ == "LOCAL_POSITION_NED":
+            t.pos_ned = (m.x, m.y, m.z)
+            t.vel_ned = (m.vx, m.vy, m.vz)
+            t.pos_time = self._mono()
+        elif typ == "HEARTBEAT":
+            if m.get_srcComponent() != 1 or m.type in (
+                mav.MAV_TYPE_GCS,
+                MAV_TYPE_ONBOARD_CONTROLLER,
+            ):
+                return
+            if self.flavour is None:
+                self.flavour = flavour_from_heartbeat(m.autopilot) or self.expect
+            t.heartbeat_time = self._mono()
+            t.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.mode = decode_mode(self.flavour, m.custom_mode)
+        elif typ == "EXTENDED_SYS_STATE":
+            t.landed = m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        elif typ == "SYS_STATUS":
+            if m.battery_remaining >= 0:
+                t.battery = m.battery_remaining / 100.0
+            t.gps_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS)
+        elif typ == "BATTERY_STATUS":
+            if m.battery_remaining >= 0:
+                t.battery = m.battery_remaining / 100.0
+        elif typ == "GLOBAL_POSITION_INT":
+            if m.lat != 0 or m.lon != 0:
+                t.home_amsl = (m.alt - m.relative_alt) * 1e-3
+        elif typ == "SYSTEM_TIME":
+            if m.time_unix_usec > 0:
+                t.fc_unix = m.time_unix_usec * 1e-6
+                t.fc_unix_at = self._wall()
+        elif typ == "COMMAND_ACK":
+            fut = self._acks.get(m.command)
+            if fut is not None and not fut.done() and m.result != mav.MAV_RESULT_IN_PROGRESS:
+                fut.set_result(int(m.result))
+
+    # ---- send --------------------------------------------------------------------------
+
+    def _send(self, msg: Any) -> None:
+        buf = msg.pack(self.codec)
+        self.codec.seq = (self.codec.seq + 1) % 256
+        if self._tlog is not None:
+            self._tlog.write(buf, self._wall())
+        if self._transport is not None and self._peer is not None:
+            self._transport.sendto(buf, self._peer)
+        elif self._writer is not None and not self._writer.is_closing():
+            self._writer.write(buf)
+        self.sent += 1
+
+    async def _command(self, cmd: int, *params: float, tries: int = 3, wait: float = 0.5) -> int:
+        """COMMAND_LONG with resends until acknowledged; MAV_RESULT, or -1 when unanswered."""
+        p = [*params, *([0.0] * (7 - len(params)))]
+        fut: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        self._acks[cmd] = fut
+        try:
+            for k in range(tries):
+                self._send(mav.MAVLink_command_long_message(self.sysid, 1, cmd, k, *p))
+                try:
+                    async with asyncio.timeout(wait):
+                        return await asyncio.shield(fut)
+                except TimeoutError:
+                    continue
+            return -1
+        finally:
+            if self._acks.get(cmd) is fut:
+                del self._acks[cmd]
+
+    async def _ok(self, cmd: int, *params: float) -> bool:
+        return bool(await self._command(cmd, *params) == mav.MAV_RESULT_ACCEPTED)
+
+    async def arm(self) -> bool:
+        if self.flavour is Flavour.ARDUPILOT and not await self._set_mode_apm(4):
+            return False
+        return await self._ok(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    async def takeoff(self, rel_alt: float) -> bool:
+        if self.flavour is Flavour.PX4:
+            home = self.telemetry.home_amsl
+            alt = home + rel_alt if home is not None else math.nan
+            return await self._ok(
+                mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt
+            )
+        return await self._ok(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, rel_alt)
+
+    async def _set_mode_apm(self, custom: int) -> bool:
+        return await self._ok(
+            mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom
+        )
+
+    async def start_offboard(self) -> bool:
+        """GUIDED (ArduPilot) / OFFBOARD (PX4: only once setpoints stream)."""
+        if self.flavour is Flavour.PX4:
+            return await self._ok(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+        return await self._set_mode_apm(4)
+
+    def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
+        ms = int(self._mono() * 1000) & 0xFFFFFFFF
+        self._send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                ms, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK,
+                0, 0, 0, vel_ned[0], vel_ned[1], vel_ned[2], 0, 0, 0, yaw, 0,
+            )
+        )  # fmt: skip
+
+    async def hold(self) -> bool:
+        if self.flavour is Flavour.PX4:
+            return await self._ok(mav.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+        return await self._set_mode_apm(17)  # BRAKE, then the agent may land
+
+    async def land(self) -> bool:
+        return await self._ok(mav.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    async def rtl(self) -> bool:
+        return await self._ok(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def set_led(self, rgb: tuple[int, int, int]) -> None:
+        custom = bytes(rgb) + bytes(21)
+        self._send(mav.MAVLink_led_control_message(self.sysid, 1, 0, 255, 3, custom))

@@ -1,0 +1,162 @@
+"""Neighbour-state packets: a sans-io, versioned, authenticated binary codec.
+
+Wire format (little endian, 56 bytes)::
+
+    offset size field
+         0    3 magic  b"SKN"
+         3    1 version (1)
+         4    2 sysid   (uint16)
+         6    2 flags   (uint16, :class:`StateFlags`)
+         8    4 show id (uint32)
+        12    4 sequence (uint32, per sender, increasing)
+        16    8 timestamp (float64, show time [s] of the state)
+        24   12 position (3 × float32, local frame x north, y east, z up [m])
+        36   12 velocity (3 × float32, same frame [m/s])
+        48    8 tag: HMAC-SHA256(key, bytes 0..47) truncated to 8 bytes
+
+:func:`decode` never raises on bad input: it returns a :class:`Rejected` reason.
+:class:`ReplayWindow` accepts each (sysid, sequence) at most once and refuses
+anything older than its window (RFC 4303-style bitmap).
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import hmac
+import math
+import struct
+from dataclasses import dataclass
+
+__all__ = [
+    "MAGIC",
+    "PACKET_SIZE",
+    "VERSION",
+    "NeighbourPacket",
+    "Rejected",
+    "ReplayWindow",
+    "StateFlags",
+    "decode",
+    "encode",
+]
+
+MAGIC = b"SKN"
+VERSION = 1
+TAG_SIZE = 8
+_BODY = struct.Struct("<3sBHHIId6f")
+PACKET_SIZE = _BODY.size + TAG_SIZE
+
+
+class StateFlags(enum.IntFlag):
+    """What the sender is doing; receivers use only AIRBORNE and IN_SHOW."""
+
+    NONE = 0
+    ARMED = 1
+    AIRBORNE = 2
+    IN_SHOW = 4
+    HOLDING = 8
+    LANDING = 16
+    FAILSAFE = 32
+
+
+@dataclass(frozen=True)
+class NeighbourPacket:
+    """One neighbour's state at show time ``t`` [s]."""
+
+    sysid: int
+    show_id: int
+    seq: int
+    t: float
+    pos: tuple[float, float, float]
+    vel: tuple[float, float, float]
+    flags: StateFlags = StateFlags.NONE
+
+
+class Rejected(enum.Enum):
+    """Why a datagram was ignored (the receiver counts each reason)."""
+
+    SIZE = "size"
+    MAGIC = "magic"
+    VERSION = "version"
+    TAG = "tag"
+    SHOW = "foreign show"
+    VALUE = "non-finite value"
+    REPLAY = "replayed or too old"
+
+
+def _tag(key: bytes, body: bytes) -> bytes:
+    return hmac.new(key, body, hashlib.sha256).digest()[:TAG_SIZE]
+
+
+def encode(p: NeighbourPacket, key: bytes) -> bytes:
+    """The 56-byte datagram for ``p`` under ``key``."""
+    body = _BODY.pack(
+        MAGIC,
+        VERSION,
+        p.sysid & 0xFFFF,
+        int(p.flags) & 0xFFFF,
+        p.show_id & 0xFFFFFFFF,
+        p.seq & 0xFFFFFFFF,
+        p.t,
+        *p.pos,
+        *p.vel,
+    )
+    return body + _tag(key, body)
+
+
+def decode(data: bytes, key: bytes, show_id: int) -> NeighbourPacket | Rejected:
+    """Check and unpack one datagram; never raises."""
+    if len(data) != PACKET_SIZE:
+        return Rejected.SIZE
+    body, tag = data[: _BODY.size], data[_BODY.size :]
+    if body[:3] != MAGIC:
+        return Rejected.MAGIC
+    if body[3] != VERSION:
+        return Rejected.VERSION
+    if not hmac.compare_digest(tag, _tag(key, body)):
+        return Rejected.TAG
+    _, _, sysid, flags, sid, seq, t, px, py, pz, vx, vy, vz = _BODY.unpack(body)
+    if sid != show_id:
+        return Rejected.SHOW
+    vals = (t, px, py, pz, vx, vy, vz)
+    if not all(math.isfinite(v) for v in vals):
+        return Rejected.VALUE
+    return NeighbourPacket(sysid, sid, seq, t, (px, py, pz), (vx, vy, vz), StateFlags(flags & 0x3F))
+
+
+class ReplayWindow:
+    """Per-sender sequence window: each sequence accepted once, none older than ``size``."""
+
+    def __init__(self, size: int = 64) -> None:
+        if size < 1:
+            raise ValueError("the replay window needs at least one slot")
+        self.size = size
+        self._top: dict[int, int] = {}
+        self._seen: dict[int, int] = {}  # bit k set: sequence top - k already accepted
+
+    def check(self, sysid: int, seq: int) -> bool:
+        """True (and remembered) when (sysid, seq) is new and inside the window."""
+        top = self._top.get(sysid)
+        if top is None:
+            self._top[sysid] = seq
+            self._seen[sysid] = 1
+            return True
+        if seq > top:
+            shift = seq - top
+            bits = (self._seen[sysid] << shift) | 1 if shift < self.size else 1
+            self._seen[sysid] = bits & ((1 << self.size) - 1)
+            self._top[sysid] = seq
+            return True
+        back = top - seq
+        if back >= self.size:
+            return False
+        bit = 1 << back
+        if self._seen[sysid] & bit:
+            return False
+        self._seen[sysid] |= bit
+        return True
+
+    def forget(self, sysid: int) -> None:
+        """Drop a sender's history (it restarted with a new key epoch or show)."""
+        self._top.pop(sysid, None)
+        self._seen.pop(sysid, None)

@@ -1,0 +1,285 @@
+"""The agent side of the fleet protocol: a :class:`~companion.ground_link.GroundLink` over MQTT.
+
+Topic layout and payloads are in :mod:`shared.fleet_protocol`. The link keeps one
+aiomqtt 2.x connection (persistent session, last will = offline) and reconnects
+with backoff 0.2 s → 5 s. Retained assignment and show messages are merged into one
+``LoadShow``; a repeated id (a retained message after a reconnect, or a re-send the
+GCS made because our ack was lost) is answered with the earlier result again and is
+not handed to the agent twice.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from collections import OrderedDict
+from collections.abc import AsyncIterator, Callable
+from types import TracebackType
+
+import aiomqtt
+from pydantic import ValidationError
+
+from companion.ground_link import (
+    Abort,
+    AgentStatus,
+    GroundCommand,
+    Hold,
+    Land,
+    LoadShow,
+    Rtl,
+    StartAt,
+)
+from shared.fleet_protocol import (
+    QOS,
+    Ack,
+    Assignment,
+    Command,
+    Presence,
+    ShowBlob,
+    Telemetry,
+    Topics,
+)
+
+__all__ = ["MqttLink", "show_number"]
+
+log = logging.getLogger("skyform.agent.mqtt")
+
+
+def show_number(show_id: str) -> int:
+    """The 32-bit show id neighbour packets carry, from the GCS's hex show id."""
+    try:
+        return int(show_id[:8], 16)
+    except ValueError:
+        return abs(hash(show_id)) & 0xFFFFFFFF
+
+
+class MqttLink:
+    """``async with MqttLink(sysid, host, port) as link: async for cmd in link.commands(): …``"""
+
+    def __init__(
+        self,
+        sysid: int,
+        host: str = "127.0.0.1",
+        port: int = 1883,
+        *,
+        username: str | None = None,
+        password: str | None = None,
+        tls: bool = False,
+        now: Callable[[], float] = time.time,
+        send_timeout_s: float = 2.0,
+    ) -> None:
+        self.sysid = sysid
+        self.host, self.port = host, port
+        self._auth = (username, password)
+        self._tls = tls
+        self._now = now
+        self._send_timeout = send_timeout_s
+        self._client: aiomqtt.Client | None = None
+        self._queue: asyncio.Queue[GroundCommand | None] = asyncio.Queue()
+        self._done: OrderedDict[str, tuple[bool, str]] = OrderedDict()
+        self._seen: set[str] = set()
+        self._assignment: Assignment | None = None
+        self._loaded: tuple[str, str, int, str] | None = None  # show_id, sha, slot, key
+        self._show_topic: str | None = None
+        self._task: asyncio.Task[None] | None = None
+        self.connects = 0
+
+    # -- GroundLink -----------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    async def commands(self) -> AsyncIterator[GroundCommand]:
+        while True:
+            cmd = await self._queue.get()
+            if cmd is None:
+                return
+            yield cmd
+
+    async def publish_state(self, status: AgentStatus) -> None:
+        extra = status.extra
+        offset = extra.get("clock_offset_ms")
+        if offset is None and status.clock_offset_s is not None:
+            offset = status.clock_offset_s * 1000.0
+        preflight = extra.get("preflight_ok", status.fc_link and not status.failsafe)
+        tel = Telemetry(
+            sysid=self.sysid,
+            t=self._now(),
+            state=status.phase,
+            show_id=self._loaded[0] if self._loaded else None,
+            slot=status.slot,
+            pos=status.pos,
+            battery=status.battery,
+            clock_offset_ms=offset,
+            link_quality=extra.get("link_quality"),
+            preflight_ok=bool(preflight),
+        )
+        await self._send(Topics.vehicle(self.sysid, "telemetry"), tel.encode(), QOS["telemetry"])
+
+    async def ack(self, command_id: str, ok: bool, detail: str = "") -> None:
+        self._done[command_id] = (ok, detail)
+        while len(self._done) > 1000:
+            self._done.popitem(last=False)
+        a = self._assignment
+        if ok and a is not None and a.id == command_id:
+            self._loaded = (a.show_id, a.sha256, a.slot, a.neighbour_key)
+        msg = Ack(id=command_id, sysid=self.sysid, ok=ok, detail=detail)
+        await self._send(Topics.vehicle(self.sysid, "ack"), msg.encode(), QOS["ack"])
+
+    async def __aenter__(self) -> MqttLink:
+        self._task = asyncio.create_task(self._run(), name=f"mqtt-link-{self.sysid}")
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self._queue.put_nowait(None)
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+
+    # -- internals --------------------------------------------------------------
+    async def _send(self, topic: str, payload: bytes, qos: int) -> None:
+        client = self._client
+        if client is None:
+            return  # never block the agent: the GCS re-sends what it needs
+        try:
+            async with asyncio.timeout(self._send_timeout):
+                await client.publish(topic, payload, qos)
+        except (aiomqtt.MqttError, TimeoutError) as exc:
+            log.debug("dropped %s: %s", topic, exc)
+
+    async def _run(self) -> None:
+        backoff = 0.2
+        me = Topics.vehicle
+        while True:
+            try:
+                async with aiomqtt.Client(
+                    self.host,
+                    self.port,
+                    username=self._auth[0],
+                    password=self._auth[1],
+                    identifier=f"skyform-agent-{self.sysid}",
+                    clean_session=False,
+                    keepalive=10,
+                    timeout=5,
+                    will=aiomqtt.Will(
+                        me(self.sysid, "presence"),
+                        Presence(online=False, sysid=self.sysid).encode(),
+                        1,
+                        True,
+                    ),
+                    tls_params=aiomqtt.TLSParameters() if self._tls else None,
+                ) as client:
+                    await client.subscribe(
+                        [(me(self.sysid, "cmd"), QOS["cmd"]), (me(self.sysid, "assign"), 1)]
+                    )
+                    if self._show_topic is not None:
+                        await client.subscribe(self._show_topic, 1)
+                    await client.publish(
+                        me(self.sysid, "presence"),
+                        Presence(online=True, sysid=self.sysid).encode(),
+                        1,
+                        retain=True,
+                    )
+                    self._client = client
+                    self.connects += 1
+                    backoff = 0.2
+                    async for msg in client.messages:
+                        await self._on_message(client, str(msg.topic), msg.payload)
+            except aiomqtt.MqttError as exc:
+                log.info("agent %d: broker lost (%s); retrying in %.1f s", self.sysid, exc, backoff)
+            finally:
+                self._client = None
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2, 5.0)
+
+    async def _on_message(self, client: aiomqtt.Client, topic: str, payload: object) -> None:
+        if not isinstance(payload, bytes | bytearray):
+            return
+        try:
+            if topic.endswith("/cmd"):
+                await self._on_command(Command.model_validate_json(payload))
+            elif topic.endswith("/assign"):
+                await self._on_assign(client, payload)
+            elif topic == self._show_topic and payload:
+                await self._on_show(ShowBlob.model_validate_json(payload))
+        except ValidationError as exc:
+            log.warning("agent %d: bad message on %s: %s", self.sysid, topic, exc)
+
+    async def _repeat(self, ack_id: str) -> bool:
+        """Answer a repeat of an id already handled; True if it was one."""
+        if ack_id in self._done:
+            ok, detail = self._done[ack_id]
+            await self.ack(ack_id, ok, detail)
+            return True
+        return ack_id in self._seen
+
+    async def _on_command(self, c: Command) -> None:
+        if await self._repeat(c.id):
+            return
+        self._seen.add(c.id)
+        if c.kind == "start":
+            if c.at_utc is None:
+                await self.ack(c.id, False, "start without at_utc")
+                return
+            self._queue.put_nowait(StartAt(c.id, c.at_utc))
+        else:
+            cmd: GroundCommand
+            if c.kind == "hold":
+                cmd = Hold(c.id)
+            elif c.kind == "land":
+                cmd = Land(c.id)
+            elif c.kind == "rtl":
+                cmd = Rtl(c.id)
+            else:
+                cmd = Abort(c.id)
+            self._queue.put_nowait(cmd)
+
+    async def _on_assign(self, client: aiomqtt.Client, payload: bytes | bytearray) -> None:
+        if not payload:
+            self._assignment = None
+            return
+        a = Assignment.model_validate_json(payload)
+        if a.sysid != self.sysid or await self._repeat(a.id):
+            return
+        if self._loaded == (a.show_id, a.sha256, a.slot, a.neighbour_key):
+            self._assignment = a
+            await self.ack(a.id, True, "already loaded")
+            return
+        self._assignment = a
+        topic = Topics.show(a.show_id)
+        if topic != self._show_topic:
+            if self._show_topic is not None:
+                await client.unsubscribe(self._show_topic)
+            self._show_topic = topic
+            await client.subscribe(topic, 1)  # the retained show arrives next
+        elif self._blob is not None:
+            await self._on_show(self._blob)
+
+    _blob: ShowBlob | None = None
+
+    async def _on_show(self, blob: ShowBlob) -> None:
+        self._blob = blob
+        a = self._assignment
+        if a is None or blob.show_id != a.show_id or a.id in self._seen:
+            return
+        if blob.sha256 != a.sha256:
+            return  # an older copy; the matching one follows
+        self._seen.add(a.id)
+        self._queue.put_nowait(
+            LoadShow(
+                command_id=a.id,
+                show_json=json.dumps(blob.show),
+                slot=a.slot,
+                neighbour_key=bytes.fromhex(a.neighbour_key),
+                show_id=show_number(a.show_id),
+            )
+        )

@@ -1,0 +1,182 @@
+"""Routes under /api/v1/shows: upload, list, fetch, preview, delete, load, start."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from starlette.datastructures import UploadFile
+from starlette.types import Message
+
+from gcs.auth import require_read, require_write
+from gcs.schemas import (
+    DeliveryOut,
+    LoadRequest,
+    LoadResult,
+    Preview,
+    ShowOut,
+    StartRequest,
+    StartResult,
+)
+from gcs.service import GcsService, NotFound
+from gcs.store import ShowRecord
+
+router = APIRouter(prefix="/shows", tags=["shows"])
+
+_UPLOAD_DOC: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": {"type": "object"}},
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"file": {"type": "string", "format": "binary"}},
+                    "required": ["file"],
+                }
+            },
+            "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+        },
+    }
+}
+
+
+def service(request: Request) -> GcsService:
+    svc: GcsService = request.app.state.gcs
+    return svc
+
+
+Svc = Annotated[GcsService, Depends(service)]
+
+
+def _out(rec: ShowRecord, loaded: str | None) -> ShowOut:
+    return ShowOut(
+        id=rec.id,
+        name=rec.name,
+        drones=rec.drones,
+        duration=rec.duration,
+        created=rec.created,
+        filename=rec.filename,
+        sha256=rec.sha256,
+        format=rec.report.get("format", ""),
+        warnings=rec.report.get("warnings", []),
+        notes=rec.report.get("notes", []),
+        loaded=rec.id == loaded,
+    )
+
+
+async def _read_capped(request: Request, cap: int) -> bytes:
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > cap:
+        raise HTTPException(413, f"upload larger than the {cap}-byte cap")
+    chunks: list[bytes] = []
+    total = 0
+    async for chunk in request.stream():
+        total += len(chunk)
+        if total > cap:
+            raise HTTPException(413, f"upload larger than the {cap}-byte cap")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[bytes, str]:
+    sent = False
+
+    async def receive() -> Message:
+        nonlocal sent
+        if sent:
+            return {"type": "http.disconnect"}
+        sent = True
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    replay = Request(request.scope, receive)
+    async with replay.form(max_files=1, max_fields=10, max_part_size=cap) as form:
+        f = form.get("file")
+        if not isinstance(f, UploadFile):
+            raise HTTPException(422, {"message": "multipart upload needs a 'file' part"})
+        return await f.read(), f.filename or "upload"
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=ShowOut,
+    dependencies=[Depends(require_write)],
+    openapi_extra=_UPLOAD_DOC,
+    responses={413: {"description": "over the size cap"}, 422: {"description": "findings"}},
+)
+async def upload_show(request: Request, svc: Svc, filename: str = "upload.json") -> ShowOut:
+    cap = svc.settings.max_upload_bytes
+    body = await _read_capped(request, cap)
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        body, filename = await _multipart_file(request, body, cap)
+    up = await svc.upload(body, filename)
+    return _out(up.record, None)
+
+
+@router.get("", response_model=list[ShowOut], dependencies=[Depends(require_read)])
+async def list_shows(svc: Svc) -> list[ShowOut]:
+    plan = await svc.plan()
+    recs = await asyncio.to_thread(svc.store.list_shows)
+    return [_out(r, plan.show_id) for r in recs]
+
+
+@router.get("/{show_id}", response_model=ShowOut, dependencies=[Depends(require_read)])
+async def get_show(show_id: str, svc: Svc) -> ShowOut:
+    plan = await svc.plan()
+    return _out(await svc.get(show_id), plan.show_id)
+
+
+@router.get("/{show_id}/file", dependencies=[Depends(require_read)])
+async def get_show_file(show_id: str, svc: Svc) -> Response:
+    rec = await svc.get(show_id)
+    data = await asyncio.to_thread(svc.store.show_bytes, show_id, "original")
+    if data is None:
+        raise NotFound(show_id)
+    return Response(
+        data,
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'attachment; filename="{rec.id}-{rec.filename}"'},
+    )
+
+
+@router.get("/{show_id}/preview", response_model=Preview, dependencies=[Depends(require_read)])
+async def preview_show(
+    show_id: str, svc: Svc, frames: Annotated[int, Query(ge=2, le=500)] = 50
+) -> Preview:
+    cs = await svc.compiled(show_id)
+
+    def sample() -> Preview:
+        t = np.linspace(0.0, cs.duration, frames)
+        pos = np.round(cs.sample(t).pos, 2)
+        return Preview(
+            show_id=show_id, t=t.tolist(), pos=pos.tolist(), colors=cs.colors(t).tolist()
+        )
+
+    return await asyncio.to_thread(sample)
+
+
+@router.delete("/{show_id}", status_code=204, dependencies=[Depends(require_write)])
+async def delete_show(show_id: str, svc: Svc) -> Response:
+    await svc.delete(show_id)
+    return Response(status_code=204)
+
+
+@router.post("/{show_id}/load", response_model=LoadResult, dependencies=[Depends(require_write)])
+async def load_show(show_id: str, svc: Svc, body: LoadRequest | None = None) -> LoadResult:
+    plan, delivery = await svc.load(show_id, body.assignment if body else None)
+    return LoadResult(
+        show_id=show_id,
+        assignment={str(k): v for k, v in sorted(plan.assignment.items())},
+        delivery=DeliveryOut.of(delivery),
+    )
+
+
+@router.post("/{show_id}/start", response_model=StartResult, dependencies=[Depends(require_write)])
+async def start_show(show_id: str, body: StartRequest, svc: Svc) -> StartResult:
+    at = body.at.timestamp() if body.at is not None else svc.now() + float(body.in_s or 0)
+    _, delivery = await svc.start(show_id, at)
+    return StartResult(show_id=show_id, start_at=at, delivery=DeliveryOut.of(delivery))

@@ -1,0 +1,86 @@
+"""The FastAPI app factory: ``create_app(settings)``; its lifespan owns broker, store and link."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator
+
+from fastapi import FastAPI, Request
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+
+from gcs import api_fleet, api_shows
+from gcs.acks import AckTracker
+from gcs.broker import EmbeddedBroker
+from gcs.fleet import FleetRegistry
+from gcs.mqtt import FleetLink
+from gcs.service import Conflict, GcsService, NotFound, Rejected
+from gcs.settings import Settings
+from gcs.store import Store
+
+__all__ = ["create_app"]
+
+
+def create_app(settings: Settings) -> FastAPI:
+    """A GCS app. Its lifespan starts the embedded broker (if asked), opens the database,
+    restores the loaded show and runs the MQTT link; all stop when the app stops."""
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        async with contextlib.AsyncExitStack() as stack:
+            if settings.mqtt.embedded:
+                await stack.enter_async_context(
+                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port)
+                )
+            store = Store(settings.db)
+            stack.callback(store.close)
+            registry = FleetRegistry(now=_now, stale_s=settings.stale_s)
+            link = FleetLink(settings.mqtt, registry, AckTracker(), settings.client_id)
+            svc = GcsService(settings, store, registry, link)
+            await svc.restore()
+            app.state.gcs = svc
+            async with asyncio.TaskGroup() as tg:
+                task = tg.create_task(link.run(), name="gcs-mqtt-link")
+                try:
+                    yield
+                finally:
+                    task.cancel()
+
+    app = FastAPI(
+        title="Skyform GCS",
+        version="1",
+        lifespan=lifespan,
+        docs_url="/docs",
+        openapi_url="/api/v1/openapi.json",
+    )
+    app.state.settings = settings
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_methods=["*"],
+            allow_headers=["*"],
+        )
+    app.include_router(api_shows.router, prefix="/api/v1")
+    app.include_router(api_fleet.router, prefix="/api/v1")
+
+    @app.exception_handler(Rejected)
+    async def _rejected(_: Request, exc: Rejected) -> JSONResponse:
+        return JSONResponse({"detail": {"message": exc.message, "findings": exc.findings}}, 422)
+
+    @app.exception_handler(Conflict)
+    async def _conflict(_: Request, exc: Conflict) -> JSONResponse:
+        return JSONResponse({"detail": {"message": exc.message, **exc.detail}}, 409)
+
+    @app.exception_handler(NotFound)
+    async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse({"detail": f"not found: {exc}"}, 404)
+
+    return app
+
+
+def _now() -> float:
+    import time
+
+    return time.time()

@@ -1,0 +1,87 @@
+"""``skyform gcs``: run the ground control service (REST + MQTT) until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+import sys
+from pathlib import Path
+from typing import Any
+
+from shared.errors import ConfigError
+
+__all__ = ["register", "run", "settings_from_args"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "gcs",
+        help="run the GCS: show upload and fleet control (REST /api/v1, MQTT)",
+        description="Serve the REST API (OpenAPI at /docs) and talk to agents over MQTT.",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="HTTP bind address")
+    p.add_argument("--port", type=int, default=8000, help="HTTP port")
+    p.add_argument("--db", type=Path, default=Path("skyform-gcs.sqlite"), help="SQLite file")
+    p.add_argument(
+        "--mqtt",
+        default="embedded",
+        help="'embedded' (in-process amqtt broker) or mqtt://user:pass@host:port (mqtts:// = TLS)",
+    )
+    p.add_argument(
+        "--mqtt-port", type=int, default=1884, help="embedded broker port (1883 is often taken)"
+    )
+    tok = p.add_mutually_exclusive_group()
+    tok.add_argument("--token", help="bearer token (default: a random one, printed)")
+    tok.add_argument("--token-file", type=Path, help="file holding the bearer token")
+    p.add_argument("--open-reads", action="store_true", help="serve GET routes without the token")
+    p.add_argument("--cors", action="append", default=[], metavar="ORIGIN", help="allow ORIGIN")
+    p.set_defaults(func=run)
+
+
+def settings_from_args(args: argparse.Namespace) -> Any:
+    from gcs.settings import Settings, parse_mqtt
+
+    for name in ("port", "mqtt_port"):
+        value = getattr(args, name)
+        if not 1 <= value <= 65535:
+            raise ConfigError(f"port {value} out of range", where=f"--{name.replace('_', '-')}")
+    if args.token_file is not None:
+        try:
+            token = args.token_file.read_text().strip()
+        except OSError as exc:
+            raise ConfigError(
+                "cannot read the token file", where=str(args.token_file), why=exc.strerror or ""
+            ) from None
+        if not token:
+            raise ConfigError("token file is empty", where=str(args.token_file))
+    else:
+        token = args.token or ""
+    if args.token is not None and len(args.token) < 8:
+        raise ConfigError("token too short", where="--token", why="8 characters at least")
+    if not token:
+        token = secrets.token_urlsafe(24)
+        print(f"skyform gcs: bearer token {token}", file=sys.stderr)
+    return Settings(
+        db=args.db,
+        mqtt=parse_mqtt(args.mqtt, args.mqtt_port),
+        token=token,
+        open_reads=args.open_reads,
+        cors_origins=tuple(args.cors),
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from gcs.app import create_app
+    from gcs.broker import _port_taken
+
+    settings = settings_from_args(args)
+    if settings.mqtt.embedded and _port_taken(settings.mqtt.host, settings.mqtt.port):
+        raise ConfigError(
+            f"port {settings.mqtt.port} is taken",
+            where="--mqtt-port",
+            why="pick another port for the embedded broker",
+        )
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    return 0

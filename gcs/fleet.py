@@ -1,0 +1,107 @@
+"""What the GCS knows about each vehicle, folded from telemetry (pure, clock injected)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pydantic import BaseModel
+
+from shared.fleet_protocol import READY_STATES, Telemetry
+
+__all__ = ["FleetRegistry", "VehicleView"]
+
+
+class VehicleView(BaseModel):
+    sysid: int
+    state: str
+    online: bool
+    show_id: str | None
+    slot: int | None
+    pos: tuple[float, float, float] | None
+    battery: float | None
+    clock_offset_ms: float | None
+    link_quality: float | None
+    preflight_ok: bool
+    last_seen: float
+    """GCS UTC seconds of the last message"""
+    age_s: float
+
+
+@dataclass
+class _Entry:
+    tel: Telemetry
+    last_seen: float
+    online: bool = True
+
+
+class FleetRegistry:
+    def __init__(self, now: Callable[[], float], stale_s: float = 3.0) -> None:
+        self._now = now
+        self._stale = stale_s
+        self._v: dict[int, _Entry] = {}
+        self.ingested = 0
+
+    def telemetry(self, tel: Telemetry) -> None:
+        self.ingested += 1
+        e = self._v.get(tel.sysid)
+        if e is None:
+            self._v[tel.sysid] = _Entry(tel, self._now())
+        else:
+            e.tel, e.last_seen, e.online = tel, self._now(), True
+
+    def presence(self, sysid: int, online: bool) -> None:
+        e = self._v.get(sysid)
+        if e is not None:
+            e.online = online
+
+    def sysids(self) -> list[int]:
+        return sorted(self._v)
+
+    def get(self, sysid: int) -> VehicleView | None:
+        e = self._v.get(sysid)
+        return None if e is None else self._view(sysid, e, self._now())
+
+    def views(self) -> list[VehicleView]:
+        now = self._now()
+        return [self._view(s, self._v[s], now) for s in sorted(self._v)]
+
+    def _view(self, sysid: int, e: _Entry, now: float) -> VehicleView:
+        t = e.tel
+        age = max(0.0, now - e.last_seen)
+        return VehicleView(
+            sysid=sysid,
+            state=t.state,
+            online=e.online and age < self._stale,
+            show_id=t.show_id,
+            slot=t.slot,
+            pos=t.pos,
+            battery=t.battery,
+            clock_offset_ms=t.clock_offset_ms,
+            link_quality=t.link_quality,
+            preflight_ok=t.preflight_ok,
+            last_seen=e.last_seen,
+            age_s=age,
+        )
+
+    def not_ready(self, sysids: list[int], show_id: str, clock_bound_ms: float) -> dict[int, str]:
+        """Why each of ``sysids`` may not start ``show_id`` (empty when all may)."""
+        out: dict[int, str] = {}
+        now = self._now()
+        for s in sysids:
+            e = self._v.get(s)
+            if e is None:
+                out[s] = "never seen"
+                continue
+            t = e.tel
+            if not e.online or now - e.last_seen >= self._stale:
+                out[s] = f"silent for {now - e.last_seen:.1f} s"
+            elif t.show_id != show_id:
+                out[s] = f"has show {t.show_id!r}, not {show_id!r}"
+            elif not t.preflight_ok:
+                out[s] = "pre-flight checks not passed"
+            elif t.clock_offset_ms is None or abs(t.clock_offset_ms) > clock_bound_ms:
+                out[s] = f"clock offset {t.clock_offset_ms} ms beyond ±{clock_bound_ms} ms"
+            elif t.state not in READY_STATES:
+                out[s] = f"state {t.state!r}, not one of {sorted(READY_STATES)}"
+        return out

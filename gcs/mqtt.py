@@ -1,0 +1,193 @@
+"""The GCS side of the fleet protocol over aiomqtt 2.x: reconnecting client, ack'd delivery.
+
+``FleetLink.run()`` owns the connection for the life of the app: it connects,
+subscribes, re-publishes every retained message the GCS holds (a broker that
+restarted without persistence gets the show back), then folds incoming
+telemetry, presence and acks into the registry and the ack tracker. When the
+connection drops it waits with exponential backoff (0.2 s → 5 s) and tries again.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Mapping
+
+import aiomqtt
+from pydantic import ValidationError
+
+from gcs.acks import AckTracker, Delivery
+from gcs.fleet import FleetRegistry
+from gcs.settings import BrokerUrl
+from shared.fleet_protocol import QOS, Ack, Presence, Telemetry, Topics, parse_vehicle_topic
+
+__all__ = ["FleetLink", "Outgoing"]
+
+log = logging.getLogger("skyform.gcs.mqtt")
+
+Outgoing = tuple[str, bytes, str, bool]
+"""(topic, payload, ack id, retain) for one vehicle"""
+
+
+class FleetLink:
+    def __init__(
+        self,
+        url: BrokerUrl,
+        registry: FleetRegistry,
+        tracker: AckTracker,
+        client_id: str = "skyform-gcs",
+        connect_timeout_s: float = 5.0,
+    ) -> None:
+        self.url = url
+        self.registry = registry
+        self.tracker = tracker
+        self.client_id = client_id
+        self.connect_timeout_s = connect_timeout_s
+        self.connected = asyncio.Event()
+        self.connects = 0
+        self.bad_messages = 0
+        self._client: aiomqtt.Client | None = None
+        self._retained: dict[str, bytes] = {}
+
+    # -- connection loop ------------------------------------------------------
+    def _make_client(self) -> aiomqtt.Client:
+        u = self.url
+        return aiomqtt.Client(
+            u.host,
+            u.port,
+            username=u.username,
+            password=u.password,
+            identifier=self.client_id,
+            clean_session=False,
+            keepalive=10,
+            timeout=self.connect_timeout_s,
+            will=aiomqtt.Will(Topics.gcs_presence, Presence(online=False).encode(), 1, True),
+            tls_params=aiomqtt.TLSParameters() if u.tls else None,
+            max_queued_incoming_messages=200_000,
+        )
+
+    async def run(self) -> None:
+        backoff = 0.2
+        while True:
+            try:
+                async with self._make_client() as client:
+                    await self._on_connect(client)
+                    backoff = 0.2
+                    async for msg in client.messages:
+                        self._dispatch(str(msg.topic), msg.payload)
+            except aiomqtt.MqttError as exc:
+                log.warning("broker %s:%s: %s", self.url.host, self.url.port, exc)
+            finally:
+                self._client = None
+                self.connected.clear()
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2, 5.0)
+
+    async def _on_connect(self, client: aiomqtt.Client) -> None:
+        await client.subscribe(
+            [
+                (Topics.all_vehicles("telemetry"), QOS["telemetry"]),
+                (Topics.all_vehicles("ack"), QOS["ack"]),
+                (Topics.all_vehicles("presence"), QOS["presence"]),
+                (Topics.all_vehicles("event"), QOS["event"]),
+            ]
+        )
+        await client.publish(Topics.gcs_presence, Presence(online=True).encode(), 1, retain=True)
+        for topic, payload in list(self._retained.items()):
+            await client.publish(topic, payload, 1, retain=True)
+        self._client = client
+        self.connects += 1
+        self.connected.set()
+
+    def _dispatch(self, topic: str, payload: object) -> None:
+        parsed = parse_vehicle_topic(topic)
+        if parsed is None or not isinstance(payload, bytes | bytearray):
+            return
+        sysid, kind = parsed
+        try:
+            if kind == "telemetry":
+                tel = Telemetry.model_validate_json(payload)
+                if tel.sysid == sysid:
+                    self.registry.telemetry(tel)
+            elif kind == "ack":
+                self.tracker.resolve(Ack.model_validate_json(payload))
+            elif kind == "presence" and payload:
+                self.registry.presence(sysid, Presence.model_validate_json(payload).online)
+        except ValidationError:
+            self.bad_messages += 1
+
+    # -- publishing -----------------------------------------------------------
+    async def publish(
+        self, topic: str, payload: bytes, qos: int, retain: bool = False, timeout_s: float = 5.0
+    ) -> None:
+        """Publish once the link is up; raises TimeoutError past the deadline."""
+        async with asyncio.timeout(timeout_s):
+            while True:
+                await self.connected.wait()
+                client = self._client
+                if client is None:
+                    await asyncio.sleep(0.05)
+                    continue
+                try:
+                    await client.publish(topic, payload, qos, retain=retain)
+                    return
+                except aiomqtt.MqttError:
+                    await asyncio.sleep(0.1)
+
+    async def retain(self, topic: str, payload: bytes, timeout_s: float = 5.0) -> None:
+        """Hold a retained message: published now and after every reconnect."""
+        self._retained[topic] = payload
+        with contextlib.suppress(TimeoutError):
+            await self.publish(topic, payload, 1, retain=True, timeout_s=timeout_s)
+
+    async def unretain(self, topic: str, timeout_s: float = 5.0) -> None:
+        self._retained.pop(topic, None)
+        with contextlib.suppress(TimeoutError):
+            await self.publish(topic, b"", 1, retain=True, timeout_s=timeout_s)
+
+    async def deliver(
+        self, out: Mapping[int, Outgoing], deadline_s: float, retry_s: float
+    ) -> Delivery:
+        """Send one message per vehicle, re-send the unanswered every ``retry_s``, until all
+        have answered or ``deadline_s`` passes."""
+        result = Delivery()
+        futs = {sysid: self.tracker.expect(o[2]) for sysid, o in out.items()}
+        pending = set(out)
+        loop = asyncio.get_running_loop()
+        end = loop.time() + deadline_s
+        try:
+            while pending and loop.time() < end:
+                result.attempts += 1
+                for sysid in sorted(pending):
+                    topic, payload, _, retain = out[sysid]
+                    left = end - loop.time()
+                    if left <= 0:
+                        break
+                    with contextlib.suppress(TimeoutError):
+                        qos = 1
+                        if retain:
+                            self._retained[topic] = payload
+                        await self.publish(topic, payload, qos, retain, timeout_s=left)
+                wait = [futs[s] for s in pending]
+                left = min(retry_s, end - loop.time())
+                if left > 0:
+                    await asyncio.wait(wait, timeout=left)
+                for s in list(pending):
+                    if futs[s].done():
+                        pending.discard(s)
+        finally:
+            for sysid, o in out.items():
+                f = futs[sysid]
+                if f.done() and not f.cancelled():
+                    ack = f.result()
+                    if ack.ok:
+                        result.acked.append(sysid)
+                    else:
+                        result.refused[sysid] = ack.detail or "refused"
+                else:
+                    result.missing.append(sysid)
+                self.tracker.forget(o[2])
+        result.acked.sort()
+        result.missing.sort()
+        return result

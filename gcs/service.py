@@ -1,0 +1,268 @@
+"""The GCS's behaviour, independent of HTTP: upload, load, start, fleet commands, restore."""
+
+from __future__ import annotations
+
+import asyncio
+import secrets
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from gcs.acks import Delivery
+from gcs.admission import Admitted, admit
+from gcs.assign import auto_assign, check_explicit
+from gcs.fleet import FleetRegistry
+from gcs.mqtt import FleetLink, Outgoing
+from gcs.settings import Settings
+from gcs.store import FleetPlan, ShowRecord, Store
+from shared.fleet_protocol import (
+    Assignment,
+    Command,
+    CommandKind,
+    Topics,
+    new_ack_id,
+    show_digest,
+)
+from shared.show import CompiledShow, compile_show, parse_show
+
+__all__ = ["Conflict", "GcsService", "NotFound", "Rejected"]
+
+
+class Rejected(Exception):
+    """Bad input: carries every finding (HTTP 422)."""
+
+    def __init__(self, message: str, findings: list[dict[str, Any]]) -> None:
+        super().__init__(message)
+        self.message = message
+        self.findings = findings
+
+
+class Conflict(Exception):
+    """The request is valid but the fleet's state forbids it (HTTP 409)."""
+
+    def __init__(self, message: str, detail: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.detail = detail or {}
+
+
+class NotFound(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class Uploaded:
+    record: ShowRecord
+    admitted: Admitted
+
+
+def _blob(show_id: str, sha: str, canonical: bytes) -> bytes:
+    # ShowBlob, built by hand so a large show is not decoded and re-encoded.
+    return b'{"v":1,"show_id":"%s","sha256":"%s","show":%s}' % (
+        show_id.encode(),
+        sha.encode(),
+        canonical,
+    )
+
+
+class GcsService:
+    def __init__(
+        self,
+        settings: Settings,
+        store: Store,
+        registry: FleetRegistry,
+        link: FleetLink,
+        now: Callable[[], float] = time.time,
+    ) -> None:
+        self.settings = settings
+        self.store = store
+        self.registry = registry
+        self.link = link
+        self.now = now
+        self._compiled: OrderedDict[str, CompiledShow] = OrderedDict()
+        self._lock = asyncio.Lock()
+
+    # -- shows ----------------------------------------------------------------
+    async def upload(self, data: bytes, filename: str) -> Uploaded:
+        adm = await asyncio.to_thread(admit, data, filename)
+        if adm.show is None or adm.errors:
+            raise Rejected("show rejected", adm.errors or adm.findings)
+        show = adm.show
+        canonical = show.model_dump_json().encode()
+        sha = show_digest(canonical)
+        rec = ShowRecord(
+            id=secrets.token_hex(6),
+            name=show.name,
+            drones=show.drones,
+            duration=float(show.duration),
+            created=self.now(),
+            filename=filename,
+            sha256=sha,
+            report={"format": adm.format, "warnings": adm.warnings, "notes": adm.notes},
+        )
+        await asyncio.to_thread(self.store.add_show, rec, data, canonical)
+        return Uploaded(rec, adm)
+
+    async def get(self, show_id: str) -> ShowRecord:
+        rec = await asyncio.to_thread(self.store.get_show, show_id)
+        if rec is None:
+            raise NotFound(show_id)
+        return rec
+
+    async def compiled(self, show_id: str) -> CompiledShow:
+        cs = self._compiled.get(show_id)
+        if cs is None:
+            data = await asyncio.to_thread(self.store.show_bytes, show_id)
+            if data is None:
+                raise NotFound(show_id)
+            cs = await asyncio.to_thread(lambda: compile_show(parse_show(data)))
+            self._compiled[show_id] = cs
+            while len(self._compiled) > 4:
+                self._compiled.popitem(last=False)
+        self._compiled.move_to_end(show_id)
+        return cs
+
+    async def delete(self, show_id: str) -> None:
+        plan = await asyncio.to_thread(self.store.plan)
+        if plan.show_id == show_id:
+            raise Conflict("show is loaded on the fleet; load another show first")
+        if not await asyncio.to_thread(self.store.delete_show, show_id):
+            raise NotFound(show_id)
+        self._compiled.pop(show_id, None)
+        await self.link.unretain(Topics.show(show_id))
+
+    # -- fleet plan -----------------------------------------------------------
+    async def plan(self) -> FleetPlan:
+        return await asyncio.to_thread(self.store.plan)
+
+    def _retained_for(
+        self, plan: FleetPlan, rec: ShowRecord, canonical: bytes
+    ) -> dict[int, Outgoing]:
+        assert plan.show_id is not None
+        assert plan.neighbour_key is not None
+        out: dict[int, Outgoing] = {}
+        for slot, sysid in plan.assignment.items():
+            a = Assignment(
+                id=new_ack_id("load"),
+                sysid=sysid,
+                show_id=plan.show_id,
+                sha256=rec.sha256,
+                slot=slot,
+                neighbour_key=plan.neighbour_key,
+            )
+            out[sysid] = (Topics.vehicle(sysid, "assign"), a.encode(), a.id, True)
+        return out
+
+    async def restore(self) -> None:
+        """After a restart: hold the loaded show's retained messages again."""
+        plan = await self.plan()
+        if plan.show_id is None:
+            return
+        rec = await asyncio.to_thread(self.store.get_show, plan.show_id)
+        canonical = await asyncio.to_thread(self.store.show_bytes, plan.show_id)
+        if rec is None or canonical is None:
+            return
+        self.link._retained[Topics.show(rec.id)] = _blob(rec.id, rec.sha256, canonical)
+        for topic, payload, _, _ in self._retained_for(plan, rec, canonical).values():
+            self.link._retained[topic] = payload
+
+    async def load(
+        self, show_id: str, explicit: dict[int, int] | None
+    ) -> tuple[FleetPlan, Delivery]:
+        async with self._lock:
+            rec = await self.get(show_id)
+            old = await self.plan()
+            if old.start_at is not None and old.show_id is not None:
+                old_rec = await asyncio.to_thread(self.store.get_show, old.show_id)
+                dur = old_rec.duration if old_rec else 0.0
+                if self.now() < old.start_at + dur:
+                    raise Conflict("a started show is still running; land or abort it first")
+            if explicit is not None:
+                problems = check_explicit(rec.drones, explicit)
+                if problems:
+                    raise Rejected("bad assignment", [_problem(p) for p in problems])
+                mapping = dict(explicit)
+            else:
+                cs = await self.compiled(show_id)
+                vehicles = {
+                    v.sysid: v.pos for v in self.registry.views() if v.online and v.pos is not None
+                }
+                try:
+                    mapping = auto_assign(cs.homes, vehicles)
+                except ValueError as exc:
+                    raise Conflict(str(exc)) from None
+            plan = FleetPlan(show_id, mapping, secrets.token_hex(32), None)
+            assert plan.neighbour_key is not None
+            await asyncio.to_thread(self.store.set_plan, show_id, mapping, plan.neighbour_key)
+            canonical = await asyncio.to_thread(self.store.show_bytes, show_id)
+            assert canonical is not None
+            for sysid in set(old.assignment.values()) - set(mapping.values()):
+                await self.link.unretain(Topics.vehicle(sysid, "assign"))
+            if old.show_id and old.show_id != show_id:
+                await self.link.unretain(Topics.show(old.show_id))
+            await self.link.retain(Topics.show(show_id), _blob(show_id, rec.sha256, canonical))
+            out = self._retained_for(plan, rec, canonical)
+            s = self.settings
+            delivery = await self.link.deliver(out, s.ack_timeout_s, s.retry_s)
+            return plan, delivery
+
+    async def start(self, show_id: str, at_utc: float) -> tuple[FleetPlan, Delivery]:
+        async with self._lock:
+            plan = await self.plan()
+            if plan.show_id != show_id:
+                raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
+            if at_utc <= self.now():
+                raise Rejected("start time is in the past", [_problem("at: in the past")])
+            sysids = sorted(plan.assignment.values())
+            bad = self.registry.not_ready(sysids, show_id, self.settings.clock_bound_ms)
+            if bad:
+                raise Conflict(
+                    f"{len(bad)} of {len(sysids)} vehicles not ready",
+                    {"not_ready": {str(k): v for k, v in bad.items()}},
+                )
+            await asyncio.to_thread(self.store.set_start, at_utc)
+            plan = await self.plan()
+            cmd_id = new_ack_id("start")
+            delivery = await self._send(sysids, "start", cmd_id, show_id=show_id, at_utc=at_utc)
+            return plan, delivery
+
+    async def command(self, kind: CommandKind, sysid: int | None = None) -> Delivery:
+        plan = await self.plan()
+        if sysid is None:
+            targets = sorted(set(plan.assignment.values()) | set(self.registry.sysids()))
+        else:
+            if sysid not in plan.assignment.values() and self.registry.get(sysid) is None:
+                raise NotFound(str(sysid))
+            targets = [sysid]
+        return await self._send(targets, kind, new_ack_id(kind), show_id=plan.show_id)
+
+    async def _send(
+        self,
+        sysids: list[int],
+        kind: CommandKind,
+        base_id: str,
+        show_id: str | None = None,
+        at_utc: float | None = None,
+    ) -> Delivery:
+        out: dict[int, Outgoing] = {}
+        for sysid in sysids:
+            c = Command(id=f"{base_id}.{sysid}", kind=kind, show_id=show_id, at_utc=at_utc)
+            out[sysid] = (Topics.vehicle(sysid, "cmd"), c.encode(), c.id, False)
+        s = self.settings
+        return await self.link.deliver(out, s.ack_timeout_s, s.retry_s)
+
+
+def _problem(text: str) -> dict[str, Any]:
+    field, _, _ = text.partition(": ")
+    return {
+        "severity": "error",
+        "rule": "request",
+        "message": text,
+        "field": field,
+        "drones": [],
+        "t": None,
+        "value": None,
+        "limit": None,
+    }

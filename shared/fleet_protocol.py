@@ -1,0 +1,199 @@
+"""The GCS ↔ agent protocol over MQTT, sans-io: topic layout, payload models, ack ids.
+
+Everything here is pure: topics are built and parsed as strings, payloads are
+pydantic models encoded to and decoded from JSON bytes. The asyncio loops that
+move them (``gcs.mqtt`` on the ground, ``companion.mqtt_link`` on a vehicle)
+stay thin around it.
+
+Topic layout (protocol version 1, prefix ``skyform/v1``)::
+
+    skyform/v1/show/{show_id}            GCS → all   retained, QoS 1  the show JSON (ShowBlob)
+    skyform/v1/vehicle/{sysid}/assign    GCS → one   retained, QoS 1  slot + key (Assignment)
+    skyform/v1/vehicle/{sysid}/cmd       GCS → one   QoS 1            start/hold/land… (Command)
+    skyform/v1/vehicle/{sysid}/ack       one → GCS   QoS 1            acknowledgement of an id (Ack)
+    skyform/v1/vehicle/{sysid}/telemetry one → GCS   QoS 0            state at a few Hz (Telemetry)
+    skyform/v1/vehicle/{sysid}/event     one → GCS   QoS 1            rare happenings (Event)
+    skyform/v1/vehicle/{sysid}/presence  one → GCS   retained, QoS 1  online flag, will = offline
+    skyform/v1/gcs/presence              GCS → all   retained, QoS 1  online flag, will = offline
+
+Why these QoS levels: telemetry is superseded 5 times a second, so a lost
+sample costs nothing and QoS 0 keeps the broker's per-message work minimal;
+commands, acknowledgements, assignments and events each matter once, so they
+use QoS 1 (at least once), and every receiver is idempotent on the ack id so a
+duplicate does no harm. QoS 2 is not used: its extra round trip buys nothing
+over "QoS 1 plus idempotent ids". Show and assignment messages are retained so
+an agent that reboots or reconnects gets its job again without asking; the GCS
+also re-publishes them after every (re)connect, which covers a broker that
+restarted without persistence. Commands are not retained (a stale ``land``
+must never fire on reconnect); the GCS re-sends them until acknowledged or the
+deadline passes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "PREFIX",
+    "PROTOCOL_VERSION",
+    "QOS",
+    "READY_STATES",
+    "Ack",
+    "AgentState",
+    "Assignment",
+    "Command",
+    "CommandKind",
+    "Event",
+    "Presence",
+    "ShowBlob",
+    "Telemetry",
+    "Topics",
+    "new_ack_id",
+    "parse_vehicle_topic",
+    "show_digest",
+]
+
+PROTOCOL_VERSION = 1
+PREFIX = f"skyform/v{PROTOCOL_VERSION}"
+
+Kind = Literal["show", "assign", "cmd", "ack", "telemetry", "event", "presence"]
+QOS: dict[str, int] = {
+    "show": 1,
+    "assign": 1,
+    "cmd": 1,
+    "ack": 1,
+    "telemetry": 0,
+    "event": 1,
+    "presence": 1,
+}
+"""QoS per message kind (see the module docstring for why)."""
+
+CommandKind = Literal["start", "hold", "land", "rtl", "abort"]
+AgentState = Literal[
+    "idle",
+    "loaded",
+    "ready",
+    "preflight",
+    "armed",
+    "takeoff",
+    "show",
+    "hold",
+    "landing",
+    "rtl",
+    "landed",
+]
+READY_STATES = frozenset({"loaded", "ready"})
+"""Phases in which an agent with its pre-flight checks passed may be told to start."""
+
+SysId = Annotated[int, Field(ge=1, le=65535)]
+"""Vehicle id: the MAVLink sysid (1..255) on one network; wider ids for fleets past 255."""
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="ignore", frozen=True)
+
+    v: Literal[1] = 1
+
+    def encode(self) -> bytes:
+        return self.model_dump_json().encode()
+
+
+class ShowBlob(_Msg):
+    """A whole admitted show, published once per show for every agent."""
+
+    show_id: str
+    sha256: str = Field(description="hex SHA-256 of the canonical show JSON")
+    show: dict[str, Any] = Field(description="the skyform-show/1 document")
+
+
+class Assignment(_Msg):
+    """Which slot of which show a vehicle flies, and the key its neighbour link signs with."""
+
+    id: str = Field(description="ack id")
+    sysid: SysId
+    show_id: str
+    sha256: str
+    slot: Annotated[int, Field(ge=1)]
+    neighbour_key: str = Field(description="hex, 32 bytes: signs agent-to-agent packets")
+
+
+class Command(_Msg):
+    id: str = Field(description="ack id; agents ignore a repeat of an id they already ran")
+    kind: CommandKind
+    show_id: str | None = None
+    at_utc: float | None = Field(None, description="start time, UTC seconds since the epoch")
+
+
+class Ack(_Msg):
+    id: str
+    sysid: SysId
+    ok: bool = True
+    detail: str = ""
+
+
+class Telemetry(_Msg):
+    sysid: SysId
+    t: float = Field(description="agent's UTC time of the sample (s)")
+    state: str = Field("idle", description="agent phase: idle, loaded, ready, preflight, armed, …")
+    show_id: str | None = None
+    slot: int | None = None
+    pos: tuple[float, float, float] | None = Field(None, description="show frame ENU (m)")
+    battery: float | None = Field(None, description="state of charge 0..1")
+    clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
+    link_quality: float | None = Field(None, description="0..1")
+    preflight_ok: bool = False
+
+
+class Event(_Msg):
+    sysid: SysId
+    t: float
+    kind: str
+    detail: str = ""
+
+
+class Presence(_Msg):
+    online: bool
+    sysid: int | None = None
+
+
+class Topics:
+    """Topic strings of protocol v1 (all static)."""
+
+    gcs_presence = f"{PREFIX}/gcs/presence"
+
+    @staticmethod
+    def show(show_id: str) -> str:
+        return f"{PREFIX}/show/{show_id}"
+
+    @staticmethod
+    def vehicle(sysid: int, kind: Kind) -> str:
+        return f"{PREFIX}/vehicle/{sysid}/{kind}"
+
+    @staticmethod
+    def all_vehicles(kind: Kind) -> str:
+        return f"{PREFIX}/vehicle/+/{kind}"
+
+
+def parse_vehicle_topic(topic: str) -> tuple[int, str] | None:
+    """``skyform/v1/vehicle/7/ack`` → (7, "ack"); None for anything else."""
+    parts = topic.split("/")
+    if len(parts) != 5 or f"{parts[0]}/{parts[1]}" != PREFIX or parts[2] != "vehicle":
+        return None
+    try:
+        sysid = int(parts[3])
+    except ValueError:
+        return None
+    return sysid, parts[4]
+
+
+def new_ack_id(kind: str, token: str | None = None) -> str:
+    """A fresh acknowledgement id such as ``land-3f9c2a1b0d4e``."""
+    return f"{kind}-{token or secrets.token_hex(6)}"
+
+
+def show_digest(canonical_json: bytes) -> str:
+    return hashlib.sha256(canonical_json).hexdigest()

@@ -329,11 +329,17 @@ BUILDERS = {
 class StreamSchedule:
     """Message intervals for one link and when each is next due (simulated seconds)."""
 
-    def __init__(self, rates_hz: dict[int, float] | None = None, rate_scale: float = 1.0) -> None:
+    def __init__(
+        self, rates_hz: dict[int, float] | None = None, rate_scale: float = 1.0, phase: float = 0.0
+    ) -> None:
+        """``phase`` (0..1) staggers the first send of each stream by that part of its interval,
+        so that a fleet's 1 Hz messages do not all fall on the same tick."""
+        self._phase = phase % 1.0
         base = DEFAULT_RATES_HZ if rates_hz is None else rates_hz
         self._default = {k: (1.0 / (v * rate_scale) if v > 0 else 0.0) for k, v in base.items()}
         self._interval = dict(self._default)
         self._next: dict[int, float] = {}
+        self._soonest = -math.inf  # no stream is due before this time
 
     def interval(self, msg_id: int) -> float:
         """Current interval [s]; 0 when the stream is off."""
@@ -350,18 +356,27 @@ class StreamSchedule:
         else:
             self._interval[msg_id] = interval_us * 1e-6
         self._next.pop(msg_id, None)
+        self._soonest = -math.inf
         return True
 
     def due(self, now: float) -> list[int]:
         """Message ids due at ``now``; advances their next-due times."""
+        if now < self._soonest:
+            return []
         out: list[int] = []
         nxt = self._next
+        soonest = math.inf
         for mid, iv in self._interval.items():
             if iv <= 0.0:
                 continue
             t = nxt.get(mid)
+            if t is None and self._phase:
+                # Each stream gets its own offset (golden-ratio spread over message ids).
+                t = nxt[mid] = now + ((self._phase + 0.618 * mid) % 1.0) * iv
             if t is None or now >= t:
                 out.append(mid)
                 # Keep the phase but never fall behind by more than one period.
-                nxt[mid] = now + iv if t is None or now - t > iv else t + iv
+                t = nxt[mid] = now + iv if t is None or now - t > iv else t + iv
+            soonest = min(soonest, t)
+        self._soonest = soonest
         return out

@@ -136,7 +136,8 @@ class Vehicle:
         self.yaw_rate = 0.0
         self.failsafe = ""
         self.schedules = [
-            tm.StreamSchedule(rate_scale=self.config.rate_scale) for _ in range(self.n_links)
+            tm.StreamSchedule(rate_scale=self.config.rate_scale, phase=self._phase())
+            for _ in range(self.n_links)
         ]
         self._sp = Setpoint()
         self._sp_time = -math.inf
@@ -153,6 +154,10 @@ class Vehicle:
         self._speed_limit: float | None = None
 
     # ---- state -------------------------------------------------------------------------
+
+    def _phase(self) -> float:
+        """This vehicle's stream phase: spread over the fleet, never 0 (1st send not bunched)."""
+        return (self.sysid * 0.381966) % 1.0 or 0.5
 
     @property
     def flavour(self) -> Flavour:

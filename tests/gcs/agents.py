@@ -1,0 +1,80 @@
+"""Simulated agents for the GCS tests: the real MqttLink, a tiny fake lifecycle behind it."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+
+from companion.ground_link import AgentStatus, GroundCommand, Hold, Land, LoadShow, Rtl, StartAt
+from companion.mqtt_link import MqttLink
+
+
+@dataclass
+class SimAgent:
+    sysid: int
+    pos: tuple[float, float, float]
+    phase: str = "idle"
+    slot: int | None = None
+    received: list[GroundCommand] = field(default_factory=list)
+    clock_offset_ms: float = 2.0
+    link: MqttLink | None = None
+
+    async def run(self, port: int, hz: float = 20.0) -> None:
+        async with MqttLink(self.sysid, "127.0.0.1", port) as link:
+            self.link = link
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._publish(link, hz))
+                async for cmd in link.commands():
+                    self.received.append(cmd)
+                    if isinstance(cmd, LoadShow):
+                        self.phase, self.slot = "loaded", cmd.slot
+                    elif isinstance(cmd, StartAt):
+                        self.phase = "armed"
+                    elif isinstance(cmd, Land):
+                        self.phase = "landing"
+                    elif isinstance(cmd, Hold):
+                        self.phase = "hold"
+                    elif isinstance(cmd, Rtl):
+                        self.phase = "rtl"
+                    else:
+                        self.phase = "landing"
+                    await link.ack(cmd.command_id, True)
+
+    async def _publish(self, link: MqttLink, hz: float) -> None:
+        while True:
+            await link.publish_state(
+                AgentStatus(
+                    sysid=self.sysid,
+                    slot=self.slot,
+                    phase=self.phase,
+                    show_time=None,
+                    pos=self.pos,
+                    vel=(0.0, 0.0, 0.0),
+                    battery=0.95,
+                    armed=self.phase == "armed",
+                    fc_link=True,
+                    clock_offset_s=None,
+                    neighbours_alive=0,
+                    failsafe="",
+                    extra={"clock_offset_ms": self.clock_offset_ms, "preflight_ok": True},
+                )
+            )
+            await asyncio.sleep(1.0 / hz)
+
+    def kinds(self) -> list[str]:
+        return [type(c).__name__ for c in self.received]
+
+
+@contextlib.asynccontextmanager
+async def running_agents(agents: list[SimAgent], port: int) -> AsyncIterator[list[SimAgent]]:
+    tasks = [asyncio.create_task(a.run(port)) for a in agents]
+    try:
+        yield agents
+    finally:
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t

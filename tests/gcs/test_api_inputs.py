@@ -1,0 +1,115 @@
+"""Bad input through the API: 422 with findings naming fields, 413, 401; nothing stored."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import pytest
+
+from sim.generate import generate
+
+pytestmark = [pytest.mark.broker, pytest.mark.timeout(60)]
+
+
+def show(n: int = 3) -> dict[str, Any]:
+    return generate("grid", n)
+
+
+async def test_bad_uploads_rejected_and_not_stored(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    missing = show()
+    del missing["duration"]
+    wrong_count = show()
+    wrong_count["drones"] = 5
+    neg = show()
+    neg["duration"] = -3
+    cases: list[tuple[bytes, str]] = [
+        (b"{not json", "upload.json"),
+        (json.dumps(missing).encode(), "duration"),
+        (json.dumps(wrong_count).encode(), "offsets"),
+        (json.dumps(neg).encode(), "duration"),
+        (b"[1, 2]", ""),
+        ("ü".encode("latin-1"), ""),
+    ]
+    async with make_gcs(any_broker.port, max_upload_bytes=200_000) as client:
+        for body, field in cases:
+            r = await client.post("/shows", content=body)
+            assert r.status_code == 422, (body[:40], r.text)
+            findings = r.json()["detail"]["findings"]
+            assert findings
+            assert all({"rule", "drones", "t", "value", "limit"} <= set(f) for f in findings)
+            text = json.dumps(findings)
+            assert field in text, (field, text)
+        r = await client.post("/shows", content=b"x" * 200_001)
+        assert r.status_code == 413
+        files = {"file": ("big.json", b"x" * 300_000, "application/json")}
+        assert (await client.post("/shows", files=files)).status_code == 413
+        assert (await client.get("/shows")).json() == []
+        # multipart upload of a good file works
+        good = json.dumps(show()).encode()
+        r = await client.post("/shows", files={"file": ("grid.json", good, "application/json")})
+        assert r.status_code == 201, r.text
+        assert r.json()["filename"] == "grid.json"
+        sid = r.json()["id"]
+        assert (await client.get(f"/shows/{sid}/file")).content == good
+        prev = (await client.get(f"/shows/{sid}/preview", params={"frames": 5})).json()
+        assert len(prev["t"]) == 5
+        assert len(prev["pos"][0]) == 3
+        assert len(prev["colors"][0][0]) == 3
+        # bad requests on a stored show
+        r = await client.post(f"/shows/{sid}/load", json={"assignment": {"1": 5, "2": 5}})
+        assert r.status_code == 422
+        assert "assignment" in r.text
+        r = await client.post(f"/shows/{sid}/load")  # automatic, but no vehicles
+        assert r.status_code == 409
+        assert (await client.post(f"/shows/{sid}/start", json={"in_s": 5})).status_code == 409
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 5, "at": "2030-01-01T00:00Z"})
+        assert r.status_code == 422
+        assert (await client.get("/shows/nope")).status_code == 404
+        assert (await client.delete(f"/shows/{sid}")).status_code == 204
+        assert (await client.get("/shows")).json() == []
+
+
+async def test_unauthorised_refused(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
+    async with make_gcs(any_broker.port) as client:
+        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        for headers in (
+            {"Authorization": ""},
+            {"Authorization": "Bearer wrong"},
+            {"Authorization": "Basic x"},
+        ):
+            for method, path in [
+                ("GET", "/shows"),
+                ("GET", f"/shows/{sid}"),
+                ("GET", "/fleet"),
+                ("POST", "/shows"),
+                ("DELETE", f"/shows/{sid}"),
+                ("POST", f"/shows/{sid}/load"),
+                ("POST", "/fleet/abort"),
+                ("POST", "/fleet/3/land"),
+            ]:
+                r = await client.request(method, path, headers=headers, content=b"{}")
+                assert r.status_code == 401, (method, path, headers)
+                assert r.headers["www-authenticate"] == "Bearer"
+        assert len((await client.get("/shows")).json()) == 1
+        assert (
+            "access-control-allow-origin"
+            not in (
+                await client.options(
+                    "/shows", headers={"Origin": "http://x", "Access-Control-Request-Method": "GET"}
+                )
+            ).headers
+        )
+
+
+async def test_open_reads(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
+    async with make_gcs(any_broker.port, open_reads=True) as client:
+        anon = {"Authorization": ""}
+        assert (await client.get("/shows", headers=anon)).status_code == 200
+        assert (await client.get("/fleet", headers=anon)).status_code == 200
+        assert (await client.post("/fleet/hold", headers=anon)).status_code == 401
+        assert isinstance(client, httpx.AsyncClient)

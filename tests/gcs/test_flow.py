@@ -1,0 +1,117 @@
+"""Upload → load → start → land against a real Mosquitto and the embedded amqtt broker."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from companion.ground_link import Land, LoadShow, StartAt
+from shared.show import compile_show, parse_show
+from sim.generate import generate
+from tests.gcs.agents import SimAgent, running_agents
+
+pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
+
+N = 4
+
+
+def small_show() -> bytes:
+    return json.dumps(generate("grid", N)).encode()
+
+
+def agents_at_homes(data: bytes, first_sysid: int = 11) -> list[SimAgent]:
+    homes = compile_show(parse_show(data)).homes
+    # vehicles stand on the homes in reverse order: slot i is flown by sysid first+N-i
+    return [
+        SimAgent(first_sysid + k, tuple(float(c) for c in homes[N - 1 - k]))  # type: ignore[arg-type]
+        for k in range(N)
+    ]
+
+
+async def wait_fleet(client: Any, n: int, pred: Callable[[dict[str, Any]], bool]) -> None:
+    async with asyncio.timeout(10):
+        while True:
+            fleet = (await client.get("/fleet")).json()
+            if len([v for v in fleet if pred(v)]) >= n:
+                return
+            await asyncio.sleep(0.05)
+
+
+async def test_upload_load_start_land(broker: Any, make_gcs: Callable[..., Any]) -> None:
+    data = small_show()
+    agents = agents_at_homes(data)
+    async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
+        r = await client.post("/shows", content=data, headers={"content-type": "application/json"})
+        assert r.status_code == 201, r.text
+        show = r.json()
+        assert show["drones"] == N
+        await wait_fleet(client, N, lambda v: v["online"] and v["pos"] is not None)
+
+        r = await client.post(f"/shows/{show['id']}/load")
+        assert r.status_code == 200, r.text
+        load = r.json()
+        assert load["delivery"]["complete"], load
+        assert load["assignment"] == {str(i + 1): 11 + N - 1 - i for i in range(N)}
+        for a in agents:
+            cmd = a.received[0]
+            assert isinstance(cmd, LoadShow)
+            assert cmd.slot == int(next(k for k, v in load["assignment"].items() if v == a.sysid))
+            assert len(cmd.neighbour_key) == 32
+            assert json.loads(cmd.show_json)["drones"] == N
+
+        await wait_fleet(client, N, lambda v: v["state"] == "loaded" and v["show_id"] == show["id"])
+        r = await client.post(f"/shows/{show['id']}/start", json={"in_s": 30})
+        assert r.status_code == 200, r.text
+        assert r.json()["delivery"]["complete"]
+        assert all(isinstance(a.received[1], StartAt) for a in agents)
+
+        r = await client.delete(f"/shows/{show['id']}")
+        assert r.status_code == 409  # loaded on the fleet
+
+        r = await client.post("/fleet/land")
+        assert r.status_code == 200
+        assert r.json()["acked"] == sorted(a.sysid for a in agents)
+        assert all(isinstance(a.received[-1], Land) for a in agents)
+
+        r = await client.post("/fleet/12/hold")
+        assert r.json()["acked"] == [12]
+        assert (await client.post("/fleet/99/hold")).status_code == 404
+
+
+async def test_start_refused_unless_ready(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
+    data = small_show()
+    agents = agents_at_homes(data)
+    agents[0].clock_offset_ms = 400.0  # beyond ±50 ms
+    async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
+        sid = (await client.post("/shows", content=data)).json()["id"]
+        await wait_fleet(client, N, lambda v: v["online"] and v["pos"] is not None)
+        explicit = {str(i + 1): a.sysid for i, a in enumerate(agents)}
+        r = await client.post(f"/shows/{sid}/load", json={"assignment": explicit})
+        assert r.json()["delivery"]["complete"]
+        await wait_fleet(client, N, lambda v: v["state"] == "loaded")
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 10})
+        assert r.status_code == 409
+        assert list(r.json()["detail"]["not_ready"]) == [str(agents[0].sysid)]
+        assert "clock offset" in r.json()["detail"]["not_ready"][str(agents[0].sysid)]
+        assert all(len(a.received) == 1 for a in agents)  # nobody was told to start
+
+
+async def test_load_reports_silent_vehicles(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
+    data = small_show()
+    agents = agents_at_homes(data)[:3]
+    async with (
+        make_gcs(any_broker.port, ack_timeout_s=1.0) as client,
+        running_agents(agents, any_broker.port),
+    ):
+        sid = (await client.post("/shows", content=data)).json()["id"]
+        explicit = {"1": 11, "2": 12, "3": 13, "4": 200}
+        r = await client.post(f"/shows/{sid}/load", json={"assignment": explicit})
+        body = r.json()
+        assert r.status_code == 200
+        assert not body["delivery"]["complete"]
+        assert body["delivery"]["missing"] == [200]
+        assert body["delivery"]["attempts"] >= 2  # re-sent before giving up

@@ -22,6 +22,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("rehearse", "sim.rehearse_cli"),
     ("validate", "sim.show_cli"),
     ("schema", "sim.show_cli"),
+    ("import", "sim.show_cli"),
+    ("export", "sim.show_cli"),
     ("generate", "sim.generate_cli"),
     ("sim", "sim.sitl.cli"),
     ("agent", "companion.cli"),

@@ -1,58 +1,146 @@
-"""``skyform validate`` and ``skyform schema``."""
+"""``skyform validate``, ``skyform import``, ``skyform export`` and ``skyform schema``.
+
+``validate`` runs the admission engine (:mod:`shared.admission`) on a skyform
+JSON show, a Skybrush ``.skyc``, or a Skybrush CSV ZIP / folder: exit 0 valid
+(warnings allowed), 1 invalid, 2 unreadable.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
+from shared.admission import AdmissionConfig, AdmissionReport, admit_bytes, admit_files
 from shared.errors import ShowError
-from shared.show import compile_show, load_show
+from shared.importers import export_csv, import_files, import_show
+from shared.show.load import MAX_SHOW_BYTES
 from shared.show.model import Show
-from shared.topology import build_graph
 
 __all__ = ["register"]
+
+_MAX_FOLDER_FILES = 20_000
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     v = sub.add_parser(
         "validate",
-        help="check a show file",
-        description="Exit 0 valid, 1 invalid (every problem listed), 2 unreadable.",
+        help="admit a show: structure, kinematics, separation, geofence, energy",
+        description="Accepts .json, .skyc, or a Skybrush CSV ZIP/folder. "
+        "Exit 0 valid, 1 invalid (every finding listed), 2 unreadable.",
     )
     v.add_argument("show")
-    v.add_argument("--json", action="store_true", help="print the findings as JSON")
+    v.add_argument("--json", action="store_true", help="print the report (every finding) as JSON")
+    v.add_argument("--battery", type=float, default=None, help="battery endurance (s), default 900")
     v.set_defaults(func=run_validate)
+    i = sub.add_parser("import", help="convert a .skyc or Skybrush CSV show to skyform JSON")
+    i.add_argument("src")
+    i.add_argument("--out", required=True, help="skyform-show/1 JSON file to write")
+    i.set_defaults(func=run_import)
+    e = sub.add_parser("export", help="write one Skybrush CSV per drone")
+    e.add_argument("show")
+    e.add_argument("--out", required=True, help="folder to write drone_0001.csv … into")
+    e.add_argument("--frame", choices=("nwu", "ned"), default="nwu")
+    e.add_argument("--dt", type=float, default=0.1, help="sample period (s)")
+    e.set_defaults(func=run_export)
     s = sub.add_parser("schema", help="print the show format's JSON Schema")
     s.set_defaults(func=run_schema)
 
 
-def run_validate(args: argparse.Namespace) -> int:
+def _read_folder(p: Path) -> dict[str, bytes]:
+    files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() == ".csv")
+    if len(files) > _MAX_FOLDER_FILES:
+        raise ShowError("too many CSV files", where=str(p), why=f"> {_MAX_FOLDER_FILES}")
+    return {f.name: f.read_bytes() for f in files}
+
+
+def _read(path: str) -> bytes | dict[str, bytes]:
+    p = Path(path)
     try:
-        show = load_show(args.show)
-        cs = compile_show(show)
-        build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
+        if p.is_dir():
+            return _read_folder(p)
+        size = p.stat().st_size
+        if size > MAX_SHOW_BYTES:
+            raise ShowError("show file too large", where=path, why=f"{size} > {MAX_SHOW_BYTES}")
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise ShowError("show file not found", where=path) from None
+    except PermissionError:
+        raise ShowError("show file not readable", where=path, why="permission denied") from None
+
+
+def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
+    if as_json:
+        out = rep.model_dump(mode="json")
+        out["valid"] = rep.admitted
+        print(json.dumps(out))
+        return
+    for f in rep.findings:
+        where = f" [{f.field}]" if f.field else ""
+        print(f"{f.severity}: {f.rule}{where}: {f.message}", file=sys.stderr)
+    for n in rep.notes:
+        print(f"note: {n}", file=sys.stderr)
+    if rep.admitted:
+        print(
+            f"{path}: valid — {rep.name!r}, {rep.drones} drones, {rep.duration or 0:.1f} s"
+            f" ({len(rep.warnings)} warnings)"
+        )
+    else:
+        print(f"{path}: rejected — {len(rep.errors)} errors, {len(rep.warnings)} warnings")
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    cfg = (
+        AdmissionConfig()
+        if args.battery is None
+        else AdmissionConfig(battery_endurance=args.battery)
+    )
+    try:
+        raw = _read(args.show)
     except ShowError as exc:
-        unreadable = not exc.details
         if args.json:
-            print(json.dumps({"valid": False, "error": exc.what, "findings": exc.details}))
+            print(
+                json.dumps(
+                    {"valid": False, "admitted": False, "error": exc.message, "findings": []}
+                )
+            )
         else:
             print(f"skyform validate: {exc.message}", file=sys.stderr)
-        return 2 if unreadable else 1
-    except Exception as exc:
-        from shared.errors import SkyformError
+        return 2
+    show, rep = (
+        admit_files(raw, args.show, cfg)
+        if isinstance(raw, dict)
+        else admit_bytes(raw, args.show, cfg)
+    )
+    _print(rep, args.json, args.show)
+    if rep.admitted:
+        return 0
+    return 2 if show is None and any(f.rule == "structure.unreadable" for f in rep.findings) else 1
 
-        if not isinstance(exc, SkyformError):
-            raise
-        if args.json:
-            print(json.dumps({"valid": False, "error": exc.message, "findings": [exc.message]}))
-        else:
-            print(f"skyform validate: invalid show: {exc.message}", file=sys.stderr)
-        return 1
-    if args.json:
-        print(json.dumps({"valid": True, "name": show.name, "drones": show.drones, "findings": []}))
-    else:
-        print(f"{args.show}: valid — {show.name!r}, {show.drones} drones, {show.duration:.1f} s")
+
+def run_import(args: argparse.Namespace) -> int:
+    raw = _read(args.src)
+    imp = import_files(raw, args.src) if isinstance(raw, dict) else import_show(raw, args.src)
+    Path(args.out).write_text(imp.show.model_dump_json(exclude_none=True))
+    for n in imp.notes:
+        print(f"note: {n}", file=sys.stderr)
+    print(
+        f"{args.src} ({imp.format}) → {args.out}: {imp.show.drones} drones, "
+        f"{imp.show.duration:.1f} s, {len(imp.show.formations.keyframes)} keyframes"
+    )
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    raw = _read(args.show)
+    imp = import_files(raw, args.show) if isinstance(raw, dict) else import_show(raw, args.show)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = export_csv(imp.show, args.frame, args.dt)
+    for name, data in files.items():
+        (out / name).write_bytes(data)
+    print(f"{args.show} → {out}/: {len(files)} CSV files ({args.frame.upper()}, {args.dt} s)")
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from shared.admission.findings import AdmissionConfig, AdmissionReport, Finding
 from shared.admission.kinematics import check_kinematics
@@ -38,24 +39,46 @@ def check_ground_ends(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
             )
         )
     end = cs.sample(cs.duration).pos
-    dxy = np.hypot(end[:, 0] - homes[:, 0], end[:, 1] - homes[:, 1])
-    off = np.flatnonzero((dxy > cfg.home_tolerance) | (np.abs(end[:, 2]) > cfg.ground_tolerance))
+    dist, near = cKDTree(homes[:, :2]).query(end[:, :2])
+    own = np.hypot(end[:, 0] - homes[:, 0], end[:, 1] - homes[:, 1])
+    up = np.abs(end[:, 2]) > cfg.ground_tolerance
+    off = np.flatnonzero(up | (np.asarray(dist) > cfg.home_tolerance))
     if off.size:
-        k = int(off[np.argmax(dxy[off] + np.abs(end[off, 2]))])
+        k = int(off[np.argmax(np.asarray(dist)[off] + np.abs(end[off, 2]))])
         out.append(
             Finding(
                 severity="error",
                 rule="landing.at_home",
                 message=(
-                    f"drone {k + 1} ends {dxy[k]:.2f} m from its home at z = {end[k, 2]:.2f} m "
-                    f"(must land within {cfg.home_tolerance} m of home, |z| ≤ "
-                    f"{cfg.ground_tolerance} m; {off.size} drones)"
+                    f"drone {k + 1} ends {float(np.asarray(dist)[k]):.2f} m from the nearest home "
+                    f"at z = {end[k, 2]:.2f} m (must land within {cfg.home_tolerance} m of a home, "
+                    f"|z| ≤ {cfg.ground_tolerance} m; {off.size} drones)"
                 ),
                 drones=(off[:20] + 1).tolist(),
                 t=round(cs.duration, 3),
-                value=round(float(dxy[k]), 4),
+                value=round(float(np.asarray(dist)[k]), 4),
                 limit=cfg.home_tolerance,
                 count=int(off.size),
+            )
+        )
+    swapped = np.flatnonzero(
+        (own > cfg.home_tolerance) & ~up & (np.asarray(dist) <= cfg.home_tolerance)
+    )
+    if swapped.size:
+        k = int(swapped[0])
+        out.append(
+            Finding(
+                severity="warning",
+                rule="landing.other_home",
+                message=(
+                    f"drone {k + 1} lands on the home of drone {int(np.asarray(near)[k]) + 1}, "
+                    f"not its own ({swapped.size} drones land on another drone's home)"
+                ),
+                drones=(swapped[:20] + 1).tolist(),
+                t=round(cs.duration, 3),
+                value=round(float(own[k]), 4),
+                limit=cfg.home_tolerance,
+                count=int(swapped.size),
             )
         )
     return out

@@ -25,12 +25,16 @@ class Finding(BaseModel):
     severity: Severity
     rule: str = Field(description="rule id, e.g. 'kinematics.speed_xy'")
     message: str
-    field: str | None = Field(None, description="show-file field path, for structure findings")
+    field: str | None = Field(
+        default=None, description="show-file field path, for structure findings"
+    )
     drones: list[int] = Field(default_factory=list, description="drone slots (1..N)")
-    t: float | None = Field(None, description="show time of the worst case (s)")
-    value: float | None = Field(None, description="measured value, in the rule's unit")
-    limit: float | None = Field(None, description="limit the value was held against")
-    count: int = Field(1, description="how many samples/pairs breached (worst one reported)")
+    t: float | None = Field(default=None, description="show time of the worst case (s)")
+    value: float | None = Field(default=None, description="measured value, in the rule's unit")
+    limit: float | None = Field(default=None, description="limit the value was held against")
+    count: int = Field(
+        default=1, description="how many samples/pairs breached (worst one reported)"
+    )
 
 
 class AdmissionConfig(BaseModel):
@@ -66,9 +70,11 @@ class AdmissionReport(BaseModel):
     findings: list[Finding]
     name: str | None = None
     drones: int | None = None
-    duration: float | None = Field(None, description="s")
+    duration: float | None = Field(default=None, description="s")
     source: str = ""
-    format: str = Field("", description="detected input format: json, skyc, csv-zip, csv-dir")
+    format: str = Field(
+        default="", description="detected input format: json, skyc, csv-zip, csv-dir"
+    )
     notes: list[str] = Field(
         default_factory=list, description="import remarks (e.g. light opcodes skipped)"
     )

@@ -21,7 +21,7 @@ def sample_pos_vel(cs: CompiledShow, ts: F64) -> tuple[F64, F64, F64]:
     """Positions, velocities (T, N, 3) and analytic acceleration magnitudes (T, N) at ts (T,)."""
     ld = cs.leader(ts)
     # The offsets interpolant is the compiled show's own; reading it keeps both samplers equal.
-    pb, pbd, pbdd, _ = cs._offsets(ts)  # noqa: SLF001
+    pb, pbd, pbdd, _ = cs._offsets(ts)
     T, Td, Tdd = rotation_and_derivatives(
         ld.chi, ld.gamma, ld.chi_rate, ld.gamma_rate, ld.chi_acc, ld.gamma_acc
     )

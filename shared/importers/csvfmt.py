@@ -1,0 +1,150 @@
+"""Skybrush CSV shows: one file per drone, ``Time [msec],x,y,z,Red,Green,Blue``.
+
+Positions are NWU metres (x north, y west, z up) → local (x, −y, z); colours
+0–255. Import resamples every drone onto the union of their time stamps;
+export samples a show every ``dt`` s and writes NWU or NED (x north, y east,
+z down) on request.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+from typing import Literal
+
+import numpy as np
+
+from shared.errors import ShowError
+from shared.frames import F64
+from shared.importers.lights import LightTrack
+from shared.importers.tracks import Tracks
+from shared.show.evaluate import compile_show
+from shared.show.model import Show
+
+__all__ = ["HEADER", "export_csv", "parse_csv_files"]
+
+HEADER = "Time [msec],x,y,z,Red,Green,Blue"
+MAX_ROWS = 2_000_000
+Frame = Literal["nwu", "ned"]
+
+
+def _natural(name: str) -> list[object]:
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", name)]
+
+
+def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ShowError("CSV file is not UTF-8 text", where=where, why=str(exc)) from None
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
+    head = [h.strip().lower() for h in lines[0].split(",")]
+    want = [h.lower() for h in HEADER.split(",")]
+    if head[:7] != want:
+        raise ShowError(
+            "unexpected CSV header",
+            where=f"{where}:1",
+            why=f"got {lines[0][:80]!r}, expected {HEADER!r}",
+        )
+    if len(lines) < 2:
+        raise ShowError("CSV file has a header but no rows", where=where)
+    if len(lines) > MAX_ROWS:
+        raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
+    try:
+        arr = np.loadtxt(
+            io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2, usecols=range(7)
+        )
+    except ValueError as exc:
+        raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise ShowError(
+            "CSV value is not a finite number",
+            where=f"{where}:{r + 2}",
+            why=f"column {HEADER.split(',')[c]!r} = {arr[r, c]}",
+        )
+    t = arr[:, 0] / 1000.0
+    d = np.diff(t)
+    if (d <= 0).any():
+        r = int(np.argmax(d <= 0))
+        raise ShowError(
+            "CSV times must increase",
+            where=f"{where}:{r + 3}",
+            why=f"{arr[r + 1, 0]} ms after {arr[r, 0]} ms",
+        )
+    rgb = arr[:, 4:7]
+    if ((rgb < 0) | (rgb > 255)).any():
+        r = int(np.argwhere((rgb < 0) | (rgb > 255))[0][0])
+        raise ShowError(
+            "CSV colour out of 0..255", where=f"{where}:{r + 2}", why=f"got {rgb[r].tolist()}"
+        )
+    return t, arr[:, 1:4], rgb
+
+
+def parse_csv_files(files: dict[str, bytes], source: str) -> Tracks:
+    """One CSV per drone (slot order = natural sort of the file names) → tracks."""
+    names = sorted(
+        (
+            n
+            for n in files
+            if n.lower().endswith(".csv") and not n.rsplit("/", 1)[-1].startswith(".")
+        ),
+        key=_natural,
+    )
+    if not names:
+        raise ShowError(
+            "no CSV files found", where=source, why="expected one '<drone>.csv' per drone"
+        )
+    parsed = [_parse_one(n, files[n], f"{source}: {n}") for n in names]
+    ts = np.unique(np.concatenate([p[0] for p in parsed]))
+    pos = np.empty((len(ts), len(parsed), 3))
+    lights: list[LightTrack] = []
+    for i, (t, p, rgb) in enumerate(parsed):
+        for c in range(3):
+            pos[:, i, c] = np.interp(ts, t, p[:, c])
+        pts = [
+            (float(tt), (int(r), int(g), int(b)))
+            for tt, (r, g, b) in zip(t - ts[0], np.rint(rgb), strict=True)
+        ]
+        lights.append(LightTrack(points=pts))
+    pos[..., 1] = -pos[..., 1]  # NWU → local (east = −west)
+    name = source.rstrip("/").rsplit("/", 1)[-1]
+    tr = Tracks(ts=ts, pos=pos, lights=lights, name=_printable(name) or "imported CSV show")
+    if not math.isclose(float(ts[0]), 0.0, abs_tol=1e-9):
+        tr.notes.append(f"first CSV time stamp {ts[0]:.3f} s is taken as show time 0")
+    return tr
+
+
+def _printable(s: str) -> str:
+    return "".join(ch for ch in s if ch.isprintable()).strip()[:200]
+
+
+def export_csv(show: Show, frame: Frame = "nwu", dt: float = 0.1) -> dict[str, bytes]:
+    """Per-drone CSV files (``drone_0001.csv`` …) sampled every dt s in NWU or NED."""
+    cs = compile_show(show)
+    ts = np.arange(0.0, cs.duration + 1e-9, dt)
+    if ts[-1] < cs.duration - 1e-9:
+        ts = np.append(ts, cs.duration)
+    pos = cs.sample(ts).pos
+    col = cs.colors(ts)
+    if frame == "nwu":
+        pos[..., 1] = -pos[..., 1]
+        head = HEADER
+    elif frame == "ned":
+        pos[..., 2] = -pos[..., 2]
+        head = HEADER
+    else:
+        raise ShowError(f"unknown frame {frame!r}", where="--frame", why="nwu or ned")
+    ms = np.rint(ts * 1000).astype(np.int64)
+    out: dict[str, bytes] = {}
+    for i in range(cs.n):
+        buf = io.StringIO()
+        buf.write(head + "\n")
+        block = np.column_stack((ms, np.round(pos[:, i], 4), col[:, i]))
+        np.savetxt(buf, block, fmt=["%d", "%.4f", "%.4f", "%.4f", "%d", "%d", "%d"], delimiter=",")
+        out[f"drone_{i + 1:04d}.csv"] = buf.getvalue().encode()
+    return out

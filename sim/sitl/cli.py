@@ -95,6 +95,11 @@ def _homes(args: argparse.Namespace, n: int) -> tuple[F64, GeoOrigin | None]:
     origin = None
     if show.origin is not None:
         origin = GeoOrigin(show.origin.lat, show.origin.lon, show.origin.alt_amsl)
+        # The show's x axis points heading_deg clockwise from north; the SITL's is north.
+        h = math.radians(show.origin.heading_deg)
+        x, y = pos[:, 0].copy(), pos[:, 1].copy()
+        pos[:, 0] = x * math.cos(h) - y * math.sin(h)
+        pos[:, 1] = x * math.sin(h) + y * math.cos(h)
     return pos, origin
 
 

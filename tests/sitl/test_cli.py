@@ -6,10 +6,13 @@ import asyncio
 import os
 import socket
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from sim.cli import main
+from sim.cli import build_parser, main
+from sim.sitl.cli import build_config
 from tests.sitl.helpers import Client
 
 pytestmark = pytest.mark.timeout(60)
@@ -80,3 +83,23 @@ async def test_cli_process_serves_its_ports() -> None:
     finally:
         proc.terminate()
         await asyncio.wait_for(proc.wait(), 10)
+
+
+SHOW = Path(__file__).resolve().parents[2] / "shows" / "default.json"
+
+
+@pytest.mark.skipif(not SHOW.exists(), reason="no example show")
+def test_homes_from_a_show(capsys: pytest.CaptureFixture[str]) -> None:
+    from shared.show import compile_show, load_show
+
+    show = load_show(SHOW)
+    args = build_parser().parse_args(["sim", "-n", str(show.drones), "--show", str(SHOW)])
+    cfg = build_config(args)
+    assert cfg.homes is not None
+    expected = compile_show(show).homes
+    if show.origin is not None and show.origin.heading_deg == 0.0:
+        np.testing.assert_allclose(cfg.homes[:, :2], expected[:, :2])
+        assert cfg.origin.lat == show.origin.lat
+    assert np.all(cfg.homes[:, 2] == 0.0)
+    assert main(["sim", "-n", str(show.drones + 1), "--show", str(SHOW)]) == 2
+    assert "--vehicles" in capsys.readouterr().err

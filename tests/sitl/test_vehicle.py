@@ -194,3 +194,12 @@ def test_any_command_gets_one_ack_and_never_raises(command: int, params: list[fl
     acks = [r for r in replies if r.message.get_type() == "COMMAND_ACK"]
     assert len(acks) == 1
     f.step()
+
+
+def test_hold_against_wind() -> None:
+    f = fleet(wind="steady=6@270")  # from the west: blows east
+    airborne(f)
+    run(f, 10.0)
+    # The velocity loop's integrator and the hold loop keep the drone near its takeoff point.
+    assert 0.0 < f.positions()[0, 1] < 1.0  # pushed east a little, not blown away
+    assert f.vehicles[0].mode is Mode.HOLD

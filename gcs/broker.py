@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 import socket
 from types import TracebackType
 
@@ -11,6 +12,8 @@ from amqtt.broker import Broker
 from shared.errors import ConfigError
 
 __all__ = ["EmbeddedBroker", "free_port"]
+
+log = logging.getLogger("skyform.gcs.broker")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -59,7 +62,10 @@ class EmbeddedBroker:
     async def stop(self) -> None:
         if self._broker is not None:
             broker, self._broker = self._broker, None
-            await asyncio.wait_for(broker.shutdown(), 10)
+            try:
+                await asyncio.wait_for(broker.shutdown(), 5)
+            except TimeoutError:  # amqtt 0.12 can hang while clients are still connected
+                log.warning("embedded broker on port %d did not stop in 5 s", self.port)
 
     async def __aenter__(self) -> EmbeddedBroker:
         await self.start()

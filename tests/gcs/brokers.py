@@ -5,9 +5,9 @@ from __future__ import annotations
 import asyncio
 import shutil
 import socket
-import subprocess
 import time
 from pathlib import Path
+from subprocess import DEVNULL
 
 from gcs.broker import EmbeddedBroker, free_port
 
@@ -38,21 +38,19 @@ class Mosquitto:
         self.conf.write_text(
             f"listener {self.port} 127.0.0.1\nallow_anonymous true\nmax_queued_messages 100000\n"
         )
-        self.proc: subprocess.Popen[bytes] | None = None
+        self.proc: asyncio.subprocess.Process | None = None
 
     async def start(self) -> None:
         assert MOSQUITTO is not None
-        self.proc = subprocess.Popen(
-            [MOSQUITTO, "-c", str(self.conf)],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+        self.proc = await asyncio.create_subprocess_exec(
+            MOSQUITTO, "-c", str(self.conf), stdout=DEVNULL, stderr=DEVNULL
         )
         await asyncio.to_thread(_wait_port, self.port, True)
 
     async def stop(self) -> None:
         if self.proc is not None:
             self.proc.terminate()
-            await asyncio.to_thread(self.proc.wait, 5)
+            await asyncio.wait_for(self.proc.wait(), 5)
             self.proc = None
             await asyncio.to_thread(_wait_port, self.port, False)
 

@@ -1,0 +1,70 @@
+"""Known-answer tests for the fleet protocol, settings parsing and the CLI's errors."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from gcs.cli import register, settings_from_args
+from gcs.settings import parse_mqtt
+from shared.errors import ConfigError
+from shared.fleet_protocol import QOS, Ack, Command, Topics, parse_vehicle_topic
+
+
+def test_topics_and_payloads() -> None:
+    assert Topics.vehicle(7, "cmd") == "skyform/v1/vehicle/7/cmd"
+    assert Topics.show("ab12") == "skyform/v1/show/ab12"
+    assert Topics.all_vehicles("telemetry") == "skyform/v1/vehicle/+/telemetry"
+    assert parse_vehicle_topic("skyform/v1/vehicle/7/ack") == (7, "ack")
+    assert parse_vehicle_topic("skyform/v2/vehicle/7/ack") is None
+    assert parse_vehicle_topic("skyform/v1/vehicle/x/ack") is None
+    assert Command(id="land-1.7", kind="land").encode() == (
+        b'{"v":1,"id":"land-1.7","kind":"land","show_id":null,"at_utc":null}'
+    )
+    assert Ack.model_validate_json(b'{"v":1,"id":"a","sysid":3}') == Ack(id="a", sysid=3)
+    assert QOS["telemetry"] == 0
+    assert QOS["cmd"] == QOS["ack"] == QOS["assign"] == 1
+
+
+@given(st.text(max_size=60))
+def test_topic_parser_total(topic: str) -> None:
+    out = parse_vehicle_topic(topic)
+    assert out is None or isinstance(out[0], int)
+
+
+def test_parse_mqtt() -> None:
+    u = parse_mqtt("mqtt://op:s%40cret@broker.local:1999")
+    assert (u.host, u.port, u.username, u.password, u.embedded) == (
+        "broker.local",
+        1999,
+        "op",
+        "s@cret",
+        False,
+    )
+    assert parse_mqtt("mqtts://h").port == 8883
+    assert parse_mqtt("embedded", 2000).port == 2000
+    for bad in ("http://x", "mqtt://", "mqtt://h:99999", "nonsense"):
+        with pytest.raises(ConfigError):
+            parse_mqtt(bad)
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    register(p.add_subparsers())
+    return p.parse_args(["gcs", *argv])
+
+
+def test_cli_settings(tmp_path: pytest.TempPathFactory) -> None:
+    s = settings_from_args(_args("--token", "abcdefgh1", "--mqtt", "mqtt://h:1", "--open-reads"))
+    assert s.token == "abcdefgh1"
+    assert s.open_reads
+    assert not s.mqtt.embedded
+    with pytest.raises(ConfigError, match="token too short"):
+        settings_from_args(_args("--token", "x"))
+    with pytest.raises(ConfigError, match="token file"):
+        settings_from_args(_args("--token-file", "/nonexistent/token"))
+    with pytest.raises(ConfigError, match="out of range"):
+        settings_from_args(_args("--port", "0", "--token", "abcdefgh1"))

@@ -1,0 +1,77 @@
+"""Persistence across a GCS restart, and a broker restart mid-show."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from companion.ground_link import Abort, Land
+from tests.gcs.agents import running_agents
+from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
+
+pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
+
+
+async def _loaded_and_started(client: Any, data: bytes) -> tuple[str, float]:
+    sid = (await client.post("/shows", content=data)).json()["id"]
+    await wait_fleet(client, N, lambda v: v["online"] and v["pos"] is not None)
+    assert (await client.post(f"/shows/{sid}/load")).json()["delivery"]["complete"]
+    await wait_fleet(client, N, lambda v: v["state"] == "loaded")
+    r = await client.post(f"/shows/{sid}/start", json={"in_s": 60})
+    assert r.status_code == 200, r.text
+    return sid, r.json()["start_at"]
+
+
+async def test_gcs_restart_keeps_everything(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
+    data = small_show()
+    agents = agents_at_homes(data)
+    async with running_agents(agents, any_broker.port):
+        async with make_gcs(any_broker.port) as client:
+            sid, start_at = await _loaded_and_started(client, data)
+            assignment = (await client.get(f"/shows/{sid}")).json()
+        async with make_gcs(any_broker.port) as client:  # same DB, new app
+            shows = (await client.get("/shows")).json()
+            assert [s["id"] for s in shows] == [sid]
+            assert shows[0]["loaded"]
+            assert shows[0]["sha256"] == assignment["sha256"]
+            gcs = client._transport.app.state.gcs  # type: ignore[attr-defined]
+            plan = await gcs.plan()
+            assert plan.show_id == sid
+            assert plan.start_at == pytest.approx(start_at)
+            assert sorted(plan.assignment.values()) == [a.sysid for a in agents]
+            # the loaded show cannot be deleted, another cannot be loaded mid-show
+            assert (await client.delete(f"/shows/{sid}")).status_code == 409
+            assert (await client.post(f"/shows/{sid}/load")).status_code == 409
+            await wait_fleet(client, N, lambda v: v["online"])
+            r = await client.post("/fleet/abort")
+            assert r.json()["complete"], r.json()
+        # agents got one LoadShow each: the re-published retained assignment was re-acked
+        assert all(a.kinds().count("LoadShow") == 1 for a in agents)
+        assert all(isinstance(a.received[-1], Abort) for a in agents)
+
+
+async def test_broker_restart(broker: Any, make_gcs: Callable[..., Any]) -> None:
+    if not hasattr(broker, "proc"):
+        pytest.skip("amqtt 0.12 shutdown hangs while clients are connected: Mosquitto only")
+    data = small_show()
+    agents = agents_at_homes(data)
+    async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
+        sid, _ = await _loaded_and_started(client, data)
+        gcs = client._transport.app.state.gcs  # type: ignore[attr-defined]
+        before = gcs.link.connects
+        await broker.restart()
+        async with asyncio.timeout(15):
+            while gcs.link.connects == before or not all(  # noqa: ASYNC110
+                a.link and a.link.connected for a in agents
+            ):
+                await asyncio.sleep(0.05)
+        r = await client.post("/fleet/land")
+        assert r.json()["complete"], r.json()
+        assert all(isinstance(a.received[-1], Land) for a in agents)
+        # the retained show is back on the broker (a fresh agent would get it)
+        assert (await client.get(f"/shows/{sid}")).json()["loaded"]
+        assert json.loads(data)["drones"] == N

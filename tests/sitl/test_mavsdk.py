@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from shared.geodesy import local_to_geodetic
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from tests.sitl.helpers import eventually
 
@@ -67,3 +68,41 @@ async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
                 async for armed in telemetry.subscribe_armed():
                     if not armed:
                         break
+
+
+async def test_mavsdk_two_vehicles_each_answers_for_itself() -> None:
+    cfg = FleetConfig(n=2, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    async with SimFleet(cfg) as fleet:
+        conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(conf) as sdk:
+            for port in fleet.api_ports:
+                await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+            assert await sdk.first_autopilot(timeout_s=10) is not None
+            systems: list[object] = []
+
+            async def two() -> bool:
+                systems[:] = await sdk.get_systems()
+                return len(systems) == 2
+
+            for _ in range(100):
+                if await two():
+                    break
+                await asyncio.sleep(0.05)
+            assert len(systems) == 2
+            by_id = {await s.get_system_id(): s for s in systems}  # type: ignore[attr-defined]
+            assert set(by_id) == {1, 2}
+            # Arm vehicle 2 only: MAVSDK sends to both ports, vehicle 1 must ignore it.
+            await ActionAsync(by_id[2]).arm()
+            assert [v.armed for v in fleet.vehicles] == [False, True]
+            # Its reported position is the true one, through the geodesy around the origin.
+            telemetry = TelemetryAsync(by_id[2])
+            stream = telemetry.subscribe_position()
+            pos = await asyncio.wait_for(anext(stream), 5)
+            await stream.aclose()
+            truth = fleet.positions()[1]
+            lat, lon, _ = local_to_geodetic(cfg.origin, truth)
+            assert pos.latitude_deg == pytest.approx(float(lat), abs=1e-6)
+            assert pos.longitude_deg == pytest.approx(float(lon), abs=1e-6)
+            assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.05)
+            await ActionAsync(by_id[2]).disarm()
+            assert not fleet.vehicles[1].armed

@@ -84,7 +84,7 @@ class Tracks:
             "drones": int(self.pos.shape[1]),
             "duration": duration,
             "leader": {
-                "interp": "linear",
+                "interp": "smooth",
                 "orientation": "keyframes",
                 "keyframes": [{"t": 0.0, "pos": leader.tolist()}],
             },

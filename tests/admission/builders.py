@@ -1,0 +1,103 @@
+"""Test inputs built from the documented layouts: .skyc archives, CSV ZIPs, small shows."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import zipfile
+from typing import Any
+
+# Light opcodes (documented Skybrush/ledctrl layout): op, byte args, varint ticks of 1/50 s.
+SET_COLOR, FADE_TO_COLOR, SLEEP, LOOP_BEGIN, LOOP_END, END, JUMP = 4, 8, 2, 12, 13, 0, 0x12
+
+
+def varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        out.append(b | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def light_program() -> bytes:
+    return bytes(
+        [SET_COLOR, 255, 0, 0, *varint(100), FADE_TO_COLOR, 0, 0, 255, *varint(150)]
+        + [LOOP_BEGIN, 2, SET_COLOR, 0, 255, 0, *varint(25), LOOP_END, JUMP, *varint(0), END]
+    )
+
+
+def skyc_show(n: int = 4, spacing: float = 3.0) -> dict[str, Any]:
+    """show.json: n drones take off (cubic Bézier), swing west on a quadratic, land home."""
+    drones = []
+    for i in range(n):
+        x, y = 0.0, i * spacing  # NWU: y grows to the west
+        pts = [
+            [0.0, [x, y, 0.0], []],
+            [8.0, [x, y, 10.0], [[x, y, 0.0], [x, y, 10.0]]],
+            [18.0, [x + 6.0, y + 4.0, 12.0], [[x + 6.0, y, 11.0]]],
+            [28.0, [x, y, 10.0], [[x, y + 4.0, 11.0]]],
+            [36.0, [x, y, 0.0], [[x, y, 10.0], [x, y, 0.0]]],
+        ]
+        drones.append({
+            "type": "generic",
+            "settings": {
+                "name": f"Drone {i + 1}",
+                "home": [x, y, 0.0],
+                "trajectory": {"version": 1, "points": pts, "takeoffTime": 0.0},
+                "lights": {"version": 1, "data": base64.b64encode(light_program()).decode()},
+            },
+        })  # fmt: skip
+    return {
+        "version": 1,
+        "settings": {
+            "validation": {
+                "maxAltitude": 50,
+                "maxVelocityXY": 8,
+                "maxVelocityZ": 4,
+                "minDistance": 1.5,
+            },
+            "geofence": {
+                "version": 1,
+                "polygons": [
+                    {"isInclusion": True, "points": [[-40, -40], [40, -40], [40, 60], [-40, 60]]}
+                ],
+            },
+        },  # fmt: skip
+        "swarm": {"drones": drones},
+        "environment": {"location": {"origin": [8.5456, 47.3977, 488.0], "orientation": 0}},
+        "meta": {"title": "skyc test"},
+    }
+
+
+def zip_bytes(files: dict[str, bytes], method: int = zipfile.ZIP_DEFLATED) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", method) as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def skyc_bytes(obj: dict[str, Any] | None = None) -> bytes:
+    return zip_bytes({"show.json": json.dumps(obj or skyc_show()).encode()})
+
+
+def hover(n: int = 4, **over: Any) -> dict[str, Any]:
+    """Take off, hover in a square at 10 m, land: well inside every default limit."""
+    a = [[x, y, 0.0] for x in (-3.0, 3.0) for y in (-3.0, 3.0)][:n]
+    d: dict[str, Any] = {
+        "format": "skyform-show/1",
+        "name": "hover",
+        "drones": n,
+        "duration": 40.0,
+        "leader": {"keyframes": [
+            {"t": 0, "pos": [0, 0, 0]}, {"t": 12, "pos": [0, 0, 10]},
+            {"t": 28, "pos": [0, 0, 10]}, {"t": 40, "pos": [0, 0, 0]}]},
+        "formations": {"keyframes": [{"t": 0, "offsets": a}]},
+        "geofence": {"polygon": [[-30, -30], [-30, 30], [30, 30], [30, -30]]},
+        "topology": {"kind": "complete", "pinned": "all"},
+    }  # fmt: skip
+    d.update(over)
+    return d

@@ -1,0 +1,126 @@
+"""Skybrush .skyc and CSV import, CSV export, and hostile uploads."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.admission import admit_bytes, admit_files
+from shared.importers import export_csv, import_show, parse_skyc
+from shared.importers.lights import decode_light_program
+from shared.show import compile_show, parse_show
+from sim.cli import main
+
+from .builders import hover, light_program, skyc_bytes, skyc_show, zip_bytes
+
+
+def test_skyc_converts_validates_and_stays_within_1cm() -> None:
+    show, rep = admit_bytes(skyc_bytes(), "test.skyc")
+    assert show is not None and rep.format == "skyc", rep.findings
+    assert rep.admitted, [f.message for f in rep.findings if f.severity == "error"]
+    assert show.limits.max_altitude == 50 and show.limits.min_separation == 1.5
+    _, paths = parse_skyc(skyc_show(), "t")
+    ts = np.linspace(0.0, show.duration, 20_001)
+    got = compile_show(show).sample(ts).pos
+    want = np.stack([p(ts) for p in paths], axis=1)
+    want[..., 1] *= -1  # NWU → local east
+    err = float(np.linalg.norm(got - want, axis=-1).max())
+    assert err < 0.01, f"converted path deviates {err * 100:.2f} cm from the Bézier"
+    # NWU y = +west → local east is negative for drones placed west
+    assert compile_show(show).homes[1, 1] == pytest.approx(-3.0)
+    assert any("JUMP" in n for n in rep.notes)
+
+
+def test_light_program_decoding() -> None:
+    tr = decode_light_program(light_program(), 100.0, "t")
+    cols = {c for _, c in tr.points}
+    assert {(255, 0, 0), (0, 0, 255), (0, 255, 0)} <= cols
+    fade_end = [t for t, c in tr.points if c == (0, 0, 255)][0]
+    assert fade_end == pytest.approx(2.0 + 3.0)  # 100 ticks set + 150 ticks fade
+    assert tr.skipped == {"JUMP": 1}
+
+
+def test_csv_round_trip(tmp_path: Path) -> None:
+    src = parse_show(hover())
+    files = export_csv(src, "nwu", dt=0.1)
+    show, rep = admit_bytes(zip_bytes(files), "show.zip")
+    assert show is not None and rep.admitted and rep.format == "csv-zip", rep.findings
+    ts = np.linspace(0, src.duration, 801)
+    a, b = compile_show(src).sample(ts).pos, compile_show(show).sample(ts).pos
+    assert np.abs(a - b).max() < 0.02
+    ned = export_csv(src, "ned")
+    row = ned["drone_0001.csv"].decode().splitlines()[200].split(",")
+    assert float(row[3]) < 0  # NED: z down while airborne
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    show2, rep2 = admit_files({p.name: p.read_bytes() for p in tmp_path.iterdir()}, str(tmp_path))
+    assert show2 is not None and rep2.admitted
+
+
+def test_cli_validate_import_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    skyc = tmp_path / "s.skyc"
+    skyc.write_bytes(skyc_bytes())
+    assert main(["validate", str(skyc), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["valid"] and out["format"] == "skyc"
+    assert main(["import", str(skyc), "--out", str(tmp_path / "s.json")]) == 0
+    assert main(["export", str(tmp_path / "s.json"), "--out", str(tmp_path / "csv")]) == 0
+    assert main(["validate", str(tmp_path / "csv")]) == 0
+    assert main(["validate", str(tmp_path / "nope.skyc")]) == 2
+
+
+def _zip_with_declared_size(size: int) -> bytes:
+    data = bytearray(zip_bytes({"show.json": b"{}"}, zipfile.ZIP_STORED))
+    # patch the central directory's uncompressed size (offset 24 in the CD header)
+    cd = data.rfind(b"PK\x01\x02")
+    data[cd + 24 : cd + 28] = struct.pack("<I", size)
+    return bytes(data)
+
+
+HOSTILE = {
+    "zip bomb": (zip_bytes({"a.csv": b"0" * (300 * 1024 * 1024)}), "ZIP bomb"),
+    "path traversal": (zip_bytes({"../../etc/x.csv": b"x"}), "unsafe member name"),
+    "2 GB declared": (_zip_with_declared_size(2_000_000_000), "too large"),
+    "not a zip": (b"PK\x03\x04garbage", "not a readable ZIP"),
+    "NaN in json": (json.dumps(hover()).replace("10]", "NaN]", 1).encode(), "finite"),
+    "Inf in csv": (zip_bytes({"d1.csv": b"Time [msec],x,y,z,Red,Green,Blue\n0,0,0,inf,0,0,0\n"}), "finite"),
+    "empty csv": (zip_bytes({"d1.csv": b""}), "empty"),
+    "no drones": (skyc_bytes({"swarm": {"drones": []}}), "no drones"),
+    "empty points": (skyc_bytes({"swarm": {"drones": [{"settings": {"trajectory": {"points": []}}}]}}), "no points"),
+    "wrong count": (json.dumps({**hover(), "drones": 5}).encode(), "but drones = 5"),
+    "unicode name ctrl": (zip_bytes({"dr\u202eone\x07.csv": b"x"}), "unsafe member name"),
+    "bad base64": (skyc_bytes({**skyc_show(1), "swarm": {"drones": [{"settings": {**skyc_show(1)["swarm"]["drones"][0]["settings"], "lights": {"version": 1, "data": "@@@"}}}]}}), "base64"),
+    "truncated json": (b'{"format": "skyform-show/1", ', "not valid JSON"),
+    "empty": (b"", "empty"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_input_gives_clear_error(case: str) -> None:
+    data, expect = HOSTILE[case]
+    show, rep = admit_bytes(data, f"{case}.zip" if data[:2] == b"PK" else f"{case}.json")
+    assert show is None and not rep.admitted
+    text = " ".join(f.message for f in rep.findings)
+    assert expect.lower() in text.lower(), text
+    assert "Traceback" not in text
+
+
+def test_unicode_csv_names_are_fine() -> None:
+    files = {
+        f"Drohne_ü_{i}.csv": b
+        for i, b in enumerate(export_csv(parse_show(hover()), "nwu").values())
+    }
+    show, rep = admit_bytes(zip_bytes(files), "ünï.zip")
+    assert show is not None and rep.admitted, rep.findings
+
+
+def test_skyc_needs_zip() -> None:
+    with pytest.raises(Exception, match="must be a ZIP"):
+        import_show(b"{}", "x.skyc")
+    assert io  # keep import for readers of this module

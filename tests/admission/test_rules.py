@@ -1,0 +1,124 @@
+"""Each admission rule: a passing and a failing case."""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Any
+
+import pytest
+
+from shared.admission import AdmissionConfig, admit, admit_bytes
+from shared.show import parse_show
+
+from .builders import hover
+
+
+def rules(d: dict[str, Any], cfg: AdmissionConfig | None = None) -> dict[str, str]:
+    rep = admit(parse_show(d), cfg)
+    return {f.rule: f.severity for f in rep.findings}
+
+
+def test_hover_passes_every_rule() -> None:
+    rep = admit(parse_show(hover()))
+    assert rep.admitted, rep.findings
+    assert rep.findings == []
+
+
+def _leader(d: dict[str, Any], alt: float, t_up: float = 12.0) -> dict[str, Any]:
+    d = copy.deepcopy(d)
+    k = d["leader"]["keyframes"]
+    k[1] = {"t": t_up, "pos": [0, 0, alt]}
+    k[2]["pos"] = [0, 0, alt]
+    return d
+
+
+@pytest.mark.parametrize(
+    ("mutate", "rule"),
+    [
+        (lambda d: _leader(d, 10, t_up=2.0), "kinematics.climb"),
+        (lambda d: _leader(d, 130, t_up=12.0), "kinematics.altitude_max"),
+        (lambda d: {**d, "geofence": {"polygon": [[-4, -4], [-4, 4], [4, 4], [4, -4]]}},
+         "geofence.margin"),
+        (lambda d: {**d, "limits": {"min_separation": 7.0}}, "separation.min_distance"),
+    ],
+)  # fmt: skip
+def test_failing_cases(mutate: Any, rule: str) -> None:
+    r = rules(mutate(hover()))
+    assert r.get(rule) == "error", r
+
+
+def test_horizontal_speed_and_accel() -> None:
+    d = hover()
+    d["leader"]["keyframes"][2] = {"t": 20, "pos": [0, 0, 10]}
+    d["leader"]["keyframes"].insert(3, {"t": 22, "pos": [20, 0, 10]})
+    d["leader"]["keyframes"].insert(4, {"t": 28, "pos": [0, 0, 10]})
+    d["geofence"]["polygon"] = [[-60, -60], [-60, 60], [60, 60], [60, -60]]
+    r = rules(d)
+    assert r["kinematics.speed_xy"] == "error" and r["kinematics.accel"] == "error", r
+
+
+def test_descent_and_headroom_warning() -> None:
+    d = hover()
+    d["leader"]["keyframes"][3]["t"] = 31.0  # 10 m in 3 s: peak 6.25 m/s down
+    assert rules(d)["kinematics.descent"] == "error"
+    d["leader"]["keyframes"][3]["t"] = 35.0  # peak ≈ 2.7 m/s: > 80 % of 3 m/s
+    r = rules(d)
+    assert r.get("feasibility.descent") == "warning" and "kinematics.descent" not in r, r
+    assert admit(parse_show(d)).admitted
+
+
+def test_min_altitude_band() -> None:
+    d = hover(limits={"min_altitude": 12.0})
+    assert rules(d).get("kinematics.altitude_min") is None  # over its home the whole time
+    d["leader"]["keyframes"][2]["pos"] = [10, 0, 10]
+    d["leader"]["keyframes"][1]["pos"] = [10, 0, 10]
+    assert rules(d)["kinematics.altitude_min"] == "error"
+
+
+def test_ground_drones_are_excluded_from_separation() -> None:
+    d = hover()
+    d["formations"]["keyframes"] = [
+        {"t": 0, "offsets": [[0, 0, 0], [0.8, 0, 0], [3, 3, 0], [-3, 3, 0]]}
+    ]
+    r = rules(d)
+    assert r.get("separation.min_distance") == "error"  # 0.8 m apart in the air
+    # but 0.8 m on the ground alone is fine: sit still the whole show
+    d["leader"]["keyframes"] = [{"t": 0, "pos": [0, 0, 0]}]
+    assert "separation.min_distance" not in rules(d)
+
+
+def test_takeoff_and_landing_at_home() -> None:
+    d = hover()
+    d["leader"]["keyframes"][0]["pos"] = [0, 0, 2]
+    assert rules(d)["takeoff.on_ground"] == "error"
+    d = hover()
+    d["leader"]["keyframes"][3]["pos"] = [15, 0, 0]
+    assert rules(d)["landing.at_home"] == "error"
+
+
+def test_energy_warn_and_reject() -> None:
+    d = hover()
+    assert "energy.flight_time" not in rules(d, AdmissionConfig(battery_endurance=60))
+    assert rules(d, AdmissionConfig(battery_endurance=36))["energy.flight_time"] == "warning"
+    assert rules(d, AdmissionConfig(battery_endurance=20))["energy.flight_time"] == "error"
+
+
+def test_topology_must_reach_leader() -> None:
+    d = hover(topology={"kind": "edges", "edges": [[1, 2, 1.0], [3, 4, 1.0]], "pinned": [1]})
+    assert rules(d)["structure.topology"] == "error"
+
+
+def test_structure_errors_name_the_field() -> None:
+    d = hover()
+    d["formations"]["keyframes"][0]["offsets"][1][0] = "x"
+    show, rep = admit_bytes(json.dumps(d).encode(), "bad.json")
+    assert show is None and not rep.admitted
+    assert any(f.field and "formations.keyframes[0].offsets[1]" in f.field for f in rep.findings)
+
+
+def test_finding_fields() -> None:
+    rep = admit(parse_show(_leader(hover(), 130)))
+    f = next(f for f in rep.findings if f.rule == "kinematics.altitude_max")
+    assert f.drones and f.t is not None and f.value is not None and f.value > 120
+    assert f.limit == 120.0 and "drone" in f.message and "limits.max_altitude" in f.message

@@ -189,9 +189,13 @@ class SeedPlant:
 
     @property
     def vel(self) -> F64:
-        """Ground velocity (m/s): the kinematics plus the wind the drone is in."""
-        air = np.where(self._ground[:, None], 0.0, 1.0)
-        vel: F64 = velocity_from_polar(self.v, self.gamma, self.chi) + air * self._wind
+        """The model's velocity state v·(cosγ cosχ, cosγ sinχ, sinγ) (m/s).
+
+        As in the paper, the measured (v, γ, χ) are the vehicle's own states and
+        the wind is a disturbance of the position kinematics, which the
+        position-channel observers estimate; the ground track differs by it.
+        """
+        vel: F64 = velocity_from_polar(self.v, self.gamma, self.chi)
         return vel
 
     def state(self) -> FleetState:

@@ -30,7 +30,7 @@ from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity, to_command
 from shared.control.smdo import SuperTwistingObserver
 from shared.control.types import Command, FleetState, NeighbourInputs, Reference
-from shared.frames import F64, polar_from_velocity, rotation_and_derivatives
+from shared.frames import F64, polar_from_velocity, rotation_and_derivatives, wrap_angle
 
 __all__ = ["FormationController", "consensus_velocity"]
 
@@ -148,5 +148,23 @@ class FormationController:
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
-            self.obs_vel.predict(np.einsum("nij,nj->ni", Minv, self.vel_cmd - state.vel), dt)
+            self.obs_vel.predict(self._model_rate(state.vel, cmd, Minv), dt)
         return cmd
+
+    def _model_rate(self, vel: F64, cmd: Command, Minv: F64) -> F64:
+        """Nominal dV/dt under the command just issued (the observer's f)."""
+        cart: F64 = np.einsum("nij,nj->ni", Minv, self.vel_cmd - vel)
+        if self.g.vehicle_model != "seed":
+            return cart
+        # The paper's lags act on (v, γ, χ); map their rates through ∂V/∂(v, γ, χ).
+        g = self.g
+        v, gamma, chi = polar_from_velocity(vel)
+        T = _track_axes(vel)
+        rates = (
+            T[:, :, 0] * ((cmd.speed - v) / g.tau_v)[:, None]
+            + T[:, :, 2] * (v * wrap_angle(cmd.gamma - gamma) / g.tau_gamma)[:, None]
+            + T[:, :, 1] * (v * np.cos(gamma) * wrap_angle(cmd.chi - chi) / g.tau_chi)[:, None]
+        )
+        slow = (np.linalg.norm(vel, axis=1) < g.hover_speed)[:, None]
+        out: F64 = np.where(slow, cart, rates)
+        return out

@@ -33,6 +33,20 @@ class Gains:
     boundary: float = 0.02  # boundary-layer width of sat/tanh (m or m/s)
     hover_speed: float = 0.3  # m/s, below it γ and χ are not trusted (see docs)
     kp: float = 1.5  # 1/s, PD baseline position gain
+    # Nominal actuator model of the velocity-channel observer: "multirotor"
+    # (first-order response of the velocity vector, as an autopilot's velocity
+    # loop) or "seed" (the paper's lags on speed, flight-path angle and course).
+    vehicle_model: Literal["multirotor", "seed"] = "multirotor"
+
+    @staticmethod
+    def for_vehicle(model: Literal["multirotor", "seed"]) -> Gains:
+        """Defaults for a vehicle class. On the paper's non-holonomic model a step-2
+        gain above 1/τ_v over-commands turns (the course must swing round before
+        the speed can act), so there k2 = 1/τ_v: pure filter feed-forward."""
+        if model == "seed":
+            g = Gains(vehicle_model="seed")
+            return replace(g, k2=1.0 / g.tau_v)
+        return Gains()
 
     @property
     def lambda_pos(self) -> tuple[float, float]:

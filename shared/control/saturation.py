@@ -34,6 +34,15 @@ def to_command(
     v, gamma, chi = polar_from_velocity(vel_c, chi_hold=chi_prev, min_xy=1e-3)
     vxy = v * np.cos(gamma)
     max_step = np.where(vxy > hover_speed, lim.max_accel * dt / np.maximum(vxy, 1e-9), np.inf)
-    dchi = np.clip(wrap_angle(chi - chi_prev), -max_step, max_step)
-    chi = wrap_angle(chi_prev + dchi)
-    return Command(speed=v, gamma=gamma, chi=chi)
+    want = wrap_angle(chi - chi_prev)
+    dchi = np.clip(want, -max_step, max_step)
+    chi_lim = wrap_angle(chi_prev + dchi)
+    # Flying the wanted speed along a course that could not turn far enough would
+    # run away from the target (and the faster it flies, the less it may turn):
+    # keep only the part of the horizontal command along the allowed course.
+    keep = np.maximum(np.cos(want - dchi), 0.0)
+    vxy_c = vxy * keep
+    vz = v * np.sin(gamma)
+    speed = np.hypot(vxy_c, vz)
+    gamma_c = np.arctan2(vz, vxy_c)
+    return Command(speed=speed, gamma=gamma_c, chi=chi_lim)

@@ -1,0 +1,65 @@
+"""The README's commands, run as a user would."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from sim.cli import main
+
+from .conftest import hover_show
+
+
+def test_rehearse_json(tmp_path: Path, capsys) -> None:
+    show = tmp_path / "hover.json"
+    show.write_text(json.dumps(hover_show()))
+    out = tmp_path / "r.json"
+    assert main(["rehearse", str(show), "--wind", "steady=4@270", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    for key in (
+        "show", "drones", "duration_s", "controller", "plant", "wind", "seed",
+        "tracking_error_m", "formation_error_m", "min_separation_m",
+        "planned_min_separation_m", "window_s", "wall_s", "realtime_factor",
+    ):  # fmt: skip
+        assert key in rep
+    assert "tracking error" in capsys.readouterr().out
+
+
+def test_bad_input_is_a_message_not_a_traceback(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "skyform-show/1", "name": "x"}')
+    assert main(["rehearse", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "drones: Field required" in err
+    assert "Traceback" not in err
+    good = tmp_path / "ok.json"
+    good.write_text(json.dumps(hover_show()))
+    assert main(["rehearse", str(good), "--wind", "steady=fast"]) == 2
+    assert "wind item steady='fast' is malformed" in capsys.readouterr().err
+    assert main(["validate", str(bad)]) == 1
+    assert main(["validate", str(tmp_path / "missing.json")]) == 2
+
+
+def test_schema_is_json_schema(capsys) -> None:
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert "leader" in schema["properties"]
+
+
+def test_console_script_runs_make_rehearse_equivalent(tmp_path: Path) -> None:
+    """`make rehearse` runs `skyform rehearse shows/default.json`; run the same entry point."""
+    env = dict(os.environ, MAVLINK20="1")
+    show = tmp_path / "s.json"
+    show.write_text(json.dumps(hover_show(duration=16.0)))
+    p = subprocess.run(
+        [sys.executable, "-m", "sim.cli", "rehearse", str(show)],
+        capture_output=True, text=True, env=env, timeout=120, check=False,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert "Skyform rehearsal" in p.stdout
+    mk = Path("Makefile").read_text()
+    assert "skyform rehearse $(SHOW)" in mk
+    assert "SHOW   ?= shows/default.json" in mk

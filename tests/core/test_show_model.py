@@ -1,0 +1,125 @@
+"""Show model: validation messages name the field; evaluation is exact."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from shared.errors import ShowError
+from shared.show import compile_show, load_show, parse_show
+from sim.generate import KINDS, generate
+
+from .conftest import hover_show, line_show
+
+
+def _err(doc: object) -> ShowError:
+    with pytest.raises(ShowError) as ei:
+        parse_show(doc if isinstance(doc, str) else json.dumps(doc))
+    return ei.value
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_generated_shows_validate(kind: str) -> None:
+    show = parse_show(generate(kind, 12))
+    assert show.drones == 12
+
+
+def test_example_shows_load() -> None:
+    for name in ("default", "ring", "grid-100"):
+        show = load_show(f"shows/{name}.json")
+        assert show.format == "skyform-show/1"
+    assert load_show("shows/grid-100.json").drones >= 100
+
+
+def test_wrong_offset_count_names_the_keyframe() -> None:
+    doc = line_show(n=3)
+    doc["formations"]["keyframes"][0]["offsets"].pop()
+    e = _err(doc)
+    assert any(
+        "formations.keyframes[0].offsets has 2 entries but drones = 3" in d for d in e.details
+    )
+
+
+def test_nan_and_missing_fields_named() -> None:
+    doc = line_show()
+    doc["leader"]["keyframes"][1]["pos"][2] = float("nan")
+    del doc["duration"]
+    e = _err(json.dumps(doc).replace("NaN", "NaN"))
+    joined = "\n".join(e.details)
+    assert "leader.keyframes[1].pos[2]" in joined
+    assert "duration: Field required" in joined
+
+
+def test_times_must_increase_and_fit_duration() -> None:
+    doc = line_show()
+    doc["leader"]["keyframes"][2]["t"] = 1.0
+    assert "leader.keyframes[2].t = 1.0 is not after" in "\n".join(_err(doc).details)
+    doc = line_show()
+    doc["leader"]["keyframes"][3]["t"] = 99.0
+    assert "after the show's duration" in "\n".join(_err(doc).details)
+
+
+def test_colour_range_and_unknown_field() -> None:
+    doc = hover_show()
+    doc["lights"] = {"keyframes": [{"t": 0, "colors": [[0, 0, 256]] * 4}]}
+    doc["bogus"] = 1
+    joined = "\n".join(_err(doc).details)
+    assert "lights.keyframes[0].colors[0][2]" in joined
+    assert "bogus: Extra inputs are not permitted" in joined
+
+
+def test_not_json_and_not_object() -> None:
+    assert "not valid JSON" in _err("{nope").message
+    assert "must be a JSON object" in _err("[1, 2]").message
+
+
+def test_missing_file_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(ShowError, match="not found"):
+        load_show(tmp_path / "nope.json")
+
+
+@pytest.mark.parametrize("kind", ["demo", "ring"])
+def test_derivatives_match_finite_differences(kind: str) -> None:
+    cs = compile_show(parse_show(generate(kind, 8)))
+    ts = np.linspace(0.5, cs.duration - 0.5, 157)
+    h = 1e-4
+    s, sp, sm = cs.sample(ts), cs.sample(ts + h), cs.sample(ts - h)
+    np.testing.assert_allclose((sp.pos - sm.pos) / (2 * h), s.vel, atol=2e-5)
+    np.testing.assert_allclose((sp.vel - sm.vel) / (2 * h), s.acc, atol=2e-4)
+
+
+def test_offsets_rotate_with_heading() -> None:
+    doc = line_show(heading_deg=90.0, n=1)
+    doc["formations"]["keyframes"][0]["offsets"] = [[2.0, 1.0, 0.5]]  # forward, right, up
+    cs = compile_show(parse_show(doc))
+    s = cs.sample(0.0)
+    # Facing east, forward is +y (east) and right is -x (south).
+    np.testing.assert_allclose(s.offset[0], [-1.0, 2.0, 0.5], atol=1e-12)
+
+
+def test_home_is_planned_position_at_t0_and_lights() -> None:
+    cs = compile_show(load_show("shows/default.json"))
+    np.testing.assert_allclose(cs.homes, cs.sample(0.0).pos)
+    assert np.all(cs.homes[:, 2] == 0.0)
+    c = cs.colors(np.array([0.0, cs.duration / 2]))
+    assert c.shape == (2, cs.n, 3)
+    assert c.dtype == np.uint8
+
+
+def test_scalar_and_vector_evaluation_agree() -> None:
+    cs = compile_show(parse_show(generate("grid", 20)))
+    ts = np.array([3.0, 17.5])
+    vec = cs.sample(ts).pos
+    for k, t in enumerate(ts):
+        np.testing.assert_allclose(cs.sample(float(t)).pos, vec[k])
+
+
+def test_corrupting_a_copy_leaves_original_valid() -> None:
+    doc = hover_show()
+    bad = copy.deepcopy(doc)
+    bad["drones"] = 0
+    _err(bad)
+    parse_show(doc)

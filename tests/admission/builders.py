@@ -23,10 +23,9 @@ def varint(n: int) -> bytes:
 
 
 def light_program() -> bytes:
-    return bytes(
-        [SET_COLOR, 255, 0, 0, *varint(100), FADE_TO_COLOR, 0, 0, 255, *varint(150)]
-        + [LOOP_BEGIN, 2, SET_COLOR, 0, 255, 0, *varint(25), LOOP_END, JUMP, *varint(0), END]
-    )
+    head = [SET_COLOR, 255, 0, 0, *varint(100), FADE_TO_COLOR, 0, 0, 255, *varint(150)]
+    loop = [LOOP_BEGIN, 2, SET_COLOR, 0, 255, 0, *varint(25), LOOP_END]
+    return bytes([*head, *loop, JUMP, *varint(0), END])
 
 
 def skyc_show(n: int = 4, spacing: float = 3.0) -> dict[str, Any]:
@@ -65,7 +64,7 @@ def skyc_show(n: int = 4, spacing: float = 3.0) -> dict[str, Any]:
                     {"isInclusion": True, "points": [[-40, -40], [40, -40], [40, 60], [-40, 60]]}
                 ],
             },
-        },  # fmt: skip
+        },
         "swarm": {"drones": drones},
         "environment": {"location": {"origin": [8.5456, 47.3977, 488.0], "orientation": 0}},
         "meta": {"title": "skyc test"},

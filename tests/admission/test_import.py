@@ -22,9 +22,11 @@ from .builders import hover, light_program, skyc_bytes, skyc_show, zip_bytes
 
 def test_skyc_converts_validates_and_stays_within_1cm() -> None:
     show, rep = admit_bytes(skyc_bytes(), "test.skyc")
-    assert show is not None and rep.format == "skyc", rep.findings
+    assert show is not None, rep.findings
+    assert rep.format == "skyc"
     assert rep.admitted, [f.message for f in rep.findings if f.severity == "error"]
-    assert show.limits.max_altitude == 50 and show.limits.min_separation == 1.5
+    assert show.limits.max_altitude == 50
+    assert show.limits.min_separation == 1.5
     _, paths = parse_skyc(skyc_show(), "t")
     ts = np.linspace(0.0, show.duration, 20_001)
     got = compile_show(show).sample(ts).pos
@@ -41,7 +43,7 @@ def test_light_program_decoding() -> None:
     tr = decode_light_program(light_program(), 100.0, "t")
     cols = {c for _, c in tr.points}
     assert {(255, 0, 0), (0, 0, 255), (0, 255, 0)} <= cols
-    fade_end = [t for t, c in tr.points if c == (0, 0, 255)][0]
+    fade_end = next(t for t, c in tr.points if c == (0, 0, 255))
     assert fade_end == pytest.approx(2.0 + 3.0)  # 100 ticks set + 150 ticks fade
     assert tr.skipped == {"JUMP": 1}
 
@@ -50,7 +52,9 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     src = parse_show(hover())
     files = export_csv(src, "nwu", dt=0.1)
     show, rep = admit_bytes(zip_bytes(files), "show.zip")
-    assert show is not None and rep.admitted and rep.format == "csv-zip", rep.findings
+    assert show is not None, rep.findings
+    assert rep.admitted, rep.findings
+    assert rep.format == "csv-zip"
     ts = np.linspace(0, src.duration, 801)
     a, b = compile_show(src).sample(ts).pos, compile_show(show).sample(ts).pos
     assert np.abs(a - b).max() < 0.02
@@ -60,7 +64,8 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
     show2, rep2 = admit_files({p.name: p.read_bytes() for p in tmp_path.iterdir()}, str(tmp_path))
-    assert show2 is not None and rep2.admitted
+    assert show2 is not None
+    assert rep2.admitted
 
 
 def test_cli_validate_import_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -68,7 +73,8 @@ def test_cli_validate_import_export(tmp_path: Path, capsys: pytest.CaptureFixtur
     skyc.write_bytes(skyc_bytes())
     assert main(["validate", str(skyc), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["valid"] and out["format"] == "skyc"
+    assert out["valid"]
+    assert out["format"] == "skyc"
     assert main(["import", str(skyc), "--out", str(tmp_path / "s.json")]) == 0
     assert main(["export", str(tmp_path / "s.json"), "--out", str(tmp_path / "csv")]) == 0
     assert main(["validate", str(tmp_path / "csv")]) == 0
@@ -83,19 +89,24 @@ def _zip_with_declared_size(size: int) -> bytes:
     return bytes(data)
 
 
+_CSV_INF = b"Time [msec],x,y,z,Red,Green,Blue\n0,0,0,inf,0,0,0\n"
+_NO_POINTS = {"swarm": {"drones": [{"settings": {"trajectory": {"points": []}}}]}}
+_ONE = skyc_show(1)
+_ONE["swarm"]["drones"][0]["settings"]["lights"] = {"version": 1, "data": "@@@"}
+
 HOSTILE = {
     "zip bomb": (zip_bytes({"a.csv": b"0" * (300 * 1024 * 1024)}), "ZIP bomb"),
     "path traversal": (zip_bytes({"../../etc/x.csv": b"x"}), "unsafe member name"),
     "2 GB declared": (_zip_with_declared_size(2_000_000_000), "too large"),
     "not a zip": (b"PK\x03\x04garbage", "not a readable ZIP"),
     "NaN in json": (json.dumps(hover()).replace("10]", "NaN]", 1).encode(), "finite"),
-    "Inf in csv": (zip_bytes({"d1.csv": b"Time [msec],x,y,z,Red,Green,Blue\n0,0,0,inf,0,0,0\n"}), "finite"),
+    "Inf in csv": (zip_bytes({"d1.csv": _CSV_INF}), "finite"),
     "empty csv": (zip_bytes({"d1.csv": b""}), "empty"),
     "no drones": (skyc_bytes({"swarm": {"drones": []}}), "no drones"),
-    "empty points": (skyc_bytes({"swarm": {"drones": [{"settings": {"trajectory": {"points": []}}}]}}), "no points"),
+    "empty points": (skyc_bytes(_NO_POINTS), "no points"),
     "wrong count": (json.dumps({**hover(), "drones": 5}).encode(), "but drones = 5"),
     "unicode name ctrl": (zip_bytes({"dr\u202eone\x07.csv": b"x"}), "unsafe member name"),
-    "bad base64": (skyc_bytes({**skyc_show(1), "swarm": {"drones": [{"settings": {**skyc_show(1)["swarm"]["drones"][0]["settings"], "lights": {"version": 1, "data": "@@@"}}}]}}), "base64"),
+    "bad base64": (skyc_bytes(_ONE), "base64"),
     "truncated json": (b'{"format": "skyform-show/1", ', "not valid JSON"),
     "empty": (b"", "empty"),
 }  # fmt: skip
@@ -105,7 +116,8 @@ HOSTILE = {
 def test_hostile_input_gives_clear_error(case: str) -> None:
     data, expect = HOSTILE[case]
     show, rep = admit_bytes(data, f"{case}.zip" if data[:2] == b"PK" else f"{case}.json")
-    assert show is None and not rep.admitted
+    assert show is None
+    assert not rep.admitted
     text = " ".join(f.message for f in rep.findings)
     assert expect.lower() in text.lower(), text
     assert "Traceback" not in text
@@ -117,7 +129,8 @@ def test_unicode_csv_names_are_fine() -> None:
         for i, b in enumerate(export_csv(parse_show(hover()), "nwu").values())
     }
     show, rep = admit_bytes(zip_bytes(files), "ünï.zip")
-    assert show is not None and rep.admitted, rep.findings
+    assert show is not None, rep.findings
+    assert rep.admitted, rep.findings
 
 
 def test_skyc_needs_zip() -> None:

@@ -55,7 +55,8 @@ def test_horizontal_speed_and_accel() -> None:
     d["leader"]["keyframes"].insert(4, {"t": 28, "pos": [0, 0, 10]})
     d["geofence"]["polygon"] = [[-60, -60], [-60, 60], [60, 60], [60, -60]]
     r = rules(d)
-    assert r["kinematics.speed_xy"] == "error" and r["kinematics.accel"] == "error", r
+    assert r["kinematics.speed_xy"] == "error", r
+    assert r["kinematics.accel"] == "error", r
 
 
 def test_descent_and_headroom_warning() -> None:
@@ -64,7 +65,8 @@ def test_descent_and_headroom_warning() -> None:
     assert rules(d)["kinematics.descent"] == "error"
     d["leader"]["keyframes"][3]["t"] = 35.0  # peak ≈ 2.7 m/s: > 80 % of 3 m/s
     r = rules(d)
-    assert r.get("feasibility.descent") == "warning" and "kinematics.descent" not in r, r
+    assert r.get("feasibility.descent") == "warning", r
+    assert "kinematics.descent" not in r, r
     assert admit(parse_show(d)).admitted
 
 
@@ -113,12 +115,18 @@ def test_structure_errors_name_the_field() -> None:
     d = hover()
     d["formations"]["keyframes"][0]["offsets"][1][0] = "x"
     show, rep = admit_bytes(json.dumps(d).encode(), "bad.json")
-    assert show is None and not rep.admitted
+    assert show is None
+    assert not rep.admitted
     assert any(f.field and "formations.keyframes[0].offsets[1]" in f.field for f in rep.findings)
 
 
 def test_finding_fields() -> None:
     rep = admit(parse_show(_leader(hover(), 130)))
     f = next(f for f in rep.findings if f.rule == "kinematics.altitude_max")
-    assert f.drones and f.t is not None and f.value is not None and f.value > 120
-    assert f.limit == 120.0 and "drone" in f.message and "limits.max_altitude" in f.message
+    assert f.drones
+    assert f.t is not None
+    assert f.value is not None
+    assert f.value > 120
+    assert f.limit == 120.0
+    assert "drone" in f.message
+    assert "limits.max_altitude" in f.message

@@ -1,0 +1,615 @@
+"""The companion agent: one drone's show, SMDO + DSC on board, safe on its own.
+
+>>> agent = Agent(AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:14540")), link)
+>>> await agent.open()           # binds the neighbour socket (agent.neighbour_port)
+>>> await agent.run()            # until landed (standalone) or cancelled
+
+:func:`run_agents` runs several agents in one process with an auto-built peer table.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from companion.autopilot import Autopilot, FcUrl, Flavour
+from companion.control_log import ControlLog, LoopStats
+from companion.ground_link import (
+    Abort,
+    AgentStatus,
+    GroundLink,
+    Hold,
+    Land,
+    LoadShow,
+    Rtl,
+    StartAt,
+)
+from companion.lifecycle import Event, Lifecycle, Phase
+from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
+from companion.safety import predicted_breach
+from shared.control.factory import Controller, make_controller
+from shared.control.gains import CommandLimits, Gains
+from shared.control.saturation import clip_velocity
+from shared.control.types import FleetState, Reference
+from shared.errors import ConfigError, SkyformError
+from shared.frames import local_to_ned, ned_to_local
+from shared.neighbour_packet import NeighbourPacket, StateFlags
+from shared.show.evaluate import CompiledShow, compile_show
+from shared.show.load import parse_show
+from shared.topology import build_graph
+
+__all__ = ["Agent", "AgentConfig", "LoadedShow", "run_agents", "show_id_of"]
+
+log = logging.getLogger("skyform.agent")
+GcsPolicy = Literal["continue", "hold", "land"]
+
+
+def show_id_of(show_json: str) -> int:
+    """A 32-bit show id: the first four bytes of SHA-256 of the show text."""
+    return int.from_bytes(hashlib.sha256(show_json.encode()).digest()[:4], "little")
+
+
+@dataclass
+class AgentConfig:
+    """Everything ``skyform agent`` takes (seconds, metres, Hz)."""
+
+    sysid: int
+    fc: FcUrl
+    api: Literal["pymavlink", "mavsdk"] = "pymavlink"
+    autopilot: Literal["auto", "ardupilot", "px4"] = "auto"
+    bind: tuple[str, int] = ("127.0.0.1", 0)
+    peers: dict[int, Peer] | Literal["auto"] | None = "auto"
+    rate: float = 50.0
+    log_dir: Path | None = None
+    gcs_policy: GcsPolicy = "continue"
+    gcs_timeout_s: float = 5.0
+    max_clock_offset_s: float = 0.05
+    clock_source: Literal["system", "fc"] = "system"
+    low_battery: float = 0.20
+    home_tolerance_m: float = 2.0
+    air_floor_m: float = 1.5  # reference altitude floor while airborne in the show
+    breach_horizon_s: float = 1.5
+    hold_then_land_s: float = 2.0
+    takeoff_timeout_s: float = 30.0
+    connect_timeout_s: float = 15.0
+    exit_when_landed: bool = True
+    controller: str = "smdo-dsc"
+
+
+@dataclass
+class LoadedShow:
+    cs: CompiledShow
+    slot: int
+    key: bytes
+    show_id: int
+    table: NeighbourTable
+    controller: Controller
+    limits: CommandLimits
+    home: np.ndarray  # (3,) planned ground home of this slot, local frame
+    start_utc: float | None = None
+
+
+@dataclass
+class AgentStats:
+    ticks: int = 0
+    setpoints: int = 0
+    track_err: list[float] = field(default_factory=list)
+    max_setpoint_xy: float = 0.0
+    failsafes: list[str] = field(default_factory=list)
+
+
+class Agent:
+    def __init__(
+        self,
+        config: AgentConfig,
+        ground: GroundLink,
+        *,
+        wall: Callable[[], float] = time.time,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not 1 <= config.sysid <= 255:
+            raise ConfigError("bad --sysid", where=str(config.sysid), why="1..255")
+        if not 1.0 <= config.rate <= 400.0:
+            raise ConfigError("bad --rate", where=str(config.rate), why="1..400 Hz")
+        self.cfg = config
+        self.ground = ground
+        self.wall = wall
+        self.mono = monotonic
+        self.life = Lifecycle()
+        self.stats = AgentStats()
+        self.loop_stats = LoopStats()
+        self.show: LoadedShow | None = None
+        self.failsafe = ""
+        self.fc: Autopilot = self._make_autopilot()
+        self.nlink: NeighbourLink | None = None
+        self._log: ControlLog | None = None
+        self._done = asyncio.Event()
+        self._streaming_since: float | None = None
+        self._offboard_pending = False
+        self._fc_was_ok = True
+        self._handshakes_seen = 0
+        self._gcs_lost_at: float | None = None
+        self._land_at: float | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._tg: asyncio.TaskGroup | None = None
+        self._bound: tuple[str, int] | None = None
+
+    # ---- construction ------------------------------------------------------------------
+
+    def _make_autopilot(self) -> Autopilot:
+        cfg = self.cfg
+        expect = None if cfg.autopilot == "auto" else Flavour(cfg.autopilot)
+        tlog = None
+        if cfg.log_dir is not None:
+            from companion.tlog import TlogWriter
+
+            tlog = TlogWriter(cfg.log_dir / f"agent-{cfg.sysid}.tlog")
+        if cfg.api == "mavsdk":
+            from companion.mavsdk_fc import MavsdkAutopilot
+
+            return MavsdkAutopilot(
+                cfg.fc, cfg.sysid, expect=expect, monotonic=self.mono, wall=self.wall
+            )
+        from companion.pymavlink_fc import PymavlinkAutopilot
+
+        return PymavlinkAutopilot(
+            cfg.fc, cfg.sysid, expect=expect, tlog=tlog, monotonic=self.mono, wall=self.wall
+        )
+
+    async def open(self) -> None:
+        """Bind the neighbour socket now (so the port is known before ``run``)."""
+        host, port = self.cfg.bind
+        sock = asyncio.get_running_loop()
+        del sock
+        self._probe = NeighbourLink(NeighbourTable([], np.zeros(0), 0.0), b"", 0, self.mono)
+        await self._probe.open(host, port)
+        self._bound = (host, self._probe.port)
+
+    @property
+    def neighbour_port(self) -> int:
+        assert self._bound is not None, "call open() first"
+        return self._bound[1]
+
+    # ---- the run -----------------------------------------------------------------------
+
+    async def run(self) -> int:
+        """Fly until landed (``exit_when_landed``) or cancelled; 0 on a clean finish."""
+        if self._bound is None:
+            await self.open()
+        if self.cfg.log_dir is not None:
+            self._log = ControlLog(self.cfg.log_dir / f"agent-{self.cfg.sysid}.control.csv")
+        try:
+            async with self.fc, self.ground, asyncio.TaskGroup() as tg:
+                self._tg = tg
+                fc_task = tg.create_task(self.fc.run(), name="fc")
+                tasks = [
+                    fc_task,
+                    tg.create_task(self._commands(), name="commands"),
+                    tg.create_task(self._control_loop(), name="control"),
+                    tg.create_task(self._status_loop(), name="status"),
+                ]
+                await self._done.wait()
+                for t in tasks + list(self._tasks):
+                    t.cancel()
+        finally:
+            self._tg = None
+            if self.nlink is not None:
+                self.nlink.close()
+            self._probe.close()
+            if self._log is not None:
+                self._log.close()
+            tl = getattr(self.fc, "_tlog", None)
+            if tl is not None:
+                tl.close()
+        return 0 if self.failsafe == "" else 1
+
+    def stop(self) -> None:
+        self._done.set()
+
+    def _spawn(self, coro: object, name: str) -> None:
+        assert self._tg is not None
+        task = self._tg.create_task(coro, name=name)  # type: ignore[arg-type]
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    # ---- commands ----------------------------------------------------------------------
+
+    async def _commands(self) -> None:
+        async for cmd in self.ground.commands():
+            try:
+                detail = await self._apply(cmd)
+                await self.ground.ack(cmd.command_id, True, detail)
+            except SkyformError as exc:
+                log.warning("command %s refused: %s", cmd.command_id, exc.message)
+                await self.ground.ack(cmd.command_id, False, exc.message)
+
+    async def _apply(self, cmd: object) -> str:
+        now = self.mono()
+        if isinstance(cmd, LoadShow):
+            self._load(cmd)
+            return f"slot {cmd.slot} loaded"
+        if isinstance(cmd, StartAt):
+            if self.show is None or self.life.phase is not Phase.LOADED:
+                raise ConfigError(
+                    "cannot start", where=str(self.life.phase), why="load a show first"
+                )
+            self.show.start_utc = cmd.utc
+            self.life.fire(Event.START, now, f"start at {cmd.utc:.3f}")
+            self._spawn(self._start_sequence(), "start")
+            return "starting"
+        if isinstance(cmd, Hold):
+            await self._hold("commanded")
+        elif isinstance(cmd, Land | Abort):
+            await self._land("commanded" if isinstance(cmd, Land) else "abort")
+        elif isinstance(cmd, Rtl):
+            if self.life.fire(Event.RTL, now, "commanded"):
+                await self.fc.rtl()
+        return str(self.life.phase)
+
+    def _load(self, cmd: LoadShow) -> None:
+        if self.life.flying:
+            raise ConfigError("cannot load a show in flight", where=str(self.life.phase))
+        show = parse_show(cmd.show_json, source="load show")
+        if not 1 <= cmd.slot <= show.drones:
+            raise ConfigError("bad slot", where=str(cmd.slot), why=f"the show has 1..{show.drones}")
+        cs = compile_show(show)
+        graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
+        row = cmd.slot - 1
+        w = graph.weight[row]
+        keep = w > 0
+        slots = [int(j) + 1 for j in graph.nbr[row][keep]]
+        table = NeighbourTable(slots, np.asarray(w[keep], dtype=np.float64), float(graph.pin[row]))
+        limits = CommandLimits.from_show(show.limits)
+        gains = Gains().with_overrides(show.controller)
+        home = np.array(cs.homes[row], dtype=np.float64)
+        home[2] = 0.0
+        self.show = LoadedShow(
+            cs, cmd.slot, cmd.neighbour_key, cmd.show_id, table,
+            make_controller(self.cfg.controller, 1, gains, limits), limits, home,
+        )  # fmt: skip
+        nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
+        nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
+        if nl._tr is not None:
+            nl._tr.get_protocol().on_data = nl.on_datagram  # type: ignore[attr-defined]
+        if self.nlink is not None:
+            self.nlink.close()
+        self.nlink = nl
+        peers = self.cfg.peers
+        if peers == "auto":
+            peers = auto_peers(slots, cmd.slot, self.cfg.sysid)
+        nl.set_peers(peers or {})
+        self.life.fire(Event.LOAD, self.mono(), f"{show.name!r} slot {cmd.slot}")
+
+    def set_peers(self, peers: dict[int, Peer]) -> None:
+        self.cfg.peers = peers
+        if self.nlink is not None:
+            self.nlink.set_peers(peers)
+
+    # ---- clocks ------------------------------------------------------------------------
+
+    def clock_offset(self) -> float | None:
+        return self.fc.telemetry.clock_offset()
+
+    def show_time(self) -> float | None:
+        if self.show is None or self.show.start_utc is None:
+            return None
+        now = self.wall()
+        if self.cfg.clock_source == "fc":
+            off = self.clock_offset()
+            now -= off or 0.0
+        return now - self.show.start_utc
+
+    # ---- own state ---------------------------------------------------------------------
+
+    def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        t = self.fc.telemetry
+        if self.show is None or t.pos_ned is None or t.vel_ned is None:
+            return None
+        pos = self.show.home + ned_to_local(np.asarray(t.pos_ned, dtype=np.float64))
+        vel = ned_to_local(np.asarray(t.vel_ned, dtype=np.float64))
+        return pos, vel
+
+    def _reference(self, ts: float) -> Reference:
+        assert self.show is not None
+        cs = self.show.cs
+        ref = cs.reference(min(max(ts, 0.0), cs.duration))
+        floor = self.cfg.air_floor_m
+        low = ref.pos[:, 2] < floor
+        if low.any():
+            pos = ref.pos.copy()
+            vel = ref.vel.copy()
+            pos[low, 2] = floor
+            vel[low, 2] = np.maximum(vel[low, 2], 0.0) * 0.0
+            ref = Reference(
+                pos, vel, ref.acc, ref.leader_pos, ref.leader_vel, ref.offset, ref.offset_vel
+            )
+        return ref
+
+    # ---- start sequence ----------------------------------------------------------------
+
+    async def _start_sequence(self) -> None:
+        now = self.mono
+        show = self.show
+        assert show is not None
+        try:
+            async with asyncio.timeout(self.cfg.connect_timeout_s):
+                await self.fc.wait_connected()
+                while not self._preflight_inputs():
+                    await asyncio.sleep(0.05)
+        except TimeoutError:
+            pass  # the pre-flight checks name what is missing
+        problem = await self._preflight()
+        if problem:
+            self.life.fire(Event.PREFLIGHT_FAILED, now(), problem)
+            self.stats.failsafes.append(f"preflight: {problem}")
+            await self.ground.ack("start", False, f"pre-flight failed: {problem}")
+            return
+        self.life.fire(Event.PREFLIGHT_OK, now(), "checks passed")
+        if not await self.fc.arm():
+            self.life.fire(Event.PREFLIGHT_FAILED, now(), "arming refused")
+            return
+        self.life.fire(Event.ARMED, now(), "armed")
+        ref0 = self._reference(0.0).pos[show.slot - 1]
+        alt = float(max(ref0[2], self.cfg.air_floor_m))
+        if not await self.fc.takeoff(alt):
+            await self._land("takeoff refused")
+            return
+        try:
+            async with asyncio.timeout(self.cfg.takeoff_timeout_s):
+                while True:
+                    st = self.own_state()
+                    if st is not None and st[0][2] >= alt - 0.3:
+                        break
+                    await asyncio.sleep(0.05)
+        except TimeoutError:
+            await self._land("takeoff timeout")
+            return
+        self.life.fire(Event.AT_START, now(), f"airborne at {alt:.1f} m")
+        self._streaming_since = now()
+        self._offboard_pending = True
+
+    def _preflight_inputs(self) -> bool:
+        t = self.fc.telemetry
+        return t.pos_ned is not None and t.battery is not None and t.gps_ok
+
+    async def _preflight(self) -> str:
+        t = self.fc.telemetry
+        if not self.fc.link_ok():
+            return "no flight-controller link"
+        if not t.gps_ok:
+            return "no position fix"
+        if t.battery is not None and t.battery < self.cfg.low_battery + 0.1:
+            return f"battery {t.battery:.0%} too low to start"
+        if t.pos_ned is None or math.hypot(t.pos_ned[0], t.pos_ned[1]) > self.cfg.home_tolerance_m:
+            return "not at the planned home"
+        off = self.clock_offset()
+        if (
+            self.cfg.clock_source == "system"
+            and off is not None
+            and abs(off) > self.cfg.max_clock_offset_s
+        ):
+            return f"clock not synced: offset {off * 1000:.0f} ms > {self.cfg.max_clock_offset_s * 1000:.0f} ms"
+        if off is None and self.cfg.max_clock_offset_s < math.inf:
+            return "clock not synced: no SYSTEM_TIME from the autopilot"
+        ts = self.show_time()
+        if ts is not None and self.show is not None and ts > self.show.cs.duration:
+            return "start time already past the show's end"
+        return ""
+
+    # ---- failsafe actions --------------------------------------------------------------
+
+    def _flag(self, reason: str) -> None:
+        if reason != self.failsafe:
+            log.warning("failsafe: %s", reason)
+            self.stats.failsafes.append(reason)
+        self.failsafe = reason
+
+    async def _hold(self, reason: str) -> None:
+        if self.life.fire(Event.HOLD, self.mono(), reason):
+            await self.fc.hold()
+
+    async def _land(self, reason: str) -> None:
+        if self.life.fire(Event.LAND, self.mono(), reason) or self.life.phase is Phase.LANDING:
+            await self.fc.land()
+
+    async def _enter_offboard(self) -> None:
+        await asyncio.sleep(0.25)  # PX4: OFFBOARD only once setpoints stream
+        if not await self.fc.start_offboard():
+            log.warning("autopilot refused offboard/guided; retrying")
+            self._offboard_pending = True
+
+    # ---- control loop ------------------------------------------------------------------
+
+    async def _control_loop(self) -> None:
+        period = 1.0 / self.cfg.rate
+        t0 = self.mono()
+        k = 0
+        while True:
+            k += 1
+            target = t0 + k * period
+            delay = target - self.mono()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            elif delay < -5 * period:
+                k += int(-delay / period)  # fell behind: skip, do not spiral
+                self.loop_stats.skipped += 1
+            start = self.mono()
+            self.loop_stats.jitter(start - target)
+            await self._tick(period)
+            self.loop_stats.cpu(self.mono() - start)
+
+    async def _tick(self, dt: float) -> None:
+        show = self.show
+        now = self.mono()
+        phase = self.life.phase
+        fc_ok = self.fc.link_ok()
+        if show is None:
+            return
+        st = self.own_state()
+        ts = self.show_time()
+        # Touchdown after a landing of any kind.
+        tel = self.fc.telemetry
+        if phase in (Phase.LANDING, Phase.RTL, Phase.HOLD) and tel.landed and not tel.armed:
+            self.life.fire(Event.TOUCHDOWN, now, "landed and disarmed")
+            if self.cfg.exit_when_landed:
+                self._done.set()
+            return
+        if self._land_at is not None and now >= self._land_at:
+            self._land_at = None
+            await self._land(self.failsafe or "hold then land")
+        # FC link loss and recovery.
+        if not fc_ok:
+            if self._fc_was_ok and self.life.flying:
+                self._flag("flight-controller link lost")
+            self._fc_was_ok = False
+            return
+        if not self._fc_was_ok:
+            self._fc_was_ok = True
+            log.info("flight-controller link back (handshake %d)", self.fc.handshakes)
+            if self.failsafe == "flight-controller link lost":
+                self.failsafe = ""
+            if tel.mode in ("land", "rtl") and self.life.flying:
+                self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
+            elif phase in (Phase.TAKEOFF, Phase.SHOW):
+                self._offboard_pending = True
+        if phase not in (Phase.TAKEOFF, Phase.SHOW) or st is None or ts is None:
+            return
+        if phase is Phase.TAKEOFF and ts >= 0.0:
+            self.life.fire(Event.AT_START, now, "t = 0")
+            phase = Phase.SHOW
+        if phase is Phase.SHOW and ts >= show.cs.duration:
+            self.life.fire(Event.SHOW_END, now, "show over")
+            self._spawn(self.fc.land(), "land")
+            return
+        await self._failsafes(st, ts, now)
+        if self.life.phase not in (Phase.TAKEOFF, Phase.SHOW):
+            return
+        self._command(st, ts, dt, now)
+        if self._offboard_pending and self._streaming_since is not None:
+            self._offboard_pending = False
+            self._spawn(self._enter_offboard(), "offboard")
+
+    async def _failsafes(self, st: tuple[np.ndarray, np.ndarray], ts: float, now: float) -> None:
+        assert self.show is not None
+        tel = self.fc.telemetry
+        if tel.battery is not None and tel.battery < self.cfg.low_battery:
+            self._flag(f"low battery {tel.battery:.0%}")
+            self._spawn(self._land("low battery"), "land")
+            return
+        breach = predicted_breach(st[0], st[1], self.cfg.breach_horizon_s, self.show.cs.show)
+        if breach:
+            self._flag(breach)
+            self._land_at = now + self.cfg.hold_then_land_s
+            await self._hold(breach)
+            return
+        if not self.ground.connected:
+            self._gcs_lost_at = self._gcs_lost_at or now
+            if (
+                now - self._gcs_lost_at > self.cfg.gcs_timeout_s
+                and self.cfg.gcs_policy != "continue"
+            ):
+                self._flag("ground link lost")
+                if self.cfg.gcs_policy == "hold":
+                    await self._hold("ground link lost")
+                else:
+                    self._spawn(self._land("ground link lost"), "land")
+        else:
+            self._gcs_lost_at = None
+
+    def _command(self, st: tuple[np.ndarray, np.ndarray], ts: float, dt: float, now: float) -> None:
+        show = self.show
+        assert show is not None and self.nlink is not None
+        pos, vel = st
+        ref = self._reference(ts)
+        row = show.slot - 1
+        own_ref = Reference(
+            ref.pos[row : row + 1], ref.vel[row : row + 1], ref.acc[row : row + 1],
+            ref.leader_pos, ref.leader_vel, ref.offset[row : row + 1], ref.offset_vel[row : row + 1],
+        )  # fmt: skip
+        nb = show.table.inputs(ref, now)
+        tel = self.fc.telemetry
+        state = FleetState(pos[None, :], vel[None, :], np.array([bool(tel.landed)]))
+        cmd = show.controller.step(state, own_ref, nb, dt)
+        v = clip_velocity(cmd.velocity(), show.limits)[0]
+        if not np.all(np.isfinite(v)):
+            v = np.zeros(3)
+        vn = local_to_ned(v)
+        self.fc.send_velocity((float(vn[0]), float(vn[1]), float(vn[2])), 0.0)
+        self.stats.setpoints += 1
+        self.stats.max_setpoint_xy = max(self.stats.max_setpoint_xy, math.hypot(v[0], v[1]))
+        flags = StateFlags.ARMED | StateFlags.AIRBORNE
+        if self.life.phase is Phase.SHOW:
+            flags |= StateFlags.IN_SHOW
+            self.stats.track_err.append(float(np.linalg.norm(pos - ref.pos[row])))
+        p = (float(pos[0]), float(pos[1]), float(pos[2]))
+        u = (float(vel[0]), float(vel[1]), float(vel[2]))
+        self.nlink.send(NeighbourPacket(self.cfg.sysid, show.show_id, 0, ts, p, u, flags))
+        self.stats.ticks += 1
+        if self._log is not None:
+            alive = int(np.count_nonzero(nb.weight))
+            self._log.row(
+                ts,
+                str(self.life.phase),
+                pos,
+                vel,
+                alive,
+                show.controller.estimates[0],
+                v,
+                self.loop_stats.last_jitter,
+            )
+
+    # ---- status ------------------------------------------------------------------------
+
+    def status(self) -> AgentStatus:
+        st = self.own_state()
+        tel = self.fc.telemetry
+        alive = 0
+        if self.show is not None:
+            alive = sum(self.show.table.alive(self.mono()))
+        return AgentStatus(
+            sysid=self.cfg.sysid,
+            slot=self.show.slot if self.show else None,
+            phase=str(self.life.phase),
+            show_time=self.show_time(),
+            pos=tuple(float(x) for x in st[0]) if st else None,  # type: ignore[arg-type]
+            vel=tuple(float(x) for x in st[1]) if st else None,  # type: ignore[arg-type]
+            battery=tel.battery,
+            armed=tel.armed,
+            fc_link=self.fc.link_ok(),
+            clock_offset_s=self.clock_offset(),
+            neighbours_alive=alive,
+            failsafe=self.failsafe,
+            loop_jitter_p99_ms=self.loop_stats.p99_ms(),
+        )
+
+    async def _status_loop(self) -> None:
+        while True:
+            await self.ground.publish_state(self.status())
+            await asyncio.sleep(0.5)
+
+
+async def run_agents(agents: Sequence[Agent]) -> list[int]:
+    """Run several agents in one process: bind all, exchange ports, fly; their exit codes.
+
+    Each agent's config ``peers`` is replaced by a loopback table of the others (slot k
+    is taken as the agent with sysid k + offset, i.e. agents[k-1] flies slot k).
+    """
+    for a in agents:
+        await a.open()
+    peers = {
+        i + 1: Peer(i + 1, a.cfg.sysid, "127.0.0.1", a.neighbour_port) for i, a in enumerate(agents)
+    }
+    for a in agents:
+        a.cfg.peers = peers
+    async with asyncio.TaskGroup() as tg:
+        tasks = [tg.create_task(a.run(), name=f"agent-{a.cfg.sysid}") for a in agents]
+    return [t.result() for t in tasks]

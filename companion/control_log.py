@@ -1,0 +1,72 @@
+"""The compact control log (CSV) and loop-timing statistics."""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+__all__ = ["ControlLog", "LoopStats"]
+
+HEADER = (
+    "t,phase,x,y,z,vx,vy,vz,nbrs,w_px,w_py,w_pz,w_vx,w_vy,w_vz,cmd_vx,cmd_vy,cmd_vz,jitter_ms\n"
+)
+
+
+class LoopStats:
+    """Deadline jitter and CPU per tick over the last ``keep`` ticks [s]."""
+
+    def __init__(self, keep: int = 3000) -> None:
+        self._jit: deque[float] = deque(maxlen=keep)
+        self._cpu: deque[float] = deque(maxlen=keep)
+        self.skipped = 0
+        self.last_jitter = 0.0
+
+    def jitter(self, s: float) -> None:
+        self.last_jitter = s
+        self._jit.append(s)
+
+    def cpu(self, s: float) -> None:
+        self._cpu.append(s)
+
+    def p99_ms(self) -> float | None:
+        return float(np.percentile(self._jit, 99) * 1e3) if self._jit else None
+
+    def summary(self) -> dict[str, float]:
+        j = np.asarray(self._jit) * 1e3
+        c = np.asarray(self._cpu) * 1e3
+        if not j.size:
+            return {}
+        return {
+            "jitter_p50_ms": float(np.percentile(j, 50)),
+            "jitter_p99_ms": float(np.percentile(j, 99)),
+            "cpu_p50_ms": float(np.percentile(c, 50)) if c.size else 0.0,
+            "cpu_p99_ms": float(np.percentile(c, 99)) if c.size else 0.0,
+            "skipped": float(self.skipped),
+        }
+
+
+class ControlLog:
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: TextIO | None = path.open("w", buffering=256 * 1024)
+        self._f.write(HEADER)
+
+    def row(
+        self, t: float, phase: str, pos: np.ndarray, vel: np.ndarray, nbrs: int,
+        est: np.ndarray, cmd: np.ndarray, jitter: float,
+    ) -> None:  # fmt: skip
+        if self._f is None:
+            return
+        vals = [*pos, *vel]
+        nums = ",".join(f"{v:.3f}" for v in vals)
+        e = ",".join(f"{v:.4f}" for v in est)
+        c = ",".join(f"{v:.3f}" for v in cmd)
+        self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f}\n")
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None

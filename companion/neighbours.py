@@ -1,0 +1,229 @@
+"""Neighbour exchange: the peer table, the UDP endpoint and the neighbour table.
+
+Packets are :mod:`shared.neighbour_packet` datagrams sent unicast to every peer at the
+control rate. The table keeps the newest state per neighbour slot; a neighbour
+silent for ``dead_reckon_s`` is extrapolated along its last velocity, one silent for
+``drop_s`` gets weight 0 (the controller renormalises over who is left and falls
+back to leader tracking when no one is).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shared.control.types import NeighbourInputs, Reference
+from shared.errors import ConfigError
+from shared.frames import F64
+from shared.neighbour_packet import (
+    NeighbourPacket,
+    Rejected,
+    ReplayWindow,
+    decode,
+    encode,
+)
+
+__all__ = ["AUTO_BASE_PORT", "NeighbourLink", "NeighbourTable", "Peer", "auto_peers", "load_peers"]
+
+AUTO_BASE_PORT = 15500  # --peers auto: slot k's agent listens on AUTO_BASE_PORT + sysid
+
+
+@dataclass(frozen=True)
+class Peer:
+    slot: int
+    sysid: int
+    host: str
+    port: int
+
+
+def load_peers(path: str) -> dict[int, Peer]:
+    """``{"peers": [{"slot": 1, "sysid": 1, "host": "10.0.0.11", "port": 15501}, …]}``."""
+    try:
+        obj = json.loads(Path(path).read_text())
+        rows = obj["peers"]
+        peers = {
+            int(r["slot"]): Peer(int(r["slot"]), int(r["sysid"]), str(r["host"]), int(r["port"]))
+            for r in rows
+        }
+    except FileNotFoundError:
+        raise ConfigError("peer file not found", where=f"--peers {path}") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(
+            "malformed peer file",
+            where=f"--peers {path}",
+            why=f'{exc!s}; expected {{"peers": [{{"slot", "sysid", "host", "port"}}, …]}}',
+        ) from None
+    for p in peers.values():
+        if not (1 <= p.sysid <= 255 and 1 <= p.port <= 65535 and p.slot >= 1):
+            raise ConfigError("bad peer entry", where=f"--peers {path} slot {p.slot}")
+    return peers
+
+
+def auto_peers(
+    slots: list[int], own_slot: int, own_sysid: int, host: str = "127.0.0.1"
+) -> dict[int, Peer]:
+    """Slot j flies on sysid j + (own sysid − own slot) and listens on AUTO_BASE_PORT + sysid."""
+    off = own_sysid - own_slot
+    return {j: Peer(j, j + off, host, AUTO_BASE_PORT + j + off) for j in slots}
+
+
+@dataclass
+class _Entry:
+    pkt: NeighbourPacket
+    recv: float  # monotonic s
+
+
+@dataclass
+class NeighbourTable:
+    """The neighbours of one drone (graph row): slots, weights, the latest packets."""
+
+    slots: list[int]  # neighbour slots (1..N), padding removed
+    weights: F64  # (K,) a_ij for those slots
+    pin: float
+    dead_reckon_s: float = 0.2
+    drop_s: float = 1.0
+    entries: dict[int, _Entry] = field(default_factory=dict)
+    rejected: Counter[str] = field(default_factory=Counter)
+    stale: int = 0
+
+    def __post_init__(self) -> None:
+        self._by_sysid: dict[int, int] = {}
+
+    def bind_sysids(self, peers: dict[int, Peer]) -> None:
+        self._by_sysid = {p.sysid: p.slot for p in peers.values() if p.slot in self.slots}
+
+    def update(self, pkt: NeighbourPacket, now: float) -> bool:
+        slot = self._by_sysid.get(pkt.sysid)
+        if slot is None:
+            self.rejected["not a neighbour"] += 1
+            return False
+        old = self.entries.get(slot)
+        if old is not None and pkt.t <= old.pkt.t:
+            self.stale += 1  # out of order: keep the newer state
+            return False
+        self.entries[slot] = _Entry(pkt, now)
+        return True
+
+    def alive(self, now: float) -> list[bool]:
+        return [
+            (e := self.entries.get(s)) is not None and now - e.recv < self.drop_s
+            for s in self.slots
+        ]
+
+    def inputs(self, ref: Reference, now: float) -> NeighbourInputs:
+        """(1, K) neighbour inputs; dropped neighbours weigh 0; ``ref`` is the whole fleet's."""
+        k = max(1, len(self.slots))
+        pos = np.zeros((1, k, 3))
+        vel = np.zeros((1, k, 3))
+        w = np.zeros((1, k))
+        rp = np.zeros((1, k, 3))
+        rv = np.zeros((1, k, 3))
+        for i, s in enumerate(self.slots):
+            rp[0, i] = ref.pos[s - 1]
+            rv[0, i] = ref.vel[s - 1]
+            e = self.entries.get(s)
+            if e is None:
+                continue
+            age = now - e.recv
+            if age >= self.drop_s:
+                continue
+            p = np.asarray(e.pkt.pos)
+            v = np.asarray(e.pkt.vel)
+            if age > self.dead_reckon_s:
+                p = p + v * age
+            pos[0, i] = p
+            vel[0, i] = v
+            w[0, i] = self.weights[i]
+        return NeighbourInputs(
+            pos=pos, vel=vel, ref_pos=rp, ref_vel=rv, weight=w, pin=np.array([self.pin])
+        )
+
+
+class _Proto(asyncio.DatagramProtocol):
+    def __init__(self, on_data: Callable[[bytes], None]) -> None:
+        self.on_data = on_data
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.on_data(data)
+
+    def error_received(self, exc: Exception) -> None:
+        return
+
+
+class NeighbourLink:
+    """The UDP endpoint: send our state to the peers, feed the table with what arrives."""
+
+    def __init__(
+        self,
+        table: NeighbourTable,
+        key: bytes,
+        show_id: int,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.table = table
+        self.key = key
+        self.show_id = show_id
+        self.window = ReplayWindow(64)
+        self.peers: dict[int, Peer] = {}
+        self._mono = monotonic
+        self._tr: asyncio.DatagramTransport | None = None
+        self.seq = 0
+        self.sent = 0
+        self.accepted = 0
+        self.paused = False  # tests: a "killed" agent stops sending
+
+    async def open(self, host: str, port: int) -> None:
+        loop = asyncio.get_running_loop()
+        tr, _ = await loop.create_datagram_endpoint(
+            lambda: _Proto(self.on_datagram), local_addr=(host, port)
+        )
+        self._tr = tr
+
+    @property
+    def port(self) -> int:
+        assert self._tr is not None
+        return int(self._tr.get_extra_info("sockname")[1])
+
+    def set_peers(self, peers: dict[int, Peer]) -> None:
+        self.peers = peers
+        self.table.bind_sysids(peers)
+
+    def close(self) -> None:
+        if self._tr is not None:
+            self._tr.close()
+            self._tr = None
+
+    def on_datagram(self, data: bytes) -> None:
+        r = decode(data, self.key, self.show_id)
+        if isinstance(r, Rejected):
+            self.table.rejected[r.value] += 1
+            return
+        if not self.window.check(r.sysid, r.seq):
+            self.table.rejected[Rejected.REPLAY.value] += 1
+            return
+        if self.table.update(r, self._mono()):
+            self.accepted += 1
+
+    def send(self, pkt_fields: NeighbourPacket) -> None:
+        if self._tr is None or self.paused:
+            return
+        self.seq += 1
+        buf = encode(
+            NeighbourPacket(
+                pkt_fields.sysid, self.show_id, self.seq, pkt_fields.t, pkt_fields.pos,
+                pkt_fields.vel, pkt_fields.flags,
+            ),
+            self.key,
+        )  # fmt: skip
+        for s in self.table.slots:
+            p = self.peers.get(s)
+            if p is not None:
+                self._tr.sendto(buf, (p.host, p.port))
+                self.sent += 1

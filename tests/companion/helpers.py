@@ -1,0 +1,68 @@
+"""A short three-drone show and helpers to fly agents against the SITL."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+
+from companion.agent import Agent, AgentConfig, show_id_of
+from companion.autopilot import parse_fc_url
+from companion.ground_link import StandaloneLink
+from shared.show.evaluate import compile_show
+from shared.show.load import parse_show
+from sim.sitl import Flavour, FleetConfig
+
+KEY = b"k" * 32
+
+
+def short_show(duration: float = 8.0, drones: int = 3) -> str:
+    offsets = [[0.0, 3.0 * (i - (drones - 1) / 2), 0.0] for i in range(drones)]
+    return json.dumps(
+        {
+            "format": "skyform-show/1",
+            "name": "agent test",
+            "drones": drones,
+            "duration": duration,
+            "leader": {
+                "keyframes": [
+                    {"t": 0.0, "pos": [0, 0, 2.5]},
+                    {"t": duration * 0.8, "pos": [4, 0, 3.5]},
+                    {"t": duration, "pos": [4, 0, 3.5]},
+                ]
+            },
+            "formations": {"keyframes": [{"t": 0.0, "offsets": offsets}]},
+            "geofence": {"polygon": [[-50, -50], [-50, 50], [50, 50], [50, -50]]},
+            "topology": {"kind": "complete", "pinned": "all"},
+        }
+    )
+
+
+def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4) -> FleetConfig:
+    cs = compile_show(parse_show(show_json))
+    homes = np.array(cs.homes, dtype=np.float64)
+    homes[:, 2] = 0.0
+    return FleetConfig(
+        n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False
+    )
+
+
+def make_agent(
+    port: int, slot: int, show_json: str, lead_s: float, api: str = "pymavlink", **kw: object
+) -> tuple[Agent, StandaloneLink]:
+    start = time.time() + lead_s
+    link = StandaloneLink.for_show(show_json, slot, start, KEY, show_id_of(show_json))
+    cfg = AgentConfig(
+        sysid=slot,
+        fc=parse_fc_url(f"udpout://127.0.0.1:{port}"),
+        api=api,  # type: ignore[arg-type]
+        max_clock_offset_s=math.inf,
+        peers=None,
+        **kw,  # type: ignore[arg-type]
+    )
+    return Agent(cfg, link), link

@@ -1,6 +1,8 @@
 """Streaming metrics for rehearsals: O(N·k) memory whatever the show's length.
 
-Error distributions are kept as 1 mm histograms (exact RMS and max, p95 to 1 mm).
+Error distributions are kept as 1 mm histograms (exact RMS and max, p95 to 1 mm);
+samples are buffered and binned in batches (one ``bincount`` per ~1 M values,
+not per step). Also: point-in-polygon for the geofence.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from shared.frames import F64
 
-__all__ = ["ErrorStats", "min_separation"]
+__all__ = ["ErrorStats", "inside_polygon", "min_separation"]
 
 _BIN = 0.001
 _BINS = 100_000  # 100 m
@@ -26,19 +28,32 @@ class ErrorStats:
     sum_sq: float = 0.0
     max: float = 0.0
     hist: np.ndarray = field(default_factory=lambda: np.zeros(_BINS + 1, dtype=np.int64))
+    batch: int = 1_000_000
+    _buf: list[np.ndarray] = field(default_factory=list, repr=False)
+    _buffered: int = 0
 
     def add(self, err: F64) -> None:
         if err.size == 0:
             return
-        self.count += int(err.size)
-        self.sum_sq += float(np.dot(err.ravel(), err.ravel()))
-        self.max = max(self.max, float(err.max()))
-        idx = np.minimum((err.ravel() / _BIN).astype(np.int64), _BINS)
-        self.hist += np.bincount(idx, minlength=_BINS + 1)
+        e = err.ravel()
+        self.count += int(e.size)
+        self.sum_sq += float(np.dot(e, e))
+        self.max = max(self.max, float(e.max()))
+        self._buf.append(np.minimum(e * (1.0 / _BIN), _BINS).astype(np.int32))
+        self._buffered += int(e.size)
+        if self._buffered >= self.batch:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._buf:
+            self.hist += np.bincount(np.concatenate(self._buf), minlength=_BINS + 1)
+            self._buf.clear()
+            self._buffered = 0
 
     def quantile(self, q: float) -> float:
         if self.count == 0:
             return 0.0
+        self._flush()
         c = np.cumsum(self.hist)
         k = int(np.searchsorted(c, q * self.count))
         return min((k + 1) * _BIN, self.max)
@@ -60,3 +75,18 @@ def min_separation(pos: F64, mask: np.ndarray | None = None) -> tuple[float, int
     d, j = cKDTree(pos[idx]).query(pos[idx], k=2)
     k = int(np.argmin(d[:, 1]))
     return float(d[k, 1]), int(idx[k]), int(idx[j[k, 1]])
+
+
+def inside_polygon(xy: F64, polygon: F64) -> np.ndarray:
+    """(N,) bool: which points (N, 2) lie inside a simple polygon (V, 2) (even-odd rule)."""
+    x, y = xy[:, 0], xy[:, 1]
+    inside = np.zeros(xy.shape[0], dtype=bool)
+    v = polygon.shape[0]
+    for k in range(v):  # loop over the fence's edges, not the drones
+        x1, y1 = polygon[k]
+        x2, y2 = polygon[(k + 1) % v]
+        crosses = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        inside ^= crosses & (x < xc)
+    return inside

@@ -2,14 +2,25 @@
 
 The same controller objects the agent runs (``shared.control``) close the loop
 around a vectorised plant (``sim.plant``) with a zero-order hold at the control
-rate and a finer RK4 inner step. Metrics stream (``sim.metrics``); positions
-are recorded decimated for plots.
+rate and a finer RK4 inner step. Between plant and controller sit the sensor
+and link model (:mod:`sim.sensors`); the disturbance the plant feels is the
+wind field (:mod:`sim.wind`: steady + shear, Dryden turbulence, 1-cosine gusts,
+…) plus neighbour downwash (:mod:`sim.downwash`) as one air velocity (N, 3).
+Actuator time constants are spread across the fleet (``tau_spread``).
+
+Hot path: no Python loop over drones. The show is evaluated in blocks of
+steps (one vectorised call per block), neighbour arrays are gathered with
+``take``, error histograms are binned in batches, the planned separation is
+computed once per show (:func:`planned_separation`, shareable across a
+comparison) and the flown one at ``separation_hz``. Metrics stream;
+positions are recorded decimated for plots.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,21 +28,35 @@ import numpy as np
 
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.show.evaluate import CompiledShow, compile_show
+from shared.control.types import NeighbourInputs, Reference
+from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
-from sim.metrics import ErrorStats, min_separation
-from sim.plant import make_plant
+from sim.downwash import DownwashModel
+from sim.metrics import ErrorStats, inside_polygon, min_separation
+from sim.plant import MultirotorPlant, make_plant
+from sim.sensors import SensorModel, sensor_spec
 from sim.wind import parse_wind
 
-__all__ = ["AIRBORNE_Z", "RehearsalConfig", "RehearsalResult", "rehearse"]
+__all__ = [
+    "AIRBORNE_Z",
+    "PlannedSeparation",
+    "RehearsalConfig",
+    "RehearsalResult",
+    "planned_separation",
+    "rehearse",
+]
 
 AIRBORNE_Z = 0.5
 """Drones below this altitude (m) count as on the ground for separation."""
 
+Progress = Callable[[float], None]
+
 
 @dataclass(frozen=True)
 class RehearsalConfig:
+    """One rehearsal run. Rates in Hz, times in s, ``tau_spread`` a fraction (0.3 = ±30 %)."""
+
     controller: str = "smdo-dsc"
     plant: str = "multirotor"
     wind: str = "none"
@@ -42,6 +67,21 @@ class RehearsalConfig:
     separation_hz: float = 5.0
     record_hz: float = 10.0
     max_record_values: int = 30_000_000
+    tau_spread: float = 0.0  # actuator time constants uniform in [1-s, 1+s]× nominal
+    sensor: str = "none"  # none | rtk | gps (sim.sensors)
+    latency_s: float | None = None  # overrides the sensor preset's latency
+    downwash: bool = True
+    record: bool = True
+
+
+@dataclass(frozen=True)
+class PlannedSeparation:
+    """Smallest planned distance (m) between airborne drones, the pair (rows) and when (s)."""
+
+    distance: float
+    i: int
+    j: int
+    t: float
 
 
 @dataclass
@@ -52,21 +92,93 @@ class RehearsalResult:
     planned: np.ndarray = field(repr=False)  # (T, N, 3) float32
     colors: np.ndarray = field(repr=False)  # (T, N, 3) uint8
     tracking_rms_t: np.ndarray = field(repr=False)  # (T,) fleet RMS tracking error over time
-    estimates: np.ndarray = field(repr=False)  # (T, C) observer estimate of drone 0
+    estimates: np.ndarray = field(repr=False)  # (T, 6) observer estimate ω̂ of drone 0
+    disturbance: np.ndarray = field(repr=False)  # (T, 3) true velocity-channel disturbance, drone 0
+    air: np.ndarray = field(repr=False)  # (T, 3) air velocity at drone 0 (wind + downwash)
 
 
-def rehearse(show: Show, cfg: RehearsalConfig = RehearsalConfig()) -> RehearsalResult:
-    """Fly ``show`` in simulation and score it."""
+def _block(n: int) -> int:
+    """Steps per show-evaluation block: big enough to amortise, small enough for memory."""
+    return int(max(1, min(64, 200_000 // max(n, 1))))
+
+
+def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
+    """Scan the plan at ``hz`` for its closest airborne pair."""
+    best = PlannedSeparation(math.inf, -1, -1, 0.0)
+    ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
+    b = _block(cs.n)
+    for k0 in range(0, ts.size, b):
+        pos = cs.sample(ts[k0 : k0 + b]).pos
+        for m in range(pos.shape[0]):
+            p = pos[m]
+            d, i, j = min_separation(p, p[:, 2] > AIRBORNE_Z)
+            if d < best.distance:
+                best = PlannedSeparation(d, i, j, float(ts[k0 + m]))
+    return best
+
+
+class _Blocks:
+    """The show sampled ahead in blocks of steps; ``at(k)`` gives step k's reference."""
+
+    def __init__(self, cs: CompiledShow, dt: float, steps: int, nbr: np.ndarray) -> None:
+        self.cs, self.dt, self.steps, self.nbr = cs, dt, steps, nbr
+        self.b = _block(cs.n * max(1, nbr.shape[1]))
+        self.k0 = -1
+        self.s: ShowSample | None = None
+
+    def at(self, k: int) -> tuple[Reference, np.ndarray, np.ndarray]:
+        if self.s is None or not self.k0 <= k < self.k0 + self.b:
+            self.k0 = k
+            ks = np.arange(k, min(k + self.b, self.steps + 1))
+            t = np.minimum(ks * self.dt, self.cs.duration)
+            self.s = self.cs.sample(t)
+            self.nb_pos = self.s.pos[:, self.nbr]
+            self.nb_vel = self.s.vel[:, self.nbr]
+        s, m = self.s, k - self.k0
+        ref = Reference(
+            pos=s.pos[m],
+            vel=s.vel[m],
+            acc=s.acc[m],
+            leader_pos=s.leader.pos[m],
+            leader_vel=s.leader.vel[m],
+            offset=s.offset[m],
+            offset_vel=s.offset_vel[m],
+        )
+        return ref, self.nb_pos[m], self.nb_vel[m]
+
+
+def rehearse(
+    show: Show,
+    cfg: RehearsalConfig = RehearsalConfig(),
+    *,
+    planned: PlannedSeparation | None = None,
+    progress: Progress | None = None,
+) -> RehearsalResult:
+    """Fly ``show`` in simulation and score it.
+
+    ``planned`` reuses a :func:`planned_separation` already computed for this show;
+    ``progress`` is called with the fraction done (0..1) about a hundred times.
+    """
     wall0 = time.perf_counter()
     cs: CompiledShow = compile_show(show)
     n = cs.n
     gains = Gains().with_overrides(show.controller)
     limits = CommandLimits.from_show(show.limits)
     graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
-    plant = make_plant(cfg.plant, cs.homes)
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xFA17]))
+    spread = (
+        rng.uniform(1.0 - cfg.tau_spread, 1.0 + cfg.tau_spread, n) if cfg.tau_spread > 0 else None
+    )
+    plant = make_plant(cfg.plant, cs.homes, spread)
     ctrl = make_controller(cfg.controller, n, gains, limits)
-    wind = parse_wind(cfg.wind, n, cfg.seed)
+    lo, hi = _footprint(cs)
+    wind = parse_wind(cfg.wind, n, cfg.seed, bounds=(lo, hi))
     dt = 1.0 / cfg.rate
+    sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
+    wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None
+    drag = plant.params.drag if isinstance(plant, MultirotorPlant) else 0.0
+    if planned is None:
+        planned = planned_separation(cs, cfg.separation_hz)
     steps = math.ceil(show.duration * cfg.rate)
     sep_every = max(1, round(cfg.rate / cfg.separation_hz))
     rec_every = max(1, round(cfg.rate / cfg.record_hz))
@@ -74,61 +186,103 @@ def rehearse(show: Show, cfg: RehearsalConfig = RehearsalConfig()) -> RehearsalR
     if n_rec * n * 3 > cfg.max_record_values:
         rec_every = max(rec_every, math.ceil(steps * n * 3 / cfg.max_record_values))
         n_rec = steps // rec_every + 1
+    if not cfg.record:
+        n_rec = 0
     rec_t = np.zeros(n_rec)
     rec_p = np.zeros((n_rec, n, 3), dtype=np.float32)
     rec_r = np.zeros((n_rec, n, 3), dtype=np.float32)
     rec_rms = np.zeros(n_rec)
-    rec_est: list[np.ndarray] = []
+    rec_est = np.zeros((n_rec, 6))
+    rec_dist = np.zeros((n_rec, 3))
+    rec_air = np.zeros((n_rec, 3))
     track, form = ErrorStats(), ErrorStats()
     min_sep = (math.inf, -1, -1, 0.0)
-    planned_sep = (math.inf, -1, -1, 0.0)
+    sep_limit = show.limits.min_separation
+    sep_violations = 0
+    fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
+    fence_breaches = alt_breaches = 0
     edges = graph.edges
-    max_speed_xy = max_up = max_down = 0.0
-    alt_max, alt_min_air = -math.inf, math.inf
+    e0, e1 = (edges[:, 0], edges[:, 1]) if edges.size else (None, None)
+    nbr = graph.nbr
+    nb_w, nb_pin = graph.weight, graph.pin
+    blocks = _Blocks(cs, dt, steps, nbr)
+    max_speed_xy = max_up = max_down = max_acc = 0.0
+    alt_max = -math.inf
     cmd_tv = 0.0
     prev_cmd: np.ndarray | None = None
+    prev_vel: np.ndarray | None = None
+    prev_flying = np.zeros(n, dtype=bool)
+    tick = max(1, steps // 100)
     r = 0
     for k in range(steps + 1):
         t = k * dt
-        ref = cs.reference(min(t, show.duration))
+        ref, nb_rpos, nb_rvel = blocks.at(k)
         st = plant.state()
+        pos, vel = st.pos, st.vel
         if t >= cfg.settle_s:
-            err = st.pos - ref.pos
+            err = pos - ref.pos
             track.add(np.sqrt(np.einsum("ij,ij->i", err, err)))
-            if edges.size:
-                de = err[edges[:, 0]] - err[edges[:, 1]]
+            if e0 is not None:
+                de = err[e0] - err[e1]
                 form.add(np.sqrt(np.einsum("ij,ij->i", de, de)))
         if k % sep_every == 0:
-            air = st.pos[:, 2] > AIRBORNE_Z
-            d, i, j = min_separation(st.pos, air)
+            air = pos[:, 2] > AIRBORNE_Z
+            d, i, j = min_separation(pos, air)
             if d < min_sep[0]:
                 min_sep = (d, i, j, t)
-            d, i, j = min_separation(ref.pos, ref.pos[:, 2] > AIRBORNE_Z)
-            if d < planned_sep[0]:
-                planned_sep = (d, i, j, t)
-        vxy = np.hypot(st.vel[:, 0], st.vel[:, 1])
+            if d < sep_limit:
+                sep_violations += 1
+            if fence is not None:
+                fence_breaches += int((~inside_polygon(pos[air, :2], fence)).sum())
+            alt_breaches += int((pos[:, 2] > show.limits.max_altitude).sum())
+        vxy = np.hypot(vel[:, 0], vel[:, 1])
         max_speed_xy = max(max_speed_xy, float(vxy.max()))
-        max_up = max(max_up, float(st.vel[:, 2].max()))
-        max_down = max(max_down, float(-st.vel[:, 2].min()))
-        alt_max = max(alt_max, float(st.pos[:, 2].max()))
-        if k % rec_every == 0 and r < n_rec:
-            rec_t[r] = t
-            rec_p[r] = st.pos
-            rec_r[r] = ref.pos
-            e = st.pos - ref.pos
-            rec_rms[r] = math.sqrt(float(np.einsum("ij,ij->", e, e)) / n)
-            rec_est.append(np.asarray(ctrl.estimates[0]).copy())
-            r += 1
+        max_up = max(max_up, float(vel[:, 2].max()))
+        max_down = max(max_down, float(-vel[:, 2].min()))
+        alt_max = max(alt_max, float(pos[:, 2].max()))
+        flying = pos[:, 2] > AIRBORNE_Z
+        if prev_vel is not None and flying.any():
+            dv = (vel - prev_vel)[flying & prev_flying]
+            if dv.size:
+                max_acc = max(max_acc, math.sqrt(float(np.einsum("ij,ij->i", dv, dv).max())) / dt)
+        prev_vel, prev_flying = vel, flying
         if k == steps:
+            if r < n_rec and k % rec_every == 0:
+                r = _record(
+                    r, t, pos, ref.pos, ctrl.estimates[0], rec_t, rec_p, rec_r, rec_rms, rec_est, n
+                )
             break
-        cmd = ctrl.step(st, ref, graph.inputs(st, ref), dt)
+        meas = sensors.measure(t, st)
+        nb = NeighbourInputs(
+            pos=meas.pos.take(nbr, axis=0),
+            vel=meas.vel.take(nbr, axis=0),
+            ref_pos=nb_rpos,
+            ref_vel=nb_rvel,
+            weight=nb_w,
+            pin=nb_pin,
+        )
+        cmd = ctrl.step(meas, ref, nb, dt)
         vc = cmd.velocity()
         if prev_cmd is not None:
-            cmd_tv += float(np.linalg.norm(vc - prev_cmd, axis=1).sum())
+            dc = vc - prev_cmd
+            cmd_tv += float(np.sqrt(np.einsum("ij,ij->i", dc, dc)).sum())
         prev_cmd = vc
-        plant.step(dt, cmd, wind.velocity(t, st.pos), cfg.substeps)
+        w = wind.velocity(t, pos)
+        if wash is not None:
+            w += wash.velocity(t, pos, pos[:, 2] > AIRBORNE_Z)
+        if r < n_rec and k % rec_every == 0:
+            rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
+            rec_air[r] = w[0]
+            r = _record(
+                r, t, pos, ref.pos, ctrl.estimates[0], rec_t, rec_p, rec_r, rec_rms, rec_est, n
+            )
+        plant.step(dt, cmd, w, cfg.substeps)
+        if progress is not None and k % tick == 0:
+            progress(k / steps)
+    if progress is not None:
+        progress(1.0)
     wall = time.perf_counter() - wall0
-    colors = cs.colors(rec_t[:r])
+    colors = cs.colors(rec_t[:r]) if r else np.zeros((0, n, 3), dtype=np.uint8)
     report: dict[str, Any] = {
         "show": show.name,
         "drones": n,
@@ -136,24 +290,32 @@ def rehearse(show: Show, cfg: RehearsalConfig = RehearsalConfig()) -> RehearsalR
         "controller": cfg.controller,
         "plant": cfg.plant,
         "wind": wind.spec,
+        "sensor": cfg.sensor,
+        "downwash": cfg.downwash,
+        "tau_spread": cfg.tau_spread,
         "seed": cfg.seed,
         "rate_hz": cfg.rate,
         "tracking_error_m": track.summary(),
         "formation_error_m": form.summary(),
+        "observer_error_mps2": _observer_error(rec_est[:r], rec_dist[:r], cfg),
         "min_separation_m": _round(min_sep[0]),
         "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
         "min_separation_t_s": round(min_sep[3], 2),
-        "planned_min_separation_m": _round(planned_sep[0]),
+        "planned_min_separation_m": _round(planned.distance),
+        "separation_limit_m": sep_limit,
+        "separation_violations": sep_violations,
+        "geofence_breaches": fence_breaches,
+        "altitude_breaches": alt_breaches,
         "window_s": [cfg.settle_s, float(show.duration)],
         "max_speed_xy_mps": round(max_speed_xy, 3),
         "max_climb_mps": round(max_up, 3),
         "max_descent_mps": round(max_down, 3),
+        "max_accel_mps2": round(max_acc, 3),
         "max_altitude_m": round(alt_max, 3),
         "command_tv_mps": round(cmd_tv / n, 3),
         "wall_s": round(wall, 3),
         "realtime_factor": round(show.duration / wall, 2) if wall > 0 else None,
     }
-    _ = alt_min_air
     return RehearsalResult(
         report=report,
         times=rec_t[:r],
@@ -161,8 +323,55 @@ def rehearse(show: Show, cfg: RehearsalConfig = RehearsalConfig()) -> RehearsalR
         planned=rec_r[:r],
         colors=colors,
         tracking_rms_t=rec_rms[:r],
-        estimates=np.array(rec_est),
+        estimates=rec_est[:r],
+        disturbance=rec_dist[:r],
+        air=rec_air[:r],
     )
+
+
+def _record(
+    r: int,
+    t: float,
+    pos: np.ndarray,
+    ref_pos: np.ndarray,
+    est0: np.ndarray,
+    rec_t: np.ndarray,
+    rec_p: np.ndarray,
+    rec_r: np.ndarray,
+    rec_rms: np.ndarray,
+    rec_est: np.ndarray,
+    n: int,
+) -> int:
+    rec_t[r] = t
+    rec_p[r] = pos
+    rec_r[r] = ref_pos
+    e = pos - ref_pos
+    rec_rms[r] = math.sqrt(float(np.einsum("ij,ij->", e, e)) / n)
+    m = min(6, est0.size)
+    rec_est[r, :m] = est0[:m]
+    return r + 1
+
+
+def _observer_error(est: np.ndarray, dist: np.ndarray, cfg: RehearsalConfig) -> float | None:
+    """RMS (m/s²) of ω̂_V − true velocity-channel disturbance, drone 0, airborne samples."""
+    if cfg.controller != "smdo-dsc" or cfg.plant != "multirotor" or est.shape[0] == 0:
+        return None
+    keep = np.any(est[:, 3:] != 0.0, axis=1)
+    if not keep.any():
+        return None
+    e = est[keep, 3:] - dist[keep]
+    return round(math.sqrt(float((e * e).sum(axis=1).mean())), 4)
+
+
+def _footprint(cs: CompiledShow) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Horizontal box (m) the show's drones visit (sampled every ~2 s)."""
+    ts = np.linspace(0.0, cs.duration, max(2, int(cs.duration / 2.0)))
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    b = _block(cs.n)
+    for k0 in range(0, ts.size, b):
+        p = cs.sample(ts[k0 : k0 + b]).pos[..., :2].reshape(-1, 2)
+        lo, hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 
 
 def _round(x: float) -> float | None:

@@ -7,7 +7,19 @@ A wind spec is a preset name or ``key=value`` items joined by commas:
 * ``sine=AMP@HZ``: a sinusoidal gust along the steady wind's direction (east
   if there is none), amplitude m/s, frequency Hz, each drone with its own
   seeded phase;
-* ``rand=SIGMA``: seeded Gauss–Markov gusts per drone, σ m/s, 2 s correlation.
+* ``rand=SIGMA``: seeded Gauss–Markov gusts per drone, σ m/s, 2 s correlation;
+* ``shear`` or ``shear=Z0``: the steady wind follows the log law over altitude,
+  ``U(z) = U · ln(z/z0) / ln(10 m/z0)`` (its speed is the one at 10 m; z0 m,
+  default 0.03, open terrain; zero at and below z0);
+* ``turb=light|moderate|severe|W20``: Dryden turbulence, MIL-F-8785C low
+  altitude (:mod:`sim.turbulence`), W20 = 15 / 30 / 45 kt or a number in m/s;
+* ``gust=AMP`` or ``gust=AMP@LEN_S``: a seeded train of 1-cosine gusts
+  (:mod:`sim.gusts`), amplitude m/s, length s (default 4).
+
+Presets: ``none``/``calm``; ``light`` = ``steady=3@270,shear,turb=light,gust=1.5``;
+``moderate`` = ``steady=6@270,shear,turb=moderate,gust=3``; ``severe`` =
+``steady=10@270,shear,turb=severe,gust=5``. Items after a preset override the
+preset's item of the same key (``moderate,steady=8@90``).
 
 Components add. New keys register in :data:`COMPONENTS`, presets in :data:`PRESETS`.
 """
@@ -24,10 +36,14 @@ import numpy as np
 
 from shared.errors import ConfigError
 from shared.frames import F64
+from sim.gusts import GustTrain
+from sim.turbulence import LEVELS_W20, DrydenField
 
 __all__ = [
     "COMPONENTS",
     "PRESETS",
+    "DrydenField",
+    "GustTrain",
     "RandomGusts",
     "SineGust",
     "SteadyWind",
@@ -49,11 +65,21 @@ def _from_direction(from_deg: float) -> F64:
 
 @dataclass
 class SteadyWind:
+    """Steady wind ``speed`` m/s from ``from_deg``; with ``z0`` (m) a log-law profile
+    whose speed at 10 m is ``speed``."""
+
     speed: float
     from_deg: float
+    z0: float | None = None
 
     def velocity(self, t: float, pos: F64) -> F64:
-        return np.broadcast_to(self.speed * _from_direction(self.from_deg), pos.shape).copy()
+        v = self.speed * _from_direction(self.from_deg)
+        if self.z0 is None:
+            return np.broadcast_to(v, pos.shape).copy()
+        z0 = self.z0
+        prof = np.log(np.maximum(pos[:, 2], z0) / z0) / math.log(10.0 / z0)
+        out: F64 = prof[:, None] * v[None, :]
+        return out
 
 
 @dataclass
@@ -111,6 +137,15 @@ class _Ctx:
     n: int
     rng: np.random.Generator
     steady: SteadyWind | None = None
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+
+    @property
+    def downwind(self) -> F64:
+        return _from_direction(self.steady.from_deg) if self.steady else np.array([1.0, 0.0, 0.0])
+
+    @property
+    def mean_speed(self) -> float:
+        return self.steady.speed if self.steady else 0.0
 
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -156,32 +191,95 @@ def _rand(value: str, ctx: _Ctx) -> WindComponent:
     return RandomGusts(sigma, ctx.rng)
 
 
+class _Zero:
+    def velocity(self, t: float, pos: F64) -> F64:
+        return np.zeros_like(pos, dtype=np.float64)
+
+
+def _shear(value: str, ctx: _Ctx) -> WindComponent:
+    z0 = 0.03 if value.strip() == "" else _num("shear", value)
+    if not 1e-4 <= z0 <= 2.0:
+        raise ConfigError("shear roughness length out of range", where="--wind", why="z0 in m")
+    if ctx.steady is None:
+        raise ConfigError("shear needs a steady wind", where="--wind", why="add steady=SPEED@FROM")
+    ctx.steady.z0 = z0
+    return _Zero()
+
+
+def _turb(value: str, ctx: _Ctx) -> WindComponent:
+    v = value.strip()
+    w20 = LEVELS_W20[v] if v in LEVELS_W20 else _num("turb", v)
+    if not 0 <= w20 <= 40:
+        raise ConfigError(
+            "turbulence W20 out of range", where="--wind", why="light|moderate|severe"
+        )
+    return DrydenField(w20, ctx.mean_speed, ctx.downwind, ctx.rng, bounds=ctx.bounds)
+
+
+def _gust(value: str, ctx: _Ctx) -> WindComponent:
+    amp, length = _pair("gust", value) if "@" in value else (_num("gust", value), 4.0)
+    if not 0 <= amp <= 20 or not 0.5 <= length <= 60:
+        raise ConfigError("gust out of range", where="--wind", why="AMP 0..20 m/s, LEN 0.5..60 s")
+    return GustTrain.seeded(amp, length, ctx.downwind, ctx.mean_speed, ctx.rng)
+
+
 COMPONENTS: dict[str, Callable[[str, _Ctx], WindComponent]] = {
     "steady": _steady,
     "sine": _sine,
     "rand": _rand,
+    "shear": _shear,
+    "turb": _turb,
+    "gust": _gust,
 }
-PRESETS: dict[str, str] = {"none": "", "calm": ""}
+PRESETS: dict[str, str] = {
+    "none": "",
+    "calm": "",
+    "light": "steady=3@270,shear,turb=light,gust=1.5",
+    "moderate": "steady=6@270,shear,turb=moderate,gust=3",
+    "severe": "steady=10@270,shear,turb=severe,gust=5",
+}
+_ORDER = {"steady": 0, "shear": 1}
 
 
-def parse_wind(spec: str, n: int, seed: int = 0) -> WindField:
-    """Parse a wind spec for ``n`` drones; the same seed gives the same realisation."""
-    text = spec.strip()
-    expanded = PRESETS.get(text, text)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5717D]))
-    ctx = _Ctx(n=n, rng=rng)
-    comps: list[WindComponent] = []
-    # steady first so that direction-dependent items can use it, whatever the order.
-    items = [i.strip() for i in expanded.split(",") if i.strip()]
-    items.sort(key=lambda i: 0 if i.startswith("steady=") else 1)
-    for item in items:
-        if item in PRESETS:
-            sub = parse_wind(item, n, seed)
-            comps.extend(sub.components)
+def _expand(text: str) -> list[str]:
+    """Items with presets expanded; a later item overrides an earlier one of the same key."""
+    out: dict[str, str] = {}
+    for raw in text.split(","):
+        item = raw.strip()
+        if not item:
             continue
+        if item in PRESETS:
+            for sub in _expand(PRESETS[item]):
+                out[sub.partition("=")[0]] = sub
+            continue
+        out[item.partition("=")[0]] = item
+    return list(out.values())
+
+
+def parse_wind(
+    spec: str,
+    n: int,
+    seed: int = 0,
+    *,
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> WindField:
+    """Parse a wind spec for ``n`` drones; the same seed gives the same realisation.
+
+    ``bounds`` ((xmin, ymin), (xmax, ymax)) m is the area turbulence must cover
+    (the show's footprint); without it the first positions seen size it.
+    """
+    text = spec.strip()
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5717D]))
+    ctx = _Ctx(n=n, rng=rng, bounds=bounds)
+    comps: list[WindComponent] = []
+    # steady (then shear) first so that direction-dependent items can use it.
+    items = sorted(_expand(text), key=lambda i: _ORDER.get(i.partition("=")[0], 2))
+    for item in items:
         key, sep, value = item.partition("=")
-        if not sep or key not in COMPONENTS:
+        if key not in COMPONENTS or (not sep and key != "shear"):
             known = ", ".join(sorted(COMPONENTS)) + "; presets " + ", ".join(sorted(PRESETS))
             raise ConfigError(f"unknown wind item {item!r}", where="--wind", why=f"known: {known}")
-        comps.append(COMPONENTS[key](value, ctx))
+        comp = COMPONENTS[key](value, ctx)
+        if not isinstance(comp, _Zero):
+            comps.append(comp)
     return WindField(spec=text or "none", components=comps)

@@ -1,0 +1,109 @@
+"""Neighbour downwash: a drone below another, inside its wake cone, is pushed down.
+
+Model (an exponential-decay wake, deliberately simple). For a drone j above
+drone i, with vertical gap Δz = z_j − z_i > 0 and horizontal distance r::
+
+    R(Δz) = R0 + Δz · tan θ                       (wake radius, linear spreading)
+    w     = −v_h · exp(−Δz / L) · (1 − (r / R)²)    if r < R(Δz) and Δz ≤ Δz_max
+    w     = 0                                      otherwise
+
+Contributions from several drones above add. ``v_h = √(m g / (2 ρ A))`` is the
+hover induced velocity of momentum theory (Leishman, *Principles of Helicopter
+Aerodynamics*, 2nd ed., CUP 2006, ch. 2); the exponential decay of the
+centre-line velocity with distance below the rotor and the conical spreading
+follow the empirical characterisation of small-multirotor downwash by Yeo,
+Shrestha, Paley and Atkins, "An empirical model of rotorcraft UAV downwash for
+disturbance localization and avoidance", AIAA Atmospheric Flight Mechanics
+Conference, 2015. The default constants are nominal for a ~0.5 kg show drone,
+not a fit to that paper's data. The result is an extra *air velocity* (m/s,
+local frame, z up) that the rehearsal adds to the wind, so both plants take it
+through their usual disturbance input.
+
+Candidate pairs come from a k-d tree refreshed every ``refresh_s`` with a
+margin for the motion in between; each step then evaluates only those pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from shared.frames import F64
+
+__all__ = ["DownwashModel", "WakeParams", "wake_velocity"]
+
+
+@dataclass(frozen=True)
+class WakeParams:
+    """Wake constants: mass kg, rotor disc area m² (all rotors), lengths m, angle deg."""
+
+    mass: float = 0.5
+    disc_area: float = 0.10
+    rho: float = 1.225
+    r0: float = 0.2
+    half_angle_deg: float = 10.0
+    decay: float = 2.0
+    dz_max: float = 8.0
+
+    @property
+    def v_h(self) -> float:
+        """Hover induced velocity (m/s), momentum theory."""
+        return math.sqrt(self.mass * 9.80665 / (2 * self.rho * self.disc_area))
+
+    @property
+    def r_max(self) -> float:
+        return self.r0 + self.dz_max * math.tan(math.radians(self.half_angle_deg))
+
+
+def wake_velocity(dz: F64, r: F64, p: WakeParams) -> F64:
+    """Vertical air velocity (m/s, ≤ 0) at gap ``dz`` below and ``r`` beside a drone."""
+    radius = p.r0 + np.maximum(dz, 0.0) * math.tan(math.radians(p.half_angle_deg))
+    inside = (dz > 0.0) & (dz <= p.dz_max) & (r < radius)
+    prof = 1.0 - (r / radius) ** 2
+    out: F64 = np.where(inside, -p.v_h * np.exp(-dz / p.decay) * prof, 0.0)
+    return out
+
+
+@dataclass
+class DownwashModel:
+    """Fleet downwash, vectorised over candidate pairs (no loop over drones)."""
+
+    params: WakeParams = field(default_factory=WakeParams)
+    refresh_s: float = 0.5
+    max_speed: float = 8.0  # m/s, bounds the relative motion between refreshes
+    _pairs: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    _t_ref: float = -math.inf
+
+    def _refresh(self, pos: F64) -> None:
+        p = self.params
+        margin = 2 * self.max_speed * self.refresh_s
+        # Scale z so that a sphere of radius √2·(r_max+margin) holds the whole wake cylinder.
+        k = (p.r_max + margin) / (p.dz_max + margin)
+        q = pos * np.array([1.0, 1.0, k])
+        pairs = cKDTree(q).query_pairs(math.sqrt(2) * (p.r_max + margin), output_type="ndarray")
+        self._pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+
+    def velocity(self, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None) -> F64:
+        """Downwash air velocity (N, 3) m/s at time t; only airborne drones make a wake."""
+        if t - self._t_ref >= self.refresh_s or t < self._t_ref:
+            self._refresh(pos)
+            self._t_ref = t
+        out = np.zeros_like(pos, dtype=np.float64)
+        if self._pairs.size == 0:
+            return out
+        i, j = self._pairs[:, 0], self._pairs[:, 1]
+        d = pos[j] - pos[i]
+        r = np.hypot(d[:, 0], d[:, 1])
+        # i below j: Δz = z_j − z_i; and j below i with the sign reversed.
+        w_i = wake_velocity(d[:, 2], r, self.params)
+        w_j = wake_velocity(-d[:, 2], r, self.params)
+        if airborne is not None:
+            w_i = w_i * airborne[j]
+            w_j = w_j * airborne[i]
+        n = pos.shape[0]
+        out[:, 2] = np.bincount(i, w_i, minlength=n) + np.bincount(j, w_j, minlength=n)
+        return out

@@ -1,0 +1,63 @@
+"""Discrete "1-cosine" gusts (MIL-F-8785C §3.7.5 shape), as a seeded train over the show.
+
+Each gust is the full 1-cosine wave of amplitude A (m/s) and length T (s)::
+
+    v(τ) = A/2 · (1 − cos(2π τ / T))   for 0 ≤ τ ≤ T,   0 otherwise
+
+(the standard's half-wave ramp ``(V_m/2)(1 − cos(π x/d_m))`` up to its peak at
+d_m = T/2, then back down the same way). It blows horizontally along the mean
+wind and its front travels downwind at the mean wind speed (floored at 3 m/s),
+so a drone at position p meets it ``(p·d)/speed`` seconds after a drone at the
+origin. Start times are seeded: the first in 5..25 s, then every 10..30 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.frames import F64
+
+__all__ = ["GustTrain", "one_minus_cosine"]
+
+
+def one_minus_cosine(tau: F64, amp: float, length: float) -> F64:
+    """Gust speed (m/s) τ seconds after its front arrived (zero outside [0, length])."""
+    inside = (tau >= 0.0) & (tau <= length)
+    out: F64 = np.where(inside, 0.5 * amp * (1.0 - np.cos(2 * math.pi * tau / length)), 0.0)
+    return out
+
+
+@dataclass
+class GustTrain:
+    """Seeded 1-cosine gusts: ``velocity(t, pos)`` (N, 3) m/s in the local frame."""
+
+    amp: float
+    length: float
+    downwind: F64  # (3,) unit, horizontal
+    front_speed: float
+    starts: F64  # (G,) s, arrival of each front at the origin
+
+    @staticmethod
+    def seeded(
+        amp: float,
+        length: float,
+        downwind: F64,
+        mean_speed: float,
+        rng: np.random.Generator,
+        horizon_s: float = 7200.0,
+    ) -> GustTrain:
+        gaps = rng.uniform(10.0, 30.0, int(horizon_s / 10.0) + 1)
+        starts = rng.uniform(5.0, 25.0) + np.concatenate(([0.0], np.cumsum(gaps)))
+        return GustTrain(amp, length, downwind, max(mean_speed, 3.0), starts[starts < horizon_s])
+
+    def velocity(self, t: float, pos: F64) -> F64:
+        delay = pos @ self.downwind / self.front_speed  # (N,) s
+        lo, hi = t - self.length - float(delay.max()), t - float(delay.min())
+        active = self.starts[(self.starts >= lo) & (self.starts <= hi)]
+        speed = np.zeros(pos.shape[0])
+        for s in active:  # a gust or two at a time, never a loop over drones
+            speed += one_minus_cosine(t - s - delay, self.amp, self.length)
+        return speed[:, None] * self.downwind[None, :]

@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import importlib
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -91,6 +92,7 @@ class FleetConfig:
     gps_delay_s: float = 0.0
     gcs_link: bool = True
     params: dict[str, float] = field(default_factory=dict)  # overrides for every vehicle
+    unix_epoch: float | None = None  # UTC [s] at sim time 0 (SYSTEM_TIME, GPS); None: now
 
 
 @dataclass
@@ -118,8 +120,12 @@ class SimFleet:
         self.dt = 1.0 / config.tick_hz
         self.sim_time = 0.0
         self.stats = FleetStats()
+        epoch = time.time() if config.unix_epoch is None else config.unix_epoch
         vcfg = VehicleConfig(
-            flavour=config.flavour, gps_delay_s=config.gps_delay_s, rate_scale=config.rate_scale
+            flavour=config.flavour,
+            gps_delay_s=config.gps_delay_s,
+            rate_scale=config.rate_scale,
+            unix_epoch=epoch,
         )
         n_links = 2 if config.gcs_link else 1
         self.vehicles = [

@@ -95,7 +95,7 @@ class VehicleConfig:
     flavour: Flavour = Flavour.PX4
     gps_delay_s: float = 0.0  # no GPS fix (arming denied) for this long after boot
     rate_scale: float = 1.0  # multiplies every default stream rate
-    unix_epoch: float = 1.7e9  # SYSTEM_TIME at boot [s]
+    unix_epoch: float = 1.7e9  # UTC at boot [s] (SYSTEM_TIME, GPS_RAW_INT); the fleet sets it
     cells: int = 4
 
 

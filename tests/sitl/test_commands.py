@@ -257,3 +257,12 @@ async def test_many_vehicles_answer_only_for_themselves(make_client: MakeClient)
         # Broadcast (target 0) is for everyone who hears it: only vehicle 3 here.
         assert await clients[2].command(400, 1, target=0) == ACCEPTED
         assert [v.armed for v in fleet.vehicles] == [False, True, True]
+
+
+async def test_system_time_is_utc(px4: SimFleet, connect: Connect) -> None:
+    import time
+
+    c = await connect(px4)
+    st = await c.recv("SYSTEM_TIME")
+    # Simulated time runs 4x here, so allow for the speed-up since the fleet started.
+    assert abs(st.time_unix_usec / 1e6 - time.time()) < 5.0

@@ -25,10 +25,10 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcs.app import create_app  # noqa: E402
-from gcs.broker import free_port  # noqa: E402
-from gcs.settings import BrokerUrl, Settings  # noqa: E402
-from shared.fleet_protocol import Telemetry, Topics  # noqa: E402
+from gcs.app import create_app
+from gcs.broker import free_port
+from gcs.settings import BrokerUrl, Settings
+from shared.fleet_protocol import Telemetry, Topics
 
 TOKEN = "bench-token-0000"
 
@@ -57,9 +57,7 @@ def publisher(port: int, sysids: list[int], hz: float, seconds: float, flat_out:
 def _spawn(port: int, n: int, hz: float, seconds: float, flat_out: bool) -> list[mp.Process]:
     ids = list(range(1, n + 1))
     chunks = [ids[i : i + 250] for i in range(0, n, 250)]
-    procs = [
-        mp.Process(target=publisher, args=(port, ch, hz, seconds, flat_out)) for ch in chunks
-    ]
+    procs = [mp.Process(target=publisher, args=(port, ch, hz, seconds, flat_out)) for ch in chunks]
     for p in procs:
         p.start()
     return procs

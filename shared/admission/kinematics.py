@@ -177,7 +177,7 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
             zmin.update(ch.ts, np.where(away, z, np.inf))
         if fence is not None and poly is not None:
             fence.update(ch.ts, signed_distance(ch.pos[..., :2], poly))
-        sep.update(ch.ts, ch.pos)
+        sep.update(ch.ts, ch.pos, float(np.sqrt((v * v).sum(-1)).max()))
         air = z >= cfg.ground_height
         any_air = air.any(axis=0)
         if any_air.any():

@@ -30,28 +30,46 @@ class SeparationCheck:
     worst: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict)
     min_seen: float = float("inf")
 
-    def update(self, ts: F64, pos: F64) -> None:
-        """Fold in positions (T, N, 3) at times ts (T,), local frame, m."""
-        for k in range(pos.shape[0]):
-            p = pos[k]
-            idx = np.flatnonzero(p[:, 2] >= self.ground_height)
+    def update(self, ts: F64, pos: F64, speed: float = 0.0, stride: int = 5) -> None:
+        """Fold in positions (T, N, 3) at times ts (T,), local frame, m.
+
+        One tree per window of ``stride`` samples, queried at the window's middle
+        sample with the radius grown by how far two drones can close in half a
+        window (2 · ``speed`` (m/s, the fastest drone) · half-window); the exact
+        distances of those candidate pairs are then taken at every sample.
+        """
+        for w0 in range(0, pos.shape[0], stride):
+            win = pos[w0 : w0 + stride]
+            tw = ts[w0 : w0 + stride]
+            mid = len(win) // 2
+            half = float(max(tw[-1] - tw[mid], tw[mid] - tw[0]))
+            p = win[mid]
+            airborne = (win[..., 2] >= self.ground_height).any(axis=0)
+            idx = np.flatnonzero(airborne)
             if idx.size < 2:
                 continue
-            q = p[idx]
-            pairs = cKDTree(q).query_pairs(self.min_sep, output_type="ndarray")
-            if not len(pairs):
+            r = self.min_sep + 2.0 * speed * half
+            cand = cKDTree(p[idx]).query_pairs(r, output_type="ndarray")
+            if not len(cand):
                 continue
-            d = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1)
-            self.count += len(pairs)
-            t = float(ts[k])
-            order = np.argsort(d)[: self.max_pairs]
-            for j in order:
-                a, b = int(idx[pairs[j, 0]]) + 1, int(idx[pairs[j, 1]]) + 1
-                key = (min(a, b), max(a, b))
-                dj = float(d[j])
+            a, b = idx[cand[:, 0]], idx[cand[:, 1]]
+            d = np.linalg.norm(win[:, a] - win[:, b], axis=-1)  # (W, P)
+            up = (win[:, a, 2] >= self.ground_height) & (win[:, b, 2] >= self.ground_height)
+            close = (d < self.min_sep) & up
+            if not close.any():
+                continue
+            self.count += int(close.sum())
+            dm = np.where(close, d, np.inf)
+            best_k = np.argmin(dm, axis=0)
+            best = dm[best_k, np.arange(dm.shape[1])]
+            hit = np.flatnonzero(np.isfinite(best))
+            for j in hit[np.argsort(best[hit])][: self.max_pairs]:
+                key = (int(a[j]) + 1, int(b[j]) + 1)
+                key = (min(key), max(key))
+                dj, t = float(best[j]), float(tw[best_k[j]])
                 if key not in self.worst or dj < self.worst[key][0]:
                     self.worst[key] = (dj, t)
-            self.min_seen = min(self.min_seen, float(d[order[0]]))
+                self.min_seen = min(self.min_seen, dj)
             if len(self.worst) > 4 * self.max_pairs:
                 keep = sorted(self.worst.items(), key=lambda kv: kv[1][0])[: self.max_pairs]
                 self.worst = dict(keep)

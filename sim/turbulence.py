@@ -223,8 +223,8 @@ class DrydenField:
             uvw[:, :1] * d[None, :]
             + uvw[:, 1:2] * right[None, :]
             + uvw[:, 2:3] * np.array([0.0, 0.0, 1.0])
-        return out
         )
+        return out
 
     def _rediscretise(self, dt: float) -> None:
         keep = [b.x for b in self._banks]

@@ -76,7 +76,7 @@ def test_commands_respect_limits() -> None:
     graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
     for name in ("smdo-dsc", "dsc", "pd", "seed"):
         ctrl = make_controller(name, 3, Gains(), lim)
-        st = FleetState(pos=[*cs.homes, [0, 0, -5.0]], vel=np.zeros((3, 3)))
+        st = FleetState(pos=cs.homes - np.array([0.0, 0.0, 5.0]), vel=np.zeros((3, 3)))
         for k in range(50):
             ref = cs.reference(10.0 + k * 0.02)
             v = ctrl.step(st, ref, graph.inputs(st, ref), 0.02).velocity()
@@ -87,8 +87,9 @@ def test_commands_respect_limits() -> None:
 
 def test_smdo_dsc_beats_baselines_in_wind() -> None:
     show = parse_show(line_show(heading_deg=45.0, n=4))
+    wind = "steady=5@270,sine=1@0.2"
     rms = {
-        c: rehearse(show, RehearsalConfig(controller=c, wind="steady=5@270,sine=1@0.2")).report[
+        c: rehearse(show, RehearsalConfig(controller=c, wind=wind, settle_s=5.0)).report[
             "tracking_error_m"
         ]["rms"]
         for c in ("smdo-dsc", "dsc", "pd")

@@ -14,7 +14,7 @@ import hashlib
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -139,7 +139,7 @@ class Agent:
         self._handshakes_seen = 0
         self._gcs_lost_at: float | None = None
         self._land_at: float | None = None
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._tasks: set[asyncio.Task[object]] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
 
@@ -154,10 +154,8 @@ class Agent:
 
             tlog = TlogWriter(cfg.log_dir / f"agent-{cfg.sysid}.tlog")
         if cfg.api == "mavsdk":
-            from companion.mavsdk_fc import MavsdkAutopilot
-
-            return MavsdkAutopilot(
-                cfg.fc, cfg.sysid, expect=expect, monotonic=self.mono, wall=self.wall
+            raise ConfigError(
+                "--api mavsdk is not implemented yet", where="--api", why="use --api pymavlink"
             )
         from companion.pymavlink_fc import PymavlinkAutopilot
 
@@ -168,8 +166,6 @@ class Agent:
     async def open(self) -> None:
         """Bind the neighbour socket now (so the port is known before ``run``)."""
         host, port = self.cfg.bind
-        sock = asyncio.get_running_loop()
-        del sock
         self._probe = NeighbourLink(NeighbourTable([], np.zeros(0), 0.0), b"", 0, self.mono)
         await self._probe.open(host, port)
         self._bound = (host, self._probe.port)
@@ -215,9 +211,9 @@ class Agent:
     def stop(self) -> None:
         self._done.set()
 
-    def _spawn(self, coro: object, name: str) -> None:
+    def _spawn(self, coro: Coroutine[object, object, object], name: str) -> None:
         assert self._tg is not None
-        task = self._tg.create_task(coro, name=name)  # type: ignore[arg-type]
+        task: asyncio.Task[object] = self._tg.create_task(coro, name=name)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
@@ -250,9 +246,8 @@ class Agent:
             await self._hold("commanded")
         elif isinstance(cmd, Land | Abort):
             await self._land("commanded" if isinstance(cmd, Land) else "abort")
-        elif isinstance(cmd, Rtl):
-            if self.life.fire(Event.RTL, now, "commanded"):
-                await self.fc.rtl()
+        elif isinstance(cmd, Rtl) and self.life.fire(Event.RTL, now, "commanded"):
+            await self.fc.rtl()
         return str(self.life.phase)
 
     def _load(self, cmd: LoadShow) -> None:
@@ -343,7 +338,7 @@ class Agent:
         try:
             async with asyncio.timeout(self.cfg.connect_timeout_s):
                 await self.fc.wait_connected()
-                while not self._preflight_inputs():
+                while not self._preflight_inputs():  # noqa: ASYNC110  # telemetry poll
                     await asyncio.sleep(0.05)
         except TimeoutError:
             pass  # the pre-flight checks name what is missing
@@ -397,7 +392,8 @@ class Agent:
             and off is not None
             and abs(off) > self.cfg.max_clock_offset_s
         ):
-            return f"clock not synced: offset {off * 1000:.0f} ms > {self.cfg.max_clock_offset_s * 1000:.0f} ms"
+            lim = self.cfg.max_clock_offset_s * 1000
+            return f"clock not synced: offset {off * 1000:.0f} ms > {lim:.0f} ms"
         if off is None and self.cfg.max_clock_offset_s < math.inf:
             return "clock not synced: no SYSTEM_TIME from the autopilot"
         ts = self.show_time()
@@ -527,13 +523,15 @@ class Agent:
 
     def _command(self, st: tuple[np.ndarray, np.ndarray], ts: float, dt: float, now: float) -> None:
         show = self.show
-        assert show is not None and self.nlink is not None
+        assert show is not None
+        assert self.nlink is not None
         pos, vel = st
         ref = self._reference(ts)
         row = show.slot - 1
+        r = slice(row, row + 1)
         own_ref = Reference(
-            ref.pos[row : row + 1], ref.vel[row : row + 1], ref.acc[row : row + 1],
-            ref.leader_pos, ref.leader_vel, ref.offset[row : row + 1], ref.offset_vel[row : row + 1],
+            ref.pos[r], ref.vel[r], ref.acc[r], ref.leader_pos, ref.leader_vel,
+            ref.offset[r], ref.offset_vel[r],
         )  # fmt: skip
         nb = show.table.inputs(ref, now)
         tel = self.fc.telemetry

@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 async def test_one_agent_flies_and_lands(flavour: Flavour, tmp_path) -> None:
     show = short_show()
     async with SimFleet(fleet_config(show, flavour)) as fleet:
-        agent, link = make_agent(fleet.api_ports[0], 1, show, 6.0, log_dir=tmp_path)
+        agent, _link = make_agent(fleet.api_ports[0], 1, show, 6.0, log_dir=tmp_path)
         async with asyncio.timeout(45):
             code = await agent.run()
         phases = [str(t.new) for t in agent.life.history]
@@ -33,3 +33,65 @@ async def test_one_agent_flies_and_lands(flavour: Flavour, tmp_path) -> None:
         assert not fleet.vehicles[0].armed
         assert agent.stats.max_setpoint_xy <= 8.0 + 1e-9
         assert (tmp_path / "agent-1.tlog").stat().st_size > 1000
+
+
+async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> None:
+    show = short_show(duration=10.0)
+    async with SimFleet(fleet_config(show)) as fleet:
+        made = [make_agent(fleet.api_ports[i], i + 1, show, 6.0) for i in range(3)]
+        agents = [a for a, _ in made]
+        alive_after: list[list[bool]] = []
+
+        async def kill_third() -> None:
+            while agents[2].life.phase is not Phase.SHOW or (agents[2].show_time() or 0) < 3:  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
+            agents[2].nlink.paused = True  # type: ignore[union-attr]  # it goes silent
+            await asyncio.sleep(1.5)
+            a0 = agents[0]
+            assert a0.show is not None
+            alive_after.append(a0.show.table.alive(a0.mono()))
+
+        async def watch() -> list[float]:
+            spreads = []
+            while not all(a.life.phase is Phase.SHOW for a in agents):  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
+            while agents[0].life.phase is Phase.SHOW:
+                p = fleet.positions()
+                spreads.append(float(np.linalg.norm(p[0] - p[1])))
+                await asyncio.sleep(0.1)
+            return spreads
+
+        async with asyncio.timeout(50), asyncio.TaskGroup() as tg:
+            tg.create_task(kill_third())
+            w = tg.create_task(watch())
+            r = tg.create_task(run_agents(agents))
+        assert r.result() == [0, 0, 0]
+        spreads = np.asarray(w.result())
+        assert np.all(np.abs(spreads[5:] - 3.0) < 0.6), spreads  # the planned 3 m spacing
+        # Neighbours were heard, then the silent one dropped from the sums.
+        a0 = agents[0]
+        assert a0.nlink is not None
+        assert a0.nlink.accepted > 100
+        assert alive_after == [[True, False]]
+        assert a0.show is not None
+        assert all(not v.armed for v in fleet.vehicles)
+        # Forged, foreign and replayed packets were counted, none accepted.
+        assert sum(a0.show.table.rejected.values()) == 0
+
+
+async def test_garbage_and_replays_are_counted_and_ignored() -> None:
+    from companion.neighbours import NeighbourLink, NeighbourTable, Peer
+    from shared.neighbour_packet import NeighbourPacket, encode
+
+    table = NeighbourTable([2], np.array([1.0]), 1.0)
+    link = NeighbourLink(table, b"k" * 32, 9, monotonic=lambda: 0.0)
+    link.set_peers({2: Peer(2, 2, "127.0.0.1", 1)})
+    good = encode(NeighbourPacket(2, 9, 1, 0.5, (1, 2, 3), (0, 0, 0)), b"k" * 32)
+    link.on_datagram(good)
+    link.on_datagram(good)  # replay
+    link.on_datagram(b"\x00" * 10)
+    link.on_datagram(encode(NeighbourPacket(2, 9, 2, 0.6, (9, 9, 9), (0, 0, 0)), b"bad"))
+    link.on_datagram(encode(NeighbourPacket(2, 8, 3, 0.7, (9, 9, 9), (0, 0, 0)), b"k" * 32))
+    assert link.accepted == 1
+    assert table.entries[2].pkt.pos == (1.0, 2.0, 3.0)
+    assert table.rejected == {"replayed or too old": 1, "size": 1, "tag": 1, "foreign show": 1}

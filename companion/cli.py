@@ -1,0 +1,121 @@
+"""``skyform agent``: one drone's companion agent (standalone or under the GCS)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Literal
+
+from companion.agent import Agent, AgentConfig, show_id_of
+from companion.autopilot import parse_fc_url
+from companion.ground_link import GroundLink, StandaloneLink
+from companion.neighbours import Peer, load_peers
+from shared.errors import ConfigError
+from shared.show.load import parse_show
+
+__all__ = ["parse_start", "register", "run"]
+
+
+def parse_start(spec: str, now: float) -> float:
+    """``+SECONDS`` from now, or an ISO-8601 UTC time (``2025-06-01T21:30:00Z``)."""
+    s = spec.strip()
+    try:
+        if s.startswith("+"):
+            v = float(s[1:])
+            if not math.isfinite(v) or v < 0:
+                raise ValueError
+            return now + v
+        dt = datetime.fromisoformat(s.replace("Z", "+00:00"))
+        if dt.tzinfo is None:
+            raise ConfigError("--start-at needs a time zone", where=spec, why="append Z for UTC")
+        return dt.timestamp()
+    except ValueError:
+        raise ConfigError(
+            "bad --start-at", where=spec, why="expected +SECONDS or an ISO-8601 UTC time"
+        ) from None
+
+
+def _bind(spec: str) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        p = -1
+    if not host or not 0 <= p <= 65535:
+        raise ConfigError("bad --bind", where=spec, why="expected HOST:PORT")
+    return host, p
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("agent", help="run the companion agent of one drone")
+    p.add_argument("--sysid", type=int, required=True, help="MAVLink system id (1..255)")
+    p.add_argument(
+        "--fc", required=True, help="udpin://, udpout://, tcp://HOST:PORT or serial:DEV:BAUD"
+    )
+    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto")
+    p.add_argument("--api", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    p.add_argument("--mqtt", help="GCS broker URL (mqtt://HOST:PORT); without it: standalone")
+    p.add_argument("--bind", default=None, help="neighbour UDP HOST:PORT (default per --peers)")
+    p.add_argument("--peers", default="auto", help="peer table JSON file, or 'auto'")
+    p.add_argument("--show", help="show file (standalone)")
+    p.add_argument("--slot", type=int, help="this drone's slot in the show (standalone)")
+    p.add_argument("--start-at", help="UTC ISO-8601 or +SECONDS (standalone)")
+    p.add_argument("--key", default="", help="neighbour key (hex); default derived from the show")
+    p.add_argument("--rate", type=float, default=50.0, help="control rate [Hz]")
+    p.add_argument("--log-dir", type=Path, default=None)
+    p.add_argument("--gcs-lost", choices=("continue", "hold", "land"), default="continue")
+    p.add_argument("--max-clock-offset", type=float, default=0.05, help="[s]")
+    p.add_argument("--clock", choices=("system", "fc"), default="system")
+    p.set_defaults(func=run)
+
+
+def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
+    from companion.neighbours import AUTO_BASE_PORT
+
+    fc = parse_fc_url(args.fc)
+    if not 1 <= args.sysid <= 255:
+        raise ConfigError("bad --sysid", where=str(args.sysid), why="1..255")
+    peers: dict[int, Peer] | Literal["auto"] = (
+        "auto" if args.peers == "auto" else load_peers(args.peers)
+    )
+    bind = _bind(args.bind) if args.bind else ("0.0.0.0", AUTO_BASE_PORT + args.sysid)
+    cfg = AgentConfig(
+        sysid=args.sysid, fc=fc, api=args.api, autopilot=args.autopilot, bind=bind, peers=peers,
+        rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,
+        max_clock_offset_s=args.max_clock_offset, clock_source=args.clock,
+        exit_when_landed=args.mqtt is None,
+    )  # fmt: skip
+    if args.mqtt:
+        try:
+            from companion.mqtt_link import MqttLink  # type: ignore[import-not-found,unused-ignore]
+        except ModuleNotFoundError:
+            raise ConfigError("--mqtt is not available in this build", where=args.mqtt) from None
+        link: GroundLink = MqttLink(args.mqtt, args.sysid)
+        return cfg, link
+    if not args.show or args.slot is None:
+        raise ConfigError(
+            "standalone needs --show and --slot", where="skyform agent", why="or --mqtt"
+        )
+    try:
+        text = Path(args.show).read_text()
+    except OSError as exc:
+        raise ConfigError("cannot read the show", where=args.show, why=exc.strerror or "") from None
+    parse_show(text, source=args.show)  # bad show: ShowError, exit 2
+    start = parse_start(args.start_at, time.time()) if args.start_at else None
+    try:
+        key = bytes.fromhex(args.key) if args.key else b"skyform:" + text.encode()
+    except ValueError:
+        raise ConfigError("bad --key", where="--key", why="hex bytes") from None
+    return cfg, StandaloneLink.for_show(text, args.slot, start, key, show_id_of(text))
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    cfg, link = build(args)
+    agent = Agent(cfg, link)
+    return asyncio.run(agent.run())

@@ -408,8 +408,17 @@ class Vehicle:
             )
             loc = geodetic_to_local(self.origin, lat, lon, alt)
             x, y, z = float(loc[0]), float(loc[1]), float(loc[2])
-        self._enter(Mode.HOLD, now)
-        self._target = (x, y, z)
+        if self.flavour is Flavour.PX4:  # PX4: hold (AUTO.LOITER) at the new position
+            self._enter(Mode.HOLD, now)
+            self._target = (x, y, z)
+            return ACCEPTED
+        # ArduCopter: a guided target; outside GUIDED only with the change-mode flag (bit 0).
+        if self.mode is not Mode.GUIDED:
+            if not _i(p[1]) & 1:
+                return DENIED
+            self._enter(Mode.GUIDED, now)
+        self._sp = Setpoint(pos=(x, y, z))
+        self._sp_streamed = False
         return ACCEPTED
 
     def _setpoint(self, s: SetpointIn, now: float) -> None:

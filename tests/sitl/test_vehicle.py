@@ -203,3 +203,18 @@ def test_hold_against_wind() -> None:
     # The velocity loop's integrator and the hold loop keep the drone near its takeoff point.
     assert 0.0 < f.positions()[0, 1] < 1.0  # pushed east a little, not blown away
     assert f.vehicles[0].mode is Mode.HOLD
+
+
+@pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
+def test_do_reposition(flavour: Flavour) -> None:
+    f = fleet(flavour)
+    v = airborne(f)
+    lat, lon, alt = local_to_geodetic(f.config.origin, np.array([6.0, -4.0, 5.0]))
+    target = (float(lat) * 1e7, float(lon) * 1e7, float(alt))
+    if flavour is Flavour.ARDUPILOT:
+        assert send(f, cmd(17)) == 0  # LOITER: reposition needs the change-mode flag
+        assert send(f, CommandIn(255, 190, 1, 1, 192, (-1, 0, 0, NAN, *target), 0, True, 5)) == 2
+    assert send(f, CommandIn(255, 190, 1, 1, 192, (-1, 1, 0, NAN, *target), 0, True, 5)) == 0
+    run(f, 10.0)
+    np.testing.assert_allclose(f.positions()[0], [6.0, -4.0, 5.0], atol=0.2)
+    assert mode(v) is (Mode.HOLD if flavour is Flavour.PX4 else Mode.GUIDED)

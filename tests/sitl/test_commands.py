@@ -266,3 +266,28 @@ async def test_system_time_is_utc(px4: SimFleet, connect: Connect) -> None:
     st = await c.recv("SYSTEM_TIME")
     # Simulated time runs 4x here, so allow for the speed-up since the fleet started.
     assert abs(st.time_unix_usec / 1e6 - time.time()) < 5.0
+
+
+async def test_gcs_out_pushes_without_being_asked() -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", 0))
+        gcs.setblocking(False)
+        cfg = FleetConfig(n=2, base_port=0, gcs_base_port=0, gcs_out=gcs.getsockname())
+        async with SimFleet(cfg) as fleet:
+            rx = mav.MAVLink(None, 255, 190)
+            seen: set[int] = set()
+            for _ in range(200):
+                try:
+                    data = gcs.recv(4096)
+                except BlockingIOError:
+                    await asyncio.sleep(0.01)
+                    continue
+                for m in rx.parse_buffer(data) or []:
+                    if m.get_type() == "HEARTBEAT":
+                        seen.add(m.get_srcSystem())
+                if seen == {1, 2}:
+                    break
+            assert seen == {1, 2}
+            assert all(not links[0].has_peers for links in fleet.links)  # API links stay quiet

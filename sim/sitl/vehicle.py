@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 from shared.geodesy import GeoOrigin, geodetic_to_local
+from sim.sitl import guidance as gd
 from sim.sitl import telemetry as tm
 from sim.sitl.battery import Battery
 from sim.sitl.inbound import (
@@ -60,10 +61,6 @@ ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
 STANDBY, ACTIVE, CRITICAL = 3, 4, 5
 MISSION_ACCEPTED, MISSION_UNSUPPORTED = 0, 3
 
-# Position loop gain [1/s] and the acceleration feed-forward lead [s].
-KP_POS = 1.0
-ACC_LEAD = 0.35
-YAW_RATE_MAX = math.radians(90.0)
 G = 9.80665
 
 
@@ -97,10 +94,6 @@ class VehicleConfig:
     rate_scale: float = 1.0  # multiplies every default stream rate
     unix_epoch: float = 1.7e9  # UTC at boot [s] (SYSTEM_TIME, GPS_RAW_INT); the fleet sets it
     cells: int = 4
-
-
-def _clamp(v: float, lo: float, hi: float) -> float:
-    return lo if v < lo else hi if v > hi else v
 
 
 def _finite(v: float) -> bool:
@@ -529,98 +522,56 @@ class Vehicle:
         ):
             self._enter(Mode.LAND, now)
 
-    def _limit(self, v: Vec3, xy_max: float) -> Vec3:
+    def _lim(self) -> gd.Limits:
         t = self.tuning
-        if self._speed_limit is not None:
-            xy_max = min(xy_max, self._speed_limit)
-        vx, vy, vz = v
-        h = math.hypot(vx, vy)
-        if h > xy_max:
-            k = xy_max / h
-            vx, vy = vx * k, vy * k
-        return (vx, vy, _clamp(vz, -t.down_vel_max, t.up_vel_max))
-
-    def _goto(self, target: Vec3, xy_max: float) -> Vec3:
-        px, py, pz = self._kin.pos
-        tx, ty, tz = target
-        return self._limit((KP_POS * (tx - px), KP_POS * (ty - py), KP_POS * (tz - pz)), xy_max)
+        return gd.Limits(t.up_vel_max, t.down_vel_max, self._speed_limit)
 
     def _behaviour(self, kin: Kinematics) -> Vec3:
         t = self.tuning
-        mode = self.mode
+        lim = self._lim()
+        pos = kin.pos
         if self._takeoff_alt > 0.0:
-            tx, ty, _ = self._target
-            if kin.pos[2] >= self._takeoff_alt - 0.1:
-                self._target = (tx, ty, self._takeoff_alt)
+            if pos[2] >= self._takeoff_alt - 0.1:
+                self._target = (self._target[0], self._target[1], self._takeoff_alt)
                 self._takeoff_alt = 0.0
                 if self.flavour is Flavour.PX4:
                     self.mode = Mode.HOLD
-                return self._goto(self._target, t.cruise)
-            px, py, pz = kin.pos
-            vz = _clamp(KP_POS * (self._takeoff_alt - pz) + 0.3, 0.3, t.takeoff_speed)
-            return self._limit((KP_POS * (tx - px), KP_POS * (ty - py), vz), t.cruise)
-        if mode is Mode.GUIDED:
-            return self._track()
-        if mode is Mode.LAND:
-            return self._land(kin, self._target)
-        if mode is Mode.RTL:
-            return self._rtl(kin)
-        return self._goto(self._target, t.cruise)
+                return gd.goto(pos, self._target, t.cruise, lim)
+            return gd.climb(pos, self._target, self._takeoff_alt, t.takeoff_speed, t.cruise, lim)
+        if self.mode is Mode.GUIDED:
+            return gd.track(pos, self._sp, t.xy_vel_max, max(t.cruise, t.xy_vel_max), lim)
+        if self.mode is Mode.LAND:
+            return gd.descend(pos, self._target, self._sink(pos), t.cruise, lim)
+        if self.mode is Mode.RTL:
+            return self._rtl(pos, lim)
+        return gd.goto(pos, self._target, t.cruise, lim)
 
-    def _track(self) -> Vec3:
-        sp = self._sp
+    def _sink(self, pos: Vec3) -> float:
         t = self.tuning
-        vx = vy = vz = 0.0
-        if sp.vel is not None:
-            vx, vy, vz = sp.vel
-        if sp.pos is not None:
-            px, py, pz = self._kin.pos
-            tx, ty, tz = sp.pos
-            vx += KP_POS * (tx - px)
-            vy += KP_POS * (ty - py)
-            vz += KP_POS * (tz - pz)
-        if sp.acc is not None:
-            ax, ay, az = sp.acc
-            vx += ACC_LEAD * ax
-            vy += ACC_LEAD * ay
-            vz += ACC_LEAD * az
-        return self._limit((vx, vy, vz), t.xy_vel_max if sp.pos is None else max(t.cruise, 12.0))
+        return t.land_speed_high if pos[2] - self.home[2] > 10.0 else t.land_speed
 
-    def _land(self, kin: Kinematics, over: Vec3) -> Vec3:
-        t = self.tuning
-        px, py, pz = kin.pos
-        above = pz - self.home[2]
-        vz = -(t.land_speed_high if above > 10.0 else t.land_speed)
-        return self._limit((KP_POS * (over[0] - px), KP_POS * (over[1] - py), vz), t.cruise)
-
-    def _rtl(self, kin: Kinematics) -> Vec3:
+    def _rtl(self, pos: Vec3, lim: gd.Limits) -> Vec3:
+        """Climb to the return altitude, fly home at it, land there."""
         t = self.tuning
         hx, hy, hz = self.home
-        px, py, pz = kin.pos
-        safe = max(hz + t.rtl_alt, pz) if self._rtl_phase == 0 else self._target[2]
         if self._rtl_phase == 0:
-            self._target = (px, py, safe)
+            self._target = (pos[0], pos[1], max(hz + t.rtl_alt, pos[2]))
             self._rtl_phase = 1
-        if self._rtl_phase == 1:  # climb to the return altitude
-            if pz >= self._target[2] - 0.3:
+        if self._rtl_phase == 1:
+            if pos[2] >= self._target[2] - 0.3:
                 self._rtl_phase = 2
                 self._target = (hx, hy, self._target[2])
-            return self._goto(self._target, t.cruise)
-        if self._rtl_phase == 2:  # fly home at altitude
-            if math.hypot(hx - px, hy - py) < 0.5:
+            return gd.goto(pos, self._target, t.cruise, lim)
+        if self._rtl_phase == 2:
+            if math.hypot(hx - pos[0], hy - pos[1]) < 0.5:
                 self._rtl_phase = 3
-            return self._goto(self._target, t.cruise)
-        return self._land(kin, (hx, hy, hz))
+            return gd.goto(pos, self._target, t.cruise, lim)
+        return gd.descend(pos, self.home, self._sink(pos), t.cruise, lim)
 
     def _yaw_step(self, dt: float) -> None:
         sp = self._sp
-        if self.mode is Mode.GUIDED and sp.yaw_rate is not None and sp.yaw is None:
-            rate = _clamp(sp.yaw_rate, -YAW_RATE_MAX, YAW_RATE_MAX)
-        elif self.mode is Mode.GUIDED and sp.yaw is not None:
-            err = (sp.yaw - self.yaw + math.pi) % (2 * math.pi) - math.pi
-            rate = _clamp(2.0 * err, -YAW_RATE_MAX, YAW_RATE_MAX)
-        else:
-            rate = 0.0
+        guided = self.mode is Mode.GUIDED
+        rate = gd.yaw_rate(self.yaw, sp.yaw if guided else None, sp.yaw_rate if guided else None)
         self.yaw_rate = rate
         self.yaw = (self.yaw + rate * dt + math.pi) % (2 * math.pi) - math.pi
 
@@ -632,14 +583,7 @@ class Vehicle:
         hx, hy, hz = self.home
         px, py, pz = kin.pos
         vx, vy, vz = kin.vel
-        ax, ay, az = kin.accel
-        # Tilt that produces the commanded acceleration (small drag ignored), yaw rotated in.
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        a_fwd = c * ax + s * ay
-        a_right = -s * ax + c * ay
-        lift = max(G + az, 1.0)
-        pitch = -math.atan2(a_fwd, lift) if self._flying else 0.0
-        roll = math.atan2(a_right * math.cos(pitch), lift) if self._flying else 0.0
+        roll, pitch = gd.tilt(self.yaw, kin.accel) if self._flying else (0.0, 0.0)
         gps = self.gps_ok(now)
         health = tm.SENSORS_PRESENT
         if not gps:

@@ -22,7 +22,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -162,7 +162,8 @@ def rehearse(
     wall0 = time.perf_counter()
     cs: CompiledShow = compile_show(show)
     n = cs.n
-    gains = Gains().with_overrides(show.controller)
+    model: Literal["multirotor", "seed"] = "seed" if cfg.plant == "seed" else "multirotor"
+    gains = Gains.for_vehicle(model).with_overrides(show.controller)
     limits = CommandLimits.from_show(show.limits)
     graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xFA17]))

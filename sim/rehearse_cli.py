@@ -1,4 +1,4 @@
-"""``skyform rehearse``: fly a show headless and print the report."""
+"""``skyform rehearse``: fly a show headless, print the report and the safety verdict."""
 
 from __future__ import annotations
 
@@ -6,66 +6,127 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from shared.control.factory import CONTROLLERS
 from shared.errors import ConfigError, SkyformError
 from shared.show import load_show
-from sim.rehearsal import RehearsalConfig, rehearse
+from shared.show.evaluate import compile_show
+from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
+from sim.sensors import SENSORS, sensor_spec
+from sim.verdict import judge
 from sim.wind import parse_wind
 
 __all__ = ["register"]
+
+_PROGRESS_MIN_STEPS = 150_000
+"""Drone-steps × controllers above which a run is long enough for a progress bar."""
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "rehearse",
         help="fly a show headless in simulation and print a report",
-        description="Fast rehearsal: the whole fleet in simulated time. Exit 0 on success, "
-        "2 on bad input (unreadable show, bad option).",
+        description="Fast rehearsal: the whole fleet in simulated time, in wind, with faults. "
+        "Exit 0 when the safety verdict passes (with --compare: judged on smdo-dsc), 1 when it "
+        "fails, 2 on bad input (unreadable show, bad option).",
     )
     p.add_argument("show", help="show file (skyform-show/1 JSON)")
     p.add_argument("--fast", action="store_true", help="fast vectorised mode (the default)")
     p.add_argument("--controller", default="smdo-dsc", choices=CONTROLLERS)
     p.add_argument("--compare", action="store_true", help="run every controller, same wind")
     p.add_argument("--plant", default="multirotor", choices=("multirotor", "seed"))
-    p.add_argument("--wind", default="none", help="preset or spec, e.g. steady=5@270,sine=1@0.2")
+    p.add_argument(
+        "--wind",
+        default="none",
+        help="none|light|moderate|severe or a spec, e.g. steady=6@270,shear,turb=moderate,gust=3",
+    )
+    p.add_argument("--sensor", default="none", choices=tuple(SENSORS), help="sensor model")
+    p.add_argument("--latency", type=float, default=None, help="telemetry latency, s")
+    p.add_argument(
+        "--spread", type=float, default=0.3, help="actuator time-constant spread (0.3 = ±30 %%)"
+    )
+    p.add_argument("--no-downwash", action="store_true", help="ignore neighbour downwash")
     p.add_argument("--rate", type=float, default=50.0, help="control rate, Hz (default 50)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same numbers)")
     p.add_argument("--json", metavar="PATH", help="write the report as JSON ('-' for stdout)")
-    p.add_argument("--quiet", action="store_true", help="no text report")
+    p.add_argument("--plot", metavar="PNG", help="write views, errors and observer plots")
+    p.add_argument("--animate", metavar="GIF", help="render the flown show (GIF, or .mp4)")
+    p.add_argument("--quiet", action="store_true", help="no text report, no progress bar")
     p.set_defaults(func=run)
+
+
+def _config(args: argparse.Namespace, controller: str) -> RehearsalConfig:
+    return RehearsalConfig(
+        controller=controller,
+        plant=args.plant,
+        wind=args.wind,
+        rate=args.rate,
+        seed=args.seed,
+        tau_spread=args.spread,
+        sensor=args.sensor,
+        latency_s=args.latency,
+        downwash=not args.no_downwash,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     if not 5.0 <= args.rate <= 1000.0:
         raise ConfigError("control rate out of range", where="--rate", why="5..1000 Hz")
+    if not 0.0 <= args.spread < 1.0:
+        raise ConfigError("spread out of range", where="--spread", why="0 ≤ spread < 1")
+    sensor_spec(args.sensor, args.latency)
     show = load_show(args.show)
     parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     names = list(CONTROLLERS) if args.compare else [args.controller]
-    rows = []
-    for name in names:
-        cfg = RehearsalConfig(
-            controller=name, plant=args.plant, wind=args.wind, rate=args.rate, seed=args.seed
-        )
-        rows.append(rehearse(show, cfg).report)
+    planned = planned_separation(compile_show(show))
+    work = show.drones * show.duration * args.rate * len(names)
+    bar = not args.quiet and sys.stderr.isatty() and work > _PROGRESS_MIN_STEPS
+    results: list[tuple[str, RehearsalResult]] = []
+    if bar:
+        from rich.progress import Progress, TaskID
+
+        with Progress(transient=True) as prog:
+            for name in names:
+                task = prog.add_task(f"rehearsing {name}", total=1.0)
+
+                def tick(f: float, task: TaskID = task) -> None:
+                    prog.update(task, completed=f)
+
+                res = rehearse(show, _config(args, name), planned=planned, progress=tick)
+                results.append((name, res))
+    else:
+        results = [(n, rehearse(show, _config(args, n), planned=planned)) for n in names]
+    rows = [r.report for _, r in results]
+    for row in rows:
+        row["verdict"] = judge(row, show.limits)
+    verdict = rows[0]["verdict"]
     if not args.quiet:
+        print(format_report(rows[0]))
         if args.compare:
-            print(format_report(rows[0]))
             print()
             print(format_comparison(rows))
-        else:
-            print(format_report(rows[0]))
+    if args.plot:
+        from sim.plots import plot_rehearsal
+
+        _write(lambda: plot_rehearsal(show, results, args.plot), args.plot)
+    if args.animate:
+        from sim.plots import animate_rehearsal
+
+        _write(lambda: animate_rehearsal(show, results[0][1], args.animate), args.animate)
     if args.json:
-        doc = {"runs": rows} if args.compare else rows[0]
+        doc: dict[str, Any] = {"runs": rows, "verdict": verdict} if args.compare else rows[0]
         text = json.dumps(doc, indent=2)
         if args.json == "-":
             sys.stdout.write(text + "\n")
         else:
-            try:
-                Path(args.json).write_text(text + "\n")
-            except OSError as exc:
-                raise SkyformError(
-                    "cannot write the JSON report", where=args.json, why=str(exc)
-                ) from None
-    return 0
+            _write(lambda: Path(args.json).write_text(text + "\n"), args.json)
+    return 0 if verdict["pass"] else 1
+
+
+def _write(fn: Any, where: str) -> None:
+    try:
+        fn()
+    except OSError as exc:
+        raise SkyformError("cannot write the output", where=where, why=str(exc)) from None

@@ -31,27 +31,44 @@ def format_report(r: dict[str, Any]) -> str:
         f"{r['max_climb_mps']:.2f} up, {r['max_descent_mps']:.2f} down; "
         f"max altitude {r['max_altitude_m']:.1f} m",
         f"  scored window    {r['window_s'][0]:.1f}–{r['window_s'][1]:.1f} s",
+        f"  max acceleration {r['max_accel_mps2']:.2f} m/s²; "
+        f"geofence breaches {r['geofence_breaches']}, altitude breaches {r['altitude_breaches']}",
+        f"  disturbances     sensor {r['sensor']}, downwash {'on' if r['downwash'] else 'off'}, "
+        f"actuator spread ±{r['tau_spread'] * 100:.0f} %",
         f"  wall time        {r['wall_s']:.2f} s ({r['realtime_factor']}× real time)",
     ]
     if "verdict" in r:
         v = r["verdict"]
-        lines.append(f"  verdict          {'PASS' if v['pass'] else 'FAIL'}")
+        lines.append(
+            f"  verdict          {'PASS' if v['pass'] else 'FAIL'} (judged on {v['judged_on']})"
+        )
         lines.extend(f"    - {f}" for f in v.get("findings", []))
     return "\n".join(lines)
 
 
+def _f(x: float | None, scale: float = 1.0, w: int = 7) -> str:
+    return f"{'n/a':>{w}}" if x is None else f"{x * scale:{w}.2f}"
+
+
 def format_comparison(rows: list[dict[str, Any]]) -> str:
+    """One table: tracking / formation RMS, p95, max (cm), min separation (m),
+    command total variation (m/s per drone), observer estimate RMS error (m/s²)."""
     head = (
-        f"{'controller':<10} {'track rms':>10} {'p95':>8} {'max':>8} "
-        f"{'form rms':>9} {'min sep':>8} {'cmd TV':>8}"
+        f"{'controller':<10} {'track rms':>9} {'p95':>7} {'max':>7} {'form rms':>8} "
+        f"{'p95':>7} {'max':>7} {'min sep':>7} {'cmd TV':>8} {'obs err':>7}"
     )
-    out = [head, "-" * len(head)]
+    out = [
+        head,
+        f"{'':<10} {'cm':>9} {'cm':>7} {'cm':>7} {'cm':>8} {'cm':>7} {'cm':>7} "
+        f"{'m':>7} {'m/s':>8} {'m/s²':>7}",
+        "-" * len(head),
+    ]
     for r in rows:
         t, f = r["tracking_error_m"], r["formation_error_m"]
-        sep = r["min_separation_m"]
         out.append(
-            f"{r['controller']:<10} {t['rms'] * 100:8.2f}cm {t['p95'] * 100:6.2f}cm "
-            f"{t['max'] * 100:6.2f}cm {f['rms'] * 100:7.2f}cm "
-            f"{(sep if sep is not None else float('nan')):7.2f}m {r['command_tv_mps']:8.1f}"
+            f"{r['controller']:<10} {_f(t['rms'], 100, 9)} {_f(t['p95'], 100)} "
+            f"{_f(t['max'], 100)} {_f(f['rms'], 100, 8)} {_f(f['p95'], 100)} "
+            f"{_f(f['max'], 100)} {_f(r['min_separation_m'])} {r['command_tv_mps']:8.1f} "
+            f"{_f(r.get('observer_error_mps2'))}"
         )
     return "\n".join(out)

@@ -1,0 +1,141 @@
+"""Rehearsal pictures (matplotlib, headless Agg backend).
+
+* :func:`plot_rehearsal`: top views (north up, east right) and audience side
+  views (east right, up up, looking north) of the flown swarm coloured by its
+  LEDs at a few show instants (the middles of the formation holds), tracking
+  RMS error over time per controller, and the SMDO velocity-channel estimate
+  ω̂_V (m/s²) against the true disturbance c_d (W − V) for drone 1.
+* :func:`animate_rehearsal`: the show as the audience sees it (side view), GIF
+  via Pillow, or MP4 when the path ends in ``.mp4`` and ffmpeg is present.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib import animation
+from matplotlib.artist import Artist
+from matplotlib.axes import Axes
+
+from shared.show.model import Show
+from sim.rehearsal import RehearsalResult
+
+__all__ = ["animate_rehearsal", "plot_rehearsal", "show_instants"]
+
+_BG = "#05070d"
+
+
+def show_instants(show: Show, count: int = 3) -> list[float]:
+    """Middles of the formation holds (s), else evenly spread instants."""
+    kf = show.formations.keyframes
+    holds = [
+        0.5 * (a.t + b.t)
+        for a, b in itertools.pairwise(kf)
+        if a.offsets == b.offsets and a.t > 0 and b.t < show.duration and b.t > a.t
+    ]
+    inner = [t for t in holds if 0.1 * show.duration < t < 0.9 * show.duration]
+    if len(inner) >= count:
+        idx = np.linspace(0, len(inner) - 1, count).round().astype(int)
+        return [inner[i] for i in idx]
+    return [float(show.duration * f) for f in np.linspace(0.3, 0.7, count)]
+
+
+def _frame(res: RehearsalResult, t: float) -> int:
+    return int(np.clip(np.searchsorted(res.times, t), 0, res.times.size - 1))
+
+
+def _scatter(ax: Axes, x: np.ndarray, y: np.ndarray, rgb: np.ndarray, s: float) -> None:
+    ax.set_facecolor(_BG)
+    ax.scatter(x, y, c=np.clip(rgb / 255.0, 0.15, 1.0), s=s, edgecolors="none")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.tick_params(labelsize=7)
+
+
+def plot_rehearsal(
+    show: Show, runs: Sequence[tuple[str, RehearsalResult]], path: str | Path
+) -> Path:
+    """Write the rehearsal figure to ``path`` (PNG); ``runs[0]`` is drawn in the views."""
+    name0, res = runs[0]
+    instants = show_instants(show)
+    n = res.positions.shape[1]
+    dot = float(np.clip(2000.0 / max(n, 1), 2.0, 40.0))
+    fig = plt.figure(figsize=(4.2 * len(instants), 12), dpi=100)
+    gs = fig.add_gridspec(4, len(instants), height_ratios=[1, 1, 0.8, 0.8])
+    for c, t in enumerate(instants):
+        k = _frame(res, t)
+        p, rgb = res.positions[k], res.colors[k].astype(float)
+        ax = fig.add_subplot(gs[0, c])
+        _scatter(ax, p[:, 1], p[:, 0], rgb, dot)
+        ax.set_title(f"top view t={res.times[k]:.0f} s ({name0})", fontsize=9)
+        ax.set_xlabel("east (m)", fontsize=8)
+        ax.set_ylabel("north (m)", fontsize=8)
+        ax = fig.add_subplot(gs[1, c])
+        _scatter(ax, p[:, 1], p[:, 2], rgb, dot)
+        ax.set_title(f"audience view t={res.times[k]:.0f} s", fontsize=9)
+        ax.set_xlabel("east (m)", fontsize=8)
+        ax.set_ylabel("up (m)", fontsize=8)
+    ax = fig.add_subplot(gs[2, :])
+    for name, r in runs:
+        ax.semilogy(r.times, np.maximum(r.tracking_rms_t, 1e-4), label=name, lw=1.2)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("fleet RMS tracking error (m)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = fig.add_subplot(gs[3, :])
+    smdo = next((r for name, r in runs if name == "smdo-dsc"), res)
+    for i, (lab, col) in enumerate(zip("NEU", ("C0", "C1", "C2"), strict=True)):
+        ax.plot(smdo.times, smdo.disturbance[:, i], color=col, lw=1.0, label=f"true {lab}")
+        ax.plot(
+            smdo.times, smdo.estimates[:, 3 + i], color=col, lw=1.0, ls="--", label=f"SMDO ω̂ {lab}"
+        )
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("drone 1 velocity-channel disturbance (m/s²)")
+    ax.legend(fontsize=7, ncol=6)
+    ax.grid(alpha=0.3)
+    fig.suptitle(f"{show.name}: {n} drones", fontsize=11)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def animate_rehearsal(
+    show: Show, res: RehearsalResult, path: str | Path, fps: int = 10, max_frames: int = 150
+) -> Path:
+    """Render the flown show from the audience (side view, east right, up) to GIF/MP4."""
+    out = Path(path)
+    step = max(1, int(np.ceil(res.times.size / max_frames)))
+    frames = np.arange(0, res.times.size, step)
+    p = res.positions
+    n = p.shape[1]
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=80)
+    fig.patch.set_facecolor(_BG)
+    ax.set_facecolor(_BG)
+    ax.set_xlim(float(p[..., 1].min()) - 2, float(p[..., 1].max()) + 2)
+    ax.set_ylim(-1, float(p[..., 2].max()) + 3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    sc = ax.scatter(p[0, :, 1], p[0, :, 2], s=float(np.clip(1500.0 / n, 2, 30)), edgecolors="none")
+    txt = ax.text(0.02, 0.95, "", color="w", transform=ax.transAxes, fontsize=8)
+
+    def draw(k: int) -> list[Artist]:
+        sc.set_offsets(np.column_stack((p[k, :, 1], p[k, :, 2])))
+        sc.set_facecolor(np.clip(res.colors[k] / 255.0, 0.1, 1.0))
+        txt.set_text(f"{show.name}  t={res.times[k]:.0f} s")
+        return [sc, txt]
+
+    anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
+    if out.suffix == ".mp4" and animation.writers.is_available("ffmpeg"):
+        anim.save(out, writer=animation.FFMpegWriter(fps=fps))
+    else:
+        anim.save(out, writer=animation.PillowWriter(fps=fps))
+    plt.close(fig)
+    return out

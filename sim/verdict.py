@@ -1,0 +1,59 @@
+"""The safety verdict a show operator needs: does this show fly in this weather?
+
+Judged on one rehearsal report against the show's limits (m, m/s, m/s²):
+flown minimum separation ≥ ``limits.min_separation`` (and compared with the
+planned one), no geofence or altitude breach, speeds and acceleration used
+within the limits (with ``tolerance``, default 10 %, for transients the
+autopilot rides through). Exit status 0 on pass, 1 on fail.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shared.show.model import Limits
+
+__all__ = ["judge"]
+
+
+def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> dict[str, Any]:
+    """A ``{"pass": bool, "judged_on": controller, "findings": [...]}`` dict for ``report``."""
+    f: list[str] = []
+    ok = True
+    sep, planned = report["min_separation_m"], report["planned_min_separation_m"]
+    if sep is not None and sep < limits.min_separation:
+        ok = False
+        f.append(
+            f"separation {sep:.2f} m flown < {limits.min_separation:.2f} m limit "
+            f"({report['separation_violations']} samples below; planned {planned} m)"
+        )
+    else:
+        f.append(
+            f"separation ok: {sep} m flown, {planned} m planned, limit {limits.min_separation} m"
+        )
+    if report["geofence_breaches"]:
+        ok = False
+        f.append(f"geofence breached ({report['geofence_breaches']} drone-samples outside)")
+    if report["altitude_breaches"] or report["max_altitude_m"] > limits.max_altitude:
+        ok = False
+        f.append(f"altitude {report['max_altitude_m']:.1f} m > {limits.max_altitude:.1f} m limit")
+    k = 1.0 + tolerance
+    checks = [
+        ("horizontal speed", report["max_speed_xy_mps"], limits.max_speed_xy, "m/s"),
+        ("climb rate", report["max_climb_mps"], limits.max_speed_up, "m/s"),
+        ("descent rate", report["max_descent_mps"], limits.max_speed_down, "m/s"),
+    ]
+    for name, used, lim, unit in checks:
+        if used > k * lim:
+            ok = False
+            f.append(f"{name} {used:.2f} {unit} > {lim:.2f} {unit} limit")
+    acc = report["max_accel_mps2"]
+    # Acceleration includes what the wind does to the airframe: reported, judged at 2× limit.
+    if acc > 2.0 * limits.max_accel:
+        ok = False
+        f.append(f"acceleration {acc:.2f} m/s² > 2 × {limits.max_accel:.2f} m/s² limit")
+    elif acc > limits.max_accel:
+        f.append(
+            f"note: acceleration {acc:.2f} m/s² above the {limits.max_accel:.2f} planning limit"
+        )
+    return {"pass": ok, "judged_on": report["controller"], "findings": f}

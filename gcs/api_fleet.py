@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Path, Response, WebSocket, WebSocketDisconnect
 
 from gcs.api_shows import Svc
 from gcs.auth import require_read, require_write, token_ok
@@ -19,8 +19,10 @@ SysIdPath = Annotated[int, Path(ge=1, le=65535)]
 
 
 @router.get("/fleet", response_model=list[VehicleView], dependencies=[Depends(require_read)])
-async def get_fleet(svc: Svc) -> list[VehicleView]:
-    return svc.registry.views()
+async def get_fleet(svc: Svc) -> Response:
+    """Every vehicle seen; the body is rebuilt at most 5 times a second (``age_s`` and
+    ``online`` are as of that moment), so a poll costs no per-vehicle work."""
+    return Response(svc.registry.fleet_json(), media_type="application/json")
 
 
 @router.get("/fleet/{sysid}", response_model=VehicleView, dependencies=[Depends(require_read)])
@@ -71,8 +73,8 @@ async def telemetry(ws: WebSocket) -> None:
     await ws.accept()
     try:
         while True:
-            views = svc.registry.views()
-            await asyncio.wait_for(ws.send_json([v.model_dump(mode="json") for v in views]), 5)
+            body = svc.registry.fleet_json().decode()
+            await asyncio.wait_for(ws.send_text(body), 5)
             await asyncio.sleep(1.0 / s.telemetry_hz)
     except (WebSocketDisconnect, TimeoutError):
         return

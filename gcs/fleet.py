@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from pydantic import BaseModel
+from pydantic_core import to_json
 
 from shared.fleet_protocol import READY_STATES, Telemetry
 
@@ -36,24 +37,71 @@ class _Entry:
 
 
 class FleetRegistry:
-    def __init__(self, now: Callable[[], float], stale_s: float = 3.0) -> None:
+    def __init__(
+        self, now: Callable[[], float], stale_s: float = 3.0, json_max_age_s: float = 0.2
+    ) -> None:
         self._now = now
         self._stale = stale_s
         self._v: dict[int, _Entry] = {}
         self.ingested = 0
+        self._json_max_age = json_max_age_s
+        self._json: bytes = b"[]"
+        self._json_at = float("-inf")
+        self._json_n = -1
 
     def telemetry(self, tel: Telemetry) -> None:
-        self.ingested += 1
-        e = self._v.get(tel.sysid)
-        if e is None:
-            self._v[tel.sysid] = _Entry(tel, self._now())
-        else:
-            e.tel, e.last_seen, e.online = tel, self._now(), True
+        self.telemetry_batch([tel])
+
+    def telemetry_batch(self, tels: list[Telemetry]) -> None:
+        """Fold validated samples in (one clock read for the batch; no I/O)."""
+        now = self._now()
+        v = self._v
+        for tel in tels:
+            e = v.get(tel.sysid)
+            if e is None:
+                v[tel.sysid] = _Entry(tel, now)
+                self._json_n = -1  # a new vehicle shows up at once
+            else:
+                e.tel, e.last_seen, e.online = tel, now, True
+        self.ingested += len(tels)
 
     def presence(self, sysid: int, online: bool) -> None:
         e = self._v.get(sysid)
         if e is not None:
             e.online = online
+            self._json_n = -1
+
+    def fleet_json(self) -> bytes:
+        """``views()`` as JSON bytes, rebuilt at most every ``json_max_age_s`` (a few Hz):
+        GET /fleet and the telemetry socket serve this instead of serialising every
+        vehicle per request. A new vehicle or a presence change rebuilds it at once."""
+        now = self._now()
+        if now - self._json_at < self._json_max_age and self._json_n == len(self._v):
+            return self._json
+        stale = self._stale
+        rows = []
+        for s in sorted(self._v):
+            e = self._v[s]
+            t = e.tel
+            age = max(0.0, now - e.last_seen)
+            rows.append(
+                {
+                    "sysid": s,
+                    "state": t.state,
+                    "online": e.online and age < stale,
+                    "show_id": t.show_id,
+                    "slot": t.slot,
+                    "pos": t.pos,
+                    "battery": t.battery,
+                    "clock_offset_ms": t.clock_offset_ms,
+                    "link_quality": t.link_quality,
+                    "preflight_ok": t.preflight_ok,
+                    "last_seen": e.last_seen,
+                    "age_s": age,
+                }
+            )
+        self._json, self._json_at, self._json_n = to_json(rows), now, len(self._v)
+        return self._json
 
     def sysids(self) -> list[int]:
         return sorted(self._v)

@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from gcs.acks import AckTracker, Delivery
 from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
+from gcs.telemetry_in import TelemetryIn
 from shared.fleet_protocol import QOS, Ack, Presence, Telemetry, Topics, parse_vehicle_topic
 
 __all__ = ["FleetLink", "Outgoing"]
@@ -49,6 +50,9 @@ class FleetLink:
         self.bad_messages = 0
         self._client: aiomqtt.Client | None = None
         self._retained: dict[str, bytes] = {}
+        self.telemetry_in = TelemetryIn(
+            url, registry, f"{client_id}-tel", connect_timeout_s=connect_timeout_s
+        )
 
     # -- connection loop ------------------------------------------------------
     def _make_client(self) -> aiomqtt.Client:
@@ -68,6 +72,11 @@ class FleetLink:
         )
 
     async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self.telemetry_in.run(), name="gcs-telemetry-in")
+            await self._run_main()
+
+    async def _run_main(self) -> None:
         backoff = 0.2
         while True:
             try:
@@ -85,9 +94,9 @@ class FleetLink:
             backoff = min(backoff * 2, 5.0)
 
     async def _on_connect(self, client: aiomqtt.Client) -> None:
+        # telemetry comes in on its own connection (gcs.telemetry_in), parsed in batches
         await client.subscribe(
             [
-                (Topics.all_vehicles("telemetry"), QOS["telemetry"]),
                 (Topics.all_vehicles("ack"), QOS["ack"]),
                 (Topics.all_vehicles("presence"), QOS["presence"]),
                 (Topics.all_vehicles("event"), QOS["event"]),
@@ -96,6 +105,10 @@ class FleetLink:
         await client.publish(Topics.gcs_presence, Presence(online=True).encode(), 1, retain=True)
         for topic, payload in list(self._retained.items()):
             await client.publish(topic, payload, 1, retain=True)
+        try:  # "connected" means telemetry flows too (best effort: commands need not wait)
+            await asyncio.wait_for(self.telemetry_in.subscribed.wait(), self.connect_timeout_s)
+        except TimeoutError:
+            log.warning("telemetry subscription not up yet; continuing without it")
         self._client = client
         self.connects += 1
         self.connected.set()

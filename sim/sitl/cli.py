@@ -167,36 +167,33 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
 
 
 async def _serve(config: FleetConfig, duration: float | None) -> None:
+    fleet = SimFleet(config)
     try:
-        fleet = SimFleet(config)
-        await fleet.open()
-    except OSError as exc:
+        async with fleet:
+            n = config.n
+            push = (
+                f", pushing GCS to {config.gcs_out[0]}:{config.gcs_out[1]}"
+                if config.gcs_out
+                else ""
+            )
+            print(
+                f"skyform sim: {n} {config.flavour.value} vehicle(s), sysid 1..{n}, "
+                f"API udp {config.host}:{fleet.api_ports[0]}..{fleet.api_ports[-1]}, "
+                f"GCS udp {config.host}:{fleet.gcs_ports[0]}..{fleet.gcs_ports[-1]}{push}",
+                flush=True,
+            )
+            if duration is None:
+                await fleet.wait()
+            else:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(fleet.wait(), duration)
+    except OSError as exc:  # only binding raises OSError here; the tick loop's errors are grouped
         why = "in use" if exc.errno == errno.EADDRINUSE else exc.strerror or str(exc)
         raise ConfigError(
             "cannot bind the vehicle ports",
             where=f"{config.host}:{config.base_port}/{config.gcs_base_port}",
             why=why,
         ) from None
-    try:
-        n = config.n
-        print(
-            f"skyform sim: {n} {config.flavour.value} vehicle(s), sysid 1..{n}, "
-            f"API udp {config.host}:{fleet.api_ports[0]}..{fleet.api_ports[-1]}, "
-            f"GCS udp {config.host}:{fleet.gcs_ports[0]}..{fleet.gcs_ports[-1]}"
-            + (
-                f", pushing GCS to {config.gcs_out[0]}:{config.gcs_out[1]}"
-                if config.gcs_out
-                else ""
-            ),
-            flush=True,
-        )
-        if duration is None:
-            await fleet.wait()
-        else:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fleet.wait(), duration)
-    finally:
-        await fleet.close()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,7 +12,6 @@ faster than the event loop's clock. Inbound datagrams are handled as they arrive
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import importlib
 import math
 import time
@@ -142,6 +141,7 @@ class SimFleet:
         self._sp = np.zeros((config.n, 3))
         self._prev_vel = np.zeros((config.n, 3))
         self._task: asyncio.Task[None] | None = None
+        self._tg: asyncio.TaskGroup | None = None
         self._update_kinematics()
 
     # ---- public view -----------------------------------------------------------------------
@@ -164,7 +164,18 @@ class SimFleet:
     # ---- lifecycle ---------------------------------------------------------------------------
 
     async def __aenter__(self) -> SimFleet:
-        await self.open()
+        """Bind every link (OSError when a port is taken), then start the tick loop in a
+        TaskGroup: if the loop fails, the body of ``async with`` is cancelled and the
+        failure is raised from the ``async with`` (in an ExceptionGroup)."""
+        await self._bind()
+        tg = asyncio.TaskGroup()
+        try:
+            await tg.__aenter__()
+        except BaseException:
+            self._close_links()
+            raise
+        self._tg = tg
+        self._task = tg.create_task(self._run(), name="sitl-fleet")
         return self
 
     async def __aexit__(
@@ -173,9 +184,17 @@ class SimFleet:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        await self.close()
+        tg, task = self._tg, self._task
+        self._tg = self._task = None
+        try:
+            if task is not None:
+                task.cancel()
+            if tg is not None:
+                await tg.__aexit__(exc_type, exc, tb)
+        finally:
+            self._close_links()
 
-    async def open(self) -> None:
+    async def _bind(self) -> None:
         cfg = self.config
         try:
             for i, v in enumerate(self.vehicles):
@@ -191,18 +210,9 @@ class SimFleet:
                     )
                     links.append(ep)
                 self.links.append(links)
-        except OSError:
+        except BaseException:
             self._close_links()
             raise
-        self._task = asyncio.create_task(self._run(), name="sitl-fleet")
-
-    async def close(self) -> None:
-        task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
-        self._close_links()
 
     def _close_links(self) -> None:
         for links in self.links:
@@ -211,8 +221,8 @@ class SimFleet:
         self.links = []
 
     async def wait(self) -> None:
-        """Run until cancelled (the CLI); re-raises a failure of the tick loop."""
-        assert self._task is not None
+        """Run until cancelled (the CLI); returns early only if the tick loop ends."""
+        assert self._task is not None, "use `async with SimFleet(...)`"
         await asyncio.shield(self._task)
 
     # ---- inbound -----------------------------------------------------------------------------

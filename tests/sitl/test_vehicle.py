@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import numpy as np
@@ -218,3 +219,35 @@ def test_do_reposition(flavour: Flavour) -> None:
     run(f, 10.0)
     np.testing.assert_allclose(f.positions()[0], [6.0, -4.0, 5.0], atol=0.2)
     assert mode(v) is (Mode.HOLD if flavour is Flavour.PX4 else Mode.GUIDED)
+
+
+async def test_a_failing_tick_loop_surfaces_from_async_with() -> None:
+    f = fleet()
+
+    def boom() -> None:
+        raise RuntimeError("plant exploded")
+
+    f.step = boom  # type: ignore[method-assign]
+    with pytest.raises(ExceptionGroup) as info:
+        async with f:
+            await asyncio.sleep(5)  # cancelled as soon as the loop fails
+    assert info.group_contains(RuntimeError, match="plant exploded")
+    assert f.links == []
+
+
+def test_global_position_is_local_position_through_geodesy() -> None:
+    f = fleet(n=2)
+    v = f.vehicles[1]  # home (0, 3, 0): its LOCAL_POSITION_NED is around that home
+    assert send(f, cmd(400, 1, target=2), i=1) == 0
+    assert send(f, cmd(22, 0, 0, 0, NAN, NAN, NAN, NAN, target=2), i=1) == 0
+    run(f, 4.0)
+    s = v.snapshot()
+    hx, hy, hz = v.home
+    local = np.array([[hx + s.ned[0], hy + s.ned[1], hz - s.ned[2]]])
+    lat, lon, alt = local_to_geodetic(f.config.origin, local)
+    assert s.lat == pytest.approx(float(lat[0]), abs=1e-9)
+    assert s.lon == pytest.approx(float(lon[0]), abs=1e-9)
+    assert s.alt_amsl == pytest.approx(float(alt[0]), abs=1e-6)
+    assert s.alt_rel == pytest.approx(-s.ned[2], abs=1e-9)
+    hlat, hlon, _ = local_to_geodetic(f.config.origin, np.array([[0.0, 3.0, 0.0]]))
+    assert (s.home_lat, s.home_lon) == pytest.approx((float(hlat[0]), float(hlon[0])))

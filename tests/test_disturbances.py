@@ -75,7 +75,7 @@ def test_log_law_shear_and_presets() -> None:
 
 
 def test_same_seed_same_wind() -> None:
-    pos = np.zeros((4, 3)) + [0, 0, 20]
+    pos = np.tile([0.0, 0.0, 20.0], (4, 1))
     a = [parse_wind("severe", 4, 7).velocity(0.02 * k, pos) for k in range(3)]
     b = [parse_wind("severe", 4, 7).velocity(0.02 * k, pos) for k in range(3)]
     np.testing.assert_array_equal(np.array(a), np.array(b))
@@ -90,6 +90,7 @@ def test_downwash_only_inside_the_wake() -> None:
     pos = np.array([[0, 0, 20.0], [0.1, 0, 22.0], [5, 0, 20.0], [5, 0, 10.0]])
     w = DownwashModel().velocity(0.0, pos)
     assert w[0, 2] < -0.5  # under drone 1
-    assert w[1, 2] == 0.0 and w[2, 2] == 0.0  # nothing above them within reach
+    assert w[1, 2] == 0.0
+    assert w[2, 2] == 0.0
     assert w[3, 2] == 0.0  # 10 m below: beyond the wake's reach
     assert np.all(w[:, :2] == 0)

@@ -73,9 +73,11 @@ def test_compare_in_wind_orders_controllers_and_draws(tmp_path: Path) -> None:
     assert doc["verdict"]["judged_on"] == "smdo-dsc"
     assert code == (0 if doc["verdict"]["pass"] else 1)
     assert rows["smdo-dsc"]["observer_error_mps2"] is not None
-    assert png.stat().st_size > 50_000 and gif.stat().st_size > 20_000
+    assert png.stat().st_size > 50_000
+    assert gif.stat().st_size > 20_000
     with Image.open(png) as im:
-        assert im.size[0] >= 1000 and im.size[1] >= 1000
+        assert im.size[0] >= 1000
+        assert im.size[1] >= 1000
         assert np.asarray(im.convert("L")).std() > 20  # not blank
     with Image.open(gif) as im:
         assert im.n_frames >= 20
@@ -89,7 +91,8 @@ def test_single_run_json_and_verdict_fail(tmp_path: Path) -> None:
     p.write_text(json.dumps(doc))
     code = main(["rehearse", str(p), "--quiet", "--json", str(out), "--rate", "20"])
     rep = json.loads(out.read_text())
-    assert code == 1 and rep["verdict"]["pass"] is False
+    assert code == 1
+    assert rep["verdict"]["pass"] is False
     assert rep["altitude_breaches"] > 0
     assert main(["rehearse", str(DEFAULT), "--wind", "turb=bogus", "--quiet"]) == 2
 
@@ -101,7 +104,8 @@ def test_thousand_drones_run_in_reasonable_time() -> None:
     wall = time.perf_counter() - t0
     rep = res.report
     assert wall < 30.0
-    assert rep["drones"] == 1000 and rep["separation_violations"] == 0
+    assert rep["drones"] == 1000
+    assert rep["separation_violations"] == 0
     assert rep["tracking_error_m"]["rms"] < 0.10
     assert res.positions.shape[1] == 1000
 

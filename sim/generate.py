@@ -152,18 +152,21 @@ def _demo(n: int) -> dict[str, Any]:
     arrow_r = np.linspace(-1, 1, n) * max(6.0, spacing * n / 2.2)
     arrow = np.column_stack((np.zeros(n), arrow_r, -0.6 * np.abs(arrow_r) + 2.0))
     arrow = _match(ring, arrow)
-    alt = 15.0
+    radius = float(np.abs(ring[:, 2]).max())
+    alt = max(15.0, radius + 6.0)
+    # A closed loop: the structure lands where it took off, every drone on its home.
+    # The picture keeps facing the audience (south of the show, looking north).
     leader = {
         "interp": "smooth",
-        "orientation": "velocity",
+        "orientation": "keyframes",
         "keyframes": [
             {"t": 0, "pos": [0, 0, 0]},
             {"t": 8, "pos": [0, 0, alt]},
             {"t": 18, "pos": [15, 10, alt]},
             {"t": 30, "pos": [20, 30, alt]},
-            {"t": 42, "pos": [5, 40, alt]},
-            {"t": 52, "pos": [0, 40, alt]},
-            {"t": 60, "pos": [0, 40, 0]},
+            {"t": 42, "pos": [-5, 25, alt]},
+            {"t": 52, "pos": [0, 0, alt]},
+            {"t": 60, "pos": [0, 0, 0]},
         ],
     }
     shapes = [

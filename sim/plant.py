@@ -188,18 +188,25 @@ class SeedPlant:
         return self._ground
 
     @property
-    def vel(self) -> F64:
-        """The model's velocity state v·(cosγ cosχ, cosγ sinχ, sinγ) (m/s).
-
-        As in the paper, the measured (v, γ, χ) are the vehicle's own states and
-        the wind is a disturbance of the position kinematics, which the
-        position-channel observers estimate; the ground track differs by it.
-        """
+    def air_vel(self) -> F64:
+        """The model's velocity state v·(cosγ cosχ, cosγ sinχ, sinγ) (m/s)."""
         vel: F64 = velocity_from_polar(self.v, self.gamma, self.chi)
         return vel
 
+    @property
+    def vel(self) -> F64:
+        """Ground velocity (m/s): the velocity state plus the wind the drone is in."""
+        air = np.where(self._ground[:, None], 0.0, 1.0)
+        vel: F64 = self.air_vel + air * self._wind
+        return vel
+
     def state(self) -> FleetState:
-        return FleetState(pos=self.pos.copy(), vel=self.vel, on_ground=self._ground.copy())
+        """As in the paper, (v, γ, χ) are the vehicle's own states and the wind
+        disturbs the position kinematics (estimated by the position observers);
+        neighbours exchange ground velocities."""
+        return FleetState(
+            pos=self.pos.copy(), vel=self.vel, on_ground=self._ground.copy(), air_vel=self.air_vel
+        )
 
     def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
         h = dt / substeps

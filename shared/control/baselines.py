@@ -31,10 +31,17 @@ class PDController:
         return np.zeros((self.n, 0))
 
     def reset(self, state: FleetState) -> None:
-        self.chi_cmd = polar_from_velocity(state.vel)[2]
+        self.chi_cmd = polar_from_velocity(state.own_vel)[2]
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         vel_c = clip_velocity(ref.vel + self.g.kp * (ref.pos - state.pos), self.lim)
-        cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, self.g.hover_speed)
+        cmd = to_command(
+            vel_c,
+            self.chi_cmd,
+            dt,
+            self.lim,
+            self.g.hover_speed,
+            np.hypot(state.own_vel[:, 0], state.own_vel[:, 1]),
+        )
         self.chi_cmd = cmd.chi
         return cmd

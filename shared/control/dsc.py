@@ -91,11 +91,12 @@ class FormationController:
         return np.concatenate((self.obs_pos.estimate, self.obs_vel.estimate), axis=1)
 
     def reset(self, state: FleetState) -> None:
+        vel = state.own_vel
         self.obs_pos.reset(state.pos)
-        self.obs_vel.reset(state.vel)
-        self.u_bar = state.vel.copy()
-        self.vel_cmd = state.vel.copy()
-        self.chi_cmd = polar_from_velocity(state.vel)[2]
+        self.obs_vel.reset(vel)
+        self.u_bar = vel.copy()
+        self.vel_cmd = vel.copy()
+        self.chi_cmd = polar_from_velocity(vel)[2]
         self._started = True
 
     def _lag_matrix(self, vel: F64) -> tuple[F64, F64]:
@@ -121,11 +122,12 @@ class FormationController:
         if not self._started:
             self.reset(state)
         g = self.g
-        M, Minv = self._lag_matrix(state.vel)
+        vel = state.own_vel
+        M, Minv = self._lag_matrix(vel)
         if self.use_observer:
             grounded = None if state.on_ground is None else state.on_ground[:, None]
-            w_p = self.obs_pos.update(state.pos, state.vel, dt, grounded)
-            w_v = self.obs_vel.correct(state.vel, dt, grounded)
+            w_p = self.obs_pos.update(state.pos, vel, dt, grounded)
+            w_v = self.obs_vel.correct(vel, dt, grounded)
             if grounded is not None and grounded.any():
                 # Sitting on the ground is not a disturbance: start afresh at lift-off.
                 self.obs_pos.estimate = np.where(grounded, 0.0, self.obs_pos.estimate)
@@ -140,15 +142,22 @@ class FormationController:
         a = 1.0 - np.exp(-dt / g.tau_f)
         self.u_bar = self.u_bar + a * (u_d - self.u_bar)
         u_bar_dot = (u_d - self.u_bar) / g.tau_f
-        s2 = state.vel - self.u_bar
+        s2 = vel - self.u_bar
         corr = -g.k2 * s2 + u_bar_dot - w_v
-        vel_c = state.vel + np.einsum("nij,nj->ni", M, corr)
+        vel_c = vel + np.einsum("nij,nj->ni", M, corr)
         vel_c = clip_velocity(vel_c, self.lim)
-        cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, g.hover_speed)
+        cmd = to_command(
+            vel_c,
+            self.chi_cmd,
+            dt,
+            self.lim,
+            g.hover_speed,
+            np.hypot(state.own_vel[:, 0], state.own_vel[:, 1]),
+        )
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
-            self.obs_vel.predict(self._model_rate(state.vel, cmd, Minv), dt)
+            self.obs_vel.predict(self._model_rate(vel, cmd, Minv), dt)
         return cmd
 
     def _model_rate(self, vel: F64, cmd: Command, Minv: F64) -> F64:

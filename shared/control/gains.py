@@ -40,11 +40,15 @@ class Gains:
 
     @staticmethod
     def for_vehicle(model: Literal["multirotor", "seed"]) -> Gains:
-        """Defaults for a vehicle class. On the paper's non-holonomic model a step-2
-        gain above 1/τ_v over-commands turns (the course must swing round before
-        the speed can act), so there k2 = 1/τ_v: pure filter feed-forward."""
+        """Defaults for a vehicle class.
+
+        On the paper's model the wind enters the position kinematics, so the
+        position channels need the bound a gusty wind's rate needs (L_pos 4 m/s²),
+        and a step-2 gain above 1/τ_v over-commands turns (the course must swing
+        round before the speed can act): there k2 = 1/τ_v, pure feed-forward.
+        """
         if model == "seed":
-            g = Gains(vehicle_model="seed")
+            g = Gains(vehicle_model="seed", L_pos=4.0)
             return replace(g, k2=1.0 / g.tau_v)
         return Gains()
 

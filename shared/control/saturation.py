@@ -23,17 +23,24 @@ def clip_velocity(vel: F64, lim: CommandLimits) -> F64:
 
 
 def to_command(
-    vel_c: F64, chi_prev: F64, dt: float, lim: CommandLimits, hover_speed: float
+    vel_c: F64,
+    chi_prev: F64,
+    dt: float,
+    lim: CommandLimits,
+    hover_speed: float,
+    speed_xy: F64 | None = None,
 ) -> Command:
     """Express a (clipped) velocity command as (v_c, γ_c, χ_c).
 
     The course is held at its previous value when the horizontal command is
     too small to define one, and its rate is limited to what max_accel allows
-    at the commanded horizontal speed (a·= v·dχ/dt) once above hover speed.
+    at the horizontal speed actually flown, ``speed_xy`` (m/s; centripetal
+    a = v·dχ/dt), once that is above hover speed.
     """
     v, gamma, chi = polar_from_velocity(vel_c, chi_hold=chi_prev, min_xy=1e-3)
     vxy = v * np.cos(gamma)
-    max_step = np.where(vxy > hover_speed, lim.max_accel * dt / np.maximum(vxy, 1e-9), np.inf)
+    flown = vxy if speed_xy is None else speed_xy
+    max_step = np.where(flown > hover_speed, lim.max_accel * dt / np.maximum(flown, 1e-9), np.inf)
     want = wrap_angle(chi - chi_prev)
     dchi = np.clip(want, -max_step, max_step)
     chi_lim = wrap_angle(chi_prev + dchi)

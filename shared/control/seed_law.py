@@ -60,7 +60,7 @@ class SeedController:
         return np.column_stack((v, gamma, chi))
 
     def reset(self, state: FleetState) -> None:
-        s = self._polar(state.vel)
+        s = self._polar(state.own_vel)
         self.obs.reset(np.column_stack((state.pos, s)))
         self.bar = s.copy()
         self.cmd = s.copy()
@@ -70,7 +70,7 @@ class SeedController:
         if not self._started:
             self.reset(state)
         g = self.g
-        s = self._polar(state.vel)
+        s = self._polar(state.own_vel)
         v, gamma, chi = s[:, 0], s[:, 1], s[:, 2]
         taus = np.array([g.tau_v, g.tau_gamma, g.tau_chi])
         slow = v < g.hover_speed
@@ -102,7 +102,14 @@ class SeedController:
         vel_c = clip_velocity(
             velocity_from_polar(np.maximum(c[:, 0], 0.0), c[:, 1], c[:, 2]), self.lim
         )
-        cmd = to_command(vel_c, self.cmd[:, 2], dt, self.lim, g.hover_speed)
+        cmd = to_command(
+            vel_c,
+            self.cmd[:, 2],
+            dt,
+            self.lim,
+            g.hover_speed,
+            np.hypot(state.own_vel[:, 0], state.own_vel[:, 1]),
+        )
         self.cmd = np.column_stack((cmd.speed, cmd.gamma, cmd.chi))
         f = np.column_stack(
             (

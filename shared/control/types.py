@@ -21,11 +21,21 @@ class FleetState:
 
     ``on_ground`` (N,) is the autopilot's landed state where known: observers
     and filters do not integrate while the ground, not the air, holds a drone.
+    ``air_vel`` (N, 3) is the vehicle's own velocity state where it differs from
+    the ground velocity (the paper's v·(cosγ cosχ, cosγ sinχ, sinγ), with the
+    wind as a disturbance of the position kinematics); None for a multirotor,
+    whose velocity loop acts on the ground velocity itself.
     """
 
     pos: F64
     vel: F64
     on_ground: np.ndarray | None = None
+    air_vel: F64 | None = None
+
+    @property
+    def own_vel(self) -> F64:
+        """The velocity the vehicle's own actuator lags act on (N, 3)."""
+        return self.vel if self.air_vel is None else self.air_vel
 
     @property
     def n(self) -> int:

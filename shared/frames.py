@@ -100,7 +100,8 @@ def rotation_and_derivatives(
 
 def body_to_local(T: F64, p_body: F64) -> F64:
     """Apply T (…, 3, 3) to body offsets (…, N, 3) → local offsets (…, N, 3)."""
-    out: F64 = np.einsum("...ij,...nj->...ni", T, p_body)
+    # p · Tᵀ with matmul: BLAS-backed, faster than the equivalent einsum.
+    out: F64 = np.matmul(p_body, np.swapaxes(T, -1, -2))
     return out
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 from collections.abc import AsyncIterator
 
 from fastapi import FastAPI, Request
@@ -13,6 +14,7 @@ from fastapi.responses import JSONResponse
 from gcs import api_fleet, api_shows
 from gcs.acks import AckTracker
 from gcs.broker import EmbeddedBroker
+from gcs.dashboard import mount_dashboard
 from gcs.fleet import FleetRegistry
 from gcs.mqtt import FleetLink
 from gcs.service import Conflict, GcsService, NotFound, Rejected
@@ -40,6 +42,11 @@ def create_app(settings: Settings) -> FastAPI:
             svc = GcsService(settings, store, registry, link)
             await svc.restore()
             app.state.gcs = svc
+            # Everything loaded so far (FastAPI, pydantic, numpy, the routes) lives as long
+            # as the process: keep it out of the collector's full passes, which otherwise
+            # stall every request and the telemetry ingest for ~90 ms every few seconds.
+            gc.collect()
+            gc.freeze()
             async with asyncio.TaskGroup() as tg:
                 task = tg.create_task(link.run(), name="gcs-mqtt-link")
                 try:
@@ -64,6 +71,7 @@ def create_app(settings: Settings) -> FastAPI:
         )
     app.include_router(api_shows.router, prefix="/api/v1")
     app.include_router(api_fleet.router, prefix="/api/v1")
+    mount_dashboard(app)
 
     @app.exception_handler(Rejected)
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:

@@ -1,0 +1,113 @@
+// REST and telemetry-socket access to the GCS (bearer token from the token box or ?token=).
+
+const TOKEN_KEY = "skyform.token";
+
+export class ApiError extends Error {
+  constructor(status, detail) {
+    super(typeof detail === "string" ? detail : (detail && detail.message) || `HTTP ${status}`);
+    this.status = status;
+    this.detail = detail;
+  }
+}
+
+export class Api {
+  constructor(base = "api/v1") {
+    this.base = base;
+    const fromUrl = new URLSearchParams(location.search).get("token");
+    this.token = fromUrl || localStorage.getItem(TOKEN_KEY) || "";
+  }
+
+  setToken(token) {
+    this.token = token.trim();
+    if (this.token) localStorage.setItem(TOKEN_KEY, this.token);
+    else localStorage.removeItem(TOKEN_KEY);
+  }
+
+  headers(extra = {}) {
+    const h = { ...extra };
+    if (this.token) h.Authorization = `Bearer ${this.token}`;
+    return h;
+  }
+
+  async request(method, path, { json, body, headers } = {}) {
+    const init = { method, headers: this.headers(headers) };
+    if (json !== undefined) {
+      init.body = JSON.stringify(json);
+      init.headers["Content-Type"] = "application/json";
+    } else if (body !== undefined) {
+      init.body = body;
+    }
+    const r = await fetch(`${this.base}${path}`, init);
+    const text = await r.text();
+    let data = null;
+    if (text) {
+      try { data = JSON.parse(text); } catch { data = text; }
+    }
+    if (!r.ok) throw new ApiError(r.status, data && data.detail !== undefined ? data.detail : data);
+    return data;
+  }
+
+  get(path) { return this.request("GET", path); }
+  post(path, json) { return this.request("POST", path, { json }); }
+
+  uploadShow(file) {
+    const q = encodeURIComponent(file.name || "upload.json");
+    return this.request("POST", `/shows?filename=${q}`, {
+      body: file,
+      headers: { "Content-Type": "application/octet-stream" },
+    });
+  }
+
+  telemetryUrl() {
+    const u = new URL(`${this.base}/telemetry`, location.href);
+    u.protocol = u.protocol === "https:" ? "wss:" : "ws:";
+    if (this.token) u.searchParams.set("token", this.token);
+    return u.toString();
+  }
+}
+
+// A telemetry socket that reconnects with backoff (0.5 s to 5 s) and hands each
+// fleet snapshot to onFleet; onStatus gets "connecting" | "live" | "closed: why".
+export class TelemetrySocket {
+  constructor(api, onFleet, onStatus) {
+    this.api = api;
+    this.onFleet = onFleet;
+    this.onStatus = onStatus;
+    this.ws = null;
+    this.backoff = 500;
+    this.timer = 0;
+    this.stopped = false;
+  }
+
+  start() {
+    this.stopped = false;
+    this.connect();
+  }
+
+  restart() {
+    this.backoff = 500;
+    clearTimeout(this.timer);
+    if (this.ws) {
+      this.ws.onclose = null;
+      this.ws.close();
+    }
+    this.connect();
+  }
+
+  connect() {
+    this.onStatus("connecting");
+    const ws = new WebSocket(this.api.telemetryUrl());
+    this.ws = ws;
+    ws.onopen = () => { this.backoff = 500; this.onStatus("live"); };
+    ws.onmessage = (ev) => {
+      try { this.onFleet(JSON.parse(ev.data)); } catch { /* a torn frame: the next one supersedes it */ }
+    };
+    ws.onerror = () => {};
+    ws.onclose = (ev) => {
+      if (this.stopped) return;
+      this.onStatus(ev.code === 1008 ? "closed: token needed" : "closed: reconnecting");
+      this.timer = setTimeout(() => this.connect(), this.backoff);
+      this.backoff = Math.min(5000, this.backoff * 2);
+    };
+  }
+}

@@ -1,0 +1,296 @@
+// The dashboard: wires the API, the telemetry socket, the views, the fleet table, the
+// preview and the controls. Telemetry is buffered and applied once per animation frame.
+// Test hook: window.skyformDashboard (stats(), measureFps(ms), selectShow(id)).
+
+import { Api, TelemetrySocket } from "./api.js";
+import { Controls, log } from "./controls.js";
+import { FleetTable } from "./fleet_table.js";
+import { PreviewData, Timeline, renderFindings, fmtT } from "./preview.js";
+import { Camera, Frame, PerspectiveView, TopView, bounds } from "./scene.js";
+
+const IDLE_RGB = [120, 144, 176];
+const $ = (id) => document.getElementById(id);
+
+const api = new Api();
+const camera = new Camera();
+const persp = new PerspectiveView($("view3d"), camera);
+const top = new TopView($("viewtop"), camera);
+const table = new FleetTable($("fleet"));
+const timeline = new Timeline({ range: $("scrub"), play: $("play"), label: $("tlabel"), live: $("golive") });
+const frame = new Frame(64);
+
+const st = {
+  mode: "live", // "live": the fleet, ghosts = plan; "preview": the selected show at the timeline time
+  fleet: [],
+  pending: null,
+  fleetAt: 0,
+  telemetryFrames: 0,
+  socket: "connecting",
+  shows: [],
+  selected: null,
+  previews: new Map(), // show id → Promise<PreviewData>
+  preview: null, // PreviewData of the selected show
+  loaded: null, // PreviewData of the loaded show (ghosts, colours, position error)
+  plan: { show_id: null, start_at: null, assignment: {}, offset: 0 },
+  slotOf: new Map(), // sysid → slot (from the plan)
+  highlight: new Set(), // slots named by the clicked finding
+  ghostPos: new Float32Array(0),
+  ghostRgb: new Uint8Array(0),
+  rafFrames: 0,
+  fitKey: "",
+};
+
+// ---- data ---------------------------------------------------------------------------
+
+function getPreview(id) {
+  if (!st.previews.has(id)) {
+    const p = api.get(`/shows/${id}/preview?frames=200`).then((raw) => {
+      const pd = new PreviewData(raw);
+      pd.bounds = bounds(pd.pos);
+      return pd;
+    });
+    p.catch(() => st.previews.delete(id));
+    st.previews.set(id, p);
+  }
+  return st.previews.get(id);
+}
+
+async function refreshPlan() {
+  try {
+    const p = await api.get("/dashboard/plan");
+    st.plan = { ...p, offset: p.server_time - Date.now() / 1000 };
+    st.slotOf = new Map(Object.entries(p.assignment).map(([slot, sysid]) => [sysid, Number(slot)]));
+    if (p.show_id && (!st.loaded || st.loaded.showId !== p.show_id)) {
+      st.loaded = await getPreview(p.show_id);
+      top.bounds = st.loaded.bounds;
+      camera.fitted = false;
+    } else if (!p.show_id) st.loaded = null;
+    $("plan").textContent = p.show_id
+      ? `loaded ${p.show_id}${p.start_at ? `, start ${new Date(p.start_at * 1000).toLocaleTimeString()}` : ", not started"}`
+      : "no show loaded";
+  } catch (e) {
+    $("plan").textContent = `plan: ${e.status === 401 ? "token needed" : e.message}`;
+  }
+}
+
+async function refreshShows() {
+  try {
+    st.shows = await api.get("/shows");
+  } catch (e) {
+    log(`shows: ${e.status === 401 ? "token needed" : e.message}`, "warn");
+    return;
+  }
+  const sel = $("shows");
+  const keep = st.selected ? st.selected.id : sel.value;
+  sel.replaceChildren(new Option("— pick a show —", ""));
+  for (const s of st.shows) {
+    const o = new Option(`${s.name} · ${s.drones} drones · ${fmtT(s.duration)}${s.loaded ? " · loaded" : ""}`, s.id);
+    sel.appendChild(o);
+  }
+  sel.value = st.shows.some((s) => s.id === keep) ? keep : "";
+  st.selected = st.shows.find((s) => s.id === sel.value) || null;
+}
+
+async function selectShow(id) {
+  await refreshShows();
+  $("shows").value = id;
+  st.selected = st.shows.find((s) => s.id === id) || null;
+  if (!st.selected) return;
+  renderFindings($("findings"), st.selected.warnings || [], jumpTo);
+  $("findings-title").textContent = `Findings: ${st.selected.name}`;
+  st.preview = await getPreview(id);
+  timeline.setDuration(st.preview.duration);
+  top.bounds = st.preview.bounds;
+  setMode("preview");
+  timeline.jump(0);
+}
+
+function jumpTo(f) {
+  if (!st.preview) return;
+  setMode("preview");
+  timeline.setPlaying(false);
+  if (f.t != null) timeline.jump(f.t);
+  st.highlight = new Set(f.drones || []);
+}
+
+function setMode(mode) {
+  st.mode = mode;
+  if (mode === "live") st.highlight = new Set();
+  $("golive").setAttribute("aria-pressed", String(mode === "live"));
+  document.body.dataset.mode = mode;
+  camera.fitted = false;
+}
+
+function showTimeNow() {
+  const p = st.plan;
+  if (!p.start_at) return 0;
+  return Date.now() / 1000 + p.offset - p.start_at;
+}
+
+// ---- per animation frame --------------------------------------------------------------
+
+function applyFleet() {
+  const fleet = st.pending;
+  st.pending = null;
+  st.fleet = fleet;
+  const tShow = showTimeNow();
+  const L = st.loaded;
+  if (L) {
+    if (st.ghostPos.length !== L.n * 3) { st.ghostPos = new Float32Array(L.n * 3); st.ghostRgb = new Uint8Array(L.n * 3); }
+    L.sample(tShow, st.ghostPos, st.ghostRgb);
+  }
+  const rows = new Array(fleet.length);
+  for (let i = 0; i < fleet.length; i++) {
+    const v = fleet[i];
+    const slot = v.slot ?? st.slotOf.get(v.sysid) ?? null;
+    let posErr = null;
+    if (L && v.pos && slot != null && slot >= 1 && slot <= L.n) {
+      const o = (slot - 1) * 3;
+      posErr = Math.hypot(v.pos[0] - st.ghostPos[o], v.pos[1] - st.ghostPos[o + 1], v.pos[2] - st.ghostPos[o + 2]);
+    }
+    rows[i] = {
+      sysid: v.sysid, state: v.state, online: v.online, battery: v.battery, posErr,
+      clock_offset_ms: v.clock_offset_ms, link_quality: v.link_quality, age: v.age_s, slot,
+    };
+  }
+  table.setData(rows);
+  st.rows = rows;
+  if (!L) top.bounds = bounds(Float32Array.from(fleet.flatMap((v) => v.pos || [])));
+}
+
+function buildFrame(nowMs) {
+  if (st.mode === "preview" && st.preview) {
+    const P = st.preview;
+    const t = timeline.tick(nowMs);
+    frame.ensure(P.n);
+    frame.n = P.n;
+    frame.m = 0;
+    P.sample(t, frame.pos, frame.rgb);
+    for (let i = 0; i < P.n; i++) { frame.sysid[i] = i + 1; frame.pair[i] = -1; frame.hl[i] = st.highlight.has(i + 1) ? 1 : 0; }
+    timeline.show(t, P.duration, "preview");
+    return P.bounds;
+  }
+  timeline.tick(nowMs);
+  const fleet = st.fleet;
+  const L = st.loaded;
+  const tShow = showTimeNow();
+  if (L) {
+    if (st.ghostPos.length !== L.n * 3) { st.ghostPos = new Float32Array(L.n * 3); st.ghostRgb = new Uint8Array(L.n * 3); }
+    L.sample(tShow, st.ghostPos, st.ghostRgb);
+  }
+  const n = fleet.length;
+  frame.ensure(Math.max(n, L ? L.n : 0));
+  frame.n = n;
+  frame.m = L ? L.n : 0;
+  if (L) frame.ghost.set(st.ghostPos);
+  for (let i = 0; i < n; i++) {
+    const v = fleet[i];
+    const o = 3 * i;
+    if (v.pos) { frame.pos[o] = v.pos[0]; frame.pos[o + 1] = v.pos[1]; frame.pos[o + 2] = v.pos[2]; }
+    else frame.pos[o] = NaN;
+    const slot = v.slot ?? st.slotOf.get(v.sysid) ?? null;
+    const led = Array.isArray(v.led) ? v.led : Array.isArray(v.color) ? v.color : null;
+    const g = L && slot != null && slot >= 1 && slot <= L.n ? slot - 1 : -1;
+    const c = led || (g >= 0 ? [st.ghostRgb[3 * g], st.ghostRgb[3 * g + 1], st.ghostRgb[3 * g + 2]] : IDLE_RGB);
+    frame.rgb[o] = c[0]; frame.rgb[o + 1] = c[1]; frame.rgb[o + 2] = c[2];
+    frame.sysid[i] = v.sysid;
+    frame.pair[i] = g;
+    frame.hl[i] = 0;
+  }
+  timeline.show(Math.max(0, tShow), L ? L.duration : 0, st.plan.start_at ? "live" : "live (not started)");
+  return L ? L.bounds : top.bounds;
+}
+
+function loop(nowMs) {
+  st.rafFrames++;
+  if (st.pending) applyFleet();
+  const b = buildFrame(nowMs);
+  const key = `${st.mode}:${st.preview ? st.preview.showId : ""}:${st.loaded ? st.loaded.showId : ""}`;
+  if (!camera.fitted || key !== st.fitKey) {
+    if (frame.n || frame.m) { camera.fit(b || bounds(frame.pos.subarray(0, frame.n * 3))); st.fitKey = key; }
+  }
+  persp.draw(frame);
+  top.draw(frame);
+  table.render();
+  const c = table.counts;
+  const summary = `${st.fleet.length} vehicles · ${c[2]} red · ${c[1]} amber`;
+  if ($("summary").textContent !== summary) $("summary").textContent = summary;
+  requestAnimationFrame(loop);
+}
+
+// ---- wiring ---------------------------------------------------------------------------
+
+const socket = new TelemetrySocket(
+  api,
+  (fleet) => { st.pending = fleet; st.fleetAt = performance.now(); st.telemetryFrames++; },
+  (s) => { st.socket = s; const el = $("conn"); el.textContent = s; el.dataset.state = s === "live" ? "ok" : s.startsWith("closed") ? "bad" : "warn"; },
+);
+
+new Controls(api, {
+  onToken: () => { socket.restart(); refreshShows(); refreshPlan(); },
+  onShows: () => { refreshShows(); refreshPlan(); },
+  onUploaded: (show) => selectShow(show.id),
+  onRejected: (name, findings, why) => {
+    $("findings-title").textContent = `Findings: ${name} (rejected)`;
+    const list = findings.length ? findings : [{ severity: "error", rule: "upload", message: why }];
+    renderFindings($("findings"), list, null); // a rejected show has no preview to jump into
+  },
+  selectedShow: () => st.selected,
+  fleetSize: () => st.fleet.length,
+});
+
+$("shows").addEventListener("change", (e) => { if (e.target.value) selectShow(e.target.value); });
+timeline.onScrub = () => { if (st.preview) setMode("preview"); };
+timeline.onLive = () => setMode("live");
+persp.onInteract = () => {};
+
+function measureFps(ms = 3000) {
+  return new Promise((resolve) => {
+    const gaps = [];
+    let first = 0, last = 0;
+    const step = (t) => {
+      if (!first) first = t;
+      else gaps.push(t - last);
+      last = t;
+      if (t - first < ms) requestAnimationFrame(step);
+      else {
+        gaps.sort((a, b) => a - b);
+        resolve({
+          fps: (gaps.length / (last - first)) * 1000,
+          frames: gaps.length,
+          p95_ms: gaps[Math.floor(gaps.length * 0.95)] || 0,
+          max_ms: gaps[gaps.length - 1] || 0,
+        });
+      }
+    };
+    requestAnimationFrame(step);
+  });
+}
+
+window.skyformDashboard = {
+  stats() {
+    const points = [];
+    for (let i = 0; i < frame.n; i++) {
+      if (!frame.drawn[i]) continue;
+      points.push({ sysid: frame.sysid[i], x: frame.sx[i], y: frame.sy[i], rgb: [frame.rgb[3 * i], frame.rgb[3 * i + 1], frame.rgb[3 * i + 2]] });
+    }
+    return {
+      mode: st.mode, drones: frame.n, drawn: persp.drawnCount, ghosts: frame.m, points,
+      fleet: st.fleet.length, telemetryFrames: st.telemetryFrames, socket: st.socket,
+      tableRows: table.rows.length, tableRenders: table.renders, visibleRows: table.visibleRows(),
+      counts: table.counts, rafFrames: st.rafFrames, loaded: st.loaded ? st.loaded.showId : null,
+      selected: st.selected ? st.selected.id : null,
+    };
+  },
+  measureFps,
+  camera,
+  selectShow,
+  setMode,
+  refresh: () => Promise.all([refreshShows(), refreshPlan()]),
+};
+
+socket.start();
+refreshShows();
+refreshPlan();
+setInterval(refreshPlan, 2000);
+requestAnimationFrame(loop);

@@ -1,0 +1,149 @@
+"""Fixtures for the browser tests: a real uvicorn GCS (own broker) and headless Chromium.
+
+Chromium is Debian's ``/usr/bin/chromium`` driven by Playwright (never ``playwright install``);
+without either, the tests skip and say why.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib.util
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+import uvicorn
+
+from gcs.app import create_app
+from gcs.broker import free_port
+from gcs.settings import BrokerUrl, Settings
+from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
+from tests.gcs.conftest import AUTH, TOKEN
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+OUT = Path(__file__).resolve().parents[2] / "out" / "dashboard"
+
+if not CHROMIUM.exists():
+    pytest.skip(
+        f"{CHROMIUM} absent (apt-get install chromium chromium-driver)", allow_module_level=True
+    )
+if importlib.util.find_spec("playwright") is None:
+    pytest.skip("playwright not installed (pip install -e '.[test]')", allow_module_level=True)
+
+from playwright.async_api import Browser, ConsoleMessage, Error, Page, async_playwright  # noqa: E402
+
+
+@dataclass
+class LiveGcs:
+    base: str
+    mqtt_port: int
+    app: Any
+    http: httpx.AsyncClient
+    console: list[tuple[str, str]] = field(default_factory=list)
+    """(type, text) of every console message and uncaught page error"""
+
+    def page_url(self) -> str:
+        return f"{self.base}/?token={TOKEN}"
+
+    def errors(self) -> list[str]:
+        return [text for kind, text in self.console if kind == "error"]
+
+
+@contextlib.asynccontextmanager
+async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
+    broker: Mosquitto | Embedded = Mosquitto(tmp_path) if MOSQUITTO else Embedded()
+    await broker.start()
+    http_port = free_port()
+    settings = Settings(
+        db=tmp_path / "gcs.sqlite",
+        mqtt=BrokerUrl(port=broker.port, embedded=False),
+        token=TOKEN,
+        ack_timeout_s=4.0,
+        retry_s=0.3,
+        client_id=f"gcs-{tmp_path.name}",
+        **kw,
+    )
+    app = create_app(settings)
+    server = uvicorn.Server(uvicorn.Config(app, port=http_port, log_level="warning", lifespan="on"))
+    task = asyncio.create_task(server.serve())
+    base = f"http://127.0.0.1:{http_port}"
+    try:
+        async with asyncio.timeout(10):
+            while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
+                await asyncio.sleep(0.02)
+            await app.state.gcs.link.connected.wait()
+        async with httpx.AsyncClient(base_url=f"{base}/api/v1", headers=AUTH, timeout=20) as c:
+            yield LiveGcs(base, broker.port, app, c)
+    finally:
+        server.should_exit = True
+        await asyncio.wait_for(task, 15)
+        await broker.stop()
+
+
+@pytest.fixture
+async def browser() -> AsyncIterator[Browser]:
+    async with async_playwright() as pw:
+        b = await pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            await b.close()
+
+
+async def open_dashboard(browser: Browser, gcs: LiveGcs, width: int = 1600) -> Page:
+    page = await browser.new_page(viewport={"width": width, "height": 1000})
+
+    def on_console(m: ConsoleMessage) -> None:
+        gcs.console.append((m.type, m.text))
+
+    def on_error(e: Error) -> None:
+        gcs.console.append(("error", f"page error: {e}"))
+
+    page.on("console", on_console)
+    page.on("pageerror", on_error)
+    await page.goto(gcs.page_url())
+    await page.wait_for_function("() => window.skyformDashboard !== undefined")
+    return page
+
+
+async def stats(page: Page) -> dict[str, Any]:
+    s: dict[str, Any] = await page.evaluate("() => window.skyformDashboard.stats()")
+    return s
+
+
+async def wait_stats(page: Page, js_condition: str, timeout_ms: int = 10_000) -> dict[str, Any]:
+    """Wait until ``js_condition`` (an expression over ``s`` = stats()) holds."""
+    await page.wait_for_function(
+        f"() => {{ const s = window.skyformDashboard.stats(); return {js_condition}; }}",
+        timeout=timeout_ms,
+    )
+    return await stats(page)
+
+
+async def pixel(page: Page, canvas: str, x: float, y: float) -> list[int]:
+    """The RGB of the canvas pixel under CSS point (x, y)."""
+    rgb: list[int] = await page.evaluate(
+        """([id, x, y]) => {
+            const cv = document.getElementById(id);
+            const k = cv.width / cv.clientWidth;
+            const ctx = cv.getContext('2d');
+            const d = ctx.getImageData(Math.floor(x * k), Math.floor(y * k), 1, 1).data;
+            return [d[0], d[1], d[2]];
+        }""",
+        [canvas, x, y],
+    )
+    return rgb

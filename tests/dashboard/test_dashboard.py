@@ -1,0 +1,132 @@
+"""The dashboard in headless Chromium against a real GCS fed by simulated agents over MQTT."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from playwright.async_api import Browser
+
+from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, pixel, stats, wait_stats
+from tests.gcs.agents import SimAgent, running_agents
+
+pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT = ROOT / "shows" / "default.json"
+IDLE_RGB = [120, 144, 176]
+HOMES = [(-2.5, -3.75), (-2.5, -1.25), (-2.5, 1.25), (-2.5, 3.75), (0.0, -3.75)]
+HOMES += [(0.0, -1.25), (0.0, 1.25), (0.0, 3.75), (2.5, -3.75), (2.5, -1.25)]
+
+
+def bad_show() -> bytes:
+    """The default show with drones 1 and 2 on the same spot for a while (separation error)."""
+    d = json.loads(DEFAULT.read_text())
+    for kf in d["formations"]["keyframes"][2:4]:
+        kf["offsets"][1] = list(kf["offsets"][0])
+    return json.dumps(d).encode()
+
+
+async def test_live_fleet_colours_table_upload_and_hold(browser: Browser, tmp_path: Path) -> None:
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
+        page = await open_dashboard(browser, gcs)
+        # the page loads clean and the fleet arrives over the telemetry socket
+        s = await wait_stats(page, "s.fleet === 10 && s.drawn === 10 && s.tableRows === 10")
+        assert gcs.errors() == []
+        assert s["socket"] == "live"
+        assert sorted(p["sysid"] for p in s["points"]) == [a.sysid for a in agents]
+        # look straight down so no drone hides another, then read the drawn pixels
+        await page.evaluate("() => { const c = window.skyformDashboard.camera; c.el = 1.5; }")
+        s = await wait_stats(page, "s.rafFrames > 0")
+        await page.wait_for_timeout(100)
+        s = await stats(page)
+        for p in s["points"]:
+            assert p["rgb"] == IDLE_RGB
+            assert await pixel(page, "view3d", p["x"], p["y"]) == IDLE_RGB
+        renders = s["tableRenders"]
+        await wait_stats(page, f"s.tableRenders > {renders + 3}")
+        assert await page.locator("#fleet .ft-scroll .ft-row:not([hidden])").count() == 10
+
+        # upload a good show (through the page), load it: drones take the show's LED colours
+        await page.set_input_files("#file", str(DEFAULT))
+        s = await wait_stats(page, "s.selected !== null && s.mode === 'preview'")
+        show_id = s["selected"]
+        r = await gcs.http.post(f"/shows/{show_id}/load", json={})
+        assert r.json()["delivery"]["complete"], r.text
+        await page.evaluate("() => window.skyformDashboard.setMode('live')")
+        await page.evaluate("() => window.skyformDashboard.refresh()")
+        s = await wait_stats(page, f"s.loaded === '{show_id}' && s.ghosts === 10 && s.drawn === 10")
+        await page.evaluate("() => { const c = window.skyformDashboard.camera; c.el = 1.5; }")
+        preview = (await gcs.http.get(f"/shows/{show_id}/preview", params={"frames": 2})).json()
+        slot_of = {
+            int(v): int(k)
+            for k, v in (await gcs.http.get("/dashboard/plan")).json()["assignment"].items()
+        }
+        await page.wait_for_timeout(100)
+        s = await stats(page)
+        for p in s["points"]:
+            want = preview["colors"][0][slot_of[p["sysid"]] - 1]
+            assert p["rgb"] == want
+            assert await pixel(page, "view3d", p["x"], p["y"]) == want
+        OUT.mkdir(parents=True, exist_ok=True)
+        await page.screenshot(path=str(OUT / "live-10.png"))
+        assert gcs.errors() == []
+
+        # a bad show: rejected, its findings listed with the drones and time they name
+        bad = tmp_path / "bad-show.json"
+        bad.write_bytes(bad_show())
+        await page.set_input_files("#file", str(bad))
+        finding = page.locator("#findings .finding.error").first
+        await finding.wait_for(timeout=10_000)
+        text = await finding.inner_text()
+        assert "separation" in text, text
+        assert "drones 1, 2" in text, text
+        assert "0:27.9" in text, text
+        assert "rejected" in await page.locator("#findings-title").inner_text()
+        # the only console errors: the browser's note of the expected 422
+        assert all("422" in e for e in gcs.errors()), gcs.errors()
+
+        # hold, confirmed in the dialog, reaches every agent
+        await page.click("[data-command=hold]")
+        await page.locator("#confirm[open]").wait_for()
+        assert "HOLD" in await page.locator("#confirm-text").inner_text()
+        await page.click("#confirm-ok")
+        await page.locator("#log li.log-ok", has_text="hold: 10 acked").wait_for(timeout=10_000)
+        assert all("Hold" in a.kinds() for a in agents)
+        await wait_stats(page, "s.fleet === 10")
+        await page.wait_for_function(
+            "() => [...document.querySelectorAll('#fleet .ft-row:not([hidden])')]"
+            ".filter(r => r.textContent.includes('hold')).length === 10",
+            timeout=10_000,
+        )
+
+
+async def test_preview_scrub_and_cancelled_command(browser: Browser, tmp_path: Path) -> None:
+    agent = SimAgent(7, (0.0, 0.0, 0.0))
+    async with live_gcs(tmp_path) as gcs, running_agents([agent], gcs.mqtt_port):
+        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
+        assert r.status_code == 201, r.text
+        page = await open_dashboard(browser, gcs)
+        await wait_stats(page, "s.fleet === 1")
+        await page.select_option("#shows", r.json()["id"])
+        s = await wait_stats(page, "s.mode === 'preview' && s.drones === 10 && s.drawn === 10")
+        before = sorted((p["x"], p["y"]) for p in s["points"])
+        await page.locator("#scrub").fill("500")  # mid-show: the formation has moved
+        await page.wait_for_timeout(100)
+        s = await stats(page)
+        assert sorted((p["x"], p["y"]) for p in s["points"]) != before
+        dur = (await gcs.http.get(f"/shows/{r.json()['id']}/preview", params={"frames": 2})).json()
+        half = dur["t"][-1] / 2
+        assert (
+            f"preview {int(half // 60)}:{half % 60:04.1f}"
+            in await page.locator("#tlabel").inner_text()
+        )
+        await page.screenshot(path=str(OUT / "preview.png"))
+        # a cancelled abort sends nothing
+        await page.click("[data-command=abort]")
+        await page.click("#confirm-cancel")
+        await page.locator("#log li", has_text="abort cancelled").wait_for()
+        assert agent.kinds() == []
+        assert gcs.errors() == []

@@ -26,6 +26,7 @@ import contextlib
 import logging
 import ssl
 import struct
+import time
 
 from pydantic import TypeAdapter, ValidationError
 
@@ -146,7 +147,7 @@ class TelemetryIn(asyncio.Protocol):
             self._suback.set_result(False)
 
     def data_received(self, data: bytes) -> None:
-        self._rx = asyncio.get_running_loop().time()
+        self._rx = time.monotonic()
         buf = self._buf
         buf += data
         try:
@@ -248,14 +249,14 @@ class TelemetryIn(asyncio.Protocol):
                 raise ConnectionError(self._why)
         self.connects += 1
         self.subscribed.set()
-        self._rx = loop.time()
+        self._rx = time.monotonic()
         lost = self._lost
         try:
             while True:
                 done, _ = await asyncio.wait([lost], timeout=self.keepalive / 2)
                 if done:
                     raise ConnectionError(self._why)
-                if loop.time() - self._rx > 1.5 * self.keepalive:
+                if time.monotonic() - self._rx > 1.5 * self.keepalive:
                     raise TimeoutError("no data from the broker for 1.5 x keepalive")
                 if self._transport is not None:
                     self._transport.write(b"\xc0\x00")  # PINGREQ

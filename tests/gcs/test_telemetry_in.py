@@ -1,0 +1,147 @@
+"""The batch telemetry subscriber: frame splitting, batch decode and its fallbacks, the
+cached fleet body, and a live run against a broker."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Any
+
+import aiomqtt
+from hypothesis import given
+from hypothesis import strategies as st
+
+from gcs.fleet import FleetRegistry
+from gcs.settings import BrokerUrl
+from gcs.telemetry_in import TelemetryIn, _frame, _str, connect_packet, parse_frames
+from shared.fleet_protocol import Telemetry, Topics
+
+
+def publish(topic: str, payload: bytes, qos: int = 0, pid: bytes = b"\x00\x07") -> bytes:
+    return _frame(0x30 | qos << 1, _str(topic) + (pid if qos else b"") + payload)
+
+
+def tel(sysid: int, **kw: Any) -> bytes:
+    return Telemetry.model_validate(
+        {"sysid": sysid, "t": 1.0, "pos": (1.0, 2.0, 3.0), **kw}
+    ).encode()
+
+
+class FakeTransport(asyncio.Transport):
+    def __init__(self) -> None:
+        super().__init__()
+        self.written: list[bytes] = []
+
+    def write(self, data: bytes | bytearray | memoryview) -> None:
+        self.written.append(bytes(data))
+
+
+def subscriber() -> tuple[TelemetryIn, FleetRegistry, FakeTransport]:
+    reg = FleetRegistry(now=lambda: 100.0)
+    t = TelemetryIn(BrokerUrl(), reg, "gcs-tel")
+    tr = FakeTransport()
+    t.connection_made(tr)
+    return t, reg, tr
+
+
+def test_connect_packet_known_answer() -> None:
+    assert connect_packet("c", 10, None, None) == b"\x10\x0d\x00\x04MQTT\x04\x02\x00\x0a\x00\x01c"
+    p = connect_packet("c", 10, "u", "p")
+    assert p[9] == 0xC2
+    assert p.endswith(b"\x00\x01u\x00\x01p")
+
+
+def test_frames_split_across_reads() -> None:
+    big = b"x" * 300  # two-byte remaining length
+    stream = publish("a/b", b"1") + publish("a/c", big) + b"\xd0\x00"
+    for cut in range(len(stream) + 1):
+        buf = bytearray(stream[:cut])
+        got, used = parse_frames(buf)
+        rest = bytearray(stream[used:])
+        more, used2 = parse_frames(rest)
+        assert used + used2 == len(stream)
+        frames = got + more
+        assert [f[0] for f in frames] == [3, 3, 13]
+        assert frames[1][2].endswith(big)
+
+
+@given(st.binary(max_size=64))
+def test_frame_parser_never_crashes(data: bytes) -> None:
+    try:
+        _, used = parse_frames(bytearray(data))
+    except ValueError:
+        return
+    assert 0 <= used <= len(data)
+
+
+def test_batch_with_bad_and_spoofed_messages() -> None:
+    t, reg, tr = subscriber()
+    chunk = (
+        publish(Topics.vehicle(1, "telemetry"), tel(1))
+        + publish(Topics.vehicle(2, "telemetry"), b'{"v":1,"sysid":2,"t":"soon"}')  # bad
+        + publish(Topics.vehicle(3, "telemetry"), tel(4))  # sysid does not match its topic
+        + publish(Topics.vehicle(5, "telemetry"), tel(5, state="ready"), qos=1)
+        + publish(Topics.vehicle(6, "ack"), tel(6))  # not telemetry: ignored
+        + publish(Topics.vehicle(7, "telemetry"), b"")  # empty: ignored
+    )
+    t.data_received(chunk[:17])
+    t.data_received(chunk[17:])
+    assert reg.sysids() == [1, 5]
+    assert t.bad_messages == 1
+    assert reg.ingested == 2
+    assert tr.written == [b"\x40\x02\x00\x07"]  # PUBACK for the QoS 1 frame
+    v = reg.get(5)
+    assert v is not None
+    assert v.state == "ready"
+    assert v.pos == (1.0, 2.0, 3.0)
+
+
+def test_payloads_cannot_merge_into_one_array_element() -> None:
+    # a payload that is two objects shifts the batch: the count check sends it one by one
+    t, reg, _ = subscriber()
+    two = tel(1)[:-1] + b"}," + tel(2)
+    t.data_received(
+        publish(Topics.vehicle(1, "telemetry"), two)
+        + publish(Topics.vehicle(3, "telemetry"), tel(3))
+    )
+    assert reg.sysids() == [3]
+    assert t.bad_messages == 1
+
+
+def test_fleet_json_matches_views_and_is_cached() -> None:
+    clock = [100.0]
+    reg = FleetRegistry(now=lambda: clock[0], json_max_age_s=0.2)
+    reg.telemetry_batch([Telemetry.model_validate_json(tel(s)) for s in (2, 1)])
+    body = reg.fleet_json()
+    assert json.loads(body) == [v.model_dump(mode="json") for v in reg.views()]
+    reg.telemetry(Telemetry.model_validate({"sysid": 1, "t": 2.0, "state": "show"}))
+    assert reg.fleet_json() is body  # same moment: the cached body
+    clock[0] += 0.25
+    assert json.loads(reg.fleet_json())[0]["state"] == "show"
+    reg.telemetry(Telemetry.model_validate({"sysid": 9, "t": 2.0}))  # a new vehicle appears at once
+    assert [v["sysid"] for v in json.loads(reg.fleet_json())] == [1, 2, 9]
+    reg.presence(9, False)
+    assert json.loads(reg.fleet_json())[2]["online"] is False
+
+
+async def test_live_against_broker(broker: Any) -> None:
+    reg = FleetRegistry(now=lambda: 0.0)
+    t = TelemetryIn(BrokerUrl(host="127.0.0.1", port=broker.port), reg, "tel-test", keepalive=2)
+    task = asyncio.create_task(t.run())
+    try:
+        await asyncio.wait_for(t.subscribed.wait(), 10)
+        async with aiomqtt.Client("127.0.0.1", broker.port) as c:
+            for s in range(1, 51):
+                await c.publish(Topics.vehicle(s, "telemetry"), tel(s), 0)
+            await c.publish(Topics.vehicle(60, "telemetry"), tel(60), 1)
+            for _ in range(200):
+                if len(reg.sysids()) == 51:
+                    break
+                await asyncio.sleep(0.02)
+        assert reg.sysids() == [*range(1, 51), 60]
+        await asyncio.sleep(2.5)  # past a keepalive: pings keep the session up
+        assert t.subscribed.is_set()
+        assert t.connects == 1
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)

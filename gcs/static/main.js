@@ -36,6 +36,7 @@ const st = {
   highlight: new Set(), // slots named by the clicked finding
   ghostPos: new Float32Array(0),
   ghostRgb: new Uint8Array(0),
+  fleetBounds: [-10, -10, 0, 10, 10, 20],
   rafFrames: 0,
   fitKey: "",
 };
@@ -47,6 +48,7 @@ function getPreview(id) {
     const p = api.get(`/shows/${id}/preview?frames=200`).then((raw) => {
       const pd = new PreviewData(raw);
       pd.bounds = bounds(pd.pos);
+      pd.bounds = [pd.bounds[0] - 3, pd.bounds[1] - 3, pd.bounds[2], pd.bounds[3] + 3, pd.bounds[4] + 3, pd.bounds[5] + 3];
       return pd;
     });
     p.catch(() => st.previews.delete(id));
@@ -155,7 +157,10 @@ function applyFleet() {
   }
   table.setData(rows);
   st.rows = rows;
-  if (!L) top.bounds = bounds(Float32Array.from(fleet.flatMap((v) => v.pos || [])));
+  if (!L) {
+    const b = bounds(Float32Array.from(fleet.flatMap((v) => v.pos || [])));
+    st.fleetBounds = [b[0] - 5, b[1] - 5, b[2], b[3] + 5, b[4] + 5, b[5] + 5];
+  }
 }
 
 function buildFrame(nowMs) {
@@ -198,7 +203,7 @@ function buildFrame(nowMs) {
     frame.hl[i] = 0;
   }
   timeline.show(Math.max(0, tShow), L ? L.duration : 0, st.plan.start_at ? "live" : "live (not started)");
-  return L ? L.bounds : top.bounds;
+  return L ? L.bounds : st.fleetBounds;
 }
 
 function loop(nowMs) {
@@ -207,8 +212,14 @@ function loop(nowMs) {
   const b = buildFrame(nowMs);
   const key = `${st.mode}:${st.preview ? st.preview.showId : ""}:${st.loaded ? st.loaded.showId : ""}`;
   if (!camera.fitted || key !== st.fitKey) {
-    if (frame.n || frame.m) { camera.fit(b || bounds(frame.pos.subarray(0, frame.n * 3))); st.fitKey = key; }
+    if (frame.n || frame.m) {
+      camera.fit(b);
+      const show = st.mode === "preview" ? st.preview : st.loaded;
+      if (key !== st.fitKey && show) camera.faceShow(show.pos);
+      st.fitKey = key;
+    }
   }
+  top.bounds = b;
   persp.draw(frame);
   top.draw(frame);
   table.render();

@@ -21,6 +21,25 @@ export class Camera {
     this.fitted = true;
   }
 
+  // Face the audience to the show: look perpendicular to the principal horizontal axis
+  // of the positions (flat xyz), from the side of -y (or +x when the axis runs north).
+  faceShow(pos) {
+    let n = 0, mx = 0, my = 0;
+    for (let i = 0; i + 2 < pos.length; i += 3) { if (!Number.isNaN(pos[i])) { mx += pos[i]; my += pos[i + 1]; n++; } }
+    if (n < 3) return;
+    mx /= n; my /= n;
+    let sxx = 0, syy = 0, sxy = 0;
+    for (let i = 0; i + 2 < pos.length; i += 3) {
+      if (Number.isNaN(pos[i])) continue;
+      const dx = pos[i] - mx, dy = pos[i + 1] - my;
+      sxx += dx * dx; syy += dy * dy; sxy += dx * dy;
+    }
+    const axis = 0.5 * Math.atan2(2 * sxy, sxx - syy); // angle of the principal axis from +x
+    let az = -axis; // forward perpendicular to the axis
+    if (Math.cos(az) < -1e-6) az += Math.PI;
+    this.az = az;
+  }
+
   // Camera position and orthonormal basis (right, up, forward).
   basis() {
     const ce = Math.cos(this.el);
@@ -167,6 +186,18 @@ export class PerspectiveView {
       return true;
     };
     const p = [0, 0, 0], q = [0, 0, 0];
+    const depth = (x, y, z) => (x - c[0]) * f[0] + (y - c[1]) * f[1] + (z - c[2]) * f[2];
+    // a world segment, clipped to the near plane, as one sub-path
+    const segment = (a, b) => {
+      const da = depth(a[0], a[1], a[2]) - 0.3, db = depth(b[0], b[1], b[2]) - 0.3;
+      if (da < 0 && db < 0) return;
+      if (da < 0 || db < 0) {
+        const k = da / (da - db);
+        const m = [a[0] + (b[0] - a[0]) * k, a[1] + (b[1] - a[1]) * k, a[2] + (b[2] - a[2]) * k];
+        if (da < 0) a = m; else b = m;
+      }
+      if (proj(a[0], a[1], a[2], p) && proj(b[0], b[1], b[2], q)) { ctx.moveTo(p[0], p[1]); ctx.lineTo(q[0], q[1]); }
+    };
 
     // ground grid (10 m) around the target
     const t = this.camera.target;
@@ -177,19 +208,19 @@ export class PerspectiveView {
     ctx.beginPath();
     for (let k = 0; k <= (2 * span) / 10; k++) {
       const gx = gx0 + k * 10, gy = gy0 + k * 10;
-      if (proj(gx, gy0, 0, p) && proj(gx, gy0 + 2 * span, 0, q)) { ctx.moveTo(p[0], p[1]); ctx.lineTo(q[0], q[1]); }
-      if (proj(gx0, gy, 0, p) && proj(gx0 + 2 * span, gy, 0, q)) { ctx.moveTo(p[0], p[1]); ctx.lineTo(q[0], q[1]); }
+      segment([gx, gy0, 0], [gx, gy0 + 2 * span, 0]);
+      segment([gx0, gy, 0], [gx0 + 2 * span, gy, 0]);
     }
     ctx.stroke();
 
     // ghosts: planned positions, faint outlines, one path
-    const rad = Math.max(2, 0.35 * focal) * 1;
+    const rad = 0.6 * focal; // a drone drawn as a 0.6 m ball, at least 2.5 px
     if (frame.m > 0) {
       ctx.strokeStyle = "rgba(150,170,195,0.45)";
       ctx.beginPath();
       for (let j = 0; j < frame.m; j++) {
         if (!proj(frame.ghost[3 * j], frame.ghost[3 * j + 1], frame.ghost[3 * j + 2], p)) continue;
-        const s = Math.max(1.5 * dpr, Math.min(12 * dpr, rad / p[2]));
+        const s = Math.max(2.5 * dpr, Math.min(14 * dpr, rad / p[2]));
         ctx.moveTo(p[0] + s, p[1]);
         ctx.arc(p[0], p[1], s, 0, 2 * Math.PI);
       }
@@ -212,7 +243,7 @@ export class PerspectiveView {
       drawn++;
       frame.sx[i] = p[0];
       frame.sy[i] = p[1];
-      rads[i] = Math.max(2 * dpr, Math.min(14 * dpr, rad / p[2]));
+      rads[i] = Math.max(2.5 * dpr, Math.min(14 * dpr, rad / p[2]));
       const g = frame.pair[i];
       if (g >= 0 && proj(frame.ghost[3 * g], frame.ghost[3 * g + 1], frame.ghost[3 * g + 2], q)) {
         const ddx = q[0] - p[0], ddy = q[1] - p[1];

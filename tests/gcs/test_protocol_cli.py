@@ -21,7 +21,7 @@ def test_topics_and_payloads() -> None:
     assert parse_vehicle_topic("skyform/v1/vehicle/7/ack") == (7, "ack")
     assert parse_vehicle_topic("skyform/v2/vehicle/7/ack") is None
     assert parse_vehicle_topic("skyform/v1/vehicle/x/ack") is None
-    assert Command(id="land-1.7", kind="land").encode() == (
+    assert Command(id="land-1.7", kind="land", at_utc=None).encode() == (
         b'{"v":1,"id":"land-1.7","kind":"land","show_id":null,"at_utc":null}'
     )
     assert Ack.model_validate_json(b'{"v":1,"id":"a","sysid":3}') == Ack(id="a", sysid=3)

@@ -38,7 +38,7 @@ async def test_gcs_restart_keeps_everything(any_broker: Any, make_gcs: Callable[
             assert [s["id"] for s in shows] == [sid]
             assert shows[0]["loaded"]
             assert shows[0]["sha256"] == assignment["sha256"]
-            gcs = client._transport.app.state.gcs  # type: ignore[attr-defined]
+            gcs = client._transport.app.state.gcs
             plan = await gcs.plan()
             assert plan.show_id == sid
             assert plan.start_at == pytest.approx(start_at)
@@ -61,7 +61,7 @@ async def test_broker_restart(broker: Any, make_gcs: Callable[..., Any]) -> None
     agents = agents_at_homes(data)
     async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
         sid, _ = await _loaded_and_started(client, data)
-        gcs = client._transport.app.state.gcs  # type: ignore[attr-defined]
+        gcs = client._transport.app.state.gcs
         before = gcs.link.connects
         await broker.restart()
         async with asyncio.timeout(15):

@@ -73,7 +73,7 @@ class DownwashModel:
     """Fleet downwash, vectorised over candidate pairs (no loop over drones)."""
 
     params: WakeParams = field(default_factory=WakeParams)
-    refresh_s: float = 0.5
+    refresh_s: float = 0.1
     max_speed: float = 8.0  # m/s, bounds the relative motion between refreshes
     _pairs: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     _t_ref: float = -math.inf
@@ -85,7 +85,13 @@ class DownwashModel:
         k = (p.r_max + margin) / (p.dz_max + margin)
         q = pos * np.array([1.0, 1.0, k])
         pairs = cKDTree(q).query_pairs(math.sqrt(2) * (p.r_max + margin), output_type="ndarray")
-        self._pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        # Keep only pairs that can be inside the wake cylinder before the next refresh.
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        near = (np.hypot(d[:, 0], d[:, 1]) < p.r_max + margin) & (
+            np.abs(d[:, 2]) < p.dz_max + margin
+        )
+        self._pairs = pairs[near]
 
     def velocity(self, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None) -> F64:
         """Downwash air velocity (N, 3) m/s at time t; only airborne drones make a wake."""

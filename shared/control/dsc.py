@@ -24,13 +24,15 @@ Departures from the paper, and why (see README, "Control core"):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity, to_command
 from shared.control.smdo import SuperTwistingObserver
 from shared.control.types import Command, FleetState, NeighbourInputs, Reference
-from shared.frames import F64, polar_from_velocity, rotation_and_derivatives, wrap_angle
+from shared.frames import F64, polar_from_velocity, wrap_angle
 
 __all__ = ["FormationController", "consensus_velocity"]
 
@@ -43,23 +45,66 @@ def consensus_velocity(
     A drone with no live neighbour and no pin falls back to tracking its own
     reference (b_i = 1), so losing every link never leaves it without a target.
     """
-    w = nb.weight[..., None]
-    d = nb.weight.sum(axis=1)
+    w = nb.weight
+    d = w.sum(axis=1)
     pin = np.where(d + nb.pin > 1e-9, nb.pin, 1.0)
     err_self = state.pos - ref.pos
-    err_nbr = nb.pos - nb.ref_pos
-    e = d[:, None] * err_self - (w * err_nbr).sum(axis=1) + pin[:, None] * err_self
-    ff = (w * (nb.vel + ref.vel[:, None, :] - nb.ref_vel)).sum(axis=1) + pin[:, None] * ref.vel
+    # Σ_j a_ij (x_i − r_i − (x_j − r_j)) + b_i (x_i − r_i), and the feed-forward
+    # Σ_j a_ij (ẋ_j + ṙ_i − ṙ_j) + b_i ṙ_i, as weighted sums over the K neighbours.
+    e = (d + pin)[:, None] * err_self - np.einsum("nk,nkj->nj", w, nb.pos - nb.ref_pos)
+    ff = (d + pin)[:, None] * ref.vel + np.einsum("nk,nkj->nj", w, nb.vel - nb.ref_vel)
     u_d = (ff - k1 * e) / (d + pin)[:, None]
     return e, u_d
 
 
-def _track_axes(vel: F64) -> F64:
-    """(N, 3, 3) columns = forward, right, up of the velocity direction."""
-    _, gamma, chi = polar_from_velocity(vel)
-    z = np.zeros_like(chi)
-    T, _, _ = rotation_and_derivatives(chi, gamma, z, z, z, z)
-    return T
+@dataclass(frozen=True)
+class _TrackLags:
+    """The actuator lags along (τ_v) and across (τ_χ right, τ_γ up) the current track.
+
+    ``apply(c)`` is T·diag(τ)·Tᵀ·c without forming T: since T is orthonormal,
+    T·diag(τ)·Tᵀ = τ_v·I + (τ_χ − τ_v)·r rᵀ + (τ_γ − τ_v)·u uᵀ with r, u the
+    right and up axes of the velocity direction (no trigonometry needed).
+    """
+
+    fwd: F64  # (N, 3)
+    right: F64
+    up: F64
+    tau_v: float
+    tau_right: F64  # (N,)
+    tau_up: F64
+
+    @staticmethod
+    def of(vel: F64, g: Gains) -> _TrackLags:
+        vxy = np.hypot(vel[:, 0], vel[:, 1])
+        speed = np.hypot(vxy, vel[:, 2])
+        flat = vxy > 1e-3
+        cx = np.where(flat, vel[:, 0] / np.where(flat, vxy, 1.0), 1.0)
+        sx = np.where(flat, vel[:, 1] / np.where(flat, vxy, 1.0), 0.0)
+        moving = speed > 1e-12
+        cg = np.where(moving, vxy / np.where(moving, speed, 1.0), 1.0)
+        sg = np.where(moving, vel[:, 2] / np.where(moving, speed, 1.0), 0.0)
+        z = np.zeros_like(cx)
+        blend = np.clip(speed / g.hover_speed, 0.0, 1.0)
+        return _TrackLags(
+            fwd=np.stack((cg * cx, cg * sx, sg), axis=1),
+            right=np.stack((-sx, cx, z), axis=1),
+            up=np.stack((-sg * cx, -sg * sx, cg), axis=1),
+            tau_v=g.tau_v,
+            tau_right=g.tau_v + blend * (g.tau_chi - g.tau_v),
+            tau_up=g.tau_v + blend * (g.tau_gamma - g.tau_v),
+        )
+
+    def apply(self, c: F64, inverse: bool = False) -> F64:
+        """T·diag(τ)·Tᵀ·c, or with 1/τ when ``inverse``."""
+        tv, tr, tu = self.tau_v, self.tau_right, self.tau_up
+        if inverse:
+            tv, tr, tu = 1.0 / tv, 1.0 / tr, 1.0 / tu
+        rc = np.einsum("ni,ni->n", self.right, c)
+        uc = np.einsum("ni,ni->n", self.up, c)
+        out: F64 = (
+            tv * c + ((tr - tv) * rc)[:, None] * self.right + ((tu - tv) * uc)[:, None] * self.up
+        )
+        return out
 
 
 class FormationController:
@@ -99,31 +144,13 @@ class FormationController:
         self.chi_cmd = polar_from_velocity(vel)[2]
         self._started = True
 
-    def _lag_matrix(self, vel: F64) -> tuple[F64, F64]:
-        """T·diag(τ)·Tᵀ and its inverse for the current velocities."""
-        g = self.g
-        speed = np.linalg.norm(vel, axis=1)
-        blend = np.clip(speed / g.hover_speed, 0.0, 1.0)
-        taus = np.stack(
-            (
-                np.full(self.n, g.tau_v),
-                g.tau_v + blend * (g.tau_chi - g.tau_v),
-                g.tau_v + blend * (g.tau_gamma - g.tau_v),
-            ),
-            axis=1,
-        )
-        T = _track_axes(vel)
-        M = np.einsum("nij,nj,nkj->nik", T, taus, T)
-        Minv = np.einsum("nij,nj,nkj->nik", T, 1.0 / taus, T)
-        return M, Minv
-
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         """One control period: measurements in, (v_c, γ_c, χ_c) out."""
         if not self._started:
             self.reset(state)
         g = self.g
         vel = state.own_vel
-        M, Minv = self._lag_matrix(vel)
+        lags = _TrackLags.of(vel, g)
         if self.use_observer:
             grounded = None if state.on_ground is None else state.on_ground[:, None]
             w_p = self.obs_pos.update(state.pos, vel, dt, grounded)
@@ -144,7 +171,7 @@ class FormationController:
         u_bar_dot = (u_d - self.u_bar) / g.tau_f
         s2 = vel - self.u_bar
         corr = -g.k2 * s2 + u_bar_dot - w_v
-        vel_c = vel + np.einsum("nij,nj->ni", M, corr)
+        vel_c = vel + lags.apply(corr)
         vel_c = clip_velocity(vel_c, self.lim)
         cmd = to_command(
             vel_c,
@@ -157,22 +184,21 @@ class FormationController:
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
-            self.obs_vel.predict(self._model_rate(vel, cmd, Minv), dt)
+            self.obs_vel.predict(self._model_rate(vel, cmd, lags), dt)
         return cmd
 
-    def _model_rate(self, vel: F64, cmd: Command, Minv: F64) -> F64:
+    def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags) -> F64:
         """Nominal dV/dt under the command just issued (the observer's f)."""
-        cart: F64 = np.einsum("nij,nj->ni", Minv, self.vel_cmd - vel)
+        cart = lags.apply(self.vel_cmd - vel, inverse=True)
         if self.g.vehicle_model != "seed":
             return cart
         # The paper's lags act on (v, γ, χ); map their rates through ∂V/∂(v, γ, χ).
         g = self.g
         v, gamma, chi = polar_from_velocity(vel)
-        T = _track_axes(vel)
         rates = (
-            T[:, :, 0] * ((cmd.speed - v) / g.tau_v)[:, None]
-            + T[:, :, 2] * (v * wrap_angle(cmd.gamma - gamma) / g.tau_gamma)[:, None]
-            + T[:, :, 1] * (v * np.cos(gamma) * wrap_angle(cmd.chi - chi) / g.tau_chi)[:, None]
+            lags.fwd * ((cmd.speed - v) / g.tau_v)[:, None]
+            + lags.up * (v * wrap_angle(cmd.gamma - gamma) / g.tau_gamma)[:, None]
+            + lags.right * (v * np.cos(gamma) * wrap_angle(cmd.chi - chi) / g.tau_chi)[:, None]
         )
         slow = (np.linalg.norm(vel, axis=1) < g.hover_speed)[:, None]
         out: F64 = np.where(slow, cart, rates)

@@ -54,6 +54,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--plot", metavar="PNG", help="write views, errors and observer plots")
     p.add_argument("--animate", metavar="GIF", help="render the flown show (GIF, or .mp4)")
     p.add_argument("--quiet", action="store_true", help="no text report, no progress bar")
+    # --- full-stack rehearsal (issue 8): options and dispatch live in sim/wire/cli.py ---
+    from sim.wire.cli import add_wire_args
+
+    add_wire_args(p)
+    # --- end full-stack rehearsal ---
     p.set_defaults(func=run)
 
 
@@ -78,6 +83,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("spread out of range", where="--spread", why="0 ≤ spread < 1")
     sensor_spec(args.sensor, args.latency)
     show = load_show(args.show)
+    # --- full-stack rehearsal (issue 8) ---
+    if getattr(args, "wire", False) and not args.fast:
+        from sim.wire.cli import run_wire_cli, too_big_for_wire
+
+        if not too_big_for_wire(args, show.drones):
+            return run_wire_cli(args)
+    # --- end full-stack rehearsal ---
     parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     names = list(CONTROLLERS) if args.compare else [args.controller]
     planned = planned_separation(compile_show(show))

@@ -1,0 +1,198 @@
+"""An agent worker: several companion agents in one process, each with its own MAVLink
+link, neighbour UDP socket and MQTT connection to the GCS broker.
+
+Protocol (JSON lines): in ``{"config": {...}}`` → out ``{"bound": {sysid: port}}``;
+in ``{"peers": {slot: [sysid, port]}}`` → out ``{"running": true}``;
+in ``{"kill": sysid}`` → out ``{"killed": sysid, "utc": t}``;
+in ``{"stop": true}`` (or stdin closed) → out ``{"stats": {...}}``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import time
+from collections.abc import AsyncIterator
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+
+from companion.agent import Agent, AgentConfig
+from companion.autopilot import parse_fc_url
+from companion.control_log import LoopStats
+from companion.ground_link import GroundCommand, LoadShow
+from companion.mqtt_link import MqttLink
+from companion.neighbours import Peer
+from sim.wire.faults import LossFilter
+from sim.wire.stdio import emit, lines
+
+
+class CountingLoopStats(LoopStats):
+    """LoopStats that also counts every tick and every missed deadline (late ≥ a period)."""
+
+    def __init__(self, period_s: float) -> None:
+        super().__init__()
+        self.period = period_s
+        self.ticks = 0
+        self.missed = 0
+        self.worst = 0.0
+
+    def jitter(self, s: float) -> None:
+        super().jitter(s)
+        self.ticks += 1
+        self.worst = max(self.worst, s)
+        if s >= self.period:
+            self.missed += 1
+
+
+class TimedMqttLink(MqttLink):
+    """MqttLink that notes when each command reaches the agent (UTC, for latencies)."""
+
+    received: list[tuple[str, str, float]]
+
+    async def commands(self) -> AsyncIterator[GroundCommand]:
+        self.received = []
+        async for cmd in super().commands():
+            self.received.append((type(cmd).__name__, cmd.command_id, time.time()))
+            yield cmd
+
+
+class WireAgent(Agent):
+    """An Agent whose received neighbour packets pass a seeded loss filter."""
+
+    loss: LossFilter | None = None
+    loss_p: float = 0.0
+    loss_rng: np.random.Generator | None = None
+
+    def _load(self, cmd: LoadShow) -> None:
+        super()._load(cmd)
+        nl = self.nlink
+        # The neighbour socket has no packet-filter seam: wrap its protocol's handler.
+        tr = getattr(nl, "_tr", None)
+        if self.loss_p > 0 and tr is not None and self.loss_rng is not None:
+            proto = tr.get_protocol()
+            self.loss = LossFilter(proto.on_data, self.loss_p, self.loss_rng)
+            proto.on_data = self.loss
+
+
+def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLink]:
+    sysid = int(a["sysid"])
+    host, port = c["mqtt"]
+    link = TimedMqttLink(
+        sysid, host, int(port), username=c.get("username"), password=c.get("password")
+    )
+    off = float(a.get("clock_offset_ms", 0.0)) / 1000.0
+    rate = float(c.get("rate", 50.0))
+    cfg = AgentConfig(
+        sysid=sysid,
+        fc=parse_fc_url(f"udpout://127.0.0.1:{a['port']}"),
+        api=c.get("api", "pymavlink"),
+        peers={},
+        rate=rate,
+        max_clock_offset_s=float(c.get("max_clock_offset_s", 0.05)),
+        exit_when_landed=False,
+    )
+    wall = (lambda: time.time() + off) if off else time.time
+    agent = WireAgent(cfg, link, wall=wall)
+    agent.loop_stats = CountingLoopStats(1.0 / rate)
+    agent.loss_p = float(c.get("loss", 0.0))
+    agent.loss_rng = np.random.default_rng([int(c.get("seed", 0)), sysid, 0x1055])
+    return agent, link
+
+
+def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str, Any]:
+    ls = agent.loop_stats
+    assert isinstance(ls, CountingLoopStats)
+    nl = agent.nlink
+    return {
+        "sysid": agent.cfg.sysid,
+        "phase": str(agent.life.phase),
+        "killed": killed,
+        "failsafes": list(agent.stats.failsafes),
+        "ticks": ls.ticks,
+        "missed": ls.missed,
+        "skipped": ls.skipped,
+        "worst_late_ms": ls.worst * 1e3,
+        "loop": ls.summary(),
+        "setpoints": agent.stats.setpoints,
+        "track_err_rms": (
+            math.sqrt(float(np.mean(np.square(agent.stats.track_err))))
+            if agent.stats.track_err
+            else None
+        ),
+        "nbr_sent": nl.sent if nl else 0,
+        "nbr_accepted": nl.accepted if nl else 0,
+        "nbr_rejected": dict(nl.table.rejected) if nl else {},
+        "nbr_stale": nl.table.stale if nl else 0,
+        "loss_seen": agent.loss.seen if agent.loss else 0,
+        "loss_dropped": agent.loss.dropped if agent.loss else 0,
+        "commands": getattr(link, "received", []),
+        "mqtt_connects": link.connects,
+    }
+
+
+async def main() -> None:
+    inbox = lines()
+    c = (await anext(inbox))["config"]
+    made = [build(c, a) for a in c["agents"]]
+    for agent, _ in made:
+        await agent.open()
+    emit({"bound": {str(a.cfg.sysid): a.neighbour_port for a, _ in made}})
+    msg = await anext(inbox)
+    peers = {
+        int(s): Peer(int(s), int(v[0]), "127.0.0.1", int(v[1])) for s, v in msg["peers"].items()
+    }
+    for agent, _ in made:
+        agent.set_peers(peers)
+    tasks = {
+        a.cfg.sysid: asyncio.create_task(a.run(), name=f"agent-{a.cfg.sysid}") for a, _ in made
+    }
+    killed: set[int] = set()
+    emit({"running": {"cpu_s": time.process_time()}})
+    try:
+        async for msg in inbox:
+            if "kill" in msg:
+                s = int(msg["kill"])
+                t = tasks.get(s)
+                if t is not None:
+                    t.cancel()
+                    killed.add(s)
+                    emit({"killed": s, "utc": time.time()})
+            elif "stop" in msg:
+                break
+            elif "stats" in msg:
+                emit({"progress": [agent_stats(a, ln, a.cfg.sysid in killed) for a, ln in made]})
+    finally:
+        for t in tasks.values():
+            t.cancel()
+        for t in tasks.values():
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+    errors = [
+        f"agent {s}: {t.exception()!r}"
+        for s, t in tasks.items()
+        if t.done() and not t.cancelled() and t.exception() is not None
+    ]
+    emit(
+        {
+            "stats": {
+                "agents": [agent_stats(a, ln, a.cfg.sysid in killed) for a, ln in made],
+                "cpu_s": time.process_time(),
+                "errors": errors,
+            }
+        }
+    )
+
+
+if __name__ == "__main__":
+    try:
+        asyncio.run(main())
+    except StopAsyncIteration:
+        pass
+    except Exception as exc:
+        emit({"error": f"agent worker: {exc!r}"})
+        raise

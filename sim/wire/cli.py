@@ -1,0 +1,195 @@
+"""The ``--wire`` options of ``skyform rehearse`` and their run (called from sim/rehearse_cli.py)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from shared.errors import ConfigError, SkyformError
+from shared.show import load_show
+from sim.wire.config import WireConfig
+from sim.wire.faults import parse_clock_offset, parse_kill
+
+__all__ = ["WIRE_REALTIME_MAX", "add_wire_args", "format_wire", "run_wire_cli"]
+
+WIRE_REALTIME_MAX = 40
+"""Most drones this 2-core machine rehearses with --wire in real time (bench/bench_wire.py)."""
+
+
+def add_wire_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("full-stack rehearsal (--wire)")
+    g.add_argument(
+        "--wire",
+        action="store_true",
+        help="fly through the whole stack: GCS + broker, SITL, one agent per vehicle",
+    )
+    g.add_argument("--mqtt", default="embedded", help="embedded | process | mqtt://HOST:PORT")
+    g.add_argument("--api", default="pymavlink", choices=("pymavlink", "mavsdk"))
+    g.add_argument("--loss", type=float, default=0.0, help="neighbour packet loss P (0..1)")
+    g.add_argument("--kill-agent", action="append", default=[], metavar="SYSID@T")
+    g.add_argument("--restart-gcs", type=float, default=None, metavar="T")
+    g.add_argument("--clock-offset", action="append", default=[], metavar="SYSID=MS")
+    g.add_argument("--speedup", type=float, default=1.0, help="SITL speed-up (1 only, for now)")
+    g.add_argument("--workers", type=int, default=None, help="agent processes (default 2+)")
+    g.add_argument("--lead", type=float, default=8.0, help="start this many s after the command")
+    g.add_argument(
+        "--force-wire", action="store_true", help=f"--wire even above {WIRE_REALTIME_MAX} drones"
+    )
+
+
+def wire_config(args: argparse.Namespace) -> WireConfig:
+    if not 0.0 <= args.loss < 1.0:
+        raise ConfigError("loss out of range", where="--loss", why="0 ≤ P < 1")
+    if args.workers is not None and not 1 <= args.workers <= 32:
+        raise ConfigError("bad worker count", where="--workers", why="1..32")
+    if not 2.0 <= args.lead <= 120.0:
+        raise ConfigError("bad lead time", where="--lead", why="2..120 s")
+    if args.restart_gcs is not None and args.restart_gcs < 0:
+        raise ConfigError("bad time", where="--restart-gcs", why="≥ 0 s of show time")
+    if args.mqtt not in ("embedded", "process") and not args.mqtt.startswith(
+        ("mqtt://", "mqtts://")
+    ):
+        raise ConfigError("bad broker", where="--mqtt", why="embedded, process or mqtt://HOST:PORT")
+    return WireConfig(
+        wind=args.wind,
+        seed=args.seed,
+        mqtt=args.mqtt,
+        api=args.api,
+        loss=args.loss,
+        kills=tuple(parse_kill(k) for k in args.kill_agent),
+        restart_gcs_s=args.restart_gcs,
+        clock_offsets_ms=tuple(parse_clock_offset(c) for c in args.clock_offset),
+        speedup=args.speedup,
+        rate=args.rate,
+        workers=args.workers,
+        lead_s=args.lead,
+        progress=None if args.quiet else (lambda m: print(f"[wire] {m}", file=sys.stderr)),
+    )
+
+
+def too_big_for_wire(args: argparse.Namespace, drones: int) -> bool:
+    """True (after a message) when --wire should give way to the fast rehearsal."""
+    if drones <= WIRE_REALTIME_MAX or args.force_wire:
+        return False
+    print(
+        f"skyform rehearse: {drones} drones is beyond the {WIRE_REALTIME_MAX} this machine "
+        "rehearses with --wire in real time; running the fast rehearsal instead "
+        "(--force-wire to insist)",
+        file=sys.stderr,
+    )
+    return True
+
+
+def run_wire_cli(args: argparse.Namespace) -> int:
+    from sim.wire.orchestrator import run_wire
+
+    cfg = wire_config(args)
+    show = load_show(args.show)
+    text = Path(args.show).read_bytes()
+    try:
+        report = asyncio.run(run_wire(show, text, cfg))
+    except KeyboardInterrupt:
+        print("skyform rehearse: interrupted", file=sys.stderr)
+        return 130
+    try:
+        from sim.verdict import judge
+
+        report["verdict"] = judge(report, show.limits)
+    except (KeyError, TypeError) as exc:  # a key the judge wants that --wire lacks
+        report["verdict"] = {"pass": None, "findings": [f"not judged: {exc!r}"]}
+    if not args.quiet:
+        print(format_wire(report))
+    if args.json:
+        text_out = json.dumps(report, indent=2)
+        if args.json == "-":
+            sys.stdout.write(text_out + "\n")
+        else:
+            try:
+                Path(args.json).write_text(text_out + "\n")
+            except OSError as exc:
+                raise SkyformError(
+                    "cannot write the output", where=args.json, why=str(exc)
+                ) from None
+    if args.plot:
+        _plot(report, args.plot)
+    ok = report["flown"] and report["landed"]["all"] and not report["interrupted"]
+    if report["interrupted"]:
+        return 130
+    return 0 if ok and report["verdict"].get("pass") is not False else 1
+
+
+def _plot(report: dict[str, Any], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    cmp = report.get("fast_comparison", {}).get("airborne_tracking_error_m", {})
+    names = ["wire", "fast"]
+    vals = [cmp.get(k, {}).get("rms", 0.0) * 100 for k in names]
+    p95 = [cmp.get(k, {}).get("p95", 0.0) * 100 for k in names]
+    ax.bar([0, 1], vals, width=0.35, label="rms")
+    ax.bar([0.4, 1.4], p95, width=0.35, label="p95")
+    ax.set_xticks([0.2, 1.2], names)
+    ax.set_ylabel("airborne tracking error [cm]")
+    ax.set_title(f"{report['show']}: --wire vs fast")
+    ax.legend()
+    try:
+        fig.savefig(path, dpi=100)
+    except OSError as exc:
+        raise SkyformError("cannot write the plot", where=path, why=str(exc)) from None
+    finally:
+        plt.close(fig)
+
+
+def _cm(d: dict[str, float] | None) -> str:
+    if not d:
+        return "n/a"
+    return f"rms {d['rms'] * 100:.2f} cm  p95 {d['p95'] * 100:.2f} cm  max {d['max'] * 100:.2f} cm"
+
+
+def _ms(d: dict[str, float] | None) -> str:
+    return (
+        "n/a" if not d else f"p50 {d['p50']:.1f} ms  p95 {d['p95']:.1f} ms  max {d['max']:.1f} ms"
+    )
+
+
+def format_wire(r: dict[str, Any]) -> str:
+    from sim.report import format_report
+
+    lines = [format_report(r).replace("Skyform rehearsal", "Skyform rehearsal (--wire)", 1)]
+    ld, lp, nb, cl = r["landed"], r["loop_deadline_misses"], r["neighbour_packets"], r["cpu"]
+    lines += [
+        f"  flown / landed   {'yes' if r['flown'] else 'NO'} / {ld['count']} of {r['drones']} "
+        f"down and disarmed (max {ld['max_dist_from_home_m']:.2f} m from home)",
+        f"  control loops    {lp['missed']} of {lp['ticks']} deadlines missed "
+        f"({(lp['fraction'] or 0) * 100:.2f} %), jitter p99 ≤ {lp['jitter_p99_ms_max']:.2f} ms",
+        f"  neighbour links  {nb['loss'] if nb['loss'] is not None else 'n/a'} lost of "
+        f"{nb['sent']} sent (injected {nb['injected_loss']:.0%})",
+        f"  GCS → agent      load {_ms(r['command_latency_ms']['load'])}; "
+        f"start {_ms(r['command_latency_ms']['start'])}",
+        f"  CPU              {cl['cores_busy']:.2f} cores over {cl['wall_s']:.0f} s; per drone "
+        + ", ".join(f"{k} {v:.1f} ms/s" for k, v in cl["per_drone_ms_per_s"].items()),
+    ]
+    if r.get("start_refused"):
+        lines.append(f"  START REFUSED    {json.dumps(r['start_refused'])}")
+    for f in r["faults"]:
+        rest = {k: v for k, v in f.items() if k not in ("kind", "effect")}
+        lines.append(f"  fault {f['kind']:<10} {f.get('effect', '')} {json.dumps(rest)}")
+    fc = r.get("fast_comparison")
+    if fc:
+        a = fc["airborne_tracking_error_m"]
+        lines += [
+            f"  vs fast (airborne) wire {_cm(a['wire'])}",
+            f"                     fast {_cm(a['fast'])}",
+            f"                     Δ rms {fc['airborne_rms_delta_m'] * 100:+.2f} cm; "
+            f"fast run {fc['fast']['wall_s']:.2f} s wall ({fc['wall_ratio']}× quicker)",
+        ]
+    if r["agents"]["errors"]:
+        lines.append(f"  AGENT ERRORS     {r['agents']['errors']}")
+    return "\n".join(lines)

@@ -1,0 +1,261 @@
+"""The report of a full-stack run: the fast rehearsal's keys plus the wire-only figures."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sim.wire.report import Track, airborne_errors, score_track
+
+if TYPE_CHECKING:
+    from sim.wire.orchestrator import _Run
+
+__all__ = ["collect"]
+
+
+def _pct(xs: list[float]) -> dict[str, float] | None:
+    if not xs:
+        return None
+    a = np.asarray(xs)
+    return {
+        "p50": round(float(np.percentile(a, 50)), 2),
+        "p95": round(float(np.percentile(a, 95)), 2),
+        "max": round(float(a.max()), 2),
+    }
+
+
+def _latency(agents: list[dict[str, Any]], kind: str, t0: float) -> dict[str, float] | None:
+    if t0 <= 0:
+        return None
+    xs = [(utc - t0) * 1e3 for a in agents for k, _, utc in a["commands"] if k == kind]
+    return _pct(xs)
+
+
+def collect(
+    run: _Run,
+    track_path: Path,
+    sitl_stats: dict[str, Any],
+    worker_stats: list[dict[str, Any]],
+    *,
+    cpu: dict[str, Any],
+    wall: dict[str, float],
+) -> dict[str, Any]:
+    show, cs, cfg, n = run.show, run.cs, run.cfg, run.n
+    agents = sorted((a for w in worker_stats for a in w["agents"]), key=lambda a: a["sysid"])
+    errors = [e for w in worker_stats for e in w["errors"]]
+    start = run.start_utc
+    d = np.load(track_path)
+    t_show = d["utc"] - (start if start is not None else d["utc"][-1] + 1e9)
+    tr = Track(t_show, d["pos"], d["vel"], d["armed"])
+    dead = {f["sysid"] - 1: float(f["at_s"]) for f in run.faults if f["kind"] == "kill-agent"}
+    scored = score_track(show, cs, tr, settle_s=cfg.settle_s, dead_from=dead)
+    final = d["pos"][-1]
+    homes = np.asarray(cs.homes)
+    landed = [s for s in range(1, n + 1) if not d["armed"][-1, s - 1] and final[s - 1, 2] < 0.3]
+    report: dict[str, Any] = {
+        "mode": "wire",
+        "show": show.name,
+        "drones": n,
+        "duration_s": float(show.duration),
+        "controller": "smdo-dsc",
+        "plant": "multirotor",
+        "wind": cfg.wind,
+        "sensor": "none",
+        "downwash": False,
+        "tau_spread": 0.0,
+        "seed": cfg.seed,
+        "rate_hz": cfg.rate,
+        **scored,
+        "observer_error_mps2": None,
+        "command_tv_mps": None,
+        "wall_s": round(wall["total_s"], 3),
+        "realtime_factor": None,
+    }
+    # Flight: from the start command to the last vehicle down.
+    flight = (t_show >= 0) & (t_show <= show.duration)
+    if flight.sum() > 2:
+        span_sim = float(d["t"][flight][-1] - d["t"][flight][0])
+        report["realtime_factor"] = round(cfg.speedup, 2) if span_sim > 0 else None
+    report["flown"] = start is not None
+    report["start_refused"] = run.refused
+    report["interrupted"] = run.interrupted
+    report["landed"] = {
+        "all": len(landed) == n,
+        "count": len(landed),
+        "not_landed": sorted(set(range(1, n + 1)) - set(landed)),
+        "max_dist_from_home_m": round(
+            float(np.linalg.norm(final[:, :2] - homes[:, :2], axis=1).max()), 3
+        ),
+    }
+    ticks = sum(a["ticks"] for a in agents)
+    missed = sum(a["missed"] for a in agents)
+    loops = [a["loop"] for a in agents if a["loop"]]
+    report["loop_deadline_misses"] = {
+        "ticks": ticks,
+        "missed": missed,
+        "fraction": round(missed / ticks, 5) if ticks else None,
+        "skips": sum(a["skipped"] for a in agents),
+        "worst_late_ms": round(max((a["worst_late_ms"] for a in agents), default=0.0), 2),
+        "jitter_p99_ms_max": round(max((lp["jitter_p99_ms"] for lp in loops), default=0.0), 3),
+        "cpu_per_tick_ms_p50": round(float(np.median([lp["cpu_p50_ms"] for lp in loops])), 3)
+        if loops
+        else None,
+    }
+    sent = sum(a["nbr_sent"] for a in agents)
+    acc = sum(a["nbr_accepted"] for a in agents)
+    seen = sum(a["loss_seen"] for a in agents)
+    dropped = sum(a["loss_dropped"] for a in agents)
+    report["neighbour_packets"] = {
+        "sent": sent,
+        "accepted": acc,
+        "loss": round(1.0 - acc / sent, 4) if sent else None,
+        "injected_loss": cfg.loss,
+        "dropped_by_fault": dropped,
+        "dropped_fraction": round(dropped / seen, 4) if seen else 0.0,
+        "stale": sum(a["nbr_stale"] for a in agents),
+    }
+    report["command_latency_ms"] = {
+        "load": _latency(agents, "LoadShow", run.t_load_post),
+        "start": _latency(agents, "StartAt", run.t_start_post),
+        "rest_round_trip": {k: round(v, 1) for k, v in run.rest_ms.items()},
+    }
+    report["agents"] = {
+        "phases": {str(a["sysid"]): a["phase"] for a in agents},
+        "failsafes": {str(a["sysid"]): a["failsafes"] for a in agents if a["failsafes"]},
+        "mqtt_connects": {str(a["sysid"]): a["mqtt_connects"] for a in agents},
+        "errors": errors,
+    }
+    report["faults"] = _fault_effects(run, tr, report)
+    report["sitl"] = {
+        "ticks": sitl_stats["ticks"],
+        "late_ticks": sitl_stats["late_ticks"],
+        "dropped_steps": sitl_stats["dropped_steps"],
+    }
+    flight_s = max(wall["flight_s"], 1e-9)
+    sitl_cpu = float(sitl_stats["cpu_s"]) - float(cpu["sitl0_s"])
+    agents_cpu = sum(
+        float(w["cpu_s"]) - c0 for w, c0 in zip(worker_stats, cpu["workers0_s"], strict=True)
+    )
+    split = {"sitl": sitl_cpu, "agents": agents_cpu}
+    if cpu["broker_s"] is not None:
+        split["gcs"] = cpu["main_s"]
+        split["broker"] = float(cpu["broker_s"])
+    else:
+        split["gcs+broker"] = cpu["main_s"]
+    report["cpu"] = {
+        "wall_s": round(flight_s, 2),
+        "workers": len(worker_stats),
+        "cpu_s": {k: round(v, 2) for k, v in split.items()},
+        "cores_busy": round(sum(split.values()) / flight_s, 3),
+        "per_drone_ms_per_s": {k: round(v / flight_s / n * 1e3, 3) for k, v in split.items()},
+    }
+    if cfg.compare_fast:
+        report["fast_comparison"] = _compare_fast(run, tr, dead, report)
+    report["events"] = [
+        {"t_s": round(e["utc"] - start, 2) if start else None, "msg": e["msg"]} for e in run.events
+    ]
+    return report
+
+
+def _fault_effects(run: _Run, tr: Track, report: dict[str, Any]) -> list[dict[str, Any]]:
+    cs, out = run.cs, []
+    ref = cs.sample(np.clip(tr.t, 0.0, cs.duration)).pos
+    err = np.linalg.norm(tr.pos.astype(np.float64) - ref, axis=-1)
+    inshow = (tr.t >= run.cfg.settle_s) & (tr.t <= cs.duration)
+    for f in run.faults:
+        f = dict(f)
+        if f["kind"] == "kill-agent":
+            row = f["sysid"] - 1
+            before = inshow & (tr.t < f["at_s"])
+            after = inshow & (tr.t >= f["at_s"] + 2.0)
+            others = np.ones(run.n, dtype=bool)
+            others[row] = False
+            f["others_tracking_rms_before_m"] = _rms(err[before][:, others])
+            f["others_tracking_rms_after_m"] = _rms(err[after][:, others])
+            f["killed_drift_max_m"] = (
+                round(float(err[after, row].max()), 3) if after.any() else None
+            )
+            f["killed_landed"] = f["sysid"] not in report["landed"]["not_landed"]
+            f["effect"] = (
+                "setpoint-timeout failsafe held and landed the vehicle"
+                if f["killed_landed"]
+                else "vehicle not down at the end"
+            )
+        elif f["kind"] == "restart-gcs":
+            conn = report["agents"]["mqtt_connects"]
+            f["agents_reconnected"] = sum(1 for v in conn.values() if v >= 2)
+            f["effect"] = "agents kept flying (ground link lost policy: continue) and reconnected"
+        out.append(f)
+    if run.cfg.loss > 0:
+        out.append(
+            {
+                "kind": "loss",
+                "p": run.cfg.loss,
+                "measured": report["neighbour_packets"]["loss"],
+                "effect": f"formation error rms {report['formation_error_m']['rms']:.3f} m",
+            }
+        )
+    for s, ms in run.cfg.clock_offsets_ms:
+        out.append(
+            {
+                "kind": "clock-offset",
+                "sysid": s,
+                "ms": ms,
+                "effect": "start refused by the GCS"
+                if run.refused
+                else f"flew {ms:.0f} ms off the fleet's clock",
+            }
+        )
+    return out
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return round(float(np.sqrt(np.mean(x * x))), 4) if x.size else None
+
+
+def _compare_fast(
+    run: _Run, tr: Track, dead: dict[int, float], report: dict[str, Any]
+) -> dict[str, Any]:
+    from sim.rehearsal import RehearsalConfig, rehearse
+
+    t0 = time.perf_counter()
+    fast = rehearse(
+        run.show,
+        RehearsalConfig(
+            wind=run.cfg.wind,
+            seed=run.cfg.seed,
+            rate=run.cfg.rate,
+            tau_spread=0.0,
+            downwash=False,
+        ),
+    )
+    wall = time.perf_counter() - t0
+    fr = fast.report
+    cs = run.cs
+    keep = (tr.t >= 0) & (tr.t <= cs.duration)
+    t = tr.t[keep]
+    planned = cs.sample(t).pos
+    alive = np.ones((t.size, run.n), dtype=bool)
+    for row, td in dead.items():
+        alive[t >= td, row] = False
+    wire_air = airborne_errors(t, tr.pos[keep], planned, settle_s=run.cfg.settle_s, alive=alive)
+    fast_air = airborne_errors(fast.times, fast.positions, fast.planned, settle_s=run.cfg.settle_s)
+    delta = wire_air["rms"] - fast_air["rms"]
+    return {
+        "fast": {
+            "tracking_error_m": fr["tracking_error_m"],
+            "formation_error_m": fr["formation_error_m"],
+            "min_separation_m": fr["min_separation_m"],
+            "wall_s": round(wall, 3),
+            "realtime_factor": fr["realtime_factor"],
+        },
+        "airborne_tracking_error_m": {"wire": wire_air, "fast": fast_air},
+        "airborne_rms_delta_m": round(delta, 4),
+        "note": "airborne: samples where the plan is at or above the agent's 1.5 m floor; "
+        "below it the autopilot takes off and lands. Same wind spec and seed; the fast "
+        "run without downwash and actuator spread, as the SITL.",
+        "wall_ratio": round(report["cpu"]["wall_s"] / wall, 1) if wall > 0 else None,
+    }

@@ -1,0 +1,52 @@
+"""The GCS in the orchestrator's process: its FastAPI app, lifespan and a REST client.
+
+``stop()`` then ``start()`` is a GCS restart (same database, same broker port).
+"""
+
+from __future__ import annotations
+
+import secrets
+from contextlib import AbstractAsyncContextManager
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from gcs import BrokerUrl, Settings, create_app
+
+__all__ = ["GcsHost"]
+
+
+class GcsHost:
+    def __init__(self, db: Path, broker: BrokerUrl) -> None:
+        self.token = secrets.token_hex(16)
+        self.settings = Settings(db=db, mqtt=broker, token=self.token)
+        self.client: httpx.AsyncClient | None = None
+        self._life: AbstractAsyncContextManager[Any] | None = None
+        self.starts = 0
+
+    async def start(self) -> None:
+        app = create_app(self.settings)
+        life = app.router.lifespan_context(app)
+        await life.__aenter__()
+        self._life = life
+        self.client = httpx.AsyncClient(
+            transport=httpx.ASGITransport(app=app),
+            base_url="http://gcs/api/v1",
+            headers={"Authorization": f"Bearer {self.token}"},
+            timeout=30.0,
+        )
+        self.starts += 1
+
+    async def stop(self) -> None:
+        client, life = self.client, self._life
+        self.client = self._life = None
+        if client is not None:
+            await client.aclose()
+        if life is not None:
+            await life.__aexit__(None, None, None)
+
+    @property
+    def http(self) -> httpx.AsyncClient:
+        assert self.client is not None, "the GCS is not running"
+        return self.client

@@ -1,0 +1,326 @@
+"""Fly one show with every real part in the loop and score it (``run_wire``).
+
+Order of events: broker (+ GCS) up → SITL and agent workers spawned → agents bound,
+peer table handed out → show uploaded (REST) → loaded (MQTT, acked) → every vehicle
+ready (GET /fleet) → start at a synchronised UTC time → faults on schedule → every
+vehicle landed and disarmed → children stopped → report. Cancelling (Ctrl-C) while
+flying sends ``POST /fleet/land`` and waits for the fleet to be down before stopping.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import tempfile
+import time
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs import BrokerUrl, free_port, parse_mqtt
+from shared.errors import SkyformError
+from shared.show.evaluate import CompiledShow, compile_show
+from shared.show.model import Show
+from sim.wire.collect import collect
+from sim.wire.config import WireConfig, default_workers
+from sim.wire.gcs_host import GcsHost
+from sim.wire.procs import Child, ChildError
+
+__all__ = ["WireError", "run_wire"]
+
+
+class WireError(SkyformError):
+    """The full-stack rehearsal could not run (what failed, where, why)."""
+
+
+class _Run:
+    def __init__(self, show: Show, text: bytes, cfg: WireConfig, work: Path) -> None:
+        self.show = show
+        self.text = text
+        self.cfg = cfg
+        self.work = work
+        self.cs: CompiledShow = compile_show(show)
+        self.n = self.cs.n
+        self.events: list[dict[str, Any]] = []
+        self.faults: list[dict[str, Any]] = []
+        self.start_utc: float | None = None
+        self.t_load_post = self.t_start_post = 0.0
+        self.rest_ms: dict[str, float] = {}
+        self.sitl: Child | None = None
+        self.worker_of: dict[int, Child] = {}
+        self.interrupted = False
+        self.refused: dict[str, Any] | None = None
+        self.gcs_down_s = 0.0
+
+    def say(self, msg: str) -> None:
+        self.events.append({"utc": time.time(), "msg": msg})
+        if self.cfg.progress is not None:
+            self.cfg.progress(msg)
+
+
+async def run_wire(show: Show, text: bytes, cfg: WireConfig = WireConfig()) -> dict[str, Any]:
+    """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack."""
+    if cfg.speedup != 1.0:
+        raise WireError(
+            "--speedup other than 1 is not supported with --wire",
+            where=f"--speedup {cfg.speedup}",
+            why="the agent's control loop sleeps in wall time (companion/agent.py has no "
+            "injectable sleep), so a faster SITL clock would break its timing and clock checks",
+        )
+    if cfg.api != "pymavlink":
+        raise WireError(
+            "--api mavsdk is not available in the agent yet", where="--api", why="use pymavlink"
+        )
+    if not 0.0 <= cfg.loss < 1.0:
+        raise WireError("bad --loss", where=str(cfg.loss), why="0 ≤ P < 1")
+    for k in cfg.kills:
+        if k.sysid > show.drones:
+            raise WireError("bad --kill-agent", where=str(k.sysid), why=f"1..{show.drones}")
+    for s, _ in cfg.clock_offsets_ms:
+        if s > show.drones:
+            raise WireError("bad --clock-offset", where=str(s), why=f"1..{show.drones}")
+    with contextlib.ExitStack() as stack:
+        if cfg.workdir is None:
+            work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="skyform-wire-")))
+        else:
+            work = cfg.workdir
+            work.mkdir(parents=True, exist_ok=True)
+        run = _Run(show, text, cfg, work)
+        return await _fly(run)
+
+
+@contextlib.asynccontextmanager
+async def _broker(run: _Run) -> AsyncIterator[tuple[BrokerUrl, Child | None]]:
+    spec = run.cfg.mqtt
+    if spec == "embedded":
+        yield BrokerUrl(port=free_port(), embedded=True), None
+    elif spec == "process":
+        async with Child("sim.wire.broker_worker", "broker") as child:
+            await child.send({"config": {"port": 0}})
+            up = await child.expect("port", 20)
+            yield BrokerUrl(port=int(up["port"]), embedded=False), child
+            await child.send({"stop": True})
+            cpu = float((await child.expect("stopped", 10))["cpu_s"])
+            child.cpu_s = cpu - float(up["cpu_s"])
+    else:
+        yield parse_mqtt(spec), None
+
+
+async def _fly(run: _Run) -> dict[str, Any]:
+    cfg, n = run.cfg, run.n
+    wall0 = time.monotonic()
+    cpu0 = time.process_time()
+    homes = np.array(run.cs.homes, dtype=np.float64)
+    homes[:, 2] = 0.0
+    n_workers = min(cfg.workers or default_workers(n), n)
+    groups = [list(range(1 + w, n + 1, n_workers)) for w in range(n_workers)]
+    async with contextlib.AsyncExitStack() as stack:
+        url, broker_child = await stack.enter_async_context(_broker(run))
+        gcs = GcsHost(run.work / "gcs.sqlite", url)
+        run.say(f"GCS up (broker {cfg.mqtt} on port {url.port})")
+        sitl = await stack.enter_async_context(Child("sim.wire.sitl_worker", "sitl"))
+        workers = [
+            await stack.enter_async_context(Child("sim.wire.agent_worker", f"agents-{w}"))
+            for w in range(n_workers)
+        ]
+        await gcs.start()
+        stack.push_async_callback(gcs.stop)
+        from sim.wire.report import footprint
+
+        await sitl.send(
+            {
+                "config": {
+                    "homes": homes.tolist(),
+                    "flavour": cfg.flavour,
+                    "wind": cfg.wind,
+                    "seed": cfg.seed,
+                    "bounds": footprint(run.cs),
+                    "speedup": cfg.speedup,
+                    "params": cfg.sitl_params,
+                    "record_hz": cfg.record_hz,
+                }
+            }
+        )
+        up = await sitl.expect("ports", 60)
+        ports = up["ports"]
+        sitl_cpu0 = float(up["cpu_s"])
+        run.say(f"SITL up: {n} vehicles")
+        offsets = dict(cfg.clock_offsets_ms)
+        for w, group in zip(workers, groups, strict=True):
+            await w.send(
+                {
+                    "config": {
+                        "mqtt": [url.host, url.port],
+                        "username": url.username,
+                        "password": url.password,
+                        "rate": cfg.rate,
+                        "loss": cfg.loss,
+                        "seed": cfg.seed,
+                        "api": cfg.api,
+                        "agents": [
+                            {"sysid": s, "port": ports[s - 1], "clock_offset_ms": offsets.get(s, 0)}
+                            for s in group
+                        ],
+                    }
+                }
+            )
+            for s in group:
+                run.worker_of[s] = w
+        bound: dict[str, int] = {}
+        for w in workers:
+            bound.update(await w.expect("bound", 60))
+        peers = {str(s): [s, int(bound[str(s)])] for s in range(1, n + 1)}
+        for w in workers:
+            await w.send({"peers": peers})
+        workers_cpu0 = [float((await w.expect("running", 30))["cpu_s"]) for w in workers]
+        run.say(f"{n} agents running in {n_workers} worker processes")
+        run.sitl = sitl
+        cpu_fly0 = time.process_time()
+        wall_fly0 = time.monotonic()
+        try:
+            await _upload_load_start(run, gcs)
+            if run.start_utc is not None:
+                await _flight(run, gcs, workers)
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None:
+                task.uncancel()
+            run.interrupted = True
+            run.say("interrupted: landing every vehicle")
+            await _land_all(run, gcs)
+        cpu_main = time.process_time() - cpu_fly0
+        wall_fly = time.monotonic() - wall_fly0
+        track_path = run.work / "track.npz"
+        await sitl.send({"stop": {"out": str(track_path)}})
+        sitl_stats = await sitl.expect("stopped", 60)
+        worker_stats = []
+        for w in workers:
+            await w.send({"stop": True})
+            worker_stats.append(await w.expect("stats", 60))
+        run.say("vehicles and agents stopped")
+    broker_cpu = broker_child.cpu_s if broker_child else None
+    return collect(
+        run,
+        track_path,
+        sitl_stats,
+        worker_stats,
+        cpu={
+            "main_s": cpu_main,
+            "broker_s": broker_cpu,
+            "setup_main_s": cpu_fly0 - cpu0,
+            "sitl0_s": sitl_cpu0,
+            "workers0_s": workers_cpu0,
+        },
+        wall={"total_s": time.monotonic() - wall0, "flight_s": wall_fly},
+    )
+
+
+async def _upload_load_start(run: _Run, gcs: GcsHost) -> None:
+    c = gcs.http
+    t0 = time.time()
+    r = await c.post("/shows", content=run.text, params={"filename": "show.json"})
+    run.rest_ms["upload"] = (time.time() - t0) * 1e3
+    if r.status_code != 201:
+        raise WireError("the GCS rejected the show", where="POST /shows", why=r.text[:500])
+    show_id = r.json()["id"]
+    run.show_id = show_id  # type: ignore[attr-defined]
+    assignment = {str(k): k for k in range(1, run.n + 1)}
+    run.t_load_post = time.time()
+    r = await c.post(f"/shows/{show_id}/load", json={"assignment": assignment})
+    run.rest_ms["load"] = (time.time() - run.t_load_post) * 1e3
+    if r.status_code != 200 or not r.json()["delivery"]["complete"]:
+        raise WireError("load not acknowledged by every agent", where="POST load", why=r.text[:500])
+    run.say(f"show {show_id} uploaded and loaded on {run.n} vehicles")
+    await _wait_ready(run, gcs, show_id)
+    run.t_start_post = time.time()
+    r = await c.post(f"/shows/{show_id}/start", json={"in_s": run.cfg.lead_s})
+    run.rest_ms["start"] = (time.time() - run.t_start_post) * 1e3
+    if r.status_code == 409:
+        run.refused = r.json().get("detail")
+        run.say(f"start refused by the GCS: {json.dumps(run.refused)}")
+        return
+    if r.status_code != 200:
+        raise WireError("start failed", where="POST start", why=r.text[:500])
+    run.start_utc = float(r.json()["start_at"])
+    run.say(f"start at UTC {run.start_utc:.3f} (in {run.cfg.lead_s:.0f} s)")
+
+
+async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str, timeout_s: float = 30.0) -> None:
+    """Until GET /fleet shows every vehicle loaded with a clock offset (or the timeout)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while loop.time() < end:
+        fleet = (await gcs.http.get("/fleet")).json()
+        ok = [
+            v
+            for v in fleet
+            if v["show_id"] == show_id and v["clock_offset_ms"] is not None and v["online"]
+        ]
+        if len(ok) >= run.n:
+            return
+        await asyncio.sleep(0.25)
+
+
+def _down(run: _Run) -> bool:
+    if run.sitl is not None and not run.sitl.alive:
+        raise ChildError(f"the SITL died: {run.sitl.stderr_tail[-3:]}")
+    st = run.sitl.status if run.sitl is not None else {}
+    return bool(st) and not any(st["armed"]) and max(st["z"]) < 0.3
+
+
+async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
+    cfg = run.cfg
+    assert run.start_utc is not None
+    sched: list[tuple[float, str, Any]] = [(run.start_utc + k.at_s, "kill", k) for k in cfg.kills]
+    if cfg.restart_gcs_s is not None:
+        sched.append((run.start_utc + cfg.restart_gcs_s, "restart", None))
+    sched.sort(key=lambda e: e[0])
+    end = run.start_utc + float(run.show.duration)
+    deadline = end + cfg.land_timeout_s
+    said_show = False
+    while True:
+        now = time.time()
+        while sched and sched[0][0] <= now:
+            _, kind, arg = sched.pop(0)
+            if kind == "kill":
+                await run.worker_of[arg.sysid].send({"kill": arg.sysid})
+                run.faults.append(
+                    {"kind": "kill-agent", "sysid": arg.sysid, "at_s": now - run.start_utc}
+                )
+                run.say(f"fault: agent {arg.sysid} killed at t={now - run.start_utc:.1f} s")
+            else:
+                t0 = time.monotonic()
+                await gcs.stop()
+                await asyncio.sleep(0.5)
+                await gcs.start()
+                down = time.monotonic() - t0
+                run.gcs_down_s += down
+                run.faults.append(
+                    {"kind": "restart-gcs", "at_s": now - run.start_utc, "down_s": round(down, 2)}
+                )
+                run.say(
+                    f"fault: GCS restarted at t={now - run.start_utc:.1f} s ({down:.1f} s down)"
+                )
+        if not said_show and now >= run.start_utc:
+            said_show = True
+            run.say("show started")
+        if now > end and _down(run):
+            run.say("every vehicle landed and disarmed")
+            return
+        if now > deadline:
+            run.say(f"not every vehicle down {cfg.land_timeout_s:.0f} s after the show's end")
+            return
+        await asyncio.sleep(0.1)
+
+
+async def _land_all(run: _Run, gcs: GcsHost, timeout_s: float = 45.0) -> None:
+    with contextlib.suppress(Exception):
+        if gcs.client is not None:
+            await asyncio.wait_for(gcs.http.post("/fleet/land"), 10)
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while loop.time() < end and not _down(run):
+        await asyncio.sleep(0.2)

@@ -1,0 +1,159 @@
+"""Scoring the flown paths (the SITL's true states) with the fast rehearsal's keys.
+
+Everything here is pure: arrays and times in, a report dict out. Times are show time
+[s] (UTC minus the start time); positions local x north, y east, z up [m].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shared.show.evaluate import CompiledShow
+from shared.show.model import Show
+from shared.topology import build_graph
+from sim.metrics import ErrorStats, inside_polygon, min_separation
+
+__all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
+
+AIRBORNE_Z = 0.5  # m, as in sim.rehearsal: below this a drone counts as on the ground
+AIR_FLOOR_M = 1.5  # m, the agent's reference floor while airborne (AgentConfig.air_floor_m)
+
+
+@dataclass(frozen=True)
+class Track:
+    """Recorded true states: ``t`` show time (T,), ``pos``/``vel`` (T, N, 3), ``armed`` (T, N)."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    armed: np.ndarray
+
+
+def footprint(cs: CompiledShow) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Horizontal box (m) the show visits (sampled every ~2 s): the turbulence's extent."""
+    ts = np.linspace(0.0, cs.duration, max(2, int(cs.duration / 2.0)))
+    p = cs.sample(ts).pos[..., :2].reshape(-1, 2)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+
+
+def _alive_mask(t: np.ndarray, n: int, dead_from: dict[int, float]) -> np.ndarray:
+    """(T, N) True where the drone's agent was still running (rows = slot - 1)."""
+    alive = np.ones((t.size, n), dtype=bool)
+    for row, t_dead in dead_from.items():
+        alive[t >= t_dead, row] = False
+    return alive
+
+
+def score_track(
+    show: Show,
+    cs: CompiledShow,
+    tr: Track,
+    *,
+    settle_s: float = 2.0,
+    dead_from: dict[int, float] | None = None,
+) -> dict[str, Any]:
+    """The fast rehearsal's metrics over ``tr`` (samples in [0, duration] show time).
+
+    Drones whose agent was stopped (``dead_from``: row → show time) are left out of the
+    tracking and formation errors from then on; separation counts every drone.
+    """
+    dur = float(show.duration)
+    keep = (tr.t >= 0.0) & (tr.t <= dur)
+    t, pos, vel = tr.t[keep], tr.pos[keep].astype(np.float64), tr.vel[keep].astype(np.float64)
+    n = cs.n
+    ref = cs.sample(t).pos if t.size else np.zeros((0, n, 3))
+    alive = _alive_mask(t, n, dead_from or {})
+    graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
+    edges = graph.edges
+    track, form = ErrorStats(), ErrorStats()
+    win = t >= settle_s
+    err = pos - ref
+    e_norm = np.linalg.norm(err, axis=-1)
+    track.add(e_norm[win][alive[win]])
+    if edges.size:
+        de = np.linalg.norm(err[:, edges[:, 0]] - err[:, edges[:, 1]], axis=-1)
+        ok = alive[:, edges[:, 0]] & alive[:, edges[:, 1]]
+        form.add(de[win][ok[win]])
+    min_sep = (math.inf, -1, -1, 0.0)
+    sep_violations = fence_breaches = alt_breaches = 0
+    fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
+    last_sep = -math.inf
+    for k in range(t.size):
+        if t[k] - last_sep < 0.2 - 1e-6:  # 5 Hz, as the fast rehearsal
+            continue
+        last_sep = t[k]
+        p = pos[k]
+        air = p[:, 2] > AIRBORNE_Z
+        d, i, j = min_separation(p, air)
+        if d < min_sep[0]:
+            min_sep = (d, i, j, float(t[k]))
+        if d < show.limits.min_separation:
+            sep_violations += 1
+        if fence is not None:
+            fence_breaches += int((~inside_polygon(p[air, :2], fence)).sum())
+        alt_breaches += int((p[:, 2] > show.limits.max_altitude).sum())
+    vxy = np.hypot(vel[..., 0], vel[..., 1]) if t.size else np.zeros(1)
+    max_acc = 0.0
+    if t.size > 1:
+        dt = np.diff(t)[:, None]
+        flying = (pos[1:, :, 2] > AIRBORNE_Z) & (pos[:-1, :, 2] > AIRBORNE_Z)
+        acc = np.linalg.norm(np.diff(vel, axis=0), axis=-1) / np.maximum(dt, 1e-6)
+        if flying.any():
+            max_acc = float(acc[flying].max())
+    planned = _planned_min_sep(cs)
+    return {
+        "tracking_error_m": track.summary(),
+        "formation_error_m": form.summary(),
+        "min_separation_m": None if math.isinf(min_sep[0]) else round(min_sep[0], 4),
+        "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
+        "min_separation_t_s": round(min_sep[3], 2),
+        "planned_min_separation_m": planned,
+        "separation_limit_m": show.limits.min_separation,
+        "separation_violations": sep_violations,
+        "geofence_breaches": fence_breaches,
+        "altitude_breaches": alt_breaches,
+        "window_s": [settle_s, dur],
+        "max_speed_xy_mps": round(float(vxy.max()), 3) if t.size else 0.0,
+        "max_climb_mps": round(float(vel[..., 2].max()), 3) if t.size else 0.0,
+        "max_descent_mps": round(float(-vel[..., 2].min()), 3) if t.size else 0.0,
+        "max_accel_mps2": round(max_acc, 3),
+        "max_altitude_m": round(float(pos[..., 2].max()), 3) if t.size else 0.0,
+    }
+
+
+def _planned_min_sep(cs: CompiledShow, hz: float = 5.0) -> float | None:
+    ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
+    best = math.inf
+    for p in cs.sample(ts).pos:
+        d, _, _ = min_separation(p, p[:, 2] > AIRBORNE_Z)
+        best = min(best, d)
+    return None if math.isinf(best) else round(best, 4)
+
+
+def airborne_errors(
+    t: np.ndarray,
+    pos: np.ndarray,
+    planned: np.ndarray,
+    *,
+    settle_s: float = 2.0,
+    floor_m: float = AIR_FLOOR_M,
+    alive: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Tracking error where the plan is airborne (planned z ≥ ``floor_m``, t ≥ settle).
+
+    The like-for-like comparison: below the floor the agent flies the autopilot's own
+    takeoff and landing (its documented policy) while the fast rehearsal follows the
+    plan down to the ground, so only the airborne part is comparable.
+    """
+    m = (planned[..., 2] >= floor_m) & (t >= settle_s)[:, None]
+    if alive is not None:
+        m &= alive
+    e = np.linalg.norm(pos.astype(np.float64) - planned.astype(np.float64), axis=-1)[m]
+    s = ErrorStats()
+    s.add(e)
+    return s.summary()

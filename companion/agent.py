@@ -148,15 +148,17 @@ class Agent:
     def _make_autopilot(self) -> Autopilot:
         cfg = self.cfg
         expect = None if cfg.autopilot == "auto" else Flavour(cfg.autopilot)
+        if cfg.api == "mavsdk":
+            from companion.mavsdk_fc import MavsdkAutopilot
+
+            return MavsdkAutopilot(
+                cfg.fc, cfg.sysid, expect=expect, monotonic=self.mono, wall=self.wall
+            )
         tlog = None
         if cfg.log_dir is not None:
             from companion.tlog import TlogWriter
 
             tlog = TlogWriter(cfg.log_dir / f"agent-{cfg.sysid}.tlog")
-        if cfg.api == "mavsdk":
-            raise ConfigError(
-                "--api mavsdk is not implemented yet", where="--api", why="use --api pymavlink"
-            )
         from companion.pymavlink_fc import PymavlinkAutopilot
 
         return PymavlinkAutopilot(

@@ -43,13 +43,21 @@ def short_show(duration: float = 8.0, drones: int = 3) -> str:
     )
 
 
-def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4) -> FleetConfig:
+# Faster takeoff, landing and disarm than the autopilots' defaults: shorter tests.
+FAST_PARAMS = {
+    Flavour.PX4: {"MPC_TKO_SPEED": 3.0, "MPC_LAND_SPEED": 2.0, "COM_DISARM_LAND": 0.3},
+    Flavour.ARDUPILOT: {"WPNAV_SPEED_UP": 600.0, "LAND_SPEED": 200.0},
+}
+
+
+def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4, **kw: object) -> FleetConfig:
     cs = compile_show(parse_show(show_json))
     homes = np.array(cs.homes, dtype=np.float64)
     homes[:, 2] = 0.0
     return FleetConfig(
-        n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False
-    )
+        n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False,
+        params=dict(FAST_PARAMS[flavour]), **kw,  # type: ignore[arg-type]
+    )  # fmt: skip
 
 
 def make_agent(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,38 +13,70 @@ from companion.lifecycle import Phase
 from sim.sitl import Flavour, SimFleet
 from tests.companion.helpers import fleet_config, make_agent, short_show
 
-pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
+pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 
 
-@pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
-async def test_one_agent_flies_and_lands(flavour: Flavour, tmp_path) -> None:
-    show = short_show()
-    async with SimFleet(fleet_config(show, flavour)) as fleet:
-        agent, _link = make_agent(fleet.api_ports[0], 1, show, 6.0, log_dir=tmp_path)
-        async with asyncio.timeout(45):
+WIND = "light"  # steady 3 m/s from the west, shear, light turbulence, 1.5 m/s gusts
+BAND_M = 0.15  # |RMS tracking error, SITL flight − fast rehearsal| after the first quarter
+
+
+@pytest.fixture(scope="module")
+def rehearsal_rms() -> float:
+    """Slot 1's RMS tracking error in the fast rehearsal of the same show and wind."""
+    from shared.show.load import parse_show
+    from sim.rehearsal import RehearsalConfig, rehearse
+
+    show = short_show(5.0)
+    r = rehearse(parse_show(show), RehearsalConfig(wind=WIND))
+    e = np.linalg.norm(r.positions[:, 0] - r.planned[:, 0], axis=-1)
+    return float(np.sqrt(np.mean(e[r.times >= 5.0 / 4] ** 2)))
+
+
+@pytest.mark.parametrize(
+    ("api", "flavour"),
+    [
+        ("pymavlink", Flavour.PX4),
+        ("pymavlink", Flavour.ARDUPILOT),
+        ("mavsdk", Flavour.PX4),
+        ("mavsdk", Flavour.ARDUPILOT),
+    ],
+)
+async def test_one_agent_flies_and_lands(
+    api: str, flavour: Flavour, rehearsal_rms: float, tmp_path: Path
+) -> None:
+    show = short_show(5.0)
+    async with SimFleet(fleet_config(show, flavour, wind=WIND)) as fleet:
+        agent, _link = make_agent(fleet.api_ports[0], 1, show, 3.0, api, log_dir=tmp_path)
+        async with asyncio.timeout(30):
             code = await agent.run()
         phases = [str(t.new) for t in agent.life.history]
         assert phases[-1] == "landed", phases
         for p in ("preflight", "armed", "takeoff", "show", "landing"):
             assert p in phases
         assert code == 0, agent.stats.failsafes
+        assert agent.fc.handshakes == 1
+        assert str(agent.fc.flavour) == str(flavour)
         err = np.asarray(agent.stats.track_err)
         assert err.size > 100
-        assert float(np.sqrt(np.mean(err[len(err) // 4 :] ** 2))) < 0.6
+        rms = float(np.sqrt(np.mean(err[len(err) // 4 :] ** 2)))
+        assert rms < 0.6
+        assert abs(rms - rehearsal_rms) < BAND_M, (rms, rehearsal_rms)
         assert not fleet.vehicles[0].armed
         assert agent.stats.max_setpoint_xy <= 8.0 + 1e-9
-        assert (tmp_path / "agent-1.tlog").stat().st_size > 1000
+        if api == "pymavlink":
+            assert (tmp_path / "agent-1.tlog").stat().st_size > 1000
+        assert (tmp_path / "agent-1.control.csv").stat().st_size > 1000
 
 
 async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> None:
-    show = short_show(duration=10.0)
+    show = short_show(duration=7.0)
     async with SimFleet(fleet_config(show)) as fleet:
-        made = [make_agent(fleet.api_ports[i], i + 1, show, 6.0) for i in range(3)]
+        made = [make_agent(fleet.api_ports[i], i + 1, show, 3.0) for i in range(3)]
         agents = [a for a, _ in made]
         alive_after: list[list[bool]] = []
 
         async def kill_third() -> None:
-            while agents[2].life.phase is not Phase.SHOW or (agents[2].show_time() or 0) < 3:  # noqa: ASYNC110
+            while agents[2].life.phase is not Phase.SHOW or (agents[2].show_time() or 0) < 2:  # noqa: ASYNC110
                 await asyncio.sleep(0.05)
             agents[2].nlink.paused = True  # type: ignore[union-attr]  # it goes silent
             await asyncio.sleep(1.5)
@@ -61,7 +94,7 @@ async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> Non
                 await asyncio.sleep(0.1)
             return spreads
 
-        async with asyncio.timeout(50), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(35), asyncio.TaskGroup() as tg:
             tg.create_task(kill_third())
             w = tg.create_task(watch())
             r = tg.create_task(run_agents(agents))

@@ -30,7 +30,7 @@ class Gains:
     L_pos: float = 0.5  # m/s², bound on d/dt of the position-channel disturbance
     L_vel: float = 8.0  # m/s³, bound on d/dt of the velocity-channel disturbance
     observer: ObserverFn = "sat"
-    boundary: float = 0.02  # boundary-layer width of sat/tanh (m or m/s)
+    boundary: float = 0.05  # boundary-layer width of sat/tanh (m or m/s): smoother commands
     hover_speed: float = 0.3  # m/s, below it γ and χ are not trusted (see docs)
     kp: float = 1.5  # 1/s, PD baseline position gain
     # Nominal actuator model of the velocity-channel observer: "multirotor"

@@ -19,6 +19,13 @@ __all__ = ["Interpolant", "Linear", "MinJerk", "Spline", "Step", "make_interpola
 Derivs = tuple[F64, F64, F64, F64]
 
 
+def _constant(value: F64, t: F64) -> Derivs:
+    """A single keyframe: the value everywhere, derivatives 0."""
+    v = np.broadcast_to(value, t.shape + value.shape).copy()
+    z = np.zeros_like(v)
+    return v, z, z.copy(), z.copy()
+
+
 def _expand(a: F64, ndim: int) -> F64:
     return a.reshape(a.shape + (1,) * ndim)
 
@@ -49,9 +56,7 @@ class MinJerk(_Piecewise):
         tt = np.asarray(t, dtype=np.float64)
         vshape = self.values.shape[1:]
         if len(self.times) == 1:
-            v = np.broadcast_to(self.values[0], tt.shape + vshape).copy()
-            z = np.zeros_like(v)
-            return v, z, z.copy(), z.copy()
+            return _constant(self.values[0], tt)
         idx, tau, h, inside = self._locate(tt)
         t2 = tau * tau
         s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
@@ -76,9 +81,7 @@ class Linear(_Piecewise):
         tt = np.asarray(t, dtype=np.float64)
         vshape = self.values.shape[1:]
         if len(self.times) == 1:
-            v = np.broadcast_to(self.values[0], tt.shape + vshape).copy()
-            z = np.zeros_like(v)
-            return v, z, z.copy(), z.copy()
+            return _constant(self.values[0], tt)
         idx, tau, h, inside = self._locate(tt)
         d = self._diff[idx]  # type: ignore[attr-defined]
         nd = len(vshape)
@@ -115,9 +118,7 @@ class Spline:
         tt = np.asarray(t, dtype=np.float64)
         vshape = self.values.shape[1:]
         if len(self.times) == 1:
-            v = np.broadcast_to(self.values[0], tt.shape + vshape).copy()
-            z = np.zeros_like(v)
-            return v, z, z.copy(), z.copy()
+            return _constant(self.values[0], tt)
         cs = self._cs  # type: ignore[attr-defined]
         tc = np.clip(tt, self.times[0], self.times[-1])
         inside = _expand(

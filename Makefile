@@ -9,7 +9,7 @@ SHOW   ?= shows/default.json
 REHEARSE_ARGS ?=
 export MAVLINK20 := 1
 
-.PHONY: rehearse test lint typecheck unit bench clean setup
+.PHONY: rehearse rehearse-wire test lint typecheck unit bench clean setup
 
 setup: $(STAMP)
 
@@ -20,6 +20,11 @@ $(STAMP): pyproject.toml constraints.txt
 
 rehearse: $(STAMP)
 	$(VENV)/bin/skyform rehearse $(SHOW) $(REHEARSE_ARGS)
+
+# Full-stack rehearsal (README "Full-stack rehearsal (--wire)"): GCS + broker, SITL and one
+# agent per drone, in real time (the default show takes about 2.5 minutes).
+rehearse-wire: $(STAMP)
+	$(VENV)/bin/skyform rehearse $(SHOW) --wire $(REHEARSE_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

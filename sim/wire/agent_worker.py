@@ -14,7 +14,7 @@ import contextlib
 import math
 import os
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -32,21 +32,28 @@ from sim.wire.stdio import emit, lines
 
 
 class CountingLoopStats(LoopStats):
-    """LoopStats that also counts every tick and every missed deadline (late ≥ a period)."""
+    """LoopStats that also counts the ticks and missed deadlines (late ≥ one period) of the
+    flight (``flying()`` true: take-off to touchdown); idle ticks on the ground do not count."""
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, flying: Callable[[], bool]) -> None:
         super().__init__()
         self.period = period_s
+        self.flying = flying
         self.ticks = 0
         self.missed = 0
         self.worst = 0.0
+        self.miss_at: list[tuple[float, float]] = []  # (UTC, late s) of the first misses
 
     def jitter(self, s: float) -> None:
         super().jitter(s)
+        if not self.flying():
+            return
         self.ticks += 1
         self.worst = max(self.worst, s)
         if s >= self.period:
             self.missed += 1
+            if len(self.miss_at) < 200:
+                self.miss_at.append((time.time(), s))
 
 
 class TimedMqttLink(MqttLink):
@@ -98,7 +105,7 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
     )
     wall = (lambda: time.time() + off) if off else time.time
     agent = WireAgent(cfg, link, wall=wall)
-    agent.loop_stats = CountingLoopStats(1.0 / rate)
+    agent.loop_stats = CountingLoopStats(1.0 / rate, lambda: agent.life.flying)
     agent.loss_p = float(c.get("loss", 0.0))
     agent.loss_rng = np.random.default_rng([int(c.get("seed", 0)), sysid, 0x1055])
     return agent, link
@@ -117,6 +124,7 @@ def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str
         "missed": ls.missed,
         "skipped": ls.skipped,
         "worst_late_ms": ls.worst * 1e3,
+        "miss_at": ls.miss_at,
         "loop": ls.summary(),
         "setpoints": agent.stats.setpoints,
         "track_err_rms": (

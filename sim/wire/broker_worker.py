@@ -1,11 +1,13 @@
 """The broker in a process of its own (the benchmark's CPU split; the CLI embeds it in the GCS).
 
-in ``{"config": {"port": P}}`` → out ``{"port": {"port": P, "cpu_s": s}}``; stdin closed → ``{"stopped": {"cpu_s"}}``.
+in ``{"config": {"port": P}}`` → out ``{"port": {"port": P, "cpu_s": s}}``;
+in ``{"stop": true}`` → ``{"stopped": {"cpu_s"}}``.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 
@@ -26,7 +28,5 @@ async def main() -> None:
 
 
 if __name__ == "__main__":
-    try:
+    with contextlib.suppress(StopAsyncIteration):  # stdin closed before the config
         asyncio.run(main())
-    except StopAsyncIteration:
-        pass

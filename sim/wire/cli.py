@@ -1,4 +1,4 @@
-"""The ``--wire`` options of ``skyform rehearse`` and their run (called from sim/rehearse_cli.py)."""
+"""The ``--wire`` options of ``skyform rehearse`` and their run (from sim/rehearse_cli.py)."""
 
 from __future__ import annotations
 

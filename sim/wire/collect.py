@@ -127,6 +127,11 @@ def collect(
         "failsafes": {str(a["sysid"]): a["failsafes"] for a in agents if a["failsafes"]},
         "mqtt_connects": {str(a["sysid"]): a["mqtt_connects"] for a in agents},
         "errors": errors,
+        "first_misses_t_s": {
+            str(a["sysid"]): [round(u - start, 2) for u, _ in a["miss_at"][:10]]
+            for a in agents
+            if a["miss_at"] and start is not None
+        },
     }
     report["faults"] = _fault_effects(run, tr, report)
     report["sitl"] = {

@@ -61,8 +61,9 @@ class _Run:
             self.cfg.progress(msg)
 
 
-async def run_wire(show: Show, text: bytes, cfg: WireConfig = WireConfig()) -> dict[str, Any]:
+async def run_wire(show: Show, text: bytes, cfg: WireConfig | None = None) -> dict[str, Any]:
     """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack."""
+    cfg = cfg or WireConfig()
     if cfg.speedup != 1.0:
         raise WireError(
             "--speedup other than 1 is not supported with --wire",
@@ -322,5 +323,5 @@ async def _land_all(run: _Run, gcs: GcsHost, timeout_s: float = 45.0) -> None:
             await asyncio.wait_for(gcs.http.post("/fleet/land"), 10)
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout_s
-    while loop.time() < end and not _down(run):
+    while loop.time() < end and not _down(run):  # noqa: ASYNC110  # polls the SITL's status
         await asyncio.sleep(0.2)

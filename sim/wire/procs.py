@@ -33,10 +33,8 @@ class Child:
         self._lines: asyncio.Queue[dict[str, Any] | None] = asyncio.Queue()
         self._reader: asyncio.Task[None] | None = None
         self.stderr_tail: list[str] = []
-        self.cpu_s: float | None = None
-        self.status: dict[
-            str, Any
-        ] = {}  # the newest {"status": ...} the child sent  # what the child reported as its CPU time
+        self.cpu_s: float | None = None  # the CPU time the child reported
+        self.status: dict[str, Any] = {}  # the newest {"status": ...} the child sent
         self._err_reader: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> Child:
@@ -73,7 +71,8 @@ class Child:
         return None if self.proc is None else self.proc.pid
 
     async def _read(self) -> None:
-        assert self.proc is not None and self.proc.stdout is not None
+        assert self.proc is not None
+        assert self.proc.stdout is not None
         async for raw in self.proc.stdout:
             line = raw.decode().strip()
             if line.startswith("{"):
@@ -85,13 +84,15 @@ class Child:
         self._lines.put_nowait(None)
 
     async def _read_err(self) -> None:
-        assert self.proc is not None and self.proc.stderr is not None
+        assert self.proc is not None
+        assert self.proc.stderr is not None
         async for raw in self.proc.stderr:
             self.stderr_tail.append(raw.decode(errors="replace").rstrip())
             del self.stderr_tail[:-40]
 
     async def send(self, msg: dict[str, Any]) -> None:
-        assert self.proc is not None and self.proc.stdin is not None
+        assert self.proc is not None
+        assert self.proc.stdin is not None
         try:
             self.proc.stdin.write((json.dumps(msg) + "\n").encode())
             await self.proc.stdin.drain()

@@ -1,6 +1,7 @@
 """The SITL child: ``SimFleet`` with one vehicle per show slot, recording the true states.
 
-Protocol (JSON lines): in ``{"config": {...}}`` → out ``{"ports": {"ports": [...], "epoch": UTC, "cpu_s": s}}``;
+Protocol (JSON lines): in ``{"config": {...}}`` →
+out ``{"ports": {"ports": [...], "epoch": UTC, "cpu_s": s}}``;
 then ``{"status": {...}}`` twice a second; in ``{"stop": {"out": PATH}}`` → the track is
 written to PATH (``.npz``: t [s sim], utc, pos (T, N, 3), vel, armed (T, N)) and out
 ``{"stopped": {"cpu_s", "ticks", "late_ticks", "dropped_steps"}}``.

@@ -1,0 +1,130 @@
+"""Full-stack rehearsal: REST → MQTT → agents → MAVLink → SITL, on a 16 s five-drone show.
+
+Every test flies in real time (about 30 s each). Bands: the airborne tracking error
+(plan at or above the agent's 1.5 m floor) of the wire run stays within
+``BAND_M`` of the fast rehearsal of the same show and seed; the machine is shared, so
+the loop-deadline bound is loose (the figure itself is in every report).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import psutil
+import pytest
+
+from shared.show import load_show
+from sim.wire import WireConfig, run_wire
+from sim.wire.faults import Kill, parse_clock_offset, parse_kill
+
+pytestmark = [pytest.mark.network, pytest.mark.timeout(110)]
+
+SHOW = Path(__file__).with_name("short-5.json")
+BAND_M = 0.10  # |wire − fast| airborne tracking RMS [m]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _no_wire_children() -> list[str]:
+    left = []
+    for p in psutil.process_iter(["cmdline"]):
+        cmd = " ".join(p.info["cmdline"] or [])
+        if "-m sim.wire." in cmd:
+            left.append(cmd)
+    return left
+
+
+def _check_flown(r: dict) -> None:
+    assert r["flown"], r.get("start_refused")
+    assert r["landed"]["all"], r["landed"]
+    assert not r["agents"]["errors"]
+    cmp = r["fast_comparison"]
+    assert abs(cmp["airborne_rms_delta_m"]) <= BAND_M, cmp
+    assert r["loop_deadline_misses"]["fraction"] < 0.25
+    assert r["command_latency_ms"]["start"]["max"] < 1000
+
+
+async def _fly(cfg: WireConfig) -> dict:
+    return await run_wire(load_show(SHOW), SHOW.read_bytes(), cfg)
+
+
+def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
+    """The README's command: ``make rehearse SHOW=… REHEARSE_ARGS="--wire …"``."""
+    out = tmp_path / "r.json"
+    env = dict(os.environ, MAVLINK20="1")
+    args = f"--lead 6 --json {out}"
+    proc = subprocess.run(
+        ["make", "-s", "rehearse-wire", f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=100,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Skyform rehearsal (--wire)" in proc.stdout
+    r = json.loads(out.read_text())
+    _check_flown(r)
+    fast_keys = {"show", "drones", "duration_s", "controller", "plant", "wind", "seed"}
+    fast_keys |= {"tracking_error_m", "formation_error_m", "min_separation_m"}
+    fast_keys |= {"planned_min_separation_m", "window_s", "wall_s", "realtime_factor"}
+    assert fast_keys <= set(r)
+    assert r["neighbour_packets"]["loss"] < 0.05
+    assert r["formation_error_m"]["rms"] < 0.15
+    assert r["command_latency_ms"]["load"]["p50"] > 0
+    assert _no_wire_children() == []
+
+
+async def test_twenty_percent_neighbour_loss() -> None:
+    r = await _fly(WireConfig(loss=0.2, lead_s=6.0, seed=3))
+    _check_flown(r)
+    nb = r["neighbour_packets"]
+    assert 0.15 < nb["dropped_fraction"] < 0.25, nb
+    assert nb["loss"] >= 0.15
+    assert r["formation_error_m"]["rms"] < 0.2
+    assert [f["kind"] for f in r["faults"]] == ["loss"]
+
+
+async def test_killed_agent_is_held_and_landed_by_its_autopilot() -> None:
+    cfg = WireConfig(kills=(Kill(3, 7.0),), lead_s=6.0, sitl_params={"SIM_SP_LAND_T": 2.0})
+    r = await _fly(cfg)
+    assert r["flown"]
+    assert r["landed"]["all"], r["landed"]  # the killed one too: hold, then LAND
+    (f,) = r["faults"]
+    assert f["kind"] == "kill-agent"
+    assert f["killed_landed"]
+    assert r["agents"]["phases"]["3"] != "landed"  # its agent never saw the touchdown
+    assert f["others_tracking_rms_after_m"] < 1.0  # the others kept the picture
+    assert r["tracking_error_m"]["rms"] < 1.0
+
+
+def test_fault_specs() -> None:
+    assert parse_kill("3@20") == Kill(3, 20.0)
+    assert parse_clock_offset("2=-30") == (2, -30.0)
+    from shared.errors import ConfigError
+
+    for bad in ("3", "x@1", "0@1", "2@-1"):
+        with pytest.raises(ConfigError):
+            parse_kill(bad)
+    with pytest.raises(ConfigError):
+        parse_clock_offset("2:30")
+
+
+def test_bad_wire_option_is_one_line_exit_2() -> None:
+    env = dict(os.environ, MAVLINK20="1")
+    proc = subprocess.run(
+        [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--kill-agent", "x"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "--kill-agent" in proc.stderr or "bad --kill-agent" in proc.stderr
+    assert "Traceback" not in proc.stderr

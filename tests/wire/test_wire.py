@@ -13,6 +13,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import psutil
 import pytest
@@ -37,7 +38,7 @@ def _no_wire_children() -> list[str]:
     return left
 
 
-def _check_flown(r: dict) -> None:
+def _check_flown(r: dict[str, Any]) -> None:
     assert r["flown"], r.get("start_refused")
     assert r["landed"]["all"], r["landed"]
     assert not r["agents"]["errors"]
@@ -47,7 +48,7 @@ def _check_flown(r: dict) -> None:
     assert r["command_latency_ms"]["start"]["max"] < 1000
 
 
-async def _fly(cfg: WireConfig) -> dict:
+async def _fly(cfg: WireConfig) -> dict[str, Any]:
     return await run_wire(load_show(SHOW), SHOW.read_bytes(), cfg)
 
 

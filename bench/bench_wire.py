@@ -1,0 +1,105 @@
+"""Full-stack rehearsal benchmark: the largest fleet flown in real time with < 1 % missed
+control deadlines, CPU per drone split into SITL / agents / GCS / broker, and the ratio
+to the fast rehearsal of the same show.
+
+    MAVLINK20=1 .venv/bin/python bench/bench_wire.py [--sizes 5,10,20,40] [--rate 50]
+
+Each size flies a 16 s ring show (spacing 3 m) through the whole stack, the broker in its
+own process (``mqtt="process"``) so that its CPU is measured apart from the GCS's.
+The machine's other load counts against the deadlines: note ``uptime`` beside the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MAVLINK20", "1")
+
+from shared.show.load import parse_show
+from sim.wire import WireConfig, run_wire
+
+
+def ring_show(n: int, duration: float = 16.0) -> str:
+    r = max(3.0, 3.0 * n / (2 * math.pi))
+    offsets = [
+        [r * math.cos(2 * math.pi * i / n), r * math.sin(2 * math.pi * i / n), 0.0]
+        for i in range(n)
+    ]
+    d = duration
+    fence = r + 50
+    return json.dumps(
+        {
+            "format": "skyform-show/1",
+            "name": f"bench ring {n}",
+            "drones": n,
+            "duration": d,
+            "leader": {
+                "keyframes": [
+                    {"t": 0.0, "pos": [0, 0, 0]},
+                    {"t": 3.0, "pos": [0, 0, 3.0]},
+                    {"t": 8.0, "pos": [4, 0, 4.0]},
+                    {"t": 12.0, "pos": [0, 0, 3.0]},
+                    {"t": 15.0, "pos": [0, 0, 0.0]},
+                    {"t": d, "pos": [0, 0, 0.0]},
+                ]
+            },
+            "formations": {"keyframes": [{"t": 0.0, "offsets": offsets}]},
+            "geofence": {
+                "polygon": [[-fence, -fence], [-fence, fence], [fence, fence], [fence, -fence]]
+            },
+            "topology": {"kind": "knn", "k": 4, "pinned": "all"},
+        }
+    )
+
+
+async def one(n: int, rate: float) -> dict[str, Any]:
+    text = ring_show(n)
+    show = parse_show(text)
+    cfg = WireConfig(mqtt="process", rate=rate, lead_s=6.0 + n / 20)
+    return await run_wire(show, text.encode(), cfg)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="5,10,20,40")
+    ap.add_argument("--rate", type=float, default=50.0)
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()}")
+    head = (
+        f"{'N':>4} {'landed':>6} {'missed %':>8} {'jit p99':>8} {'cores':>6} "
+        f"{'sitl':>6} {'agents':>7} {'gcs':>6} {'broker':>7} {'Δair cm':>8} {'fast×':>6}"
+    )
+    print(head)
+    print(f"{'':>4} {'':>6} {'':>8} {'ms':>8} {'':>6} {'ms/s per drone':>29} {'':>8} {'':>6}")
+    best = 0
+    for n in (int(s) for s in args.sizes.split(",")):
+        r = asyncio.run(one(n, args.rate))
+        lp, cpu = r["loop_deadline_misses"], r["cpu"]
+        per = cpu["per_drone_ms_per_s"]
+        fc = r["fast_comparison"]
+        miss = (lp["fraction"] or 0.0) * 100
+        ok = r["landed"]["all"] and miss < 1.0
+        if ok:
+            best = max(best, n)
+        print(
+            f"{n:>4} {r['landed']['count']:>6} {miss:>8.2f} {lp['jitter_p99_ms_max']:>8.1f} "
+            f"{cpu['cores_busy']:>6.2f} {per['sitl']:>6.1f} {per['agents']:>7.1f} "
+            f"{per.get('gcs', 0):>6.1f} {per.get('broker', 0):>7.1f} "
+            f"{fc['airborne_rms_delta_m'] * 100:>8.2f} {fc['wall_ratio']:>6}",
+            flush=True,
+        )
+    print(f"load average after: {os.getloadavg()}")
+    print(f"largest fleet in real time with < 1 % missed deadlines: {best or 'none of the sizes'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

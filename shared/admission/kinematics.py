@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.admission.findings import AdmissionConfig, Finding
-from shared.admission.geofence import signed_distance
-from shared.admission.sampling import sample_pos_vel
+from shared.admission.geofence import is_convex, signed_distance
+from shared.admission.sampling import norm3, sample_pos_vel
 from shared.admission.separation import SeparationCheck
 from shared.admission.tracker import Worst
 from shared.frames import F64
@@ -28,7 +28,8 @@ __all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks"]
 ACCEL_WINDOW = 0.5
 """Window (s) of the mean-acceleration estimate."""
 
-_CHUNK = 128
+_CHUNK = 60
+"""Samples per chunk: (60, N, 3) arrays stay in cache; a multiple of the separation window."""
 
 
 @dataclass(frozen=True)
@@ -53,11 +54,16 @@ def iter_chunks(cs: CompiledShow, dt: float) -> Iterator[Chunk]:
         lo, hi = max(i0 - m, 0), min(i1 + m, len(ts_all))
         tw = ts_all[lo:hi]
         pos, vel, amag = sample_pos_vel(cs, tw)
-        k = np.arange(i0, i1) - lo
+        a, b = i0 - lo, i1 - lo
+        k = np.arange(a, b)
         kp, km = np.minimum(k + m, len(tw) - 1), np.maximum(k - m, 0)
         span = np.maximum(tw[kp] - tw[km], 1e-9)
-        mean_acc = np.linalg.norm(vel[kp] - vel[km], axis=-1) / span[:, None]
-        yield Chunk(ts=tw[k], pos=pos[k], vel=vel[k], acc=np.maximum(amag[k], mean_acc))
+        if a >= m and b + m <= len(tw):  # no clipping at the ends: plain slices
+            dv = vel[a + m : b + m] - vel[a - m : b - m]
+        else:
+            dv = vel[kp] - vel[km]
+        mean_acc = norm3(dv) / span[:, None]
+        yield Chunk(ts=tw[a:b], pos=pos[a:b], vel=vel[a:b], acc=np.maximum(amag[a:b], mean_acc))
 
 
 def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
@@ -141,6 +147,7 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     poly = None
     if cs.show.geofence is not None:
         poly = np.asarray(cs.show.geofence.polygon, dtype=np.float64)
+        convex = is_convex(poly)
         fence = rule(
             "geofence.margin",
             cfg.geofence_margin,
@@ -156,15 +163,16 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     homes_xy = cs.homes[:, :2]
     for ch in iter_chunks(cs, cfg.sample_dt):
         v = ch.vel
-        vxy = np.hypot(v[..., 0], v[..., 1])
-        vz = v[..., 2]
+        vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+        vxy = np.sqrt(vx * vx + vy * vy)
+        nvz = -vz
         for w, val in (
             (sxy, vxy),
             (hxy, vxy),
             (sup, vz),
             (hup, vz),
-            (sdn, -vz),
-            (hdn, -vz),
+            (sdn, nvz),
+            (hdn, nvz),
             (acc, ch.acc),
             (hac, ch.acc),
         ):
@@ -176,8 +184,8 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
             away = np.hypot(*(ch.pos[..., :2] - homes_xy).transpose(2, 0, 1)) > cfg.home_tolerance
             zmin.update(ch.ts, np.where(away, z, np.inf))
         if fence is not None and poly is not None:
-            fence.update(ch.ts, signed_distance(ch.pos[..., :2], poly))
-        sep.update(ch.ts, ch.pos, float(np.sqrt((v * v).sum(-1)).max()))
+            fence.update(ch.ts, signed_distance(ch.pos[..., :2], poly, convex=convex))
+        sep.update(ch.ts, ch.pos)
         air = z >= cfg.ground_height
         any_air = air.any(axis=0)
         if any_air.any():

@@ -1,33 +1,30 @@
-"""Fast dense sampling of a compiled show for the admission rules.
+"""Dense sampling of a compiled show for the admission rules.
 
-Same maths as :meth:`shared.show.evaluate.CompiledShow.sample` (leader plus
-rotated, morphing body offsets), but the rotation is applied with batched
-``matmul`` instead of ``einsum`` (about 5× faster for 1 000 drones) and only
-position and velocity are formed; acceleration is the mean over a window (see
-:mod:`shared.admission.kinematics`). Local frame x north, y east, z up; m, m/s.
+Uses the compiled show's own evaluator (:meth:`CompiledShow.sample`: leader plus
+rotated, morphing body offsets, rotation applied with batched ``matmul``), so the
+admission sees exactly the states the controller is given. Only the acceleration
+magnitude is formed from the acceleration vectors. Local frame x north, y east,
+z up; m, m/s, m/s².
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from shared.frames import F64, rotation_and_derivatives
+from shared.frames import F64
 from shared.show.evaluate import CompiledShow
 
-__all__ = ["sample_pos_vel"]
+__all__ = ["norm3", "sample_pos_vel"]
+
+
+def norm3(v: F64) -> F64:
+    """Euclidean norm over the last axis (size 3): faster than ``np.linalg.norm`` for that."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    out: F64 = np.sqrt(x * x + y * y + z * z)
+    return out
 
 
 def sample_pos_vel(cs: CompiledShow, ts: F64) -> tuple[F64, F64, F64]:
     """Positions, velocities (T, N, 3) and analytic acceleration magnitudes (T, N) at ts (T,)."""
-    ld = cs.leader(ts)
-    # The offsets interpolant is the compiled show's own; reading it keeps both samplers equal.
-    pb, pbd, pbdd, _ = cs._offsets(ts)
-    T, Td, Tdd = rotation_and_derivatives(
-        ld.chi, ld.gamma, ld.chi_rate, ld.gamma_rate, ld.chi_acc, ld.gamma_acc
-    )
-    Tt, Tdt, Tddt = (np.swapaxes(m, -1, -2) for m in (T, Td, Tdd))
-    pos = ld.pos[:, None, :] + np.matmul(pb, Tt)
-    vel = ld.vel[:, None, :] + np.matmul(pb, Tdt) + np.matmul(pbd, Tt)
-    acc = ld.acc[:, None, :] + np.matmul(pb, Tddt) + 2.0 * np.matmul(pbd, Tdt) + np.matmul(pbdd, Tt)
-    amag: F64 = np.sqrt(np.einsum("tnk,tnk->tn", acc, acc))
-    return pos, vel, amag
+    s = cs.sample(ts)
+    return s.pos, s.vel, norm3(s.acc)

@@ -2,8 +2,9 @@
 
 Drones below the ground height (z up, m) are left out: operators place them
 about a metre apart on the ground, closer than any in-flight minimum. For each
-sample only the pairs closer than the limit are produced (``query_pairs``),
-so the cost is O(N log N) per sample instead of the all-pairs O(N²).
+window of samples only the pairs that can come closer than the limit are
+produced (``query_pairs``), so the cost is O(N log N) per window instead of
+the all-pairs O(N²) per sample.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shared.admission.findings import Finding
+from shared.admission.sampling import norm3
 from shared.frames import F64
 
 __all__ = ["SeparationCheck", "min_separation_naive"]
@@ -30,32 +32,48 @@ class SeparationCheck:
     worst: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict)
     min_seen: float = float("inf")
 
-    def update(self, ts: F64, pos: F64, speed: float = 0.0, stride: int = 5) -> None:
+    def update(self, ts: F64, pos: F64, stride: int = 10) -> None:
         """Fold in positions (T, N, 3) at times ts (T,), local frame, m.
 
-        One tree per window of ``stride`` samples, queried at the window's middle
-        sample with the radius grown by how far two drones can close in half a
-        window (2 · ``speed`` (m/s, the fastest drone) · half-window); the exact
-        distances of those candidate pairs are then taken at every sample.
+        One tree per window of ``stride`` samples, built on the airborne drones
+        at the window's middle sample and queried with the radius grown by the
+        two largest displacements (m) of any drone from its middle position
+        within the window: at every sample of the window a pair is at least
+        ``d_mid − dev_a − dev_b`` apart, so no pair closer than the limit at a
+        sample is missed. The exact distances of the candidates are then taken
+        at every sample.
         """
+        up_all = pos[..., 2] >= self.ground_height  # (T, N)
         for w0 in range(0, pos.shape[0], stride):
             win = pos[w0 : w0 + stride]
             tw = ts[w0 : w0 + stride]
+            up = up_all[w0 : w0 + stride]
             mid = len(win) // 2
-            half = float(max(tw[-1] - tw[mid], tw[mid] - tw[0]))
-            p = win[mid]
-            airborne = (win[..., 2] >= self.ground_height).any(axis=0)
-            idx = np.flatnonzero(airborne)
-            if idx.size < 2:
+            airborne = up.any(axis=0)
+            n_air = int(np.count_nonzero(airborne))
+            if n_air < 2:
                 continue
-            r = self.min_sep + 2.0 * speed * half
-            cand = cKDTree(p[idx]).query_pairs(r, output_type="ndarray")
+            if n_air == pos.shape[1]:
+                idx = np.arange(n_air)
+                wa = win
+            else:
+                idx = np.flatnonzero(airborne)
+                wa = win[:, idx]
+            p = wa[mid]
+            dev = norm3(wa - p).max(axis=0)  # (n_air,) m
+            top2 = float(np.sum(np.partition(dev, -2)[-2:])) if n_air > 2 else float(dev.sum())
+            r = self.min_sep + top2 + 1e-9
+            tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
+            cand = tree.query_pairs(r, output_type="ndarray")
+            if len(cand) and top2 > 0.0:
+                ca, cb = cand[:, 0], cand[:, 1]
+                keep = norm3(p[ca] - p[cb]) - dev[ca] - dev[cb] < self.min_sep + 1e-9
+                cand = cand[keep]
             if not len(cand):
                 continue
             a, b = idx[cand[:, 0]], idx[cand[:, 1]]
-            d = np.linalg.norm(win[:, a] - win[:, b], axis=-1)  # (W, P)
-            up = (win[:, a, 2] >= self.ground_height) & (win[:, b, 2] >= self.ground_height)
-            close = (d < self.min_sep) & up
+            d = norm3(win[:, a] - win[:, b])  # (W, P)
+            close = (d < self.min_sep) & up[:, a] & up[:, b]
             if not close.any():
                 continue
             self.count += int(close.sum())

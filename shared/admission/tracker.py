@@ -33,6 +33,12 @@ class Worst:
         """Fold in ``values`` shaped (T, N) sampled at times ``ts`` (T,)."""
         if values.size == 0:
             return
+        # One fast reduction first: most samples of most shows breach nothing.
+        if self.below:
+            if not values.min() < self.limit:
+                return
+        elif not values.max() > self.limit:
+            return
         bad: NDArray[np.bool_] = values < self.limit if self.below else values > self.limit
         n_bad = int(bad.sum())
         if not n_bad:

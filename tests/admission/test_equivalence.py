@@ -1,0 +1,102 @@
+"""The fast rule kernels agree with straightforward reference implementations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from matplotlib.path import Path as MplPath
+
+from shared.admission.geofence import is_convex, signed_distance
+from shared.admission.kinematics import ACCEL_WINDOW, iter_chunks
+from shared.admission.separation import SeparationCheck
+from shared.show import compile_show, parse_show
+from sim.generate import generate
+
+
+def _ref_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(points × edges) reference: exact distance to the nearest segment, sign from matplotlib."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    e = b - a
+    u = np.clip(((p[:, None, :] - a) * e).sum(-1) / (e * e).sum(-1), 0.0, 1.0)
+    dist = np.linalg.norm(p[:, None, :] - (a + u[..., None] * e), axis=-1).min(axis=1)
+    inside = MplPath(poly).contains_points(p)
+    return np.where(inside, dist, -dist)
+
+
+def _star(rng: np.random.Generator, k: int) -> np.ndarray:
+    ang = np.sort(rng.uniform(0, 2 * math.pi, k))
+    r = rng.uniform(20, 100, k)
+    return np.column_stack((r * np.cos(ang), r * np.sin(ang)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_geofence_matches_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-120, 120, (4000, 2))
+    star = _star(rng, 9)
+    assert not is_convex(star)
+    ref = _ref_distance(pts, star)
+    got = signed_distance(pts.reshape(40, 100, 2), star).ravel()
+    far = np.abs(ref) > 1e-6  # matplotlib's edge convention is its own
+    assert np.allclose(got[far], ref[far], atol=1e-9)
+    # convex: inside it is the exact distance, outside a lower bound (closer to 0)
+    ang = np.linspace(0, 2 * math.pi, 7, endpoint=False) + seed
+    hexa = np.column_stack((80 * np.cos(ang), 60 * np.sin(ang)))
+    if seed % 2:
+        hexa = hexa[::-1]  # either winding
+    assert is_convex(hexa)
+    ref = _ref_distance(pts, hexa)
+    got = signed_distance(pts, hexa)
+    inside = ref > 1e-9
+    assert np.allclose(got[inside], ref[inside], atol=1e-9)
+    assert np.all(got[ref < -1e-9] < 0) and np.all(got[ref < -1e-9] >= ref[ref < -1e-9] - 1e-9)
+
+
+def _naive_close(pos: np.ndarray, lim: float, ground: float) -> tuple[int, float]:
+    count, best = 0, math.inf
+    for p in pos:
+        up = p[:, 2] >= ground
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        d[~up, :] = np.inf
+        d[:, ~up] = np.inf
+        iu = np.triu_indices(len(p), 1)
+        dd = d[iu]
+        count += int((dd < lim).sum())
+        best = min(best, float(dd.min()))
+    return count, best
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_separation_matches_all_pairs(seed: int) -> None:
+    """Random fast-moving clouds (some drones on the ground): same close pair-samples as O(N²)."""
+    rng = np.random.default_rng(seed)
+    n, k = 150, 47
+    p0 = rng.uniform([-15, -15, -2], [15, 15, 12], (n, 3))
+    vel = rng.normal(0, 4.0, (n, 3))
+    ts = np.arange(k) * 0.1
+    pos = p0 + ts[:, None, None] * vel + 0.3 * np.sin(3 * ts)[:, None, None]
+    chk = SeparationCheck(min_sep=1.5, ground_height=0.5)
+    chk.update(ts, pos)
+    count, best = _naive_close(pos, 1.5, 0.5)
+    assert count > 0
+    assert chk.count == count
+    assert math.isclose(chk.min_seen, best, rel_tol=1e-12)
+
+
+def test_chunked_sampling_matches_one_pass() -> None:
+    """Chunk edges (and the mean-acceleration window across them) change nothing."""
+    cs = compile_show(parse_show(generate("demo", 12)))
+    chunks = list(iter_chunks(cs, 0.1))
+    ts = np.concatenate([c.ts for c in chunks])
+    assert len(chunks) > 2 and np.all(np.diff(ts) > 0) and ts[-1] == cs.duration
+    s = cs.sample(ts)
+    assert np.array_equal(np.concatenate([c.pos for c in chunks]), s.pos)
+    assert np.array_equal(np.concatenate([c.vel for c in chunks]), s.vel)
+    m = max(1, round(ACCEL_WINDOW / 2 / 0.1))
+    i = np.arange(len(ts))
+    kp, km = np.minimum(i + m, len(ts) - 1), np.maximum(i - m, 0)
+    mean = np.linalg.norm(s.vel[kp] - s.vel[km], axis=-1) / (ts[kp] - ts[km])[:, None]
+    want = np.maximum(np.linalg.norm(s.acc, axis=-1), mean)
+    assert np.allclose(np.concatenate([c.acc for c in chunks]), want, rtol=1e-12, atol=1e-12)

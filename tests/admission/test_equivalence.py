@@ -51,7 +51,8 @@ def test_geofence_matches_reference(seed: int) -> None:
     got = signed_distance(pts, hexa)
     inside = ref > 1e-9
     assert np.allclose(got[inside], ref[inside], atol=1e-9)
-    assert np.all(got[ref < -1e-9] < 0) and np.all(got[ref < -1e-9] >= ref[ref < -1e-9] - 1e-9)
+    assert np.all(got[ref < -1e-9] < 0)
+    assert np.all(got[ref < -1e-9] >= ref[ref < -1e-9] - 1e-9)
 
 
 def _naive_close(pos: np.ndarray, lim: float, ground: float) -> tuple[int, float]:
@@ -90,7 +91,9 @@ def test_chunked_sampling_matches_one_pass() -> None:
     cs = compile_show(parse_show(generate("demo", 12)))
     chunks = list(iter_chunks(cs, 0.1))
     ts = np.concatenate([c.ts for c in chunks])
-    assert len(chunks) > 2 and np.all(np.diff(ts) > 0) and ts[-1] == cs.duration
+    assert len(chunks) > 2
+    assert np.all(np.diff(ts) > 0)
+    assert ts[-1] == cs.duration
     s = cs.sample(ts)
     assert np.array_equal(np.concatenate([c.pos for c in chunks]), s.pos)
     assert np.array_equal(np.concatenate([c.vel for c in chunks]), s.vel)

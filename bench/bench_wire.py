@@ -86,6 +86,9 @@ def main() -> int:
         per = cpu["per_drone_ms_per_s"]
         fc = r["fast_comparison"]
         miss = (lp["fraction"] or 0.0) * 100
+        if not r["flown"]:
+            print(f"{n:>4} not flown: {r['start_refused'] or r['events'][-3:]}", flush=True)
+            continue
         ok = r["landed"]["all"] and miss < 1.0
         if ok:
             best = max(best, n)

@@ -8,6 +8,7 @@ z up; m, m/s, m/s², rad.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from shared.control.types import Reference
 from shared.frames import F64, body_to_local, rotation_and_derivatives
-from shared.show.interp import Interpolant, Spline, make_interpolant
+from shared.show.interp import Interpolant, Linear, MinJerk, Spline, Step, make_interpolant
 from shared.show.model import Show
 
 __all__ = ["VELOCITY_HOLD_SPEED", "CompiledShow", "LeaderState", "ShowSample", "compile_show"]
@@ -113,6 +114,20 @@ class CompiledShow:
             )
         self.homes: F64 = self.sample(0.0).pos
 
+    def rows(self, rows: list[int] | np.ndarray) -> CompiledShow:
+        """The same show restricted to some drones (array rows, slot − 1), in that order.
+
+        An agent evaluates only itself and its neighbours each tick instead of the
+        whole fleet; the leader and orientation interpolants are shared.
+        """
+        idx = np.asarray(rows, dtype=np.int64)
+        sub = copy.copy(self)
+        sub.n = int(idx.size)
+        sub._offsets = _take_rows(self._offsets, idx)
+        sub._lights = None if self._lights is None else _take_rows(self._lights, idx)
+        sub.homes = self.homes[idx]
+        return sub
+
     def leader(self, t: F64 | float) -> LeaderState:
         """The virtual leader (x0, y0, z0, χ0, γ0) and its derivatives at t."""
         p, v, a, _ = self._leader_pos(t)
@@ -168,6 +183,14 @@ class CompiledShow:
             return np.full((*tt.shape, self.n, 3), 255, dtype=np.uint8)
         c, _, _, _ = self._lights(tt)
         return np.asarray(np.clip(np.rint(c), 0, 255).astype(np.uint8))
+
+
+def _take_rows(interp: Interpolant, idx: np.ndarray) -> Interpolant:
+    """The interpolant of values[:, idx] (per-drone keyframe tables)."""
+    return make_interpolant(_KIND[type(interp)], interp.times, interp.values[:, idx])
+
+
+_KIND: dict[type, str] = {MinJerk: "smooth", Linear: "linear", Step: "step", Spline: "spline"}
 
 
 def compile_show(show: Show) -> CompiledShow:

@@ -123,3 +123,14 @@ def test_corrupting_a_copy_leaves_original_valid() -> None:
     bad["drones"] = 0
     _err(bad)
     parse_show(doc)
+
+
+def test_row_subset_matches_the_fleet() -> None:
+    cs = compile_show(parse_show(generate("demo", 10)))
+    sub = cs.rows([6, 2])
+    for t in (0.0, 17.3, cs.duration / 2):
+        full, part = cs.sample(t), sub.sample(t)
+        np.testing.assert_allclose(part.pos, full.pos[[6, 2]])
+        np.testing.assert_allclose(part.vel, full.vel[[6, 2]])
+        np.testing.assert_array_equal(sub.colors(t), cs.colors(t)[[6, 2]])
+    np.testing.assert_allclose(sub.homes, cs.homes[[6, 2]])

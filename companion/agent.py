@@ -376,7 +376,8 @@ class Agent:
 
     def _preflight_inputs(self) -> bool:
         t = self.fc.telemetry
-        return t.pos_ned is not None and t.battery is not None and t.gps_ok
+        need_time = self.cfg.max_clock_offset_s < math.inf and t.fc_unix is None
+        return t.pos_ned is not None and t.battery is not None and t.gps_ok and not need_time
 
     async def _preflight(self) -> str:
         t = self.fc.telemetry

@@ -101,6 +101,9 @@ class PymavlinkAutopilot:
         self._writer: asyncio.StreamWriter | None = None
         self._reader: asyncio.StreamReader | None = None
         self._peer: tuple[str, int] | None = None
+        self._serial: Any = None  # pymavlink mavserial
+        self._serial_fd = -1
+        self.dropped = 0  # writes a full serial buffer refused
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._connected = asyncio.Event()
         self._was_ok = False
@@ -128,8 +131,35 @@ class PymavlinkAutopilot:
             async with asyncio.timeout(5.0):
                 self._reader, self._writer = await asyncio.open_connection(u.host, u.port)
         else:
-            raise NotImplementedError("serial links: use --api mavsdk (serial://) for now")
+            self._open_serial()
         return self
+
+    def _open_serial(self) -> None:
+        """``serial:DEV:BAUD`` through pymavlink's serial support (pyserial underneath);
+        the event loop watches the port's descriptor, writes never block the loop."""
+        from pymavlink import mavutil
+
+        try:
+            self._serial = mavutil.mavserial(
+                self.url.device, baud=self.url.baud, source_system=self.sysid,
+                source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
+            )  # fmt: skip
+        except Exception as exc:  # serial.SerialException, OSError
+            raise ConnectionError(f"{self.url}: cannot open the serial port ({exc})") from exc
+        fd = self._serial.port.fileno()
+        os.set_blocking(fd, False)
+        self._serial_fd = fd
+        asyncio.get_running_loop().add_reader(fd, self._serial_rx)
+
+    def _serial_rx(self) -> None:
+        try:
+            data = os.read(self._serial_fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""  # the port went away (EIO on a closed pty, unplugged adapter)
+        if data:
+            self._on_datagram(data, ("serial", 0))
 
     async def __aexit__(
         self,
@@ -139,6 +169,10 @@ class PymavlinkAutopilot:
     ) -> None:
         if self._transport is not None:
             self._transport.close()
+        if self._serial is not None:
+            asyncio.get_running_loop().remove_reader(self._serial_fd)
+            self._serial.close()
+            self._serial = None
         if self._writer is not None:
             self._writer.close()
             with contextlib.suppress(OSError, asyncio.TimeoutError):
@@ -224,7 +258,7 @@ class PymavlinkAutopilot:
         for m in msgs or ():
             if m.get_type() == "BAD_DATA" or m.get_srcSystem() != self.sysid:
                 continue
-            if self.url.scheme == "udpin" and addr[0] != "tcp":
+            if self.url.scheme == "udpin":
                 self._peer = addr
             self.received += 1
             if self._tlog is not None:
@@ -281,6 +315,14 @@ class PymavlinkAutopilot:
             self._transport.sendto(buf, self._peer)
         elif self._writer is not None and not self._writer.is_closing():
             self._writer.write(buf)
+        elif self._serial is not None:
+            try:
+                if os.write(self._serial_fd, buf) < len(buf):
+                    self.dropped += 1  # a partial frame: the parser on the far side resyncs
+            except (BlockingIOError, InterruptedError):
+                self.dropped += 1
+            except OSError:
+                self.dropped += 1
         self.sent += 1
 
     async def _command(self, cmd: int, *params: float, tries: int = 3, wait: float = 0.5) -> int:

@@ -65,12 +65,94 @@ def make_agent(
 ) -> tuple[Agent, StandaloneLink]:
     start = time.time() + lead_s
     link = StandaloneLink.for_show(show_json, slot, start, KEY, show_id_of(show_json))
+    kw.setdefault("max_clock_offset_s", math.inf)
     cfg = AgentConfig(
         sysid=slot,
         fc=parse_fc_url(f"udpout://127.0.0.1:{port}"),
         api=api,  # type: ignore[arg-type]
-        max_clock_offset_s=math.inf,
         peers=None,
         **kw,  # type: ignore[arg-type]
     )
     return Agent(cfg, link), link
+
+
+class FakeAutopilot:
+    """An in-memory :class:`~companion.autopilot.Autopilot` (sans-io agent tests)."""
+
+    def __init__(self) -> None:
+        from companion.autopilot import Flavour, Telemetry
+
+        self.telemetry = Telemetry(
+            pos_ned=(0.0, 0.0, -3.0), vel_ned=(0.0, 0.0, 0.0), armed=True, mode="guided",
+            landed=False, battery=0.9, gps_ok=True,
+        )  # fmt: skip
+        self.flavour: Flavour | None = Flavour.PX4
+        self.handshakes = 1
+        self.ok = True
+        self.calls: list[str] = []
+        self.setpoints: list[tuple[float, float, float]] = []
+
+    async def __aenter__(self) -> FakeAutopilot:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        return None
+
+    async def run(self) -> None:
+        return None
+
+    def link_ok(self) -> bool:
+        return self.ok
+
+    async def wait_connected(self) -> None:
+        return None
+
+    async def _call(self, name: str) -> bool:
+        self.calls.append(name)
+        return True
+
+    async def arm(self) -> bool:
+        return await self._call("arm")
+
+    async def takeoff(self, rel_alt: float) -> bool:
+        return await self._call("takeoff")
+
+    async def start_offboard(self) -> bool:
+        return await self._call("offboard")
+
+    def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
+        self.setpoints.append(vel_ned)
+
+    async def hold(self) -> bool:
+        return await self._call("hold")
+
+    async def land(self) -> bool:
+        return await self._call("land")
+
+    async def rtl(self) -> bool:
+        return await self._call("rtl")
+
+    def set_led(self, rgb: tuple[int, int, int]) -> None:
+        return None
+
+
+class GcsLink(StandaloneLink):
+    """A standalone link whose ``connected`` a test can switch off."""
+
+    up = True
+
+    @property
+    def connected(self) -> bool:
+        return self.up
+
+
+class Clocks:
+    """Hand-driven monotonic and wall clocks."""
+
+    def __init__(self) -> None:
+        self.mono = 1000.0
+        self.wall = 1.75e9
+
+    def advance(self, s: float) -> None:
+        self.mono += s
+        self.wall += s

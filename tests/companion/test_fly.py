@@ -13,6 +13,8 @@ from companion.lifecycle import Phase
 from sim.sitl import Flavour, SimFleet
 from tests.companion.helpers import fleet_config, make_agent, short_show
 
+# MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
+LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}
 pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 
 
@@ -46,7 +48,7 @@ async def test_one_agent_flies_and_lands(
 ) -> None:
     show = short_show(5.0)
     async with SimFleet(fleet_config(show, flavour, wind=WIND)) as fleet:
-        agent, _link = make_agent(fleet.api_ports[0], 1, show, 3.0, api, log_dir=tmp_path)
+        agent, _link = make_agent(fleet.api_ports[0], 1, show, LEAD_S[api], api, log_dir=tmp_path)
         async with asyncio.timeout(30):
             code = await agent.run()
         phases = [str(t.new) for t in agent.life.history]
@@ -69,7 +71,7 @@ async def test_one_agent_flies_and_lands(
 
 
 async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> None:
-    show = short_show(duration=7.0)
+    show = short_show(duration=6.0)
     async with SimFleet(fleet_config(show)) as fleet:
         made = [make_agent(fleet.api_ports[i], i + 1, show, 3.0) for i in range(3)]
         agents = [a for a, _ in made]

@@ -1,0 +1,270 @@
+"""Each failsafe, sans-io: the agent's tick against an in-memory autopilot and clocks."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator
+
+import numpy as np
+import pytest
+
+from companion.agent import Agent, AgentConfig, show_id_of
+from companion.autopilot import parse_fc_url
+from companion.ground_link import LoadShow
+from companion.lifecycle import Phase
+from companion.safety import inside_polygon, predicted_breach
+from shared.frames import ned_to_local
+from shared.show.load import parse_show
+from tests.companion.helpers import KEY, Clocks, FakeAutopilot, GcsLink, short_show
+
+SHOW = short_show(8.0)
+DT = 0.02
+Rig = tuple[Agent, FakeAutopilot, Clocks, GcsLink]
+
+
+def phase_of(agent: Agent) -> Phase:
+    return agent.life.phase
+
+
+@pytest.fixture
+async def rig() -> AsyncIterator[Rig]:
+    """An agent in the show phase at show time 1 s, over its reference, nothing failing."""
+    clocks = Clocks()
+    link = GcsLink()
+    cfg = AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None)
+    agent = Agent(cfg, link, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
+    fake = FakeAutopilot()
+    agent.fc = fake
+    await agent.open()
+    agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
+    assert agent.show is not None
+    agent.show.start_utc = clocks.wall - 1.0
+    agent.life.phase = Phase.SHOW
+    agent._streaming_since = clocks.mono
+    put_on_reference(agent, fake)
+    async with asyncio.TaskGroup() as tg:
+        agent._tg = tg
+        yield agent, fake, clocks, link
+        agent._probe.close()
+        if agent.nlink is not None:
+            agent.nlink.close()
+
+
+def put_on_reference(agent: Agent, fake: FakeAutopilot, dz: float = 0.0) -> None:
+    assert agent.show is not None
+    ts = agent.show_time()
+    assert ts is not None
+    p = agent._reference(ts).pos[0] - agent.show.home
+    p[2] += dz
+    n = -ned_to_local(-p)  # local → NED is its own inverse
+    fake.telemetry.pos_ned = (float(n[0]), float(n[1]), float(n[2]))
+
+
+async def tick(agent: Agent, clocks: Clocks, n: int = 1) -> None:
+    for _ in range(n):
+        clocks.advance(DT)
+        await agent._tick(DT)
+        await asyncio.sleep(0)  # let spawned commands run
+
+
+async def test_nothing_failing_keeps_the_show(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks, 10)
+    assert phase_of(agent) is Phase.SHOW
+    assert len(fake.setpoints) == 10
+    assert agent.failsafe == ""
+    assert fake.calls == []
+
+
+async def test_low_battery_lands(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks)
+    fake.telemetry.battery = 0.15
+    await tick(agent, clocks, 2)
+    assert phase_of(agent) is Phase.LANDING
+    assert "land" in fake.calls
+    assert agent.stats.failsafes == ["low battery 15%"]
+    n = len(fake.setpoints)
+    await tick(agent, clocks, 5)
+    assert len(fake.setpoints) == n  # no more setpoints once landing
+
+
+async def test_predicted_altitude_breach_holds_then_lands(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    top = parse_show(SHOW).limits.max_altitude
+    assert agent.show is not None
+    up = top - float(agent._reference(1.0).pos[0][2]) - 0.5  # 0.5 m under the ceiling
+    put_on_reference(agent, fake, dz=up)
+    fake.telemetry.vel_ned = (0.0, 0.0, -1.0)  # climbing 1 m/s: over the top in 0.5 s
+    await tick(agent, clocks)
+    assert phase_of(agent) is Phase.HOLD
+    assert fake.calls[-1] == "hold"
+    assert "altitude" in agent.failsafe
+    assert "predicted above" in agent.failsafe
+    await tick(agent, clocks, int(agent.cfg.hold_then_land_s / DT) - 5)
+    assert phase_of(agent) is Phase.HOLD
+    await tick(agent, clocks, 10)
+    assert phase_of(agent) is Phase.LANDING
+    assert fake.calls[-1] == "land"
+
+
+async def test_predicted_geofence_breach_holds_then_lands(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    assert agent.show is not None
+    home = agent.show.home
+    fake.telemetry.pos_ned = (47.0 - home[0], 0.0 - home[1], -3.0)  # 3 m inside the fence
+    fake.telemetry.vel_ned = (3.0, 0.0, 0.0)  # north at 3 m/s: out in 1 s
+    await tick(agent, clocks)
+    assert phase_of(agent) is Phase.HOLD
+    assert agent.failsafe.startswith("geofence breach predicted")
+    await tick(agent, clocks, int(agent.cfg.hold_then_land_s / DT) + 5)
+    assert phase_of(agent) is Phase.LANDING
+    assert fake.calls[-2:] == ["hold", "land"]
+
+
+def test_predicted_breach_is_pure() -> None:
+    show = parse_show(SHOW)
+    z = np.zeros(3)
+    assert predicted_breach(np.array([0.0, 0.0, 5.0]), z, 1.5, show) == ""
+    assert "altitude" in predicted_breach(
+        np.array([0.0, 0.0, show.limits.max_altitude - 1]), np.array([0, 0, 1.0]), 1.5, show
+    )
+    assert "geofence" in predicted_breach(np.array([49.0, 0, 5]), np.array([1.0, 0, 0]), 1.5, show)
+    assert "geofence" in predicted_breach(np.array([60.0, 0, 5]), z, 1.5, show)
+    sq = [(0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0)]
+    assert inside_polygon(0.5, 0.5, sq)
+    assert not inside_polygon(1.5, 0.5, sq)
+
+
+@pytest.mark.parametrize(
+    ("offset", "limit", "refused"),
+    [(0.2, 0.05, "clock not synced: offset 200 ms > 50 ms"), (0.02, 0.05, ""),
+     (None, 0.05, "clock not synced: no SYSTEM_TIME from the autopilot"), (None, math.inf, "")],
+)  # fmt: skip
+async def test_clock_not_synced_refuses_to_start(
+    rig: Rig, offset: float | None, limit: float, refused: str
+) -> None:
+    agent, fake, clocks, link = rig
+    agent.life.phase = Phase.LOADED
+    agent.cfg.max_clock_offset_s = limit
+    agent.cfg.connect_timeout_s = 0.3  # how long it waits for SYSTEM_TIME
+    fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on the ground at home
+    if offset is not None:
+        fake.telemetry.fc_unix = clocks.wall - offset
+        fake.telemetry.fc_unix_at = clocks.wall
+    assert await agent._preflight() == refused
+    if refused:
+        from companion.ground_link import StartAt
+
+        await agent._apply(StartAt("start", clocks.wall + 5))
+        await asyncio.sleep(0.01 if offset is not None else 0.4)
+        assert phase_of(agent) is Phase.LOADED  # back to loaded, never armed
+        assert "arm" not in fake.calls
+        assert link.acks[-1] == ("start", False, f"pre-flight failed: {refused}")
+
+
+@pytest.mark.parametrize(
+    ("policy", "phase", "call"),
+    [("continue", Phase.SHOW, None), ("hold", Phase.HOLD, "hold"), ("land", Phase.LANDING, "land")],
+)
+async def test_lost_gcs_policy(rig: Rig, policy: str, phase: Phase, call: str | None) -> None:
+    agent, fake, clocks, link = rig
+    agent.cfg.gcs_policy = policy  # type: ignore[assignment]
+    agent.cfg.gcs_timeout_s = 2.0
+    link.up = False
+    await tick(agent, clocks)
+    assert phase_of(agent) is Phase.SHOW  # not before the timeout
+    await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) + 2)
+    assert phase_of(agent) is phase
+    if call is None:
+        assert agent.failsafe == ""
+        assert fake.calls == []
+        # Default: continue, then land at the show's end.
+        clocks.advance(8.0)
+        await tick(agent, clocks, 2)
+        assert phase_of(agent) is Phase.LANDING
+        assert fake.calls[-1] == "land"
+    else:
+        assert agent.failsafe == "ground link lost"
+        assert fake.calls[-1] == call
+
+
+async def test_gcs_back_before_the_timeout_changes_nothing(rig: Rig) -> None:
+    agent, _fake, clocks, link = rig
+    agent.cfg.gcs_policy = "land"
+    agent.cfg.gcs_timeout_s = 1.0
+    link.up = False
+    await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) - 10)
+    link.up = True
+    await tick(agent, clocks, 20)
+    link.up = False
+    await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) - 10)
+    assert phase_of(agent) is Phase.SHOW
+
+
+async def test_lost_neighbours_continue_on_leader_pinning(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    assert agent.show is not None
+    assert agent.nlink is not None
+    table = agent.show.table
+    assert table.slots == [2, 3]
+    # Both neighbours are heard, then fall silent.
+    from shared.neighbour_packet import NeighbourPacket, encode
+
+    ref = agent._reference(1.0)
+    for s in (2, 3):
+        p = tuple(float(x) for x in ref.pos[s - 1])
+        pkt = NeighbourPacket(s, agent.show.show_id, 1, 1.0, p, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        agent.nlink.on_datagram(encode(pkt, KEY))
+    from companion.neighbours import Peer
+
+    agent.set_peers({s: Peer(s, s, "127.0.0.1", 9) for s in (1, 2, 3)})
+    for s in (2, 3):
+        pkt = NeighbourPacket(s, agent.show.show_id, 2, 1.01, p, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        agent.nlink.on_datagram(encode(pkt, KEY))
+    assert table.alive(clocks.mono) == [True, True]
+    await tick(agent, clocks, 60)  # 1.2 s of silence: both dropped
+    assert table.alive(clocks.mono) == [False, False]
+    assert phase_of(agent) is Phase.SHOW
+    assert agent.failsafe == ""
+    # Still tracking the leader: displaced 1 m east of the reference, it steers back west.
+    put_on_reference(agent, fake)
+    n = fake.telemetry.pos_ned
+    assert n is not None
+    fake.telemetry.pos_ned = (n[0], n[1] + 1.0, n[2])
+    await tick(agent, clocks, 5)
+    v_east = [sp[1] for sp in fake.setpoints[-3:]]
+    assert all(np.isfinite(v_east))
+    assert max(v_east) < -0.1, v_east
+
+
+async def test_fc_link_loss_stops_commanding_and_recovers(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks, 5)
+    n = len(fake.setpoints)
+    fake.ok = False
+    await tick(agent, clocks, 20)
+    assert len(fake.setpoints) == n  # nothing sent while the link is down
+    assert agent.failsafe == "flight-controller link lost"
+    assert agent.status().fc_link is False
+    assert agent.status().failsafe == agent.failsafe
+    fake.ok = True
+    fake.handshakes = 2
+    await tick(agent, clocks, 5)
+    await asyncio.sleep(0.3)  # _enter_offboard waits for setpoints to stream
+    assert len(fake.setpoints) == n + 5
+    assert agent.failsafe == ""
+    assert phase_of(agent) is Phase.SHOW
+    assert fake.calls == ["offboard"]  # re-entered offboard
+
+
+async def test_fc_link_back_with_the_autopilot_landing_lands(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks, 2)
+    fake.ok = False
+    await tick(agent, clocks, 5)
+    fake.ok = True
+    fake.telemetry.mode = "land"
+    await tick(agent, clocks, 2)
+    assert phase_of(agent) is Phase.LANDING

@@ -58,7 +58,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--fc", required=True, help="udpin://, udpout://, tcp://HOST:PORT or serial:DEV:BAUD"
     )
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto")
-    p.add_argument("--api", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    p.add_argument(
+        "--api", choices=("pymavlink", "mavsdk"), default="pymavlink",
+        help="MAVLink client: pymavlink (default; writes the .tlog) or MAVSDK-Python 4",
+    )  # fmt: skip
     p.add_argument("--mqtt", help="GCS broker URL (mqtt://HOST:PORT); without it: standalone")
     p.add_argument("--bind", default=None, help="neighbour UDP HOST:PORT (default per --peers)")
     p.add_argument("--peers", default="auto", help="peer table JSON file, or 'auto'")
@@ -118,4 +121,9 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg, link = build(args)
     agent = Agent(cfg, link)
-    return asyncio.run(agent.run())
+    try:
+        return asyncio.run(agent.run())
+    except ConnectionError as exc:  # the FC link cannot be opened (serial port, TCP refused)
+        raise ConfigError(
+            "cannot open the flight-controller link", where=args.fc, why=str(exc)
+        ) from None

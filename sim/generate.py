@@ -80,12 +80,38 @@ def _sphere(n: int, radius: float) -> F64:
     )
 
 
+_EXACT_MATCH_MAX = 2000
+"""Up to this many drones the assignment is the exact optimum (``linear_sum_assignment``)."""
+
+_SLAB = 500
+
+
 def _match(prev: F64, nxt: F64) -> F64:
-    """Reorder ``nxt`` so slot i goes where the squared-distance assignment sends it."""
-    cost = ((prev[:, None, :] - nxt[None, :, :]) ** 2).sum(-1)
-    _, col = linear_sum_assignment(cost)
-    out: F64 = nxt[col]
-    return out
+    """Reorder ``nxt`` so slot i goes where the squared-distance assignment sends it.
+
+    Exact up to ``_EXACT_MATCH_MAX`` drones. Larger fleets (the exact O(N³)
+    assignment takes minutes at 5 000) are cut into equal-count slabs along the
+    axis both shapes spread over most, in the same order on both sides, and each
+    slab pair is matched exactly: paths keep their order along that axis, so
+    slabs cannot cross each other.
+    """
+    n = len(prev)
+    if n <= _EXACT_MATCH_MAX:
+        cost = ((prev[:, None, :] - nxt[None, :, :]) ** 2).sum(-1)
+        _, col = linear_sum_assignment(cost)
+        out: F64 = nxt[col]
+        return out
+    axis = int(np.argmax(np.ptp(prev, axis=0) * np.ptp(nxt, axis=0)))
+    others = [c for c in range(3) if c != axis]
+    ia = np.lexsort([prev[:, c] for c in others[::-1]] + [prev[:, axis]])
+    ib = np.lexsort([nxt[:, c] for c in others[::-1]] + [nxt[:, axis]])
+    res = np.empty_like(nxt)
+    k = max(1, round(n / _SLAB))
+    for sa, sb in zip(np.array_split(ia, k), np.array_split(ib, k), strict=True):
+        cost = ((prev[sa][:, None, :] - nxt[sb][None, :, :]) ** 2).sum(-1)
+        _, col = linear_sum_assignment(cost)
+        res[sa] = nxt[sb][col]
+    return res
 
 
 def _colors_hsv(n: int, hue0: float, spread: float, v: float = 1.0) -> list[list[int]]:
@@ -313,8 +339,8 @@ def _fit_to_limits(show: dict[str, Any]) -> dict[str, Any]:
         cs = compile_show(parse_show(show))
         ts = np.arange(0.0, cs.duration, 0.1)
         ratio = 0.0
-        for k in range(0, len(ts), 200):
-            smp = cs.sample(ts[k : k + 200])
+        for k in range(0, len(ts), 50):  # max over chunks: small ones stay in cache
+            smp = cs.sample(ts[k : k + 50])
             v, a = smp.vel, smp.acc
             ratio = max(
                 ratio,

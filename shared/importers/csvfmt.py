@@ -14,6 +14,7 @@ import re
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shared.errors import ShowError
 from shared.frames import F64
@@ -123,28 +124,91 @@ def _printable(s: str) -> str:
     return "".join(ch for ch in s if ch.isprintable()).strip()[:200]
 
 
+def format_rows(cols: list[tuple[NDArray[np.int64], int]]) -> tuple[bytes, NDArray[np.int64]]:
+    """CSV text of fixed-point columns ``(integers v, decimals d)`` (each (R,)), one row a line.
+
+    Vectorised ``%.{d}f`` of ``v / 10**d``: a sign, the integer digits (at least
+    one), then ``.`` and exactly ``d`` digits. Returns the bytes and the end
+    offset of every row, so one call formats many files' rows at once and the
+    caller slices them apart.
+    """
+    rows = len(cols[0][0])
+    widths = []
+    for v, dec in cols:
+        top = int(np.abs(v).max()) if rows else 0
+        widths.append(max(len(str(top)), dec + 1))
+    total = sum(w + 1 + (1 if dec else 0) + 1 for w, (_, dec) in zip(widths, cols, strict=True))
+    ch = np.empty((rows, total), dtype=np.uint8)
+    kp = np.ones((rows, total), dtype=bool)
+    j = 0
+    for k, ((v, dec), w) in enumerate(zip(cols, widths, strict=True)):
+        neg = v < 0
+        a = np.abs(v)
+        ch[:, j] = ord("-")
+        kp[:, j] = neg
+        j += 1
+        # digits from the least significant: column of digit i (0 = units of 10**-dec)
+        col_of = [j + w - 1 - i + (1 if dec and i < dec else 0) for i in range(w)]
+        nd = np.ones(rows, dtype=np.int8)  # digits of |v|, at least one
+        for i in range(w):
+            q = a // 10
+            ch[:, col_of[i]] = (a - q * 10).astype(np.uint8) + ord("0")
+            if i >= dec + 1:  # integer digits beyond the first: kept while |v| has them
+                kp[:, col_of[i]] = nd > i
+            a = q
+            if i + 1 < w:
+                nd += a > 0
+        if dec:
+            ch[:, j + w - dec] = ord(".")
+        j += w + (1 if dec else 0)
+        ch[:, j] = ord("\n") if k == len(cols) - 1 else ord(",")
+        j += 1
+    ends: NDArray[np.int64] = np.cumsum(kp.sum(axis=1, dtype=np.int64))
+    return ch[kp].tobytes(), ends
+
+
+_EXPORT_CHUNK = 200
+"""Samples per evaluation chunk: memory stays (chunk, N, 3), not the whole show."""
+
+_EXPORT_BLOCK_ROWS = 400_000
+"""Rows formatted per vectorised call (a few drones' files at once)."""
+
+
 def export_csv(show: Show, frame: Frame = "nwu", dt: float = 0.1) -> dict[str, bytes]:
-    """Per-drone CSV files (``drone_0001.csv`` …) sampled every dt s in NWU or NED."""
+    """Per-drone CSV files (``drone_0001.csv`` …) sampled every dt s in NWU or NED.
+
+    Positions are written with 4 decimals (0.1 mm), times in integer ms,
+    colours as integers, exactly like ``%d,%.4f,%.4f,%.4f,%d,%d,%d``.
+    """
+    if frame not in ("nwu", "ned"):
+        raise ShowError(f"unknown frame {frame!r}", where="--frame", why="nwu or ned")
     cs = compile_show(show)
     ts = np.arange(0.0, cs.duration + 1e-9, dt)
     if ts[-1] < cs.duration - 1e-9:
         ts = np.append(ts, cs.duration)
-    pos = cs.sample(ts).pos
-    col = cs.colors(ts)
-    if frame == "nwu":
-        pos[..., 1] = -pos[..., 1]
-        head = HEADER
-    elif frame == "ned":
-        pos[..., 2] = -pos[..., 2]
-        head = HEADER
-    else:
-        raise ShowError(f"unknown frame {frame!r}", where="--frame", why="nwu or ned")
+    n_t, n = len(ts), cs.n
+    # fixed point, drone-major (N, T, 3): 0.1 mm int64 positions, uint8 colours
+    q = np.empty((n, n_t, 3), dtype=np.int64)
+    col = np.empty((n, n_t, 3), dtype=np.uint8)
+    flip = 1 if frame == "nwu" else 2  # NWU: y west = −east; NED: z down = −up
+    for k0 in range(0, n_t, _EXPORT_CHUNK):
+        tc = ts[k0 : k0 + _EXPORT_CHUNK]
+        pos = cs.sample(tc).pos
+        pos[..., flip] = -pos[..., flip]
+        q[:, k0 : k0 + len(tc)] = np.rint(pos * 1e4).astype(np.int64).transpose(1, 0, 2)
+        col[:, k0 : k0 + len(tc)] = cs.colors(tc).transpose(1, 0, 2)
     ms = np.rint(ts * 1000).astype(np.int64)
+    head = (HEADER + "\n").encode()
     out: dict[str, bytes] = {}
-    for i in range(cs.n):
-        buf = io.StringIO()
-        buf.write(head + "\n")
-        block = np.column_stack((ms, np.round(pos[:, i], 4), col[:, i]))
-        np.savetxt(buf, block, fmt=["%d", "%.4f", "%.4f", "%.4f", "%d", "%d", "%d"], delimiter=",")
-        out[f"drone_{i + 1:04d}.csv"] = buf.getvalue().encode()
+    per = max(1, _EXPORT_BLOCK_ROWS // n_t)
+    for i0 in range(0, n, per):
+        i1 = min(i0 + per, n)
+        qb, cb = q[i0:i1].reshape(-1, 3), col[i0:i1].reshape(-1, 3).astype(np.int64)
+        cols = [(np.tile(ms, i1 - i0), 0)]
+        cols += [(qb[:, c], 4) for c in range(3)]
+        cols += [(cb[:, c], 0) for c in range(3)]
+        text, ends = format_rows(cols)
+        starts = np.concatenate(([0], ends[n_t - 1 :: n_t]))
+        for j in range(i1 - i0):
+            out[f"drone_{i0 + j + 1:04d}.csv"] = head + text[starts[j] : starts[j + 1]]
     return out

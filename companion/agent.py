@@ -83,6 +83,37 @@ class AgentConfig:
     connect_timeout_s: float = 15.0
     exit_when_landed: bool = True
     controller: str = "smdo-dsc"
+    reference_block: int = 50  # ticks of show reference sampled at once (0: exact each tick)
+
+
+class ReferenceBlocks:
+    """The show's reference sampled ahead on a grid (one vectorised evaluation per block)
+    and linearly interpolated in between: per tick this costs a few array ops instead of
+    a full show evaluation. With a 20 ms grid the interpolation error is below
+    h²/8 · |a| (0.2 mm at 4 m/s²). ``block`` 0 evaluates the show exactly every call."""
+
+    def __init__(self, cs: CompiledShow, step_s: float, block: int) -> None:
+        self.cs, self.h, self.block = cs, step_s, block
+        self.t0 = math.inf
+        self._arrays: tuple[np.ndarray, ...] = ()
+
+    def at(self, t: float) -> Reference:
+        if self.block <= 0:
+            return self.cs.reference(t)
+        h = self.h
+        x = (t - self.t0) / h
+        if not 0.0 <= x < self.block:
+            self.t0 = math.floor(t / h) * h
+            ts = np.minimum(self.t0 + np.arange(self.block + 1) * h, self.cs.duration)
+            sm = self.cs.sample(ts)
+            self._arrays = (
+                sm.pos, sm.vel, sm.acc, sm.leader.pos, sm.leader.vel, sm.offset, sm.offset_vel,
+            )  # fmt: skip
+            x = (t - self.t0) / h
+        i = min(int(x), self.block - 1)
+        f = x - i
+        g = 1.0 - f
+        return Reference(*(a[i] * g + a[i + 1] * f for a in self._arrays))
 
 
 @dataclass
@@ -96,6 +127,7 @@ class LoadedShow:
     limits: CommandLimits
     home: np.ndarray  # (3,) planned ground home of this slot, local frame
     start_utc: float | None = None
+    refs: ReferenceBlocks | None = None
 
 
 @dataclass
@@ -272,6 +304,7 @@ class Agent:
         self.show = LoadedShow(
             cs, cmd.slot, cmd.neighbour_key, cmd.show_id, table,
             make_controller(self.cfg.controller, 1, gains, limits), limits, home,
+            refs=ReferenceBlocks(cs, 1.0 / self.cfg.rate, self.cfg.reference_block),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
         nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
@@ -318,7 +351,8 @@ class Agent:
     def _reference(self, ts: float) -> Reference:
         assert self.show is not None
         cs = self.show.cs
-        ref = cs.reference(min(max(ts, 0.0), cs.duration))
+        t = min(max(ts, 0.0), cs.duration)
+        ref = self.show.refs.at(t) if self.show.refs is not None else cs.reference(t)
         floor = self.cfg.air_floor_m
         low = ref.pos[:, 2] < floor
         if low.any():

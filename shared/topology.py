@@ -10,10 +10,11 @@ padded with zero weights, so the hot path has no Python loop over drones.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
@@ -27,7 +28,7 @@ from shared.show.model import (
     TreeTopology,
 )
 
-__all__ = ["Graph", "build_graph", "graph_from_edges"]
+__all__ = ["FleetNeighbourInputs", "Graph", "build_graph", "graph_from_edges"]
 
 I64 = NDArray[np.int64]
 
@@ -48,6 +49,23 @@ class Graph:
         d: F64 = self.weight.sum(axis=1)
         return d
 
+    @property
+    def matrix(self) -> Any:
+        """The weights a_ij as a sparse (N, N) CSR matrix (built once): ``matrix @ x`` is
+        Σ_k a_ik x[nbr[i, k]] for x (N, 3), summed over k in order."""
+        m = self.__dict__.get("_matrix")
+        if m is None:
+            n, k = self.nbr.shape
+            m = csr_matrix(
+                (self.weight.ravel(), self.nbr.ravel(), np.arange(0, n * k + 1, k)), shape=(n, n)
+            )
+            object.__setattr__(self, "_matrix", m)
+        return m
+
+    def fleet_inputs(self, pos: F64, vel: F64, ref_pos: F64, ref_vel: F64) -> FleetNeighbourInputs:
+        """Like :meth:`inputs`, from (N, 3) arrays, without gathering (N, K, 3) copies."""
+        return FleetNeighbourInputs(self, pos, vel, ref_pos, ref_vel)
+
     def inputs(self, state: FleetState, ref: Reference) -> NeighbourInputs:
         """Neighbour data when the whole fleet is simulated together (rehearsal)."""
         return NeighbourInputs(
@@ -58,6 +76,38 @@ class Graph:
             weight=self.weight,
             pin=self.pin,
         )
+
+
+_GATHERED = ("pos", "vel", "ref_pos", "ref_vel")
+
+
+class FleetNeighbourInputs(NeighbourInputs):
+    """:class:`NeighbourInputs` of a fleet simulated together (the rehearsal's hot path).
+
+    The consensus sums are one sparse product each on the (N, 3) arrays; the
+    (N, K, 3) fields are gathered only when something reads them.
+    """
+
+    def __init__(self, graph: Graph, pos: F64, vel: F64, ref_pos: F64, ref_vel: F64) -> None:
+        object.__setattr__(self, "weight", graph.weight)
+        object.__setattr__(self, "pin", graph.pin)
+        object.__setattr__(self, "_graph", graph)
+        object.__setattr__(self, "_src", (pos, vel, ref_pos, ref_vel))
+
+    def __getattr__(self, name: str) -> F64:
+        if name in _GATHERED:
+            src: F64 = self.__dict__["_src"][_GATHERED.index(name)]
+            out: F64 = src.take(self.__dict__["_graph"].nbr, axis=0)
+            object.__setattr__(self, name, out)
+            return out
+        raise AttributeError(name)
+
+    def offset_sums(self) -> tuple[F64, F64]:
+        m = self.__dict__["_graph"].matrix
+        pos, vel, ref_pos, ref_vel = self.__dict__["_src"]
+        e: F64 = m @ (pos - ref_pos)
+        f: F64 = m @ (vel - ref_vel)
+        return e, f
 
 
 def graph_from_edges(n: int, edges: list[tuple[int, int, float]]) -> Graph:

@@ -19,8 +19,11 @@ not a fit to that paper's data. The result is an extra *air velocity* (m/s,
 local frame, z up) that the rehearsal adds to the wind, so both plants take it
 through their usual disturbance input.
 
-Candidate pairs come from a k-d tree refreshed every ``refresh_s`` with a
-margin for the motion in between; each step then evaluates only those pairs.
+Candidate pairs come from a k-d tree, refreshed when some drone has moved more
+than ``margin / 2`` relative to the fleet's mean motion since the last refresh
+(so every pair distance has changed by less than ``margin``); a pair is kept
+only if it can enter the wake within that margin. Each step then evaluates
+only those pairs. (A rigid translation of the whole fleet needs no refresh.)
 """
 
 from __future__ import annotations
@@ -70,37 +73,56 @@ def wake_velocity(dz: F64, r: F64, p: WakeParams) -> F64:
 
 @dataclass
 class DownwashModel:
-    """Fleet downwash, vectorised over candidate pairs (no loop over drones)."""
+    """Fleet downwash, vectorised over candidate pairs (no loop over drones).
+
+    ``margin`` (m) is the relative motion allowed between candidate refreshes.
+    ``max_speed`` is kept for callers that pass it; the refresh no longer needs it.
+    """
 
     params: WakeParams = field(default_factory=WakeParams)
-    refresh_s: float = 0.1
-    max_speed: float = 8.0  # m/s, bounds the relative motion between refreshes
+    margin: float = 1.0
+    max_speed: float = 8.0
     _pairs: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    _pos_ref: F64 | None = None
     _t_ref: float = -math.inf
+    refreshes: int = 0
 
     def _refresh(self, pos: F64) -> None:
         p = self.params
-        margin = 2 * self.max_speed * self.refresh_s
-        # Scale z so that a sphere of radius √2·(r_max+margin) holds the whole wake cylinder.
-        k = (p.r_max + margin) / (p.dz_max + margin)
+        m = self.margin
+        tan = math.tan(math.radians(p.half_angle_deg))
+        # Scale z so that a sphere of radius √2·(r_max+m) holds the whole wake cylinder.
+        k = (p.r_max + m) / (p.dz_max + m)
         q = pos * np.array([1.0, 1.0, k])
-        pairs = cKDTree(q).query_pairs(math.sqrt(2) * (p.r_max + margin), output_type="ndarray")
+        pairs = cKDTree(q).query_pairs(math.sqrt(2) * (p.r_max + m), output_type="ndarray")
         pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        # Keep only pairs that can be inside the wake cylinder before the next refresh.
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        # Keep only pairs that can be inside the wake before the next refresh: with every
+        # pair distance changing by less than m, r < R(Δz) = r0 + Δz·tanθ later needs
+        # r_now − m < r0 + (|Δz_now| + m)·tanθ now, and |Δz_now| < dz_max + m.
         d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-        near = (np.hypot(d[:, 0], d[:, 1]) < p.r_max + margin) & (
-            np.abs(d[:, 2]) < p.dz_max + margin
-        )
+        adz = np.abs(d[:, 2])
+        near = (np.hypot(d[:, 0], d[:, 1]) < p.r0 + (adz + m) * tan + m) & (adz < p.dz_max + m)
         self._pairs = pairs[near]
+        self._pos_ref = pos.copy()
+        self.refreshes += 1
 
-    def velocity(self, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None) -> F64:
-        """Downwash air velocity (N, 3) m/s at time t; only airborne drones make a wake."""
-        if t - self._t_ref >= self.refresh_s or t < self._t_ref:
+    def _stale(self, t: float, pos: F64) -> bool:
+        if self._pos_ref is None or t < self._t_ref or self._pos_ref.shape != pos.shape:
+            return True
+        u = pos - self._pos_ref
+        u -= u.mean(axis=0)
+        return bool(np.einsum("ij,ij->i", u, u).max() > 0.25 * self.margin**2)
+
+    def add_to(
+        self, out: F64, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None
+    ) -> None:
+        """Add the downwash air velocity at time t to ``out`` (N, 3) m/s in place."""
+        if self._stale(t, pos):
             self._refresh(pos)
-            self._t_ref = t
-        out = np.zeros_like(pos, dtype=np.float64)
+        self._t_ref = t
         if self._pairs.size == 0:
-            return out
+            return
         i, j = self._pairs[:, 0], self._pairs[:, 1]
         d = pos[j] - pos[i]
         r = np.hypot(d[:, 0], d[:, 1])
@@ -111,5 +133,10 @@ class DownwashModel:
             w_i = w_i * airborne[j]
             w_j = w_j * airborne[i]
         n = pos.shape[0]
-        out[:, 2] = np.bincount(i, w_i, minlength=n) + np.bincount(j, w_j, minlength=n)
+        out[:, 2] += np.bincount(i, w_i, minlength=n) + np.bincount(j, w_j, minlength=n)
+
+    def velocity(self, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None) -> F64:
+        """Downwash air velocity (N, 3) m/s at time t; only airborne drones make a wake."""
+        out = np.zeros_like(pos, dtype=np.float64)
+        self.add_to(out, t, pos, airborne)
         return out

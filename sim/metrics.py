@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from shared.frames import F64
 
-__all__ = ["ErrorStats", "inside_polygon", "min_separation"]
+__all__ = ["ErrorStats", "SeparationTracker", "inside_polygon", "min_separation"]
 
 _BIN = 0.001
 _BINS = 100_000  # 100 m
@@ -75,6 +75,13 @@ def min_separation(pos: F64, mask: np.ndarray | None = None) -> tuple[float, int
     d, j = cKDTree(pos[idx]).query(pos[idx], k=2)
     k = int(np.argmin(d[:, 1]))
     return float(d[k, 1]), int(idx[k]), int(idx[j[k, 1]])
+
+
+class SeparationTracker:
+    """:func:`min_separation` for a sequence of fleet positions (placeholder)."""
+
+    def min_separation(self, pos: F64, mask: np.ndarray | None = None) -> tuple[float, int, int]:
+        return min_separation(pos, mask)
 
 
 def inside_polygon(xy: F64, polygon: F64) -> np.ndarray:

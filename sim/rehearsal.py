@@ -25,15 +25,16 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.control.types import NeighbourInputs, Reference
+from shared.control.types import Reference
 from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
 from sim.downwash import DownwashModel
-from sim.metrics import ErrorStats, inside_polygon, min_separation
+from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_separation
 from sim.plant import MultirotorPlant, make_plant
 from sim.sensors import SensorModel, sensor_spec
 from sim.wind import parse_wind
@@ -120,22 +121,21 @@ def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
 class _Blocks:
     """The show sampled ahead in blocks of steps; ``at(k)`` gives step k's reference."""
 
-    def __init__(self, cs: CompiledShow, dt: float, steps: int, nbr: np.ndarray) -> None:
-        self.cs, self.dt, self.steps, self.nbr = cs, dt, steps, nbr
-        self.b = _block(cs.n * max(1, nbr.shape[1]))
+    def __init__(self, cs: CompiledShow, dt: float, steps: int) -> None:
+        self.cs, self.dt, self.steps = cs, dt, steps
+        self.b = _block(cs.n)
         self.k0 = -1
         self.s: ShowSample | None = None
 
-    def at(self, k: int) -> tuple[Reference, np.ndarray, np.ndarray]:
-        if self.s is None or not self.k0 <= k < self.k0 + self.b:
+    def at(self, k: int) -> Reference:
+        s = self.s
+        if s is None or not self.k0 <= k < self.k0 + self.b:
             self.k0 = k
             ks = np.arange(k, min(k + self.b, self.steps + 1))
             t = np.minimum(ks * self.dt, self.cs.duration)
-            self.s = self.cs.sample(t)
-            self.nb_pos = self.s.pos[:, self.nbr]
-            self.nb_vel = self.s.vel[:, self.nbr]
-        s, m = self.s, k - self.k0
-        ref = Reference(
+            s = self.s = self.cs.sample(t)
+        m = k - self.k0
+        return Reference(
             pos=s.pos[m],
             vel=s.vel[m],
             acc=s.acc[m],
@@ -144,7 +144,66 @@ class _Blocks:
             offset=s.offset[m],
             offset_vel=s.offset_vel[m],
         )
-        return ref, self.nb_pos[m], self.nb_vel[m]
+
+
+class _StepStats:
+    """Per-step fleet maxima (speed, climb, descent, altitude, acceleration) and the
+    command's total variation, buffered for ``rows`` steps and reduced per batch."""
+
+    def __init__(self, n: int, rows: int, dt: float) -> None:
+        self.dt, self.rows = dt, rows
+        self.vel = np.zeros((rows + 1, n, 3))  # row 0: the step before the batch
+        self.z = np.zeros((rows + 1, n))
+        self.cmd = np.zeros((rows + 1, n, 3))
+        self.j = self.jc = 0  # rows filled (state, command) after row 0
+        self.have_prev = self.have_prev_cmd = False
+        self.max_speed_xy = self.max_up = self.max_down = self.max_acc = 0.0
+        self.alt_max = -math.inf
+        self.cmd_tv = 0.0
+
+    def add(self, pos: np.ndarray, vel: np.ndarray) -> None:
+        if self.j == self.rows:
+            self.flush()
+        self.j += 1
+        self.vel[self.j] = vel
+        self.z[self.j] = pos[:, 2]
+
+    def add_cmd(self, vc: np.ndarray) -> None:
+        if self.jc == self.rows:
+            self._flush_cmd()
+        self.jc += 1
+        self.cmd[self.jc] = vc
+
+    def flush(self) -> None:
+        j = self.j
+        if j:
+            v, z = self.vel[1 : j + 1], self.z[1 : j + 1]
+            vxy = np.hypot(v[..., 0], v[..., 1])
+            self.max_speed_xy = max(self.max_speed_xy, float(vxy.max()))
+            self.max_up = max(self.max_up, float(v[..., 2].max()))
+            self.max_down = max(self.max_down, float(-v[..., 2].min()))
+            self.alt_max = max(self.alt_max, float(z.max()))
+            s = 0 if self.have_prev else 1
+            if j > s:
+                flying = self.z[s : j + 1] > AIRBORNE_Z
+                both = flying[1:] & flying[:-1]
+                if both.any():
+                    dv = self.vel[s + 1 : j + 1] - self.vel[s:j]
+                    dv2 = np.einsum("bnj,bnj->bn", dv, dv)[both]
+                    self.max_acc = max(self.max_acc, math.sqrt(float(dv2.max())) / self.dt)
+            self.vel[0], self.z[0] = self.vel[j], self.z[j]
+            self.have_prev, self.j = True, 0
+        self._flush_cmd()
+
+    def _flush_cmd(self) -> None:
+        j = self.jc
+        if j:
+            s = 0 if self.have_prev_cmd else 1
+            if j > s:
+                dc = self.cmd[s + 1 : j + 1] - self.cmd[s:j]
+                self.cmd_tv += float(np.sqrt(np.einsum("bnj,bnj->bn", dc, dc)).sum())
+            self.cmd[0] = self.cmd[j]
+            self.have_prev_cmd, self.jc = True, 0
 
 
 def rehearse(
@@ -203,50 +262,57 @@ def rehearse(
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
     fence_breaches = alt_breaches = 0
     edges = graph.edges
-    e0, e1 = (edges[:, 0], edges[:, 1]) if edges.size else (None, None)
-    nbr = graph.nbr
-    nb_w, nb_pin = graph.weight, graph.pin
-    blocks = _Blocks(cs, dt, steps, nbr)
-    max_speed_xy = max_up = max_down = max_acc = 0.0
-    alt_max = -math.inf
-    cmd_tv = 0.0
-    prev_cmd: np.ndarray | None = None
-    prev_vel: np.ndarray | None = None
-    prev_flying = np.zeros(n, dtype=bool)
+    # Formation errors x_i − r_i − (x_j − r_j) per edge as one sparse product.
+    inc = (
+        csr_matrix(
+            (
+                np.tile([1.0, -1.0], edges.shape[0]),
+                edges.ravel(),
+                np.arange(0, 2 * edges.shape[0] + 1, 2),
+            ),
+            shape=(edges.shape[0], n),
+        )
+        if edges.size
+        else None
+    )
+    blocks = _Blocks(cs, dt, steps)
+    rows = _block(n)
+    stats = _StepStats(n, rows, dt)
+    trk = np.zeros((rows, n))
+    frm = np.zeros((rows, edges.shape[0]))
+    jt = 0
+    sep = SeparationTracker()
     tick = max(1, steps // 100)
     r = 0
+    max_alt = show.limits.max_altitude
     for k in range(steps + 1):
         t = k * dt
-        ref, nb_rpos, nb_rvel = blocks.at(k)
+        ref = blocks.at(k)
         st = plant.state()
         pos, vel = st.pos, st.vel
         if t >= cfg.settle_s:
+            if jt == rows:
+                track.add(trk)
+                if inc is not None:
+                    form.add(frm)
+                jt = 0
             err = pos - ref.pos
-            track.add(np.sqrt(np.einsum("ij,ij->i", err, err)))
-            if e0 is not None:
-                de = err[e0] - err[e1]
-                form.add(np.sqrt(np.einsum("ij,ij->i", de, de)))
+            np.sqrt(np.einsum("ij,ij->i", err, err, out=trk[jt]), out=trk[jt])
+            if inc is not None:
+                de = inc @ err
+                np.sqrt(np.einsum("ij,ij->i", de, de, out=frm[jt]), out=frm[jt])
+            jt += 1
+        flying = pos[:, 2] > AIRBORNE_Z
         if k % sep_every == 0:
-            air = pos[:, 2] > AIRBORNE_Z
-            d, i, j = min_separation(pos, air)
+            d, i, j = sep.min_separation(pos, flying)
             if d < min_sep[0]:
                 min_sep = (d, i, j, t)
             if d < sep_limit:
                 sep_violations += 1
             if fence is not None:
-                fence_breaches += int((~inside_polygon(pos[air, :2], fence)).sum())
-            alt_breaches += int((pos[:, 2] > show.limits.max_altitude).sum())
-        vxy = np.hypot(vel[:, 0], vel[:, 1])
-        max_speed_xy = max(max_speed_xy, float(vxy.max()))
-        max_up = max(max_up, float(vel[:, 2].max()))
-        max_down = max(max_down, float(-vel[:, 2].min()))
-        alt_max = max(alt_max, float(pos[:, 2].max()))
-        flying = pos[:, 2] > AIRBORNE_Z
-        if prev_vel is not None and flying.any():
-            dv = (vel - prev_vel)[flying & prev_flying]
-            if dv.size:
-                max_acc = max(max_acc, math.sqrt(float(np.einsum("ij,ij->i", dv, dv).max())) / dt)
-        prev_vel, prev_flying = vel, flying
+                fence_breaches += int((~inside_polygon(pos[flying, :2], fence)).sum())
+            alt_breaches += int(np.count_nonzero(pos[:, 2] > max_alt))
+        stats.add(pos, vel)
         if k == steps:
             if r < n_rec and k % rec_every == 0:
                 r = _record(
@@ -254,23 +320,12 @@ def rehearse(
                 )
             break
         meas = sensors.measure(t, st)
-        nb = NeighbourInputs(
-            pos=meas.pos.take(nbr, axis=0),
-            vel=meas.vel.take(nbr, axis=0),
-            ref_pos=nb_rpos,
-            ref_vel=nb_rvel,
-            weight=nb_w,
-            pin=nb_pin,
-        )
+        nb = graph.fleet_inputs(meas.pos, meas.vel, ref.pos, ref.vel)
         cmd = ctrl.step(meas, ref, nb, dt)
-        vc = cmd.velocity()
-        if prev_cmd is not None:
-            dc = vc - prev_cmd
-            cmd_tv += float(np.sqrt(np.einsum("ij,ij->i", dc, dc)).sum())
-        prev_cmd = vc
+        stats.add_cmd(cmd.velocity())
         w = wind.velocity(t, pos)
         if wash is not None:
-            w += wash.velocity(t, pos, pos[:, 2] > AIRBORNE_Z)
+            wash.add_to(w, t, pos, flying)
         if r < n_rec and k % rec_every == 0:
             rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
             rec_air[r] = w[0]
@@ -280,6 +335,13 @@ def rehearse(
         plant.step(dt, cmd, w, cfg.substeps)
         if progress is not None and k % tick == 0:
             progress(k / steps)
+    if jt:
+        track.add(trk[:jt])
+        if inc is not None:
+            form.add(frm[:jt])
+    stats.flush()
+    max_speed_xy, max_up, max_down = stats.max_speed_xy, stats.max_up, stats.max_down
+    max_acc, alt_max, cmd_tv = stats.max_acc, stats.alt_max, stats.cmd_tv
     if progress is not None:
         progress(1.0)
     wall = time.perf_counter() - wall0

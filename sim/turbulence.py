@@ -213,17 +213,53 @@ class DrydenField:
             dt = t - self._t
             if self._dt is None or abs(dt - self._dt) > 1e-9 * max(1.0, dt):
                 self._rediscretise(dt)
-            for b in self._banks:
-                b.step(self.rng)
+            self._step_banks()
             self._t = t
         uvw = self._blend(pos, self.node_values())
         d = self.downwind
         right = np.array([-d[1], d[0], 0.0])  # 90° clockwise seen from above (x north, y east)
-        out: F64 = (
-            uvw[:, :1] * d[None, :]
-            + uvw[:, 1:2] * right[None, :]
-            + uvw[:, 2:3] * np.array([0.0, 0.0, 1.0])
-        )
+        out: F64 = uvw[:, :1] * d + uvw[:, 1:2] * right
+        out[:, 2] += uvw[:, 2]
+        return out
+
+    def _step_banks(self) -> None:
+        """Step the three banks: one draw of all their noise (the same stream as drawing
+        bank by bank), the two second-order banks (v, w) fused into one."""
+        u, v, w = self._banks
+        m = u.x.shape[0]
+        z = self.rng.standard_normal(m * (1 + 2 + 2))
+        u.x = u.ad[:, 0, :] * u.x + u.chol[:, 0, :] * z[:m, None]
+        c = self._vw_coeffs()
+        zz = z[m:].reshape(2 * m, 2)
+        z0, z1 = zz[:, 0], zz[:, 1]
+        x = np.concatenate((v.x, w.x))
+        x0, x1 = x[:, 0], x[:, 1]
+        y = np.empty_like(x)
+        y[:, 0] = c[0] * x0 + c[1] * x1 + c[4] * z0
+        y[:, 1] = c[2] * x0 + c[3] * x1 + c[5] * z0 + c[6] * z1
+        v.x, w.x = y[:m], y[m:]
+
+    def _vw_coeffs(self) -> F64:
+        """(7, 2M): a00, a01, a10, a11, l00, l10, l11 of the v and w banks, stacked."""
+        c = self.__dict__.get("_vw")
+        v, w = self._banks[1], self._banks[2]
+        of = self.__dict__.get("_vw_of")
+        if c is None or of is None or of[0] is not v or of[1] is not w:
+            a = np.concatenate((v.ad, w.ad))
+            lc = np.concatenate((v.chol, w.chol))
+            c = np.stack(
+                (
+                    a[:, 0, 0],
+                    a[:, 0, 1],
+                    a[:, 1, 0],
+                    a[:, 1, 1],
+                    lc[:, 0, 0],
+                    lc[:, 1, 0],
+                    lc[:, 1, 1],
+                )
+            )
+            self.__dict__["_vw"], self.__dict__["_vw_of"] = c, (v, w)
+        out: F64 = c
         return out
 
     def _rediscretise(self, dt: float) -> None:
@@ -245,19 +281,28 @@ class DrydenField:
         nx, ny, nz = self._shape
         g = (pos - self._origin) / np.array([self.dx, self.dx, self.dz])
         hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
-        g = np.clip(g, 0.0, hi - 1e-9)
+        np.clip(g, 0.0, hi - 1e-9, out=g)
         i0 = np.floor(g).astype(np.int64)
-        f = g - i0
-        out = np.zeros((pos.shape[0], 3))
-        wsq = np.zeros(pos.shape[0])
-        for cx in (0, 1):
-            wx = f[:, 0] if cx else 1 - f[:, 0]
-            for cy in (0, 1):
-                wy = f[:, 1] if cy else 1 - f[:, 1]
-                for cz in (0, 1):
-                    wz = f[:, 2] if cz else 1 - f[:, 2]
-                    w = wx * wy * wz
-                    idx = ((i0[:, 0] + cx) * ny + (i0[:, 1] + cy)) * nz + (i0[:, 2] + cz)
-                    out += w[:, None] * values[idx]
-                    wsq += w * w
-        return out / np.sqrt(wsq)[:, None]
+        f = (g - i0).T
+        n = pos.shape[0]
+        wa = np.empty((2, 3, n))  # weight of the lower and the upper node, per axis
+        np.subtract(1.0, f, out=wa[0])
+        wa[1] = f
+        # Corner weights w = wx·wy·wz, corner-major (8, N), corners ordered (cx, cy, cz);
+        # sums over the corner axis run corner by corner, in that order.
+        w = (wa[:, None, None, 0] * wa[None, :, None, 1] * wa[None, None, :, 2]).reshape(8, n)
+        base = (i0[:, 0] * ny + i0[:, 1]) * nz + i0[:, 2]
+        idx = _corner_offsets(ny, nz)[:, None] + base
+        vals = values.take(idx, axis=0)  # (8, N, 3)
+        vals *= w[:, :, None]
+        out: F64 = vals.sum(axis=0)
+        w *= w
+        out /= np.sqrt(w.sum(axis=0))[:, None]
+        return out
+
+
+def _corner_offsets(ny: int, nz: int) -> np.ndarray:
+    c = np.arange(8)
+    cx, cy, cz = c >> 2, (c >> 1) & 1, c & 1
+    out: np.ndarray = (cx * ny + cy) * nz + cz
+    return out

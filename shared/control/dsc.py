@@ -51,9 +51,11 @@ def consensus_velocity(
     err_self = state.pos - ref.pos
     # Σ_j a_ij (x_i − r_i − (x_j − r_j)) + b_i (x_i − r_i), and the feed-forward
     # Σ_j a_ij (ẋ_j + ṙ_i − ṙ_j) + b_i ṙ_i, as weighted sums over the K neighbours.
-    e = (d + pin)[:, None] * err_self - np.einsum("nk,nkj->nj", w, nb.pos - nb.ref_pos)
-    ff = (d + pin)[:, None] * ref.vel + np.einsum("nk,nkj->nj", w, nb.vel - nb.ref_vel)
-    u_d = (ff - k1 * e) / (d + pin)[:, None]
+    sum_pos, sum_vel = nb.offset_sums()
+    dp = (d + pin)[:, None]
+    e = dp * err_self - sum_pos
+    ff = dp * ref.vel + sum_vel
+    u_d = (ff - k1 * e) / dp
     return e, u_d
 
 

@@ -76,6 +76,12 @@ class NeighbourInputs:
     weight: F64
     pin: F64
 
+    def offset_sums(self) -> tuple[F64, F64]:
+        """Σ_k a_ik (x_k − r_k) and Σ_k a_ik (ẋ_k − ṙ_k), both (N, 3): the consensus sums."""
+        e: F64 = np.einsum("nk,nkj->nj", self.weight, self.pos - self.ref_pos)
+        f: F64 = np.einsum("nk,nkj->nj", self.weight, self.vel - self.ref_vel)
+        return e, f
+
 
 @dataclass(frozen=True)
 class Command:
@@ -86,8 +92,13 @@ class Command:
     chi: F64
 
     def velocity(self) -> F64:
-        """The local-frame velocity setpoint (N, 3) this command stands for."""
-        return velocity_from_polar(self.speed, self.gamma, self.chi)
+        """The local-frame velocity setpoint (N, 3) this command stands for (read-only)."""
+        v: F64 | None = self.__dict__.get("_velocity")
+        if v is None:
+            v = velocity_from_polar(self.speed, self.gamma, self.chi)
+            v.flags.writeable = False  # computed once and shared by every caller
+            object.__setattr__(self, "_velocity", v)
+        return v
 
     def velocity_ned(self) -> F64:
         """The same setpoint in NED, for SET_POSITION_TARGET_LOCAL_NED."""

@@ -78,10 +78,70 @@ def min_separation(pos: F64, mask: np.ndarray | None = None) -> tuple[float, int
 
 
 class SeparationTracker:
-    """:func:`min_separation` for a sequence of fleet positions (placeholder)."""
+    """:func:`min_separation` for a sequence of fleet positions, same answers, fewer trees.
+
+    On a refresh the answer is computed in full (k-d tree) and the candidate pairs
+    within ``cut + margin`` are kept, ``cut`` being that answer (capped) plus
+    ``margin``. Until some drone has moved more than ``margin / 2`` relative to the
+    fleet's mean motion, every pair distance has changed by less than ``margin``,
+    so every pair now closer than ``cut`` is a candidate: the closest candidate
+    pair is the answer whenever it is closer than ``cut`` and unique (ties and
+    anything else fall back to the full computation, which also breaks ties).
+    """
+
+    def __init__(self, margin: float = 1.0) -> None:
+        self.margin = margin
+        self._ref: F64 | None = None
+        self._pairs = np.zeros((0, 2), dtype=np.int64)
+        self._cut = 0.0
+        self.full = 0  # full computations (refreshes and fallbacks), for tests
 
     def min_separation(self, pos: F64, mask: np.ndarray | None = None) -> tuple[float, int, int]:
+        if self._stale(pos):
+            return self._refresh(pos, mask)
+        a, b = self._pairs[:, 0], self._pairs[:, 1]
+        if mask is not None:
+            both = mask[a] & mask[b]
+            a, b = a[both], b[both]
+        if a.size == 0:
+            return self._full(pos, mask)
+        d = pos[b] - pos[a]
+        # (dx² + dy²) + dz², then √: the k-d tree's own arithmetic, so equal to the last bit.
+        dist = d[:, 0] * d[:, 0]
+        dist += d[:, 1] * d[:, 1]
+        dist += d[:, 2] * d[:, 2]
+        np.sqrt(dist, out=dist)
+        k = int(np.argmin(dist))
+        dk = float(dist[k])
+        if dk >= self._cut or int(np.count_nonzero(dist == dk)) > 1:
+            return self._full(pos, mask)
+        return dk, int(a[k]), int(b[k])
+
+    def _full(self, pos: F64, mask: np.ndarray | None) -> tuple[float, int, int]:
+        self.full += 1
         return min_separation(pos, mask)
+
+    def _stale(self, pos: F64) -> bool:
+        if self._ref is None or self._ref.shape != pos.shape:
+            return True
+        u = pos - self._ref
+        u -= u.mean(axis=0)
+        return bool(np.einsum("ij,ij->i", u, u).max() > 0.25 * self.margin**2)
+
+    def _refresh(self, pos: F64, mask: np.ndarray | None) -> tuple[float, int, int]:
+        out = self._full(pos, mask)
+        self._ref = pos.copy()
+        n = pos.shape[0]
+        if n < 2:
+            self._pairs, self._cut = np.zeros((0, 2), dtype=np.int64), 0.0
+            return out
+        tree = cKDTree(pos)
+        d_all = float(np.asarray(tree.query(pos, k=2)[0])[:, 1].min())
+        cut = min(out[0], 2.0 * d_all) + self.margin
+        pairs = tree.query_pairs(cut + self.margin, output_type="ndarray")
+        self._pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self._cut = cut
+        return out
 
 
 def inside_polygon(xy: F64, polygon: F64) -> np.ndarray:

@@ -34,7 +34,7 @@ from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
 from sim.downwash import DownwashModel
-from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_separation
+from sim.metrics import ErrorStats, SeparationTracker, inside_polygon
 from sim.plant import MultirotorPlant, make_plant
 from sim.sensors import SensorModel, sensor_spec
 from sim.wind import parse_wind
@@ -108,11 +108,12 @@ def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
     best = PlannedSeparation(math.inf, -1, -1, 0.0)
     ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
     b = _block(cs.n)
+    sep = SeparationTracker()
     for k0 in range(0, ts.size, b):
         pos = cs.sample(ts[k0 : k0 + b]).pos
         for m in range(pos.shape[0]):
             p = pos[m]
-            d, i, j = min_separation(p, p[:, 2] > AIRBORNE_Z)
+            d, i, j = sep.min_separation(p, p[:, 2] > AIRBORNE_Z)
             if d < best.distance:
                 best = PlannedSeparation(d, i, j, float(ts[k0 + m]))
     return best

@@ -301,10 +301,13 @@ class Agent:
         gains = Gains().with_overrides(show.controller)
         home = np.array(cs.homes[row], dtype=np.float64)
         home[2] = 0.0
+        # Only this drone and its neighbours are evaluated each tick: row 0 is ours,
+        # rows 1..K the neighbours in table order.
+        mine = cs.rows([row] + [s - 1 for s in slots])
         self.show = LoadedShow(
             cs, cmd.slot, cmd.neighbour_key, cmd.show_id, table,
             make_controller(self.cfg.controller, 1, gains, limits), limits, home,
-            refs=ReferenceBlocks(cs, 1.0 / self.cfg.rate, self.cfg.reference_block),
+            refs=ReferenceBlocks(mine, 1.0 / self.cfg.rate, self.cfg.reference_block),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
         nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
@@ -352,7 +355,15 @@ class Agent:
         assert self.show is not None
         cs = self.show.cs
         t = min(max(ts, 0.0), cs.duration)
-        ref = self.show.refs.at(t) if self.show.refs is not None else cs.reference(t)
+        if self.show.refs is not None:
+            ref = self.show.refs.at(t)
+        else:  # same row order as the blocks: this drone, then its neighbours
+            full = cs.reference(t)
+            idx = [self.show.slot - 1] + [s - 1 for s in self.show.table.slots]
+            ref = Reference(
+                full.pos[idx], full.vel[idx], full.acc[idx], full.leader_pos,
+                full.leader_vel, full.offset[idx], full.offset_vel[idx],
+            )  # fmt: skip
         floor = self.cfg.air_floor_m
         low = ref.pos[:, 2] < floor
         if low.any():
@@ -389,7 +400,7 @@ class Agent:
             self.life.fire(Event.PREFLIGHT_FAILED, now(), "arming refused")
             return
         self.life.fire(Event.ARMED, now(), "armed")
-        ref0 = self._reference(0.0).pos[show.slot - 1]
+        ref0 = self._reference(0.0).pos[0]
         alt = float(max(ref0[2], self.cfg.air_floor_m))
         if not await self.fc.takeoff(alt):
             await self._land("takeoff refused")
@@ -466,6 +477,7 @@ class Agent:
         period = 1.0 / self.cfg.rate
         t0 = self.mono()
         k = 0
+        last: float | None = None
         while True:
             k += 1
             target = t0 + k * period
@@ -477,7 +489,11 @@ class Agent:
                 self.loop_stats.skipped += 1
             start = self.mono()
             self.loop_stats.jitter(start - target)
-            await self._tick(period)
+            # The observers and filters integrate the time that really passed: a late
+            # tick integrated as one nominal period would read as a disturbance.
+            dt = period if last is None else min(max(start - last, 0.5 * period), 5 * period)
+            last = start
+            await self._tick(dt)
             self.loop_stats.cpu(self.mono() - start)
 
     async def _tick(self, dt: float) -> None:
@@ -564,13 +580,13 @@ class Agent:
         assert self.nlink is not None
         pos, vel = st
         ref = self._reference(ts)
-        row = show.slot - 1
+        row = 0  # the reference holds this drone's row first (see _load)
         r = slice(row, row + 1)
         own_ref = Reference(
             ref.pos[r], ref.vel[r], ref.acc[r], ref.leader_pos, ref.leader_vel,
             ref.offset[r], ref.offset_vel[r],
         )  # fmt: skip
-        nb = show.table.inputs(ref, now)
+        nb = show.table.inputs(ref, now, range(1, len(show.table.slots) + 1))
         tel = self.fc.telemetry
         state = FleetState(pos[None, :], vel[None, :], np.array([bool(tel.landed)]))
         cmd = show.controller.step(state, own_ref, nb, dt)

@@ -13,7 +13,7 @@ import asyncio
 import json
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -117,8 +117,14 @@ class NeighbourTable:
             for s in self.slots
         ]
 
-    def inputs(self, ref: Reference, now: float) -> NeighbourInputs:
-        """(1, K) neighbour inputs; dropped neighbours weigh 0; ``ref`` is the whole fleet's."""
+    def inputs(
+        self, ref: Reference, now: float, rows: Sequence[int] | None = None
+    ) -> NeighbourInputs:
+        """(1, K) neighbour inputs; dropped neighbours weigh 0.
+
+        ``ref`` is the whole fleet's reference, or a subset of it: then ``rows[i]``
+        is the row of ``slots[i]`` in it.
+        """
         k = max(1, len(self.slots))
         pos = np.zeros((1, k, 3))
         vel = np.zeros((1, k, 3))
@@ -126,8 +132,9 @@ class NeighbourTable:
         rp = np.zeros((1, k, 3))
         rv = np.zeros((1, k, 3))
         for i, s in enumerate(self.slots):
-            rp[0, i] = ref.pos[s - 1]
-            rv[0, i] = ref.vel[s - 1]
+            r = s - 1 if rows is None else rows[i]
+            rp[0, i] = ref.pos[r]
+            rv[0, i] = ref.vel[r]
             e = self.entries.get(s)
             if e is None:
                 continue

@@ -15,6 +15,7 @@ from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
+from shared.broker_url import parse_mqtt
 from shared.errors import ConfigError
 from shared.show.load import parse_show
 
@@ -98,7 +99,19 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
             from companion.mqtt_link import MqttLink  # type: ignore[import-not-found,unused-ignore]
         except ModuleNotFoundError:
             raise ConfigError("--mqtt is not available in this build", where=args.mqtt) from None
-        link: GroundLink = MqttLink(args.mqtt, args.sysid)
+        if args.mqtt == "embedded":
+            raise ConfigError(
+                "an agent connects to the GCS's broker", where="--mqtt", why="give mqtt://HOST:PORT"
+            )
+        broker = parse_mqtt(args.mqtt)
+        link: GroundLink = MqttLink(
+            args.sysid,
+            broker.host,
+            broker.port,
+            username=broker.username,
+            password=broker.password,
+            tls=broker.tls,
+        )
         return cfg, link
     if not args.show or args.slot is None:
         raise ConfigError(

@@ -1,0 +1,28 @@
+"""`skyform agent --mqtt`: broker URLs are parsed by the same code as the GCS's."""
+
+from __future__ import annotations
+
+import pytest
+
+from shared.broker_url import parse_mqtt
+from shared.errors import ConfigError
+from sim.cli import main
+
+
+@pytest.mark.parametrize("url", ["ftp://host:1", "mqtt://", "mqtt://h:99999", "embedded"])
+def test_bad_broker_is_a_clean_error(url: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["agent", "--sysid", "1", "--fc", "udpout://127.0.0.1:9", "--mqtt", url])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--mqtt" in err
+    assert "Traceback" not in err
+
+
+def test_broker_url_parts() -> None:
+    b = parse_mqtt("mqtts://op:s%40cret@gcs.local:8884")
+    assert (b.host, b.port, b.username, b.password, b.tls, b.embedded) == (
+        "gcs.local", 8884, "op", "s@cret", True, False,
+    )  # fmt: skip
+    assert parse_mqtt("mqtt://10.0.0.2").port == 1883
+    with pytest.raises(ConfigError):
+        parse_mqtt("http://x")

@@ -80,14 +80,29 @@ def _scale(n: int, spread: F64 | None) -> F64:
 
 def _clip_accel(a: F64, a_xy: float, a_z: float) -> tuple[F64, np.ndarray]:
     """Limit horizontal norm and vertical magnitude; also say which drones saturate."""
-    axy = np.hypot(a[:, 0], a[:, 1])
+    ax, ay = a[:, 0], a[:, 1]
+    axy = np.sqrt(ax * ax + ay * ay)
     k = np.minimum(1.0, a_xy / np.maximum(axy, 1e-12))
-    out = a.copy()
-    out[:, 0] *= k
-    out[:, 1] *= k
-    out[:, 2] = np.clip(a[:, 2], -a_z, a_z)
-    sat = (k < 1.0) | (np.abs(a[:, 2]) > a_z)
+    out = a * k[:, None]
+    az = a[:, 2]
+    np.minimum(np.maximum(az, -a_z), a_z, out=out[:, 2])
+    sat = (k < 1.0) | (np.abs(az) > a_z)
     return out, sat
+
+
+def rk4_linear_factors(c: F64 | float, h: float) -> tuple[F64, F64]:
+    """Classical RK4 on dv/dt = a + c (w − v) (a, w held), in closed form.
+
+    With k1 = a + c (w − v0) and q = c h, the four stages are k1 times
+    1, 1 − q/2, 1 − q/2 + q²/4 and 1 − q + q²/2 − q³/4, so the step is
+    ``v1 = v0 + P·k1`` and ``x1 = x0 + h v0 + Q·k1`` with the returned
+    P = h (6 − 3q + q² − q³/4) / 6 and Q = h² (3 − q + q²/4) / 6: RK4 itself,
+    not an approximation of it, at a fifth of the array operations.
+    """
+    q = np.asarray(c, dtype=np.float64) * h
+    p_f: F64 = h * (6.0 - 3.0 * q + q * q - q * q * q / 4.0) / 6.0
+    q_f: F64 = h * h * (3.0 - q + q * q / 4.0) / 6.0
+    return p_f, q_f
 
 
 @dataclass
@@ -129,30 +144,38 @@ class MultirotorPlant:
         p = self.params
         h = dt / substeps
         inv_ti = 0.0 if math.isinf(p.integral_time) else 1.0 / p.integral_time
+        pf_air, qf_air = (float(x) for x in rk4_linear_factors(p.drag, h))
         for _ in range(substeps):
             err = (vel_sp - self.vel) * self._inv_tau
-            a_cmd, sat = _clip_accel(err + self.integ, p.accel_max_xy, p.accel_max_z)
-            # Anti-windup: the integrator only runs on drones whose command is not limited.
-            self.integ += np.where(sat[:, None], 0.0, h * inv_ti * err)
-            air = np.where(self._ground[:, None], 0.0, 1.0)
-
-            def f(vel: F64, a_cmd: F64 = a_cmd, air: F64 = air) -> F64:
-                return a_cmd + air * p.drag * (wind - vel)
-
+            if inv_ti:
+                a_cmd, sat = _clip_accel(err + self.integ, p.accel_max_xy, p.accel_max_z)
+                # Anti-windup: the integrator only runs on drones whose command is not limited.
+                self.integ += np.where(sat[:, None], 0.0, h * inv_ti * err)
+            else:  # no I-term: the integrator stays at zero
+                a_cmd, _ = _clip_accel(err, p.accel_max_xy, p.accel_max_z)
             v0 = self.vel
-            k1 = f(v0)
-            k2 = f(v0 + 0.5 * h * k1)
-            k3 = f(v0 + 0.5 * h * k2)
-            k4 = f(v0 + h * k3)
-            dv = (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-            # Position is the integral of a velocity that is (to RK4 order) a cubic in time.
-            self.pos = self.pos + h * (v0 + (h / 6.0) * (k1 + k2 + k3))
-            self.vel = v0 + dv
+            # RK4 of dv/dt = a_cmd + c (wind − v), c = drag in the air and 0 on the ground.
+            if self._ground.any():
+                c: F64 | float = np.where(self._ground[:, None], 0.0, p.drag)
+                pf: F64 | float
+                qf: F64 | float
+                pf, qf = rk4_linear_factors(c, h)
+            else:
+                c, pf, qf = p.drag, pf_air, qf_air
+            k1 = wind - v0
+            k1 *= c
+            k1 += a_cmd
+            self.pos = self.pos + h * v0 + qf * k1
+            self.vel = v0 + pf * k1
             self.accel = a_cmd
             self._contact(vel_sp)
 
     def _contact(self, vel_sp: F64) -> None:
         below = self.pos[:, 2] <= GROUND_Z
+        if not below.any():
+            if self._ground.any():
+                self._ground = below
+            return
         wants_up = vel_sp[:, 2] > 0.05
         landed = below & ~wants_up
         self.pos[below, 2] = GROUND_Z

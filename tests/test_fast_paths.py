@@ -55,3 +55,49 @@ def test_downwash_candidates_are_refreshed_by_relative_motion() -> None:
     for k in range(50):
         fast.velocity(4.0 + 0.02 * k, pos + np.array([3.0, -2.0, 5.0]) * k * 0.1, None)
     assert fast.refreshes == n0
+
+
+def test_multirotor_step_is_rk4() -> None:
+    """The closed-form step equals the literal RK4 of the velocity loop (air and ground)."""
+    from sim.plant import MultirotorPlant
+
+    rng = np.random.default_rng(7)
+    n = 50
+    pos0 = np.column_stack((rng.normal(0, 5, (n, 2)), rng.uniform(0.0, 3.0, n)))
+    pos0[:10, 2] = 0.0  # some on the ground
+    plant = MultirotorPlant(pos0, tau_scale=rng.uniform(0.7, 1.3, n))
+    ref = MultirotorPlant(pos0, tau_scale=plant.tau_scale)
+    prm = ref.params
+    for _ in range(100):
+        sp = rng.normal(0.0, 3.0, (n, 3))
+        sp[:5, 2] = -1.0  # these stay down
+        wind = rng.normal(0.0, 4.0, (n, 3))
+        plant.step_velocity(0.02, sp, wind, 2)
+        h = 0.01
+        for _ in range(2):  # the literal RK4, as the plant was written before
+            err = (sp - ref.vel) * ref._inv_tau
+            axy = np.hypot(err[:, 0], err[:, 1])
+            k = np.minimum(1.0, prm.accel_max_xy / np.maximum(axy, 1e-12))
+            a = err.copy()
+            a[:, 0] *= k
+            a[:, 1] *= k
+            a[:, 2] = np.clip(err[:, 2], -prm.accel_max_z, prm.accel_max_z)
+            air = np.where(ref._ground[:, None], 0.0, 1.0)
+
+            def f(
+                v: np.ndarray, a: np.ndarray = a, air: np.ndarray = air, wind: np.ndarray = wind
+            ) -> np.ndarray:
+                return a + air * prm.drag * (wind - v)
+
+            v0 = ref.vel
+            k1 = f(v0)
+            k2 = f(v0 + 0.5 * h * k1)
+            k3 = f(v0 + 0.5 * h * k2)
+            k4 = f(v0 + h * k3)
+            ref.pos = ref.pos + h * (v0 + (h / 6.0) * (k1 + k2 + k3))
+            ref.vel = v0 + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            ref._contact(sp)
+        np.testing.assert_allclose(plant.pos, ref.pos, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(plant.vel, ref.vel, rtol=0, atol=1e-11)
+        np.testing.assert_array_equal(plant.on_ground, ref.on_ground)
+    assert plant.on_ground.any()

@@ -18,7 +18,6 @@ from numpy.typing import NDArray
 
 from shared.errors import ShowError
 from shared.frames import F64
-from shared.importers.lights import LightTrack
 from shared.importers.tracks import Tracks
 from shared.show.evaluate import compile_show
 from shared.show.model import Show
@@ -28,6 +27,15 @@ __all__ = ["HEADER", "export_csv", "parse_csv_files"]
 HEADER = "Time [msec],x,y,z,Red,Green,Blue"
 MAX_ROWS = 2_000_000
 Frame = Literal["nwu", "ned"]
+# line breaks other than '\n' that str.splitlines also splits on (ASCII ones)
+_ODD_BREAKS = (b"\r", b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e")
+
+
+def _plain_lines(raw: bytes, body: str) -> bool:
+    """Only '\n' line ends and no blank (or blank-looking) lines: loadtxt can take it whole."""
+    if not raw.isascii() or any(c in raw for c in _ODD_BREAKS):
+        return False
+    return not ("\n\n" in body or "\n " in body or "\n\t" in body or body[:1] in (" ", "\t"))
 
 
 def _natural(name: str) -> list[object]:
@@ -39,7 +47,16 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ShowError("CSV file is not UTF-8 text", where=where, why=str(exc)) from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    nl = text.find("\n")
+    body = text[nl + 1 :].removesuffix("\n") if nl > 0 else ""
+    if body and _plain_lines(raw, body):
+        # the common case (what exporters write): no blank lines, plain '\n' endings
+        lines = [text[:nl]]
+        n_rows = body.count("\n") + 1
+    else:
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        n_rows = len(lines) - 1
+        body = "\n".join(lines[1:])
     if not lines:
         raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
     head = [h.strip().lower() for h in lines[0].split(",")]
@@ -50,14 +67,12 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
             where=f"{where}:1",
             why=f"got {lines[0][:80]!r}, expected {HEADER!r}",
         )
-    if len(lines) < 2:
+    if n_rows < 1:
         raise ShowError("CSV file has a header but no rows", where=where)
-    if len(lines) > MAX_ROWS:
+    if n_rows > MAX_ROWS:
         raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
     try:
-        arr = np.loadtxt(
-            io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2, usecols=range(7)
-        )
+        arr = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, usecols=range(7))
     except ValueError as exc:
         raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
     bad = ~np.isfinite(arr)
@@ -86,6 +101,15 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
     return t, arr[:, 1:4], rgb
 
 
+def _time_major(per_drone: list[F64]) -> F64:
+    """N arrays (K, 3) → (K, N, 3), copied in time blocks (cache-friendly transpose)."""
+    a = np.array(per_drone)
+    out: F64 = np.empty((a.shape[1], a.shape[0], 3))
+    for k0 in range(0, a.shape[1], 64):
+        out[k0 : k0 + 64] = a[:, k0 : k0 + 64].transpose(1, 0, 2)
+    return out
+
+
 def parse_csv_files(files: dict[str, bytes], source: str) -> Tracks:
     """One CSV per drone (slot order = natural sort of the file names) → tracks."""
     names = sorted(
@@ -101,20 +125,21 @@ def parse_csv_files(files: dict[str, bytes], source: str) -> Tracks:
             "no CSV files found", where=source, why="expected one '<drone>.csv' per drone"
         )
     parsed = [_parse_one(n, files[n], f"{source}: {n}") for n in names]
-    ts = np.unique(np.concatenate([p[0] for p in parsed]))
-    pos = np.empty((len(ts), len(parsed), 3))
-    lights: list[LightTrack] = []
-    for i, (t, p, rgb) in enumerate(parsed):
-        for c in range(3):
-            pos[:, i, c] = np.interp(ts, t, p[:, c])
-        pts = [
-            (float(tt), (int(r), int(g), int(b)))
-            for tt, (r, g, b) in zip(t - ts[0], np.rint(rgb), strict=True)
-        ]
-        lights.append(LightTrack(points=pts))
+    t_first = parsed[0][0]
+    same = all(len(p[0]) == len(t_first) and np.array_equal(p[0], t_first) for p in parsed)
+    ts = t_first if same else np.unique(np.concatenate([p[0] for p in parsed]))
+    if same:  # one time base (what exporters write): no resampling
+        pos, rgb = _time_major([p[1] for p in parsed]), _time_major([p[2] for p in parsed])
+    else:
+        pos = np.empty((len(ts), len(parsed), 3))
+        rgb = np.empty((len(ts), len(parsed), 3))
+        for i, (t, p, c) in enumerate(parsed):
+            for k in range(3):
+                pos[:, i, k] = np.interp(ts, t, p[:, k])
+                rgb[:, i, k] = np.interp(ts, t, c[:, k])
     pos[..., 1] = -pos[..., 1]  # NWU → local (east = −west)
     name = source.rstrip("/").rsplit("/", 1)[-1]
-    tr = Tracks(ts=ts, pos=pos, lights=lights, name=_printable(name) or "imported CSV show")
+    tr = Tracks(ts=ts, pos=pos, colors=rgb, name=_printable(name) or "imported CSV show")
     if not math.isclose(float(ts[0]), 0.0, abs_tol=1e-9):
         tr.notes.append(f"first CSV time stamp {ts[0]:.3f} s is taken as show time 0")
     return tr

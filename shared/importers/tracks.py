@@ -26,35 +26,58 @@ __all__ = ["Tracks", "thin_keyframes"]
 _MAX_LIGHT_KEYS = 20_000
 
 
-def thin_keyframes(ts: F64, pos: F64, tol: float) -> NDArray[np.intp]:
-    """Indices of samples to keep so linear interpolation stays within tol (m) of all.
+_BLOCK = 256
+"""Samples checked per vectorised step of a chord test (bounds the temporaries)."""
 
-    ``pos`` is (K, N, 3). Each pass splits every interval whose worst sample
-    (over all drones) is further than tol from the chord, at that sample.
+
+def _chord_ok(ts: F64, pos: F64, a: int, b: int, tol2: float) -> bool:
+    """True when every sample strictly between a and b is within √tol2 of the chord a→b."""
+    pa, d = pos[a], pos[b] - pos[a]
+    span = ts[b] - ts[a]
+    for k0 in range(a + 1, b, _BLOCK):
+        k1 = min(k0 + _BLOCK, b)
+        u = ((ts[k0:k1] - ts[a]) / span)[:, None, None]
+        dev = pos[k0:k1] - pa
+        dev -= d * u
+        if np.einsum("knc,knc->kn", dev, dev).max() > tol2:
+            return False
+    return True
+
+
+def thin_keyframes(ts: F64, pos: F64, tol: float) -> NDArray[np.intp]:
+    """Indices of samples to keep so linear interpolation stays within tol of all.
+
+    ``pos`` is (K, N, C) (positions in m, or colours) at increasing times ts (K,).
+    Greedy: from each kept sample, the furthest sample whose chord keeps every
+    sample in between within tol (over all drones) is found by galloping
+    (doubling the reach, then bisecting), so the work is about K · log(segment)
+    · N instead of one pass over everything per split. Every kept chord is
+    checked, so the tolerance holds at every sample.
     """
     k = len(ts)
     if k <= 2:
         return np.arange(k)
-    keep = np.zeros(k, dtype=bool)
-    keep[[0, -1]] = True
-    while True:
-        idx = np.flatnonzero(keep)
-        seg = np.clip(np.searchsorted(idx, np.arange(k), side="right") - 1, 0, len(idx) - 2)
-        a, b = idx[seg], idx[seg + 1]
-        u = ((ts - ts[a]) / np.maximum(ts[b] - ts[a], 1e-12))[:, None, None]
-        err = np.linalg.norm(pos - (pos[a] + (pos[b] - pos[a]) * u), axis=-1).max(axis=1)
-        err[idx] = 0.0
-        over = err > tol
-        if not over.any():
-            return idx
-        # the worst sample of each offending interval
-        best = np.full(len(idx), -1)
-        besterr = np.zeros(len(idx))
-        cand = np.flatnonzero(over)
-        order = cand[np.argsort(err[cand])]
-        best[seg[order]] = order
-        besterr[seg[order]] = err[order]
-        keep[best[best >= 0]] = True
+    tol2 = tol * tol
+    keep = [0]
+    a, reach = 0, 2
+    while a < k - 1:
+        good, bad = a + 1, -1
+        b = min(a + reach, k - 1)
+        while b > good:
+            if _chord_ok(ts, pos, a, b, tol2):
+                good = b
+                if bad < 0:  # still galloping
+                    if b == k - 1:
+                        break
+                    b = min(a + 2 * (b - a), k - 1)
+                    continue
+            else:
+                bad = b
+            b = (good + bad) // 2
+        keep.append(good)
+        reach = max(2, good - a)
+        a = good
+    return np.asarray(keep, dtype=np.intp)
 
 
 @dataclass
@@ -64,6 +87,8 @@ class Tracks:
     ts: F64
     pos: F64
     lights: list[LightTrack] | None = None
+    colors: F64 | None = None
+    """Dense colours (K, N, 3) at ``ts`` (0–255), instead of ``lights`` (CSV import)."""
     name: str = "imported show"
     limits: dict[str, float] = field(default_factory=dict)
     geofence: list[tuple[float, float]] | None = None
@@ -102,7 +127,9 @@ class Tracks:
             show["limits"] = self.limits
         if self.geofence:
             show["geofence"] = {"polygon": [list(p) for p in self.geofence]}
-        if self.lights:
+        if self.colors is not None:
+            show["lights"] = _thinned_lights(ts, self.colors)
+        elif self.lights:
             show["lights"] = _lights(self.lights, duration)
         show["topology"] = {"kind": "knn", "k": 4, "pinned": "all"}
         return show
@@ -125,7 +152,18 @@ def _lights(tracks: list[LightTrack], duration: float) -> dict[str, Any]:
         # np.interp takes the right-hand value at a repeated time: the colour after a step
         for c in range(3):
             cols[:, i, c] = np.interp(times, pt + np.arange(len(pt)) * 1e-9, pc[:, c])
-    ci = np.clip(np.rint(cols), 0, 255).astype(int)
+    return _thinned_lights(times, cols)
+
+
+_COLOR_TOL = 0.49
+"""Colour thinning tolerance: under 0.5, so every sample still rounds to its colour."""
+
+
+def _thinned_lights(times: F64, cols: F64) -> dict[str, Any]:
+    """Linear light keyframes through colour samples (K, N, 3), only where they change."""
+    ci = np.clip(np.rint(cols), 0, 255)
+    keep = thin_keyframes(times, ci, _COLOR_TOL)
+    times, ci = times[keep], ci[keep].astype(int)
     return {
         "interp": "linear",
         "keyframes": [

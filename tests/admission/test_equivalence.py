@@ -103,3 +103,39 @@ def test_chunked_sampling_matches_one_pass() -> None:
     mean = np.linalg.norm(s.vel[kp] - s.vel[km], axis=-1) / (ts[kp] - ts[km])[:, None]
     want = np.maximum(np.linalg.norm(s.acc, axis=-1), mean)
     assert np.allclose(np.concatenate([c.acc for c in chunks]), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_thinning_holds_the_tolerance(seed: int) -> None:
+    from shared.importers import thin_keyframes
+
+    rng = np.random.default_rng(seed)
+    ts = np.cumsum(rng.uniform(0.05, 0.15, 800))
+    pos = np.cumsum(rng.normal(0, 0.05, (800, 30, 3)), axis=0)
+    pos[200:400] = pos[200]  # a hold
+    keep = thin_keyframes(ts, pos, 0.01)
+    assert keep[0] == 0
+    assert keep[-1] == len(ts) - 1
+    assert len(keep) < len(ts)
+    seg = np.clip(np.searchsorted(keep, np.arange(len(ts)), side="right") - 1, 0, len(keep) - 2)
+    a, b = keep[seg], keep[seg + 1]
+    u = ((ts - ts[a]) / (ts[b] - ts[a]))[:, None, None]
+    err = np.linalg.norm(pos - (pos[a] + (pos[b] - pos[a]) * u), axis=-1)
+    assert err.max() <= 0.01 + 1e-12
+
+
+def test_csv_fast_and_general_line_handling_agree() -> None:
+    from shared.importers.csvfmt import HEADER, parse_csv_files
+
+    rows = [
+        f"{k * 100},{k * 0.5:.4f},{-k * 0.25:.4f},{k * 0.1:.4f},{k % 256},0,255" for k in range(50)
+    ]
+    plain = (HEADER + "\n" + "\n".join(rows) + "\n").encode()
+    messy = ("\ufeff" + HEADER + "\r\n\r\n" + "\r\n".join(rows) + "\r\n  \r\n").encode()
+    a = parse_csv_files({"1.csv": plain, "2.csv": plain}, "x")
+    b = parse_csv_files({"1.csv": messy, "2.csv": plain}, "x")
+    assert np.array_equal(a.ts, b.ts)
+    assert np.array_equal(a.pos, b.pos)
+    assert a.colors is not None
+    assert b.colors is not None
+    assert np.array_equal(a.colors, b.colors)

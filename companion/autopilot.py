@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import enum
 import re
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Protocol
 
@@ -44,6 +45,8 @@ class Telemetry:
     pos_ned: tuple[float, float, float] | None = None
     vel_ned: tuple[float, float, float] | None = None
     pos_time: float = -1e18  # monotonic s when pos_ned arrived
+    pos_seq: int = 0  # position samples received (0: this back end does not count them)
+    pos_stamp: float | None = None  # the sample's own time [s] (autopilot time_boot_ms)
     armed: bool = False
     mode: str = ""  # flavour-neutral: "guided", "hold", "land", "rtl", "takeoff", "other"
     landed: bool | None = None  # EXTENDED_SYS_STATE on ground (None: unknown)
@@ -54,8 +57,24 @@ class Telemetry:
     fc_unix_at: float = 0.0  # local unix s when fc_unix arrived
     heartbeat_time: float = -1e18  # monotonic s of the last autopilot HEARTBEAT
 
+    offsets: deque[float] = field(default_factory=lambda: deque(maxlen=8))
+
+    def record_fc_time(self, fc_unix: float, local_unix: float) -> None:
+        """One SYSTEM_TIME sample: the autopilot's UTC and the local UTC when it arrived."""
+        self.fc_unix = fc_unix
+        self.fc_unix_at = local_unix
+        self.offsets.append(local_unix - fc_unix)
+
     def clock_offset(self) -> float | None:
-        """Local clock minus autopilot clock [s] (at the last SYSTEM_TIME)."""
+        """Local clock minus autopilot clock [s].
+
+        Each sample arrives late by the link and scheduling delay, which only ever
+        adds to (local − autopilot); the smallest of the last 8 samples is the best
+        estimate (the NTP minimum filter), so one delayed message does not read as
+        a clock step.
+        """
+        if self.offsets:
+            return min(self.offsets)
         if self.fc_unix is None or self.fc_unix <= 0:
             return None
         return self.fc_unix_at - self.fc_unix

@@ -180,6 +180,7 @@ class MavsdkAutopilot:
         t.pos_ned = (p.north_m, p.east_m, p.down_m)
         t.vel_ned = (v.north_m_s, v.east_m_s, v.down_m_s)
         t.pos_time = t.heartbeat_time = self._mono()
+        t.pos_seq += 1  # MAVSDK gives no sample time: the arrival time stands in
 
     def _on_armed(self, armed: bool) -> None:
         self.telemetry.armed = bool(armed)
@@ -202,8 +203,7 @@ class MavsdkAutopilot:
 
     def _on_time(self, usec: int) -> None:
         if usec > 0:
-            self.telemetry.fc_unix = usec * 1e-6
-            self.telemetry.fc_unix_at = self._wall()
+            self.telemetry.record_fc_time(usec * 1e-6, self._wall())
 
     def _on_home(self, home: Any) -> None:
         if math.isfinite(home.absolute_altitude_m):

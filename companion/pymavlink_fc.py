@@ -272,6 +272,8 @@ class PymavlinkAutopilot:
             t.pos_ned = (m.x, m.y, m.z)
             t.vel_ned = (m.vx, m.vy, m.vz)
             t.pos_time = self._mono()
+            t.pos_stamp = m.time_boot_ms * 1e-3
+            t.pos_seq += 1
         elif typ == "HEARTBEAT":
             if m.get_srcComponent() != 1 or m.type in (
                 mav.MAV_TYPE_GCS,
@@ -297,8 +299,7 @@ class PymavlinkAutopilot:
                 t.home_amsl = (m.alt - m.relative_alt) * 1e-3
         elif typ == "SYSTEM_TIME":
             if m.time_unix_usec > 0:
-                t.fc_unix = m.time_unix_usec * 1e-6
-                t.fc_unix_at = self._wall()
+                t.record_fc_time(m.time_unix_usec * 1e-6, self._wall())
         elif typ == "COMMAND_ACK":
             fut = self._acks.get(m.command)
             if fut is not None and not fut.done() and m.result != mav.MAV_RESULT_IN_PROGRESS:

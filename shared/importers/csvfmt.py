@@ -27,19 +27,62 @@ __all__ = ["HEADER", "export_csv", "parse_csv_files"]
 HEADER = "Time [msec],x,y,z,Red,Green,Blue"
 MAX_ROWS = 2_000_000
 Frame = Literal["nwu", "ned"]
-# line breaks other than '\n' that str.splitlines also splits on (ASCII ones)
-_ODD_BREAKS = (b"\r", b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e")
-
-
-def _plain_lines(raw: bytes, body: str) -> bool:
-    """Only '\n' line ends and no blank (or blank-looking) lines: loadtxt can take it whole."""
-    if not raw.isascii() or any(c in raw for c in _ODD_BREAKS):
-        return False
-    return not ("\n\n" in body or "\n " in body or "\n\t" in body or body[:1] in (" ", "\t"))
 
 
 def _natural(name: str) -> list[object]:
     return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", name)]
+
+
+_WANT = [h.lower() for h in HEADER.split(",")]
+
+
+def _header_ok(line: str) -> bool:
+    return [h.strip().lower() for h in line.split(",")][:7] == _WANT
+
+
+def _fast_rows(text: str) -> F64 | None:
+    """The common case (what exporters write): header, then one row per '\\n' line.
+
+    One ``loadtxt`` over the whole body; None (use :func:`_rows`, which gives the
+    line-numbered errors) when anything is unusual: blank lines, other line ends,
+    a bad value, too many rows.
+    """
+    nl = text.find("\n")
+    if nl <= 0 or not _header_ok(text[:nl]):
+        return None
+    body = text[nl + 1 :].removesuffix("\n")
+    n_rows = body.count("\n") + 1 if body else 0
+    if not 1 <= n_rows <= MAX_ROWS:
+        return None
+    try:
+        arr: F64 = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, usecols=range(7))
+    except ValueError:
+        return None
+    return arr if arr.shape[0] == n_rows else None
+
+
+def _rows(text: str, where: str) -> F64:
+    """Any UTF-8 CSV: blank lines skipped, every line ending; errors name the problem."""
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
+    if not _header_ok(lines[0]):
+        raise ShowError(
+            "unexpected CSV header",
+            where=f"{where}:1",
+            why=f"got {lines[0][:80]!r}, expected {HEADER!r}",
+        )
+    if len(lines) < 2:
+        raise ShowError("CSV file has a header but no rows", where=where)
+    if len(lines) > MAX_ROWS:
+        raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
+    try:
+        arr: F64 = np.loadtxt(
+            io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2, usecols=range(7)
+        )
+    except ValueError as exc:
+        raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
+    return arr
 
 
 def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
@@ -47,34 +90,9 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ShowError("CSV file is not UTF-8 text", where=where, why=str(exc)) from None
-    nl = text.find("\n")
-    body = text[nl + 1 :].removesuffix("\n") if nl > 0 else ""
-    if body and _plain_lines(raw, body):
-        # the common case (what exporters write): no blank lines, plain '\n' endings
-        lines = [text[:nl]]
-        n_rows = body.count("\n") + 1
-    else:
-        lines = [ln for ln in text.splitlines() if ln.strip()]
-        n_rows = len(lines) - 1
-        body = "\n".join(lines[1:])
-    if not lines:
-        raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
-    head = [h.strip().lower() for h in lines[0].split(",")]
-    want = [h.lower() for h in HEADER.split(",")]
-    if head[:7] != want:
-        raise ShowError(
-            "unexpected CSV header",
-            where=f"{where}:1",
-            why=f"got {lines[0][:80]!r}, expected {HEADER!r}",
-        )
-    if n_rows < 1:
-        raise ShowError("CSV file has a header but no rows", where=where)
-    if n_rows > MAX_ROWS:
-        raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
-    try:
-        arr = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, usecols=range(7))
-    except ValueError as exc:
-        raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
+    arr = _fast_rows(text)
+    if arr is None:
+        arr = _rows(text, where)
     bad = ~np.isfinite(arr)
     if bad.any():
         r, c = np.argwhere(bad)[0]

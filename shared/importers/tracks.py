@@ -155,8 +155,11 @@ def _lights(tracks: list[LightTrack], duration: float) -> dict[str, Any]:
     return _thinned_lights(times, cols)
 
 
-_COLOR_TOL = 0.49
-"""Colour thinning tolerance: under 0.5, so every sample still rounds to its colour."""
+_COLOR_TOL = 1.0
+"""Colour thinning tolerance (levels of 255): every sample within one level of its colour.
+
+Exact (< 0.5) keeps ~4× more keyframes on fades: the rounded samples form a
+staircase that no chord between two of them follows to within half a level."""
 
 
 def _thinned_lights(times: F64, cols: F64) -> dict[str, Any]:

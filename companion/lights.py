@@ -1,0 +1,43 @@
+"""The show's LED colour for this drone, sent only when it changes.
+
+Pure (no I/O): the agent asks :class:`LightCue` each tick for the colour due
+at show time t and sends it to the autopilot (LED_CONTROL, see
+``Autopilot.set_led``) only when it differs from what was last sent, or as a
+periodic refresh so that a vehicle that missed a message catches up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from shared.show.evaluate import CompiledShow
+
+__all__ = ["RGB", "LightCue"]
+
+RGB = tuple[int, int, int]
+
+
+@dataclass
+class LightCue:
+    """Colour changes for row ``row`` of ``cs`` (0–255 per channel)."""
+
+    cs: CompiledShow
+    row: int = 0
+    refresh_s: float = 2.0  # resend an unchanged colour this often (lost datagrams)
+    min_interval_s: float = 0.05  # at most 20 changes a second on the FC link
+    _last: RGB | None = None
+    _last_sent_at: float = -1e18
+
+    def due(self, show_time: float, now: float) -> RGB | None:
+        """The colour to send now, or None when nothing needs sending."""
+        t = min(max(show_time, 0.0), self.cs.duration)
+        c = self.cs.colors(t)[self.row]
+        rgb: RGB = (int(c[0]), int(c[1]), int(c[2]))
+        since = now - self._last_sent_at
+        if since < self.min_interval_s:
+            return None
+        if rgb != self._last or since >= self.refresh_s:
+            self._last = rgb
+            self._last_sent_at = now
+            return rgb
+        return None

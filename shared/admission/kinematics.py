@@ -28,8 +28,8 @@ __all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks"]
 ACCEL_WINDOW = 0.5
 """Window (s) of the mean-acceleration estimate."""
 
-_CHUNK = 60
-"""Samples per chunk: (60, N, 3) arrays stay in cache; a multiple of the separation window."""
+_CHUNK = 30
+"""Samples per chunk: (30, N, 3) arrays stay in cache; a multiple of the separation window."""
 
 
 @dataclass(frozen=True)

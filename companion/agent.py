@@ -34,6 +34,7 @@ from companion.ground_link import (
     StartAt,
 )
 from companion.lifecycle import Event, Lifecycle, Phase
+from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import predicted_breach
 from shared.control.factory import Controller, make_controller
@@ -128,6 +129,7 @@ class LoadedShow:
     home: np.ndarray  # (3,) planned ground home of this slot, local frame
     start_utc: float | None = None
     refs: ReferenceBlocks | None = None
+    lights: LightCue | None = None
 
 
 @dataclass
@@ -174,6 +176,9 @@ class Agent:
         self._tasks: set[asyncio.Task[object]] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
+        self._seen_seq = 0  # the last position sample the controller used
+        self._seen_stamp: float | None = None
+        self._seen_time = 0.0
 
     # ---- construction ------------------------------------------------------------------
 
@@ -308,6 +313,7 @@ class Agent:
             cs, cmd.slot, cmd.neighbour_key, cmd.show_id, table,
             make_controller(self.cfg.controller, 1, gains, limits), limits, home,
             refs=ReferenceBlocks(mine, 1.0 / self.cfg.rate, self.cfg.reference_block),
+            lights=LightCue(mine, row=0),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
         nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
@@ -574,10 +580,43 @@ class Agent:
         else:
             self._gcs_lost_at = None
 
+    def _sample_dt(self, dt_loop: float) -> float | None:
+        """The time the controller integrates over, or None when it has seen this sample.
+
+        The observers must see each position sample once, with its own time: the
+        autopilot streams at its own rate (a 25 Hz SITL under a 50 Hz loop), and a
+        repeated sample fed as new reads as a stop followed by a jump. Back ends that
+        do not count samples (``pos_seq`` 0) step every tick with the loop's dt."""
+        tel = self.fc.telemetry
+        seq = tel.pos_seq
+        if seq == 0:
+            return dt_loop
+        if seq == self._seen_seq:
+            return None
+        stamp, prev = tel.pos_stamp, self._seen_stamp
+        first = self._seen_seq == 0
+        prev_time = self._seen_time
+        self._seen_seq, self._seen_stamp, self._seen_time = seq, stamp, tel.pos_time
+        period = 1.0 / self.cfg.rate
+        if first:
+            return period
+        d = stamp - prev if stamp is not None and prev is not None else -1.0
+        if d <= 0.0:  # no sample times, or the autopilot rebooted: the arrival times
+            d = tel.pos_time - prev_time
+        return min(max(d, 0.001), 5 * period)
+
     def _command(self, st: tuple[np.ndarray, np.ndarray], ts: float, dt: float, now: float) -> None:
         show = self.show
         assert show is not None
         assert self.nlink is not None
+        dt_s = self._sample_dt(dt)
+        if dt_s is None:
+            return  # nothing new measured: the last setpoint stands
+        dt = dt_s
+        tel = self.fc.telemetry
+        if tel.pos_seq:
+            # Compare the sample with the plan at the time it was taken.
+            ts -= min(max(now - tel.pos_time, 0.0), 0.2)
         pos, vel = st
         ref = self._reference(ts)
         row = 0  # the reference holds this drone's row first (see _load)
@@ -586,8 +625,7 @@ class Agent:
             ref.pos[r], ref.vel[r], ref.acc[r], ref.leader_pos, ref.leader_vel,
             ref.offset[r], ref.offset_vel[r],
         )  # fmt: skip
-        nb = show.table.inputs(ref, now, range(1, len(show.table.slots) + 1))
-        tel = self.fc.telemetry
+        nb = show.table.inputs(ref, now, range(1, len(show.table.slots) + 1), at=ts)
         state = FleetState(pos[None, :], vel[None, :], np.array([bool(tel.landed)]))
         cmd = show.controller.step(state, own_ref, nb, dt)
         v = clip_velocity(cmd.velocity(), show.limits)[0]
@@ -596,6 +634,9 @@ class Agent:
         vn = local_to_ned(v)
         self.fc.send_velocity((float(vn[0]), float(vn[1]), float(vn[2])), 0.0)
         self.stats.setpoints += 1
+        rgb = show.lights.due(ts, now) if show.lights is not None else None
+        if rgb is not None:
+            self.fc.set_led(rgb)
         self.stats.max_setpoint_xy = max(self.stats.max_setpoint_xy, math.hypot(v[0], v[1]))
         flags = StateFlags.ARMED | StateFlags.AIRBORNE
         if self.life.phase is Phase.SHOW:

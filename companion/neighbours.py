@@ -118,12 +118,19 @@ class NeighbourTable:
         ]
 
     def inputs(
-        self, ref: Reference, now: float, rows: Sequence[int] | None = None
+        self,
+        ref: Reference,
+        now: float,
+        rows: Sequence[int] | None = None,
+        at: float | None = None,
     ) -> NeighbourInputs:
         """(1, K) neighbour inputs; dropped neighbours weigh 0.
 
         ``ref`` is the whole fleet's reference, or a subset of it: then ``rows[i]``
-        is the row of ``slots[i]`` in it.
+        is the row of ``slots[i]`` in it. ``at`` (show time of ``ref``): each
+        neighbour's state is carried along its velocity from its own packet time to
+        ``at`` (at most ``dead_reckon_s``), so own and neighbour states compare at one
+        instant; without it a packet counts as now until ``dead_reckon_s`` old.
         """
         k = max(1, len(self.slots))
         pos = np.zeros((1, k, 3))
@@ -143,7 +150,10 @@ class NeighbourTable:
                 continue
             p = np.asarray(e.pkt.pos)
             v = np.asarray(e.pkt.vel)
-            if age > self.dead_reckon_s:
+            if at is not None:
+                lead = min(max(at - e.pkt.t, 0.0), self.dead_reckon_s)
+                p = p + v * (lead if age <= self.dead_reckon_s else max(lead, age))
+            elif age > self.dead_reckon_s:
                 p = p + v * age
             pos[0, i] = p
             vel[0, i] = v

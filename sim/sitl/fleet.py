@@ -16,7 +16,7 @@ import importlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import Any, Protocol
 
@@ -120,6 +120,7 @@ class SimFleet:
         self.sim_time = 0.0
         self.stats = FleetStats()
         epoch = time.time() if config.unix_epoch is None else config.unix_epoch
+        self.epoch = epoch  # UTC at sim time 0 (see utc())
         vcfg = VehicleConfig(
             flavour=config.flavour,
             gps_delay_s=config.gps_delay_s,
@@ -249,10 +250,24 @@ class SimFleet:
 
     # ---- the tick loop -----------------------------------------------------------------------
 
+    def utc(self) -> float:
+        """The vehicles' UTC now (SYSTEM_TIME): the epoch plus the simulated time."""
+        return self.epoch + self.sim_time
+
+    def _set_epoch(self, epoch: float) -> None:
+        self.epoch = epoch
+        for v in self.vehicles:
+            v.config = replace(v.config, unix_epoch=epoch)
+
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         cfg = self.config
         wall_dt = self.dt / cfg.speedup
+        free = cfg.unix_epoch is None and cfg.speedup == 1.0
+        if free:
+            # The clock starts with the tick loop, not when the fleet was built: binding
+            # a large fleet takes long enough to put SYSTEM_TIME beyond the agents' ±50 ms.
+            self._set_epoch(time.time() - self.sim_time)
         t0 = loop.time()
         k = 0
         while True:
@@ -267,6 +282,8 @@ class SimFleet:
                     skipped = int(-delay / wall_dt)
                     self.stats.dropped_steps += skipped
                     k += skipped
+                    if free:  # simulated time lost: SYSTEM_TIME stays on UTC (GPS time)
+                        self._set_epoch(self.epoch + skipped * self.dt)
                 await asyncio.sleep(0)
             self.step()
 

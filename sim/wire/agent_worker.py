@@ -15,6 +15,7 @@ import math
 import os
 import time
 from collections.abc import AsyncIterator, Callable
+from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -102,6 +103,7 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
         rate=rate,
         max_clock_offset_s=float(c.get("max_clock_offset_s", 0.05)),
         exit_when_landed=False,
+        log_dir=Path(c["log_dir"]) if c.get("log_dir") else None,
     )
     wall = (lambda: time.time() + off) if off else time.time
     agent = WireAgent(cfg, link, wall=wall)

@@ -35,6 +35,9 @@ def add_wire_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--clock-offset", action="append", default=[], metavar="SYSID=MS")
     g.add_argument("--speedup", type=float, default=1.0, help="SITL speed-up (1 only, for now)")
     g.add_argument("--workers", type=int, default=None, help="agent processes (default 2+)")
+    g.add_argument(
+        "--log-dir", type=Path, default=None, help="each agent's control log (CSV) and tlog here"
+    )
     g.add_argument("--lead", type=float, default=8.0, help="start this many s after the command")
     g.add_argument(
         "--force-wire", action="store_true", help=f"--wire even above {WIRE_REALTIME_MAX} drones"
@@ -67,6 +70,7 @@ def wire_config(args: argparse.Namespace) -> WireConfig:
         rate=args.rate,
         workers=args.workers,
         lead_s=args.lead,
+        log_dir=args.log_dir,
         progress=None if args.quiet else (lambda m: print(f"[wire] {m}", file=sys.stderr)),
     )
 

@@ -6,14 +6,33 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from shared.show.model import Show
 from sim.wire.faults import Kill
 
-__all__ = ["WireConfig", "default_workers"]
+__all__ = ["WireConfig", "default_workers", "show_params"]
 
 
 def default_workers(n: int) -> int:
     """Agent processes: two (one per core) up to 40 drones, then one more per 40, at most 6."""
     return max(1, min(6, max(2, -(-n // 40)))) if n > 1 else 1
+
+
+def show_params(show: Show, flavour: str) -> dict[str, float]:
+    """The autopilot's velocity limits raised to what the show's limits allow, as an
+    operator sets them for a show: with PX4's default MPC_Z_VEL_MAX_DN (1.5 m/s) a
+    plan descending at 1.7 m/s falls behind by metres (the --wire tracking spikes)."""
+    lim = show.limits
+    if flavour == "px4":
+        return {
+            "MPC_XY_VEL_MAX": max(12.0, lim.max_speed_xy),
+            "MPC_Z_VEL_MAX_UP": max(3.0, lim.max_speed_up),
+            "MPC_Z_VEL_MAX_DN": max(1.5, lim.max_speed_down),
+        }
+    return {  # ArduPilot, cm/s
+        "WPNAV_SPEED": max(1200.0, lim.max_speed_xy * 100.0),
+        "WPNAV_SPEED_UP": max(300.0, lim.max_speed_up * 100.0),
+        "WPNAV_SPEED_DN": max(150.0, lim.max_speed_down * 100.0),
+    }
 
 
 @dataclass(frozen=True)
@@ -34,10 +53,11 @@ class WireConfig:
     workers: int | None = None
     lead_s: float = 8.0  # start this long after the start command (arm + take off first)
     flavour: str = "px4"
-    sitl_params: dict[str, float] = field(default_factory=dict)
+    sitl_params: dict[str, float] = field(default_factory=dict)  # over show_params()
     record_hz: float = 25.0
     settle_s: float = 2.0
     compare_fast: bool = True
     land_timeout_s: float = 60.0  # after the show's end, for every vehicle to be down
     workdir: Path | None = None  # keeps the GCS database and the track; default a temp dir
+    log_dir: Path | None = None  # each agent's control log and tlog (companion/control_log.py)
     progress: Callable[[str], None] | None = None

@@ -25,7 +25,7 @@ from shared.errors import SkyformError
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
 from sim.wire.collect import collect
-from sim.wire.config import WireConfig, default_workers
+from sim.wire.config import WireConfig, default_workers, show_params
 from sim.wire.gcs_host import GcsHost
 from sim.wire.procs import Child, ChildError
 
@@ -140,7 +140,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
                     "seed": cfg.seed,
                     "bounds": footprint(run.cs),
                     "speedup": cfg.speedup,
-                    "params": cfg.sitl_params,
+                    "params": {**show_params(run.show, cfg.flavour), **cfg.sitl_params},
                     "record_hz": cfg.record_hz,
                 }
             }
@@ -161,6 +161,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
                         "loss": cfg.loss,
                         "seed": cfg.seed,
                         "api": cfg.api,
+                        "log_dir": str(cfg.log_dir) if cfg.log_dir is not None else None,
                         "agents": [
                             {"sysid": s, "port": ports[s - 1], "clock_offset_ms": offsets.get(s, 0)}
                             for s in group
@@ -249,10 +250,17 @@ async def _upload_load_start(run: _Run, gcs: GcsHost) -> None:
     run.say(f"start at UTC {run.start_utc:.3f} (in {run.cfg.lead_s:.0f} s)")
 
 
-async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str, timeout_s: float = 30.0) -> None:
+def ready_timeout_s(n: int) -> float:
+    """How long to wait for every vehicle to report ready: 30 s plus 1 s per 4 drones
+    (a large fleet's agents start their links and first SYSTEM_TIME under full load)."""
+    return 30.0 + n / 4.0
+
+
+async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str) -> None:
     """Until GET /fleet shows every vehicle loaded with a clock offset (or the timeout)."""
     loop = asyncio.get_running_loop()
-    end = loop.time() + timeout_s
+    t0 = loop.time()
+    end = t0 + ready_timeout_s(run.n)
     while loop.time() < end:
         fleet = (await gcs.http.get("/fleet")).json()
         ok = [
@@ -261,8 +269,10 @@ async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str, timeout_s: float = 
             if v["show_id"] == show_id and v["clock_offset_ms"] is not None and v["online"]
         ]
         if len(ok) >= run.n:
+            run.say(f"every vehicle ready after {loop.time() - t0:.1f} s")
             return
         await asyncio.sleep(0.25)
+    run.say(f"only {len(ok)} of {run.n} vehicles ready after {loop.time() - t0:.0f} s")
 
 
 def _down(run: _Run) -> bool:
@@ -299,11 +309,20 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
                 await gcs.start()
                 down = time.monotonic() - t0
                 run.gcs_down_s += down
-                run.faults.append(
-                    {"kind": "restart-gcs", "at_s": now - run.start_utc, "down_s": round(down, 2)}
-                )
+                fault = {
+                    "kind": "restart-gcs",
+                    "at_s": now - run.start_utc,
+                    "down_s": round(down, 2),
+                }
+                run.faults.append(fault)
                 run.say(
                     f"fault: GCS restarted at t={now - run.start_utc:.1f} s ({down:.1f} s down)"
+                )
+                fault.update(await _rediscover(run, gcs))
+                run.say(
+                    f"GCS after restart: show found {fault['show_found']}, "
+                    f"{fault['vehicles_found']} of {run.n} vehicles in the show "
+                    f"({fault['found_after_s']} s)"
                 )
         if not said_show and now >= run.start_utc:
             said_show = True
@@ -315,6 +334,28 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
             run.say(f"not every vehicle down {cfg.land_timeout_s:.0f} s after the show's end")
             return
         await asyncio.sleep(0.1)
+
+
+async def _rediscover(run: _Run, gcs: GcsHost, timeout_s: float = 15.0) -> dict[str, Any]:
+    """After a restart: the GCS reads the show back from its database and sees every
+    agent (reconnected over MQTT) on that show, online, in flight."""
+    show_id = getattr(run, "show_id", None)
+    t0 = time.monotonic()
+    found: list[int] = []
+    show_found = False
+    while time.monotonic() - t0 < timeout_s:
+        with contextlib.suppress(Exception):
+            show_found = (await gcs.http.get(f"/shows/{show_id}")).status_code == 200
+            fleet = (await gcs.http.get("/fleet")).json()
+            found = [v["sysid"] for v in fleet if v["online"] and v["show_id"] == show_id]
+            if show_found and len(found) >= run.n:
+                break
+        await asyncio.sleep(0.2)
+    return {
+        "show_found": show_found,
+        "vehicles_found": len(found),
+        "found_after_s": round(time.monotonic() - t0, 2),
+    }
 
 
 async def _land_all(run: _Run, gcs: GcsHost, timeout_s: float = 45.0) -> None:

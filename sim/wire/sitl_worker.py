@@ -28,6 +28,7 @@ class Recorder:
         self.fleet = fleet
         self.hz = hz
         self.t: list[float] = []
+        self.utc: list[float] = []
         self.pos: list[np.ndarray] = []
         self.vel: list[np.ndarray] = []
         self.armed: list[np.ndarray] = []
@@ -35,6 +36,7 @@ class Recorder:
     def sample(self) -> None:
         f = self.fleet
         self.t.append(f.sim_time)
+        self.utc.append(f.utc())
         self.pos.append(f.positions().astype(np.float32))
         self.vel.append(f.velocities().astype(np.float32))
         self.armed.append(np.array([v.armed for v in f.vehicles]))
@@ -45,12 +47,12 @@ class Recorder:
             self.sample()
             await asyncio.sleep(period)
 
-    def save(self, path: str, epoch: float) -> None:
+    def save(self, path: str) -> None:
         t = np.asarray(self.t)
         np.savez(
             path,
             t=t,
-            utc=epoch + t,
+            utc=np.asarray(self.utc),
             pos=np.stack(self.pos),
             vel=np.stack(self.vel),
             armed=np.stack(self.armed),
@@ -80,7 +82,6 @@ async def main() -> None:
         int(c.get("seed", 0)),
         bounds=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
     )
-    epoch = time.time()
     cfg = FleetConfig(
         n=n,
         flavour=Flavour(c.get("flavour", "px4")),
@@ -91,7 +92,7 @@ async def main() -> None:
         seed=int(c.get("seed", 0)),
         gcs_link=False,
         params={k: float(v) for k, v in c.get("params", {}).items()},
-        unix_epoch=epoch,
+        unix_epoch=None,  # anchored when the tick loop starts (SimFleet.utc)
     )
     async with SimFleet(cfg, wind=wind) as fleet:
         rec = Recorder(fleet, float(c.get("record_hz", 25.0)))
@@ -101,8 +102,18 @@ async def main() -> None:
                 emit({"status": status(fleet)})
                 await asyncio.sleep(0.5)
 
+        while fleet.stats.ticks == 0:  # noqa: ASYNC110  # the clock starts with the loop
+            await asyncio.sleep(0.01)
         tasks = [asyncio.create_task(rec.run()), asyncio.create_task(report())]
-        emit({"ports": {"ports": fleet.api_ports, "epoch": epoch, "cpu_s": time.process_time()}})
+        emit(
+            {
+                "ports": {
+                    "ports": fleet.api_ports,
+                    "epoch": fleet.epoch,
+                    "cpu_s": time.process_time(),
+                }
+            }
+        )
         out = None
         try:
             async for msg in inbox:
@@ -115,7 +126,7 @@ async def main() -> None:
             await asyncio.gather(*tasks, return_exceptions=True)
         rec.sample()
         if out:
-            rec.save(out, epoch)
+            rec.save(out)
         st = fleet.stats
         emit(
             {

@@ -11,7 +11,8 @@ from __future__ import annotations
 import io
 import math
 import re
-from typing import Literal
+from collections.abc import Sequence
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,12 +120,12 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
     return t, arr[:, 1:4], rgb
 
 
-def _time_major(per_drone: list[F64]) -> F64:
-    """N arrays (K, 3) → (K, N, 3), copied in time blocks (cache-friendly transpose)."""
-    a = np.array(per_drone)
-    out: F64 = np.empty((a.shape[1], a.shape[0], 3))
-    for k0 in range(0, a.shape[1], 64):
-        out[k0 : k0 + 64] = a[:, k0 : k0 + 64].transpose(1, 0, 2)
+def _time_major(per_drone: Sequence[NDArray[Any]]) -> F64:
+    """N arrays (K, 3) → float (K, N, 3), copied in time blocks (cache-friendly transpose)."""
+    k = per_drone[0].shape[0]
+    out: F64 = np.empty((k, len(per_drone), 3))
+    for k0 in range(0, k, 64):
+        out[k0 : k0 + 64] = np.stack([p[k0 : k0 + 64] for p in per_drone], axis=1)
     return out
 
 
@@ -142,19 +143,33 @@ def parse_csv_files(files: dict[str, bytes], source: str) -> Tracks:
         raise ShowError(
             "no CSV files found", where=source, why="expected one '<drone>.csv' per drone"
         )
-    parsed = [_parse_one(n, files[n], f"{source}: {n}") for n in names]
-    t_first = parsed[0][0]
-    same = all(len(p[0]) == len(t_first) and np.array_equal(p[0], t_first) for p in parsed)
-    ts = t_first if same else np.unique(np.concatenate([p[0] for p in parsed]))
+    # Per drone: its times (shared with the first drone's where equal), positions and
+    # colours rounded to uint8 (what the light keyframes hold): the 7-column parse is
+    # dropped file by file, so memory stays near the text plus the position arrays.
+    times: list[F64] = []
+    pts: list[F64] = []
+    cols: list[NDArray[np.uint8]] = []
+    same = True
+    for n in names:
+        t, p, c = _parse_one(n, files[n], f"{source}: {n}")
+        if times and same and len(t) == len(times[0]) and np.array_equal(t, times[0]):
+            t = times[0]
+        elif times:
+            same = False
+        times.append(t)
+        pts.append(np.ascontiguousarray(p))
+        cols.append(np.rint(c).astype(np.uint8))
+    ts = times[0] if same else np.unique(np.concatenate(times))
     if same:  # one time base (what exporters write): no resampling
-        pos, rgb = _time_major([p[1] for p in parsed]), _time_major([p[2] for p in parsed])
+        pos, rgb = _time_major(pts), _time_major(cols)
     else:
-        pos = np.empty((len(ts), len(parsed), 3))
-        rgb = np.empty((len(ts), len(parsed), 3))
-        for i, (t, p, c) in enumerate(parsed):
+        pos = np.empty((len(ts), len(names), 3))
+        rgb = np.empty((len(ts), len(names), 3))
+        for i, (t, p, c8) in enumerate(zip(times, pts, cols, strict=True)):
             for k in range(3):
                 pos[:, i, k] = np.interp(ts, t, p[:, k])
-                rgb[:, i, k] = np.interp(ts, t, c[:, k])
+                rgb[:, i, k] = np.interp(ts, t, c8[:, k])
+    del pts, cols
     pos[..., 1] = -pos[..., 1]  # NWU → local (east = −west)
     name = source.rstrip("/").rsplit("/", 1)[-1]
     tr = Tracks(ts=ts, pos=pos, colors=rgb, name=_printable(name) or "imported CSV show")

@@ -21,6 +21,9 @@ from sim.sitl import Flavour, FleetConfig
 KEY = b"k" * 32
 
 
+SHOW_RGB = (255, 80, 0)  # every drone's LED colour in short_show
+
+
 def short_show(duration: float = 8.0, drones: int = 3) -> str:
     offsets = [[0.0, 3.0 * (i - (drones - 1) / 2), 0.0] for i in range(drones)]
     return json.dumps(
@@ -37,6 +40,7 @@ def short_show(duration: float = 8.0, drones: int = 3) -> str:
                 ]
             },
             "formations": {"keyframes": [{"t": 0.0, "offsets": offsets}]},
+            "lights": {"keyframes": [{"t": 0.0, "colors": [list(SHOW_RGB)] * drones}]},
             "geofence": {"polygon": [[-50, -50], [-50, 50], [50, 50], [50, -50]]},
             "topology": {"kind": "complete", "pinned": "all"},
         }

@@ -11,7 +11,7 @@ import pytest
 from companion.agent import run_agents
 from companion.lifecycle import Phase
 from sim.sitl import Flavour, SimFleet
-from tests.companion.helpers import fleet_config, make_agent, short_show
+from tests.companion.helpers import SHOW_RGB, fleet_config, make_agent, short_show
 
 # MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
 LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}
@@ -67,6 +67,8 @@ async def test_one_agent_flies_and_lands(
         assert agent.stats.max_setpoint_xy <= 8.0 + 1e-9
         if api == "pymavlink":
             assert (tmp_path / "agent-1.tlog").stat().st_size > 1000
+            r, g, b = SHOW_RGB  # the agent drove the show's LED colour (LED_CONTROL)
+            assert fleet.vehicles[0].led_rgb == r << 16 | g << 8 | b
         assert (tmp_path / "agent-1.control.csv").stat().st_size > 1000
 
 

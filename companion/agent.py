@@ -78,6 +78,7 @@ class AgentConfig:
     low_battery: float = 0.20
     home_tolerance_m: float = 2.0
     air_floor_m: float = 1.5  # reference altitude floor while airborne in the show
+    air_floor_blend_m: float = 0.5  # the plan joins the floor C¹ this far below it
     breach_horizon_s: float = 1.5
     hold_then_land_s: float = 2.0
     takeoff_timeout_s: float = 30.0
@@ -373,14 +374,28 @@ class Agent:
         floor = self.cfg.air_floor_m
         low = ref.pos[:, 2] < floor
         if low.any():
-            pos = ref.pos.copy()
-            vel = ref.vel.copy()
-            pos[low, 2] = floor
-            vel[low, 2] = np.maximum(vel[low, 2], 0.0) * 0.0
-            ref = Reference(
-                pos, vel, ref.acc, ref.leader_pos, ref.leader_vel, ref.offset, ref.offset_vel
-            )
+            ref = self._floored(ref, low, floor)
         return ref
+
+    def _floored(self, ref: Reference, low: np.ndarray, floor: float) -> Reference:
+        """The plan held at the floor while it is below it, joined C¹: within ``w`` under
+        the floor the height follows floor + w(s³ − s²), s = (z − floor + w)/w, so the
+        drone leaves the floor before the plan reaches it and crosses it with the plan's
+        own climb rate (a hard clamp hovered still and then lagged the plan by 20 cm)."""
+        w = self.cfg.air_floor_blend_m
+        pos = ref.pos.copy()
+        vel = ref.vel.copy()
+        z = pos[low, 2]
+        if w > 0:
+            s = np.clip((z - floor + w) / w, 0.0, 1.0)
+            pos[low, 2] = floor + w * (s**3 - s**2)
+            vel[low, 2] = vel[low, 2] * (3 * s**2 - 2 * s)
+        else:
+            pos[low, 2] = floor
+            vel[low, 2] = 0.0
+        return Reference(
+            pos, vel, ref.acc, ref.leader_pos, ref.leader_vel, ref.offset, ref.offset_vel
+        )
 
     # ---- start sequence ----------------------------------------------------------------
 
@@ -681,7 +696,13 @@ class Agent:
             neighbours_alive=alive,
             failsafe=self.failsafe,
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
+            led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
         )
+
+    def _led_sent(self) -> tuple[int, int, int] | None:
+        """The LED colour last commanded (the vehicle's own report is preferred)."""
+        lights = self.show.lights if self.show is not None else None
+        return lights._last if lights is not None else None
 
     async def _status_loop(self) -> None:
         while True:

@@ -198,9 +198,23 @@ async def main() -> None:
     )
 
 
+def _run() -> None:
+    prof_dir = os.environ.get("SKYFORM_WIRE_PROFILE")  # a folder: one cProfile dump per worker
+    if not prof_dir:
+        asyncio.run(main())
+        return
+    import cProfile
+
+    prof = cProfile.Profile()
+    try:
+        prof.runcall(asyncio.run, main())
+    finally:
+        prof.dump_stats(str(Path(prof_dir) / f"agents-{os.getpid()}.prof"))
+
+
 if __name__ == "__main__":
     try:
-        asyncio.run(main())
+        _run()
     except StopAsyncIteration:
         pass
     except Exception as exc:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,9 @@ def run_wire_cli(args: argparse.Namespace) -> int:
     cfg = wire_config(args)
     show = load_show(args.show)
     text = Path(args.show).read_bytes()
+    # Ctrl-C lands the fleet (run_wire), also where SIGINT came in ignored (a
+    # background job): the children live in their own sessions and never see it.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         report = asyncio.run(run_wire(show, text, cfg))
     except KeyboardInterrupt:

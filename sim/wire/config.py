@@ -55,6 +55,7 @@ class WireConfig:
     flavour: str = "px4"
     sitl_params: dict[str, float] = field(default_factory=dict)  # over show_params()
     record_hz: float = 25.0
+    sitl_hz: float = 25.0  # the SITL's tick (plant step and telemetry) rate
     settle_s: float = 2.0
     compare_fast: bool = True
     land_timeout_s: float = 60.0  # after the show's end, for every vehicle to be down

@@ -142,6 +142,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
                     "speedup": cfg.speedup,
                     "params": {**show_params(run.show, cfg.flavour), **cfg.sitl_params},
                     "record_hz": cfg.record_hz,
+                    "tick_hz": cfg.sitl_hz,
                 }
             }
         )
@@ -366,3 +367,8 @@ async def _land_all(run: _Run, gcs: GcsHost, timeout_s: float = 45.0) -> None:
     end = loop.time() + timeout_s
     while loop.time() < end and not _down(run):  # noqa: ASYNC110  # polls the SITL's status
         await asyncio.sleep(0.2)
+    took = timeout_s - (end - loop.time())
+    if _down(run):
+        run.say(f"every vehicle landed and disarmed ({took:.1f} s after the interrupt)")
+    else:
+        run.say(f"not every vehicle down {timeout_s:.0f} s after the interrupt")

@@ -89,6 +89,7 @@ async def main() -> None:
         gcs_base_port=0,
         homes=homes,
         speedup=float(c.get("speedup", 1.0)),
+        tick_hz=float(c.get("tick_hz", 25.0)),
         seed=int(c.get("seed", 0)),
         gcs_link=False,
         params={k: float(v) for k, v in c.get("params", {}).items()},

@@ -8,10 +8,14 @@ the loop-deadline bound is loose (the figure itself is in every report).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +36,9 @@ ROOT = Path(__file__).resolve().parents[2]
 def _no_wire_children() -> list[str]:
     left = []
     for p in psutil.process_iter(["cmdline"]):
-        cmd = " ".join(p.info["cmdline"] or [])
-        if "-m sim.wire." in cmd:
+        argv = p.info["cmdline"] or []
+        cmd = " ".join(argv)
+        if "-m sim.wire." in cmd and argv[0] == sys.executable:  # ours, not another checkout's
             left.append(cmd)
     return left
 
@@ -80,14 +85,77 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     assert _no_wire_children() == []
 
 
-async def test_twenty_percent_neighbour_loss() -> None:
-    r = await _fly(WireConfig(loss=0.2, lead_s=6.0, seed=3))
+async def test_twenty_percent_neighbour_loss_and_a_gcs_restart() -> None:
+    r = await _fly(WireConfig(loss=0.2, lead_s=6.0, seed=3, restart_gcs_s=5.0))
     _check_flown(r)
     nb = r["neighbour_packets"]
     assert 0.15 < nb["dropped_fraction"] < 0.25, nb
     assert nb["loss"] >= 0.15
     assert r["formation_error_m"]["rms"] < 0.2
-    assert [f["kind"] for f in r["faults"]] == ["loss"]
+    restart, loss = r["faults"]
+    assert loss["kind"] == "loss"
+    # The GCS came back over the same database and broker port and found everything:
+    # the show, and every agent (reconnected over MQTT) online on it, still flying.
+    assert restart["kind"] == "restart-gcs"
+    assert restart["show_found"], restart
+    assert restart["vehicles_found"] == 5, restart
+    assert restart["agents_reconnected"] == 5, restart
+    assert not any(r["agents"]["failsafes"].values()), r["agents"]["failsafes"]
+
+
+def _ports(pids: list[int]) -> set[tuple[str, int]]:
+    out = set()
+    for pid in pids:
+        with contextlib.suppress(psutil.Error):
+            for c in psutil.Process(pid).net_connections(kind="inet"):
+                if c.laddr:
+                    out.add(("udp" if c.type == socket.SOCK_DGRAM else "tcp", c.laddr.port))
+    return out
+
+
+def _held() -> set[tuple[str, int]]:
+    """Ports some process holds (a socket in TIME_WAIT belongs to none)."""
+    return {
+        ("udp" if c.type == socket.SOCK_DGRAM else "tcp", c.laddr.port)
+        for c in psutil.net_connections(kind="inet")
+        if c.pid is not None and c.laddr
+    }
+
+
+def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
+    """SIGINT to the orchestrator in flight: POST /fleet/land, every vehicle down,
+    every child gone, every port it had free again; exit 130."""
+    env = dict(os.environ, MAVLINK20="1")
+    cmd = [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--lead", "4"]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    err: list[str] = []
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            err.append(line)
+            if "show started" in line:
+                break
+        time.sleep(3.0)  # airborne, in the show
+        kids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
+        ports = _ports([proc.pid, *kids])
+        assert len(kids) >= 3, ("".join(err), proc.poll())
+        assert ports
+        proc.send_signal(signal.SIGINT)
+        out, rest = proc.communicate(timeout=75)
+        err += [rest, out]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(err)
+    assert proc.returncode == 130, text[-3000:]
+    assert "interrupted: landing every vehicle" in text
+    assert "every vehicle landed and disarmed" in text, text[-2000:]
+    assert [p for p in kids if psutil.pid_exists(p)] == []
+    assert ports & _held() == set()
+    assert _no_wire_children() == []
 
 
 async def test_killed_agent_is_held_and_landed_by_its_autopilot() -> None:

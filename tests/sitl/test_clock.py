@@ -1,0 +1,30 @@
+"""The fleet's SYSTEM_TIME is UTC from the first tick on, however long building it took."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from sim.sitl import FleetConfig, SimFleet
+
+
+async def test_the_clock_starts_with_the_tick_loop() -> None:
+    fleet = SimFleet(FleetConfig(n=3, base_port=0, gcs_base_port=0, gcs_link=False))
+    await asyncio.sleep(0.3)  # a large fleet binds for this long before the loop runs
+    async with fleet:
+        while fleet.stats.ticks < 5:  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+        lag = time.time() - fleet.utc()
+        snap = fleet.vehicles[0].snapshot()
+    assert abs(lag) < 0.06  # one tick or so, not the 0.3 s spent before the loop
+    assert snap.time_unix_usec * 1e-6 == pytest.approx(fleet.utc(), abs=0.05)
+
+
+async def test_a_pinned_epoch_is_kept() -> None:
+    cfg = FleetConfig(n=1, base_port=0, gcs_base_port=0, gcs_link=False, unix_epoch=1.7e9)
+    async with SimFleet(cfg) as fleet:
+        while fleet.stats.ticks < 2:  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+        assert fleet.epoch == 1.7e9

@@ -56,6 +56,7 @@ class Telemetry:
     fc_unix: float | None = None  # s, SYSTEM_TIME.time_unix_usec
     fc_unix_at: float = 0.0  # local unix s when fc_unix arrived
     heartbeat_time: float = -1e18  # monotonic s of the last autopilot HEARTBEAT
+    led_rgb: tuple[int, int, int] | None = None  # LED colour the vehicle reports (None: never)
 
     offsets: deque[float] = field(default_factory=lambda: deque(maxlen=8))
 

@@ -92,6 +92,7 @@ class AgentStatus:
     neighbours_alive: int
     failsafe: str  # "" when none
     loop_jitter_p99_ms: float | None = None
+    led: tuple[int, int, int] | None = None  # live LED colour: vehicle's report, else last sent
     extra: dict[str, Any] = field(default_factory=dict)
 
 

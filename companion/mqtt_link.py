@@ -116,6 +116,7 @@ class MqttLink:
             clock_offset_ms=offset,
             link_quality=extra.get("link_quality"),
             preflight_ok=bool(preflight),
+            led=status.led,
         )
         await self._send(Topics.vehicle(self.sysid, "telemetry"), tel.encode(), QOS["telemetry"])
 

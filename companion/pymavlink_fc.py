@@ -46,6 +46,7 @@ STREAM_RATES_HZ: dict[int, float] = {
 }
 # Velocity only (ignore position, acceleration, yaw rate); yaw used (see README, yaw policy).
 VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
+LED_VALUE_NAME = "LED_RGB"  # NAMED_VALUE_INT the vehicle reports its LED colour in, 0xRRGGBB
 _APM_MODES = {4: "guided", 5: "hold", 17: "hold", 6: "rtl", 9: "land"}
 _PX4_MODES = {(6, 0): "guided", (4, 3): "hold", (4, 5): "rtl", (4, 6): "land", (4, 2): "takeoff"}
 
@@ -300,6 +301,10 @@ class PymavlinkAutopilot:
         elif typ == "SYSTEM_TIME":
             if m.time_unix_usec > 0:
                 t.record_fc_time(m.time_unix_usec * 1e-6, self._wall())
+        elif typ == "NAMED_VALUE_INT":
+            if m.name.rstrip("\x00") == LED_VALUE_NAME:
+                v = m.value & 0xFFFFFF
+                t.led_rgb = (v >> 16, (v >> 8) & 0xFF, v & 0xFF)
         elif typ == "COMMAND_ACK":
             fut = self._acks.get(m.command)
             if fut is not None and not fut.done() and m.result != mav.MAV_RESULT_IN_PROGRESS:

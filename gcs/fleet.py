@@ -24,6 +24,8 @@ class VehicleView(BaseModel):
     clock_offset_ms: float | None
     link_quality: float | None
     preflight_ok: bool
+    led: tuple[int, int, int] | None = None
+    """live LED colour (r, g, b), None from agents that do not report it"""
     last_seen: float
     """GCS UTC seconds of the last message"""
     age_s: float
@@ -96,6 +98,7 @@ class FleetRegistry:
                     "clock_offset_ms": t.clock_offset_ms,
                     "link_quality": t.link_quality,
                     "preflight_ok": t.preflight_ok,
+                    "led": t.led,
                     "last_seen": e.last_seen,
                     "age_s": age,
                 }
@@ -128,6 +131,7 @@ class FleetRegistry:
             clock_offset_ms=t.clock_offset_ms,
             link_quality=t.link_quality,
             preflight_ok=t.preflight_ok,
+            led=t.led,
             last_seen=e.last_seen,
             age_s=age,
         )

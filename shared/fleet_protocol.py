@@ -92,6 +92,9 @@ READY_STATES = frozenset({"loaded", "ready"})
 SysId = Annotated[int, Field(ge=1, le=65535)]
 """Vehicle id: the MAVLink sysid (1..255) on one network; wider ids for fleets past 255."""
 
+RGB8 = Annotated[int, Field(ge=0, le=255)]
+"""One LED colour channel."""
+
 
 class _Msg(BaseModel):
     model_config = ConfigDict(extra="ignore", frozen=True)
@@ -146,6 +149,11 @@ class Telemetry(_Msg):
     clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
     link_quality: float | None = Field(None, description="0..1")
     preflight_ok: bool = False
+    led: tuple[RGB8, RGB8, RGB8] | None = Field(
+        None,
+        description="live LED colour (r, g, b): what the vehicle reports, else what the agent "
+        "last commanded; absent from agents that predate it",
+    )
 
 
 class Event(_Msg):

@@ -1,6 +1,7 @@
 // The dashboard: wires the API, the telemetry socket, the views, the fleet table, the
 // preview and the controls. Telemetry is buffered and applied once per animation frame.
 // Test hook: window.skyformDashboard (stats(), measureFps(ms), selectShow(id)).
+// Drones are drawn in their live LED colour (fleet rows' `led`), else the planned one.
 
 import { Api, TelemetrySocket } from "./api.js";
 import { Controls, log } from "./controls.js";
@@ -9,6 +10,14 @@ import { PreviewData, Timeline, renderFindings, fmtT } from "./preview.js";
 import { Camera, Frame, PerspectiveView, TopView, bounds } from "./scene.js";
 
 const IDLE_RGB = [120, 144, 176];
+const OFF_RGB = [64, 68, 78]; // a reported unlit LED, drawn dim so the drone stays visible
+
+// The live LED colour from a fleet row (`led`, or `color`), or null when it reports none.
+function liveLed(v) {
+  const c = Array.isArray(v.led) ? v.led : Array.isArray(v.color) ? v.color : null;
+  if (!c || c.length !== 3) return null;
+  return c[0] || c[1] || c[2] ? c : OFF_RGB;
+}
 const $ = (id) => document.getElementById(id);
 
 const api = new Api();
@@ -194,7 +203,8 @@ function buildFrame(nowMs) {
     if (v.pos) { frame.pos[o] = v.pos[0]; frame.pos[o + 1] = v.pos[1]; frame.pos[o + 2] = v.pos[2]; }
     else frame.pos[o] = NaN;
     const slot = v.slot ?? st.slotOf.get(v.sysid) ?? null;
-    const led = Array.isArray(v.led) ? v.led : Array.isArray(v.color) ? v.color : null;
+    // live LED colour (agent/vehicle report) first, else the plan's colour for the slot
+    const led = liveLed(v);
     const g = L && slot != null && slot >= 1 && slot <= L.n ? slot - 1 : -1;
     const c = led || (g >= 0 ? [st.ghostRgb[3 * g], st.ghostRgb[3 * g + 1], st.ghostRgb[3 * g + 2]] : IDLE_RGB);
     frame.rgb[o] = c[0]; frame.rgb[o + 1] = c[1]; frame.rgb[o + 2] = c[2];

@@ -19,6 +19,7 @@ class SimAgent:
     slot: int | None = None
     received: list[GroundCommand] = field(default_factory=list)
     clock_offset_ms: float = 2.0
+    led: tuple[int, int, int] | None = None  # live LED colour reported (None: not reported)
     link: MqttLink | None = None
 
     async def run(self, port: int, hz: float = 20.0) -> None:
@@ -58,6 +59,7 @@ class SimAgent:
                     clock_offset_s=None,
                     neighbours_alive=0,
                     failsafe="",
+                    led=self.led,
                     extra={"clock_offset_ms": self.clock_offset_ms, "preflight_ok": True},
                 )
             )

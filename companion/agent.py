@@ -524,7 +524,6 @@ class Agent:
         fc_ok = self.fc.link_ok()
         if show is None:
             return
-        st = self.own_state()
         ts = self.show_time()
         # Touchdown after a landing of any kind.
         tel = self.fc.telemetry
@@ -551,7 +550,7 @@ class Agent:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW):
                 self._offboard_pending = True
-        if phase not in (Phase.TAKEOFF, Phase.SHOW) or st is None or ts is None:
+        if phase not in (Phase.TAKEOFF, Phase.SHOW) or ts is None:
             return
         if phase is Phase.TAKEOFF and ts >= 0.0:
             self.life.fire(Event.AT_START, now, "t = 0")
@@ -559,6 +558,11 @@ class Agent:
         if phase is Phase.SHOW and ts >= show.cs.duration:
             self.life.fire(Event.SHOW_END, now, "show over")
             self._spawn(self.fc.land(), "land")
+            return
+        if tel.pos_seq and tel.pos_seq == self._seen_seq:
+            return  # nothing new measured: checks and control wait for the next sample
+        st = self.own_state()
+        if st is None:
             return
         await self._failsafes(st, ts, now)
         if self.life.phase not in (Phase.TAKEOFF, Phase.SHOW):

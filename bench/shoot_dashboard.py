@@ -46,7 +46,7 @@ class ServedGcs:
         self.token: str | None = None
         self.server: uvicorn.Server | None = None
         self._task: asyncio.Task[None] | None = None
-        self._create = gcs_host.create_app
+        self._create = vars(gcs_host)["create_app"]  # the name GcsHost.start calls
 
     def install(self) -> None:
         def create_and_serve(settings: Any) -> Any:
@@ -60,7 +60,7 @@ class ServedGcs:
                 self._task = asyncio.get_running_loop().create_task(self.server.serve())
             return app
 
-        gcs_host.create_app = create_and_serve  # type: ignore[assignment]
+        vars(gcs_host)["create_app"] = create_and_serve
 
     @property
     def url(self) -> str:

@@ -706,7 +706,7 @@ class Agent:
     def _led_sent(self) -> tuple[int, int, int] | None:
         """The LED colour last commanded (the vehicle's own report is preferred)."""
         lights = self.show.lights if self.show is not None else None
-        return lights._last if lights is not None else None
+        return lights.last if lights is not None else None
 
     async def _status_loop(self) -> None:
         while True:

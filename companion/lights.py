@@ -28,6 +28,11 @@ class LightCue:
     _last: RGB | None = None
     _last_sent_at: float = -1e18
 
+    @property
+    def last(self) -> RGB | None:
+        """The colour last handed out for sending (None before the first)."""
+        return self._last
+
     def due(self, show_time: float, now: float) -> RGB | None:
         """The colour to send now, or None when nothing needs sending."""
         t = min(max(show_time, 0.0), self.cs.duration)

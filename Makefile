@@ -9,7 +9,7 @@ SHOW   ?= shows/default.json
 REHEARSE_ARGS ?=
 export MAVLINK20 := 1
 
-.PHONY: rehearse rehearse-wire test lint typecheck unit bench clean setup
+.PHONY: rehearse rehearse-wire rehearse-fast test lint typecheck unit bench clean setup
 
 setup: $(STAMP)
 
@@ -18,13 +18,17 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
+# The full-stack rehearsal (README "Full-stack rehearsal (--wire)"): GCS + broker, SITL and
+# one agent per drone, in real time (the default show takes about 2.5 minutes). Above
+# WIRE_REALTIME_MAX drones it says so and runs the fast rehearsal; REHEARSE_ARGS=--fast
+# (or `make rehearse-fast`) always runs the fast one.
 rehearse: $(STAMP)
-	$(VENV)/bin/skyform rehearse $(SHOW) $(REHEARSE_ARGS)
-
-# Full-stack rehearsal (README "Full-stack rehearsal (--wire)"): GCS + broker, SITL and one
-# agent per drone, in real time (the default show takes about 2.5 minutes).
-rehearse-wire: $(STAMP)
 	$(VENV)/bin/skyform rehearse $(SHOW) --wire $(REHEARSE_ARGS)
+
+rehearse-wire: rehearse
+
+rehearse-fast: $(STAMP)
+	$(VENV)/bin/skyform rehearse $(SHOW) --fast $(REHEARSE_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import math
 import os
 import time
@@ -146,6 +147,7 @@ def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str
 
 
 async def main() -> None:
+    gc.callbacks.append(GC)
     inbox = lines()
     c = (await anext(inbox))["config"]
     made = [build(c, a) for a in c["agents"]]
@@ -193,9 +195,40 @@ async def main() -> None:
                 "agents": [agent_stats(a, ln, a.cfg.sysid in killed) for a, ln in made],
                 "cpu_s": time.process_time(),
                 "errors": errors,
+                "gc": GC.summary(),
             }
         }
     )
+
+
+class GcPauses:
+    """Garbage-collector pauses in this process: count and worst per generation [s]."""
+
+    def __init__(self) -> None:
+        self.t0 = 0.0
+        self.count = [0, 0, 0]
+        self.worst = [0.0, 0.0, 0.0]
+        self.long = 0  # pauses of 10 ms or more
+
+    def __call__(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self.t0 = time.perf_counter()
+            return
+        g = info["generation"]
+        d = time.perf_counter() - self.t0
+        self.count[g] += 1
+        self.worst[g] = max(self.worst[g], d)
+        self.long += d >= 0.01
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "count": self.count,
+            "worst_ms": [round(w * 1e3, 2) for w in self.worst],
+            "pauses_10ms": self.long,
+        }
+
+
+GC = GcPauses()
 
 
 def _run() -> None:

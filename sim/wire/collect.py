@@ -127,6 +127,7 @@ def collect(
         "failsafes": {str(a["sysid"]): a["failsafes"] for a in agents if a["failsafes"]},
         "mqtt_connects": {str(a["sysid"]): a["mqtt_connects"] for a in agents},
         "errors": errors,
+        "gc_pauses": [w.get("gc") for w in worker_stats],
         "first_misses_t_s": {
             str(a["sysid"]): [round(u - start, 2) for u, _ in a["miss_at"][:10]]
             for a in agents

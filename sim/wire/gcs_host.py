@@ -18,9 +18,12 @@ __all__ = ["GcsHost"]
 
 
 class GcsHost:
-    def __init__(self, db: Path, broker: BrokerUrl) -> None:
+    def __init__(self, db: Path, broker: BrokerUrl, n: int = 0) -> None:
         self.token = secrets.token_hex(16)
-        self.settings = Settings(db=db, mqtt=broker, token=self.token)
+        # Acks from a large fleet's agents, many per process, take longer than 5 s.
+        self.settings = Settings(
+            db=db, mqtt=broker, token=self.token, ack_timeout_s=max(5.0, 5.0 + n / 10.0)
+        )
         self.client: httpx.AsyncClient | None = None
         self._life: AbstractAsyncContextManager[Any] | None = None
         self.starts = 0

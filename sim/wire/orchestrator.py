@@ -120,7 +120,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
     groups = [list(range(1 + w, n + 1, n_workers)) for w in range(n_workers)]
     async with contextlib.AsyncExitStack() as stack:
         url, broker_child = await stack.enter_async_context(_broker(run))
-        gcs = GcsHost(run.work / "gcs.sqlite", url)
+        gcs = GcsHost(run.work / "gcs.sqlite", url, n)
         run.say(f"GCS up (broker {cfg.mqtt} on port {url.port})")
         sitl = await stack.enter_async_context(Child("sim.wire.sitl_worker", "sitl"))
         workers = [
@@ -231,11 +231,17 @@ async def _upload_load_start(run: _Run, gcs: GcsHost) -> None:
     show_id = r.json()["id"]
     run.show_id = show_id  # type: ignore[attr-defined]
     assignment = {str(k): k for k in range(1, run.n + 1)}
+    await _wait_online(run, gcs)
     run.t_load_post = time.time()
     r = await c.post(f"/shows/{show_id}/load", json={"assignment": assignment})
     run.rest_ms["load"] = (time.time() - run.t_load_post) * 1e3
     if r.status_code != 200 or not r.json()["delivery"]["complete"]:
-        raise WireError("load not acknowledged by every agent", where="POST load", why=r.text[:500])
+        tails = {w.name: w.stderr_tail[-4:] for w in set(run.worker_of.values())}
+        raise WireError(
+            "load not acknowledged by every agent",
+            where="POST load",
+            why=f"{r.text[:500]}; agent workers said {json.dumps(tails)[:1500]}",
+        )
     run.say(f"show {show_id} uploaded and loaded on {run.n} vehicles")
     await _wait_ready(run, gcs, show_id)
     run.t_start_post = time.time()
@@ -255,6 +261,22 @@ def ready_timeout_s(n: int) -> float:
     """How long to wait for every vehicle to report ready: 30 s plus 1 s per 4 drones
     (a large fleet's agents start their links and first SYSTEM_TIME under full load)."""
     return 30.0 + n / 4.0
+
+
+async def _wait_online(run: _Run, gcs: GcsHost) -> None:
+    """Until GET /fleet shows every agent online (connected to the broker, reporting):
+    a load sent before an agent has subscribed is only caught by the GCS's re-sends."""
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    online = 0
+    while loop.time() < t0 + ready_timeout_s(run.n):
+        fleet = (await gcs.http.get("/fleet")).json()
+        online = sum(1 for v in fleet if v["online"])
+        if online >= run.n:
+            run.say(f"every agent online after {loop.time() - t0:.1f} s")
+            return
+        await asyncio.sleep(0.25)
+    run.say(f"only {online} of {run.n} agents online after {loop.time() - t0:.0f} s")
 
 
 async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str) -> None:

@@ -58,12 +58,12 @@ async def _fly(cfg: WireConfig) -> dict[str, Any]:
 
 
 def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
-    """The README's command: ``make rehearse SHOW=… REHEARSE_ARGS="--wire …"``."""
+    """The README's command: ``make rehearse SHOW=… REHEARSE_ARGS=…`` (--wire by default)."""
     out = tmp_path / "r.json"
     env = dict(os.environ, MAVLINK20="1")
     args = f"--lead 6 --json {out}"
     proc = subprocess.run(
-        ["make", "-s", "rehearse-wire", f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
+        ["make", "-s", "rehearse", f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
         cwd=ROOT,
         env=env,
         capture_output=True,
@@ -197,3 +197,15 @@ def test_bad_wire_option_is_one_line_exit_2() -> None:
     assert proc.returncode == 2, proc.stderr
     assert "--kill-agent" in proc.stderr or "bad --kill-agent" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_make_rehearse_fast_is_still_there(tmp_path: Path) -> None:
+    env = dict(os.environ, MAVLINK20="1")
+    for target, args in (("rehearse-fast", ""), ("rehearse", "--fast")):
+        proc = subprocess.run(
+            ["make", "-s", target, f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=100, check=False,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert "Skyform rehearsal —" in proc.stdout
+        assert "(--wire)" not in proc.stdout

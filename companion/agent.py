@@ -78,7 +78,8 @@ class AgentConfig:
     low_battery: float = 0.20
     home_tolerance_m: float = 2.0
     air_floor_m: float = 1.5  # reference altitude floor while airborne in the show
-    air_floor_blend_m: float = 0.5  # the plan joins the floor C¹ this far below it
+    air_floor_blend_m: float = 1.5  # the plan joins the floor within ± this at most [m]
+    air_floor_accel: float = 3.0  # vertical acceleration the floor join asks at most [m/s²]
     breach_horizon_s: float = 1.5
     hold_then_land_s: float = 2.0
     takeoff_timeout_s: float = 30.0
@@ -372,27 +373,36 @@ class Agent:
                 full.leader_vel, full.offset[idx], full.offset_vel[idx],
             )  # fmt: skip
         floor = self.cfg.air_floor_m
-        low = ref.pos[:, 2] < floor
-        if low.any():
-            ref = self._floored(ref, low, floor)
+        near = ref.pos[:, 2] < floor + self._join_width(ref.vel[:, 2]).max(initial=0.0)
+        if near.any():
+            ref = self._floored(ref, floor)
         return ref
 
-    def _floored(self, ref: Reference, low: np.ndarray, floor: float) -> Reference:
-        """The plan held at the floor while it is below it, joined C¹: within ``w`` under
-        the floor the height follows floor + w(s³ − s²), s = (z − floor + w)/w, so the
-        drone leaves the floor before the plan reaches it and crosses it with the plan's
-        own climb rate (a hard clamp hovered still and then lagged the plan by 20 cm)."""
-        w = self.cfg.air_floor_blend_m
+    def _join_width(self, vz: np.ndarray) -> np.ndarray:
+        """Half-width w of the floor join for a plan climbing or sinking at ``vz``: the
+        join asks v²/(2w) of the vertical acceleration, at most ``air_floor_accel``."""
+        w: np.ndarray = np.clip(
+            vz * vz / (2.0 * self.cfg.air_floor_accel), 0.2, self.cfg.air_floor_blend_m
+        )
+        return w
+
+    def _floored(self, ref: Reference, floor: float) -> Reference:
+        """The plan held at the floor while it is below it, joined C¹ and without a step
+        in velocity: within ±w of the floor the height is floor + (z − floor + w)²/(4w),
+        so the drone leaves the floor before the plan reaches it and meets it at
+        floor + w with the plan's own climb rate (a hard clamp hovered still, then
+        lagged a plan climbing through at 2.6 m/s by 57 cm and overshot by 48 cm)."""
         pos = ref.pos.copy()
         vel = ref.vel.copy()
-        z = pos[low, 2]
-        if w > 0:
-            s = np.clip((z - floor + w) / w, 0.0, 1.0)
-            pos[low, 2] = floor + w * (s**3 - s**2)
-            vel[low, 2] = vel[low, 2] * (3 * s**2 - 2 * s)
-        else:
-            pos[low, 2] = floor
-            vel[low, 2] = 0.0
+        z, vz = pos[:, 2], vel[:, 2]
+        w = self._join_width(vz)
+        low = z < floor - w
+        mid = ~low & (z < floor + w)
+        u = (z[mid] - floor + w[mid]) / (2.0 * w[mid])  # 0 at floor - w, 1 at floor + w
+        pos[mid, 2] = floor + w[mid] * u * u
+        vel[mid, 2] = vz[mid] * u
+        pos[low, 2] = floor
+        vel[low, 2] = 0.0
         return Reference(
             pos, vel, ref.acc, ref.leader_pos, ref.leader_vel, ref.offset, ref.offset_vel
         )

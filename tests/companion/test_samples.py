@@ -124,22 +124,22 @@ def test_the_sitl_flies_what_the_show_allows() -> None:
     assert apm["WPNAV_SPEED_DN"] >= show.limits.max_speed_down * 100
 
 
-async def test_the_floor_joins_the_plan_with_its_climb_rate(rig: Rig) -> None:  # noqa: F811
+@pytest.mark.parametrize("climb", [0.5, 1.0, 2.6])
+async def test_the_floor_joins_the_plan_with_its_climb_rate(rig: Rig, climb: float) -> None:  # noqa: F811
     agent = rig[0]
     floor = agent.cfg.air_floor_m
-    t = np.linspace(0.0, 4.0, 4001)
-    zp = 0.5 * t  # a plan climbing through the floor at 0.5 m/s
-    out = []
-    for z in zp:
-        p = np.array([[0.0, 0.0, z]])
-        v = np.array([[0.0, 0.0, 0.5]])
-        ref = Reference(p, v, p * 0, p[0], p[0], p, p * 0)
-        low = p[:, 2] < floor
-        r = agent._floored(ref, low, floor) if low.any() else ref
-        out.append((r.pos[0, 2], r.vel[0, 2]))
-    z_ref, vz_ref = np.array(out).T
-    above = zp >= floor
-    assert z_ref[above] == pytest.approx(zp[above])  # exact from the floor up
-    assert vz_ref[zp < floor - agent.cfg.air_floor_blend_m] == pytest.approx(0.0)
-    assert np.gradient(z_ref, t) == pytest.approx(vz_ref, abs=2e-3)  # C¹, velocity consistent
-    assert z_ref.min() > floor - 0.1  # the join dips at most w·4/27 under the floor
+    t = np.linspace(0.0, 6.0 / climb, 6001)
+    p = np.zeros((t.size, 3))
+    p[:, 2] = zp = climb * t  # a plan climbing through the floor
+    v = np.zeros((t.size, 3))
+    v[:, 2] = climb
+    r = agent._floored(Reference(p, v, p * 0, p[0], p[0], p, p * 0), floor)
+    z_ref, vz_ref = r.pos[:, 2], r.vel[:, 2]
+    w = float(agent._join_width(np.array([climb]))[0])
+    assert z_ref[zp >= floor + w] == pytest.approx(zp[zp >= floor + w])  # the plan itself
+    assert z_ref[zp <= floor - w] == pytest.approx(floor)  # held at the floor
+    assert np.all(z_ref >= floor - 1e-12)  # never under it
+    up = zp >= floor
+    assert np.all((z_ref - zp)[up] <= w / 4 + 1e-9)  # at most w/4 above the plan, at the floor
+    assert np.gradient(z_ref, t) == pytest.approx(vz_ref, abs=2e-2 * climb)  # C¹, no step
+    assert np.gradient(vz_ref, t).max() <= agent.cfg.air_floor_accel * 1.05  # flyable

@@ -137,7 +137,7 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
             err.append(line)
             if "show started" in line:
                 break
-        time.sleep(3.0)  # airborne, in the show
+        time.sleep(2.0)  # airborne, in the show
         kids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
         ports = _ports([proc.pid, *kids])
         assert len(kids) >= 3, ("".join(err), proc.poll())

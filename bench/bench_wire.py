@@ -17,6 +17,7 @@ import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -67,12 +68,34 @@ async def one(n: int, rate: float) -> dict[str, Any]:
     return await run_wire(show, text.encode(), cfg)
 
 
+async def bare_loop(seconds: float, rate: float) -> tuple[float, float]:
+    """The machine's own floor: an empty asyncio loop on the agent's deadline schedule.
+    Returns (fraction of ticks a full period late, p99 lateness ms)."""
+    period = 1.0 / rate
+    t0 = time.monotonic()
+    late = []
+    for k in range(1, int(seconds * rate) + 1):
+        target = t0 + k * period
+        delay = target - time.monotonic()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        late.append(time.monotonic() - target)
+    late.sort()
+    missed = sum(1 for x in late if x >= period) / len(late)
+    return missed, late[int(0.99 * (len(late) - 1))] * 1e3
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="5,10,20,40")
     ap.add_argument("--rate", type=float, default=50.0)
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()}")
+    floor, p99 = asyncio.run(bare_loop(10.0, args.rate))
+    print(
+        f"floor: an empty asyncio loop at {args.rate:.0f} Hz misses {floor * 100:.2f} % of its "
+        f"deadlines here (p99 {p99:.1f} ms late): no fleet can do better on this machine"
+    )
     head = (
         f"{'N':>4} {'landed':>6} {'missed %':>8} {'jit p99':>8} {'cores':>6} "
         f"{'sitl':>6} {'agents':>7} {'gcs':>6} {'broker':>7} {'Δair cm':>8} {'fast×':>6}"

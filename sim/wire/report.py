@@ -56,11 +56,16 @@ def score_track(
     *,
     settle_s: float = 2.0,
     dead_from: dict[int, float] | None = None,
+    floor_m: float = AIR_FLOOR_M,
 ) -> dict[str, Any]:
     """The fast rehearsal's metrics over ``tr`` (samples in [0, duration] show time).
 
-    Drones whose agent was stopped (``dead_from``: row → show time) are left out of the
-    tracking and formation errors from then on; separation counts every drone.
+    Tracking and formation errors are scored where the plan is at or above the
+    agents' take-off floor ``floor_m``: below it take-off and touchdown are the
+    autopilot's (the agent holds the floor), so a drone hovering at 1.5 m over a
+    plan still on the ground is not a tracking error. Drones whose agent was
+    stopped (``dead_from``: row → show time) are left out of the tracking and
+    formation errors from then on; separation counts every drone.
     """
     dur = float(show.duration)
     keep = (tr.t >= 0.0) & (tr.t <= dur)
@@ -72,12 +77,13 @@ def score_track(
     edges = graph.edges
     track, form = ErrorStats(), ErrorStats()
     win = t >= settle_s
+    scored = alive & (ref[..., 2] >= floor_m) if t.size else alive
     err = pos - ref
     e_norm = np.linalg.norm(err, axis=-1)
-    track.add(e_norm[win][alive[win]])
+    track.add(e_norm[win][scored[win]])
     if edges.size:
         de = np.linalg.norm(err[:, edges[:, 0]] - err[:, edges[:, 1]], axis=-1)
-        ok = alive[:, edges[:, 0]] & alive[:, edges[:, 1]]
+        ok = scored[:, edges[:, 0]] & scored[:, edges[:, 1]]
         form.add(de[win][ok[win]])
     min_sep = (math.inf, -1, -1, 0.0)
     sep_violations = fence_breaches = alt_breaches = 0

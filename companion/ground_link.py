@@ -20,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 __all__ = [
     "Abort",
     "AgentStatus",
+    "CommandQueue",
     "GroundCommand",
     "GroundLink",
     "Hold",
@@ -125,7 +126,22 @@ class GroundLink(Protocol):
     ) -> None: ...
 
 
-class StandaloneLink:
+class CommandQueue:
+    """The command side shared by every ground link: a queue the link fills and
+    ``commands()`` drains; ``None`` in the queue ends the iteration."""
+
+    def __init__(self) -> None:
+        self._queue: asyncio.Queue[GroundCommand | None] = asyncio.Queue()
+
+    async def commands(self) -> AsyncIterator[GroundCommand]:
+        while True:
+            cmd = await self._queue.get()
+            if cmd is None:
+                return
+            yield cmd
+
+
+class StandaloneLink(CommandQueue):
     """No GCS: the commands come from the command line, acks and states are kept in memory.
 
     Yields ``LoadShow`` then ``StartAt`` (when given), then any command pushed with
@@ -133,7 +149,7 @@ class StandaloneLink:
     """
 
     def __init__(self, initial: list[GroundCommand] | None = None, keep: int = 100) -> None:
-        self._queue: asyncio.Queue[GroundCommand | None] = asyncio.Queue()
+        super().__init__()
         for c in initial or []:
             self._queue.put_nowait(c)
         self.acks: list[tuple[str, bool, str]] = []
@@ -158,13 +174,6 @@ class StandaloneLink:
 
     def close(self) -> None:
         self._queue.put_nowait(None)
-
-    async def commands(self) -> AsyncIterator[GroundCommand]:
-        while True:
-            cmd = await self._queue.get()
-            if cmd is None:
-                return
-            yield cmd
 
     async def publish_state(self, status: AgentStatus) -> None:
         self.states.append(status)

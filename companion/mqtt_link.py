@@ -16,7 +16,7 @@ import json
 import logging
 import time
 from collections import OrderedDict
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from types import TracebackType
 
 import aiomqtt
@@ -25,6 +25,7 @@ from pydantic import ValidationError
 from companion.ground_link import (
     Abort,
     AgentStatus,
+    CommandQueue,
     GroundCommand,
     Hold,
     Land,
@@ -56,7 +57,7 @@ def show_number(show_id: str) -> int:
         return abs(hash(show_id)) & 0xFFFFFFFF
 
 
-class MqttLink:
+class MqttLink(CommandQueue):
     """``async with MqttLink(sysid, host, port) as link: async for cmd in link.commands(): …``"""
 
     def __init__(
@@ -78,7 +79,7 @@ class MqttLink:
         self._now = now
         self._send_timeout = send_timeout_s
         self._client: aiomqtt.Client | None = None
-        self._queue: asyncio.Queue[GroundCommand | None] = asyncio.Queue()
+        super().__init__()
         self._done: OrderedDict[str, tuple[bool, str]] = OrderedDict()
         self._seen: set[str] = set()
         self._assignment: Assignment | None = None
@@ -91,13 +92,6 @@ class MqttLink:
     @property
     def connected(self) -> bool:
         return self._client is not None
-
-    async def commands(self) -> AsyncIterator[GroundCommand]:
-        while True:
-            cmd = await self._queue.get()
-            if cmd is None:
-                return
-            yield cmd
 
     async def publish_state(self, status: AgentStatus) -> None:
         extra = status.extra

@@ -69,6 +69,10 @@ def load_wind(spec: str | None, n: int, seed: int) -> WindField:
     return model
 
 
+_CLOCK_SLACK_S = 0.002
+"""Re-anchor the vehicles' UTC when it strays this far from the wall clock (s)."""
+
+
 @dataclass(frozen=True)
 class FleetConfig:
     """What ``skyform sim`` runs. Ports 0 mean OS-chosen (tests)."""
@@ -282,10 +286,14 @@ class SimFleet:
                     skipped = int(-delay / wall_dt)
                     self.stats.dropped_steps += skipped
                     k += skipped
-                    if free:  # simulated time lost: SYSTEM_TIME stays on UTC (GPS time)
-                        self._set_epoch(self.epoch + skipped * self.dt)
                 await asyncio.sleep(0)
             self.step()
+            if free:
+                # SYSTEM_TIME is GPS time, i.e. UTC, whatever the tick loop's lateness:
+                # a busy machine delays ticks, never the vehicles' clocks.
+                drift = time.time() - (self.epoch + self.sim_time)
+                if abs(drift) > _CLOCK_SLACK_S:
+                    self._set_epoch(self.epoch + drift)
 
     def step(self) -> None:
         """One tick: plant → autopilots → telemetry (public so benchmarks can drive it)."""

@@ -28,3 +28,18 @@ async def test_a_pinned_epoch_is_kept() -> None:
         while fleet.stats.ticks < 2:  # noqa: ASYNC110
             await asyncio.sleep(0.01)
         assert fleet.epoch == 1.7e9
+
+
+async def test_late_ticks_do_not_delay_the_vehicles_clock() -> None:
+    """A busy machine delays ticks (here: the loop blocked for 4 ticks, under the
+    5-tick drop threshold); SYSTEM_TIME stays on UTC through it (each tick re-anchors
+    the vehicles' clock to the wall clock, so a late tick is not stamped late)."""
+    async with SimFleet(FleetConfig(n=2, base_port=0, gcs_base_port=0, gcs_link=False)) as fleet:
+        while fleet.stats.ticks < 3:  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+        time.sleep(4 * fleet.dt)  # noqa: ASYNC251  # deliberately stall the event loop
+        start = fleet.stats.ticks
+        while fleet.stats.ticks < start + 3:  # noqa: ASYNC110
+            await asyncio.sleep(0.005)
+        lag = time.time() - fleet.utc()
+    assert abs(lag) < 0.02

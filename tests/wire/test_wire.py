@@ -149,6 +149,9 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        for pipe in (proc.stdout, proc.stderr):  # a failed assert must not leak them
+            if pipe is not None:
+                pipe.close()
     text = "".join(err)
     assert proc.returncode == 130, text[-3000:]
     assert "interrupted: landing every vehicle" in text

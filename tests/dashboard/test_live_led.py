@@ -3,6 +3,7 @@ agent reports one, and in the show's planned colour when it does not."""
 
 from __future__ import annotations
 
+import asyncio
 from pathlib import Path
 
 import pytest
@@ -26,7 +27,11 @@ async def test_live_led_colour_wins_over_the_plan(browser: Browser, tmp_path: Pa
         r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
         assert r.status_code == 201, r.text
         show_id = r.json()["id"]
+        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
+            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
         r = await gcs.http.post(f"/shows/{show_id}/load", json={})
+        assert "delivery" in r.json(), r.text
         assert r.json()["delivery"]["complete"], r.text
         fleet = (await gcs.http.get("/fleet")).json()
         assert {v["sysid"]: v["led"] for v in fleet}[10] == list(LIVE)

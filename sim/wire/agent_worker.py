@@ -10,7 +10,6 @@ in ``{"stop": true}`` (or stdin closed) → out ``{"stats": {...}}``.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import gc
 import math
 import os
@@ -181,9 +180,10 @@ async def main() -> None:
     finally:
         for t in tasks.values():
             t.cancel()
-        for t in tasks.values():
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
+        # Bounded: an agent stuck in its clean-up must not cost the report its stats.
+        _, stuck = await asyncio.wait(list(tasks.values()), timeout=15)
+        for t in stuck:
+            emit({"warning": f"agent task {t.get_name()} did not stop within 15 s"})
     errors = [
         f"agent {s}: {t.exception()!r}"
         for s, t in tasks.items()

@@ -20,6 +20,7 @@ from sim.metrics import ErrorStats, inside_polygon, min_separation
 __all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
 
 AIRBORNE_Z = 0.5  # m, as in sim.rehearsal: below this a drone counts as on the ground
+ACCEL_WINDOW_S = 0.2  # s, the shortest interval accelerations are measured over
 AIR_FLOOR_M = 1.5  # m, the agent's reference floor while airborne (AgentConfig.air_floor_m)
 
 
@@ -105,10 +106,15 @@ def score_track(
         alt_breaches += int((p[:, 2] > show.limits.max_altitude).sum())
     vxy = np.hypot(vel[..., 0], vel[..., 1]) if t.size else np.zeros(1)
     max_acc = 0.0
-    if t.size > 1:
-        dt = np.diff(t)[:, None]
-        flying = (pos[1:, :, 2] > AIRBORNE_Z) & (pos[:-1, :, 2] > AIRBORNE_Z)
-        acc = np.linalg.norm(np.diff(vel, axis=0), axis=-1) / np.maximum(dt, 1e-6)
+    # Telemetry velocities arrive with jitter (and the odd pair only milliseconds
+    # apart): differentiate over >= ACCEL_WINDOW_S, as a 0.2 s accelerometer
+    # average would, so a timing artefact is not reported as a 20 m/s² manoeuvre.
+    picks = _spaced(t, ACCEL_WINDOW_S)
+    if picks.size > 1:
+        tp, pp, vp = t[picks], pos[picks], vel[picks]
+        dt = np.diff(tp)[:, None]
+        flying = (pp[1:, :, 2] > AIRBORNE_Z) & (pp[:-1, :, 2] > AIRBORNE_Z)
+        acc = np.linalg.norm(np.diff(vp, axis=0), axis=-1) / dt
         if flying.any():
             max_acc = float(acc[flying].max())
     planned = _planned_min_sep(cs)
@@ -130,6 +136,17 @@ def score_track(
         "max_accel_mps2": round(max_acc, 3),
         "max_altitude_m": round(float(pos[..., 2].max()), 3) if t.size else 0.0,
     }
+
+
+def _spaced(t: np.ndarray, min_dt: float) -> np.ndarray:
+    """Indices of samples at least ``min_dt`` apart (greedy from the first)."""
+    out: list[int] = []
+    last = -math.inf
+    for k, tk in enumerate(t):
+        if tk - last >= min_dt:
+            out.append(k)
+            last = float(tk)
+    return np.asarray(out, dtype=np.int64)
 
 
 def _planned_min_sep(cs: CompiledShow, hz: float = 5.0) -> float | None:

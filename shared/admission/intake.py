@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 from shared.admission.engine import admit
 from shared.admission.findings import AdmissionConfig, AdmissionReport, Finding
@@ -58,24 +59,15 @@ def admit_bytes(
     Never raises on bad input: unreadable or invalid files give ``(None, report)``
     with error findings; ``report.admitted`` tells whether the show may fly.
     """
-    try:
-        imp = import_show(data, filename)
-    except ShowError as exc:
-        return None, report_from_error(exc, filename)
-    except _BAD_INPUT as exc:
-        err = ShowError(
-            "could not import the show", where=filename, why=f"{type(exc).__name__}: {exc}"
-        )
-        return None, report_from_error(err, filename)
-    return _run(imp, config, filename)
+    return _import_and_run(lambda: import_show(data, filename), config, filename)
 
 
-def admit_files(
-    files: dict[str, bytes], source: str, config: AdmissionConfig | None = None
+def _import_and_run(
+    load: Callable[[], Imported], config: AdmissionConfig | None, source: str
 ) -> tuple[Show | None, AdmissionReport]:
-    """Like :func:`admit_bytes` for a folder of Skybrush CSV files (name → bytes)."""
+    """Import with ``load``; an import failure becomes a report, never an exception."""
     try:
-        imp = import_files(files, source)
+        imp = load()
     except ShowError as exc:
         return None, report_from_error(exc, source)
     except _BAD_INPUT as exc:
@@ -84,3 +76,10 @@ def admit_files(
         )
         return None, report_from_error(err, source)
     return _run(imp, config, source)
+
+
+def admit_files(
+    files: dict[str, bytes], source: str, config: AdmissionConfig | None = None
+) -> tuple[Show | None, AdmissionReport]:
+    """Like :func:`admit_bytes` for a folder of Skybrush CSV files (name → bytes)."""
+    return _import_and_run(lambda: import_files(files, source), config, source)

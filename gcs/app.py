@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import warnings
 from collections.abc import AsyncIterator
 
 from fastapi import FastAPI, Request
@@ -45,7 +46,12 @@ def create_app(settings: Settings) -> FastAPI:
             # Everything loaded so far (FastAPI, pydantic, numpy, the routes) lives as long
             # as the process: keep it out of the collector's full passes, which otherwise
             # stall every request and the telemetry ingest for ~90 ms every few seconds.
-            gc.collect()
+            with warnings.catch_warnings():
+                # The forced pass finalises whatever this process leaked before (e.g. an
+                # embedded amqtt 0.12 broker's streams after a GCS restart); those
+                # ResourceWarnings belong to the leaker, not to this start-up.
+                warnings.simplefilter("ignore", ResourceWarning)
+                gc.collect()
             gc.freeze()
             async with asyncio.TaskGroup() as tg:
                 task = tg.create_task(link.run(), name="gcs-mqtt-link")

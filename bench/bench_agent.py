@@ -6,12 +6,14 @@
 
 1. Floor: pymavlink µs to parse one LOCAL_POSITION_NED plus pack one
    SET_POSITION_TARGET_LOCAL_NED, the least any MAVLink agent does per tick.
-2. CPU per control tick, the agent's own code on real loopback sockets: telemetry
+2. CPU per control tick (thread CPU time, so other processes' load does not count),
+   the agent's own code on real loopback sockets: telemetry
    decode (LOCAL_POSITION_NED every tick, HEARTBEAT every 25th), two neighbour packets
    verified and decoded, ``Agent._tick`` (failsafe checks, show reference, SMDO + DSC,
    clip, setpoint encode + send, own neighbour packet encode + send to two peers).
-   Reported p50 / p99 / mean µs, the share of the control law (``controller.step``)
-   and the ratio to the floor. Target: under 500 µs per tick.
+   Reported p50 / p99 / mean µs, the share of the control law (``controller.step``,
+   shared/control) and the rest (the agent's own I/O and glue), and the ratio to the
+   floor. Target: under 500 µs per tick.
 3. Loop jitter at 50 Hz: the agent's own deadline scheduler (``Agent._control_loop``)
    for ``--seconds`` with the same work fed at 50 Hz; p50 / p99 ms late.
 """
@@ -177,9 +179,9 @@ async def cpu_per_tick(ticks: int) -> dict[str, float]:
     spent = [0.0]
 
     def timed(*args: Any, **kw: Any) -> Any:
-        t = time.perf_counter()
+        t = time.thread_time()
         r = inner(*args, **kw)
-        spent[0] += time.perf_counter() - t
+        spent[0] += time.thread_time() - t
         return r
 
     ctrl.step = timed  # type: ignore[method-assign]
@@ -189,10 +191,10 @@ async def cpu_per_tick(ticks: int) -> dict[str, float]:
     spent[0] = 0.0
     out = np.empty(ticks)
     for i in range(ticks):
-        t = time.perf_counter()
+        t = time.thread_time()  # CPU time: the machine is shared, wall time is not ours
         rig.feed()
         await rig.tick()
-        out[i] = time.perf_counter() - t
+        out[i] = time.thread_time() - t
     ctrl.step = inner  # type: ignore[method-assign]
     assert a.life.phase is Phase.SHOW, a.life.phase
     assert a.failsafe == "", a.failsafe
@@ -259,7 +261,8 @@ def main() -> None:
         f"p99 {cpu['tick_p99_us']:.0f} µs, mean {cpu['tick_mean_us']:.0f} µs "
         f"({cpu['tick_mean_us'] / fl:.1f}× the floor); control law (SMDO + DSC) "
         f"{cpu['control_law_mean_us']:.0f} µs = "
-        f"{cpu['control_law_mean_us'] / cpu['tick_mean_us']:.0%} of the tick; "
+        f"{cpu['control_law_mean_us'] / cpu['tick_mean_us']:.0%} of the tick, the rest "
+        f"(agent I/O and glue) {cpu['tick_mean_us'] - cpu['control_law_mean_us']:.0f} µs; "
         f"target < 500 µs: {'met' if cpu['tick_p50_us'] < 500 else 'MISSED'}"
     )
     j = asyncio.run(jitter(args.seconds))

@@ -36,14 +36,13 @@ from companion.ground_link import (
 from companion.lifecycle import Event, Lifecycle, Phase
 from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
-from companion.safety import predicted_breach
+from companion.safety import fence_polygon, predicted_breach
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
-from shared.frames import local_to_ned, ned_to_local
-from shared.neighbour_packet import NeighbourPacket, StateFlags
+from shared.neighbour_packet import StateFlags
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
 from shared.topology import build_graph
@@ -52,6 +51,10 @@ __all__ = ["Agent", "AgentConfig", "LoadedShow", "run_agents", "show_id_of"]
 
 log = logging.getLogger("skyform.agent")
 GcsPolicy = Literal["continue", "hold", "land"]
+
+
+_FLYING = StateFlags.ARMED | StateFlags.AIRBORNE
+_FLYING_SHOW = _FLYING | StateFlags.IN_SHOW
 
 
 def show_id_of(show_json: str) -> int:
@@ -87,6 +90,10 @@ class AgentConfig:
     exit_when_landed: bool = True
     controller: str = "smdo-dsc"
     reference_block: int = 50  # ticks of show reference sampled at once (0: exact each tick)
+    # Where in the control period this agent ticks (0..1): ticks sit on a grid of the
+    # monotonic clock at (k + phase) · period, so agents sharing a CPU that are given
+    # spread phases take turns instead of all waking at the same instant.
+    phase: float = 0.0
 
 
 class ReferenceBlocks:
@@ -98,7 +105,10 @@ class ReferenceBlocks:
     def __init__(self, cs: CompiledShow, step_s: float, block: int) -> None:
         self.cs, self.h, self.block = cs, step_s, block
         self.t0 = math.inf
-        self._arrays: tuple[np.ndarray, ...] = ()
+        # The seven reference arrays of the block side by side, one row per grid point,
+        # so that a tick interpolates them all with one array expression.
+        self._flat = np.zeros((0, 0))
+        self._parts: list[tuple[int, int, tuple[int, ...]]] = []
 
     def at(self, t: float) -> Reference:
         if self.block <= 0:
@@ -109,14 +119,23 @@ class ReferenceBlocks:
             self.t0 = math.floor(t / h) * h
             ts = np.minimum(self.t0 + np.arange(self.block + 1) * h, self.cs.duration)
             sm = self.cs.sample(ts)
-            self._arrays = (
+            arrays = (
                 sm.pos, sm.vel, sm.acc, sm.leader.pos, sm.leader.vel, sm.offset, sm.offset_vel,
             )  # fmt: skip
+            rows = self.block + 1
+            self._flat = np.concatenate([a.reshape(rows, -1) for a in arrays], axis=1)
+            self._parts, start = [], 0
+            for a in arrays:
+                size = a[0].size
+                self._parts.append((start, start + size, a.shape[1:]))
+                start += size
             x = (t - self.t0) / h
         i = min(int(x), self.block - 1)
         f = x - i
         g = 1.0 - f
-        return Reference(*(a[i] * g + a[i + 1] * f for a in self._arrays))
+        flat = self._flat
+        row = flat[i] * g + flat[i + 1] * f
+        return Reference(*(row[a:b].reshape(shape) for a, b, shape in self._parts))
 
 
 @dataclass
@@ -132,6 +151,12 @@ class LoadedShow:
     start_utc: float | None = None
     refs: ReferenceBlocks | None = None
     lights: LightCue | None = None
+    fence: list[tuple[float, float]] | None = None  # the geofence polygon, local [m]
+
+    def __post_init__(self) -> None:
+        self.home_t = (float(self.home[0]), float(self.home[1]), float(self.home[2]))
+        self.n_nbr = len(self.table.slots)
+        self.nbr_rows = range(1, self.n_nbr + 1)  # their rows in the reference (see _load)
 
 
 @dataclass
@@ -316,6 +341,7 @@ class Agent:
             make_controller(self.cfg.controller, 1, gains, limits), limits, home,
             refs=ReferenceBlocks(mine, 1.0 / self.cfg.rate, self.cfg.reference_block),
             lights=LightCue(mine, row=0),
+            fence=fence_polygon(show),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
         nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
@@ -352,12 +378,13 @@ class Agent:
     # ---- own state ---------------------------------------------------------------------
 
     def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Own position (home + NED → local) and velocity, local frame (3,) [m, m/s]."""
         t = self.fc.telemetry
         if self.show is None or t.pos_ned is None or t.vel_ned is None:
             return None
-        pos = self.show.home + ned_to_local(np.asarray(t.pos_ned, dtype=np.float64))
-        vel = ned_to_local(np.asarray(t.vel_ned, dtype=np.float64))
-        return pos, vel
+        (n, e, d), (vn, ve, vd) = t.pos_ned, t.vel_ned
+        h = self.show.home_t
+        return np.array((h[0] + n, h[1] + e, h[2] - d)), np.array((vn, ve, -vd), dtype=np.float64)
 
     def _reference(self, ts: float) -> Reference:
         assert self.show is not None
@@ -373,6 +400,9 @@ class Agent:
                 full.leader_vel, full.offset[idx], full.offset_vel[idx],
             )  # fmt: skip
         floor = self.cfg.air_floor_m
+        # The join is at most air_floor_blend_m wide: above that nothing is floored.
+        if ref.pos[:, 2].min(initial=math.inf) >= floor + self.cfg.air_floor_blend_m:
+            return ref
         near = ref.pos[:, 2] < floor + self._join_width(ref.vel[:, 2]).max(initial=0.0)
         if near.any():
             ref = self._floored(ref, floor)
@@ -506,7 +536,8 @@ class Agent:
 
     async def _control_loop(self) -> None:
         period = 1.0 / self.cfg.rate
-        t0 = self.mono()
+        # The first deadline is the next point of this agent's phase grid (> now).
+        t0 = (math.floor(self.mono() / period) + self.cfg.phase % 1.0) * period
         k = 0
         last: float | None = None
         while True:
@@ -516,8 +547,9 @@ class Agent:
             if delay > 0:
                 await asyncio.sleep(delay)
             elif delay < -5 * period:
-                k += int(-delay / period)  # fell behind: skip, do not spiral
-                self.loop_stats.skipped += 1
+                skip = int(-delay / period)
+                k += skip  # fell behind: skip, do not spiral (each skipped deadline missed)
+                self.loop_stats.skip(skip)
             start = self.mono()
             self.loop_stats.jitter(start - target)
             # The observers and filters integrate the time that really passed: a late
@@ -589,7 +621,9 @@ class Agent:
             self._flag(f"low battery {tel.battery:.0%}")
             self._spawn(self._land("low battery"), "land")
             return
-        breach = predicted_breach(st[0], st[1], self.cfg.breach_horizon_s, self.show.cs.show)
+        breach = predicted_breach(
+            st[0], st[1], self.cfg.breach_horizon_s, self.show.cs.show, self.show.fence
+        )
         if breach:
             self._flag(breach)
             self._land_at = now + self.cfg.hold_then_land_s
@@ -654,26 +688,28 @@ class Agent:
             ref.pos[r], ref.vel[r], ref.acc[r], ref.leader_pos, ref.leader_vel,
             ref.offset[r], ref.offset_vel[r],
         )  # fmt: skip
-        nb = show.table.inputs(ref, now, range(1, len(show.table.slots) + 1), at=ts)
-        state = FleetState(pos[None, :], vel[None, :], np.array([bool(tel.landed)]))
+        nb = show.table.inputs(ref, now, show.nbr_rows, at=ts)
+        state = FleetState(pos.reshape(1, 3), vel.reshape(1, 3), np.array([bool(tel.landed)]))
         cmd = show.controller.step(state, own_ref, nb, dt)
         v = clip_velocity(cmd.velocity(), show.limits)[0]
-        if not np.all(np.isfinite(v)):
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             v = np.zeros(3)
-        vn = local_to_ned(v)
-        self.fc.send_velocity((float(vn[0]), float(vn[1]), float(vn[2])), 0.0)
+            vx = vy = vz = 0.0
+        self.fc.send_velocity((vx, vy, -vz), 0.0)  # local (north, east, up) → NED
         self.stats.setpoints += 1
         rgb = show.lights.due(ts, now) if show.lights is not None else None
         if rgb is not None:
             self.fc.set_led(rgb)
-        self.stats.max_setpoint_xy = max(self.stats.max_setpoint_xy, math.hypot(v[0], v[1]))
-        flags = StateFlags.ARMED | StateFlags.AIRBORNE
+        self.stats.max_setpoint_xy = max(self.stats.max_setpoint_xy, math.hypot(vx, vy))
+        px, py, pz = pos.tolist()
+        flags = _FLYING
         if self.life.phase is Phase.SHOW:
-            flags |= StateFlags.IN_SHOW
-            self.stats.track_err.append(float(np.linalg.norm(pos - ref.pos[row])))
-        p = (float(pos[0]), float(pos[1]), float(pos[2]))
-        u = (float(vel[0]), float(vel[1]), float(vel[2]))
-        self.nlink.send(NeighbourPacket(self.cfg.sysid, show.show_id, 0, ts, p, u, flags))
+            flags = _FLYING_SHOW
+            rx, ry, rz = ref.pos[row].tolist()
+            self.stats.track_err.append(math.sqrt((px - rx) ** 2 + (py - ry) ** 2 + (pz - rz) ** 2))
+        vn, ve, vu = vel.tolist()
+        self.nlink.send_state(self.cfg.sysid, ts, (px, py, pz), (vn, ve, vu), flags)
         self.stats.ticks += 1
         if self._log is not None:
             alive = int(np.count_nonzero(nb.weight))

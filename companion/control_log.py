@@ -21,18 +21,33 @@ class LoopStats:
     def __init__(self, keep: int = 3000) -> None:
         self._jit: deque[float] = deque(maxlen=keep)
         self._cpu: deque[float] = deque(maxlen=keep)
-        self.skipped = 0
+        self.skipped = 0  # times the loop fell > 5 periods behind and skipped ahead
+        self.skipped_ticks = 0  # deadlines those skips passed over (no tick ran for them)
         self.last_jitter = 0.0
+        self._count = 0
+        self._p99: tuple[int, float | None] = (-1, None)  # (count when computed, value)
 
     def jitter(self, s: float) -> None:
         self.last_jitter = s
         self._jit.append(s)
+        self._count += 1
+
+    def skip(self, ticks: int) -> None:
+        """The loop fell behind and jumps over ``ticks`` deadlines (each one missed)."""
+        self.skipped += 1
+        self.skipped_ticks += ticks
 
     def cpu(self, s: float) -> None:
         self._cpu.append(s)
 
-    def p99_ms(self) -> float | None:
-        return float(np.percentile(self._jit, 99) * 1e3) if self._jit else None
+    def p99_ms(self, every: int = 50) -> float | None:
+        """p99 lateness [ms], recomputed once per ``every`` ticks (a percentile over
+        3000 samples costs more than a control tick; the status reports it at 2 Hz)."""
+        n, value = self._p99
+        if value is None or self._count - n >= every:
+            value = float(np.percentile(self._jit, 99) * 1e3) if self._jit else None
+            self._p99 = (self._count, value)
+        return value
 
     def summary(self) -> dict[str, float]:
         j = np.asarray(self._jit) * 1e3
@@ -45,6 +60,7 @@ class LoopStats:
             "cpu_p50_ms": float(np.percentile(c, 50)) if c.size else 0.0,
             "cpu_p99_ms": float(np.percentile(c, 99)) if c.size else 0.0,
             "skipped": float(self.skipped),
+            "skipped_ticks": float(self.skipped_ticks),
         }
 
 

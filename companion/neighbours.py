@@ -27,7 +27,7 @@ from shared.neighbour_packet import (
     Rejected,
     ReplayWindow,
     decode,
-    encode,
+    encode_state,
 )
 
 __all__ = ["AUTO_BASE_PORT", "NeighbourLink", "NeighbourTable", "Peer", "auto_peers", "load_peers"]
@@ -95,6 +95,7 @@ class NeighbourTable:
 
     def __post_init__(self) -> None:
         self._by_sysid: dict[int, int] = {}
+        self._weights = [float(x) for x in self.weights]
 
     def bind_sysids(self, peers: dict[int, Peer]) -> None:
         self._by_sysid = {p.sysid: p.slot for p in peers.values() if p.slot in self.slots}
@@ -132,34 +133,50 @@ class NeighbourTable:
         ``at`` (at most ``dead_reckon_s``), so own and neighbour states compare at one
         instant; without it a packet counts as now until ``dead_reckon_s`` old.
         """
-        k = max(1, len(self.slots))
-        pos = np.zeros((1, k, 3))
-        vel = np.zeros((1, k, 3))
-        w = np.zeros((1, k))
-        rp = np.zeros((1, k, 3))
-        rv = np.zeros((1, k, 3))
+        n = len(self.slots)
+        k = max(1, n)
+        # Built as Python floats (a handful of neighbours), turned into arrays once.
+        pv = [0.0] * (6 * k)
+        w = [0.0] * k
+        weights = self._weights
+        dr = self.dead_reckon_s
         for i, s in enumerate(self.slots):
-            r = s - 1 if rows is None else rows[i]
-            rp[0, i] = ref.pos[r]
-            rv[0, i] = ref.vel[r]
             e = self.entries.get(s)
             if e is None:
                 continue
             age = now - e.recv
             if age >= self.drop_s:
                 continue
-            p = np.asarray(e.pkt.pos)
-            v = np.asarray(e.pkt.vel)
+            pkt = e.pkt
+            (px, py, pz), (vx, vy, vz) = pkt.pos, pkt.vel
+            lead = 0.0
             if at is not None:
-                lead = min(max(at - e.pkt.t, 0.0), self.dead_reckon_s)
-                p = p + v * (lead if age <= self.dead_reckon_s else max(lead, age))
-            elif age > self.dead_reckon_s:
-                p = p + v * age
-            pos[0, i] = p
-            vel[0, i] = v
-            w[0, i] = self.weights[i]
+                lead = min(max(at - pkt.t, 0.0), dr)
+                lead = lead if age <= dr else max(lead, age)
+            elif age > dr:
+                lead = age
+            if lead:
+                px, py, pz = px + vx * lead, py + vy * lead, pz + vz * lead
+            pv[6 * i : 6 * i + 6] = (px, py, pz, vx, vy, vz)
+            w[i] = weights[i]
+        both = np.array(pv).reshape(1, k, 2, 3)
+        rp = np.zeros((1, k, 3))
+        rv = np.zeros((1, k, 3))
+        if n:
+            idx = [s - 1 for s in self.slots] if rows is None else rows
+            if isinstance(idx, range) and idx.step == 1:
+                sel: slice | list[int] = slice(idx.start, idx.stop)
+            else:
+                sel = list(idx)
+            rp[0, :n] = ref.pos[sel]
+            rv[0, :n] = ref.vel[sel]
         return NeighbourInputs(
-            pos=pos, vel=vel, ref_pos=rp, ref_vel=rv, weight=w, pin=np.array([self.pin])
+            pos=both[:, :, 0],
+            vel=both[:, :, 1],
+            ref_pos=rp,
+            ref_vel=rv,
+            weight=np.array(w).reshape(1, k),
+            pin=np.array([self.pin]),
         )
 
 
@@ -195,6 +212,7 @@ class NeighbourLink:
         self.sent = 0
         self.accepted = 0
         self.paused = False  # tests: a "killed" agent stops sending
+        self._dests: list[tuple[str, int]] = []  # the neighbours' addresses, slot order
 
     async def open(self, host: str, port: int) -> None:
         loop = asyncio.get_running_loop()
@@ -207,10 +225,6 @@ class NeighbourLink:
     def port(self) -> int:
         assert self._tr is not None
         return int(self._tr.get_extra_info("sockname")[1])
-
-    def set_peers(self, peers: dict[int, Peer]) -> None:
-        self.peers = peers
-        self.table.bind_sysids(peers)
 
     def close(self) -> None:
         if self._tr is not None:
@@ -228,19 +242,32 @@ class NeighbourLink:
         if self.table.update(r, self._mono()):
             self.accepted += 1
 
+    def set_peers(self, peers: dict[int, Peer]) -> None:
+        self.peers = peers
+        self.table.bind_sysids(peers)
+        self._dests = [
+            (p.host, p.port) for s in self.table.slots if (p := peers.get(s)) is not None
+        ]
+
     def send(self, pkt_fields: NeighbourPacket) -> None:
+        """Our state to every neighbour (``show_id`` and ``seq`` are the link's)."""
+        p = pkt_fields
+        self.send_state(p.sysid, p.t, p.pos, p.vel, p.flags)
+
+    def send_state(
+        self,
+        sysid: int,
+        t: float,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        flags: int,
+    ) -> None:
+        """:meth:`send` without building a packet object first (the control loop's)."""
         if self._tr is None or self.paused:
             return
         self.seq += 1
-        buf = encode(
-            NeighbourPacket(
-                pkt_fields.sysid, self.show_id, self.seq, pkt_fields.t, pkt_fields.pos,
-                pkt_fields.vel, pkt_fields.flags,
-            ),
-            self.key,
-        )  # fmt: skip
-        for s in self.table.slots:
-            p = self.peers.get(s)
-            if p is not None:
-                self._tr.sendto(buf, (p.host, p.port))
-                self.sent += 1
+        buf = encode_state(sysid, self.show_id, self.seq, t, pos, vel, flags, self.key)
+        sendto = self._tr.sendto
+        for dest in self._dests:
+            sendto(buf, dest)
+        self.sent += len(self._dests)

@@ -30,19 +30,28 @@ from companion.autopilot import (
     Telemetry,
     flavour_from_heartbeat,
 )
+from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
 
 __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
 
 LINK_TIMEOUT_S = 1.5  # no HEARTBEAT/position for this long: the link is lost
+# What the agent reads, at the rate it needs it: only the controller's input
+# (LOCAL_POSITION_NED) streams at the control rate; the link watch (HEARTBEAT, 2 Hz
+# against a 1.5 s timeout), landed state and health at 2 Hz, the rest at 1 Hz. Streams
+# the agent never reads are turned off on its link (0 Hz: interval -1), so neither
+# the autopilot nor the agent spends a packet on them: ATTITUDE (10 Hz by default)
+# and GPS_RAW_INT (the fix is SYS_STATUS's GPS health bit).
 STREAM_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     mav.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
     mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,  # only its home altitude is read
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 0.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,
 }
 # Velocity only (ignore position, acceleration, yaw rate); yaw used (see README, yaw policy).
 VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
@@ -230,10 +239,11 @@ class PymavlinkAutopilot:
     async def _handshake(self) -> None:
         refused = False
         for msg_id, hz in STREAM_RATES_HZ.items():
+            interval = 1e6 / hz if hz > 0 else -1.0  # -1: stream off
             res = await self._command(
-                mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz, tries=2, wait=0.3
+                mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval, tries=2, wait=0.3
             )
-            refused |= res != mav.MAV_RESULT_ACCEPTED
+            refused |= hz > 0 and res != mav.MAV_RESULT_ACCEPTED  # "off" refused: harmless
         if refused and self.flavour is Flavour.ARDUPILOT:
             for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, 50), (mav.MAV_DATA_STREAM_ALL, 4)):
                 self._send(mav.MAVLink_request_data_stream_message(self.sysid, 1, stream, hz, 1))
@@ -251,6 +261,16 @@ class PymavlinkAutopilot:
     # ---- receive -----------------------------------------------------------------------
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self._transport is not None:  # UDP: a datagram holds whole frames
+            lp = decode_local_position(data, self.sysid)
+            if lp is not None:  # the control loop's input, framed by hand (mavframe.py)
+                if self.url.scheme == "udpin":
+                    self._peer = addr
+                self.received += 1
+                if self._tlog is not None:
+                    self._tlog.write(data, self._wall())
+                self._position(*lp)
+                return
         try:
             msgs = self.codec.parse_buffer(data)
         except mav.MAVError:
@@ -270,11 +290,7 @@ class PymavlinkAutopilot:
         t = self.telemetry
         typ = m.get_type()
         if typ == "LOCAL_POSITION_NED":
-            t.pos_ned = (m.x, m.y, m.z)
-            t.vel_ned = (m.vx, m.vy, m.vz)
-            t.pos_time = self._mono()
-            t.pos_stamp = m.time_boot_ms * 1e-3
-            t.pos_seq += 1
+            self._position(m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz)
         elif typ == "HEARTBEAT":
             if m.get_srcComponent() != 1 or m.type in (
                 mav.MAV_TYPE_GCS,
@@ -310,10 +326,23 @@ class PymavlinkAutopilot:
             if fut is not None and not fut.done() and m.result != mav.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(int(m.result))
 
+    def _position(
+        self, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float, vz: float
+    ) -> None:
+        t = self.telemetry
+        t.pos_ned = (x, y, z)
+        t.vel_ned = (vx, vy, vz)
+        t.pos_time = self._mono()
+        t.pos_stamp = time_boot_ms * 1e-3
+        t.pos_seq += 1
+
     # ---- send --------------------------------------------------------------------------
 
     def _send(self, msg: Any) -> None:
-        buf = msg.pack(self.codec)
+        self._write(msg.pack(self.codec))
+
+    def _write(self, buf: bytes) -> None:
+        """Send one packed frame (its sequence number is the codec's: advance it)."""
         self.codec.seq = (self.codec.seq + 1) % 256
         if self._tlog is not None:
             self._tlog.write(buf, self._wall())
@@ -379,6 +408,15 @@ class PymavlinkAutopilot:
 
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
         ms = int(self._mono() * 1000) & 0xFFFFFFFF
+        c = self.codec
+        if not c.signing.sign_outgoing:  # the common case, framed by hand (mavframe.py)
+            self._write(
+                pack_setpoint(
+                    c.seq, self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, ms, self.sysid, 1,
+                    mav.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK, vel_ned, yaw,
+                )
+            )  # fmt: skip
+            return
         self._send(
             mav.MAVLink_set_position_target_local_ned_message(
                 ms, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK,

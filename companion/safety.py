@@ -6,7 +6,7 @@ import numpy as np
 
 from shared.show.model import Show
 
-__all__ = ["inside_polygon", "predicted_breach"]
+__all__ = ["fence_polygon", "inside_polygon", "predicted_breach"]
 
 
 def inside_polygon(x: float, y: float, poly: list[tuple[float, float]]) -> bool:
@@ -21,14 +21,32 @@ def inside_polygon(x: float, y: float, poly: list[tuple[float, float]]) -> bool:
     return inside
 
 
-def predicted_breach(pos: np.ndarray, vel: np.ndarray, horizon_s: float, show: Show) -> str:
-    """A reason string when ``pos + vel·horizon`` leaves the fence or the altitude band."""
-    p = pos + vel * horizon_s
+def fence_polygon(show: Show) -> list[tuple[float, float]] | None:
+    """The show's geofence as (x, y) vertices [m], or None without a fence."""
+    if show.geofence is None:
+        return None
+    return [(float(v[0]), float(v[1])) for v in show.geofence.polygon]
+
+
+def predicted_breach(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    horizon_s: float,
+    show: Show,
+    fence: list[tuple[float, float]] | None = None,
+) -> str:
+    """A reason string when ``pos + vel·horizon`` leaves the fence or the altitude band.
+
+    ``fence``: the show's :func:`fence_polygon`, when the caller keeps it (a control
+    loop calls this every tick)."""
+    x, y, z = (float(c) for c in pos)
+    vx, vy, vz = (float(c) for c in vel)
+    p = (x + vx * horizon_s, y + vy * horizon_s, z + vz * horizon_s)
     if p[2] > show.limits.max_altitude:
         return f"altitude {p[2]:.1f} m predicted above {show.limits.max_altitude:.1f} m"
-    if show.geofence is not None:
-        poly = [tuple(v) for v in show.geofence.polygon]
-        for q in (pos, p):
-            if not inside_polygon(float(q[0]), float(q[1]), poly):  # type: ignore[arg-type]
+    poly = fence if fence is not None else fence_polygon(show)
+    if poly is not None:
+        for q in ((x, y), p):
+            if not inside_polygon(q[0], q[1], poly):
                 return f"geofence breach predicted at ({q[0]:.1f}, {q[1]:.1f})"
     return ""

@@ -38,6 +38,7 @@ __all__ = [
     "StateFlags",
     "decode",
     "encode",
+    "encode_state",
 ]
 
 MAGIC = b"SKN"
@@ -85,21 +86,41 @@ class Rejected(enum.Enum):
 
 
 def _tag(key: bytes, body: bytes) -> bytes:
-    return hmac.new(key, body, hashlib.sha256).digest()[:TAG_SIZE]
+    return hmac.digest(key, body, _SHA256)[:TAG_SIZE]  # one-shot C HMAC
+
+
+_SHA256 = hashlib.sha256
+_BODY_SIZE = _BODY.size
+_FLAGS = [StateFlags(i) for i in range(64)]  # decoded flags (an IntFlag call per packet is slow)
+_isfinite = math.isfinite
 
 
 def encode(p: NeighbourPacket, key: bytes) -> bytes:
     """The 56-byte datagram for ``p`` under ``key``."""
+    return encode_state(p.sysid, p.show_id, p.seq, p.t, p.pos, p.vel, int(p.flags), key)
+
+
+def encode_state(
+    sysid: int,
+    show_id: int,
+    seq: int,
+    t: float,
+    pos: tuple[float, float, float],
+    vel: tuple[float, float, float],
+    flags: int,
+    key: bytes,
+) -> bytes:
+    """:func:`encode` from the fields (no packet object: a sender's hot path)."""
     body = _BODY.pack(
         MAGIC,
         VERSION,
-        p.sysid & 0xFFFF,
-        int(p.flags) & 0xFFFF,
-        p.show_id & 0xFFFFFFFF,
-        p.seq & 0xFFFFFFFF,
-        p.t,
-        *p.pos,
-        *p.vel,
+        sysid & 0xFFFF,
+        int(flags) & 0xFFFF,
+        show_id & 0xFFFFFFFF,
+        seq & 0xFFFFFFFF,
+        t,
+        *pos,
+        *vel,
     )
     return body + _tag(key, body)
 
@@ -108,20 +129,20 @@ def decode(data: bytes, key: bytes, show_id: int) -> NeighbourPacket | Rejected:
     """Check and unpack one datagram; never raises."""
     if len(data) != PACKET_SIZE:
         return Rejected.SIZE
-    body, tag = data[: _BODY.size], data[_BODY.size :]
+    body = data[:_BODY_SIZE]
     if body[:3] != MAGIC:
         return Rejected.MAGIC
     if body[3] != VERSION:
         return Rejected.VERSION
-    if not hmac.compare_digest(tag, _tag(key, body)):
+    if not hmac.compare_digest(data[_BODY_SIZE:], _tag(key, body)):
         return Rejected.TAG
     _, _, sysid, flags, sid, seq, t, px, py, pz, vx, vy, vz = _BODY.unpack(body)
     if sid != show_id:
         return Rejected.SHOW
-    vals = (t, px, py, pz, vx, vy, vz)
-    if not all(math.isfinite(v) for v in vals):
+    f = _isfinite
+    if not (f(t) and f(px) and f(py) and f(pz) and f(vx) and f(vy) and f(vz)):
         return Rejected.VALUE
-    return NeighbourPacket(sysid, sid, seq, t, (px, py, pz), (vx, vy, vz), StateFlags(flags & 0x3F))
+    return NeighbourPacket(sysid, sid, seq, t, (px, py, pz), (vx, vy, vz), _FLAGS[flags & 0x3F])
 
 
 class ReplayWindow:

@@ -33,8 +33,12 @@ from sim.wire.stdio import emit, lines
 
 
 class CountingLoopStats(LoopStats):
-    """LoopStats that also counts the ticks and missed deadlines (late ≥ one period) of the
-    flight (``flying()`` true: take-off to touchdown); idle ticks on the ground do not count."""
+    """LoopStats that also counts the ticks and missed deadlines of the flight
+    (``flying()`` true: take-off to touchdown); idle ticks on the ground do not count.
+
+    A deadline is missed when its tick starts one period late or more, or never runs:
+    a loop more than 5 periods behind skips ahead, and every deadline it skips counts
+    as a tick and a miss (before, only the late tick itself counted)."""
 
     def __init__(self, period_s: float, flying: Callable[[], bool]) -> None:
         super().__init__()
@@ -55,6 +59,12 @@ class CountingLoopStats(LoopStats):
             self.missed += 1
             if len(self.miss_at) < 200:
                 self.miss_at.append((time.time(), s))
+
+    def skip(self, ticks: int) -> None:
+        super().skip(ticks)
+        if self.flying():
+            self.ticks += ticks
+            self.missed += ticks
 
 
 class TimedMqttLink(MqttLink):
@@ -101,6 +111,7 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
         api=c.get("api", "pymavlink"),
         peers={},
         rate=rate,
+        phase=float(a.get("phase", 0.0)),
         max_clock_offset_s=float(c.get("max_clock_offset_s", 0.05)),
         exit_when_landed=False,
         log_dir=Path(c["log_dir"]) if c.get("log_dir") else None,

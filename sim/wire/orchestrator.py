@@ -151,7 +151,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
         sitl_cpu0 = float(up["cpu_s"])
         run.say(f"SITL up: {n} vehicles")
         offsets = dict(cfg.clock_offsets_ms)
-        for w, group in zip(workers, groups, strict=True):
+        for wi, (w, group) in enumerate(zip(workers, groups, strict=True)):
             await w.send(
                 {
                     "config": {
@@ -164,8 +164,13 @@ async def _fly(run: _Run) -> dict[str, Any]:
                         "api": cfg.api,
                         "log_dir": str(cfg.log_dir) if cfg.log_dir is not None else None,
                         "agents": [
-                            {"sysid": s, "port": ports[s - 1], "clock_offset_ms": offsets.get(s, 0)}
-                            for s in group
+                            {
+                                "sysid": s,
+                                "port": ports[s - 1],
+                                "clock_offset_ms": offsets.get(s, 0),
+                                "phase": _phase(i, len(group), wi, n_workers),
+                            }
+                            for i, s in enumerate(group)
                         ],
                     }
                 }
@@ -219,6 +224,13 @@ async def _fly(run: _Run) -> dict[str, Any]:
         },
         wall={"total_s": time.monotonic() - wall0, "flight_s": wall_fly},
     )
+
+
+def _phase(i: int, m: int, w: int, n_workers: int) -> float:
+    """Control-tick phase (0..1 of a period) of agent ``i`` of the ``m`` in worker ``w``:
+    evenly spread within a worker (its agents share one event loop, and ticks that fall
+    on the same instant queue behind each other), the workers interleaved."""
+    return (i + w / n_workers) / m
 
 
 async def _upload_load_start(run: _Run, gcs: GcsHost) -> None:

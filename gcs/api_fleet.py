@@ -9,12 +9,13 @@ from fastapi import APIRouter, Depends, Path, Response, WebSocket, WebSocketDisc
 
 from gcs.api_shows import Svc
 from gcs.auth import require_read, require_write, token_ok
-from gcs.fleet import VehicleView
+from gcs.fleet import FleetRegistry, VehicleView
 from gcs.schemas import DeliveryOut
 from gcs.service import GcsService, NotFound
 from shared.fleet_protocol import CommandKind
 
 router = APIRouter(tags=["fleet"])
+__all__ = ["refresh_fleet_json", "router"]
 SysIdPath = Annotated[int, Path(ge=1, le=65535)]
 
 
@@ -78,3 +79,28 @@ async def telemetry(ws: WebSocket) -> None:
             await asyncio.sleep(1.0 / s.telemetry_hz)
     except (WebSocketDisconnect, TimeoutError):
         return
+
+
+async def refresh_fleet_json(
+    registry: FleetRegistry, chunk: int = 100, read_within_s: float = 2.0
+) -> None:
+    """Keep the GET /fleet body fresh off the request path, for the app's life.
+
+    While someone read the body in the last ``read_within_s``, it is rebuilt every
+    ``json_max_age_s`` in slices of ``chunk`` vehicles (~0.2 ms each) with an event-loop
+    turn between them, so neither a request nor the telemetry ingest waits behind a
+    whole 1000-vehicle build (2 ms, several times that when a busy machine takes the
+    CPU away in the middle), and a request only returns bytes (issue 7)."""
+    registry.json_refresher = True
+    try:
+        while True:
+            due = registry.json_due_in(read_within_s)
+            if due is None:
+                await asyncio.sleep(registry.json_max_age_s)
+            elif due > 0.0:
+                await asyncio.sleep(due)
+            else:
+                for _ in registry.rebuild_json_steps(chunk):
+                    await asyncio.sleep(0)
+    finally:
+        registry.json_refresher = False

@@ -43,7 +43,8 @@ _UPLOAD_DOC: dict[str, Any] = {
 }
 
 
-def service(request: Request) -> GcsService:
+async def service(request: Request) -> GcsService:
+    """The app's service (``async``: a plain function would run in the thread pool)."""
     svc: GcsService = request.app.state.gcs
     return svc
 

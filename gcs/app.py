@@ -54,11 +54,15 @@ def create_app(settings: Settings) -> FastAPI:
                 gc.collect()
             gc.freeze()
             async with asyncio.TaskGroup() as tg:
-                task = tg.create_task(link.run(), name="gcs-mqtt-link")
+                tasks = [
+                    tg.create_task(link.run(), name="gcs-mqtt-link"),
+                    tg.create_task(api_fleet.refresh_fleet_json(registry), name="gcs-fleet-json"),
+                ]
                 try:
                     yield
                 finally:
-                    task.cancel()
+                    for task in tasks:
+                        task.cancel()
 
     app = FastAPI(
         title="Skyform GCS",

@@ -26,12 +26,16 @@ def _check(request: Request | WebSocket) -> None:
         )
 
 
-def require_write(request: Request) -> None:
+# The dependencies are ``async def`` although they never await: FastAPI runs a plain
+# ``def`` dependency in its thread pool: two thread hand-offs per GET /fleet, each of
+# which, on a busy machine, waits for the worker thread and then the event loop to get
+# a CPU again (issue 7: a large part of the request's tail latency under load).
+async def require_write(request: Request) -> None:
     """Dependency of every mutating route."""
     _check(request)
 
 
-def require_read(request: Request) -> None:
+async def require_read(request: Request) -> None:
     """Dependency of read routes: skipped when the GCS is configured with open reads."""
     if not request.app.state.settings.open_reads:
         _check(request)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from pydantic import BaseModel
@@ -46,10 +46,16 @@ class FleetRegistry:
         self._stale = stale_s
         self._v: dict[int, _Entry] = {}
         self.ingested = 0
-        self._json_max_age = json_max_age_s
+        self.json_max_age_s = json_max_age_s
+        self.json_refresher = False
+        """set while something calls :meth:`rebuild_json_steps` every ``json_max_age_s``:
+        then a read serves a body up to 3 x ``json_max_age_s`` old rather than build one"""
+        self.json_read_at = float("-inf")
+        """when :meth:`fleet_json` was last called (a refresher idles without readers)"""
         self._json: bytes = b"[]"
         self._json_at = float("-inf")
-        self._json_n = -1
+        self._gen = 0  # bumped when a vehicle appears or its presence changes
+        self._json_gen = -1
 
     def telemetry(self, tel: Telemetry) -> None:
         self.telemetry_batch([tel])
@@ -62,7 +68,7 @@ class FleetRegistry:
             e = v.get(tel.sysid)
             if e is None:
                 v[tel.sysid] = _Entry(tel, now)
-                self._json_n = -1  # a new vehicle shows up at once
+                self._gen += 1  # a new vehicle shows up at once
             else:
                 e.tel, e.last_seen, e.online = tel, now, True
         self.ingested += len(tels)
@@ -71,40 +77,71 @@ class FleetRegistry:
         e = self._v.get(sysid)
         if e is not None:
             e.online = online
-            self._json_n = -1
+            self._gen += 1
 
     def fleet_json(self) -> bytes:
         """``views()`` as JSON bytes, rebuilt at most every ``json_max_age_s`` (a few Hz):
         GET /fleet and the telemetry socket serve this instead of serialising every
-        vehicle per request. A new vehicle or a presence change rebuilds it at once."""
+        vehicle per request. A new vehicle or a presence change rebuilds it at once.
+        With a refresher running (:attr:`json_refresher`) the body is rebuilt off the
+        request path and a read only builds one itself when the refresher fell behind."""
         now = self._now()
-        if now - self._json_at < self._json_max_age and self._json_n == len(self._v):
-            return self._json
-        stale = self._stale
-        rows = []
-        for s in sorted(self._v):
-            e = self._v[s]
-            t = e.tel
-            age = max(0.0, now - e.last_seen)
-            rows.append(
-                {
-                    "sysid": s,
-                    "state": t.state,
-                    "online": e.online and age < stale,
-                    "show_id": t.show_id,
-                    "slot": t.slot,
-                    "pos": t.pos,
-                    "battery": t.battery,
-                    "clock_offset_ms": t.clock_offset_ms,
-                    "link_quality": t.link_quality,
-                    "preflight_ok": t.preflight_ok,
-                    "led": t.led,
-                    "last_seen": e.last_seen,
-                    "age_s": age,
-                }
-            )
-        self._json, self._json_at, self._json_n = to_json(rows), now, len(self._v)
+        self.json_read_at = now
+        limit = self.json_max_age_s * (3.0 if self.json_refresher else 1.0)
+        if self._json_gen != self._gen or now - self._json_at >= limit:
+            for _ in self.rebuild_json_steps(1 << 30):
+                pass
         return self._json
+
+    def json_due_in(self, read_within_s: float) -> float | None:
+        """Seconds until the cached body is ``json_max_age_s`` old (0.0: due or out of
+        date now); None when nobody read it in the last ``read_within_s``."""
+        now = self._now()
+        if now - self.json_read_at > read_within_s:
+            return None
+        if self._json_gen != self._gen:
+            return 0.0
+        return max(0.0, self.json_max_age_s - (now - self._json_at))
+
+    def rebuild_json_steps(self, chunk: int = 100) -> Iterator[None]:
+        """Rebuild the cached body, yielding after every ``chunk`` vehicles (so an event
+        loop can serve other work between slices); the new body replaces the old one
+        when the last slice is done, and ``age_s``/``online`` are as of each slice."""
+        gen, stale, v = self._gen, self._stale, self._v
+        sysids = sorted(v)
+        parts: list[bytes] = []
+        at = self._now()
+        for i in range(0, len(sysids), chunk):
+            now = self._now()
+            rows = []
+            for s in sysids[i : i + chunk]:
+                e = v.get(s)
+                if e is None:
+                    continue
+                t = e.tel
+                age = max(0.0, now - e.last_seen)
+                rows.append(
+                    {
+                        "sysid": s,
+                        "state": t.state,
+                        "online": e.online and age < stale,
+                        "show_id": t.show_id,
+                        "slot": t.slot,
+                        "pos": t.pos,
+                        "battery": t.battery,
+                        "clock_offset_ms": t.clock_offset_ms,
+                        "link_quality": t.link_quality,
+                        "preflight_ok": t.preflight_ok,
+                        "led": t.led,
+                        "last_seen": e.last_seen,
+                        "age_s": age,
+                    }
+                )
+            if rows:
+                parts.append(to_json(rows)[1:-1])
+            if i + chunk < len(sysids):
+                yield
+        self._json, self._json_at, self._json_gen = b"[" + b",".join(parts) + b"]", at, gen
 
     def sysids(self) -> list[int]:
         return sorted(self._v)

@@ -10,7 +10,10 @@ parses whole socket reads at once: every PUBLISH frame in a chunk is split out
 in one pass, all payloads of the chunk are validated with a single pydantic
 call (a JSON array of the payloads, falling back to one-by-one when anything in
 it is bad) and folded into the :class:`~gcs.fleet.FleetRegistry` without a
-single ``await``. Commands, acks, presence and events stay on aiomqtt
+single ``await``. Reads are at most :data:`READ_BYTES` (16 KiB, ~70 messages,
+under a millisecond of work): a backlog that built up while the process was off the
+CPU is taken in slices, one per event-loop turn, so an HTTP request waits behind one
+slice, not behind a 256 KiB read (issue 7). Commands, acks, presence and events stay on aiomqtt
 (:mod:`gcs.mqtt`), where QoS 1 and the persistent session matter.
 
 The protocol subset: CONNECT (username/password, keepalive), SUBSCRIBE,
@@ -34,7 +37,7 @@ from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
 from shared.fleet_protocol import PREFIX, Telemetry, Topics
 
-__all__ = ["TelemetryIn", "parse_frames"]
+__all__ = ["READ_BYTES", "TelemetryIn", "parse_frames"]
 
 log = logging.getLogger("skyform.gcs.telemetry")
 
@@ -42,6 +45,8 @@ _TOPIC_HEAD = f"{PREFIX}/vehicle/".encode()
 _TOPIC_TAIL = b"/telemetry"
 _BATCH = TypeAdapter(list[Telemetry])
 _PUBLISH, _CONNACK, _SUBACK, _PINGRESP = 3, 2, 9, 13
+READ_BYTES = 16 * 1024
+"""most bytes taken off the socket per event-loop turn"""
 
 
 def _str(s: str | bytes) -> bytes:
@@ -100,7 +105,7 @@ def parse_frames(buf: bytearray) -> tuple[list[tuple[int, bytes, bytes]], int]:
     return out, pos
 
 
-class TelemetryIn(asyncio.Protocol):
+class TelemetryIn(asyncio.BufferedProtocol):
     """Runs with :meth:`run` for the app's life; ``subscribed`` is set while the
     subscription is live."""
 
@@ -121,6 +126,7 @@ class TelemetryIn(asyncio.Protocol):
         self.bad_messages = 0
         self.connects = 0
         self._buf = bytearray()
+        self._read = memoryview(bytearray(READ_BYTES))
         self._transport: asyncio.Transport | None = None
         self._lost: asyncio.Future[None] | None = None
         self._connack: asyncio.Future[int] | None = None
@@ -146,10 +152,21 @@ class TelemetryIn(asyncio.Protocol):
         if self._suback is not None and not self._suback.done():
             self._suback.set_result(False)
 
+    def get_buffer(self, sizehint: int) -> memoryview:
+        return self._read
+
+    def buffer_updated(self, nbytes: int) -> None:
+        self._buf += self._read[:nbytes]
+        self._received()
+
     def data_received(self, data: bytes) -> None:
+        """Bytes from the broker (what :meth:`buffer_updated` does, for callers with bytes)."""
+        self._buf += data
+        self._received()
+
+    def _received(self) -> None:
         self._rx = time.monotonic()
         buf = self._buf
-        buf += data
         try:
             frames, used = parse_frames(buf)
         except ValueError:

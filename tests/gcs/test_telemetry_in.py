@@ -8,12 +8,21 @@ import json
 from typing import Any
 
 import aiomqtt
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from gcs.api_fleet import refresh_fleet_json
 from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
-from gcs.telemetry_in import TelemetryIn, _frame, _str, connect_packet, parse_frames
+from gcs.telemetry_in import (
+    READ_BYTES,
+    TelemetryIn,
+    _frame,
+    _str,
+    connect_packet,
+    parse_frames,
+)
 from shared.fleet_protocol import Telemetry, Topics
 
 
@@ -122,6 +131,78 @@ def test_fleet_json_matches_views_and_is_cached() -> None:
     assert [v["sysid"] for v in json.loads(reg.fleet_json())] == [1, 2, 9]
     reg.presence(9, False)
     assert json.loads(reg.fleet_json())[2]["online"] is False
+
+
+def test_socket_reads_are_bounded_and_frames_cross_them() -> None:
+    # what the event loop does with a BufferedProtocol: fill get_buffer(), then buffer_updated()
+    t, reg, _ = subscriber()
+    stream = b"".join(publish(Topics.vehicle(s, "telemetry"), tel(s)) for s in range(1, 301))
+    assert len(stream) > 3 * READ_BYTES
+    pos = 0
+    while pos < len(stream):
+        buf = t.get_buffer(-1)
+        assert len(buf) == READ_BYTES
+        n = min(len(buf), len(stream) - pos, 1000 + pos % 7)  # reads cut frames anywhere
+        buf[:n] = stream[pos : pos + n]
+        t.buffer_updated(n)
+        pos += n
+    assert reg.sysids() == list(range(1, 301))
+    assert reg.ingested == 300
+
+
+def test_fleet_json_built_in_slices_is_the_same_body() -> None:
+    clock = [100.0]
+    reg = FleetRegistry(now=lambda: clock[0], json_max_age_s=0.2)
+    reg.telemetry_batch([Telemetry.model_validate_json(tel(s)) for s in range(1, 251)])
+    old = reg.fleet_json()
+    reg.json_refresher = True
+    clock[0] += 0.25
+    steps = reg.rebuild_json_steps(chunk=100)
+    next(steps)
+    assert reg.fleet_json() is old  # a body half built is not served
+    assert list(steps) == [None]  # 250 vehicles: three slices, two yields
+    assert json.loads(reg.fleet_json()) == [v.model_dump(mode="json") for v in reg.views()]
+
+
+def test_fleet_json_with_a_refresher_serves_the_body_until_three_ages() -> None:
+    clock = [100.0]
+    reg = FleetRegistry(now=lambda: clock[0], json_max_age_s=0.2)
+    reg.telemetry_batch([Telemetry.model_validate_json(tel(s)) for s in (1, 2)])
+    body = reg.fleet_json()
+    reg.json_refresher = True
+    clock[0] += 0.5
+    assert reg.fleet_json() is body  # the refresher is due to rebuild it, not the reader
+    assert reg.json_due_in(1.0) == 0.0
+    reg.presence(2, False)
+    assert json.loads(reg.fleet_json())[1]["online"] is False  # a change still shows at once
+    clock[0] += 0.61
+    assert reg.fleet_json() is not body
+    assert reg.json_due_in(0.1) == 0.2  # read just now, built just now
+    clock[0] += 0.5
+    assert reg.json_due_in(0.1) is None  # nobody reading: the refresher idles
+
+
+async def test_refresher_rebuilds_off_the_request_path() -> None:
+    clock = [100.0]
+    reg = FleetRegistry(now=lambda: clock[0], json_max_age_s=0.05)
+    reg.telemetry_batch([Telemetry.model_validate_json(tel(s)) for s in (1, 2)])
+    body = reg.fleet_json()
+    task = asyncio.create_task(refresh_fleet_json(reg, chunk=1))
+    try:
+        await asyncio.sleep(0)
+        assert reg.json_refresher
+        clock[0] += 0.06
+        reg.json_read_at = clock[0]
+        for _ in range(100):
+            await asyncio.sleep(0.01)
+            if reg._json is not body:
+                break
+        assert reg._json is not body
+        assert json.loads(reg._json)[0]["age_s"] == pytest.approx(0.06)
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+    assert not reg.json_refresher
 
 
 async def test_live_against_broker(broker: Any) -> None:

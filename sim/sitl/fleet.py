@@ -16,7 +16,7 @@ import importlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Protocol
 
@@ -26,7 +26,7 @@ from shared.control.types import Command
 from shared.frames import F64, polar_from_velocity
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from sim.plant import MultirotorPlant, SeedPlant
-from sim.sitl.inbound import decode
+from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
@@ -236,7 +236,7 @@ class SimFleet:
         vehicle = self.vehicles[i]
 
         def on_message(raw: Any, addr: Addr) -> None:
-            msg = decode(raw)
+            msg = raw if isinstance(raw, SetpointIn) else decode(raw)
             if msg is None:
                 return
             self._dispatch(i, vehicle.handle(msg, link, self.sim_time))
@@ -261,7 +261,7 @@ class SimFleet:
     def _set_epoch(self, epoch: float) -> None:
         self.epoch = epoch
         for v in self.vehicles:
-            v.config = replace(v.config, unix_epoch=epoch)
+            v.unix_epoch = epoch
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()

@@ -11,6 +11,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sim.sitl.fastframe import decode_exact
+
 __all__ = [
     "CommandIn",
     "FtpIn",
@@ -24,6 +28,7 @@ __all__ = [
     "SetpointIn",
     "TimesyncIn",
     "decode",
+    "decode_setpoint_frame",
 ]
 
 
@@ -282,3 +287,21 @@ def decode(m: Any) -> Inbound | None:
             bool(m.start_stop),
         )
     return None
+
+
+_SP_LOCAL = mav.MAVLink_set_position_target_local_ned_message
+
+
+def decode_setpoint_frame(data: bytes) -> SetpointIn | None:
+    """A datagram that is exactly one unsigned MAVLink 2 SET_POSITION_TARGET_LOCAL_NED
+    (the setpoint stream, every tick) straight to :class:`SetpointIn`, as
+    :func:`decode` would give it; None for anything else (pymavlink parses that)."""
+    got = decode_exact(data, _SP_LOCAL)
+    if got is None:
+        return None
+    s, c, f = got
+    # wire order: time, x y z, vx vy vz, afx afy afz, yaw, yaw_rate, mask, target sys/comp, frame
+    return SetpointIn(
+        s, c, f[13], f[14], False, f[15], f[12], f[1], f[2], f[3], f[4], f[5], f[6],
+        f[7], f[8], f[9], f[10], f[11],
+    )  # fmt: skip

@@ -15,6 +15,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sim.sitl.inbound import decode_setpoint_frame
 from sim.sitl.telemetry import WireMessage
 
 __all__ = ["Addr", "MavlinkEndpoint", "open_endpoint"]
@@ -25,7 +26,9 @@ _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count fr
 
 
 class MavlinkEndpoint(asyncio.DatagramProtocol):
-    """One UDP MAVLink link. ``on_message(msg, addr)`` gets every decoded message."""
+    """One UDP MAVLink link. ``on_message(msg, addr)`` gets every decoded message: a
+    pymavlink message, or a :class:`~sim.sitl.inbound.SetpointIn` already typed for the
+    setpoint stream (decoded by hand, unsigned links only)."""
 
     def __init__(
         self,
@@ -44,6 +47,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.received = 0
         self.sent = 0
         self.rejected = 0
+        self._signed = signing_key is not None  # unsigned frames must reach pymavlink's check
         if signing_key is not None:
             sg = self.codec.signing
             sg.secret_key = signing_key
@@ -57,6 +61,14 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.transport = transport  # type: ignore[assignment]  # a datagram transport
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
+        if not self._signed:
+            sp = decode_setpoint_frame(data)  # the setpoint stream, without pymavlink
+            if sp is not None:
+                self.received += 1
+                addr = (addr[0], addr[1])
+                self._remember(addr)
+                self._on_message(sp, addr)
+                return
         try:
             msgs = self.codec.parse_buffer(data)
         except mav.MAVError:

@@ -13,6 +13,8 @@ from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sim.sitl.fastframe import FastMessage
+
 __all__ = [
     "DEFAULT_RATES_HZ",
     "LED_VALUE_NAME",
@@ -141,14 +143,16 @@ def _e7(deg: float) -> int:
 
 
 def heartbeat(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_heartbeat_message(
-        mav.MAV_TYPE_QUADROTOR, s.autopilot, s.base_mode, s.custom_mode, s.system_status, 3
-    )
+    m: WireMessage = FastMessage(
+        mav.MAVLink_heartbeat_message,
+        mav.MAV_TYPE_QUADROTOR, s.autopilot, s.base_mode, s.custom_mode, s.system_status, 3,
+    )  # fmt: skip
     return m
 
 
 def sys_status(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_sys_status_message(
+    m: WireMessage = FastMessage(
+        mav.MAVLink_sys_status_message,
         SENSORS_PRESENT, SENSORS_PRESENT, s.sensors_health, 250,
         int(s.voltage * 1000), int(s.current * 100), round(s.remaining * 100),
         0, 0, 0, 0, 0, 0,
@@ -157,7 +161,7 @@ def sys_status(s: VehicleSnapshot) -> WireMessage:
 
 
 def system_time(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_system_time_message(s.time_unix_usec, s.time_boot_ms)
+    m: WireMessage = FastMessage(mav.MAVLink_system_time_message, s.time_unix_usec, s.time_boot_ms)
     return m
 
 
@@ -174,19 +178,31 @@ def gps_raw_int(s: VehicleSnapshot) -> WireMessage:
 
 
 def attitude(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_attitude_message(s.time_boot_ms, s.roll, s.pitch, s.yaw, *s.rates)
+    m: WireMessage = FastMessage(
+        mav.MAVLink_attitude_message, s.time_boot_ms, s.roll, s.pitch, s.yaw, *s.rates
+    )
     return m
 
 
 def local_position_ned(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_local_position_ned_message(s.time_boot_ms, *s.ned, *s.vel_ned)
+    return local_position(s.time_boot_ms, s.ned, s.vel_ned)
+
+
+def local_position(
+    time_boot_ms: int, ned: tuple[float, float, float], vel_ned: tuple[float, float, float]
+) -> WireMessage:
+    """LOCAL_POSITION_NED from its fields (the stream every tick sends; no snapshot)."""
+    m: WireMessage = FastMessage(
+        mav.MAVLink_local_position_ned_message, time_boot_ms, *ned, *vel_ned
+    )
     return m
 
 
 def global_position_int(s: VehicleSnapshot) -> WireMessage:
     vn, ve, vd = s.vel_ned
     hdg = int(math.degrees(s.yaw) % 360.0 * 100)
-    m: WireMessage = mav.MAVLink_global_position_int_message(
+    m: WireMessage = FastMessage(
+        mav.MAVLink_global_position_int_message,
         s.time_boot_ms, _e7(s.lat), _e7(s.lon), int(s.alt_amsl * 1000), int(s.alt_rel * 1000),
         int(vn * 100), int(ve * 100), int(vd * 100), hdg,
     )  # fmt: skip
@@ -212,7 +228,7 @@ def battery_status(s: VehicleSnapshot) -> WireMessage:
 
 
 def extended_sys_state(s: VehicleSnapshot) -> WireMessage:
-    m: WireMessage = mav.MAVLink_extended_sys_state_message(0, s.landed_state)
+    m: WireMessage = FastMessage(mav.MAVLink_extended_sys_state_message, 0, s.landed_state)
     return m
 
 

@@ -145,6 +145,7 @@ class Vehicle:
         self._now = self.boot_time
         self.home_geo = (self.origin.lat, self.origin.lon, self.origin.alt)
         self._speed_limit: float | None = None
+        self.unix_epoch = self.config.unix_epoch  # UTC at boot [s]; the fleet re-anchors it
 
     # ---- state -------------------------------------------------------------------------
 
@@ -594,7 +595,7 @@ class Vehicle:
         lat, lon, alt = (kin.lat, kin.lon, kin.alt_amsl) if gps else (0.0, 0.0, 0.0)
         return tm.VehicleSnapshot(
             time_boot_ms=int((now - self.boot_time) * 1000),
-            time_unix_usec=int((self.config.unix_epoch + now) * 1e6),
+            time_unix_usec=int((self.unix_epoch + now) * 1e6),
             custom_mode=self.codec.custom_mode(self.mode),
             base_mode=self.codec.base_mode(self.mode, self.armed),
             system_status=status,
@@ -640,6 +641,17 @@ class Vehicle:
         dues = [self.schedules[k].due(now) for k in links]
         if not any(dues):
             return [[] for _ in links]
+        if all(mid == tm.LOCAL_POSITION_NED for due in dues for mid in due):
+            # Most ticks send only the position stream: no full snapshot for it.
+            kin, (hx, hy, hz) = self._kin, self.home
+            px, py, pz = kin.pos
+            vx, vy, vz = kin.vel
+            lpn = tm.local_position(
+                int((self._now - self.boot_time) * 1000),
+                (px - hx, py - hy, -(pz - hz)),
+                (vx, vy, -vz),
+            )
+            return [[lpn] * len(due) for due in dues]
         snap = self.snapshot()
         built: dict[int, tm.WireMessage] = {}
         out: list[list[tm.WireMessage]] = []

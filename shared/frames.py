@@ -27,13 +27,32 @@ __all__ = [
 
 def wrap_angle(a: F64 | float) -> F64:
     """Wrap angles (rad) to [-π, π)."""
-    return np.asarray((np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+    x = np.asarray(a, dtype=np.float64)
+    if x.ndim == 0:
+        return np.asarray((x + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+    out: F64 = x + np.pi
+    np.remainder(out, 2.0 * np.pi, out=out)
+    out -= np.pi
+    return out
 
 
 def velocity_from_polar(v: F64, gamma: F64, chi: F64) -> F64:
     """Velocity vector (…, 3) in the local frame from speed v (m/s), γ and χ (rad)."""
-    cg = np.cos(gamma)
-    return np.stack((v * cg * np.cos(chi), v * cg * np.sin(chi), v * np.sin(gamma)), axis=-1)
+    v, gamma, chi = np.broadcast_arrays(
+        np.asarray(v, dtype=np.float64),
+        np.asarray(gamma, dtype=np.float64),
+        np.asarray(chi, dtype=np.float64),
+    )
+    out: F64 = np.empty((*v.shape, 3))
+    vc = v * np.cos(gamma)
+    x, y, z = out[..., 0], out[..., 1], out[..., 2]
+    np.cos(chi, out=x)
+    x *= vc
+    np.sin(chi, out=y)
+    y *= vc
+    np.sin(gamma, out=z)
+    z *= v
+    return out
 
 
 def polar_from_velocity(

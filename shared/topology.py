@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-from shared.control.types import FleetState, NeighbourInputs, Reference
+from shared.control.types import FleetState, NeighbourInputs, Reference, pin_denominator
 from shared.errors import TopologyError
 from shared.frames import F64
 from shared.show.model import (
@@ -60,6 +60,18 @@ class Graph:
                 (self.weight.ravel(), self.nbr.ravel(), np.arange(0, n * k + 1, k)), shape=(n, n)
             )
             object.__setattr__(self, "_matrix", m)
+        return m
+
+    @property
+    def consensus_matrix(self) -> Any:
+        """a_ij / (d_i + b_i) as a sparse (N, N) CSR matrix (built once): the weights of
+        :meth:`NeighbourInputs.consensus_term` for the whole fleet."""
+        m = self.__dict__.get("_consensus")
+        if m is None:
+            n, k = self.nbr.shape
+            w = self.weight / pin_denominator(self.weight, self.pin)[:, None]
+            m = csr_matrix((w.ravel(), self.nbr.ravel(), np.arange(0, n * k + 1, k)), shape=(n, n))
+            object.__setattr__(self, "_consensus", m)
         return m
 
     def fleet_inputs(self, pos: F64, vel: F64, ref_pos: F64, ref_vel: F64) -> FleetNeighbourInputs:
@@ -108,6 +120,15 @@ class FleetNeighbourInputs(NeighbourInputs):
         e: F64 = m @ (pos - ref_pos)
         f: F64 = m @ (vel - ref_vel)
         return e, f
+
+    def consensus_term(self, k1: float) -> F64:
+        pos, vel, ref_pos, ref_vel = self.__dict__["_src"]
+        q = pos - ref_pos
+        q *= k1
+        q += vel
+        q -= ref_vel
+        out: F64 = self.__dict__["_graph"].consensus_matrix @ q
+        return out
 
 
 def graph_from_edges(n: int, edges: list[tuple[int, int, float]]) -> Graph:

@@ -14,7 +14,8 @@ origin. Start times are seeded: the first in 5..25 s, then every 10..30 s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from bisect import bisect_left, bisect_right
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +40,10 @@ class GustTrain:
     downwind: F64  # (3,) unit, horizontal
     front_speed: float
     starts: F64  # (G,) s, arrival of each front at the origin
+    _sorted: list[float] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._sorted = sorted(float(s) for s in self.starts)
 
     @staticmethod
     def seeded(
@@ -54,10 +59,19 @@ class GustTrain:
         return GustTrain(amp, length, downwind, max(mean_speed, 3.0), starts[starts < horizon_s])
 
     def velocity(self, t: float, pos: F64) -> F64:
-        delay = pos @ self.downwind / self.front_speed  # (N,) s
+        out = np.zeros(pos.shape)
+        self.add_to(out, t, pos)
+        return out
+
+    def add_to(self, out: F64, t: float, pos: F64) -> None:
+        """Add the gusts at time t to ``out`` (N, 3) m/s (nothing while none is passing)."""
+        starts = self._sorted
+        delay = pos @ (self.downwind * (1.0 / self.front_speed))  # (N,) s
         lo, hi = t - self.length - float(delay.max()), t - float(delay.min())
-        active = self.starts[(self.starts >= lo) & (self.starts <= hi)]
+        i0, i1 = bisect_left(starts, lo), bisect_right(starts, hi)
+        if i0 >= i1:
+            return
         speed = np.zeros(pos.shape[0])
-        for s in active:  # a gust or two at a time, never a loop over drones
+        for s in starts[i0:i1]:  # a gust or two at a time, never a loop over drones
             speed += one_minus_cosine(t - s - delay, self.amp, self.length)
-        return speed[:, None] * self.downwind[None, :]
+        out += np.multiply.outer(speed, self.downwind)

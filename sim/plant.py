@@ -235,7 +235,7 @@ class SeedPlant:
         h = dt / substeps
         vc = command.speed
         gc, cc = command.gamma, command.chi
-        self._wind = np.asarray(wind, dtype=np.float64)
+        self._wind = np.array(wind, dtype=np.float64)  # callers may reuse their buffer
         for _ in range(substeps):
             air = np.where(self._ground[:, None], 0.0, 1.0)
 

@@ -32,6 +32,21 @@ Conventions (the ones this module implements; tests check them):
   the same gust; drones further apart than the spacing are independent.
   Drones outside the lattice take its nearest face (the lattice covers the
   show's box plus a margin).
+* **Update rate** (a speed convention, not part of the standard): the lattice
+  runs at its own fixed step Δ = ``update_dt`` (0.1 s), each filter discretised
+  exactly for Δ, whatever rate the caller queries at; the white noise for
+  ``noise_block`` steps is drawn at once (the same stream as step by step).
+  Between two lattice steps a drone feels the linear interpolation in time of
+  the blends at those steps, both taken with its position at the start of the
+  interval before (so the value is continuous in time; the position it is
+  sampled at lags by at most 2Δ, well under the 20 m spacing). The filters'
+  corner frequencies V/(2πL) stay below ~0.5 Hz (L_w = 3 m at the ground
+  layer, 10 m/s), far under 1/(2Δ) = 5 Hz; the interpolation removes the
+  spectrum above that and lowers the variance between updates by (1 − ρ(Δ))/3
+  on average (ρ the normalised autocorrelation at lag Δ): in a 6 m/s wind
+  under 1.3 % for u and v at any height and for w above 30 m, 3.6 % for w at
+  8 m and 8.6 % on the ground layer (w, z = 0, only felt below 8 m). At the
+  lattice steps themselves the values are the exact filter outputs.
 """
 
 from __future__ import annotations
@@ -156,6 +171,8 @@ class DrydenField:
     ``w20`` m/s; ``mean_speed`` m/s (Taylor's V, floored at ``v_min``);
     ``downwind`` unit vector (3,) of the mean wind; ``bounds`` ((xmin, ymin), (xmax, ymax))
     of the area to cover (m), or ``None`` to size it from the first positions seen.
+    ``update_dt`` (s) is the lattice's own step and ``noise_block`` how many of its
+    steps one noise draw covers (see the module docstring).
     """
 
     w20: float
@@ -168,17 +185,25 @@ class DrydenField:
     top: float = 160.0
     margin: float = 60.0
     v_min: float = 2.0
+    update_dt: float = 0.1
+    noise_block: int = 16
     _banks: list[_Bank] = field(default_factory=list, repr=False)
-    _dt: float | None = None
-    _t: float | None = None
+    _t0: float | None = None
     _origin: F64 = field(default_factory=lambda: np.zeros(3), repr=False)
     _shape: tuple[int, int, int] = (0, 0, 0)
+    _table: F64 = field(default_factory=lambda: np.zeros((0, 0, 3)), repr=False)
+    _table_k0: int = 0  # lattice step of _table[0]
+    _k: int = -2  # the interval [k, k+1] the per-drone values below belong to
+    _a: F64 | None = field(default=None, repr=False)  # (N, 3) value at step k
+    _b: F64 | None = field(default=None, repr=False)  # (N, 3) value at step k + 1
+    _d: F64 | None = field(default=None, repr=False)  # _b − _a
+    _tmp: F64 | None = field(default=None, repr=False)
 
     @property
     def speed(self) -> float:
         return max(self.mean_speed, self.v_min)
 
-    def _build(self, pos: F64, dt: float) -> None:
+    def _build(self, pos: F64) -> None:
         if self.bounds is None:
             lo, hi = pos[:, :2].min(axis=0), pos[:, :2].max(axis=0)
         else:
@@ -192,92 +217,121 @@ class DrydenField:
         z = np.arange(nz) * self.dz
         zz = np.broadcast_to(z, (nx, ny, nz)).ravel()
         su, sw, lu, lw = dryden_params(zz, self.w20)
-        v = self.speed
+        v, dt = self.speed, self.update_dt
         self._banks = [
             _bank(su, lu, v, 1, dt, self.rng),
             _bank(su, lu, v, 2, dt, self.rng),
             _bank(sw, lw, v, 2, dt, self.rng),
         ]
-        self._dt = dt
+        d = self.downwind
+        # Columns: where u (downwind), v (90° clockwise seen from above) and w (up) point.
+        self._axes = np.array([[d[0], -d[1], 0.0], [d[1], d[0], 0.0], [0.0, 0.0, 1.0]])
+        self._table = self._local(self.node_values())[None]
+        self._table_k0 = 0
 
     def node_values(self) -> F64:
         """(M, 3) current (u, v, w) at the lattice nodes (m/s, wind axes)."""
         return np.stack([b.out() for b in self._banks], axis=-1)
 
+    def _local(self, uvw: F64) -> F64:
+        out: F64 = uvw @ self._axes.T
+        return out
+
     def velocity(self, t: float, pos: F64) -> F64:
         """Turbulent air velocity (N, 3) m/s, local frame, at time t (s, non-decreasing)."""
-        if self._t is None:
-            self._build(pos, 0.02)
-            self._t = t
-        elif t > self._t + 1e-12:
-            dt = t - self._t
-            if self._dt is None or abs(dt - self._dt) > 1e-9 * max(1.0, dt):
-                self._rediscretise(dt)
-            self._step_banks()
-            self._t = t
-        uvw = self._blend(pos, self.node_values())
-        d = self.downwind
-        right = np.array([-d[1], d[0], 0.0])  # 90° clockwise seen from above (x north, y east)
-        out: F64 = uvw[:, :1] * d + uvw[:, 1:2] * right
-        out[:, 2] += uvw[:, 2]
+        out = np.zeros(pos.shape)
+        self.add_to(out, t, pos)
         return out
 
-    def _step_banks(self) -> None:
-        """Step the three banks: one draw of all their noise (the same stream as drawing
-        bank by bank), the two second-order banks (v, w) fused into one."""
+    def add_to(self, out: F64, t: float, pos: F64) -> None:
+        """Add the turbulent air velocity at time t (s, non-decreasing) to ``out`` (N, 3)."""
+        if self._t0 is None:
+            self._build(pos)
+            self._t0 = t
+        x = (t - self._t0) / self.update_dt
+        k = math.floor(x + 1e-9)
+        a, d = self._a, self._d
+        if k != self._k or a is None or d is None or a.shape != pos.shape:
+            a, d = self._interval(k, pos)
+        out += a
+        s = x - k
+        if s > 1e-9:
+            tmp = self._tmp
+            if tmp is None or tmp.shape != d.shape:
+                tmp = self._tmp = np.empty_like(d)
+            np.multiply(d, s, out=tmp)
+            out += tmp
+
+    def _interval(self, k: int, pos: F64) -> tuple[F64, F64]:
+        """Per-drone values at lattice steps k and k + 1 (continuing the last interval)."""
+        self._advance_to(k + 1)
+        j = k - self._table_k0
+        idx, w = self._weights(pos)
+        b0 = self._b
+        a = b0 if self._k == k - 1 and b0 is not None and b0.shape == pos.shape else None
+        if a is None:
+            a = _gather(idx, w, self._table[j])
+        b = _gather(idx, w, self._table[j + 1])
+        d = b - a
+        self._k, self._a, self._b, self._d = k, a, b, d
+        return a, d
+
+    def _advance_to(self, k: int) -> None:
+        """Make sure the node table holds lattice steps k − 1 and k."""
+        last = self._table_k0 + self._table.shape[0] - 1
+        if k <= last:
+            return
+        rows = max(self.noise_block, k - last)
+        new = self._local(self._run(rows))
+        keep = self._table[-1:]
+        self._table = np.concatenate((keep, new))
+        self._table_k0 = last
+
+    def _run(self, rows: int) -> F64:
+        """Step the three banks ``rows`` times: (rows, M, 3) node values (u, v, w).
+
+        One draw covers every step (the same stream as drawing step by step and bank
+        by bank); the two second-order banks (v, w) run fused as one.
+        """
         u, v, w = self._banks
         m = u.x.shape[0]
-        z = self.rng.standard_normal(m * (1 + 2 + 2))
-        u.x = u.ad[:, 0, :] * u.x + u.chol[:, 0, :] * z[:m, None]
-        c = self._vw_coeffs()
-        zz = z[m:].reshape(2 * m, 2)
-        z0, z1 = zz[:, 0], zz[:, 1]
-        x = np.concatenate((v.x, w.x))
-        x0, x1 = x[:, 0], x[:, 1]
-        y = np.empty_like(x)
-        y[:, 0] = c[0] * x0 + c[1] * x1 + c[4] * z0
-        y[:, 1] = c[2] * x0 + c[3] * x1 + c[5] * z0 + c[6] * z1
-        v.x, w.x = y[:m], y[m:]
-
-    def _vw_coeffs(self) -> F64:
-        """(7, 2M): a00, a01, a10, a11, l00, l10, l11 of the v and w banks, stacked."""
-        c = self.__dict__.get("_vw")
-        v, w = self._banks[1], self._banks[2]
-        of = self.__dict__.get("_vw_of")
-        if c is None or of is None or of[0] is not v or of[1] is not w:
-            a = np.concatenate((v.ad, w.ad))
-            lc = np.concatenate((v.chol, w.chol))
-            c = np.stack(
-                (
-                    a[:, 0, 0],
-                    a[:, 0, 1],
-                    a[:, 1, 0],
-                    a[:, 1, 1],
-                    lc[:, 0, 0],
-                    lc[:, 1, 0],
-                    lc[:, 1, 1],
-                )
-            )
-            self.__dict__["_vw"], self.__dict__["_vw_of"] = c, (v, w)
-        out: F64 = c
+        z = self.rng.standard_normal((rows, m * 5))
+        au, lu, cu = u.ad[:, 0, 0], u.chol[:, 0, 0], u.c[:, 0]
+        a00, a01, a10, a11, l00, l10, l11 = _vw_coeffs(v, w)
+        cv = np.concatenate((v.c, w.c))
+        c0, c1 = cv[:, 0], cv[:, 1]
+        xu = u.x[:, 0].copy()
+        xv = np.concatenate((v.x, w.x))
+        x0, x1 = xv[:, 0].copy(), xv[:, 1].copy()
+        out = np.empty((rows, m, 3))
+        t0, t1 = np.empty(2 * m), np.empty(2 * m)
+        for r in range(rows):
+            zr = z[r]
+            xu *= au
+            xu += lu * zr[:m]
+            zz = zr[m:].reshape(2 * m, 2)
+            z0, z1 = zz[:, 0], zz[:, 1]
+            np.multiply(a00, x0, out=t0)
+            t0 += a01 * x1
+            t0 += l00 * z0
+            np.multiply(a10, x0, out=t1)
+            t1 += a11 * x1
+            t1 += l10 * z0
+            t1 += l11 * z1
+            x0, t0 = t0, x0
+            x1, t1 = t1, x1
+            np.multiply(cu, xu, out=out[r, :, 0])
+            y = c0 * x0
+            y += c1 * x1
+            out[r, :, 1] = y[:m]
+            out[r, :, 2] = y[m:]
+        u.x = xu[:, None].copy()
+        v.x = np.column_stack((x0[:m], x1[:m]))
+        w.x = np.column_stack((x0[m:], x1[m:]))
         return out
 
-    def _rediscretise(self, dt: float) -> None:
-        keep = [b.x for b in self._banks]
-        nx, ny, nz = self._shape
-        zz = np.broadcast_to(np.arange(nz) * self.dz, (nx, ny, nz)).ravel()
-        su, sw, lu, lw = dryden_params(zz, self.w20)
-        v = self.speed
-        self._banks = [
-            _bank(su, lu, v, 1, dt, self.rng),
-            _bank(su, lu, v, 2, dt, self.rng),
-            _bank(sw, lw, v, 2, dt, self.rng),
-        ]
-        for b, x in zip(self._banks, keep, strict=True):
-            b.x = x
-        self._dt = dt
-
-    def _blend(self, pos: F64, values: F64) -> F64:
+    def _weights(self, pos: F64) -> tuple[np.ndarray, F64]:
+        """Corner rows (8, N) and trilinear weights (8, N) renormalised by √Σw²."""
         nx, ny, nz = self._shape
         g = (pos - self._origin) / np.array([self.dx, self.dx, self.dz])
         hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
@@ -288,17 +342,37 @@ class DrydenField:
         wa = np.empty((2, 3, n))  # weight of the lower and the upper node, per axis
         np.subtract(1.0, f, out=wa[0])
         wa[1] = f
-        # Corner weights w = wx·wy·wz, corner-major (8, N), corners ordered (cx, cy, cz);
-        # sums over the corner axis run corner by corner, in that order.
+        # Corner weights w = wx·wy·wz, corner-major (8, N), corners ordered (cx, cy, cz).
         w = (wa[:, None, None, 0] * wa[None, :, None, 1] * wa[None, None, :, 2]).reshape(8, n)
+        w /= np.sqrt(np.einsum("cn,cn->n", w, w))
         base = (i0[:, 0] * ny + i0[:, 1]) * nz + i0[:, 2]
         idx = _corner_offsets(ny, nz)[:, None] + base
-        vals = values.take(idx, axis=0)  # (8, N, 3)
-        vals *= w[:, :, None]
-        out: F64 = vals.sum(axis=0)
-        w *= w
-        out /= np.sqrt(w.sum(axis=0))[:, None]
-        return out
+        return idx, w
+
+    def _blend(self, pos: F64, values: F64) -> F64:
+        """Values (M, 3) at the lattice nodes blended at the positions (N, 3)."""
+        idx, w = self._weights(pos)
+        return _gather(idx, w, values)
+
+
+def _gather(idx: np.ndarray, w: F64, values: F64) -> F64:
+    out: F64 = np.einsum("cn,cnj->nj", w, values.take(idx, axis=0))
+    return out
+
+
+def _vw_coeffs(v: _Bank, w: _Bank) -> tuple[F64, ...]:
+    """a00, a01, a10, a11, l00, l10, l11 (2M,) of the v and w banks, stacked."""
+    a = np.concatenate((v.ad, w.ad))
+    lc = np.concatenate((v.chol, w.chol))
+    return (
+        a[:, 0, 0].copy(),
+        a[:, 0, 1].copy(),
+        a[:, 1, 0].copy(),
+        a[:, 1, 1].copy(),
+        lc[:, 0, 0].copy(),
+        lc[:, 1, 0].copy(),
+        lc[:, 1, 1].copy(),
+    )
 
 
 def _corner_offsets(ny: int, nz: int) -> np.ndarray:

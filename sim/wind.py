@@ -73,13 +73,21 @@ class SteadyWind:
     z0: float | None = None
 
     def velocity(self, t: float, pos: F64) -> F64:
+        out = np.zeros(pos.shape)
+        self.add_to(out, t, pos)
+        return out
+
+    def add_to(self, out: F64, t: float, pos: F64) -> None:
+        """Add the steady wind at the positions (N, 3) to ``out`` (N, 3) m/s."""
         v = self.speed * _from_direction(self.from_deg)
         if self.z0 is None:
-            return np.broadcast_to(v, pos.shape).copy()
+            out += v
+            return
         z0 = self.z0
-        prof = np.log(np.maximum(pos[:, 2], z0) / z0) / math.log(10.0 / z0)
-        out: F64 = prof[:, None] * v[None, :]
-        return out
+        prof = np.maximum(pos[:, 2], z0)
+        prof *= 1.0 / z0
+        np.log(prof, out=prof)
+        out += np.multiply.outer(prof, v * (1.0 / math.log(10.0 / z0)))
 
 
 @dataclass
@@ -92,6 +100,10 @@ class SineGust:
     def velocity(self, t: float, pos: F64) -> F64:
         s = self.amp * np.sin(2 * math.pi * self.hz * t + self.phase)
         return s[:, None] * self.direction[None, :]
+
+    def add_to(self, out: F64, t: float, pos: F64) -> None:
+        s = np.sin(2 * math.pi * self.hz * t + self.phase)
+        out += np.multiply.outer(s, self.amp * self.direction)
 
 
 @dataclass
@@ -125,10 +137,18 @@ class WindField:
     spec: str
     components: list[WindComponent] = field(default_factory=list)
 
-    def velocity(self, t: float, pos: F64) -> F64:
-        out = np.zeros_like(pos, dtype=np.float64)
+    def velocity(self, t: float, pos: F64, out: F64 | None = None) -> F64:
+        """Air velocity (N, 3) m/s at the positions (N, 3); written into ``out`` if given."""
+        if out is None:
+            out = np.zeros(pos.shape)
+        else:
+            out.fill(0.0)
         for c in self.components:
-            out += c.velocity(t, pos)
+            add = getattr(c, "add_to", None)
+            if add is not None:  # components that accumulate in place (no temporaries)
+                add(out, t, pos)
+            else:
+                out += c.velocity(t, pos)
         return out
 
 

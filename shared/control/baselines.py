@@ -34,14 +34,15 @@ class PDController:
         self.chi_cmd = polar_from_velocity(state.own_vel)[2]
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
-        vel_c = clip_velocity(ref.vel + self.g.kp * (ref.pos - state.pos), self.lim)
+        vel_c = ref.pos - state.pos
+        vel_c *= self.g.kp
+        vel_c += ref.vel
+        clip_velocity(vel_c, self.lim, out=vel_c)
+        v = state.own_vel
+        speed_xy = v[:, 0] * v[:, 0]
+        speed_xy += v[:, 1] * v[:, 1]
         cmd = to_command(
-            vel_c,
-            self.chi_cmd,
-            dt,
-            self.lim,
-            self.g.hover_speed,
-            np.hypot(state.own_vel[:, 0], state.own_vel[:, 1]),
+            vel_c, self.chi_cmd, dt, self.lim, self.g.hover_speed, np.sqrt(speed_xy, out=speed_xy)
         )
         self.chi_cmd = cmd.chi
         return cmd

@@ -24,7 +24,8 @@ Departures from the paper, and why (see README, "Control core"):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,83 +35,147 @@ from shared.control.smdo import SuperTwistingObserver
 from shared.control.types import Command, FleetState, NeighbourInputs, Reference
 from shared.frames import F64, polar_from_velocity, wrap_angle
 
-__all__ = ["FormationController", "consensus_velocity"]
+__all__ = ["FormationController", "consensus_velocity", "desired_velocity"]
+
+
+def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
+    """Step 1 without observer: the desired velocity (N, 3), a fresh array.
+
+    ``u_d = [Σ a_ij (ẋ_j + ṗ_i − ṗ_j) + b_i ṙ_i − k1 e_i] / (d_i + b_i)`` with the
+    formation error ``e_i = (d_i + b_i)(x_i − r_i) − Σ_j a_ij (x_j − r_j)``, i.e.
+    ``u_d = ṙ_i − k1 (x_i − r_i) + (k1 Σ_j a_ij (x_j − r_j) + Σ_j a_ij (ẋ_j − ṙ_j)) / (d_i + b_i)``.
+    A drone with no live neighbour and no pin falls back to tracking its own
+    reference (b_i = 1), so losing every link never leaves it without a target.
+    """
+    u = nb.consensus_term(k1)
+    err = state.pos - ref.pos
+    err *= k1
+    u -= err
+    u += ref.vel
+    return u
 
 
 def consensus_velocity(
     state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float
 ) -> tuple[F64, F64]:
-    """Step 1 without observer: (formation error e_i, desired velocity) both (N, 3).
-
-    A drone with no live neighbour and no pin falls back to tracking its own
-    reference (b_i = 1), so losing every link never leaves it without a target.
-    """
+    """Step 1 without observer: (formation error e_i, desired velocity) both (N, 3)."""
     w = nb.weight
     d = w.sum(axis=1)
     pin = np.where(d + nb.pin > 1e-9, nb.pin, 1.0)
-    err_self = state.pos - ref.pos
-    # Σ_j a_ij (x_i − r_i − (x_j − r_j)) + b_i (x_i − r_i), and the feed-forward
-    # Σ_j a_ij (ẋ_j + ṙ_i − ṙ_j) + b_i ṙ_i, as weighted sums over the K neighbours.
-    sum_pos, sum_vel = nb.offset_sums()
-    dp = (d + pin)[:, None]
-    e = dp * err_self - sum_pos
-    ff = dp * ref.vel + sum_vel
-    u_d = (ff - k1 * e) / dp
-    return e, u_d
+    # Σ_j a_ij (x_i − r_i − (x_j − r_j)) + b_i (x_i − r_i)
+    sum_pos, _ = nb.offset_sums()
+    e = (d + pin)[:, None] * (state.pos - ref.pos) - sum_pos
+    return e, desired_velocity(state, ref, nb, k1)
 
 
-@dataclass(frozen=True)
+@dataclass
 class _TrackLags:
     """The actuator lags along (τ_v) and across (τ_χ right, τ_γ up) the current track.
 
     ``apply(c)`` is T·diag(τ)·Tᵀ·c without forming T: since T is orthonormal,
     T·diag(τ)·Tᵀ = τ_v·I + (τ_χ − τ_v)·r rᵀ + (τ_γ − τ_v)·u uᵀ with r, u the
     right and up axes of the velocity direction (no trigonometry needed).
+    With τ_χ = τ_v (the default gains) the r term vanishes and is skipped.
     """
 
-    fwd: F64  # (N, 3)
-    right: F64
-    up: F64
+    speed_xy: F64  # (N,) horizontal speed
+    cx: F64  # course direction (cos χ, sin χ) of the velocity, (1, 0) below 1 mm/s
+    sx: F64
+    cg: F64  # (cos γ, sin γ), (1, 0) at rest
+    sg: F64
+    up: F64  # (N, 3)
     tau_v: float
-    tau_right: F64  # (N,)
-    tau_up: F64
+    d_right: F64 | None  # (N,) τ_right − τ_v, None when that is zero for every drone
+    d_up: F64  # (N,) τ_up − τ_v
+    _right: F64 | None = field(default=None, repr=False)
 
     @staticmethod
     def of(vel: F64, g: Gains) -> _TrackLags:
-        vxy = np.hypot(vel[:, 0], vel[:, 1])
-        speed = np.hypot(vxy, vel[:, 2])
+        vx, vy, vz = vel[:, 0], vel[:, 1], vel[:, 2]
+        vxy2 = vx * vx
+        vxy2 += vy * vy
+        speed = vz * vz
+        speed += vxy2
+        np.sqrt(speed, out=speed)
+        vxy = np.sqrt(vxy2, out=vxy2)
+        n = vel.shape[0]
+        h = np.empty((n, 2))
         flat = vxy > 1e-3
-        cx = np.where(flat, vel[:, 0] / np.where(flat, vxy, 1.0), 1.0)
-        sx = np.where(flat, vel[:, 1] / np.where(flat, vxy, 1.0), 0.0)
+        if flat.all():
+            np.divide(vel[:, :2], vxy[:, None], out=h)
+        else:
+            h[:, 0], h[:, 1] = 1.0, 0.0
+            np.divide(vel[:, :2], vxy[:, None], out=h, where=flat[:, None])
         moving = speed > 1e-12
-        cg = np.where(moving, vxy / np.where(moving, speed, 1.0), 1.0)
-        sg = np.where(moving, vel[:, 2] / np.where(moving, speed, 1.0), 0.0)
-        z = np.zeros_like(cx)
-        blend = np.clip(speed / g.hover_speed, 0.0, 1.0)
+        cs = np.empty((n, 2))  # (cos γ, −sin γ)
+        cs[:, 0] = vxy
+        np.negative(vz, out=cs[:, 1])
+        if moving.all():
+            cs /= speed[:, None]
+        else:
+            np.divide(cs, speed[:, None], out=cs, where=moving[:, None])
+            cs[~moving] = (1.0, 0.0)
+        up = np.empty((n, 3))
+        np.multiply(h, cs[:, 1:], out=up[:, :2])
+        up[:, 2] = cs[:, 0]
+        blend = np.minimum(speed * (1.0 / g.hover_speed), 1.0)
+        d_right = None if g.tau_chi == g.tau_v else blend * (g.tau_chi - g.tau_v)
         return _TrackLags(
-            fwd=np.stack((cg * cx, cg * sx, sg), axis=1),
-            right=np.stack((-sx, cx, z), axis=1),
-            up=np.stack((-sg * cx, -sg * sx, cg), axis=1),
+            speed_xy=vxy,
+            cx=h[:, 0],
+            sx=h[:, 1],
+            cg=cs[:, 0],
+            sg=-cs[:, 1],
+            up=up,
             tau_v=g.tau_v,
-            tau_right=g.tau_v + blend * (g.tau_chi - g.tau_v),
-            tau_up=g.tau_v + blend * (g.tau_gamma - g.tau_v),
+            d_right=d_right,
+            d_up=np.multiply(blend, g.tau_gamma - g.tau_v, out=blend),
         )
 
+    @property
+    def right(self) -> F64:
+        r = self._right
+        if r is None:
+            r = self._right = np.stack((-self.sx, self.cx, np.zeros_like(self.cx)), axis=1)
+        return r
+
+    @property
+    def fwd(self) -> F64:
+        return np.stack((self.cg * self.cx, self.cg * self.sx, self.sg), axis=1)
+
     def apply(self, c: F64, inverse: bool = False) -> F64:
-        """T·diag(τ)·Tᵀ·c, or with 1/τ when ``inverse``."""
-        tv, tr, tu = self.tau_v, self.tau_right, self.tau_up
+        """T·diag(τ)·Tᵀ·c, or with 1/τ when ``inverse`` (a fresh array)."""
+        tv, du, dr = self.tau_v, self.d_up, self.d_right
         if inverse:
-            tv, tr, tu = 1.0 / tv, 1.0 / tr, 1.0 / tu
-        rc = np.einsum("ni,ni->n", self.right, c)
-        uc = np.einsum("ni,ni->n", self.up, c)
-        out: F64 = (
-            tv * c + ((tr - tv) * rc)[:, None] * self.right + ((tu - tv) * uc)[:, None] * self.up
-        )
+            tv = 1.0 / tv
+            du = 1.0 / (self.tau_v + du) - tv
+            dr = None if dr is None else 1.0 / (self.tau_v + dr) - tv
+        up = self.up
+        k = np.einsum("ni,ni->n", up, c)
+        k *= du
+        out: F64 = up * k[:, None]
+        if dr is not None:
+            right = self.right
+            kr = np.einsum("ni,ni->n", right, c)
+            kr *= dr
+            out += right * kr[:, None]
+        out += tv * c
         return out
 
 
+@dataclass
+class _StepConstants:
+    dt: float = math.nan
+    a: float = 0.0  # DSC filter gain 1 − exp(−dt/τ_f)
+    rate: float = 0.0  # (1 − a)/τ_f: the filter's derivative per unit of (u_d − ū) before
+
+
 class FormationController:
-    """Robust SMDO + DSC for N drones; ``use_observer=False`` gives the ``dsc`` baseline."""
+    """Robust SMDO + DSC for N drones; ``use_observer=False`` gives the ``dsc`` baseline.
+
+    One six-channel observer holds the position (x, y, z) and velocity (north, east,
+    up) channels side by side; ``estimates`` is its (N, 6) ω̂ (updated in place).
+    """
 
     def __init__(
         self, n: int, gains: Gains, limits: CommandLimits, *, use_observer: bool = True
@@ -121,72 +186,81 @@ class FormationController:
         self.use_observer = use_observer
         l1p, l2p = gains.lambda_pos
         l1v, l2v = gains.lambda_vel
-        self.obs_pos = SuperTwistingObserver(
-            n, np.full(3, l1p), np.full(3, l2p), fn=gains.observer, boundary=gains.boundary
-        )
-        self.obs_vel = SuperTwistingObserver(
-            n, np.full(3, l1v), np.full(3, l2v), fn=gains.observer, boundary=gains.boundary
+        self.obs = SuperTwistingObserver(
+            n,
+            np.array([l1p, l1p, l1p, l1v, l1v, l1v]),
+            np.array([l2p, l2p, l2p, l2v, l2v, l2v]),
+            fn=gains.observer,
+            boundary=gains.boundary,
         )
         self.u_bar = np.zeros((n, 3))
         self.vel_cmd = np.zeros((n, 3))
         self.chi_cmd = np.zeros(n)
+        self._k = _StepConstants()
         self._started = False
 
     @property
     def estimates(self) -> F64:
         """(N, 6): ω̂ of the x, y, z and velocity (north, east, up) channels."""
-        return np.concatenate((self.obs_pos.estimate, self.obs_vel.estimate), axis=1)
+        return self.obs.estimate
 
     def reset(self, state: FleetState) -> None:
         vel = state.own_vel
-        self.obs_pos.reset(state.pos)
-        self.obs_vel.reset(vel)
-        self.u_bar = vel.copy()
-        self.vel_cmd = vel.copy()
+        self.obs.reset(np.concatenate((state.pos, vel), axis=1))
+        self.u_bar = np.array(vel, dtype=np.float64, copy=True)
+        self.vel_cmd = self.u_bar.copy()
         self.chi_cmd = polar_from_velocity(vel)[2]
         self._started = True
+
+    def _constants(self, dt: float) -> _StepConstants:
+        k = self._k
+        if k.dt != dt:
+            a = 1.0 - math.exp(-dt / self.g.tau_f)
+            k = self._k = _StepConstants(dt, a, (1.0 - a) / self.g.tau_f)
+        return k
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         """One control period: measurements in, (v_c, γ_c, χ_c) out."""
         if not self._started:
             self.reset(state)
         g = self.g
+        kc = self._constants(dt)
         vel = state.own_vel
-        lags = _TrackLags.of(vel, g)
+        est: F64 | None = None
         if self.use_observer:
-            grounded = None if state.on_ground is None else state.on_ground[:, None]
-            w_p = self.obs_pos.update(state.pos, vel, dt, grounded)
-            w_v = self.obs_vel.correct(vel, dt, grounded)
-            if grounded is not None and grounded.any():
+            grounded = state.on_ground
+            frozen = grounded[:, None] if grounded is not None and grounded.any() else None
+            est = self.obs.correct(np.concatenate((state.pos, vel), axis=1), dt, frozen)
+            if frozen is not None:
                 # Sitting on the ground is not a disturbance: start afresh at lift-off.
-                self.obs_pos.estimate = np.where(grounded, 0.0, self.obs_pos.estimate)
-                self.obs_vel.estimate = np.where(grounded, 0.0, self.obs_vel.estimate)
-                w_p = self.obs_pos.estimate
-                w_v = self.obs_vel.estimate
-        else:
-            w_p = np.zeros((self.n, 3))
-            w_v = w_p
-        _, u_d = consensus_velocity(state, ref, nb, g.k1)
-        u_d = clip_velocity(u_d - w_p, self.lim)
-        a = 1.0 - np.exp(-dt / g.tau_f)
-        self.u_bar = self.u_bar + a * (u_d - self.u_bar)
-        u_bar_dot = (u_d - self.u_bar) / g.tau_f
-        s2 = vel - self.u_bar
-        corr = -g.k2 * s2 + u_bar_dot - w_v
-        vel_c = vel + lags.apply(corr)
-        vel_c = clip_velocity(vel_c, self.lim)
-        cmd = to_command(
-            vel_c,
-            self.chi_cmd,
-            dt,
-            self.lim,
-            g.hover_speed,
-            np.hypot(state.own_vel[:, 0], state.own_vel[:, 1]),
-        )
+                np.copyto(est, 0.0, where=frozen)
+        # Step 1: the desired velocity, less the position-channel disturbance, clipped.
+        u_d = desired_velocity(state, ref, nb, g.k1)
+        if est is not None:
+            u_d -= est[:, :3]
+        clip_velocity(u_d, self.lim, out=u_d)
+        # DSC filter ū ← ū + a (u_d − ū), exact for a first-order lag of constant τ_f;
+        # its derivative (u_d − ū)/τ_f after the update is rate·(u_d − ū) before it.
+        diff = u_d
+        diff -= self.u_bar
+        u_bar = self.u_bar
+        u_bar += kc.a * diff
+        # Step 2: S2 = V − ū;  V_c = V + T·diag(τ)·Tᵀ·(−k2 S2 + dū/dt − ω̂_V)
+        corr = u_bar - vel
+        corr *= g.k2
+        diff *= kc.rate
+        corr += diff
+        if est is not None:
+            corr -= est[:, 3:]
+        lags = _TrackLags.of(vel, g)
+        vel_c = lags.apply(corr)
+        vel_c += vel
+        clip_velocity(vel_c, self.lim, out=vel_c)
+        cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, g.hover_speed, lags.speed_xy)
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
-            self.obs_vel.predict(self._model_rate(vel, cmd, lags), dt)
+            self.obs.predict(np.concatenate((vel, self._model_rate(vel, cmd, lags)), axis=1), dt)
         return cmd
 
     def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags) -> F64:

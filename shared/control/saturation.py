@@ -1,24 +1,57 @@
-"""Command limits shared by every controller: speed, climb/descent and turn rate."""
+"""Command limits shared by every controller: speed, climb/descent and turn rate.
+
+Written for few array operations per call: the agent runs them for one drone every
+control period, where each numpy call's fixed cost, not the arithmetic, is the bill.
+"""
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from shared.control.gains import CommandLimits
 from shared.control.types import Command
-from shared.frames import F64, polar_from_velocity, wrap_angle
+from shared.frames import F64, wrap_angle
 
 __all__ = ["clip_velocity", "to_command"]
 
 
-def clip_velocity(vel: F64, lim: CommandLimits) -> F64:
-    """Limit local-frame velocities (…, 3): horizontal norm, climb and descent rate."""
-    out = np.array(vel, dtype=np.float64, copy=True)
-    vxy = np.hypot(out[..., 0], out[..., 1])
-    k = np.minimum(1.0, lim.max_speed_xy / np.maximum(vxy, 1e-12))
-    out[..., 0] *= k
-    out[..., 1] *= k
-    out[..., 2] = np.clip(out[..., 2], -lim.max_speed_down, lim.max_speed_up)
+class _SpeedLimits(Protocol):
+    @property
+    def max_speed_xy(self) -> float: ...
+    @property
+    def max_speed_up(self) -> float: ...
+    @property
+    def max_speed_down(self) -> float: ...
+
+
+class _Limits(_SpeedLimits, Protocol):
+    @property
+    def max_accel(self) -> float: ...
+
+
+def clip_velocity(vel: F64, lim: _SpeedLimits, out: F64 | None = None) -> F64:
+    """Limit local-frame velocities (…, 3): horizontal norm, climb and descent rate.
+
+    Returns a new array, or writes into ``out`` (which may be ``vel`` itself).
+    """
+    if out is None:
+        out = np.array(vel, dtype=np.float64, copy=True)
+    elif out is not vel:
+        np.copyto(out, vel)
+    x, y, z = out[..., 0], out[..., 1], out[..., 2]
+    vxy2 = x * x
+    vxy2 += y * y
+    vmax = lim.max_speed_xy
+    if vxy2.max(initial=0.0) > vmax * vmax:  # else every factor below is exactly 1
+        k = np.sqrt(vxy2)
+        np.maximum(k, 1e-12, out=k)
+        np.divide(vmax, k, out=k)
+        np.minimum(k, 1.0, out=k)
+        x *= k
+        y *= k
+    np.maximum(z, -lim.max_speed_down, out=z)
+    np.minimum(z, lim.max_speed_up, out=z)
     return out
 
 
@@ -26,30 +59,52 @@ def to_command(
     vel_c: F64,
     chi_prev: F64,
     dt: float,
-    lim: CommandLimits,
+    lim: _Limits,
     hover_speed: float,
     speed_xy: F64 | None = None,
 ) -> Command:
-    """Express a (clipped) velocity command as (v_c, γ_c, χ_c).
+    """Express a (clipped) velocity command (N, 3) as (v_c, γ_c, χ_c).
 
     The course is held at its previous value when the horizontal command is
-    too small to define one, and its rate is limited to what max_accel allows
-    at the horizontal speed actually flown, ``speed_xy`` (m/s; centripetal
-    a = v·dχ/dt), once that is above hover speed.
+    too small (< 1 mm/s) to define one (the small horizontal command then points
+    along it), and its rate is limited to what max_accel allows at the horizontal
+    speed actually flown, ``speed_xy`` (m/s; centripetal a = v·dχ/dt), once that
+    is above hover speed. Flying the wanted speed along a course that could not
+    turn far enough would run away from the target (and the faster it flies, the
+    less it may turn): only the part of the horizontal command along the allowed
+    course is kept.
     """
-    v, gamma, chi = polar_from_velocity(vel_c, chi_hold=chi_prev, min_xy=1e-3)
-    vxy = v * np.cos(gamma)
+    vel = np.array(vel_c, dtype=np.float64, copy=True)  # the command's own setpoint
+    x, y = vel[:, 0], vel[:, 1]
+    vxy = x * x
+    vxy += y * y
+    np.sqrt(vxy, out=vxy)
+    chi = np.arctan2(y, x)
+    small = vxy < 1e-3
+    held = bool(small.any())
+    if held:
+        np.copyto(chi, chi_prev, where=small)
     flown = vxy if speed_xy is None else speed_xy
-    max_step = np.where(flown > hover_speed, lim.max_accel * dt / np.maximum(flown, 1e-9), np.inf)
+    # |Δχ| > a·dt / flown, for drones flying faster than hover speed: the turn is limited.
     want = wrap_angle(chi - chi_prev)
-    dchi = np.clip(want, -max_step, max_step)
-    chi_lim = wrap_angle(chi_prev + dchi)
-    # Flying the wanted speed along a course that could not turn far enough would
-    # run away from the target (and the faster it flies, the less it may turn):
-    # keep only the part of the horizontal command along the allowed course.
-    keep = np.maximum(np.cos(want - dchi), 0.0)
-    vxy_c = vxy * keep
-    vz = v * np.sin(gamma)
-    speed = np.hypot(vxy_c, vz)
-    gamma_c = np.arctan2(vz, vxy_c)
-    return Command(speed=speed, gamma=gamma_c, chi=chi_lim)
+    over = np.abs(want)
+    over *= flown
+    limited = over > lim.max_accel * dt
+    limited &= flown > hover_speed
+    if limited.any():
+        i = np.flatnonzero(limited)
+        f = flown[i]
+        max_step = lim.max_accel * dt / np.maximum(f, 1e-9)
+        w = want[i]
+        dchi = np.clip(w, -max_step, max_step)
+        chi_lim = wrap_angle(chi_prev[i] + dchi)
+        vxy_c = vxy[i] * np.maximum(np.cos(w - dchi), 0.0)
+        chi[i] = chi_lim
+        x[i] = vxy_c * np.cos(chi_lim)
+        y[i] = vxy_c * np.sin(chi_lim)
+    if held:
+        i = np.flatnonzero(small)  # held: want = 0, never limited
+        c = chi_prev[i]
+        x[i] = vxy[i] * np.cos(c)
+        y[i] = vxy[i] * np.sin(c)
+    return Command.from_velocity(vel, chi)

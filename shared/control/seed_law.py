@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.control.dsc import consensus_velocity
+from shared.control.dsc import desired_velocity
 from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity, to_command
 from shared.control.smdo import SuperTwistingObserver
@@ -80,8 +80,8 @@ class SeedController:
         if state.on_ground is not None:
             frozen |= state.on_ground[:, None]
         w = self.obs.correct(np.column_stack((state.pos, s)), dt, frozen)
-        # num = Σ a_ij(ẋ_j + ṗ_ij) + b ṙ_i - k1 e - (d + b) ω̂ ; consensus_velocity gives num/(d+b).
-        _, u = consensus_velocity(state, ref, nb, g.k1)
+        # num = Σ a_ij(ẋ_j + ṗ_ij) + b ṙ_i - k1 e - (d + b) ω̂ ; desired_velocity gives num/(d+b).
+        u = desired_velocity(state, ref, nb, g.k1)
         u = u - w[:, :3]
         vv = np.maximum(v, g.hover_speed)
         cg = np.cos(gamma)

@@ -23,19 +23,22 @@ from shared.frames import F64, wrap_angle
 __all__ = ["SuperTwistingObserver", "switching"]
 
 
-def switching(e: F64, fn: ObserverFn, boundary: float) -> F64:
-    """φ(e): the discontinuous sgn or a continuous approximation of it."""
+def switching(e: F64, fn: ObserverFn, boundary: float, out: F64 | None = None) -> F64:
+    """φ(e): the discontinuous sgn or a continuous approximation of it (into ``out`` if given)."""
     if fn == "sgn":
-        return np.sign(e)
+        return np.sign(e, out=out)
+    r: F64 = np.divide(e, boundary, out=out)
     if fn == "sat":
-        return np.clip(e / boundary, -1.0, 1.0)
-    return np.tanh(e / boundary)
+        np.maximum(r, -1.0, out=r)
+        return np.minimum(r, 1.0, out=r)
+    return np.tanh(r, out=r)
 
 
 class SuperTwistingObserver:
     """A bank of super-twisting observers, shape (N, C).
 
     ``lambda1``/``lambda2`` are per channel (C,); ``angle`` marks wrapped channels.
+    ``estimate`` and ``x_hat`` are updated in place.
     """
 
     def __init__(
@@ -54,6 +57,9 @@ class SuperTwistingObserver:
         self.fn: ObserverFn = fn
         self.boundary = boundary
         self.angle = np.zeros(c, dtype=bool) if angle is None else np.asarray(angle, dtype=bool)
+        self._wrapped = bool(self.angle.any())
+        self._neg_l1 = -self.lambda1
+        self._dt_l2: tuple[float, F64] = (0.0, np.zeros(c))
         self.x_hat = np.zeros((n, c))
         self.estimate = np.zeros((n, c))
         self._upsilon = np.zeros((n, c))
@@ -71,26 +77,42 @@ class SuperTwistingObserver:
 
         Call :meth:`predict` with the model rate over [k, k+1] (i.e. with the
         command computed from this estimate) before the next ``correct``.
+        The returned array is ``self.estimate``, which the next step updates in place.
         """
         e = self.x_hat - x
-        if self.angle.any():
+        if self._wrapped:
             e = np.where(self.angle, wrap_angle(e), e)
         phi = switching(e, self.fn, self.boundary)
-        self._upsilon = -self.lambda1 * np.sqrt(np.abs(e)) * phi + self.estimate
-        est = self.estimate - dt * self.lambda2 * phi
-        if frozen is not None:
-            self.x_hat = np.where(frozen, x, self.x_hat)
-            self._upsilon = np.where(frozen, 0.0, self._upsilon)
-            est = np.where(frozen, self.estimate, est)
-        self.estimate = est
+        # υ = −λ1 |e|^½ φ(e) + ω̂ ;  ω̂ ← ω̂ − dt λ2 φ(e)
+        ups = np.abs(e, out=e)
+        np.sqrt(ups, out=ups)
+        ups *= self._neg_l1
+        ups *= phi
+        est = self.estimate
+        ups += est
+        phi *= self._scaled_l2(dt)
+        if frozen is not None and frozen.any():
+            np.copyto(self.x_hat, x, where=frozen)
+            np.copyto(ups, 0.0, where=frozen)
+            np.copyto(phi, 0.0, where=frozen)
+        est -= phi
+        self._upsilon = ups
         return est
+
+    def _scaled_l2(self, dt: float) -> F64:
+        d, v = self._dt_l2
+        if d != dt:
+            v = dt * self.lambda2
+            self._dt_l2 = (dt, v)
+        return v
 
     def predict(self, f: F64, dt: float) -> None:
         """Propagate x̂ over one step with the model rate f (N, C)."""
-        x_hat = self.x_hat + dt * (f + self._upsilon)
-        if self.angle.any():
-            x_hat = np.where(self.angle, wrap_angle(x_hat), x_hat)
-        self.x_hat = x_hat
+        step = f + self._upsilon
+        step *= dt
+        self.x_hat += step
+        if self._wrapped:
+            self.x_hat = np.where(self.angle, wrap_angle(self.x_hat), self.x_hat)
 
     def update(self, x: F64, f: F64, dt: float, frozen: NDArray[np.bool_] | None = None) -> F64:
         """``correct`` then ``predict`` with a rate f already known at step k."""

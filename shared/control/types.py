@@ -12,7 +12,7 @@ import numpy as np
 
 from shared.frames import F64, local_to_ned, velocity_from_polar
 
-__all__ = ["Command", "FleetState", "NeighbourInputs", "Reference"]
+__all__ = ["Command", "FleetState", "NeighbourInputs", "Reference", "pin_denominator"]
 
 
 @dataclass(frozen=True)
@@ -82,27 +82,93 @@ class NeighbourInputs:
         f: F64 = np.einsum("nk,nkj->nj", self.weight, self.vel - self.ref_vel)
         return e, f
 
+    def consensus_term(self, k1: float) -> F64:
+        """(k1 Σ_k a_ik (x_k − r_k) + Σ_k a_ik (ẋ_k − ṙ_k)) / (d_i + b_i), (N, 3), a fresh array.
 
-@dataclass(frozen=True)
+        d_i = Σ_k a_ik; a drone with neither a live neighbour nor a pin counts b_i = 1
+        (its sums are zero, so it tracks its own reference).
+        """
+        w = self.weight
+        q = self.pos - self.ref_pos
+        q *= k1
+        q += self.vel
+        q -= self.ref_vel
+        out: F64 = np.einsum("nk,nkj->nj", w / pin_denominator(w, self.pin)[:, None], q)
+        return out
+
+
+def pin_denominator(weight: F64, pin: F64) -> F64:
+    """d_i + b_i (N,) of the consensus law, with b_i = 1 for a drone linked to nothing."""
+    d = weight.sum(axis=1)
+    out: F64 = d + np.where(d + pin > 1e-9, pin, 1.0)
+    return out
+
+
 class Command:
-    """Controller output per drone: speed v_c (m/s), flight-path angle γ_c and course χ_c (rad)."""
+    """Controller output per drone: speed v_c (m/s), flight-path angle γ_c and course χ_c (rad).
 
-    speed: F64
-    gamma: F64
-    chi: F64
+    Built from (v, γ, χ), or by the controllers from the velocity setpoint they
+    computed and its course (:meth:`from_velocity`); the other form is derived on
+    first use and kept. Immutable: the arrays it hands out are read-only.
+    """
+
+    __slots__ = ("_chi", "_gamma", "_speed", "_velocity")
+
+    def __init__(self, speed: F64, gamma: F64, chi: F64) -> None:
+        self._speed: F64 | None = speed
+        self._gamma: F64 | None = gamma
+        self._chi: F64 = chi
+        self._velocity: F64 | None = None
+
+    @classmethod
+    def from_velocity(cls, vel: F64, chi: F64) -> Command:
+        """The command whose setpoint is ``vel`` (N, 3), local frame, with course ``chi`` (N,).
+
+        The horizontal part of ``vel`` must point along ``chi`` where it is non-zero;
+        the command takes ``vel`` over (the caller must not write to it afterwards).
+        """
+        c = cls.__new__(cls)
+        c._speed = c._gamma = None
+        c._chi = chi
+        vel.flags.writeable = False
+        c._velocity = vel
+        return c
+
+    @property
+    def speed(self) -> F64:
+        if self._speed is None:
+            v = self.velocity()
+            self._speed = np.sqrt(np.einsum("...i,...i->...", v, v))
+        return self._speed
+
+    @property
+    def gamma(self) -> F64:
+        if self._gamma is None:
+            v = self.velocity()
+            vxy = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+            self._gamma = np.arctan2(v[..., 2], vxy)
+        return self._gamma
+
+    @property
+    def chi(self) -> F64:
+        return self._chi
 
     def velocity(self) -> F64:
         """The local-frame velocity setpoint (N, 3) this command stands for (read-only)."""
-        v: F64 | None = self.__dict__.get("_velocity")
+        v = self._velocity
         if v is None:
-            v = velocity_from_polar(self.speed, self.gamma, self.chi)
+            # Built from (v, γ, χ): both are set, so these read them back.
+            v = velocity_from_polar(self.speed, self.gamma, self._chi)
             v.flags.writeable = False  # computed once and shared by every caller
-            object.__setattr__(self, "_velocity", v)
+            self._velocity = v
         return v
 
     def velocity_ned(self) -> F64:
         """The same setpoint in NED, for SET_POSITION_TARGET_LOCAL_NED."""
         return local_to_ned(self.velocity())
+
+    def __repr__(self) -> str:
+        return f"Command(speed={self.speed!r}, gamma={self.gamma!r}, chi={self.chi!r})"
 
     @staticmethod
     def hold(n: int) -> Command:

@@ -154,47 +154,85 @@ def _raw_get(sock: socket.socket, request: bytes, buf: bytearray) -> tuple[int, 
     return int(head.split(b" ", 2)[1]), n
 
 
-def poller(port: int, seconds: float, start: float, interval: float, q: Queue[Any]) -> None:
-    """GET /fleet every ``interval``, alternating a socket client and httpx; for each:
+def floor_server(lsock: socket.socket) -> None:
+    """The floor: a process that only answers GET with a canned body of the size the
+    request's ``X-Body`` header asks for (blocking socket, no parsing, no framework).
+    Exits when its one client hangs up."""
+    conn, _ = lsock.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    buf, bodies = bytearray(), {}
+    while True:
+        while (h := buf.find(b"\r\n\r\n")) < 0:
+            chunk = conn.recv(65536)
+            if not chunk:
+                conn.close()
+                return
+            buf += chunk
+        m = re.search(rb"(?i)\r\nx-body: *(\d+)", bytes(buf[:h]))
+        n = int(m.group(1)) if m else 0
+        del buf[: h + 4]
+        if n not in bodies:
+            bodies[n] = (
+                b"HTTP/1.1 200 OK\r\ncontent-type: application/json\r\n"
+                b"content-length: %d\r\n\r\n" % n + b" " * n
+            )
+        conn.sendall(bodies[n])
+
+
+def poller(
+    port: int, floor_port: int, seconds: float, start: float, interval: float, q: Queue[Any]
+) -> None:
+    """GET /fleet every ``interval``, taking turns: the GCS with a socket client, the GCS
+    with httpx, the floor server with the socket client; for each request
     (wall start, seconds end to end, client CPU seconds, client, sleep overshoot)."""
     import httpx
 
     rows: list[tuple[float, float, float, str, float]] = []
-    body_len = 0
     request = (
         f"GET /api/v1/fleet HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
         f"Authorization: Bearer {TOKEN}\r\nAccept: */*\r\n\r\n"
     ).encode()
     sock = socket.create_connection(("127.0.0.1", port))
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    floor = socket.create_connection(("127.0.0.1", floor_port))
+    floor.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     buf = bytearray()
     with httpx.Client(
         base_url=f"http://127.0.0.1:{port}/api/v1",
         headers={"Authorization": f"Bearer {TOKEN}"},
     ) as c:
-        _raw_get(sock, request, buf)  # connect and warm both clients
+        _, body_len = _raw_get(sock, request, buf)  # connect and warm every client
         c.get("/fleet")
+        floor_req = (
+            f"GET /api/v1/fleet HTTP/1.1\r\nHost: 127.0.0.1:{floor_port}\r\n"
+            f"Authorization: Bearer {TOKEN}\r\nAccept: */*\r\nX-Body: {body_len}\r\n\r\n"
+        ).encode()
+        _raw_get(floor, floor_req, buf)
         _wait_until(start)
         c0 = time.process_time()
         end, k, over = start + seconds, 0, 0.0
         while time.time() < end:
-            kind = "socket" if k % 2 == 0 else "httpx"
+            kind = ("socket", "httpx", "floor")[k % 3]
             w, s, cpu = time.time(), time.perf_counter(), time.thread_time()
             if kind == "socket":
                 status, n = _raw_get(sock, request, buf)
+            elif kind == "floor":
+                status, n = _raw_get(floor, floor_req, buf)
             else:
                 r = c.get("/fleet")
                 status, n = r.status_code, len(r.content)
             dt = time.perf_counter() - s
             rows.append((w, dt, time.thread_time() - cpu, kind, over))
             assert status == 200, status
-            body_len = max(body_len, n)
+            if kind != "floor":
+                body_len = max(body_len, n)
             k += 1
             s = time.perf_counter()
             time.sleep(interval)
             over = time.perf_counter() - s - interval
         n_vehicles = len(c.get("/fleet").json())
     sock.close()
+    floor.close()
     q.put(("lat", rows, n_vehicles, body_len, time.process_time() - c0))
 
 
@@ -409,7 +447,15 @@ async def _phase(
             ctx.Process(target=publisher, args=(port, ids[i : i + 500], hz, a.seconds, start, q))
             for i in range(0, a.vehicles, 500)
         ]
-    procs.append(ctx.Process(target=poller, args=(http_port, a.seconds, start, a.poll_ms / 1e3, q)))
+    lsock = socket.create_server(("127.0.0.1", 0))
+    floor = ctx.Process(target=floor_server, args=(lsock,))
+    floor.start()
+    floor_port = lsock.getsockname()[1]
+    procs.append(
+        ctx.Process(
+            target=poller, args=(http_port, floor_port, a.seconds, start, a.poll_ms / 1e3, q)
+        )
+    )
     procs.append(ctx.Process(target=probe, args=(a.seconds, start, q)))
     for p in procs:
         p.start()
@@ -444,8 +490,9 @@ async def _phase(
             out["rows"], out["n_vehicles"], out["body"], out["poll_cpu"] = msg[1:]
         else:
             out["probe"] = msg[1]
-    for p in procs:
+    for p in [*procs, floor]:
         await asyncio.to_thread(p.join)
+    lsock.close()
     out["sent"], out["pub_cpu"] = sent, pub_cpu / a.seconds
     return out
 
@@ -459,7 +506,8 @@ def _explain(r: dict[str, Any], top: int) -> None:
         f"    slowest {top} (client / in the GCS / during it: max loop lag, ingest, GC, "
         "body rebuild, probe):"
     )
-    for t, dt, cpu, kind, _ in sorted(r["rows"], key=lambda x: -x[1])[:top]:
+    gcs_rows = [row for row in r["rows"] if row[3] != "floor"]
+    for t, dt, cpu, kind, _ in sorted(gcs_rows, key=lambda x: -x[1])[:top]:
         t1 = t + dt
         srv = [d for s, d in _window(reqs, t - 0.001, t1)]
         lag_in = [x for _, x in _window(lag, t, t1 + LOOP_PROBE_S)]
@@ -519,9 +567,11 @@ def _report(r: dict[str, Any], a: argparse.Namespace) -> None:
         f"  GET /fleet ({r['n_vehicles']} vehicles, {r['body'] / 1e3:.0f} kB, every "
         f"{a.poll_ms:g} ms, keep-alive TCP), end to end:"
     )
-    for kind in ("socket", "httpx"):
-        print(f"    {kind:6s}  {_dist([dt for _, dt, _, k, _ in rows if k == kind])}")
-    print(f"    both    {_dist([dt for _, dt, _, _, _ in rows])}")
+    for kind, what in (("socket", "GCS, socket client"), ("httpx", "GCS, httpx client")):
+        print(f"    {what:18s} {_dist([dt for _, dt, _, k, _ in rows if k == kind])}")
+    print(f"    {'GCS, both':18s} {_dist([dt for _, dt, _, k, _ in rows if k != 'floor'])}")
+    floor = [dt for _, dt, _, k, _ in rows if k == "floor"]
+    print(f"    {'floor server':18s} {_dist(floor)}  (same bytes from a bare socket process)")
     print(f"    inside the GCS (ASGI) {_dist([d for _, d in w['requests']])}")
     lag = _dist([x for _, x in w["lag"]])
     print(f"  GCS event-loop lag ({LOOP_PROBE_S * 1e3:g} ms sleep, how late it wakes) {lag}")
@@ -635,15 +685,26 @@ async def main(a: argparse.Namespace) -> None:
             f"lag median {statistics.median(steady['all_lags']) * 1e3:.0f} ms "
             f"(first {steady['lags'][0][1] * 1e3:.0f} -> last {steady['lags'][-1][1] * 1e3:.0f} ms)"
         )
-        for kind in ("socket", "httpx"):
+        for kind in ("socket", "httpx", "floor"):
             p99s = [
                 _pct([dt for _, dt, _, k, _ in r["rows"] if k == kind], 0.99) * 1e3
                 for r in (idle, steady)
             ]
+            verdict = (
+                "(the machine's floor)"
+                if kind == "floor"
+                else (f"(target < 50): {'ok' if p99s[1] < 50 else 'MISSED'}")
+            )
             print(
                 f"  GET /fleet p99 ({kind}) {p99s[1]:.1f} ms under the steady load, "
-                f"{p99s[0]:.1f} ms without (target < 50): {'ok' if p99s[1] < 50 else 'MISSED'}"
+                f"{p99s[0]:.1f} ms without {verdict}"
             )
+        psi = steady["load"]["psi"]
+        print(
+            f"    steady phase: load average {steady['load']['la'][1][0]:.2f}, CPU pressure "
+            f"{'n/a' if psi is None else f'{psi:.0%}'}, others ~"
+            f"{max(0.0, steady['load']['busy'] - steady['load']['gcs']):.2f} cores beside the GCS"
+        )
         rate = high["ingested"] / a.seconds
         hl = high["load"]
         print(

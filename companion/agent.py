@@ -344,9 +344,7 @@ class Agent:
             fence=fence_polygon(show),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
-        nl._tr, self._probe._tr = self._probe._tr, None  # hand the bound socket over
-        if nl._tr is not None:
-            nl._tr.get_protocol().on_data = nl.on_datagram  # type: ignore[attr-defined]
+        nl.adopt(self._probe)  # hand the bound socket over
         if self.nlink is not None:
             self.nlink.close()
         self.nlink = nl

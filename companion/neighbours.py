@@ -9,7 +9,6 @@ back to leader tracking when no one is).
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 from collections import Counter
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.udp import UdpSocket
 from shared.control.types import NeighbourInputs, Reference
 from shared.errors import ConfigError
 from shared.frames import F64
@@ -180,17 +180,6 @@ class NeighbourTable:
         )
 
 
-class _Proto(asyncio.DatagramProtocol):
-    def __init__(self, on_data: Callable[[bytes], None]) -> None:
-        self.on_data = on_data
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.on_data(data)
-
-    def error_received(self, exc: Exception) -> None:
-        return
-
-
 class NeighbourLink:
     """The UDP endpoint: send our state to the peers, feed the table with what arrives."""
 
@@ -207,7 +196,9 @@ class NeighbourLink:
         self.window = ReplayWindow(64)
         self.peers: dict[int, Peer] = {}
         self._mono = monotonic
-        self._tr: asyncio.DatagramTransport | None = None
+        self._tr: UdpSocket | None = None
+        # What a received datagram goes to (a test or fault injector may wrap it).
+        self.handler: Callable[[bytes], None] = self.on_datagram
         self.seq = 0
         self.sent = 0
         self.accepted = 0
@@ -215,11 +206,17 @@ class NeighbourLink:
         self._dests: list[tuple[str, int]] = []  # the neighbours' addresses, slot order
 
     async def open(self, host: str, port: int) -> None:
-        loop = asyncio.get_running_loop()
-        tr, _ = await loop.create_datagram_endpoint(
-            lambda: _Proto(self.on_datagram), local_addr=(host, port)
-        )
-        self._tr = tr
+        self._tr = UdpSocket.bind(host, port, self._received)
+
+    def adopt(self, other: NeighbourLink) -> None:
+        """Take over ``other``'s bound socket (its port stays the one peers know)."""
+        self.close()
+        self._tr, other._tr = other._tr, None
+        if self._tr is not None:
+            self._tr.on_data = self._received
+
+    def _received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.handler(data)
 
     @property
     def port(self) -> int:

@@ -32,6 +32,7 @@ from companion.autopilot import (
 )
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
+from companion.udp import UdpSocket
 
 __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
 
@@ -70,17 +71,6 @@ def decode_mode(flavour: Flavour | None, custom_mode: int) -> str:
     return "other"
 
 
-class _Datagram(asyncio.DatagramProtocol):
-    def __init__(self, on_data: Callable[[bytes, tuple[str, int]], None]) -> None:
-        self.on_data = on_data
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.on_data(data, (addr[0], addr[1]))
-
-    def error_received(self, exc: Exception) -> None:
-        return  # ICMP unreachable while the autopilot is away: keep trying
-
-
 class PymavlinkAutopilot:
     """Async context manager; ``run()`` must be running for anything to happen."""
 
@@ -107,7 +97,7 @@ class PymavlinkAutopilot:
         self._mono = monotonic
         self._wall = wall
         self._tlog = tlog
-        self._transport: asyncio.DatagramTransport | None = None
+        self._transport: UdpSocket | None = None
         self._writer: asyncio.StreamWriter | None = None
         self._reader: asyncio.StreamReader | None = None
         self._peer: tuple[str, int] | None = None
@@ -124,19 +114,12 @@ class PymavlinkAutopilot:
     # ---- lifecycle ---------------------------------------------------------------------
 
     async def __aenter__(self) -> PymavlinkAutopilot:
-        loop = asyncio.get_running_loop()
         u = self.url
         if u.scheme == "udpout":
             self._peer = (u.host, u.port)
-            tr, _ = await loop.create_datagram_endpoint(
-                lambda: _Datagram(self._on_datagram), local_addr=("0.0.0.0", 0)
-            )
-            self._transport = tr
+            self._transport = UdpSocket.bind("0.0.0.0", 0, self._on_datagram)
         elif u.scheme == "udpin":
-            tr, _ = await loop.create_datagram_endpoint(
-                lambda: _Datagram(self._on_datagram), local_addr=(u.host, u.port)
-            )
-            self._transport = tr
+            self._transport = UdpSocket.bind(u.host, u.port, self._on_datagram)
         elif u.scheme == "tcp":
             async with asyncio.timeout(5.0):
                 self._reader, self._writer = await asyncio.open_connection(u.host, u.port)

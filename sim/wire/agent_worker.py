@@ -89,12 +89,9 @@ class WireAgent(Agent):
     def _load(self, cmd: LoadShow) -> None:
         super()._load(cmd)
         nl = self.nlink
-        # The neighbour socket has no packet-filter seam: wrap its protocol's handler.
-        tr = getattr(nl, "_tr", None)
-        if self.loss_p > 0 and tr is not None and self.loss_rng is not None:
-            proto = tr.get_protocol()
-            self.loss = LossFilter(proto.on_data, self.loss_p, self.loss_rng)
-            proto.on_data = self.loss
+        if self.loss_p > 0 and nl is not None and self.loss_rng is not None:
+            self.loss = LossFilter(nl.handler, self.loss_p, self.loss_rng)
+            nl.handler = self.loss
 
 
 def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLink]:

@@ -9,6 +9,8 @@ are per link like a real autopilot's channels. Optional MAVLink 2 signing.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import socket
 import time
 from collections.abc import Callable
 from typing import Any
@@ -25,7 +27,7 @@ MAX_PEERS = 8
 _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count from here
 
 
-class MavlinkEndpoint(asyncio.DatagramProtocol):
+class MavlinkEndpoint:
     """One UDP MAVLink link. ``on_message(msg, addr)`` gets every decoded message: a
     pymavlink message, or a :class:`~sim.sitl.inbound.SetpointIn` already typed for the
     setpoint stream (decoded by hand, unsigned links only)."""
@@ -43,7 +45,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self._on_message = on_message
         self._peers: dict[Addr, float] = {}
         self._push = push_to
-        self.transport: asyncio.DatagramTransport | None = None
+        self.transport: _Socket | None = None
         self.received = 0
         self.sent = 0
         self.rejected = 0
@@ -55,10 +57,10 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             sg.link_id = link_id
             sg.timestamp = int((max(time.time(), _SIGNING_EPOCH) - _SIGNING_EPOCH) * 1e5)
 
-    # asyncio.DatagramProtocol --------------------------------------------------------------
+    # receiving -------------------------------------------------------------------------------
 
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]  # a datagram transport
+    def connection_made(self, transport: _Socket) -> None:
+        self.transport = transport
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
         if not self._signed:
@@ -135,6 +137,48 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             self.transport.close()
 
 
+class _Socket:
+    """A bound non-blocking UDP socket on the event loop. asyncio's datagram transport
+    runs one pass of the loop per datagram; a fleet's setpoint streams arrive in bursts
+    (every vehicle's agent each tick), so one readable event here drains the queue."""
+
+    def __init__(self, sock: socket.socket, proto: MavlinkEndpoint, batch: int = 64) -> None:
+        sock.setblocking(False)
+        self.sock = sock
+        self.proto = proto
+        self.batch = batch
+        self._loop = asyncio.get_running_loop()
+        self._fd = sock.fileno()
+        self._loop.add_reader(self._fd, self._ready)
+
+    def _ready(self) -> None:
+        recv = self.sock.recvfrom
+        for _ in range(self.batch):
+            try:
+                data, addr = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from a departed peer: UDP is best effort
+                continue
+            self.proto.datagram_received(data, addr)
+
+    def sendto(self, data: bytes, addr: Addr) -> None:
+        with contextlib.suppress(OSError):  # full buffer or unreachable peer: lost, as UDP
+            self.sock.sendto(data, addr)
+
+    def get_extra_info(self, name: str) -> Any:
+        return self.sock.getsockname() if name == "sockname" else None
+
+    def is_closing(self) -> bool:
+        return self._fd < 0
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            self._loop.remove_reader(self._fd)
+            self._fd = -1
+            self.sock.close()
+
+
 async def open_endpoint(
     host: str,
     port: int,
@@ -145,9 +189,12 @@ async def open_endpoint(
     link_id: int = 0,
 ) -> MavlinkEndpoint:
     """Bind ``host:port`` (0: the OS picks) and return the endpoint."""
-    loop = asyncio.get_running_loop()
-    _, proto = await loop.create_datagram_endpoint(
-        lambda: MavlinkEndpoint(sysid, on_message, push_to, signing_key, link_id),
-        local_addr=(host, port),
-    )
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    proto = MavlinkEndpoint(sysid, on_message, push_to, signing_key, link_id)
+    proto.connection_made(_Socket(sock, proto))
     return proto

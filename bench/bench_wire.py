@@ -6,7 +6,13 @@ to the fast rehearsal of the same show.
 
 Each size flies a 16 s ring show (spacing 3 m) through the whole stack, the broker in its
 own process (``mqtt="process"``) so that its CPU is measured apart from the GCS's.
-The machine's other load counts against the deadlines: note ``uptime`` beside the figures.
+Columns: missed deadlines (a tick late by ≥ one period, or skipped) over all agents'
+flight ticks, the worst agent's p99 lateness, cores busy, CPU ms per drone per second
+of flight split into SITL / agents / GCS / broker and their total, the wire-minus-fast
+airborne tracking RMS, and ``fast×``: the wire run's wall time over the fast
+rehearsal's for the same show (how much faster the fast rehearsal answers). The
+machine's other load counts against the deadlines: each row carries the 1- and 5-min
+load average before and after it (a 1-min load above 1 is flagged HIGH).
 """
 
 from __future__ import annotations
@@ -61,11 +67,17 @@ def ring_show(n: int, duration: float = 16.0) -> str:
     )
 
 
-async def one(n: int, rate: float) -> dict[str, Any]:
+async def one(n: int, rate: float, workers: int | None) -> dict[str, Any]:
     text = ring_show(n)
     show = parse_show(text)
-    cfg = WireConfig(mqtt="process", rate=rate, lead_s=6.0 + n / 20)
+    cfg = WireConfig(mqtt="process", rate=rate, lead_s=6.0 + n / 20, workers=workers)
     return await run_wire(show, text.encode(), cfg)
+
+
+def _load() -> str:
+    one_min, five, _ = os.getloadavg()
+    busy = " (HIGH: other jobs compete, deadlines suffer)" if one_min > 1.0 else ""
+    return f"load {one_min:.2f}/{five:.2f}{busy}"
 
 
 async def bare_loop(seconds: float, rate: float) -> tuple[float, float]:
@@ -89,6 +101,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="5,10,20,40")
     ap.add_argument("--rate", type=float, default=50.0)
+    ap.add_argument("--workers", type=int, default=None, help="agent processes (default: cores)")
+    ap.add_argument("--json", type=Path, default=None, help="folder: one report per size")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()}")
     floor, p99 = asyncio.run(bare_loop(10.0, args.rate))
@@ -98,13 +112,21 @@ def main() -> int:
     )
     head = (
         f"{'N':>4} {'landed':>6} {'missed %':>8} {'jit p99':>8} {'cores':>6} "
-        f"{'sitl':>6} {'agents':>7} {'gcs':>6} {'broker':>7} {'Δair cm':>8} {'fast×':>6}"
+        f"{'sitl':>6} {'agents':>7} {'gcs':>6} {'broker':>7} {'total':>6} {'Δair cm':>8} "
+        f"{'fast×':>6}  machine"
     )
     print(head)
-    print(f"{'':>4} {'':>6} {'':>8} {'ms':>8} {'':>6} {'ms/s per drone':>29} {'':>8} {'':>6}")
+    print(
+        f"{'':>4} {'':>6} {'':>8} {'ms':>8} {'busy':>6} {'CPU ms per drone-second':>36} "
+        f"{'':>8} {'':>6}  before → after"
+    )
     best = 0
     for n in (int(s) for s in args.sizes.split(",")):
-        r = asyncio.run(one(n, args.rate))
+        before = _load()
+        r = asyncio.run(one(n, args.rate, args.workers))
+        if args.json is not None:
+            args.json.mkdir(parents=True, exist_ok=True)
+            (args.json / f"wire-{n}.json").write_text(json.dumps(r, indent=1, default=str))
         lp, cpu = r["loop_deadline_misses"], r["cpu"]
         per = cpu["per_drone_ms_per_s"]
         fc = r["fast_comparison"]
@@ -118,8 +140,9 @@ def main() -> int:
         print(
             f"{n:>4} {r['landed']['count']:>6} {miss:>8.2f} {lp['jitter_p99_ms_max']:>8.1f} "
             f"{cpu['cores_busy']:>6.2f} {per['sitl']:>6.1f} {per['agents']:>7.1f} "
-            f"{per.get('gcs', 0):>6.1f} {per.get('broker', 0):>7.1f} "
-            f"{fc['airborne_rms_delta_m'] * 100:>8.2f} {fc['wall_ratio']:>6}",
+            f"{per.get('gcs', 0):>6.1f} {per.get('broker', 0):>7.1f} {sum(per.values()):>6.1f} "
+            f"{fc['airborne_rms_delta_m'] * 100:>8.2f} {fc['wall_ratio']:>6}  "
+            f"{before} → {_load()}",
             flush=True,
         )
     print(f"load average after: {os.getloadavg()}")

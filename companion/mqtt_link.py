@@ -190,6 +190,12 @@ class MqttLink(CommandQueue):
                     async for msg in client.messages:
                         await self._on_message(client, str(msg.topic), msg.payload)
             except aiomqtt.MqttError as exc:
+                task = asyncio.current_task()
+                if task is not None and task.cancelling():
+                    # Cancelled (the agent stops): aiomqtt's disconnect timed out waiting for
+                    # the broker and raised MqttError in place of the CancelledError. Swallowing
+                    # it here reconnected forever, and the agent's exit hung on this task.
+                    raise asyncio.CancelledError from exc
                 log.info("agent %d: broker lost (%s); retrying in %.1f s", self.sysid, exc, backoff)
             finally:
                 self._client = None

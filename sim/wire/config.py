@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,8 +14,10 @@ __all__ = ["WireConfig", "default_workers", "show_params"]
 
 
 def default_workers(n: int) -> int:
-    """Agent processes: two (one per core) up to 40 drones, then one more per 40, at most 6."""
-    return max(1, min(6, max(2, -(-n // 40)))) if n > 1 else 1
+    """Agent processes: one per core (at most 6, never more than drones). More processes
+    than cores only time-slice the agents' ticks (a 50 Hz tick preempted for a slice is
+    late); within a worker the agents' phases are spread over the period instead."""
+    return max(1, min(n, os.cpu_count() or 1, 6))
 
 
 def show_params(show: Show, flavour: str) -> dict[str, float]:

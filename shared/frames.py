@@ -118,9 +118,14 @@ def rotation_and_derivatives(
 
 
 def body_to_local(T: F64, p_body: F64) -> F64:
-    """Apply T (…, 3, 3) to body offsets (…, N, 3) → local offsets (…, N, 3)."""
-    # p · Tᵀ with matmul: BLAS-backed, faster than the equivalent einsum.
-    out: F64 = np.matmul(p_body, np.swapaxes(T, -1, -2))
+    """Apply T (…, 3, 3) to body offsets (…, N, 3) → local offsets (…, N, 3).
+
+    The result is laid out axis-major (each (N, 3) slice column-major, F-order), the
+    layout the fleet's per-axis arithmetic runs fastest on.
+    """
+    # T · pᵀ, then viewed back as (…, N, 3). einsum, not matmul: a multithreaded BLAS
+    # spinning up its threads for this small product costs more than the product.
+    out: F64 = np.swapaxes(np.einsum("...jk,...nk->...jn", T, p_body), -1, -2)
     return out
 
 

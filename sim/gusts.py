@@ -66,7 +66,7 @@ class GustTrain:
     def add_to(self, out: F64, t: float, pos: F64) -> None:
         """Add the gusts at time t to ``out`` (N, 3) m/s (nothing while none is passing)."""
         starts = self._sorted
-        delay = pos @ (self.downwind * (1.0 / self.front_speed))  # (N,) s
+        delay = np.einsum("ni,i->n", pos, self.downwind * (1.0 / self.front_speed))  # (N,) s
         lo, hi = t - self.length - float(delay.max()), t - float(delay.min())
         i0, i1 = bisect_left(starts, lo), bisect_right(starts, hi)
         if i0 >= i1:

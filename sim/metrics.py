@@ -37,7 +37,7 @@ class ErrorStats:
             return
         e = err.ravel()
         self.count += int(e.size)
-        self.sum_sq += float(np.dot(e, e))
+        self.sum_sq += float(np.einsum("i,i->", e, e))  # not BLAS: see sim.rehearsal
         self.max = max(self.max, float(e.max()))
         self._buf.append(np.minimum(e * (1.0 / _BIN), _BINS).astype(np.int32))
         self._buffered += int(e.size)

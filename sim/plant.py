@@ -45,7 +45,7 @@ class Plant(Protocol):
 
     n: int
 
-    def state(self) -> FleetState: ...
+    def state(self, copy: bool = True) -> FleetState: ...
 
     def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None: ...
 
@@ -90,6 +90,22 @@ def _clip_accel(a: F64, a_xy: float, a_z: float) -> tuple[F64, np.ndarray]:
     return out, sat
 
 
+def _clip_accel_inplace(a: F64, a_xy: float, a_z: float) -> None:
+    """:func:`_clip_accel` without the saturation flags, in place, in fewer operations."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    axy2 = ax * ax
+    axy2 += ay * ay
+    if axy2.max(initial=0.0) > a_xy * a_xy:  # else every factor is exactly 1
+        k = np.sqrt(axy2, out=axy2)
+        np.maximum(k, 1e-12, out=k)
+        np.divide(a_xy, k, out=k)
+        np.minimum(k, 1.0, out=k)
+        ax *= k
+        ay *= k
+    np.maximum(az, -a_z, out=az)
+    np.minimum(az, a_z, out=az)
+
+
 def rk4_linear_factors(c: F64 | float, h: float) -> tuple[F64, F64]:
     """Classical RK4 on dv/dt = a + c (w − v) (a, w held), in closed form.
 
@@ -117,22 +133,36 @@ class MultirotorPlant:
     tau_scale: F64 | None = None
 
     def __post_init__(self) -> None:
-        self.pos = np.array(self.pos, dtype=np.float64).reshape(-1, 3)
+        # Column-major state: per-axis work runs over contiguous memory.
+        self.pos = np.asfortranarray(np.array(self.pos, dtype=np.float64).reshape(-1, 3))
         self.n = self.pos.shape[0]
-        self.vel = np.zeros((self.n, 3))
-        self.integ = np.zeros((self.n, 3))
-        self.accel = np.zeros((self.n, 3))
+        self.vel = np.zeros((self.n, 3), order="F")
+        self.integ = np.zeros((self.n, 3), order="F")
+        self.accel = np.zeros((self.n, 3), order="F")
         s = _scale(self.n, self.tau_scale)
         p = self.params
-        self._inv_tau = np.stack((1 / (p.tau_xy * s), 1 / (p.tau_xy * s), 1 / (p.tau_z * s)), -1)
+        inv = np.empty((self.n, 3), order="F")
+        inv[:, 0] = inv[:, 1] = 1 / (p.tau_xy * s)
+        inv[:, 2] = 1 / (p.tau_z * s)
+        self._inv_tau = inv
+        self._tmp = np.empty((self.n, 3), order="F")
+        self._tmp2 = np.empty((self.n, 3), order="F")
         self._ground = self.pos[:, 2] <= GROUND_Z + 1e-9
 
     @property
     def on_ground(self) -> np.ndarray:
         return self._ground
 
-    def state(self) -> FleetState:
-        return FleetState(pos=self.pos.copy(), vel=self.vel.copy(), on_ground=self._ground.copy())
+    def state(self, copy: bool = True) -> FleetState:
+        """The true state; ``copy=False`` hands out the plant's own arrays, which the
+        next :meth:`step` overwrites in place (for callers done with them by then)."""
+        if not copy:
+            return FleetState(pos=self.pos, vel=self.vel, on_ground=self._ground)
+        return FleetState(
+            pos=self.pos.copy(order="K"),
+            vel=self.vel.copy(order="K"),
+            on_ground=self._ground.copy(),
+        )
 
     def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
         """Advance ``dt`` seconds holding the velocity setpoint from ``command``."""
@@ -140,34 +170,46 @@ class MultirotorPlant:
         self.step_velocity(dt, sp, wind, substeps)
 
     def step_velocity(self, dt: float, vel_sp: F64, wind: F64, substeps: int = 2) -> None:
-        """Advance ``dt`` seconds holding a local-frame velocity setpoint (N, 3)."""
+        """Advance ``dt`` seconds holding a local-frame velocity setpoint (N, 3).
+
+        ``pos``, ``vel`` and ``accel`` are updated in place.
+        """
         p = self.params
         h = dt / substeps
         inv_ti = 0.0 if math.isinf(p.integral_time) else 1.0 / p.integral_time
         pf_air, qf_air = (float(x) for x in rk4_linear_factors(p.drag, h))
+        pos, vel, tmp, tmp2 = self.pos, self.vel, self._tmp, self._tmp2
         for _ in range(substeps):
-            err = (vel_sp - self.vel) * self._inv_tau
+            a_cmd = np.subtract(vel_sp, vel, out=self.accel)
+            a_cmd *= self._inv_tau
             if inv_ti:
+                err = a_cmd.copy(order="K")
                 a_cmd, sat = _clip_accel(err + self.integ, p.accel_max_xy, p.accel_max_z)
                 # Anti-windup: the integrator only runs on drones whose command is not limited.
                 self.integ += np.where(sat[:, None], 0.0, h * inv_ti * err)
+                self.accel[...] = a_cmd
+                a_cmd = self.accel
             else:  # no I-term: the integrator stays at zero
-                a_cmd, _ = _clip_accel(err, p.accel_max_xy, p.accel_max_z)
-            v0 = self.vel
-            # RK4 of dv/dt = a_cmd + c (wind − v), c = drag in the air and 0 on the ground.
+                _clip_accel_inplace(a_cmd, p.accel_max_xy, p.accel_max_z)
+            # RK4 of dv/dt = a_cmd + c (wind − v), c = drag in the air and 0 on the ground:
+            # k1 = a_cmd + c (wind − v0);  x += h v0 + Q k1;  v += P k1 (rk4_linear_factors).
+            k1 = np.subtract(wind, vel, out=tmp)
             if self._ground.any():
                 c: F64 | float = np.where(self._ground[:, None], 0.0, p.drag)
                 pf: F64 | float
                 qf: F64 | float
                 pf, qf = rk4_linear_factors(c, h)
+                k1 *= c
+                k1 += a_cmd
+                pos += h * vel + qf * k1
+                vel += pf * k1
             else:
-                c, pf, qf = p.drag, pf_air, qf_air
-            k1 = wind - v0
-            k1 *= c
-            k1 += a_cmd
-            self.pos = self.pos + h * v0 + qf * k1
-            self.vel = v0 + pf * k1
-            self.accel = a_cmd
+                k1 *= p.drag
+                k1 += a_cmd
+                pos += np.multiply(vel, h, out=tmp2)
+                pos += np.multiply(k1, qf_air, out=tmp2)
+                k1 *= pf_air
+                vel += k1
             self._contact(vel_sp)
 
     def _contact(self, vel_sp: F64) -> None:
@@ -223,7 +265,7 @@ class SeedPlant:
         vel: F64 = self.air_vel + air * self._wind
         return vel
 
-    def state(self) -> FleetState:
+    def state(self, copy: bool = True) -> FleetState:
         """As in the paper, (v, γ, χ) are the vehicle's own states and the wind
         disturbs the position kinematics (estimated by the position observers);
         neighbours exchange ground velocities."""

@@ -104,16 +104,33 @@ def _block(n: int) -> int:
 
 
 def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
-    """Scan the plan at ``hz`` for its closest airborne pair."""
+    """Scan the plan at ``hz`` for its closest airborne pair.
+
+    A sample whose airborne set and relative geometry (positions less the first
+    drone's, to 1 nm) equal the previous sample's has the previous answer: a rigid
+    formation translating (a climb, a transit) costs no neighbour search.
+    """
     best = PlannedSeparation(math.inf, -1, -1, 0.0)
     ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
     b = _block(cs.n)
     sep = SeparationTracker()
+    prev_rel: np.ndarray | None = None
+    prev_mask: np.ndarray | None = None
     for k0 in range(0, ts.size, b):
         pos = cs.sample(ts[k0 : k0 + b]).pos
+        rel_all = pos - pos[:, :1, :]
         for m in range(pos.shape[0]):
-            p = pos[m]
-            d, i, j = sep.min_separation(p, p[:, 2] > AIRBORNE_Z)
+            p, rel = pos[m], rel_all[m]
+            mask = p[:, 2] > AIRBORNE_Z
+            if (
+                prev_rel is not None
+                and prev_mask is not None
+                and np.array_equal(mask, prev_mask)
+                and float(np.abs(rel - prev_rel).max(initial=0.0)) <= 1e-9
+            ):
+                continue  # the same geometry: the same closest pair, found earlier
+            prev_rel, prev_mask = rel, mask
+            d, i, j = sep.min_separation(p, mask)
             if d < best.distance:
                 best = PlannedSeparation(d, i, j, float(ts[k0 + m]))
     return best
@@ -147,15 +164,51 @@ class _Blocks:
         )
 
 
+def _fleet_rows(rows: int, n: int) -> np.ndarray:
+    """(rows, N, 3) zeros whose (N, 3) rows are column-major, like the plant's state."""
+    out: np.ndarray = np.zeros((rows, 3, n)).transpose(0, 2, 1)
+    return out
+
+
+class _ErrorRows:
+    """Tracking and formation errors of ``rows`` steps, reduced per batch: each step
+    stores x − r (one copy); norms, the edges' sparse product and the histograms
+    run once per batch."""
+
+    def __init__(self, n: int, rows: int, inc: csr_matrix | None) -> None:
+        self.err = _fleet_rows(rows, n)
+        self.inc, self.rows, self.j = inc, rows, 0
+        self.track, self.form = ErrorStats(), ErrorStats()
+
+    def add(self, pos: np.ndarray, ref_pos: np.ndarray) -> None:
+        if self.j == self.rows:
+            self.flush()
+        np.subtract(pos, ref_pos, out=self.err[self.j])
+        self.j += 1
+
+    def flush(self) -> None:
+        j = self.j
+        if not j:
+            return
+        e = self.err[:j]
+        self.track.add(np.sqrt(np.einsum("bnj,bnj->bn", e, e)))
+        if self.inc is not None:
+            n = e.shape[1]
+            de = self.inc @ e.transpose(1, 0, 2).reshape(n, j * 3)  # (E, j·3)
+            de = de.reshape(-1, j, 3)
+            self.form.add(np.sqrt(np.einsum("ebj,ebj->be", de, de)))
+        self.j = 0
+
+
 class _StepStats:
     """Per-step fleet maxima (speed, climb, descent, altitude, acceleration) and the
     command's total variation, buffered for ``rows`` steps and reduced per batch."""
 
     def __init__(self, n: int, rows: int, dt: float) -> None:
         self.dt, self.rows = dt, rows
-        self.vel = np.zeros((rows + 1, n, 3))  # row 0: the step before the batch
+        self.vel = _fleet_rows(rows + 1, n)  # row 0: the step before the batch
         self.z = np.zeros((rows + 1, n))
-        self.cmd = np.zeros((rows + 1, n, 3))
+        self.cmd = _fleet_rows(rows + 1, n)
         self.j = self.jc = 0  # rows filled (state, command) after row 0
         self.have_prev = self.have_prev_cmd = False
         self.max_speed_xy = self.max_up = self.max_down = self.max_acc = 0.0
@@ -207,19 +260,42 @@ class _StepStats:
             self.have_prev_cmd, self.jc = True, 0
 
 
+class _Laps:
+    """CPU time per phase into ``phases`` (nothing at all when it is None)."""
+
+    def __init__(self, phases: dict[str, float] | None, clock: Callable[[], float] | None) -> None:
+        self.phases, self.clock = phases, clock
+        self.t = clock() if clock is not None else 0.0
+
+    def start(self) -> None:
+        if self.clock is not None:
+            self.t = self.clock()
+
+    def __call__(self, name: str) -> None:
+        if self.clock is not None and self.phases is not None:
+            now = self.clock()
+            self.phases[name] = self.phases.get(name, 0.0) + now - self.t
+            self.t = now
+
+
 def rehearse(
     show: Show,
     cfg: RehearsalConfig = RehearsalConfig(),
     *,
     planned: PlannedSeparation | None = None,
     progress: Progress | None = None,
+    phases: dict[str, float] | None = None,
 ) -> RehearsalResult:
     """Fly ``show`` in simulation and score it.
 
     ``planned`` reuses a :func:`planned_separation` already computed for this show;
-    ``progress`` is called with the fraction done (0..1) about a hundred times.
+    ``progress`` is called with the fraction done (0..1) about a hundred times;
+    ``phases``, when given, receives the CPU seconds (``time.process_time``) spent per
+    phase of the loop (reference, control, wind, plant, metrics, separation) and in
+    the set-up before it (``setup``).
     """
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     cs: CompiledShow = compile_show(show)
     n = cs.n
     model: Literal["multirotor", "seed"] = "seed" if cfg.plant == "seed" else "multirotor"
@@ -232,8 +308,9 @@ def rehearse(
     )
     plant = make_plant(cfg.plant, cs.homes, spread)
     ctrl = make_controller(cfg.controller, n, gains, limits)
-    lo, hi = _footprint(cs)
-    wind = parse_wind(cfg.wind, n, cfg.seed, bounds=(lo, hi))
+    lo, hi, z_max = _footprint(cs)
+    # Turbulence is modelled up to two lattice layers above the highest planned drone.
+    wind = parse_wind(cfg.wind, n, cfg.seed, bounds=(lo, hi), top=z_max + 16.0)
     dt = 1.0 / cfg.rate
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None
@@ -256,7 +333,6 @@ def rehearse(
     rec_est = np.zeros((n_rec, 6))
     rec_dist = np.zeros((n_rec, 3))
     rec_air = np.zeros((n_rec, 3))
-    track, form = ErrorStats(), ErrorStats()
     min_sep = (math.inf, -1, -1, 0.0)
     sep_limit = show.limits.min_separation
     sep_violations = 0
@@ -279,31 +355,28 @@ def rehearse(
     blocks = _Blocks(cs, dt, steps)
     rows = _block(n)
     stats = _StepStats(n, rows, dt)
-    trk = np.zeros((rows, n))
-    frm = np.zeros((rows, edges.shape[0]))
-    jt = 0
+    errors = _ErrorRows(n, rows, inc)
     sep = SeparationTracker()
     tick = max(1, steps // 100)
     r = 0
     max_alt = show.limits.max_altitude
+    w = np.zeros((n, 3), order="F")  # air velocity, rewritten every step
+    clock = time.process_time if phases is not None else None
+    lap = _Laps(phases, clock)
+    if phases is not None:
+        phases["setup"] = phases.get("setup", 0.0) + time.process_time() - cpu0
     for k in range(steps + 1):
         t = k * dt
+        lap.start()
         ref = blocks.at(k)
-        st = plant.state()
+        lap("reference")
+        st = plant.state(copy=False)  # the plant's own arrays, valid until its next step
         pos, vel = st.pos, st.vel
         if t >= cfg.settle_s:
-            if jt == rows:
-                track.add(trk)
-                if inc is not None:
-                    form.add(frm)
-                jt = 0
-            err = pos - ref.pos
-            np.sqrt(np.einsum("ij,ij->i", err, err, out=trk[jt]), out=trk[jt])
-            if inc is not None:
-                de = inc @ err
-                np.sqrt(np.einsum("ij,ij->i", de, de, out=frm[jt]), out=frm[jt])
-            jt += 1
+            errors.add(pos, ref.pos)
         flying = pos[:, 2] > AIRBORNE_Z
+        stats.add(pos, vel)
+        lap("metrics")
         if k % sep_every == 0:
             d, i, j = sep.min_separation(pos, flying)
             if d < min_sep[0]:
@@ -313,7 +386,7 @@ def rehearse(
             if fence is not None:
                 fence_breaches += int((~inside_polygon(pos[flying, :2], fence)).sum())
             alt_breaches += int(np.count_nonzero(pos[:, 2] > max_alt))
-        stats.add(pos, vel)
+            lap("separation")
         if k == steps:
             if r < n_rec and k % rec_every == 0:
                 r = _record(
@@ -323,24 +396,29 @@ def rehearse(
         meas = sensors.measure(t, st)
         nb = graph.fleet_inputs(meas.pos, meas.vel, ref.pos, ref.vel)
         cmd = ctrl.step(meas, ref, nb, dt)
-        stats.add_cmd(cmd.velocity())
-        w = wind.velocity(t, pos)
+        vc = cmd.velocity()
+        lap("control")
+        stats.add_cmd(vc)
+        wind.velocity(t, pos, out=w)
         if wash is not None:
             wash.add_to(w, t, pos, flying)
+        lap("wind")
         if r < n_rec and k % rec_every == 0:
             rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
             rec_air[r] = w[0]
             r = _record(
                 r, t, pos, ref.pos, ctrl.estimates[0], rec_t, rec_p, rec_r, rec_rms, rec_est, n
             )
+            lap("metrics")
         plant.step(dt, cmd, w, cfg.substeps)
+        lap("plant")
         if progress is not None and k % tick == 0:
             progress(k / steps)
-    if jt:
-        track.add(trk[:jt])
-        if inc is not None:
-            form.add(frm[:jt])
+    lap.start()
+    errors.flush()
+    track, form = errors.track, errors.form
     stats.flush()
+    lap("metrics")
     max_speed_xy, max_up, max_down = stats.max_speed_xy, stats.max_up, stats.max_down
     max_acc, alt_max, cmd_tv = stats.max_acc, stats.alt_max, stats.cmd_tv
     if progress is not None:
@@ -427,15 +505,21 @@ def _observer_error(est: np.ndarray, dist: np.ndarray, cfg: RehearsalConfig) -> 
     return round(math.sqrt(float((e * e).sum(axis=1).mean())), 4)
 
 
-def _footprint(cs: CompiledShow) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Horizontal box (m) the show's drones visit (sampled every ~2 s)."""
+def _footprint(
+    cs: CompiledShow,
+) -> tuple[tuple[float, float], tuple[float, float], float]:
+    """Horizontal box (m) the show's drones visit and their highest altitude (m),
+    sampled every ~2 s."""
     ts = np.linspace(0.0, cs.duration, max(2, int(cs.duration / 2.0)))
     lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    z_max = 0.0
     b = _block(cs.n)
     for k0 in range(0, ts.size, b):
-        p = cs.sample(ts[k0 : k0 + b]).pos[..., :2].reshape(-1, 2)
+        pos = cs.sample(ts[k0 : k0 + b]).pos
+        p = pos[..., :2].reshape(-1, 2)
         lo, hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
-    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        z_max = max(z_max, float(pos[..., 2].max()))
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), z_max
 
 
 def _round(x: float) -> float | None:

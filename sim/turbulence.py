@@ -21,9 +21,10 @@ Conventions (the ones this module implements; tests check them):
 
   V is the mean wind speed (Taylor's frozen-turbulence hypothesis for a
   hovering vehicle: the air moves past the drone), floored at ``v_min``.
-  The filters are discretised *exactly* (zero-order-hold of the state, Van
-  Loan's method for the noise covariance) and start from their stationary
-  distribution, so the sampled variance is σ² at any step size.
+  The filters are discretised *exactly* (the state transition e^{AΔ} and the
+  noise covariance Q_d = P − A_d P A_dᵀ of the stationary covariance P, in closed
+  form) and start from their stationary distribution, so the sampled variance
+  is σ² at any step size.
 * **Spatial correlation**: independent filter banks sit on a lattice of nodes
   (horizontal spacing ``dx``, vertical ``dz``; each node uses the scale lengths
   and intensities of its own altitude). A drone feels the trilinear blend of
@@ -31,7 +32,8 @@ Conventions (the ones this module implements; tests check them):
   Two drones a few metres apart share most of their weights and feel nearly
   the same gust; drones further apart than the spacing are independent.
   Drones outside the lattice take its nearest face (the lattice covers the
-  show's box plus a margin).
+  show's box plus a margin, and up to ``top``: the rehearsal caps it two layers
+  above the highest planned drone).
 * **Update rate** (a speed convention, not part of the standard): the lattice
   runs at its own fixed step Δ = ``update_dt`` (0.1 s), each filter discretised
   exactly for Δ, whatever rate the caller queries at; the white noise for
@@ -55,7 +57,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_lyapunov
 
 from shared.frames import F64
 
@@ -89,18 +90,35 @@ def dryden_psd(omega: F64, sigma: float, length: float, v: float, kind: str) -> 
     return out
 
 
-def _discretise(a: F64, b: F64, q: float, dt: float) -> tuple[F64, F64]:
-    """Exact (A_d, chol Q_d) of dx = A x dt + B dW with E[dW²] = q dt (Van Loan)."""
-    n = a.shape[0]
-    m = np.zeros((2 * n, 2 * n))
-    m[:n, :n] = -a
-    m[:n, n:] = q * np.outer(b, b)
-    m[n:, n:] = a.T
-    e = expm(m * dt)
-    ad = e[n:, n:].T
-    qd = ad @ e[:n, n:]
+def _discretise(b: float, order: int, q: float, dt: float) -> tuple[F64, F64, F64]:
+    """Exact (A_d, chol Q_d, chol P) of the shaping filter's state with pole(s) at −b.
+
+    First order: dx = −b x dt + dW; second order (a double pole): ẍ = −b² x − 2b ẋ + ẇ,
+    state (x, ẋ); E[dW²] = q dt. In closed form: e^{AΔ}, the stationary covariance P
+    (A P + P Aᵀ + q B Bᵀ = 0) and, since the discretisation is exact,
+    Q_d = P − A_d P A_dᵀ (no matrix exponential, no Lyapunov solver: the LAPACK
+    calls for these 2×2 problems cost more than the rest of the set-up).
+    """
+    e = math.exp(-b * dt)
+    if order == 1:
+        ad = np.array([[e]])
+        p = np.array([[q / (2 * b)]])
+    else:
+        ad = e * np.array([[1 + b * dt, dt], [-b * b * dt, 1 - b * dt]])
+        p = np.diag([q / (4 * b**3), q / (4 * b)])
+    qd = p - ad @ p @ ad.T
     qd = 0.5 * (qd + qd.T)
-    return ad, np.linalg.cholesky(qd + 1e-15 * np.eye(n))
+    return ad, _chol(qd), _chol(p)
+
+
+def _chol(m: F64) -> F64:
+    """Cholesky factor of a 1×1 or 2×2 covariance (regularised by 1e-15 I)."""
+    if m.shape[0] == 1:
+        return np.sqrt(m + 1e-15)
+    a, c = m[0, 0] + 1e-15, m[1, 1] + 1e-15
+    l00 = math.sqrt(a)
+    l10 = m[1, 0] / l00
+    return np.array([[l00, 0.0], [l10, math.sqrt(max(c - l10 * l10, 0.0))]])
 
 
 @dataclass
@@ -136,32 +154,28 @@ def _bank(
     sigma: F64, length: F64, v: float, order: int, dt: float, rng: np.random.Generator
 ) -> _Bank:
     m = sigma.shape[0]
-    ad = np.zeros((m, order, order))
-    ch = np.zeros_like(ad)
-    c = np.zeros((m, order))
-    x = np.zeros((m, order))
-    cache: dict[tuple[float, float], tuple[F64, F64, F64, F64]] = {}
-    for k in range(m):  # one per distinct altitude layer (cached), not per drone
-        key = (float(sigma[k]), float(length[k]))
-        if key not in cache:
-            bb = v / key[1]
-            if order == 1:
-                a = np.array([[-bb]])
-                b = np.array([1.0])
-                cc = np.array([key[0] * math.sqrt(2 * key[1] / (math.pi * v)) * bb])
-            else:
-                a = np.array([[0.0, 1.0], [-bb * bb, -2 * bb]])
-                b = np.array([0.0, 1.0])
-                kk = key[0] * math.sqrt(key[1] / (math.pi * v))
-                cc = kk * np.array([bb * bb, math.sqrt(3) * bb])
-            # q = π: with Φ normalised to ∫₀^∞ Φ dω = σ², the driving noise has intensity π.
-            adk, chk = _discretise(a, b, math.pi, dt)
-            p = solve_discrete_lyapunov(adk, chk @ chk.T)
-            cache[key] = (adk, chk, cc, np.linalg.cholesky(p + 1e-15 * np.eye(order)))
-        adk, chk, cc, pch = cache[key]
-        ad[k], ch[k], c[k] = adk, chk, cc
-        x[k] = pch @ rng.standard_normal(order)  # stationary start
-    return _Bank(ad, ch, c, x)
+    # One discretisation per distinct altitude layer (σ, L), not per node.
+    keys, inv = np.unique(np.column_stack((sigma, length)), axis=0, return_inverse=True)
+    inv = inv.reshape(m)
+    u = keys.shape[0]
+    ad_u = np.zeros((u, order, order))
+    ch_u = np.zeros_like(ad_u)
+    c_u = np.zeros((u, order))
+    p_u = np.zeros_like(ad_u)
+    for k in range(u):
+        sig, ln = float(keys[k, 0]), float(keys[k, 1])
+        bb = v / ln
+        if order == 1:
+            cc = np.array([sig * math.sqrt(2 * ln / (math.pi * v)) * bb])
+        else:
+            kk = sig * math.sqrt(ln / (math.pi * v))
+            cc = kk * np.array([bb * bb, math.sqrt(3) * bb])
+        # q = π: with Φ normalised to ∫₀^∞ Φ dω = σ², the driving noise has intensity π.
+        ad_u[k], ch_u[k], p_u[k] = _discretise(bb, order, math.pi, dt)
+        c_u[k] = cc
+    z = rng.standard_normal((m, order))  # stationary start (the stream of node-by-node draws)
+    x = np.einsum("mij,mj->mi", p_u[inv], z)
+    return _Bank(ad_u[inv], ch_u[inv], c_u[inv], x)
 
 
 @dataclass
@@ -183,7 +197,7 @@ class DrydenField:
     dx: float = 20.0
     dz: float = 8.0
     top: float = 160.0
-    margin: float = 60.0
+    margin: float = 20.0
     v_min: float = 2.0
     update_dt: float = 0.1
     noise_block: int = 16
@@ -226,7 +240,7 @@ class DrydenField:
         d = self.downwind
         # Columns: where u (downwind), v (90° clockwise seen from above) and w (up) point.
         self._axes = np.array([[d[0], -d[1], 0.0], [d[1], d[0], 0.0], [0.0, 0.0, 1.0]])
-        self._table = self._local(self.node_values())[None]
+        self._table = self._local(self.node_values().T)[None]
         self._table_k0 = 0
 
     def node_values(self) -> F64:
@@ -234,7 +248,7 @@ class DrydenField:
         return np.stack([b.out() for b in self._banks], axis=-1)
 
     def _local(self, uvw: F64) -> F64:
-        out: F64 = uvw @ self._axes.T
+        out: F64 = np.einsum("...im,ji->...jm", uvw, self._axes)  # not BLAS: see sim.rehearsal
         return out
 
     def velocity(self, t: float, pos: F64) -> F64:
@@ -288,7 +302,7 @@ class DrydenField:
         self._table_k0 = last
 
     def _run(self, rows: int) -> F64:
-        """Step the three banks ``rows`` times: (rows, M, 3) node values (u, v, w).
+        """Step the three banks ``rows`` times: (rows, 3, M) node values (u, v, w).
 
         One draw covers every step (the same stream as drawing step by step and bank
         by bank); the two second-order banks (v, w) run fused as one.
@@ -297,37 +311,25 @@ class DrydenField:
         m = u.x.shape[0]
         z = self.rng.standard_normal((rows, m * 5))
         au, lu, cu = u.ad[:, 0, 0], u.chol[:, 0, 0], u.c[:, 0]
-        a00, a01, a10, a11, l00, l10, l11 = _vw_coeffs(v, w)
-        cv = np.concatenate((v.c, w.c))
-        c0, c1 = cv[:, 0], cv[:, 1]
+        # v and w side by side: state (2, 2M), transition (2, 2, 2M), noise gain (2, 2, 2M).
+        a = np.ascontiguousarray(np.concatenate((v.ad, w.ad)).transpose(1, 2, 0))
+        lc = np.ascontiguousarray(np.concatenate((v.chol, w.chol)).transpose(1, 2, 0))
+        cv = np.ascontiguousarray(np.concatenate((v.c, w.c)).T)  # (2, 2M)
         xu = u.x[:, 0].copy()
-        xv = np.concatenate((v.x, w.x))
-        x0, x1 = xv[:, 0].copy(), xv[:, 1].copy()
-        out = np.empty((rows, m, 3))
-        t0, t1 = np.empty(2 * m), np.empty(2 * m)
+        x = np.ascontiguousarray(np.concatenate((v.x, w.x)).T)  # (2, 2M)
+        out = np.empty((rows, 3, m))
         for r in range(rows):
             zr = z[r]
             xu *= au
             xu += lu * zr[:m]
-            zz = zr[m:].reshape(2 * m, 2)
-            z0, z1 = zz[:, 0], zz[:, 1]
-            np.multiply(a00, x0, out=t0)
-            t0 += a01 * x1
-            t0 += l00 * z0
-            np.multiply(a10, x0, out=t1)
-            t1 += a11 * x1
-            t1 += l10 * z0
-            t1 += l11 * z1
-            x0, t0 = t0, x0
-            x1, t1 = t1, x1
-            np.multiply(cu, xu, out=out[r, :, 0])
-            y = c0 * x0
-            y += c1 * x1
-            out[r, :, 1] = y[:m]
-            out[r, :, 2] = y[m:]
+            zz = zr[m:].reshape(2 * m, 2).T  # (2, 2M): the (z0, z1) pair of each node
+            x = np.einsum("ijm,jm->im", a, x)
+            x += np.einsum("ijm,jm->im", lc, zz)
+            np.multiply(cu, xu, out=out[r, 0])
+            np.einsum("im,im->m", cv, x, out=out[r, 1:].reshape(2 * m))
         u.x = xu[:, None].copy()
-        v.x = np.column_stack((x0[:m], x1[:m]))
-        w.x = np.column_stack((x0[m:], x1[m:]))
+        v.x = np.ascontiguousarray(x[:, :m].T)
+        w.x = np.ascontiguousarray(x[:, m:].T)
         return out
 
     def _weights(self, pos: F64) -> tuple[np.ndarray, F64]:
@@ -352,11 +354,12 @@ class DrydenField:
     def _blend(self, pos: F64, values: F64) -> F64:
         """Values (M, 3) at the lattice nodes blended at the positions (N, 3)."""
         idx, w = self._weights(pos)
-        return _gather(idx, w, values)
+        return _gather(idx, w, np.ascontiguousarray(values.T))
 
 
 def _gather(idx: np.ndarray, w: F64, values: F64) -> F64:
-    out: F64 = np.einsum("cn,cnj->nj", w, values.take(idx, axis=0))
+    """Σ_c w[c, n] · values[:, idx[c, n]] for values (3, M): (N, 3), column-major."""
+    out: F64 = np.einsum("cn,jcn->jn", w, values.take(idx, axis=1)).T
     return out
 
 

@@ -140,7 +140,7 @@ class WindField:
     def velocity(self, t: float, pos: F64, out: F64 | None = None) -> F64:
         """Air velocity (N, 3) m/s at the positions (N, 3); written into ``out`` if given."""
         if out is None:
-            out = np.zeros(pos.shape)
+            out = np.zeros_like(pos, dtype=np.float64)
         else:
             out.fill(0.0)
         for c in self.components:
@@ -158,6 +158,7 @@ class _Ctx:
     rng: np.random.Generator
     steady: SteadyWind | None = None
     bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+    top: float | None = None
 
     @property
     def downwind(self) -> F64:
@@ -233,7 +234,10 @@ def _turb(value: str, ctx: _Ctx) -> WindComponent:
         raise ConfigError(
             "turbulence W20 out of range", where="--wind", why="light|moderate|severe"
         )
-    return DrydenField(w20, ctx.mean_speed, ctx.downwind, ctx.rng, bounds=ctx.bounds)
+    field = DrydenField(w20, ctx.mean_speed, ctx.downwind, ctx.rng, bounds=ctx.bounds)
+    if ctx.top is not None:
+        field.top = min(field.top, ctx.top)
+    return field
 
 
 def _gust(value: str, ctx: _Ctx) -> WindComponent:
@@ -282,15 +286,17 @@ def parse_wind(
     seed: int = 0,
     *,
     bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    top: float | None = None,
 ) -> WindField:
     """Parse a wind spec for ``n`` drones; the same seed gives the same realisation.
 
     ``bounds`` ((xmin, ymin), (xmax, ymax)) m is the area turbulence must cover
-    (the show's footprint); without it the first positions seen size it.
+    (the show's footprint); without it the first positions seen size it. ``top`` (m)
+    caps the height turbulence is modelled to (drones above feel its top layer).
     """
     text = spec.strip()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5717D]))
-    ctx = _Ctx(n=n, rng=rng, bounds=bounds)
+    ctx = _Ctx(n=n, rng=rng, bounds=bounds, top=top)
     comps: list[WindComponent] = []
     # steady (then shear) first so that direction-dependent items can use it.
     items = sorted(_expand(text), key=lambda i: _ORDER.get(i.partition("=")[0], 2))

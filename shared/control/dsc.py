@@ -47,8 +47,8 @@ def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1:
     A drone with no live neighbour and no pin falls back to tracking its own
     reference (b_i = 1), so losing every link never leaves it without a target.
     """
-    u = nb.consensus_term(k1)
-    err = state.pos - ref.pos
+    u = np.asfortranarray(nb.consensus_term(k1))
+    err = np.subtract(state.pos, ref.pos, order="F")
     err *= k1
     u -= err
     u += ref.vel
@@ -91,45 +91,50 @@ class _TrackLags:
 
     @staticmethod
     def of(vel: F64, g: Gains) -> _TrackLags:
+        """The lags at velocities ``vel`` (N, 3); column-major (F-order) arrays are fastest."""
         vx, vy, vz = vel[:, 0], vel[:, 1], vel[:, 2]
-        vxy2 = vx * vx
-        vxy2 += vy * vy
-        speed = vz * vz
-        speed += vxy2
-        np.sqrt(speed, out=speed)
-        vxy = np.sqrt(vxy2, out=vxy2)
         n = vel.shape[0]
-        h = np.empty((n, 2))
+        vxy = vx * vx
+        vxy += vy * vy
+        speed = vz * vz
+        speed += vxy
+        np.sqrt(speed, out=speed)
+        np.sqrt(vxy, out=vxy)
         flat = vxy > 1e-3
-        if flat.all():
-            np.divide(vel[:, :2], vxy[:, None], out=h)
-        else:
-            h[:, 0], h[:, 1] = 1.0, 0.0
-            np.divide(vel[:, :2], vxy[:, None], out=h, where=flat[:, None])
+        all_flat = bool(flat.all())
+        inv = np.divide(1.0, vxy, out=np.zeros(n), where=True if all_flat else flat)
+        cx, sx = vx * inv, vy * inv
+        if not all_flat:
+            cx[~flat] = 1.0  # no horizontal direction: north, by convention
         moving = speed > 1e-12
-        cs = np.empty((n, 2))  # (cos γ, −sin γ)
-        cs[:, 0] = vxy
-        np.negative(vz, out=cs[:, 1])
-        if moving.all():
-            cs /= speed[:, None]
+        all_moving = bool(moving.all())
+        if all_moving:
+            np.divide(1.0, speed, out=inv)
         else:
-            np.divide(cs, speed[:, None], out=cs, where=moving[:, None])
-            cs[~moving] = (1.0, 0.0)
-        up = np.empty((n, 3))
-        np.multiply(h, cs[:, 1:], out=up[:, :2])
-        up[:, 2] = cs[:, 0]
-        blend = np.minimum(speed * (1.0 / g.hover_speed), 1.0)
+            inv = np.divide(1.0, speed, out=np.zeros(n), where=moving)
+        cg, sg = vxy * inv, vz * inv
+        if not all_moving:
+            cg[~moving] = 1.0
+        up = np.empty((n, 3), order="F")
+        np.negative(sg, out=inv)
+        np.multiply(inv, cx, out=up[:, 0])
+        np.multiply(inv, sx, out=up[:, 1])
+        up[:, 2] = cg
+        blend = speed
+        blend *= 1.0 / g.hover_speed
+        np.minimum(blend, 1.0, out=blend)
         d_right = None if g.tau_chi == g.tau_v else blend * (g.tau_chi - g.tau_v)
+        blend *= g.tau_gamma - g.tau_v
         return _TrackLags(
             speed_xy=vxy,
-            cx=h[:, 0],
-            sx=h[:, 1],
-            cg=cs[:, 0],
-            sg=-cs[:, 1],
+            cx=cx,
+            sx=sx,
+            cg=cg,
+            sg=sg,
             up=up,
             tau_v=g.tau_v,
             d_right=d_right,
-            d_up=np.multiply(blend, g.tau_gamma - g.tau_v, out=blend),
+            d_up=blend,
         )
 
     @property
@@ -193,8 +198,8 @@ class FormationController:
             fn=gains.observer,
             boundary=gains.boundary,
         )
-        self.u_bar = np.zeros((n, 3))
-        self.vel_cmd = np.zeros((n, 3))
+        self.u_bar = np.zeros((n, 3), order="F")
+        self.vel_cmd = np.zeros((n, 3), order="F")
         self.chi_cmd = np.zeros(n)
         self._k = _StepConstants()
         self._started = False
@@ -206,8 +211,11 @@ class FormationController:
 
     def reset(self, state: FleetState) -> None:
         vel = state.own_vel
-        self.obs.reset(np.concatenate((state.pos, vel), axis=1))
-        self.u_bar = np.array(vel, dtype=np.float64, copy=True)
+        x = np.empty((self.n, 6), order="F")
+        x[:, :3] = state.pos
+        x[:, 3:] = vel
+        self.obs.reset(x)
+        self.u_bar = np.array(vel, dtype=np.float64, copy=True, order="F")
         self.vel_cmd = self.u_bar.copy()
         self.chi_cmd = polar_from_velocity(vel)[2]
         self._started = True
@@ -225,12 +233,17 @@ class FormationController:
             self.reset(state)
         g = self.g
         kc = self._constants(dt)
-        vel = state.own_vel
+        # Column-major (F-order) working arrays: every per-axis operation below then
+        # runs over contiguous memory (a no-op when the caller's arrays already are).
+        vel = np.asfortranarray(state.own_vel, dtype=np.float64)
         est: F64 | None = None
         if self.use_observer:
             grounded = state.on_ground
             frozen = grounded[:, None] if grounded is not None and grounded.any() else None
-            est = self.obs.correct(np.concatenate((state.pos, vel), axis=1), dt, frozen)
+            x = np.empty((self.n, 6), order="F")
+            x[:, :3] = state.pos
+            x[:, 3:] = vel
+            est = self.obs.correct(x, dt, frozen)
             if frozen is not None:
                 # Sitting on the ground is not a disturbance: start afresh at lift-off.
                 np.copyto(est, 0.0, where=frozen)
@@ -260,7 +273,10 @@ class FormationController:
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
-            self.obs.predict(np.concatenate((vel, self._model_rate(vel, cmd, lags)), axis=1), dt)
+            f = np.empty((self.n, 6), order="F")
+            f[:, :3] = vel
+            f[:, 3:] = self._model_rate(vel, cmd, lags)
+            self.obs.predict(f, dt)
         return cmd
 
     def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags) -> F64:

@@ -6,6 +6,7 @@ control period, where each numpy call's fixed cost, not the arithmetic, is the b
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -86,8 +87,12 @@ def to_command(
         np.copyto(chi, chi_prev, where=small)
     flown = vxy if speed_xy is None else speed_xy
     # |Δχ| > a·dt / flown, for drones flying faster than hover speed: the turn is limited.
-    want = wrap_angle(chi - chi_prev)
-    over = np.abs(want)
+    # |wrap(d)| = min(|d|, 2π − |d|) while |d| ≤ 2π (both courses in [−π, π]).
+    d = chi - chi_prev
+    over = np.abs(d)
+    if over.max(initial=0.0) > math.pi:
+        over = np.abs(wrap_angle(d)) if over.max() > 2.0 * math.pi else over
+        np.minimum(over, 2.0 * math.pi - over, out=over)
     over *= flown
     limited = over > lim.max_accel * dt
     limited &= flown > hover_speed
@@ -95,7 +100,7 @@ def to_command(
         i = np.flatnonzero(limited)
         f = flown[i]
         max_step = lim.max_accel * dt / np.maximum(f, 1e-9)
-        w = want[i]
+        w = wrap_angle(d[i])
         dchi = np.clip(w, -max_step, max_step)
         chi_lim = wrap_angle(chi_prev[i] + dchi)
         vxy_c = vxy[i] * np.maximum(np.cos(w - dchi), 0.0)

@@ -66,7 +66,7 @@ class SuperTwistingObserver:
 
     def reset(self, x: F64, estimate: F64 | None = None) -> None:
         """Start from the measurement with a zero (or given) disturbance estimate."""
-        self.x_hat = np.array(x, dtype=np.float64, copy=True)
+        self.x_hat = np.array(x, dtype=np.float64, copy=True, order="K")
         self.estimate = (
             np.zeros_like(self.x_hat) if estimate is None else np.array(estimate, dtype=np.float64)
         )

@@ -147,13 +147,30 @@ class CompiledShow:
     def sample(self, t: F64 | float) -> ShowSample:
         """Desired positions, velocities, accelerations (…, N, 3) at t (scalar or (T,))."""
         ld = self.leader(t)
-        pb, pbd, pbdd, _ = self._offsets(t)
         T, Td, Tdd = rotation_and_derivatives(
             ld.chi, ld.gamma, ld.chi_rate, ld.gamma_rate, ld.chi_acc, ld.gamma_acc
         )
-        off = body_to_local(T, pb)
-        off_vel = body_to_local(Td, pb) + body_to_local(T, pbd)
-        off_acc = body_to_local(Tdd, pb) + 2.0 * body_to_local(Td, pbd) + body_to_local(T, pbdd)
+        turning = bool(np.any(ld.chi_rate) or np.any(ld.gamma_rate) or np.any(ld.chi_acc)) or bool(
+            np.any(ld.gamma_acc)
+        )
+        if self._offsets.times.shape[0] == 1:
+            # One formation keyframe: the body offsets are constant, their derivatives 0.
+            pb = self._offsets.values[0]
+            off = body_to_local(T, pb)
+            if turning:
+                off_vel = body_to_local(Td, pb)
+                off_acc = body_to_local(Tdd, pb)
+            else:  # nor does the structure turn: the offsets move with the leader only
+                off_vel = off_acc = np.zeros_like(off)
+        else:
+            pb, pbd, pbdd, _ = self._offsets(t)
+            off = body_to_local(T, pb)
+            off_vel = body_to_local(T, pbd)
+            off_acc = body_to_local(T, pbdd)
+            if turning:
+                off_vel += body_to_local(Td, pb)
+                off_acc += body_to_local(Tdd, pb)
+                off_acc += 2.0 * body_to_local(Td, pbd)
         return ShowSample(
             pos=ld.pos[..., None, :] + off,
             vel=ld.vel[..., None, :] + off_vel,

@@ -156,12 +156,29 @@ class CompiledShow:
         if self._offsets.times.shape[0] == 1:
             # One formation keyframe: the body offsets are constant, their derivatives 0.
             pb = self._offsets.values[0]
-            off = body_to_local(T, pb)
             if turning:
+                off = body_to_local(T, pb)
                 off_vel = body_to_local(Td, pb)
                 off_acc = body_to_local(Tdd, pb)
-            else:  # nor does the structure turn: the offsets move with the leader only
-                off_vel = off_acc = np.zeros_like(off)
+            else:
+                # Nor does the structure turn: a rigid translation with the leader. The
+                # sample is read-only broadcast views where nothing varies per drone.
+                chi, gamma = np.atleast_1d(ld.chi), np.atleast_1d(ld.gamma)
+                if np.ndim(ld.chi) and (np.ptp(chi) or np.ptp(gamma)):
+                    off = body_to_local(T, pb)  # angles stepping between keyframes
+                else:
+                    off0 = body_to_local(T[(0,) * (T.ndim - 2)], pb)  # one T for all t
+                    off = np.broadcast_to(off0, (*np.shape(ld.chi), *pb.shape))
+                shape = off.shape
+                zero = np.broadcast_to(np.zeros(3), shape)
+                return ShowSample(
+                    pos=ld.pos[..., None, :] + off,
+                    vel=np.broadcast_to(ld.vel[..., None, :], shape),
+                    acc=np.broadcast_to(ld.acc[..., None, :], shape),
+                    offset=off,
+                    offset_vel=zero,
+                    leader=ld,
+                )
         else:
             pb, pbd, pbdd, _ = self._offsets(t)
             off = body_to_local(T, pb)

@@ -19,9 +19,9 @@ not a fit to that paper's data. The result is an extra *air velocity* (m/s,
 local frame, z up) that the rehearsal adds to the wind, so both plants take it
 through their usual disturbance input.
 
-Candidate pairs come from a k-d tree, refreshed when some drone has moved more
-than ``margin / 2`` relative to the fleet's mean motion since the last refresh
-(so every pair distance has changed by less than ``margin``); a pair is kept
+Candidate pairs come from a k-d tree, refreshed when the displacements since the
+last refresh spread by more than ``margin`` (per-axis max − min, as a vector norm),
+so every pair distance has changed by less than ``margin``; a pair is kept
 only if it can enter the wake within that margin. Each step then evaluates
 only those pairs. (A rigid translation of the whole fleet needs no refresh.)
 """
@@ -110,9 +110,12 @@ class DownwashModel:
     def _stale(self, t: float, pos: F64) -> bool:
         if self._pos_ref is None or t < self._t_ref or self._pos_ref.shape != pos.shape:
             return True
+        # Every pair's separation vector changed by at most the per-axis spread of the
+        # displacements: |u_i − u_j|² ≤ Σ_axes (max u − min u)².
         u = pos - self._pos_ref
-        u -= u.mean(axis=0)
-        return bool(np.einsum("ij,ij->i", u, u).max() > 0.25 * self.margin**2)
+        spread = u.max(axis=0)
+        spread -= u.min(axis=0)
+        return bool(float((spread * spread).sum()) > self.margin**2)
 
     def add_to(
         self, out: F64, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None

@@ -66,7 +66,11 @@ class GustTrain:
     def add_to(self, out: F64, t: float, pos: F64) -> None:
         """Add the gusts at time t to ``out`` (N, 3) m/s (nothing while none is passing)."""
         starts = self._sorted
-        delay = np.einsum("ni,i->n", pos, self.downwind * (1.0 / self.front_speed))  # (N,) s
+        d = self.downwind * (1.0 / self.front_speed)
+        delay = pos[:, 0] * d[0]  # (N,) s
+        delay += pos[:, 1] * d[1]
+        if d[2] != 0.0:
+            delay += pos[:, 2] * d[2]
         lo, hi = t - self.length - float(delay.max()), t - float(delay.min())
         i0, i1 = bisect_left(starts, lo), bisect_right(starts, hi)
         if i0 >= i1:
@@ -74,4 +78,6 @@ class GustTrain:
         speed = np.zeros(pos.shape[0])
         for s in starts[i0:i1]:  # a gust or two at a time, never a loop over drones
             speed += one_minus_cosine(t - s - delay, self.amp, self.length)
-        out += np.multiply.outer(speed, self.downwind)
+        for j in range(3):
+            if self.downwind[j] != 0.0:
+                out[:, j] += speed * self.downwind[j]

@@ -93,23 +93,27 @@ class SeparationTracker:
         self.margin = margin
         self._ref: F64 | None = None
         self._pairs = np.zeros((0, 2), dtype=np.int64)
+        self._pairs_t = (self._pairs[:, 0], self._pairs[:, 1])
         self._cut = 0.0
         self.full = 0  # full computations (refreshes and fallbacks), for tests
 
     def min_separation(self, pos: F64, mask: np.ndarray | None = None) -> tuple[float, int, int]:
         if self._stale(pos):
             return self._refresh(pos, mask)
-        a, b = self._pairs[:, 0], self._pairs[:, 1]
-        if mask is not None:
+        a, b = self._pairs_t
+        if mask is not None and not mask.all():
             both = mask[a] & mask[b]
             a, b = a[both], b[both]
         if a.size == 0:
             return self._full(pos, mask)
-        d = pos[b] - pos[a]
+        pt = pos.T  # (3, N): contiguous rows for a column-major fleet
+        d = pt.take(b, axis=1)
+        d -= pt.take(a, axis=1)
         # (dx² + dy²) + dz², then √: the k-d tree's own arithmetic, so equal to the last bit.
-        dist = d[:, 0] * d[:, 0]
-        dist += d[:, 1] * d[:, 1]
-        dist += d[:, 2] * d[:, 2]
+        d *= d
+        dist = d[0]
+        dist += d[1]
+        dist += d[2]
         np.sqrt(dist, out=dist)
         k = int(np.argmin(dist))
         dk = float(dist[k])
@@ -134,12 +138,14 @@ class SeparationTracker:
         n = pos.shape[0]
         if n < 2:
             self._pairs, self._cut = np.zeros((0, 2), dtype=np.int64), 0.0
+            self._pairs_t = (self._pairs[:, 0], self._pairs[:, 1])
             return out
         tree = cKDTree(pos)
         d_all = float(np.asarray(tree.query(pos, k=2)[0])[:, 1].min())
         cut = min(out[0], 2.0 * d_all) + self.margin
         pairs = tree.query_pairs(cut + self.margin, output_type="ndarray")
         self._pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self._pairs_t = (self._pairs[:, 0].copy(), self._pairs[:, 1].copy())
         self._cut = cut
         return out
 

@@ -232,8 +232,10 @@ class _StepStats:
         j = self.j
         if j:
             v, z = self.vel[1 : j + 1], self.z[1 : j + 1]
-            vxy = np.hypot(v[..., 0], v[..., 1])
-            self.max_speed_xy = max(self.max_speed_xy, float(vxy.max()))
+            vx, vy = v[..., 0], v[..., 1]
+            vxy2 = vx * vx
+            vxy2 += vy * vy
+            self.max_speed_xy = max(self.max_speed_xy, math.sqrt(float(vxy2.max())))
             self.max_up = max(self.max_up, float(v[..., 2].max()))
             self.max_down = max(self.max_down, float(-v[..., 2].min()))
             self.alt_max = max(self.alt_max, float(z.max()))
@@ -243,7 +245,8 @@ class _StepStats:
                 both = flying[1:] & flying[:-1]
                 if both.any():
                     dv = self.vel[s + 1 : j + 1] - self.vel[s:j]
-                    dv2 = np.einsum("bnj,bnj->bn", dv, dv)[both]
+                    dv2 = np.einsum("bnj,bnj->bn", dv, dv)
+                    np.copyto(dv2, 0.0, where=~both)
                     self.max_acc = max(self.max_acc, math.sqrt(float(dv2.max())) / self.dt)
             self.vel[0], self.z[0] = self.vel[j], self.z[j]
             self.have_prev, self.j = True, 0

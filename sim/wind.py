@@ -53,6 +53,14 @@ __all__ = [
 ]
 
 
+def _add_outer(out: F64, s: F64, v: F64) -> None:
+    """out += s ⊗ v for s (N,) and v (3,), column by column (contiguous for a
+    column-major ``out``; a broadcast (N, 1)·(3,) product is several times slower)."""
+    for j in range(3):
+        if v[j] != 0.0:
+            out[:, j] += s * v[j]
+
+
 class WindComponent(Protocol):
     def velocity(self, t: float, pos: F64) -> F64: ...
 
@@ -87,7 +95,7 @@ class SteadyWind:
         prof = np.maximum(pos[:, 2], z0)
         prof *= 1.0 / z0
         np.log(prof, out=prof)
-        out += np.multiply.outer(prof, v * (1.0 / math.log(10.0 / z0)))
+        _add_outer(out, prof, v * (1.0 / math.log(10.0 / z0)))
 
 
 @dataclass
@@ -103,7 +111,7 @@ class SineGust:
 
     def add_to(self, out: F64, t: float, pos: F64) -> None:
         s = np.sin(2 * math.pi * self.hz * t + self.phase)
-        out += np.multiply.outer(s, self.amp * self.direction)
+        _add_outer(out, s, self.amp * self.direction)
 
 
 @dataclass

@@ -202,6 +202,8 @@ async def main() -> None:
             "stats": {
                 "agents": [agent_stats(a, ln, a.cfg.sysid in killed) for a, ln in made],
                 "cpu_s": time.process_time(),
+                "cpu_user_s": os.times().user,  # of which in Python (user) / the kernel (sys)
+                "cpu_sys_s": os.times().system,
                 "errors": errors,
                 "gc": GC.summary(),
             }

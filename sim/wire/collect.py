@@ -128,6 +128,10 @@ def collect(
         "mqtt_connects": {str(a["sysid"]): a["mqtt_connects"] for a in agents},
         "errors": errors,
         "gc_pauses": [w.get("gc") for w in worker_stats],
+        "worker_cpu_user_sys_s": [
+            [round(w.get("cpu_user_s", 0.0), 2), round(w.get("cpu_sys_s", 0.0), 2)]
+            for w in worker_stats
+        ],
         "first_misses_t_s": {
             str(a["sysid"]): [round(u - start, 2) for u, _ in a["miss_at"][:10]]
             for a in agents

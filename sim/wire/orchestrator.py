@@ -204,10 +204,11 @@ async def _fly(run: _Run) -> dict[str, Any]:
         track_path = run.work / "track.npz"
         await sitl.send({"stop": {"out": str(track_path)}})
         sitl_stats = await sitl.expect("stopped", 60)
-        worker_stats = []
+        # All workers stop at once: each may wait (bounded) for its agents' clean-up,
+        # and one after the other those waits added up under load.
         for w in workers:
             await w.send({"stop": True})
-            worker_stats.append(await w.expect("stats", 60))
+        worker_stats = list(await asyncio.gather(*(w.expect("stats", 60) for w in workers)))
         run.say("vehicles and agents stopped")
     broker_cpu = broker_child.cpu_s if broker_child else None
     return collect(

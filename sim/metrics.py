@@ -38,8 +38,12 @@ class ErrorStats:
         e = err.ravel()
         self.count += int(e.size)
         self.sum_sq += float(np.einsum("i,i->", e, e))  # not BLAS: see sim.rehearsal
-        self.max = max(self.max, float(e.max()))
-        self._buf.append(np.minimum(e * (1.0 / _BIN), _BINS).astype(np.int32))
+        top = float(e.max())
+        self.max = max(self.max, top)
+        b = e * (1.0 / _BIN)
+        if top >= _BINS * _BIN:
+            np.minimum(b, _BINS, out=b)
+        self._buf.append(b.astype(np.intp))  # bincount's own index type: no second cast
         self._buffered += int(e.size)
         if self._buffered >= self.batch:
             self._flush()

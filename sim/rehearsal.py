@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
@@ -172,12 +171,13 @@ def _fleet_rows(rows: int, n: int) -> np.ndarray:
 
 class _ErrorRows:
     """Tracking and formation errors of ``rows`` steps, reduced per batch: each step
-    stores x − r (one copy); norms, the edges' sparse product and the histograms
-    run once per batch."""
+    stores x − r (one copy); norms, the per-edge differences and the histograms run
+    once per batch."""
 
-    def __init__(self, n: int, rows: int, inc: csr_matrix | None) -> None:
+    def __init__(self, n: int, rows: int, edges: np.ndarray) -> None:
         self.err = _fleet_rows(rows, n)
-        self.inc, self.rows, self.j = inc, rows, 0
+        self.rows, self.j = rows, 0
+        self.a, self.b = edges[:, 0].copy(), edges[:, 1].copy()
         self.track, self.form = ErrorStats(), ErrorStats()
 
     def add(self, pos: np.ndarray, ref_pos: np.ndarray) -> None:
@@ -190,13 +190,13 @@ class _ErrorRows:
         j = self.j
         if not j:
             return
-        e = self.err[:j]
-        self.track.add(np.sqrt(np.einsum("bnj,bnj->bn", e, e)))
-        if self.inc is not None:
-            n = e.shape[1]
-            de = self.inc @ e.transpose(1, 0, 2).reshape(n, j * 3)  # (E, j·3)
-            de = de.reshape(-1, j, 3)
-            self.form.add(np.sqrt(np.einsum("ebj,ebj->be", de, de)))
+        et = self.err[:j].transpose(0, 2, 1)  # (j, 3, N), contiguous along the drones
+        self.track.add(np.sqrt(np.einsum("bjn,bjn->bn", et, et)))
+        if self.a.size:
+            # (x_i − r_i) − (x_j − r_j) per edge (i, j), gathered along the drone axis.
+            de = et.take(self.a, axis=2)
+            de -= et.take(self.b, axis=2)
+            self.form.add(np.sqrt(np.einsum("bje,bje->be", de, de)))
         self.j = 0
 
 
@@ -342,23 +342,10 @@ def rehearse(
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
     fence_breaches = alt_breaches = 0
     edges = graph.edges
-    # Formation errors x_i − r_i − (x_j − r_j) per edge as one sparse product.
-    inc = (
-        csr_matrix(
-            (
-                np.tile([1.0, -1.0], edges.shape[0]),
-                edges.ravel(),
-                np.arange(0, 2 * edges.shape[0] + 1, 2),
-            ),
-            shape=(edges.shape[0], n),
-        )
-        if edges.size
-        else None
-    )
     blocks = _Blocks(cs, dt, steps)
     rows = _block(n)
     stats = _StepStats(n, rows, dt)
-    errors = _ErrorRows(n, rows, inc)
+    errors = _ErrorRows(n, rows, edges)
     sep = SeparationTracker()
     tick = max(1, steps // 100)
     r = 0

@@ -1,8 +1,8 @@
 """Streaming metrics for rehearsals: O(N·k) memory whatever the show's length.
 
 Error distributions are kept as 1 mm histograms (exact RMS and max, p95 to 1 mm);
-samples are buffered and binned in batches (one ``bincount`` per ~1 M values,
-not per step). Also: point-in-polygon for the geofence.
+samples are buffered and binned in batches (one ``bincount`` per ~1 M values, or
+per call once a call brings 100 k, not per step). Also: point-in-polygon for the geofence.
 """
 
 from __future__ import annotations
@@ -43,16 +43,24 @@ class ErrorStats:
         b = e * (1.0 / _BIN)
         if top >= _BINS * _BIN:
             np.minimum(b, _BINS, out=b)
-        self._buf.append(b.astype(np.intp))  # bincount's own index type: no second cast
+        idx = b.astype(np.intp)  # bincount's own index type: no second cast
+        if idx.size >= _BINS:  # big enough to bin on its own: no copy into a batch
+            self._bin(idx)
+            return
+        self._buf.append(idx)
         self._buffered += int(e.size)
         if self._buffered >= self.batch:
             self._flush()
 
     def _flush(self) -> None:
         if self._buf:
-            self.hist += np.bincount(np.concatenate(self._buf), minlength=_BINS + 1)
+            self._bin(np.concatenate(self._buf))
             self._buf.clear()
             self._buffered = 0
+
+    def _bin(self, idx: np.ndarray) -> None:
+        counts = np.bincount(idx)  # as long as the largest bin used, not all 100 m
+        self.hist[: counts.size] += counts
 
     def quantile(self, q: float) -> float:
         if self.count == 0:

@@ -330,8 +330,10 @@ def rehearse(
     if not cfg.record:
         n_rec = 0
     rec_t = np.zeros(n_rec)
-    rec_p = np.zeros((n_rec, n, 3), dtype=np.float32)
-    rec_r = np.zeros((n_rec, n, 3), dtype=np.float32)
+    # Axis-major (T, 3, N) memory seen as (T, N, 3): a column-major fleet row copies in
+    # (and casts to float32) contiguously.
+    rec_p = np.zeros((n_rec, 3, n), dtype=np.float32).transpose(0, 2, 1)
+    rec_r = np.zeros((n_rec, 3, n), dtype=np.float32).transpose(0, 2, 1)
     rec_rms = np.zeros(n_rec)
     rec_est = np.zeros((n_rec, 6))
     rec_dist = np.zeros((n_rec, 3))

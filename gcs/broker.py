@@ -59,13 +59,33 @@ class EmbeddedBroker:
         )
         await asyncio.wait_for(self._broker.start(), 10)
 
-    async def stop(self) -> None:
-        if self._broker is not None:
-            broker, self._broker = self._broker, None
-            try:
-                await asyncio.wait_for(broker.shutdown(), 5)
-            except TimeoutError:  # amqtt 0.12 can hang while clients are still connected
-                log.warning("embedded broker on port %d did not stop in 5 s", self.port)
+    async def stop(self, timeout_s: float = 5.0) -> None:
+        """Shut the broker down; returns within about ``2 * timeout_s`` whatever amqtt does.
+
+        amqtt 0.12 can hang in shutdown while a client is still connected (a session's
+        reader never signals that it stopped), and it swallows a cancellation that lands
+        in a writer's close, so ``asyncio.wait_for`` (which waits for the cancelled
+        coroutine to finish) could wait for ever there: the GCS's lifespan never ended
+        and a test stuck in it until pytest's timeout. Here the shutdown is waited for
+        ``timeout_s``, then cancelled again and again until it stops."""
+        if self._broker is None:
+            return
+        broker, self._broker = self._broker, None
+        task = asyncio.ensure_future(broker.shutdown())
+        done, _ = await asyncio.wait({task}, timeout=timeout_s)
+        if done:
+            task.result()
+            return
+        log.warning("embedded broker on port %d did not stop in %.0f s", self.port, timeout_s)
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout_s
+        while not task.done() and loop.time() < end:
+            task.cancel()  # again: an earlier cancellation may have been swallowed
+            await asyncio.wait({task}, timeout=0.05)
+        if not task.done():
+            log.warning("embedded broker on port %d ignores cancellation", self.port)
+        elif not task.cancelled() and task.exception() is not None:
+            log.warning("embedded broker shutdown failed: %r", task.exception())
 
     async def __aenter__(self) -> EmbeddedBroker:
         await self.start()

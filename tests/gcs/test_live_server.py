@@ -17,7 +17,10 @@ from gcs.settings import BrokerUrl, Settings
 from tests.gcs.agents import SimAgent, running_agents
 from tests.gcs.conftest import AUTH, TOKEN
 
-pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
+# The waits below are bounded one by one (30 s start-up: the GCS's start-up collection
+# walks the whole heap of a long pytest process; 30 s shutdown), so a stall fails with
+# where it stalled instead of running into pytest's timeout.
+pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(120)]
 
 
 async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
@@ -30,7 +33,7 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
     )
     task = asyncio.create_task(server.serve())
     try:
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(30):
             while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
                 await asyncio.sleep(0.02)
         agent = SimAgent(5, (1.0, 2.0, 0.0))
@@ -50,5 +53,11 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
                 assert r.json()["battery"] == 0.95
                 assert (await c.get("/docs", timeout=5)).status_code == 200
     finally:
+        # not wait_for: it waits for a cancelled task to finish, however long that takes
         server.should_exit = True
-        await asyncio.wait_for(task, 15)
+        done, _ = await asyncio.wait({task}, timeout=20)
+        if not done:
+            server.force_exit = True  # stop waiting for connections and background tasks
+            done, _ = await asyncio.wait({task}, timeout=10)
+        assert done, f"uvicorn did not stop in 30 s; it waits in {task.get_stack(limit=3)}"
+        task.result()

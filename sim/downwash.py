@@ -104,7 +104,7 @@ class DownwashModel:
         adz = np.abs(d[:, 2])
         near = (np.hypot(d[:, 0], d[:, 1]) < p.r0 + (adz + m) * tan + m) & (adz < p.dz_max + m)
         self._pairs = pairs[near]
-        self._pos_ref = pos.copy()
+        self._pos_ref = pos.copy(order="K")
         self.refreshes += 1
 
     def _stale(self, t: float, pos: F64) -> bool:

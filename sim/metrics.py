@@ -146,7 +146,7 @@ class SeparationTracker:
 
     def _refresh(self, pos: F64, mask: np.ndarray | None) -> tuple[float, int, int]:
         out = self._full(pos, mask)
-        self._ref = pos.copy()
+        self._ref = pos.copy(order="K")
         n = pos.shape[0]
         if n < 2:
             self._pairs, self._cut = np.zeros((0, 2), dtype=np.int64), 0.0

@@ -335,19 +335,27 @@ class DrydenField:
     def _weights(self, pos: F64) -> tuple[np.ndarray, F64]:
         """Corner rows (8, N) and trilinear weights (8, N) renormalised by √Σw²."""
         nx, ny, nz = self._shape
-        g = (pos - self._origin) / np.array([self.dx, self.dx, self.dz])
-        hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
-        np.clip(g, 0.0, hi - 1e-9, out=g)
-        i0 = np.floor(g).astype(np.int64)
-        f = (g - i0).T
+        # Axis-major (3, N): every operation below runs along contiguous drone rows.
+        g = pos.T - self._origin[:, None]
+        g *= 1.0 / np.array([[self.dx], [self.dx], [self.dz]])
+        hi = np.array([[nx - 1], [ny - 1], [nz - 1]], dtype=np.float64) - 1e-9
+        np.maximum(g, 0.0, out=g)
+        np.minimum(g, hi, out=g)
+        i0 = g.astype(np.int64)  # g ≥ 0: truncation is the floor
+        f = g
+        f -= i0
         n = pos.shape[0]
         wa = np.empty((2, 3, n))  # weight of the lower and the upper node, per axis
         np.subtract(1.0, f, out=wa[0])
         wa[1] = f
+        # Σ over corners of (wx·wy·wz)² = Π over axes of (w_lo² + w_hi²): normalising
+        # each axis's pair normalises the corner weights (on 3N values, not 8N).
+        norm = np.einsum("kan,kan->an", wa, wa)
+        np.sqrt(norm, out=norm)
+        wa /= norm
         # Corner weights w = wx·wy·wz, corner-major (8, N), corners ordered (cx, cy, cz).
         w = (wa[:, None, None, 0] * wa[None, :, None, 1] * wa[None, None, :, 2]).reshape(8, n)
-        w /= np.sqrt(np.einsum("cn,cn->n", w, w))
-        base = (i0[:, 0] * ny + i0[:, 1]) * nz + i0[:, 2]
+        base = (i0[0] * ny + i0[1]) * nz + i0[2]
         idx = _corner_offsets(ny, nz)[:, None] + base
         return idx, w
 

@@ -171,6 +171,11 @@ async def main() -> None:
         a.cfg.sysid: asyncio.create_task(a.run(), name=f"agent-{a.cfg.sysid}") for a, _ in made
     }
     killed: set[int] = set()
+    # Everything built so far (libraries, agents, links) lives to the end: out of the
+    # collector's sight, a full collection no longer walks it (a 45 ms pause at 50 agents
+    # per worker, two deadlines missed by every agent of the worker).
+    gc.collect()
+    gc.freeze()
     emit({"running": {"cpu_s": time.process_time()}})
     try:
         async for msg in inbox:

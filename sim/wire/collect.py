@@ -103,6 +103,9 @@ def collect(
         "cpu_per_tick_ms_p50": round(float(np.median([lp["cpu_p50_ms"] for lp in loops])), 3)
         if loops
         else None,
+        # Misses per second of show time (negative: take-off before t = 0), from the first
+        # 200 misses each agent noted: where in the flight the deadlines were lost.
+        "by_show_second": _by_second(agents, start),
     }
     sent = sum(a["nbr_sent"] for a in agents)
     acc = sum(a["nbr_accepted"] for a in agents)
@@ -220,6 +223,17 @@ def _fault_effects(run: _Run, tr: Track, report: dict[str, Any]) -> list[dict[st
             }
         )
     return out
+
+
+def _by_second(agents: list[dict[str, Any]], start: float | None) -> dict[str, int]:
+    if start is None:
+        return {}
+    counts: dict[int, int] = {}
+    for a in agents:
+        for utc, _ in a["miss_at"]:
+            k = int(np.floor(utc - start))
+            counts[k] = counts.get(k, 0) + 1
+    return {str(k): counts[k] for k in sorted(counts)}
 
 
 def _rms(x: np.ndarray) -> float | None:

@@ -9,11 +9,22 @@ wind field (:mod:`sim.wind`: steady + shear, Dryden turbulence, 1-cosine gusts,
 Actuator time constants are spread across the fleet (``tau_spread``).
 
 Hot path: no Python loop over drones. The show is evaluated in blocks of
-steps (one vectorised call per block), neighbour arrays are gathered with
-``take``, error histograms are binned in batches, the planned separation is
-computed once per show (:func:`planned_separation`, shareable across a
-comparison) and the flown one at ``separation_hz``. Metrics stream;
-positions are recorded decimated for plots.
+steps (one vectorised call per block; a rigid formation as broadcast views),
+the consensus sums are one sparse product, errors and per-step maxima are
+stored per step and reduced (norms, edge differences, histograms) once per
+batch of steps, the planned separation is computed once per show
+(:func:`planned_separation`, shareable across a comparison) and the flown one
+at ``separation_hz``. Metrics stream; positions are recorded decimated for plots.
+
+Speed conventions. Fleet arrays (N, 3) are column-major (F-order: the plant's
+state, the show samples, the controller's working arrays, the wind buffer), so
+that per-axis operations and (N, 1) broadcasts run over contiguous memory; a
+C-order (N, 3) operand in the mix makes numpy fall back to short strided loops
+(2–5× slower per operation). The plant is stepped in place and read without
+copies (``state(copy=False)``). No BLAS call is left in the loop (einsum
+instead of matmul/dot): on a small shared machine a multithreaded BLAS's
+spinning worker threads cost more than these small products gain. Pass
+``phases`` to :func:`rehearse` for the CPU time per phase.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from sim.downwash import DownwashModel
@@ -101,3 +103,129 @@ def test_multirotor_step_is_rk4() -> None:
         np.testing.assert_allclose(plant.vel, ref.vel, rtol=0, atol=1e-11)
         np.testing.assert_array_equal(plant.on_ground, ref.on_ground)
     assert plant.on_ground.any()
+
+
+def _to_command_polar(
+    vel_c: np.ndarray,
+    chi_prev: np.ndarray,
+    dt: float,
+    lim: Any,
+    hover: float,
+    speed_xy: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The plain computation to_command replaced: polar round trip of every drone."""
+    from shared.frames import polar_from_velocity, velocity_from_polar, wrap_angle
+
+    v, gamma, chi = polar_from_velocity(vel_c, chi_hold=chi_prev, min_xy=1e-3)
+    vxy = v * np.cos(gamma)
+    max_step = np.where(speed_xy > hover, lim.max_accel * dt / np.maximum(speed_xy, 1e-9), np.inf)
+    want = wrap_angle(chi - chi_prev)
+    dchi = np.clip(want, -max_step, max_step)
+    chi_lim = wrap_angle(chi_prev + dchi)
+    vxy_c = vxy * np.maximum(np.cos(want - dchi), 0.0)
+    vz = v * np.sin(gamma)
+    speed, gamma_c = np.hypot(vxy_c, vz), np.arctan2(vz, vxy_c)
+    return velocity_from_polar(speed, gamma_c, chi_lim), chi_lim
+
+
+def test_to_command_matches_the_polar_round_trip() -> None:
+    from shared.control.gains import CommandLimits
+    from shared.control.saturation import to_command
+
+    rng = np.random.default_rng(3)
+    lim = CommandLimits(max_accel=2.0)
+    n = 400
+    for k in range(20):
+        vel_c = rng.normal(0.0, 2.0, (n, 3))
+        vel_c[: n // 10, :2] *= 1e-4  # some too slow to define a course: held
+        chi_prev = rng.uniform(-np.pi, np.pi, n)
+        speed_xy = rng.uniform(0.0, 4.0, n)
+        cmd = to_command(vel_c, chi_prev, 0.02 * (k + 1), lim, 0.3, speed_xy)
+        want_v, want_chi = _to_command_polar(vel_c, chi_prev, 0.02 * (k + 1), lim, 0.3, speed_xy)
+        np.testing.assert_allclose(cmd.velocity(), want_v, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.cos(cmd.chi - want_chi), 1.0, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cmd.speed, np.linalg.norm(want_v, axis=1), atol=1e-12)
+
+
+def test_track_lags_equal_the_rotation_form() -> None:
+    """apply(c) = T·diag(τ_v, τ_χ, τ_γ)·Tᵀ·c with T the (forward, right, up) axes."""
+    from dataclasses import replace
+
+    from shared.control.dsc import _TrackLags
+    from shared.control.gains import Gains
+
+    rng = np.random.default_rng(5)
+    n = 300
+    vel = np.asfortranarray(rng.normal(0.0, 1.0, (n, 3)))
+    vel[:20] *= 1e-5  # near hover: isotropic
+    vel[20:30, :2] = 0.0  # straight up or down: north by convention
+    c = rng.normal(0.0, 1.0, (n, 3))
+    for g in (Gains(), replace(Gains(), tau_chi=0.25)):
+        lags = _TrackLags.of(vel, g)
+        t = np.stack((lags.fwd, lags.right, lags.up), axis=2)  # columns f, r, u
+        speed = np.linalg.norm(vel, axis=1)
+        blend = np.clip(speed / g.hover_speed, 0.0, 1.0)
+        taus = np.column_stack(
+            (
+                np.full(n, g.tau_v),
+                g.tau_v + blend * (g.tau_chi - g.tau_v),
+                g.tau_v + blend * (g.tau_gamma - g.tau_v),
+            )
+        )
+        for inverse in (False, True):
+            d = 1.0 / taus if inverse else taus
+            want = np.einsum("nij,nj,nkj,nk->ni", t, d, t, c)
+            np.testing.assert_allclose(lags.apply(c, inverse=inverse), want, atol=1e-12)
+
+
+def test_fleet_and_gathered_neighbour_sums_agree() -> None:
+    """The rehearsal's sparse consensus term is the agent's per-drone gathered one."""
+    from shared.control.types import FleetState, Reference
+    from shared.topology import graph_from_edges
+
+    rng = np.random.default_rng(6)
+    n = 60
+    edges = [(0, 1, 1.0), (0, 7, 0.5)] + [
+        (i, j, 1.0) for i in range(1, n) for j in (i + 1, i + 5) if j <= n
+    ]
+    g = graph_from_edges(n, edges)
+    pos, vel = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    rp, rv = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    z = np.zeros((n, 3))
+    ref = Reference(rp, rv, z, np.zeros(3), np.zeros(3), z, z)
+    fleet = g.fleet_inputs(pos, vel, rp, rv).consensus_term(2.5)
+    gathered = g.inputs(FleetState(pos, vel), ref).consensus_term(2.5)
+    np.testing.assert_allclose(fleet, gathered, rtol=0, atol=1e-12)
+
+
+def test_turbulence_lattice_run_is_the_banks_stepped() -> None:
+    """The blocked, fused lattice run equals stepping each filter bank one step at a time."""
+    import copy
+
+    from sim.turbulence import LEVELS_W20, DrydenField
+
+    def make(seed: int) -> DrydenField:
+        box = ((0.0, 0.0), (30.0, 30.0))
+        east = np.array([0.0, 1.0, 0.0])
+        rng = np.random.default_rng(seed)
+        return DrydenField(LEVELS_W20["moderate"], 6.0, east, rng, bounds=box, top=40.0)
+
+    field = make(8)
+    field.velocity(0.0, np.zeros((2, 3)))  # builds the lattice
+    banks = copy.deepcopy(field._banks)
+    rng = copy.deepcopy(field.rng)
+    rows = field._run(5)
+    for r in range(5):
+        for b in banks:
+            b.step(rng)
+        np.testing.assert_allclose(rows[r], np.stack([b.out() for b in banks]), atol=1e-12)
+    # lattice steps are exact; in between a fixed drone's value moves linearly
+    pos = np.array([[7.0, 9.0, 12.0]])
+    f2 = make(9)
+    vals = np.array([f2.velocity(0.02 * k, pos)[0] for k in range(11)])
+    np.testing.assert_allclose(
+        vals[1:5] - vals[0], np.outer(np.arange(1, 5) / 5, vals[5] - vals[0]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        vals[6:10] - vals[5], np.outer(np.arange(1, 5) / 5, vals[10] - vals[5]), atol=1e-12
+    )

@@ -264,6 +264,8 @@ class DrydenField:
             self._t0 = t
         x = (t - self._t0) / self.update_dt
         k = math.floor(x + 1e-9)
+        if k < self._table_k0:
+            raise ValueError(f"turbulence queried at t = {t} s, before the lattice's steps kept")
         a, d = self._a, self._d
         if k != self._k or a is None or d is None or a.shape != pos.shape:
             a, d = self._interval(k, pos)

@@ -526,6 +526,13 @@ def _explain(r: dict[str, Any], top: int) -> None:
         )
 
 
+def _ours(r: dict[str, Any], a: argparse.Namespace) -> float:
+    """Cores this benchmark's processes used in a phase (GCS, publishers, broker, poller,
+    hogs); the machine's busy cores minus this is the other work on the machine."""
+    ld = r["load"]
+    return float(ld["gcs"] + r["pub_cpu"] + ld["mosq"] + r["poll_cpu"] / a.seconds + ld["hogs"])
+
+
 def _report(r: dict[str, Any], a: argparse.Namespace) -> None:
     ld, w = r["load"], r["watch"]
     if r["hz"]:
@@ -547,7 +554,7 @@ def _report(r: dict[str, Any], a: argparse.Namespace) -> None:
         f"poller {r['poll_cpu'] / a.seconds:.0%}, hogs {ld['hogs']:.0%}"
     )
     psi = "n/a" if ld["psi"] is None else f"{ld['psi']:.0%}"
-    ours = ld["gcs"] + r["pub_cpu"] + ld["mosq"] + r["poll_cpu"] / a.seconds + ld["hogs"]
+    ours = _ours(r, a)
     print(
         f"  machine: load average {ld['la'][0][0]:.2f} -> {ld['la'][1][0]:.2f}, "
         f"CPU busy {ld['busy']:.2f} of {os.cpu_count()} cores (ours ~{ours:.2f}, "
@@ -703,7 +710,7 @@ async def main(a: argparse.Namespace) -> None:
         print(
             f"    steady phase: load average {steady['load']['la'][1][0]:.2f}, CPU pressure "
             f"{'n/a' if psi is None else f'{psi:.0%}'}, others ~"
-            f"{max(0.0, steady['load']['busy'] - steady['load']['gcs']):.2f} cores beside the GCS"
+            f"{max(0.0, steady['load']['busy'] - _ours(steady, a)):.2f} cores of other work"
         )
         rate = high["ingested"] / a.seconds
         hl = high["load"]

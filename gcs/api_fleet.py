@@ -14,8 +14,9 @@ from gcs.schemas import DeliveryOut
 from gcs.service import GcsService, NotFound
 from shared.fleet_protocol import CommandKind
 
-router = APIRouter(tags=["fleet"])
 __all__ = ["refresh_fleet_json", "router"]
+
+router = APIRouter(tags=["fleet"])
 SysIdPath = Annotated[int, Path(ge=1, le=65535)]
 
 
@@ -102,5 +103,8 @@ async def refresh_fleet_json(
             else:
                 for _ in registry.rebuild_json_steps(chunk):
                     await asyncio.sleep(0)
+                # vehicles appearing one after another must not make this a busy loop
+                # (a read still gets a new vehicle at once: it builds the body itself)
+                await asyncio.sleep(registry.json_max_age_s / 10)
     finally:
         registry.json_refresher = False

@@ -13,11 +13,19 @@ from sim.wire.faults import Kill
 __all__ = ["WireConfig", "default_workers", "show_params"]
 
 
+AGENTS_PER_WORKER = 25
+
+
 def default_workers(n: int) -> int:
-    """Agent processes: one per core (at most 6, never more than drones). More processes
-    than cores only time-slice the agents' ticks (a 50 Hz tick preempted for a slice is
-    late); within a worker the agents' phases are spread over the period instead."""
-    return max(1, min(n, os.cpu_count() or 1, 6))
+    """Agent processes: one per core, and more for large fleets (one per 25 agents, at
+    most two per core, at most 6; never more than drones). Within a worker the agents'
+    tick phases are spread over the period. Measured at 100 drones on this 2-core
+    machine with other jobs running (load 3-4): 2 workers missed 8.9-15 % of deadlines,
+    4 workers 0.9-2.9 % (10 % once) at the same CPU per drone: a worker of 25 agents has
+    half the tick burst of one of 50, and a process preempted by another job delays
+    fewer agents."""
+    cores = os.cpu_count() or 1
+    return max(1, min(n, 6, 2 * cores, max(cores, -(-n // AGENTS_PER_WORKER))))
 
 
 def show_params(show: Show, flavour: str) -> dict[str, float]:

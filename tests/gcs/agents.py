@@ -21,6 +21,8 @@ class SimAgent:
     clock_offset_ms: float = 2.0
     led: tuple[int, int, int] | None = None  # live LED colour reported (None: not reported)
     link: MqttLink | None = None
+    stopping: bool = False
+    """set by :func:`running_agents` before it cancels the agent"""
 
     async def run(self, port: int, hz: float = 20.0) -> None:
         async with MqttLink(self.sysid, "127.0.0.1", port) as link:
@@ -44,7 +46,12 @@ class SimAgent:
                     await link.ack(cmd.command_id, True)
 
     async def _publish(self, link: MqttLink, hz: float) -> None:
-        while True:
+        # ``while not stopping``, not ``while True``: on a busy machine aiomqtt's publish
+        # waits for paho's send confirmation in ``asyncio.wait_for``, which on Python
+        # 3.11 drops a cancellation that arrives as the confirmation does; this loop then
+        # published on for ever while the TaskGroup around it waited (the GCS tests'
+        # 60 s pytest timeouts: test_flow and test_live_server hung in running_agents)
+        while not self.stopping:
             await link.publish_state(
                 AgentStatus(
                     sysid=self.sysid,
@@ -75,8 +82,14 @@ async def running_agents(agents: list[SimAgent], port: int) -> AsyncIterator[lis
     try:
         yield agents
     finally:
+        for a in agents:
+            a.stopping = True
         for t in tasks:
             t.cancel()
         for t in tasks:
+            # cancel again until it ends: one cancellation may be lost (see _publish)
+            while not t.done():
+                await asyncio.wait({t}, timeout=1.0)
+                t.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await t

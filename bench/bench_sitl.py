@@ -3,6 +3,7 @@
     MAVLINK20=1 .venv/bin/python bench/bench_sitl.py                 # all three parts
     MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --floor         # pymavlink floor only
     MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --n 50,100,200 --seconds 5
+    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --n 100 --agent   # as under --wire
 
 1. pymavlink floor: µs to pack / to parse one message of each streamed type.
 2. Real-time runs: N vehicles at real time (speedup 1, default stream rates), with a
@@ -54,17 +55,37 @@ def floor(repeat: int = 20000) -> dict[str, tuple[float, float]]:
     return out
 
 
-def _gcs(ports: list[int], seconds: float, conn: Connection) -> None:
-    """A GCS on one socket: heartbeat every port at 1 Hz, count datagrams for ``seconds``."""
+def _gcs(ports: list[int], seconds: float, conn: Connection, agent: bool = False) -> None:
+    """A GCS on one socket: heartbeat every port at 1 Hz, count datagrams for ``seconds``.
+
+    ``agent``: act as the companion agents of a ``--wire`` rehearsal instead: ask each
+    vehicle for the agent's stream rates (``companion.pymavlink_fc.STREAM_RATES_HZ``)
+    and stream a velocity setpoint to each at 25 Hz."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 << 20)
     s.bind(("127.0.0.1", 0))
-    s.settimeout(0.05)
+    s.settimeout(0.005 if agent else 0.05)
     codec: Any = mav.MAVLink(None, srcSystem=255, srcComponent=190)
     hb = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(codec)
+    setpoints: list[bytes] = []
+    if agent:
+        from companion.pymavlink_fc import STREAM_RATES_HZ
+
+        for i, p in enumerate(ports):
+            for mid, hz in STREAM_RATES_HZ.items():
+                iv = 1e6 / hz if hz > 0 else -1.0
+                cmd = mav.MAVLink_command_long_message(i + 1, 1, 511, 0, mid, iv, 0, 0, 0, 0, 0)
+                s.sendto(cmd.pack(codec), ("127.0.0.1", p))
+        setpoints = [
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, i + 1, 1, 1, 0xDC7, 0, 0, 0, 0.1, 0.2, -0.1, 0, 0, 0, 0, 0
+            ).pack(codec)
+            for i in range(len(ports))
+        ]
     conn.send("ready")
     start = time.monotonic()
     next_hb = start
+    next_sp = start
     counting_from = start + 1.0  # let every vehicle learn its peer first
     count = 0
     while True:
@@ -73,6 +94,10 @@ def _gcs(ports: list[int], seconds: float, conn: Connection) -> None:
             for p in ports:
                 s.sendto(hb, ("127.0.0.1", p))
             next_hb += 1.0
+        if setpoints and now >= next_sp:
+            for p, sp in zip(ports, setpoints, strict=True):
+                s.sendto(sp, ("127.0.0.1", p))
+            next_sp += 0.04
         if now >= counting_from + seconds:
             break
         try:
@@ -85,12 +110,12 @@ def _gcs(ports: list[int], seconds: float, conn: Connection) -> None:
     conn.send(count / seconds)
 
 
-async def realtime(n: int, seconds: float, links: int) -> dict[str, float]:
-    cfg = FleetConfig(n=n, base_port=0, gcs_base_port=0, gcs_link=links == 2)
+async def realtime(n: int, seconds: float, links: int, agent: bool = False) -> dict[str, float]:
+    cfg = FleetConfig(n=n, base_port=0, gcs_base_port=0, gcs_link=links == 2 and not agent)
     async with SimFleet(cfg) as fleet:
-        ports = fleet.api_ports + (fleet.gcs_ports if links == 2 else [])
+        ports = fleet.api_ports + (fleet.gcs_ports if links == 2 and not agent else [])
         parent, child = mp.Pipe()
-        proc = mp.get_context("spawn").Process(target=_gcs, args=(ports, seconds, child))
+        proc = mp.get_context("spawn").Process(target=_gcs, args=(ports, seconds, child, agent))
         proc.start()
         loop = asyncio.get_running_loop()
         await loop.run_in_executor(None, parent.recv)  # "ready"
@@ -103,7 +128,14 @@ async def realtime(n: int, seconds: float, links: int) -> dict[str, float]:
         dropped = fleet.stats.dropped_steps - st0[1]
         rate = float(await loop.run_in_executor(None, parent.recv))
         proc.join(5)
-    expected = sum(DEFAULT_RATES_HZ.values()) * n * links
+    if agent:
+        from companion.pymavlink_fc import STREAM_RATES_HZ
+
+        tick = cfg.tick_hz
+        got = {m: min(hz, tick) for m, hz in STREAM_RATES_HZ.items()}
+        expected = sum({**DEFAULT_RATES_HZ, **got}.values()) * n
+    else:
+        expected = sum(DEFAULT_RATES_HZ.values()) * n * links
     sim_s = s1 - s0
     return {
         "n": n,
@@ -129,6 +161,11 @@ def main() -> None:
     ap.add_argument("--n", default="50,100,200,254", help="fleet sizes (≤ 254 per process)")
     ap.add_argument("--seconds", type=float, default=5.0, help="measured wall seconds per run")
     ap.add_argument("--links", type=int, choices=(1, 2), default=2, help="links with a GCS")
+    ap.add_argument(
+        "--agent",
+        action="store_true",
+        help="one link per vehicle as in --wire: the agent's stream rates, setpoints at 25 Hz",
+    )
     args = ap.parse_args()
 
     print(f"pymavlink floor ({mav.__name__}; fastcrc {'on' if _fastcrc() else 'off'}):")
@@ -147,15 +184,25 @@ def main() -> None:
     )
     if args.floor:
         return
-    print(f"\nreal-time runs ({args.links} link(s) per vehicle with a GCS, {args.seconds} s each):")
+    what = (
+        "1 link per vehicle with an agent (its stream rates, 25 Hz setpoints)"
+        if args.agent
+        else f"{args.links} link(s) per vehicle with a GCS"
+    )
+    print(f"\nreal-time runs ({what}, {args.seconds} s each):")
     best = 0
     last: dict[str, float] | None = None
     for n in (int(x) for x in args.n.split(",")):
-        r = asyncio.run(realtime(n, args.seconds, args.links))
+        r = asyncio.run(realtime(n, args.seconds, args.links, args.agent))
         ok = holds(r)
         best = n if ok else best
         last = r if ok else last
-        floor_share = pack_per_link_s * args.links / 1e6 / (r["cpu_us_per_vehicle_s"] / 1e6)
+        floor_share = (
+            pack_per_link_s
+            * (1 if args.agent else args.links)
+            / 1e6
+            / (r["cpu_us_per_vehicle_s"] / 1e6)
+        )
         print(
             f"  N={n:4d}: CPU {r['cpu_share'] * 100:5.1f} % of a core, "
             f"{r['cpu_us_per_vehicle_s']:6.0f} µs per vehicle-second "

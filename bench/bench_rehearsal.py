@@ -42,6 +42,7 @@ from shared.control.types import FleetState, NeighbourInputs, Reference
 from shared.show import parse_show
 from shared.show.evaluate import compile_show
 from shared.topology import build_graph
+from sim.generate import generate
 from sim.plant import make_plant
 from sim.rehearsal import RehearsalConfig, rehearse
 from tests.test_rehearsal_compare import _hover_show
@@ -82,6 +83,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--budget", type=float, default=120.0, help="CPU s per size (estimated)")
     ap.add_argument("--threads", default="1", help="OPENBLAS_NUM_THREADS (0: leave it)")
+    ap.add_argument("--morph", type=int, nargs="*", default=[1000], help="grid-show sizes")
     ap.add_argument("--loop-drones", type=int, default=100)
     args = ap.parse_args()
     blas = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
@@ -115,6 +117,18 @@ def main() -> None:
     print(f"{'N':>6} " + " ".join(f"{p:>10}" for p in PHASES))
     for n, b in breakdown.items():
         print(f"{n:>6} " + " ".join(f"{b.get(p, 0.0):10.3f}" for p in PHASES))
+    if args.morph:
+        print("\ngenerated grid show (morphing shapes, turning structure), same settings")
+        print(f"{'N':>6} {'show s':>7} {'cpu s':>7} {'× cpu':>7} {'ms/step':>8}")
+    for n in args.morph:
+        show = parse_show(generate("grid", n))
+        c0 = time.process_time()
+        rehearse(show, RehearsalConfig(wind="moderate", tau_spread=0.3))
+        cpu = time.process_time() - c0
+        steps = show.duration * RATE
+        print(f"{n:>6} {show.duration:7.0f} {cpu:7.1f} {show.duration / cpu:7.1f} "
+              f"{1000 * cpu / steps:8.3f}")  # fmt: skip
+        sys.stdout.flush()
     m = args.loop_drones
     loop = per_drone_loop(m, 50)
     vec = rates.get(m)

@@ -22,6 +22,9 @@ def _hover_show(n: int, duration: float = 12.0) -> dict[str, Any]:
     cols = int(np.ceil(np.sqrt(n)))
     k = np.arange(n)
     grid = np.column_stack(((k // cols) * 2.5, (k % cols) * 2.5, np.zeros(n))).round(3).tolist()
+    # Climb at about 0.8 m/s, but hold at 40 m: a long benchmark show stays inside its
+    # own altitude limit and the turbulence lattice.
+    alt = round(min(0.4 * duration, 40.0), 3)
     return {
         "format": "skyform-show/1",
         "name": f"hover {n}",
@@ -33,8 +36,8 @@ def _hover_show(n: int, duration: float = 12.0) -> dict[str, Any]:
             "orientation": "keyframes",
             "keyframes": [
                 {"t": 0.0, "pos": [0, 0, 0], "heading_deg": 0},
-                {"t": duration / 2, "pos": [0, 0, 0.4 * duration], "heading_deg": 0},
-                {"t": duration, "pos": [0, 0, 0.4 * duration], "heading_deg": 0},
+                {"t": min(duration / 2, alt / 0.8), "pos": [0, 0, alt], "heading_deg": 0},
+                {"t": duration, "pos": [0, 0, alt], "heading_deg": 0},
             ],
         },
         "formations": {"interp": "smooth", "keyframes": [{"t": 0.0, "offsets": grid}]},

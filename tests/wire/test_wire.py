@@ -33,14 +33,23 @@ BAND_M = 0.10  # |wire − fast| airborne tracking RMS [m]
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _no_wire_children() -> list[str]:
-    left = []
+def _wire_processes() -> dict[int, str]:
+    """This venv's wire worker processes now running, by pid."""
+    found = {}
     for p in psutil.process_iter(["cmdline"]):
         argv = p.info["cmdline"] or []
         cmd = " ".join(argv)
         if "-m sim.wire." in cmd and argv[0] == sys.executable:  # ours, not another checkout's
-            left.append(cmd)
-    return left
+            found[p.pid] = cmd
+    return found
+
+
+def _no_wire_children(before: dict[int, str]) -> list[str]:
+    """Wire workers that appeared since ``before`` and are still there: orphans of the
+    run under test (a worker that outlives its parent is re-parented, so a scan of the
+    test's own children would miss exactly those). Workers that were already running —
+    a benchmark from the same checkout — are not the test's."""
+    return [cmd for pid, cmd in _wire_processes().items() if pid not in before]
 
 
 def _check_flown(r: dict[str, Any]) -> None:
@@ -60,6 +69,7 @@ async def _fly(cfg: WireConfig) -> dict[str, Any]:
 def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     """The README's command: ``make rehearse SHOW=… REHEARSE_ARGS=…`` (--wire by default)."""
     out = tmp_path / "r.json"
+    before = _wire_processes()
     env = dict(os.environ, MAVLINK20="1")
     args = f"--lead 6 --json {out}"
     proc = subprocess.run(
@@ -82,7 +92,7 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     assert r["neighbour_packets"]["loss"] < 0.05
     assert r["formation_error_m"]["rms"] < 0.15
     assert r["command_latency_ms"]["load"]["p50"] > 0
-    assert _no_wire_children() == []
+    assert _no_wire_children(before) == []
 
 
 async def test_twenty_percent_neighbour_loss_and_a_gcs_restart() -> None:
@@ -125,6 +135,7 @@ def _held() -> set[tuple[str, int]]:
 def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
     """SIGINT to the orchestrator in flight: POST /fleet/land, every vehicle down,
     every child gone, every port it had free again; exit 130."""
+    before = _wire_processes()
     env = dict(os.environ, MAVLINK20="1")
     cmd = [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--lead", "4"]
     proc = subprocess.Popen(
@@ -158,7 +169,7 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
     assert "every vehicle landed and disarmed" in text, text[-2000:]
     assert [p for p in kids if psutil.pid_exists(p)] == []
     assert ports & _held() == set()
-    assert _no_wire_children() == []
+    assert _no_wire_children(before) == []
 
 
 async def test_killed_agent_is_held_and_landed_by_its_autopilot() -> None:

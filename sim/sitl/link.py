@@ -8,21 +8,18 @@ are per link like a real autopilot's channels. Optional MAVLink 2 signing.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import socket
 import time
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.udp import Addr, UdpSocket
 from sim.sitl.inbound import decode_setpoint_frame
 from sim.sitl.telemetry import WireMessage
 
 __all__ = ["Addr", "MavlinkEndpoint", "open_endpoint"]
 
-Addr = tuple[str, int]
 MAX_PEERS = 8
 _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count from here
 
@@ -45,7 +42,7 @@ class MavlinkEndpoint:
         self._on_message = on_message
         self._peers: dict[Addr, float] = {}
         self._push = push_to
-        self.transport: _Socket | None = None
+        self.transport: UdpSocket | None = None
         self.received = 0
         self.sent = 0
         self.rejected = 0
@@ -59,7 +56,7 @@ class MavlinkEndpoint:
 
     # receiving -------------------------------------------------------------------------------
 
-    def connection_made(self, transport: _Socket) -> None:
+    def connection_made(self, transport: UdpSocket) -> None:
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
@@ -137,48 +134,6 @@ class MavlinkEndpoint:
             self.transport.close()
 
 
-class _Socket:
-    """A bound non-blocking UDP socket on the event loop. asyncio's datagram transport
-    runs one pass of the loop per datagram; a fleet's setpoint streams arrive in bursts
-    (every vehicle's agent each tick), so one readable event here drains the queue."""
-
-    def __init__(self, sock: socket.socket, proto: MavlinkEndpoint, batch: int = 64) -> None:
-        sock.setblocking(False)
-        self.sock = sock
-        self.proto = proto
-        self.batch = batch
-        self._loop = asyncio.get_running_loop()
-        self._fd = sock.fileno()
-        self._loop.add_reader(self._fd, self._ready)
-
-    def _ready(self) -> None:
-        recv = self.sock.recvfrom
-        for _ in range(self.batch):
-            try:
-                data, addr = recv(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:  # ICMP port unreachable from a departed peer: UDP is best effort
-                continue
-            self.proto.datagram_received(data, addr)
-
-    def sendto(self, data: bytes, addr: Addr) -> None:
-        with contextlib.suppress(OSError):  # full buffer or unreachable peer: lost, as UDP
-            self.sock.sendto(data, addr)
-
-    def get_extra_info(self, name: str) -> Any:
-        return self.sock.getsockname() if name == "sockname" else None
-
-    def is_closing(self) -> bool:
-        return self._fd < 0
-
-    def close(self) -> None:
-        if self._fd >= 0:
-            self._loop.remove_reader(self._fd)
-            self._fd = -1
-            self.sock.close()
-
-
 async def open_endpoint(
     host: str,
     port: int,
@@ -189,12 +144,9 @@ async def open_endpoint(
     link_id: int = 0,
 ) -> MavlinkEndpoint:
     """Bind ``host:port`` (0: the OS picks) and return the endpoint."""
-    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        sock.bind((host, port))
-    except OSError:
-        sock.close()
-        raise
     proto = MavlinkEndpoint(sysid, on_message, push_to, signing_key, link_id)
-    proto.connection_made(_Socket(sock, proto))
+    # The agent's drain-per-readable-event socket: a fleet's setpoint streams arrive in
+    # bursts (every vehicle's agent each tick), and asyncio's datagram transport would
+    # run one pass of the loop per datagram.
+    proto.connection_made(UdpSocket.bind(host, port, proto.datagram_received))
     return proto

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 from pydantic import BaseModel
 from pydantic_core import to_json
@@ -107,7 +108,7 @@ class FleetRegistry:
         """Rebuild the cached body, yielding after every ``chunk`` vehicles (so an event
         loop can serve other work between slices); the new body replaces the old one
         when the last slice is done, and ``age_s``/``online`` are as of each slice."""
-        gen, stale, v = self._gen, self._stale, self._v
+        gen, v = self._gen, self._v
         sysids = sorted(v)
         parts: list[bytes] = []
         at = self._now()
@@ -118,25 +119,7 @@ class FleetRegistry:
                 e = v.get(s)
                 if e is None:
                     continue
-                t = e.tel
-                age = max(0.0, now - e.last_seen)
-                rows.append(
-                    {
-                        "sysid": s,
-                        "state": t.state,
-                        "online": e.online and age < stale,
-                        "show_id": t.show_id,
-                        "slot": t.slot,
-                        "pos": t.pos,
-                        "battery": t.battery,
-                        "clock_offset_ms": t.clock_offset_ms,
-                        "link_quality": t.link_quality,
-                        "preflight_ok": t.preflight_ok,
-                        "led": t.led,
-                        "last_seen": e.last_seen,
-                        "age_s": age,
-                    }
-                )
+                rows.append(self._row(s, e, now))
             if rows:
                 parts.append(to_json(rows)[1:-1])
             if i + chunk < len(sysids):
@@ -155,23 +138,27 @@ class FleetRegistry:
         return [self._view(s, self._v[s], now) for s in sorted(self._v)]
 
     def _view(self, sysid: int, e: _Entry, now: float) -> VehicleView:
+        return VehicleView(**self._row(sysid, e, now))
+
+    def _row(self, sysid: int, e: _Entry, now: float) -> dict[str, Any]:
+        """One vehicle's :class:`VehicleView` fields as of ``now`` (the JSON body's row)."""
         t = e.tel
         age = max(0.0, now - e.last_seen)
-        return VehicleView(
-            sysid=sysid,
-            state=t.state,
-            online=e.online and age < self._stale,
-            show_id=t.show_id,
-            slot=t.slot,
-            pos=t.pos,
-            battery=t.battery,
-            clock_offset_ms=t.clock_offset_ms,
-            link_quality=t.link_quality,
-            preflight_ok=t.preflight_ok,
-            led=t.led,
-            last_seen=e.last_seen,
-            age_s=age,
-        )
+        return {
+            "sysid": sysid,
+            "state": t.state,
+            "online": e.online and age < self._stale,
+            "show_id": t.show_id,
+            "slot": t.slot,
+            "pos": t.pos,
+            "battery": t.battery,
+            "clock_offset_ms": t.clock_offset_ms,
+            "link_quality": t.link_quality,
+            "preflight_ok": t.preflight_ok,
+            "led": t.led,
+            "last_seen": e.last_seen,
+            "age_s": age,
+        }
 
     def not_ready(self, sysids: list[int], show_id: str, clock_bound_ms: float) -> dict[int, str]:
         """Why each of ``sysids`` may not start ``show_id`` (empty when all may)."""

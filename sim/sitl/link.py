@@ -148,5 +148,9 @@ async def open_endpoint(
     # The agent's drain-per-readable-event socket: a fleet's setpoint streams arrive in
     # bursts (every vehicle's agent each tick), and asyncio's datagram transport would
     # run one pass of the loop per datagram.
-    proto.connection_made(UdpSocket.bind(host, port, proto.datagram_received))
+    # The handler is looked up per datagram, not bound once: an endpoint's
+    # ``datagram_received`` may be replaced on the instance (the FC-link cut tests do).
+    proto.connection_made(
+        UdpSocket.bind(host, port, lambda data, addr: proto.datagram_received(data, addr))
+    )
     return proto

@@ -42,6 +42,7 @@ from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
+from shared.frames import local_to_ned3, ned_to_local3
 from shared.neighbour_packet import StateFlags
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
@@ -380,9 +381,10 @@ class Agent:
         t = self.fc.telemetry
         if self.show is None or t.pos_ned is None or t.vel_ned is None:
             return None
-        (n, e, d), (vn, ve, vd) = t.pos_ned, t.vel_ned
+        x, y, z = ned_to_local3(t.pos_ned)
         h = self.show.home_t
-        return np.array((h[0] + n, h[1] + e, h[2] - d)), np.array((vn, ve, -vd), dtype=np.float64)
+        pos = np.array((h[0] + x, h[1] + y, h[2] + z))
+        return pos, np.array(ned_to_local3(t.vel_ned), dtype=np.float64)
 
     def _reference(self, ts: float) -> Reference:
         assert self.show is not None
@@ -694,7 +696,7 @@ class Agent:
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             v = np.zeros(3)
             vx = vy = vz = 0.0
-        self.fc.send_velocity((vx, vy, -vz), 0.0)  # local (north, east, up) → NED
+        self.fc.send_velocity(local_to_ned3((vx, vy, vz)), 0.0)
         self.stats.setpoints += 1
         rgb = show.lights.due(ts, now) if show.lights is not None else None
         if rgb is not None:

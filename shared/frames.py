@@ -17,7 +17,9 @@ __all__ = [
     "F64",
     "body_to_local",
     "local_to_ned",
+    "local_to_ned3",
     "ned_to_local",
+    "ned_to_local3",
     "polar_from_velocity",
     "rotation_and_derivatives",
     "velocity_from_polar",
@@ -139,3 +141,17 @@ def local_to_ned(v: F64) -> F64:
 def ned_to_local(v: F64) -> F64:
     """NED (north, east, down) vectors → local (north, east, up)."""
     return local_to_ned(v)
+
+
+Vec3 = tuple[float, float, float]
+
+
+def local_to_ned3(v: Vec3) -> Vec3:
+    """One local (north, east, up) vector as plain floats → NED, without numpy (the
+    agent's per-tick MAVLink edge, where an array call costs more than the arithmetic)."""
+    return (v[0], v[1], -v[2])
+
+
+def ned_to_local3(v: Vec3) -> Vec3:
+    """One NED (north, east, down) vector as plain floats → local (north, east, up)."""
+    return local_to_ned3(v)

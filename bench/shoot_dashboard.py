@@ -29,7 +29,8 @@ from playwright.async_api import async_playwright
 
 import sim.wire.gcs_host as gcs_host
 from gcs.broker import free_port
-from shared.show import Show, load_show
+from shared.show import Show
+from sim.show_files import load_show
 from sim.wire.config import WireConfig
 from sim.wire.orchestrator import run_wire
 

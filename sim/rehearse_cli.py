@@ -10,11 +10,11 @@ from typing import Any
 
 from shared.control.factory import CONTROLLERS
 from shared.errors import ConfigError, SkyformError
-from shared.show import load_show
 from shared.show.evaluate import compile_show
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
 from sim.sensors import SENSORS, sensor_spec
+from sim.show_files import load_show
 from sim.verdict import judge
 from sim.wind import parse_wind
 

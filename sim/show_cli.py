@@ -15,12 +15,10 @@ from pathlib import Path
 from shared.admission import AdmissionConfig, AdmissionReport, admit_bytes, admit_files
 from shared.errors import ShowError
 from shared.importers import export_csv, import_files, import_show
-from shared.show.load import MAX_SHOW_BYTES
 from shared.show.model import Show
+from sim.show_files import read_show_source
 
 __all__ = ["register"]
-
-_MAX_FOLDER_FILES = 20_000
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -46,28 +44,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     e.set_defaults(func=run_export)
     s = sub.add_parser("schema", help="print the show format's JSON Schema")
     s.set_defaults(func=run_schema)
-
-
-def _read_folder(p: Path) -> dict[str, bytes]:
-    files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() == ".csv")
-    if len(files) > _MAX_FOLDER_FILES:
-        raise ShowError("too many CSV files", where=str(p), why=f"> {_MAX_FOLDER_FILES}")
-    return {f.name: f.read_bytes() for f in files}
-
-
-def _read(path: str) -> bytes | dict[str, bytes]:
-    p = Path(path)
-    try:
-        if p.is_dir():
-            return _read_folder(p)
-        size = p.stat().st_size
-        if size > MAX_SHOW_BYTES:
-            raise ShowError("show file too large", where=path, why=f"{size} > {MAX_SHOW_BYTES}")
-        return p.read_bytes()
-    except FileNotFoundError:
-        raise ShowError("show file not found", where=path) from None
-    except PermissionError:
-        raise ShowError("show file not readable", where=path, why="permission denied") from None
 
 
 def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
@@ -97,7 +73,7 @@ def run_validate(args: argparse.Namespace) -> int:
         else AdmissionConfig(battery_endurance=args.battery)
     )
     try:
-        raw = _read(args.show)
+        raw = read_show_source(args.show)
     except ShowError as exc:
         if args.json:
             print(
@@ -120,7 +96,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
 
 def run_import(args: argparse.Namespace) -> int:
-    raw = _read(args.src)
+    raw = read_show_source(args.src)
     imp = import_files(raw, args.src) if isinstance(raw, dict) else import_show(raw, args.src)
     Path(args.out).write_text(imp.show.model_dump_json(exclude_none=True))
     for n in imp.notes:
@@ -133,7 +109,7 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    raw = _read(args.show)
+    raw = read_show_source(args.show)
     imp = import_files(raw, args.show) if isinstance(raw, dict) else import_show(raw, args.show)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

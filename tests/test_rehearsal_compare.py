@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.show import load_show, parse_show
+from shared.show import parse_show
 from sim.cli import main
 from sim.rehearsal import RehearsalConfig, rehearse
+from sim.show_files import load_show
 
 DEFAULT = Path(__file__).resolve().parents[1] / "shows" / "default.json"
 

@@ -1,7 +1,7 @@
-"""Show files: the pydantic model (``skyform-show/1``), loading and pure evaluation."""
+"""Show files: the pydantic model (``skyform-show/1``), parsing and pure evaluation."""
 
 from shared.show.evaluate import CompiledShow, compile_show
-from shared.show.load import load_show, parse_show
+from shared.show.load import parse_show
 from shared.show.model import Show
 
-__all__ = ["CompiledShow", "Show", "compile_show", "load_show", "parse_show"]
+__all__ = ["CompiledShow", "Show", "compile_show", "parse_show"]

@@ -1,9 +1,11 @@
-"""Reading show files: JSON text → validated :class:`Show`, with errors that name the field."""
+"""Show text → validated :class:`Show`, with errors that name the field.
+
+No file I/O here: paths are read at the edge (:mod:`sim.show_files`).
+"""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
@@ -11,7 +13,7 @@ from pydantic import ValidationError
 from shared.errors import ShowError
 from shared.show.model import Show
 
-__all__ = ["MAX_SHOW_BYTES", "format_validation_error", "load_show", "parse_show"]
+__all__ = ["MAX_SHOW_BYTES", "format_validation_error", "parse_show"]
 
 MAX_SHOW_BYTES = 512 * 1024 * 1024
 
@@ -67,22 +69,3 @@ def parse_show(data: str | bytes | dict[str, Any], source: str = "<show>") -> Sh
             where=source,
             details=details,
         ) from None
-
-
-def load_show(path: str | Path) -> Show:
-    """Read and validate a show file; every failure is a :class:`ShowError`."""
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_SHOW_BYTES:
-            raise ShowError(
-                "show file too large", where=str(p), why=f"{size} bytes > {MAX_SHOW_BYTES}"
-            )
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ShowError("show file not found", where=str(p)) from None
-    except IsADirectoryError:
-        raise ShowError("expected a show file, got a directory", where=str(p)) from None
-    except PermissionError:
-        raise ShowError("show file not readable", where=str(p), why="permission denied") from None
-    return parse_show(raw, source=str(p))

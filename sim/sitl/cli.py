@@ -81,7 +81,8 @@ def _homes(args: argparse.Namespace, n: int) -> tuple[F64, GeoOrigin | None]:
         if not math.isfinite(spacing) or spacing <= 0.0:
             raise ConfigError(f"bad spacing {spacing}", where="--home-grid", why="must be > 0 m")
         return grid_homes(n, spacing), None
-    from shared.show import compile_show, load_show
+    from shared.show import compile_show
+    from sim.show_files import load_show
 
     show = load_show(args.show)
     if show.drones != n:

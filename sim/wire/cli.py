@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.errors import ConfigError, SkyformError
-from shared.show import load_show
+from sim.show_files import load_show
 from sim.wire.config import WireConfig
 from sim.wire.faults import parse_clock_offset, parse_kill
 

@@ -55,7 +55,7 @@ def hover_show(n: int = 4, duration: float = 20.0) -> dict[str, Any]:
 
 @pytest.fixture
 def default_show() -> Show:
-    from shared.show import load_show
+    from sim.show_files import load_show
 
     return load_show("shows/default.json")
 

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from shared.errors import ShowError
-from shared.show import compile_show, load_show, parse_show
+from shared.show import compile_show, parse_show
+from shared.show.load import MAX_SHOW_BYTES
 from sim.generate import KINDS, generate
+from sim.show_files import load_show
 
 from .conftest import hover_show, line_show
 
@@ -79,6 +81,13 @@ def test_not_json_and_not_object() -> None:
 def test_missing_file_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(ShowError, match="not found"):
         load_show(tmp_path / "nope.json")
+    with pytest.raises(ShowError, match="got a directory"):
+        load_show(tmp_path)
+    big = tmp_path / "big.json"
+    with big.open("wb") as fh:  # sparse: the size is refused before anything is read
+        fh.truncate(MAX_SHOW_BYTES + 1)
+    with pytest.raises(ShowError, match="too large"):
+        load_show(big)
 
 
 @pytest.mark.parametrize("kind", ["demo", "ring"])

@@ -90,7 +90,8 @@ SHOW = Path(__file__).resolve().parents[2] / "shows" / "default.json"
 
 @pytest.mark.skipif(not SHOW.exists(), reason="no example show")
 def test_homes_from_a_show(capsys: pytest.CaptureFixture[str]) -> None:
-    from shared.show import compile_show, load_show
+    from shared.show import compile_show
+    from sim.show_files import load_show
 
     show = load_show(SHOW)
     args = build_parser().parse_args(["sim", "-n", str(show.drones), "--show", str(SHOW)])

@@ -22,7 +22,7 @@ from typing import Any
 import psutil
 import pytest
 
-from shared.show import load_show
+from sim.show_files import load_show
 from sim.wire import WireConfig, run_wire
 from sim.wire.faults import Kill, parse_clock_offset, parse_kill
 

@@ -1,0 +1,58 @@
+"""Show files on disk (the file edge of every CLI): bytes in, errors that name the path.
+
+:mod:`shared.show` validates text it is given and never touches the file system;
+this module is where a path becomes bytes. Every failure is a :class:`ShowError`
+naming the path (not found, a directory where a file was expected, unreadable,
+larger than :data:`MAX_SHOW_BYTES`), which the CLI prints as one line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from shared.errors import ShowError
+from shared.show import Show, parse_show
+from shared.show.load import MAX_SHOW_BYTES
+
+__all__ = ["MAX_FOLDER_FILES", "load_show", "read_show_bytes", "read_show_source"]
+
+MAX_FOLDER_FILES = 20_000
+
+
+def read_show_bytes(path: str | Path) -> bytes:
+    """The bytes of one show file, refused above :data:`MAX_SHOW_BYTES` before reading."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if p.is_dir():
+            raise ShowError("expected a show file, got a directory", where=str(p))
+        if size > MAX_SHOW_BYTES:
+            raise ShowError(
+                "show file too large", where=str(p), why=f"{size} bytes > {MAX_SHOW_BYTES}"
+            )
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise ShowError("show file not found", where=str(p)) from None
+    except IsADirectoryError:
+        raise ShowError("expected a show file, got a directory", where=str(p)) from None
+    except PermissionError:
+        raise ShowError("show file not readable", where=str(p), why="permission denied") from None
+
+
+def read_show_source(path: str | Path) -> bytes | dict[str, bytes]:
+    """A show file's bytes, or a Skybrush CSV folder as ``{file name: bytes}``."""
+    p = Path(path)
+    if not p.is_dir():
+        return read_show_bytes(p)
+    try:
+        files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() == ".csv")
+    except PermissionError:
+        raise ShowError("show folder not readable", where=str(p), why="permission denied") from None
+    if len(files) > MAX_FOLDER_FILES:
+        raise ShowError("too many CSV files", where=str(p), why=f"> {MAX_FOLDER_FILES}")
+    return {f.name: read_show_bytes(f) for f in files}
+
+
+def load_show(path: str | Path) -> Show:
+    """Read and validate a skyform JSON show file; every failure is a :class:`ShowError`."""
+    return parse_show(read_show_bytes(path), source=str(path))

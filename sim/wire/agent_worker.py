@@ -48,6 +48,7 @@ class CountingLoopStats(LoopStats):
         self.missed = 0
         self.worst = 0.0
         self.miss_at: list[tuple[float, float]] = []  # (UTC, late s) of the first misses
+        self.miss_by_s: dict[int, int] = {}  # every miss, counted per whole UTC second
 
     def jitter(self, s: float) -> None:
         super().jitter(s)
@@ -56,15 +57,20 @@ class CountingLoopStats(LoopStats):
         self.ticks += 1
         self.worst = max(self.worst, s)
         if s >= self.period:
-            self.missed += 1
-            if len(self.miss_at) < 200:
+            self._miss(1)
+            if len(self.miss_at) < 10:
                 self.miss_at.append((time.time(), s))
 
     def skip(self, ticks: int) -> None:
         super().skip(ticks)
         if self.flying():
             self.ticks += ticks
-            self.missed += ticks
+            self._miss(ticks)
+
+    def _miss(self, count: int) -> None:
+        self.missed += count
+        k = int(time.time())
+        self.miss_by_s[k] = self.miss_by_s.get(k, 0) + count
 
 
 class TimedMqttLink(MqttLink):
@@ -135,6 +141,7 @@ def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str
         "skipped": ls.skipped,
         "worst_late_ms": ls.worst * 1e3,
         "miss_at": ls.miss_at,
+        "miss_by_s": ls.miss_by_s,
         "loop": ls.summary(),
         "setpoints": agent.stats.setpoints,
         "track_err_rms": (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -103,8 +104,8 @@ def collect(
         "cpu_per_tick_ms_p50": round(float(np.median([lp["cpu_p50_ms"] for lp in loops])), 3)
         if loops
         else None,
-        # Misses per second of show time (negative: take-off before t = 0), from the first
-        # 200 misses each agent noted: where in the flight the deadlines were lost.
+        # Every miss per second of show time (negative: take-off before t = 0): where in
+        # the flight the deadlines were lost.
         "by_show_second": _by_second(agents, start),
     }
     sent = sum(a["nbr_sent"] for a in agents)
@@ -230,9 +231,11 @@ def _by_second(agents: list[dict[str, Any]], start: float | None) -> dict[str, i
         return {}
     counts: dict[int, int] = {}
     for a in agents:
-        for utc, _ in a["miss_at"]:
-            k = int(np.floor(utc - start))
-            counts[k] = counts.get(k, 0) + 1
+        # Keys are whole UTC seconds (JSON made them strings); a bin straddles two show
+        # seconds, and goes to the one it starts in.
+        for utc, c in a["miss_by_s"].items():
+            k = math.floor(int(utc) - start)
+            counts[k] = counts.get(k, 0) + int(c)
     return {str(k): counts[k] for k in sorted(counts)}
 
 

@@ -15,7 +15,8 @@
    shared/control) and the rest (the agent's own I/O and glue), and the ratio to the
    floor. Target: under 500 µs per tick.
 3. Loop jitter at 50 Hz: the agent's own deadline scheduler (``Agent._control_loop``)
-   for ``--seconds`` with the same work fed at 50 Hz; p50 / p99 ms late.
+   for ``--seconds`` with the same work fed at 50 Hz; p50 / p99 ms late, and the tick's
+   thread CPU there (higher than in 2. on a VM: a tick after a 20 ms sleep runs cold).
 """
 
 from __future__ import annotations

@@ -551,13 +551,15 @@ class Agent:
                 k += skip  # fell behind: skip, do not spiral (each skipped deadline missed)
                 self.loop_stats.skip(skip)
             start = self.mono()
+            cpu0 = time.thread_time()
             self.loop_stats.jitter(start - target)
             # The observers and filters integrate the time that really passed: a late
             # tick integrated as one nominal period would read as a disturbance.
             dt = period if last is None else min(max(start - last, 0.5 * period), 5 * period)
             last = start
             await self._tick(dt)
-            self.loop_stats.cpu(self.mono() - start)
+            # CPU, not wall time: on a shared board a preempted tick is not a costly one.
+            self.loop_stats.cpu(time.thread_time() - cpu0)
 
     async def _tick(self, dt: float) -> None:
         show = self.show

@@ -16,7 +16,7 @@ HEADER = (
 
 
 class LoopStats:
-    """Deadline jitter and CPU per tick over the last ``keep`` ticks [s]."""
+    """Deadline jitter (wall) and CPU (this thread's) per tick over the last ``keep`` ticks [s]."""
 
     def __init__(self, keep: int = 3000) -> None:
         self._jit: deque[float] = deque(maxlen=keep)

@@ -14,7 +14,7 @@ from shared.show.evaluate import compile_show
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
 from sim.sensors import SENSORS, sensor_spec
-from sim.show_files import load_show
+from sim.show_files import import_path
 from sim.verdict import judge
 from sim.wind import parse_wind
 
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "Exit 0 when the safety verdict passes (with --compare: judged on smdo-dsc), 1 when it "
         "fails, 2 on bad input (unreadable show, bad option).",
     )
-    p.add_argument("show", help="show file (skyform-show/1 JSON)")
+    p.add_argument("show", help="show: skyform-show/1 JSON, Skybrush .skyc, CSV ZIP or CSV folder")
     p.add_argument("--fast", action="store_true", help="fast vectorised mode (the default)")
     p.add_argument("--controller", default="smdo-dsc", choices=CONTROLLERS)
     p.add_argument("--compare", action="store_true", help="run every controller, same wind")
@@ -82,13 +82,18 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.spread < 1.0:
         raise ConfigError("spread out of range", where="--spread", why="0 ≤ spread < 1")
     sensor_spec(args.sensor, args.latency)
-    show = load_show(args.show)
+    imp = import_path(args.show)
+    show = imp.show
+    if imp.format != "json":
+        print(f"{args.show}: rehearsing its skyform conversion ({imp.format})", file=sys.stderr)
+    for note in imp.notes:
+        print(f"note: {note}", file=sys.stderr)
     # --- full-stack rehearsal (issue 8) ---
     if getattr(args, "wire", False) and not args.fast:
         from sim.wire.cli import run_wire_cli, too_big_for_wire
 
         if not too_big_for_wire(args, show.drones):
-            return run_wire_cli(args)
+            return run_wire_cli(args, imp)
     # --- end full-stack rehearsal ---
     parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     names = list(CONTROLLERS) if args.compare else [args.controller]

@@ -11,10 +11,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from shared.errors import ShowError
-from shared.show import Show, parse_show
+from shared.importers import Imported, import_files, import_show
+from shared.show import Show
 from shared.show.load import MAX_SHOW_BYTES
 
-__all__ = ["MAX_FOLDER_FILES", "load_show", "read_show_bytes", "read_show_source"]
+__all__ = [
+    "MAX_FOLDER_FILES",
+    "import_path",
+    "load_show",
+    "read_show_bytes",
+    "read_show_source",
+]
 
 MAX_FOLDER_FILES = 20_000
 
@@ -53,6 +60,15 @@ def read_show_source(path: str | Path) -> bytes | dict[str, bytes]:
     return {f.name: read_show_bytes(f) for f in files}
 
 
+def import_path(path: str | Path) -> Imported:
+    """Read and convert a show in any format skyform reads: skyform JSON, a Skybrush
+    ``.skyc``, a Skybrush CSV ZIP or a folder of CSVs (detected from the bytes)."""
+    src = read_show_source(path)
+    if isinstance(src, dict):
+        return import_files(src, str(path))
+    return import_show(src, str(path))
+
+
 def load_show(path: str | Path) -> Show:
-    """Read and validate a skyform JSON show file; every failure is a :class:`ShowError`."""
-    return parse_show(read_show_bytes(path), source=str(path))
+    """:func:`import_path`'s validated show; every failure is a :class:`ShowError`."""
+    return import_path(path).show

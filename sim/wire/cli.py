@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.errors import ConfigError, SkyformError
-from sim.show_files import load_show
+from shared.importers import Imported
 from sim.wire.config import WireConfig
 from sim.wire.faults import parse_clock_offset, parse_kill
 
@@ -89,12 +89,19 @@ def too_big_for_wire(args: argparse.Namespace, drones: int) -> bool:
     return True
 
 
-def run_wire_cli(args: argparse.Namespace) -> int:
+def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
+    """Fly ``imp`` (the show ``args.show`` read and converted) through the whole stack."""
     from sim.wire.orchestrator import run_wire
 
     cfg = wire_config(args)
-    show = load_show(args.show)
-    text = Path(args.show).read_bytes()
+    show = imp.show
+    # What the GCS is given: the operator's own file when it is skyform JSON, else the
+    # conversion that flies (a CSV folder has no single file to upload).
+    text = (
+        Path(args.show).read_bytes()
+        if imp.format == "json"
+        else show.model_dump_json(exclude_none=True).encode()
+    )
     # Ctrl-C lands the fleet (run_wire), also where SIGINT came in ignored (a
     # background job): the children live in their own sessions and never see it.
     signal.signal(signal.SIGINT, signal.default_int_handler)

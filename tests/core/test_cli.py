@@ -63,3 +63,22 @@ def test_console_script_runs_make_rehearse_equivalent(tmp_path: Path) -> None:
     mk = Path("Makefile").read_text()
     assert "skyform rehearse $(SHOW)" in mk
     assert "SHOW   ?= shows/default.json" in mk
+
+
+def test_rehearse_takes_a_skyc_as_validate_does(tmp_path: Path, capsys) -> None:
+    from tests.admission.builders import skyc_bytes
+
+    show = tmp_path / "four.skyc"
+    show.write_bytes(skyc_bytes())
+    out = tmp_path / "r.json"
+    assert main(["rehearse", str(show), "--fast", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["drones"] == 4
+    assert rep["tracking_error_m"]["rms"] < 0.1
+    assert "rehearsing its skyform conversion (skyc)" in capsys.readouterr().err
+    broken = tmp_path / "broken.skyc"
+    broken.write_bytes(b"not a zip")
+    assert main(["rehearse", str(broken), "--fast"]) == 2
+    err = capsys.readouterr().err
+    assert "a .skyc must be a ZIP archive" in err
+    assert "Traceback" not in err

@@ -81,7 +81,7 @@ def test_not_json_and_not_object() -> None:
 def test_missing_file_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(ShowError, match="not found"):
         load_show(tmp_path / "nope.json")
-    with pytest.raises(ShowError, match="got a directory"):
+    with pytest.raises(ShowError, match="no CSV files"):  # a folder is a Skybrush CSV show
         load_show(tmp_path)
     big = tmp_path / "big.json"
     with big.open("wb") as fh:  # sparse: the size is refused before anything is read

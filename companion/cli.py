@@ -16,7 +16,7 @@ from companion.autopilot import parse_fc_url
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
-from shared.errors import ConfigError
+from shared.errors import ConfigError, ShowError
 from shared.show.load import parse_show
 
 __all__ = ["parse_start", "register", "run"]
@@ -118,9 +118,13 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
             "standalone needs --show and --slot", where="skyform agent", why="or --mqtt"
         )
     try:
-        text = Path(args.show).read_text()
+        raw = Path(args.show).read_bytes()
     except OSError as exc:
         raise ConfigError("cannot read the show", where=args.show, why=exc.strerror or "") from None
+    try:  # the show id and key are hashes of this text: every agent must read it alike
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ShowError("not UTF-8 text", where=args.show, why=str(exc)) from None
     parse_show(text, source=args.show)  # bad show: ShowError, exit 2
     start = parse_start(args.start_at, time.time()) if args.start_at else None
     try:

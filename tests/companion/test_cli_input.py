@@ -1,4 +1,4 @@
-"""`skyform agent --mqtt`: broker URLs are parsed by the same code as the GCS's."""
+"""`skyform agent` bad input: broker URLs (parsed by the same code as the GCS's) and show files."""
 
 from __future__ import annotations
 
@@ -26,3 +26,27 @@ def test_broker_url_parts() -> None:
     assert parse_mqtt("mqtt://10.0.0.2").port == 1883
     with pytest.raises(ConfigError):
         parse_mqtt("http://x")
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (b"\xff\xfe\x00bad", "not UTF-8 text"),
+        (b"{nope", "not valid JSON"),
+        (b'{"format": "skyform-show/1"}', "drones: Field required"),
+        (None, "cannot read the show"),  # a directory
+    ],
+)
+def test_bad_standalone_show_is_a_clean_error(
+    tmp_path, content: bytes | None, expected: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    show = tmp_path
+    if content is not None:
+        show = tmp_path / "show.json"
+        show.write_bytes(content)
+    fc = "udpout://127.0.0.1:9"
+    code = main(["agent", "--sysid", "1", "--fc", fc, "--show", str(show), "--slot", "0"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert expected in err
+    assert "Traceback" not in err

@@ -78,6 +78,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run)
 
 
+def _check_log_dir(path: Path) -> None:
+    """Create the log folder now and prove it writable: a log that cannot be opened
+    must stop the agent before it flies, not in the middle of its start-up."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".skyform-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(
+            "cannot write the log folder", where=f"--log-dir {path}", why=exc.strerror or str(exc)
+        ) from None
+
+
 def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
     from companion.neighbours import AUTO_BASE_PORT
 
@@ -88,6 +102,12 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         "auto" if args.peers == "auto" else load_peers(args.peers)
     )
     bind = _bind(args.bind) if args.bind else ("0.0.0.0", AUTO_BASE_PORT + args.sysid)
+    if not (math.isfinite(args.max_clock_offset) and args.max_clock_offset > 0.0):
+        raise ConfigError(
+            "bad --max-clock-offset", where=str(args.max_clock_offset), why="seconds, > 0"
+        )
+    if args.log_dir is not None:
+        _check_log_dir(args.log_dir)
     cfg = AgentConfig(
         sysid=args.sysid, fc=fc, api=args.api, autopilot=args.autopilot, bind=bind, peers=peers,
         rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,
@@ -125,7 +145,9 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ShowError("not UTF-8 text", where=args.show, why=str(exc)) from None
-    parse_show(text, source=args.show)  # bad show: ShowError, exit 2
+    show = parse_show(text, source=args.show)  # bad show: ShowError, exit 2
+    if not 1 <= args.slot <= show.drones:
+        raise ConfigError("bad --slot", where=str(args.slot), why=f"the show has 1..{show.drones}")
     start = parse_start(args.start_at, time.time()) if args.start_at else None
     try:
         key = bytes.fromhex(args.key) if args.key else b"skyform:" + text.encode()

@@ -50,3 +50,23 @@ def test_bad_standalone_show_is_a_clean_error(
     err = capsys.readouterr().err
     assert expected in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "expected"),
+    [
+        (["--slot", "0"], "bad --slot at 0 (the show has 1..10)"),
+        (["--slot", "11"], "bad --slot at 11"),
+        (["--slot", "1", "--log-dir", "/proc/no-such/dir"], "cannot write the log folder"),
+        (["--slot", "1", "--max-clock-offset", "nan"], "bad --max-clock-offset"),
+    ],
+)
+def test_bad_standalone_options_stop_before_flying(
+    extra: list[str], expected: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fc = "udpout://127.0.0.1:9"
+    code = main(["agent", "--sysid", "1", "--fc", fc, "--show", "shows/default.json", *extra])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert expected in err
+    assert "Traceback" not in err

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import secrets
+import socket
+import sqlite3
 import sys
 from pathlib import Path
 from typing import Any
@@ -70,6 +72,32 @@ def settings_from_args(args: argparse.Namespace) -> Any:
     )
 
 
+def _check_db(path: Path) -> None:
+    """Open the database (creating it if new) before serving: a path that cannot be
+    opened, or a file that is not a database, is refused untouched, not a traceback."""
+    from gcs.store import Store
+
+    try:
+        Store(path).close()
+    except sqlite3.Error as exc:
+        raise ConfigError(
+            "cannot open the GCS database", where=f"--db {path}", why=str(exc)
+        ) from None
+
+
+def _check_listen(host: str, port: int) -> None:
+    """Bind the HTTP address once before uvicorn does, for a message naming the option."""
+    try:
+        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+        with socket.socket(family, kind, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(addr)
+    except OSError as exc:
+        raise ConfigError(
+            "cannot listen", where=f"--host {host} --port {port}", why=exc.strerror or str(exc)
+        ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -77,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs.broker import _port_taken
 
     settings = settings_from_args(args)
+    _check_db(settings.db)
+    _check_listen(args.host, args.port)
     if settings.mqtt.embedded and _port_taken(settings.mqtt.host, settings.mqtt.port):
         raise ConfigError(
             f"port {settings.mqtt.port} is taken",

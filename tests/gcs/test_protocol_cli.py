@@ -68,3 +68,32 @@ def test_cli_settings(tmp_path: pytest.TempPathFactory) -> None:
         settings_from_args(_args("--token-file", "/nonexistent/token"))
     with pytest.raises(ConfigError, match="out of range"):
         settings_from_args(_args("--port", "0", "--token", "abcdefgh1"))
+
+
+def test_cli_refuses_what_it_cannot_serve_before_serving(
+    tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    from sim.cli import main
+
+    not_a_db = tmp_path / "notes.sqlite"
+    not_a_db.write_bytes(b"an operator's notes, not a database\n" * 10)
+    before = not_a_db.read_bytes()
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        ok_db = ["--db", str(tmp_path / "ok.sqlite")]
+        cases = [
+            (["--port", str(port), *ok_db], "cannot listen at --host 127.0.0.1 --port"),
+            (["--host", "no-such-host.invalid", *ok_db], "cannot listen"),
+            (["--db", str(not_a_db)], "file is not a database"),
+            (["--db", str(tmp_path / "no" / "dir" / "x.sqlite")], "cannot open the GCS database"),
+        ]
+        for argv, expected in cases:
+            assert main(["gcs", "--token", "abcdefgh1", *argv]) == 2, argv
+            err = capsys.readouterr().err
+            assert expected in err
+            assert "Traceback" not in err
+    assert not_a_db.read_bytes() == before  # refused, and left as it was

@@ -82,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.spread < 1.0:
         raise ConfigError("spread out of range", where="--spread", why="0 ≤ spread < 1")
     sensor_spec(args.sensor, args.latency)
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError("seed out of range", where="--seed", why="0 ≤ seed < 2**63")
+    if args.animate:
+        _check_animation_path(args.animate)
     imp = import_path(args.show)
     show = imp.show
     if imp.format != "json":
@@ -140,6 +144,23 @@ def run(args: argparse.Namespace) -> int:
         else:
             _write(lambda: Path(args.json).write_text(text + "\n"), args.json)
     return 0 if verdict["pass"] else 1
+
+
+def _check_animation_path(path: str) -> None:
+    """Refuse an animation format before the rehearsal runs, not after it."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".gif":
+        return
+    if suffix == ".mp4":
+        from matplotlib import animation
+
+        if animation.writers.is_available("ffmpeg"):
+            return
+        raise ConfigError("an .mp4 needs ffmpeg, which is not installed", where="--animate",
+                          why="install ffmpeg, or write a .gif")  # fmt: skip
+    raise ConfigError(
+        f"unknown animation format {suffix or '(none)'!r}", where="--animate", why=".gif or .mp4"
+    )
 
 
 def _write(fn: Any, where: str) -> None:

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from shared.admission import AdmissionConfig, AdmissionReport, admit_bytes, admit_files
-from shared.errors import ShowError
+from shared.errors import ConfigError, ShowError
 from shared.importers import export_csv, import_files, import_show
 from shared.show.model import Show
 from sim.show_files import read_show_source
@@ -67,6 +69,8 @@ def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
 
 
 def run_validate(args: argparse.Namespace) -> int:
+    if args.battery is not None and not (math.isfinite(args.battery) and args.battery > 0):
+        raise ConfigError("bad battery endurance", where="--battery", why="seconds, > 0")
     cfg = (
         AdmissionConfig()
         if args.battery is None
@@ -98,7 +102,7 @@ def run_validate(args: argparse.Namespace) -> int:
 def run_import(args: argparse.Namespace) -> int:
     raw = read_show_source(args.src)
     imp = import_files(raw, args.src) if isinstance(raw, dict) else import_show(raw, args.src)
-    Path(args.out).write_text(imp.show.model_dump_json(exclude_none=True))
+    _write(args.out, lambda: Path(args.out).write_text(imp.show.model_dump_json(exclude_none=True)))
     for n in imp.notes:
         print(f"note: {n}", file=sys.stderr)
     print(
@@ -109,15 +113,29 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.dt) and 0.001 <= args.dt <= 60.0):
+        raise ConfigError("bad sample period", where="--dt", why="0.001..60 s")
     raw = read_show_source(args.show)
     imp = import_files(raw, args.show) if isinstance(raw, dict) else import_show(raw, args.show)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     files = export_csv(imp.show, args.frame, args.dt)
-    for name, data in files.items():
-        (out / name).write_bytes(data)
+
+    def write_all() -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        for name, data in files.items():
+            (out / name).write_bytes(data)
+
+    _write(str(out), write_all)
     print(f"{args.show} → {out}/: {len(files)} CSV files ({args.frame.upper()}, {args.dt} s)")
     return 0
+
+
+def _write(where: str, fn: Callable[[], object]) -> None:
+    try:
+        fn()
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        raise ConfigError("cannot write the output", where=where, why=why) from None
 
 
 def run_schema(args: argparse.Namespace) -> int:

@@ -56,6 +56,12 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _seed(seed: int) -> int:
+    if not 0 <= seed < 2**63:
+        raise ConfigError("seed out of range", where="--seed", why="0 ≤ seed < 2**63")
+    return seed
+
+
 def _addr(spec: str) -> Addr:
     host, sep, port = spec.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -159,7 +165,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         speedup=float(args.speedup),
         rate_scale=float(args.rate_scale),
         wind=args.wind,
-        seed=int(args.seed),
+        seed=_seed(args.seed),
         gcs_out=_addr(args.gcs_out) if args.gcs_out else None,
         signing_key=_key(args.signing_key),
         gps_delay_s=float(args.gps_delay),

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from sim.cli import main
 
 from .conftest import hover_show
@@ -82,3 +84,26 @@ def test_rehearse_takes_a_skyc_as_validate_does(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert "a .skyc must be a ZIP archive" in err
     assert "Traceback" not in err
+
+
+BAD_OPTIONS = [
+    (["rehearse", "shows/default.json", "--seed", "-1"], "seed out of range"),
+    (["rehearse", "shows/default.json", "--animate", "x.avi"], "unknown animation format"),
+    (["sim", "--seed", "-1", "--duration", "0.1"], "seed out of range"),
+    (["validate", "shows/default.json", "--battery", "-5"], "bad battery endurance"),
+    (["validate", "shows/default.json", "--battery", "nan"], "bad battery endurance"),
+    (["export", "shows/default.json", "--out", "{tmp}/csv", "--dt", "0"], "bad sample period"),
+    (["export", "shows/default.json", "--out", "/proc/no/such"], "cannot write the output"),
+    (["import", "shows/default.json", "--out", "/proc/no/such.json"], "cannot write the output"),
+]
+
+
+@pytest.mark.parametrize(("argv", "expected"), BAD_OPTIONS)
+def test_bad_options_are_refused_before_any_work(
+    argv: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert expected in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "csv").exists()

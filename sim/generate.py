@@ -46,7 +46,7 @@ def _ground_grid(n: int, spacing: float) -> F64:
 
 def _word(text: str, n: int, spacing: float) -> F64:
     """n points on the word's bitmap in the vertical (right, up) plane, ≥ spacing apart."""
-    for f in range(1, 12):
+    for f in range(1, 40):
         pts = []
         for li, ch in enumerate(text):
             rows = _FONT[ch]
@@ -69,6 +69,53 @@ def _ring(n: int, radius: float, vertical: bool = True) -> F64:
     if vertical:
         return np.column_stack((np.zeros(n), radius * np.cos(a), radius * np.sin(a)))
     return np.column_stack((radius * np.cos(a), radius * np.sin(a), np.zeros(n)))
+
+
+_ONE_RING_MAX = 200
+"""Up to this many drones a ring is one circle; beyond, concentric circles (a target),
+so that its size grows as √N and the morphs into it stay short at any fleet size."""
+
+
+def _rings(n: int, gap: float, inner: float, vertical: bool = True) -> F64:
+    """``n`` points on concentric circles ``gap`` apart from radius ``inner`` outwards,
+    each circle filled evenly at an arc spacing of about ``gap`` (share ∝ circumference)."""
+    radii: list[float] = []
+    cap = 0
+    r = inner
+    while cap < n:
+        radii.append(r)
+        cap += max(1, int(2 * math.pi * r / gap))
+        r += gap
+    rad = np.asarray(radii)
+    counts = np.floor(n * rad / rad.sum()).astype(int)
+    counts[np.argsort(-rad)[: n - int(counts.sum())]] += 1  # the remainder to the outermost
+    pts = [_ring(int(c), float(ri), vertical) for ri, c in zip(rad, counts, strict=True) if c > 0]
+    return np.concatenate(pts)
+
+
+def _ring_of(n: int, radius: float, gap: float, vertical: bool = True) -> F64:
+    """A circle of ``n`` (radius ``radius``) up to ``_ONE_RING_MAX`` drones, else a target."""
+    if n <= _ONE_RING_MAX:
+        return _ring(n, radius, vertical)
+    return _rings(n, gap, 6.0, vertical)
+
+
+def _landing_shape(homes: F64, heading_deg: float, prev: F64) -> F64:
+    """Body-frame offsets that put the structure, turned to ``heading_deg``, back on the
+    home set ``homes`` (the body offsets at heading 0), slots matched from ``prev``.
+
+    When the turned home set is the home set itself (a full turn, or a grid that looks
+    the same after a half turn) every drone lands on its own home: ``homes`` unchanged.
+    """
+    h = math.radians(heading_deg)
+    c, s = math.cos(h), math.sin(h)
+    body = homes.copy()  # body = R(χ)ᵀ · world, χ clockwise from north (x north, y east)
+    body[:, 0] = c * homes[:, 0] + s * homes[:, 1]
+    body[:, 1] = -s * homes[:, 0] + c * homes[:, 1]
+    a, b = np.round(homes, 6), np.round(body, 6)
+    if np.array_equal(a[np.lexsort(a.T[::-1])], b[np.lexsort(b.T[::-1])]):
+        return homes
+    return _match(prev, body)
 
 
 def _sphere(n: int, radius: float) -> F64:
@@ -174,12 +221,16 @@ def _show(
 def _demo(n: int) -> dict[str, Any]:
     spacing = 2.5
     grid = _ground_grid(n, spacing)
-    ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
-    arrow_r = np.linspace(-1, 1, n) * max(6.0, spacing * n / 2.2)
-    arrow = np.column_stack((np.zeros(n), arrow_r, -0.6 * np.abs(arrow_r) + 2.0))
-    arrow = _match(ring, arrow)
+    if n <= _DEMO_LINE_MAX:
+        ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
+        arrow = _match(ring, _arrow(n, spacing, _DEMO_LINE_MAX))
+        back = grid
+    else:  # a target and nested chevrons, ≈ √N across, and a matched way home
+        ring = _match(grid, _rings(n, 1.2 * spacing, 4.0))
+        arrow = _match(ring, _arrow(n, spacing, 0))
+        back = _match(arrow, grid)
     radius = float(np.abs(ring[:, 2]).max())
-    alt = max(15.0, radius + 6.0)
+    alt = max(15.0, radius + 6.0, 6.0 - float(arrow[:, 2].min()))
     # A closed loop: the structure lands where it took off, every drone on its home.
     # The picture keeps facing the audience (south of the show, looking north).
     leader = {
@@ -202,8 +253,8 @@ def _demo(n: int) -> dict[str, Any]:
         (24, ring),
         (32, arrow),
         (44, arrow),
-        (52, grid),
-        (60, grid),
+        (52, back),
+        (60, back),
     ]
     lights = [
         (0, _solid(n, (40, 40, 40))),
@@ -218,12 +269,43 @@ def _demo(n: int) -> dict[str, Any]:
     return _show("demo: ring and arrow on a curve", n, 60.0, leader, shapes, lights, 1.0)
 
 
+_DEMO_LINE_MAX = 20
+"""Up to this many drones the demo is one ring and one chevron line (the example show)."""
+
+
+def _arrow(n: int, spacing: float, line_max: int) -> F64:
+    """A chevron pointing up in the vertical (right, up) plane: one line of ``n`` up to
+    ``line_max`` drones, else nested chevrons 1.5·``spacing`` apart, ≈ √N wide."""
+    # m drones a row spread over ≈ 2.3·m m; rows 1.5·spacing apart: m ≈ 1.65 rows is square.
+    rows = 1 if n <= line_max else math.ceil(math.sqrt(n / 1.65))
+    counts = [n // rows + (1 if i < n % rows else 0) for i in range(rows)]
+    pts = []
+    for i, m in enumerate(counts):
+        half = max(6.0, spacing * m / 2.2) if rows == 1 else spacing * m / 2.2
+        r = np.linspace(-1, 1, m) * half
+        pts.append(np.column_stack((np.zeros(m), r, -0.6 * np.abs(r) + 2.0 - i * 1.5 * spacing)))
+    out = np.concatenate(pts)
+    if rows > 1:
+        out[:, 2] -= out[:, 2].mean()
+    return out
+
+
+def _ring_radius(n: int, spacing: float = 2.5) -> float:
+    return max(6.0, spacing * n / (2 * math.pi) * 1.25)
+
+
 def _ring_show(n: int) -> dict[str, Any]:
     spacing = 2.5
-    radius = max(6.0, spacing * n / (2 * math.pi) * 1.25)
-    ground = _ring(n, radius, vertical=False)
-    ring = _ring(n, radius, vertical=True)
+    radius = _ring_radius(n, spacing)
+    ground = _ring_of(n, radius, 1.25 * spacing, vertical=False)
+    ring = _ring_of(n, radius, 1.25 * spacing, vertical=True)
+    radius = float(np.abs(ring[:, 2]).max())
     alt = radius + 8.0
+    # One full turn in 30 s up to the one-circle size; a bigger target turns less, its rim
+    # at the speed of a 200-drone ring's (else the whole show stretches to keep it).
+    turn: float = (
+        360 if n <= _ONE_RING_MAX else round(360.0 * _ring_radius(_ONE_RING_MAX) / radius, 1)
+    )
     leader = {
         "interp": "smooth",
         "orientation": "keyframes",
@@ -231,12 +313,13 @@ def _ring_show(n: int) -> dict[str, Any]:
             {"t": 0, "pos": [0, 0, 0], "heading_deg": 0},
             {"t": 12, "pos": [0, 0, alt], "heading_deg": 0},
             {"t": 20, "pos": [0, 0, alt], "heading_deg": 0},
-            {"t": 50, "pos": [0, 0, alt], "heading_deg": 360},
-            {"t": 58, "pos": [0, 0, alt], "heading_deg": 360},
-            {"t": 70, "pos": [0, 0, 0], "heading_deg": 360},
+            {"t": 50, "pos": [0, 0, alt], "heading_deg": turn},
+            {"t": 58, "pos": [0, 0, alt], "heading_deg": turn},
+            {"t": 70, "pos": [0, 0, 0], "heading_deg": turn},
         ],
     }
-    shapes = [(0, ground), (12, ground), (20, ring), (50, ring), (58, ground), (70, ground)]
+    back = _landing_shape(ground, turn, ring)
+    shapes = [(0, ground), (12, ground), (20, ring), (50, ring), (58, back), (70, back)]
     lights = [
         (0, _solid(n, (30, 30, 30))),
         (12, _solid(n, (255, 255, 255))),
@@ -253,7 +336,10 @@ def _grid_show(n: int) -> dict[str, Any]:
     grid = _ground_grid(n, spacing)
     w1 = _match(grid, _word("SKY", n, spacing))
     w2 = _match(w1, _word("FORM", n, spacing))
-    back = grid
+    # Back down onto the home grid by the same matching as every other morph: an
+    # unmatched return (slot i to its own home) crossed paths in the letters' plane
+    # (two drones 1 cm apart at 150). Drones may land on another drone's home.
+    back = _match(w2, grid)
     h = float(max(w1[:, 2].max() - w1[:, 2].min(), w2[:, 2].max() - w2[:, 2].min()))
     alt = h / 2 + 10.0
     climb = max(15.0, alt / 2.0)
@@ -309,13 +395,14 @@ def _sphere_show(n: int) -> dict[str, Any]:
         ],
     }
     t1 = climb
+    back = _landing_shape(grid, 180.0, sph)  # the leader's heading at touchdown
     shapes = [
         (0, grid),
         (t1, grid),
         (t1 + 12, sph),
         (t1 + 30, sph),
-        (t1 + 40, grid),
-        (2 * t1 + 40, grid),
+        (t1 + 40, back),
+        (2 * t1 + 40, back),
     ]
     lights = [
         (0, _solid(n, (30, 30, 30))),
@@ -335,6 +422,7 @@ def _fit_to_limits(show: dict[str, Any]) -> dict[str, Any]:
     from shared.show import compile_show, parse_show
 
     lim = show["limits"]
+    reach = top = 0.0
     for _ in range(4):
         cs = compile_show(parse_show(show))
         ts = np.arange(0.0, cs.duration, 0.1)
@@ -342,6 +430,8 @@ def _fit_to_limits(show: dict[str, Any]) -> dict[str, Any]:
         for k in range(0, len(ts), 50):  # max over chunks: small ones stay in cache
             smp = cs.sample(ts[k : k + 50])
             v, a = smp.vel, smp.acc
+            reach = max(reach, float(np.abs(smp.pos[..., :2]).max()))
+            top = max(top, float(smp.pos[..., 2].max()))
             ratio = max(
                 ratio,
                 float(np.hypot(v[..., 0], v[..., 1]).max()) / lim["max_speed_xy"],
@@ -357,6 +447,14 @@ def _fit_to_limits(show: dict[str, Any]) -> dict[str, Any]:
         for part in ("leader", "formations", "lights"):
             for kf in show[part]["keyframes"]:
                 kf["t"] = round(kf["t"] * stretch, 3)
+    # A large fleet's picture outgrows the default envelope (±150 m, 120 m): the test show
+    # declares the envelope it flies in (stretching time moves nobody, so these hold).
+    half = float(show["geofence"]["polygon"][2][0])
+    if reach + 10.0 > half:
+        h = float(math.ceil(reach + 10.0))
+        show["geofence"]["polygon"] = [[-h, -h], [-h, h], [h, h], [h, -h]]
+    if top + 10.0 > lim["max_altitude"]:
+        lim["max_altitude"] = float(math.ceil(top + 10.0))
     return show
 
 

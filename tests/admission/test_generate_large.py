@@ -1,4 +1,5 @@
-"""sim.generate: unchanged output up to 200 drones; the large-N matching is fast and sound."""
+"""sim.generate: pinned output for the example sizes, every kind admitted by the admission
+engine at the sizes an operator tries, and the large-N matching fast and sound."""
 
 from __future__ import annotations
 
@@ -10,16 +11,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.generate import _ground_grid, _match, _word, generate
+from shared.admission import admit
+from shared.show import parse_show
+from sim.generate import KINDS, _ground_grid, _match, _word, generate
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# sha256 (first 16 hex) of json.dumps(generate(kind, n), sort_keys=True) before the large-N path
+# sha256 (first 16 hex) of json.dumps(generate(kind, n), sort_keys=True). Re-pinned on
+# 2026-12-17 when these shows were made admissible: grid's way home is matched (its
+# unmatched return crossed paths), the sphere lands on the home set seen from its final
+# heading (it ended 2.5 m off), the ring declares the envelope it flies in (its top was
+# at 207 m under a 120 m limit), the demo beyond 20 drones is a target and nested chevrons.
 DIGESTS = {
-    ("grid", 200): "f4d3f4b9a9cde32a",
-    ("sphere", 150): "7633b46d5b5851cc",
-    ("ring", 200): "e967d49185d49240",
-    ("demo", 60): "d89aeaf102f246be",
+    ("grid", 200): "46605026bc2ba488",
+    ("sphere", 150): "522bd208210dc220",
+    ("ring", 200): "6d274e6815b4a99c",
+    ("demo", 60): "49bbc429d8f30c05",
 }
 
 
@@ -52,3 +59,10 @@ def test_large_matching_is_fast_and_a_permutation() -> None:
     cost = float(((grid - out) ** 2).sum())
     ideal = word[np.argsort(word[:, 1], kind="stable")][np.argsort(np.argsort(grid[:, 1]))]
     assert cost <= 1.05 * float(((grid - ideal) ** 2).sum())
+
+
+@pytest.mark.parametrize("n", [40, 150, 1000])
+@pytest.mark.parametrize("kind", KINDS)
+def test_generated_shows_pass_admission(kind: str, n: int) -> None:
+    rep = admit(parse_show(generate(kind, n)))
+    assert rep.admitted, [f"{f.rule}: {f.message}" for f in rep.errors]

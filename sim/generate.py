@@ -4,7 +4,9 @@ Kinds: ``demo`` (≈10 drones, two shapes, leader flying a curve), ``ring``
 (a vertical ring that turns about the vertical axis), ``grid`` (a launch grid
 that morphs into letters and back) and ``sphere``. Slots are matched to the
 next shape by a minimum-sum-of-squares assignment so that synchronous
-straight-line morphs do not cross.
+straight-line morphs do not cross. Beyond one circle's worth of drones a ring is
+a target of concentric circles and the demo's chevron a nest of chevrons, so
+every picture grows as √N; the envelope (geofence, max altitude) is sized to it.
 """
 
 from __future__ import annotations
@@ -231,7 +233,8 @@ def _demo(n: int) -> dict[str, Any]:
         back = _match(arrow, grid)
     radius = float(np.abs(ring[:, 2]).max())
     alt = max(15.0, radius + 6.0, 6.0 - float(arrow[:, 2].min()))
-    # A closed loop: the structure lands where it took off, every drone on its home.
+    # A closed loop: the structure lands where it took off (up to 20 drones each on its
+    # own home; beyond, each on the home the matching gives it).
     # The picture keeps facing the audience (south of the show, looking north).
     leader = {
         "interp": "smooth",

@@ -14,13 +14,13 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable
 from types import TracebackType
 
 import aiomqtt
-from pydantic import ValidationError
 
 from companion.ground_link import (
     Abort,
@@ -55,6 +55,10 @@ def show_number(show_id: str) -> int:
         return int(show_id[:8], 16)
     except ValueError:
         return abs(hash(show_id)) & 0xFFFFFFFF
+
+
+def _finite(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
 
 
 class MqttLink(CommandQueue):
@@ -105,10 +109,12 @@ class MqttLink(CommandQueue):
             state=status.phase,
             show_id=self._loaded[0] if self._loaded else None,
             slot=status.slot,
-            pos=status.pos,
-            battery=status.battery,
-            clock_offset_ms=offset,
-            link_quality=extra.get("link_quality"),
+            # An autopilot can report NaN (no estimate yet): sent as "unknown", since the
+            # protocol refuses non-finite numbers.
+            pos=status.pos if status.pos and all(map(math.isfinite, status.pos)) else None,
+            battery=_finite(status.battery),
+            clock_offset_ms=_finite(offset),
+            link_quality=_finite(extra.get("link_quality")),
             preflight_ok=bool(preflight),
             led=status.led,
         )
@@ -212,7 +218,7 @@ class MqttLink(CommandQueue):
                 await self._on_assign(client, payload)
             elif topic == self._show_topic and payload:
                 await self._on_show(ShowBlob.model_validate_json(payload))
-        except ValidationError as exc:
+        except ValueError as exc:  # pydantic's ValidationError is one
             log.warning("agent %d: bad message on %s: %s", self.sysid, topic, exc)
 
     async def _repeat(self, ack_id: str) -> bool:

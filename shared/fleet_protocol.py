@@ -96,8 +96,14 @@ RGB8 = Annotated[int, Field(ge=0, le=255)]
 """One LED colour channel."""
 
 
+HEX64 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+"""32 bytes as lowercase hex (a SHA-256 digest, a neighbour key)."""
+
+
 class _Msg(BaseModel):
-    model_config = ConfigDict(extra="ignore", frozen=True)
+    # NaN and ±Inf are not numbers an agent or the GCS can act on (a start time of NaN,
+    # a position of Inf): a message carrying one is malformed, like any other.
+    model_config = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
 
     v: Literal[1] = 1
 
@@ -109,7 +115,7 @@ class ShowBlob(_Msg):
     """A whole admitted show, published once per show for every agent."""
 
     show_id: str
-    sha256: str = Field(description="hex SHA-256 of the canonical show JSON")
+    sha256: HEX64 = Field(description="hex SHA-256 of the canonical show JSON")
     show: dict[str, Any] = Field(description="the skyform-show/1 document")
 
 
@@ -119,9 +125,9 @@ class Assignment(_Msg):
     id: str = Field(description="ack id")
     sysid: SysId
     show_id: str
-    sha256: str
+    sha256: HEX64
     slot: Annotated[int, Field(ge=1)]
-    neighbour_key: str = Field(description="hex, 32 bytes: signs agent-to-agent packets")
+    neighbour_key: HEX64 = Field(description="hex, 32 bytes: signs agent-to-agent packets")
 
 
 class Command(_Msg):

@@ -8,6 +8,7 @@ Two implementations sit behind :class:`Autopilot`: ``companion.pymavlink_fc``
 from __future__ import annotations
 
 import enum
+import math
 import re
 from collections import deque
 from dataclasses import dataclass, field
@@ -58,7 +59,30 @@ class Telemetry:
     heartbeat_time: float = -1e18  # monotonic s of the last autopilot HEARTBEAT
     led_rgb: tuple[int, int, int] | None = None  # LED colour the vehicle reports (None: never)
 
+    bad_positions: int = 0  # samples refused as not finite (no estimate yet, a fault)
     offsets: deque[float] = field(default_factory=lambda: deque(maxlen=8))
+
+    def record_position(
+        self,
+        pos_ned: tuple[float, float, float],
+        vel_ned: tuple[float, float, float],
+        now: float,
+        stamp: float | None = None,
+    ) -> bool:
+        """One position + velocity sample, arrived at monotonic ``now`` [s].
+
+        A sample with a NaN or infinite component (an autopilot without an estimate
+        sends NaN) is counted and dropped: fed to the observers it would poison their
+        state for the rest of the flight. Without fresh finite samples the link reads
+        as lost, so the agent stops commanding and the autopilot's own failsafe acts.
+        """
+        if not all(map(math.isfinite, (*pos_ned, *vel_ned))):
+            self.bad_positions += 1
+            return False
+        self.pos_ned, self.vel_ned, self.pos_time = pos_ned, vel_ned, now
+        self.pos_stamp = stamp
+        self.pos_seq += 1
+        return True
 
     def record_fc_time(self, fc_unix: float, local_unix: float) -> None:
         """One SYSTEM_TIME sample: the autopilot's UTC and the local UTC when it arrived."""

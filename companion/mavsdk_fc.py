@@ -177,10 +177,12 @@ class MavsdkAutopilot:
     def _on_pv(self, pv: Any) -> None:
         t = self.telemetry
         p, v = pv.position, pv.velocity
-        t.pos_ned = (p.north_m, p.east_m, p.down_m)
-        t.vel_ned = (v.north_m_s, v.east_m_s, v.down_m_s)
-        t.pos_time = t.heartbeat_time = self._mono()
-        t.pos_seq += 1  # MAVSDK gives no sample time: the arrival time stands in
+        now = self._mono()
+        t.heartbeat_time = now
+        # MAVSDK gives no sample time: the arrival time stands in (stamp None).
+        t.record_position(
+            (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), now
+        )
 
     def _on_armed(self, armed: bool) -> None:
         self.telemetry.armed = bool(armed)

@@ -312,12 +312,7 @@ class PymavlinkAutopilot:
     def _position(
         self, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float, vz: float
     ) -> None:
-        t = self.telemetry
-        t.pos_ned = (x, y, z)
-        t.vel_ned = (vx, vy, vz)
-        t.pos_time = self._mono()
-        t.pos_stamp = time_boot_ms * 1e-3
-        t.pos_seq += 1
+        self.telemetry.record_position((x, y, z), (vx, vy, vz), self._mono(), time_boot_ms * 1e-3)
 
     # ---- send --------------------------------------------------------------------------
 

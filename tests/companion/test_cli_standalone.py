@@ -69,8 +69,11 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
     tlog = logs / "agent-1.tlog"
     m = mavutil.mavlink_connection(str(tlog))
     kinds = set()
-    while (msg := m.recv_match()) is not None:
-        kinds.add(msg.get_type())
+    try:
+        while (msg := m.recv_match()) is not None:
+            kinds.add(msg.get_type())
+    finally:
+        m.close()
     assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"} <= kinds
     with (logs / "agent-1.control.csv").open() as fh:
         rows = list(csv.DictReader(fh))

@@ -87,7 +87,7 @@ def test_cli_refuses_what_it_cannot_serve_before_serving(
         ok_db = ["--db", str(tmp_path / "ok.sqlite")]
         cases = [
             (["--port", str(port), *ok_db], "cannot listen at --host 127.0.0.1 --port"),
-            (["--host", "no-such-host.invalid", *ok_db], "cannot listen"),
+            (["--host", "192.0.2.1", *ok_db], "cannot listen"),  # TEST-NET: not ours to bind
             (["--db", str(not_a_db)], "file is not a database"),
             (["--db", str(tmp_path / "no" / "dir" / "x.sqlite")], "cannot open the GCS database"),
         ]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import secrets
-import socket
 import sqlite3
 import sys
 from pathlib import Path
@@ -87,15 +86,13 @@ def _check_db(path: Path) -> None:
 
 def _check_listen(host: str, port: int) -> None:
     """Bind the HTTP address once before uvicorn does, for a message naming the option."""
-    try:
-        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
-        with socket.socket(family, kind, proto) as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            s.bind(addr)
-    except OSError as exc:
+    from gcs.broker import bind_error
+
+    exc = bind_error(host, port)
+    if exc is not None:
         raise ConfigError(
             "cannot listen", where=f"--host {host} --port {port}", why=exc.strerror or str(exc)
-        ) from None
+        )
 
 
 def run(args: argparse.Namespace) -> int:

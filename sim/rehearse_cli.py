@@ -9,14 +9,14 @@ from pathlib import Path
 from typing import Any
 
 from shared.control.factory import CONTROLLERS
-from shared.errors import ConfigError, SkyformError
+from shared.errors import ConfigError
 from shared.show.evaluate import compile_show
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
 from sim.sensors import SENSORS, sensor_spec
-from sim.show_files import import_path
+from sim.show_files import import_path, write_output
 from sim.verdict import judge
-from sim.wind import parse_wind
+from sim.wind import check_seed, parse_wind
 
 __all__ = ["register"]
 
@@ -82,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.spread < 1.0:
         raise ConfigError("spread out of range", where="--spread", why="0 ≤ spread < 1")
     sensor_spec(args.sensor, args.latency)
-    if not 0 <= args.seed < 2**63:
-        raise ConfigError("seed out of range", where="--seed", why="0 ≤ seed < 2**63")
+    check_seed(args.seed)
     if args.animate:
         _check_animation_path(args.animate)
     imp = import_path(args.show)
@@ -131,18 +130,18 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from sim.plots import plot_rehearsal
 
-        _write(lambda: plot_rehearsal(show, results, args.plot), args.plot)
+        write_output(args.plot, lambda: plot_rehearsal(show, results, args.plot))
     if args.animate:
         from sim.plots import animate_rehearsal
 
-        _write(lambda: animate_rehearsal(show, results[0][1], args.animate), args.animate)
+        write_output(args.animate, lambda: animate_rehearsal(show, results[0][1], args.animate))
     if args.json:
         doc: dict[str, Any] = {"runs": rows, "verdict": verdict} if args.compare else rows[0]
         text = json.dumps(doc, indent=2)
         if args.json == "-":
             sys.stdout.write(text + "\n")
         else:
-            _write(lambda: Path(args.json).write_text(text + "\n"), args.json)
+            write_output(args.json, lambda: Path(args.json).write_text(text + "\n"))
     return 0 if verdict["pass"] else 1
 
 
@@ -161,10 +160,3 @@ def _check_animation_path(path: str) -> None:
     raise ConfigError(
         f"unknown animation format {suffix or '(none)'!r}", where="--animate", why=".gif or .mp4"
     )
-
-
-def _write(fn: Any, where: str) -> None:
-    try:
-        fn()
-    except OSError as exc:
-        raise SkyformError("cannot write the output", where=where, why=str(exc)) from None

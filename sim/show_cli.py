@@ -11,14 +11,13 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 from shared.admission import AdmissionConfig, AdmissionReport, admit_bytes, admit_files
 from shared.errors import ConfigError, ShowError
 from shared.importers import export_csv, import_files, import_show
 from shared.show.model import Show
-from sim.show_files import read_show_source
+from sim.show_files import read_show_source, write_output
 
 __all__ = ["register"]
 
@@ -102,7 +101,8 @@ def run_validate(args: argparse.Namespace) -> int:
 def run_import(args: argparse.Namespace) -> int:
     raw = read_show_source(args.src)
     imp = import_files(raw, args.src) if isinstance(raw, dict) else import_show(raw, args.src)
-    _write(args.out, lambda: Path(args.out).write_text(imp.show.model_dump_json(exclude_none=True)))
+    text = imp.show.model_dump_json(exclude_none=True)
+    write_output(args.out, lambda: Path(args.out).write_text(text))
     for n in imp.notes:
         print(f"note: {n}", file=sys.stderr)
     print(
@@ -125,17 +125,9 @@ def run_export(args: argparse.Namespace) -> int:
         for name, data in files.items():
             (out / name).write_bytes(data)
 
-    _write(str(out), write_all)
+    write_output(str(out), write_all)
     print(f"{args.show} → {out}/: {len(files)} CSV files ({args.frame.upper()}, {args.dt} s)")
     return 0
-
-
-def _write(where: str, fn: Callable[[], object]) -> None:
-    try:
-        fn()
-    except OSError as exc:
-        why = exc.strerror or str(exc)
-        raise ConfigError("cannot write the output", where=where, why=why) from None
 
 
 def run_schema(args: argparse.Namespace) -> int:

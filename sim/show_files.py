@@ -8,9 +8,10 @@ larger than :data:`MAX_SHOW_BYTES`), which the CLI prints as one line.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
-from shared.errors import ShowError
+from shared.errors import ShowError, SkyformError
 from shared.importers import Imported, import_files, import_show
 from shared.show import Show
 from shared.show.load import MAX_SHOW_BYTES
@@ -21,6 +22,7 @@ __all__ = [
     "load_show",
     "read_show_bytes",
     "read_show_source",
+    "write_output",
 ]
 
 MAX_FOLDER_FILES = 20_000
@@ -31,8 +33,6 @@ def read_show_bytes(path: str | Path) -> bytes:
     p = Path(path)
     try:
         size = p.stat().st_size
-        if p.is_dir():
-            raise ShowError("expected a show file, got a directory", where=str(p))
         if size > MAX_SHOW_BYTES:
             raise ShowError(
                 "show file too large", where=str(p), why=f"{size} bytes > {MAX_SHOW_BYTES}"
@@ -72,3 +72,12 @@ def import_path(path: str | Path) -> Imported:
 def load_show(path: str | Path) -> Show:
     """:func:`import_path`'s validated show; every failure is a :class:`ShowError`."""
     return import_path(path).show
+
+
+def write_output(where: str, write: Callable[[], object]) -> None:
+    """Run ``write`` (which writes the file or folder ``where``); an OS error becomes
+    one "cannot write the output" message naming it."""
+    try:
+        write()
+    except OSError as exc:
+        raise SkyformError("cannot write the output", where=where, why=str(exc)) from None

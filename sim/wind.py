@@ -49,6 +49,7 @@ __all__ = [
     "SteadyWind",
     "WindComponent",
     "WindField",
+    "check_seed",
     "parse_wind",
 ]
 
@@ -286,6 +287,13 @@ def _expand(text: str) -> list[str]:
             continue
         out[item.partition("=")[0]] = item
     return list(out.values())
+
+
+def check_seed(seed: int) -> int:
+    """A ``--seed`` (the disturbance realisation's, and every other random draw's)."""
+    if not 0 <= seed < 2**63:
+        raise ConfigError("seed out of range", where="--seed", why="0 ≤ seed < 2**63")
+    return seed
 
 
 def parse_wind(

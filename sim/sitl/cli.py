@@ -19,6 +19,7 @@ from shared.geodesy import GeoOrigin, parse_origin
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
+from sim.wind import check_seed
 
 __all__ = ["build_config", "register", "run"]
 
@@ -54,12 +55,6 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall s")
     p.set_defaults(func=run)
-
-
-def _seed(seed: int) -> int:
-    if not 0 <= seed < 2**63:
-        raise ConfigError("seed out of range", where="--seed", why="0 ≤ seed < 2**63")
-    return seed
 
 
 def _addr(spec: str) -> Addr:
@@ -165,7 +160,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         speedup=float(args.speedup),
         rate_scale=float(args.rate_scale),
         wind=args.wind,
-        seed=_seed(args.seed),
+        seed=check_seed(args.seed),
         gcs_out=_addr(args.gcs_out) if args.gcs_out else None,
         signing_key=_key(args.signing_key),
         gps_delay_s=float(args.gps_delay),

@@ -163,6 +163,23 @@ def _match(prev: F64, nxt: F64) -> F64:
     return res
 
 
+def _morph_clearance(a: F64, b: F64) -> float:
+    """The least distance (m) between any two drones while the structure morphs from
+    ``a`` to ``b`` (N, 3), every drone along its straight line with the same timing, as
+    the show's smooth interpolation moves them at a fixed heading.
+
+    A pair's separation is d(s) = Δa + s·(Δb − Δa), s ∈ [0, 1]; its minimum is at the
+    projection s* = −Δa·(Δb − Δa)/|Δb − Δa|², clipped to [0, 1].
+    """
+    i, j = np.triu_indices(len(a), 1)
+    da = a[i] - a[j]
+    dd = (b[i] - b[j]) - da
+    den = np.einsum("ij,ij->i", dd, dd)
+    s = np.clip(-np.einsum("ij,ij->i", da, dd) / np.maximum(den, 1e-12), 0.0, 1.0)
+    closest = da + s[:, None] * dd
+    return float(np.sqrt(np.einsum("ij,ij->i", closest, closest).min(initial=math.inf)))
+
+
 def _colors_hsv(n: int, hue0: float, spread: float, v: float = 1.0) -> list[list[int]]:
     h = (hue0 + spread * np.arange(n) / max(n, 1)) % 1.0
     i = np.floor(h * 6).astype(int) % 6
@@ -226,7 +243,10 @@ def _demo(n: int) -> dict[str, Any]:
     if n <= _DEMO_LINE_MAX:
         ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
         arrow = _match(ring, _arrow(n, spacing, _DEMO_LINE_MAX))
-        back = grid
+        # Each drone home to its own spot where that way crosses nobody (up to 11 drones);
+        # else the matched way home, as beyond 20 (from 12 the chevron's ends crossed the
+        # grid's middle rows 0.7 m apart).
+        back = grid if _morph_clearance(arrow, grid) >= _DEMO_SEP else _match(arrow, grid)
     else:  # a target and nested chevrons, ≈ √N across, and a matched way home
         ring = _match(grid, _rings(n, 1.2 * spacing, 4.0))
         arrow = _match(ring, _arrow(n, spacing, 0))
@@ -269,8 +289,11 @@ def _demo(n: int) -> dict[str, Any]:
         (52, _solid(n, (255, 255, 255))),
         (60, _solid(n, (40, 40, 40))),
     ]
-    return _show("demo: ring and arrow on a curve", n, 60.0, leader, shapes, lights, 1.0)
+    return _show("demo: ring and arrow on a curve", n, 60.0, leader, shapes, lights, _DEMO_SEP)
 
+
+_DEMO_SEP = 1.0
+"""The demo's limits.min_separation (m)."""
 
 _DEMO_LINE_MAX = 20
 """Up to this many drones the demo is one ring and one chevron line (the example show)."""

@@ -13,7 +13,7 @@ import pytest
 
 from shared.admission import admit
 from shared.show import parse_show
-from sim.generate import KINDS, _ground_grid, _match, _word, generate
+from sim.generate import KINDS, _ground_grid, _match, _morph_clearance, _word, generate
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,3 +66,21 @@ def test_large_matching_is_fast_and_a_permutation() -> None:
 def test_generated_shows_pass_admission(kind: str, n: int) -> None:
     rep = admit(parse_show(generate(kind, n)))
     assert rep.admitted, [f"{f.rule}: {f.message}" for f in rep.errors]
+
+
+@pytest.mark.parametrize("n", [11, 12, 16, 20])
+def test_line_demo_sizes_pass_admission(n: int) -> None:
+    """The one-line demo up to 20 drones: from 12 its unmatched way home crossed paths."""
+    rep = admit(parse_show(generate("demo", n)))
+    assert rep.admitted, [f"{f.rule}: {f.message}" for f in rep.errors]
+
+
+def test_morph_clearance_is_the_sampled_minimum() -> None:
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(9, 3)) * 4, rng.normal(size=(9, 3)) * 4
+    s = np.linspace(0.0, 1.0, 20001)[:, None, None]
+    path = (1 - s) * a + s * b  # (S, N, 3)
+    d = np.linalg.norm(path[:, :, None] - path[:, None, :], axis=-1)
+    d[:, np.arange(9), np.arange(9)] = np.inf
+    assert _morph_clearance(a, b) == pytest.approx(float(d.min()), abs=1e-3)
+    assert _morph_clearance(a, a) == pytest.approx(float(d[0].min()))

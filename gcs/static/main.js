@@ -216,8 +216,19 @@ function buildFrame(nowMs) {
   return L ? L.bounds : st.fleetBounds;
 }
 
+// Mean milliseconds per animation frame spent in each part of the loop (test hook).
+const cost = { frames: 0, build: 0, persp: 0, top: 0, table: 0 };
+let mark = 0;
+function spent(part) {
+  const now = performance.now();
+  cost[part] += now - mark;
+  mark = now;
+}
+
 function loop(nowMs) {
   st.rafFrames++;
+  cost.frames++;
+  mark = performance.now();
   if (st.pending) applyFleet();
   const b = buildFrame(nowMs);
   const key = `${st.mode}:${st.preview ? st.preview.showId : ""}:${st.loaded ? st.loaded.showId : ""}`;
@@ -230,9 +241,13 @@ function loop(nowMs) {
     }
   }
   top.bounds = b;
+  spent("build");
   persp.draw(frame);
+  spent("persp");
   top.draw(frame);
+  spent("top");
   table.render();
+  spent("table");
   const c = table.counts;
   const summary = `${st.fleet.length} vehicles · ${c[2]} red · ${c[1]} amber`;
   if ($("summary").textContent !== summary) $("summary").textContent = summary;
@@ -269,6 +284,7 @@ function measureFps(ms = 3000) {
   return new Promise((resolve) => {
     const gaps = [];
     let first = 0, last = 0;
+    for (const k of Object.keys(cost)) cost[k] = 0;
     const step = (t) => {
       if (!first) first = t;
       else gaps.push(t - last);
@@ -281,6 +297,10 @@ function measureFps(ms = 3000) {
           frames: gaps.length,
           p95_ms: gaps[Math.floor(gaps.length * 0.95)] || 0,
           max_ms: gaps[gaps.length - 1] || 0,
+          // where a frame's time goes: mean ms per frame in each part of the loop
+          cost_ms: Object.fromEntries(
+            ["build", "persp", "top", "table"].map((k) => [k, cost.frames ? cost[k] / cost.frames : 0]),
+          ),
         });
       }
     };

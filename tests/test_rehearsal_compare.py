@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -101,13 +100,11 @@ def test_single_run_json_and_verdict_fail(tmp_path: Path) -> None:
     assert main(["rehearse", str(DEFAULT), "--wind", "turb=bogus", "--quiet"]) == 2
 
 
-def test_thousand_drones_run_in_reasonable_time() -> None:
+def test_thousand_drones_hold_a_hover_in_moderate_wind() -> None:
+    """The fleet scale works (speed is bench/bench_rehearsal.py's to measure)."""
     show = parse_show(_hover_show(1000, duration=6.0))
-    t0 = time.perf_counter()
     res = rehearse(show, RehearsalConfig(wind="moderate", tau_spread=0.3, record_hz=2.0))
-    wall = time.perf_counter() - t0
     rep = res.report
-    assert wall < 30.0
     assert rep["drones"] == 1000
     assert rep["separation_violations"] == 0
     assert rep["tracking_error_m"]["rms"] < 0.10

@@ -5,15 +5,24 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
+import sim.generate as generate_mod
 from shared.admission import admit
 from shared.show import parse_show
-from sim.generate import KINDS, _ground_grid, _match, _morph_clearance, _word, generate
+from sim.generate import (
+    _SLAB,
+    KINDS,
+    _ground_grid,
+    _match,
+    _morph_clearance,
+    _word,
+    generate,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,13 +54,21 @@ def test_small_shows_unchanged(kind: str, n: int) -> None:
     assert hashlib.sha256(text).hexdigest()[:16] == DIGESTS[(kind, n)]
 
 
-def test_large_matching_is_fast_and_a_permutation() -> None:
+def test_large_matching_is_slabbed_and_a_permutation(monkeypatch: pytest.MonkeyPatch) -> None:
     n = 5000
     grid = _ground_grid(n, 2.5)
     word = _word("SKY", n, 2.5)
-    t0 = time.perf_counter()
+    sizes: list[int] = []
+
+    def recording(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sizes.append(cost.shape[0])
+        return linear_sum_assignment(cost)
+
+    monkeypatch.setattr(generate_mod, "linear_sum_assignment", recording)
     out = _match(grid, word)
-    assert time.perf_counter() - t0 < 20.0  # the exact assignment takes minutes here
+    # slab by slab: the exact 5000 x 5000 assignment takes minutes
+    assert sum(sizes) == n
+    assert max(sizes) <= 2 * _SLAB
     # every target used once
     key = lambda p: np.lexsort(p.T[::-1])  # noqa: E731
     assert np.array_equal(out[key(out)], word[key(word)])

@@ -39,7 +39,6 @@ from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.control.saturation import clip_velocity
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
 from shared.frames import local_to_ned3, ned_to_local3
@@ -693,7 +692,7 @@ class Agent:
         nb = show.table.inputs(ref, now, show.nbr_rows, at=ts)
         state = FleetState(pos.reshape(1, 3), vel.reshape(1, 3), np.array([bool(tel.landed)]))
         cmd = show.controller.step(state, own_ref, nb, dt)
-        v = clip_velocity(cmd.velocity(), show.limits)[0]
+        v = cmd.velocity()[0]  # every controller saturates its command (shared/control)
         vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             v = np.zeros(3)

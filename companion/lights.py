@@ -8,6 +8,7 @@ periodic refresh so that a vehicle that missed a message catches up.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from shared.show.evaluate import CompiledShow
@@ -27,6 +28,9 @@ class LightCue:
     min_interval_s: float = 0.05  # at most 20 changes a second on the FC link
     _last: RGB | None = None
     _last_sent_at: float = -1e18
+    # Show times [from, until] over which the colour is known to stay ``_last``: inside
+    # it a tick evaluates nothing (most of a show holds its colours between fades).
+    _steady: tuple[float, float] = (math.inf, -math.inf)
 
     @property
     def last(self) -> RGB | None:
@@ -35,12 +39,16 @@ class LightCue:
 
     def due(self, show_time: float, now: float) -> RGB | None:
         """The colour to send now, or None when nothing needs sending."""
-        t = min(max(show_time, 0.0), self.cs.duration)
-        c = self.cs.colors(t)[self.row]
-        rgb: RGB = (int(c[0]), int(c[1]), int(c[2]))
         since = now - self._last_sent_at
         if since < self.min_interval_s:
-            return None
+            return None  # nothing may be sent yet, so nothing needs evaluating
+        t = min(max(show_time, 0.0), self.cs.duration)
+        lo, hi = self._steady
+        if lo <= t <= hi and since < self.refresh_s and self._last is not None:
+            return None  # still the colour last sent
+        c = self.cs.colors(t)[self.row]
+        rgb: RGB = (int(c[0]), int(c[1]), int(c[2]))
+        self._steady = (t, self.cs.colors_steady_until(t))
         if rgb != self._last or since >= self.refresh_s:
             self._last = rgb
             self._last_sent_at = now

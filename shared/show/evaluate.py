@@ -9,6 +9,7 @@ z up; m, m/s, m/s², rad.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -217,6 +218,16 @@ class CompiledShow:
             return np.full((*tt.shape, self.n, 3), 255, dtype=np.uint8)
         c, _, _, _ = self._lights(tt)
         return np.asarray(np.clip(np.rint(c), 0, 255).astype(np.uint8))
+
+    def colors_steady_until(self, t: float) -> float:
+        """The latest show time (s) up to which every drone's colour stays what it is at
+        ``t`` (``inf`` when it never changes again; ``t`` itself where one is fading)."""
+        lights = self._lights
+        if lights is None:
+            return math.inf
+        if isinstance(lights, Spline):
+            return t  # a spline between equal keyframes still moves
+        return lights.steady_until(t)
 
 
 def _take_rows(interp: Interpolant, idx: np.ndarray) -> Interpolant:

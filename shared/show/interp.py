@@ -7,6 +7,7 @@ Outside the keyframe range values hold the end keyframes and derivatives are 0.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,12 @@ class _Piecewise:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_diff", np.diff(self.values, axis=0))
+
+    def steady_until(self, t: float) -> float:
+        """The latest time (s) up to which the value stays what it is at ``t``: the end of
+        the run of equal keyframes around t (``inf`` past the last), ``t`` itself where
+        the value is changing. Lets a caller skip evaluations that cannot change anything."""
+        return _steady_until(self.times, self.values, t, hold_segments=False)
 
     def _locate(self, t: F64) -> tuple[np.ndarray, F64, F64, np.ndarray]:
         k = len(self.times)
@@ -94,12 +101,34 @@ class Linear(_Piecewise):
 class Step(_Piecewise):
     """Hold each keyframe until the next (derivatives 0)."""
 
+    def steady_until(self, t: float) -> float:
+        """As for the other interpolants; here every segment holds its keyframe."""
+        return _steady_until(self.times, self.values, t, hold_segments=True)
+
     def __call__(self, t: F64 | float) -> Derivs:
         tt = np.asarray(t, dtype=np.float64)
         idx = np.clip(np.searchsorted(self.times, tt, side="right") - 1, 0, len(self.times) - 1)
         val = self.values[idx]
         z = np.zeros_like(val)
         return val, z, z.copy(), z.copy()
+
+
+def _steady_until(times: F64, values: F64, t: float, *, hold_segments: bool) -> float:
+    """See ``_Piecewise.steady_until``. ``hold_segments``: each segment holds its first
+    keyframe (step); else a segment moves between its two keyframes and is steady only
+    where they are equal. Before the first keyframe the value is the first keyframe's."""
+    k = len(times)
+    if k <= 1 or t >= times[-1]:
+        return math.inf
+    i = 0 if t < times[0] else int(np.searchsorted(times, t, side="right")) - 1
+    if t >= times[0] and not hold_segments and not np.array_equal(values[i], values[i + 1]):
+        return t
+    j = i  # values[i..j] all equal: the value at t holds while they do
+    while j < k - 1 and np.array_equal(values[j], values[j + 1]):
+        j += 1
+    if j == k - 1:
+        return math.inf  # the run reaches the last keyframe, which holds for ever after
+    return float(times[j + 1] if hold_segments else times[j])
 
 
 @dataclass(frozen=True)

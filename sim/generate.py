@@ -243,9 +243,10 @@ def _demo(n: int) -> dict[str, Any]:
     if n <= _DEMO_LINE_MAX:
         ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
         arrow = _match(ring, _arrow(n, spacing, _DEMO_LINE_MAX))
-        # Each drone home to its own spot where that way crosses nobody (up to 11 drones);
-        # else the matched way home, as beyond 20 (from 12 the chevron's ends crossed the
-        # grid's middle rows 0.7 m apart).
+        # Each drone home to its own spot where that way crosses nobody (2, 3, 5, 6, 9, 10,
+        # 11, 14, 19 drones: the example show's 10 among them); else the matched way home,
+        # as beyond 20 (at 4 drones two of them met head-on, from 12 the chevron's ends
+        # crossed the grid's middle rows 0.7 m apart).
         back = grid if _morph_clearance(arrow, grid) >= _DEMO_SEP else _match(arrow, grid)
     else:  # a target and nested chevrons, ≈ √N across, and a matched way home
         ring = _match(grid, _rings(n, 1.2 * spacing, 4.0))

@@ -85,9 +85,10 @@ def test_generated_shows_pass_admission(kind: str, n: int) -> None:
     assert rep.admitted, [f"{f.rule}: {f.message}" for f in rep.errors]
 
 
-@pytest.mark.parametrize("n", [11, 12, 16, 20])
+@pytest.mark.parametrize("n", [4, 7, 8, 10, 11, 12, 16, 20])
 def test_line_demo_sizes_pass_admission(n: int) -> None:
-    """The one-line demo up to 20 drones: from 12 its unmatched way home crossed paths."""
+    """The one-line demo up to 20 drones: at 4, 7, 8 and from 12 its unmatched way home
+    crossed paths (two of 4 drones 1 cm apart)."""
     rep = admit(parse_show(generate("demo", n)))
     assert rep.admitted, [f"{f.rule}: {f.message}" for f in rep.errors]
 

@@ -1,12 +1,16 @@
 """Frames, angles and the (v, γ, χ) ↔ velocity-vector conversions.
 
-Local frame everywhere inside Skyform: x = north, y = east, z = up (metres).
+Local frame everywhere inside Skyform: x = north, y = east, z = up (metres); a show
+with an ``origin.heading_deg`` turns its x axis that far clockwise from north, and
+:class:`ShowAxes` turns vectors through it where they cross into the autopilot's NED.
 Course χ is measured from north, clockwise (rad); flight-path angle γ is
 positive climbing (rad). MAVLink uses NED: :func:`enu_up_to_ned` and
 :func:`ned_to_local` are the only crossings and are used at the MAVLink edge only.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,7 +19,9 @@ F64 = NDArray[np.float64]
 
 __all__ = [
     "F64",
+    "ShowAxes",
     "body_to_local",
+    "cos_sin_deg",
     "local_to_ned",
     "local_to_ned3",
     "ned_to_local",
@@ -155,3 +161,56 @@ def local_to_ned3(v: Vec3) -> Vec3:
 def ned_to_local3(v: Vec3) -> Vec3:
     """One NED (north, east, down) vector as plain floats → local (north, east, up)."""
     return local_to_ned3(v)
+
+
+def cos_sin_deg(deg: float) -> tuple[float, float]:
+    """(cos, sin) of an angle in degrees, exact at multiples of 90° (where floating point
+    gives cos 90° = 6e-17), so that a heading or bearing of 0/90/180/270 changes nothing."""
+    q = deg / 90.0
+    if q == round(q):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(q) % 4]
+    a = math.radians(deg)
+    return math.cos(a), math.sin(a)
+
+
+class ShowAxes:
+    """A show frame whose x axis points ``heading_deg`` clockwise from true north (the
+    show's ``origin.heading_deg``; y is 90° clockwise from x, z up), and its MAVLink edge.
+
+    The autopilot's NED is north-aligned whatever the show's heading, so every vector
+    crossing that edge turns through the heading: a show's (x, y) is
+    (x cos h − y sin h, x sin h + y cos h) in (north, east). With h = 0 this is exactly
+    :func:`local_to_ned3` / :func:`ned_to_local3`. Plain floats for the per-tick path.
+    """
+
+    __slots__ = ("c", "heading_deg", "s")
+
+    def __init__(self, heading_deg: float = 0.0) -> None:
+        self.heading_deg = float(heading_deg)
+        self.c, self.s = cos_sin_deg(self.heading_deg)
+
+    def to_ned(self, v: Vec3) -> Vec3:
+        """A show-frame vector (x, y, up) → NED (north, east, down)."""
+        x, y, z = v
+        return (x * self.c - y * self.s, x * self.s + y * self.c, -z)
+
+    def from_ned(self, v: Vec3) -> Vec3:
+        """NED (north, east, down) → the show frame (x, y, up)."""
+        n, e, d = v
+        return (n * self.c + e * self.s, -n * self.s + e * self.c, -d)
+
+    def to_north(self, pos: F64) -> F64:
+        """Show-frame positions (…, 3) → the north-aligned local frame (x north, y east, z up)."""
+        p = np.asarray(pos, dtype=np.float64)
+        out = p.copy()
+        out[..., 0] = p[..., 0] * self.c - p[..., 1] * self.s
+        out[..., 1] = p[..., 0] * self.s + p[..., 1] * self.c
+        return out
+
+    def from_north(self, pos: F64) -> F64:
+        """The inverse of :meth:`to_north`: north-aligned local positions → the show frame."""
+        p = np.asarray(pos, dtype=np.float64)
+        out = p.copy()
+        out[..., 0] = p[..., 0] * self.c + p[..., 1] * self.s
+        out[..., 1] = -p[..., 0] * self.s + p[..., 1] * self.c
+        return out

@@ -324,7 +324,9 @@ def rehearse(
     ctrl = make_controller(cfg.controller, n, gains, limits)
     lo, hi, z_max = _footprint(cs)
     # Turbulence is modelled up to two lattice layers above the highest planned drone.
-    wind = parse_wind(cfg.wind, n, cfg.seed, bounds=(lo, hi), top=z_max + 16.0)
+    wind = parse_wind(
+        cfg.wind, n, cfg.seed, bounds=(lo, hi), top=z_max + 16.0, heading_deg=cs.axes.heading_deg
+    )
     dt = 1.0 / cfg.rate
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None

@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 
 from shared.errors import ConfigError
-from shared.frames import F64
+from shared.frames import F64, cos_sin_deg
 from sim.gusts import GustTrain
 from sim.turbulence import LEVELS_W20, DrydenField
 
@@ -68,8 +68,8 @@ class WindComponent(Protocol):
 
 def _from_direction(from_deg: float) -> F64:
     """Unit vector the wind blows *towards*, local frame, for a 'from' direction."""
-    a = math.radians(from_deg)
-    return np.array([-math.cos(a), -math.sin(a), 0.0])
+    c, s = cos_sin_deg(from_deg)
+    return np.array([-c, -s, 0.0])
 
 
 @dataclass
@@ -168,10 +168,12 @@ class _Ctx:
     steady: SteadyWind | None = None
     bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
     top: float | None = None
+    heading_deg: float = 0.0  # the frame's x axis from true north: spec bearings are true
 
     @property
     def downwind(self) -> F64:
-        return _from_direction(self.steady.from_deg) if self.steady else np.array([1.0, 0.0, 0.0])
+        """Along the steady wind, else towards true north."""
+        return _from_direction(self.steady.from_deg if self.steady else 180.0 - self.heading_deg)
 
     @property
     def mean_speed(self) -> float:
@@ -202,7 +204,8 @@ def _steady(value: str, ctx: _Ctx) -> WindComponent:
     speed, frm = _pair("steady", value)
     if speed < 0 or speed > 40:
         raise ConfigError("steady wind speed out of range", where="--wind", why="0..40 m/s")
-    ctx.steady = SteadyWind(speed, frm)
+    # The spec's bearing is true (from north); the field runs in the frame's own axes.
+    ctx.steady = SteadyWind(speed, frm - ctx.heading_deg)
     return ctx.steady
 
 
@@ -210,7 +213,8 @@ def _sine(value: str, ctx: _Ctx) -> WindComponent:
     amp, hz = _pair("sine", value)
     if amp < 0 or hz <= 0 or hz > 20:
         raise ConfigError("sine gust out of range", where="--wind", why="AMP ≥ 0, 0 < HZ ≤ 20")
-    direction = _from_direction(ctx.steady.from_deg) if ctx.steady else np.array([0.0, 1.0, 0.0])
+    # along the steady wind, else blowing towards true east
+    direction = _from_direction(ctx.steady.from_deg if ctx.steady else 270.0 - ctx.heading_deg)
     return SineGust(amp, hz, direction, ctx.rng.uniform(0, 0.5, ctx.n))
 
 
@@ -303,16 +307,20 @@ def parse_wind(
     *,
     bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
     top: float | None = None,
+    heading_deg: float = 0.0,
 ) -> WindField:
     """Parse a wind spec for ``n`` drones; the same seed gives the same realisation.
 
     ``bounds`` ((xmin, ymin), (xmax, ymax)) m is the area turbulence must cover
     (the show's footprint); without it the first positions seen size it. ``top`` (m)
     caps the height turbulence is modelled to (drones above feel its top layer).
+    ``heading_deg``: the frame's x axis, degrees clockwise from true north (a show's
+    ``origin.heading_deg``; 0 for the SITL, whose frame is north-aligned). Bearings in the
+    spec are true, so the same spec blows the same way over the ground in either frame.
     """
     text = spec.strip()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5717D]))
-    ctx = _Ctx(n=n, rng=rng, bounds=bounds, top=top)
+    ctx = _Ctx(n=n, rng=rng, bounds=bounds, top=top, heading_deg=heading_deg)
     comps: list[WindComponent] = []
     # steady (then shear) first so that direction-dependent items can use it.
     items = sorted(_expand(text), key=lambda i: _ORDER.get(i.partition("=")[0], 2))

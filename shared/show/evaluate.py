@@ -16,7 +16,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from shared.control.types import Reference
-from shared.frames import F64, body_to_local, rotation_and_derivatives
+from shared.frames import F64, ShowAxes, body_to_local, rotation_and_derivatives
 from shared.show.interp import Interpolant, Linear, MinJerk, Spline, Step, make_interpolant
 from shared.show.model import Show
 
@@ -114,6 +114,8 @@ class CompiledShow:
                 np.array([k.colors for k in lks], dtype=np.float64),
             )
         self.homes: F64 = self.sample(0.0).pos
+        # The show frame against true north (the autopilots' NED): its origin's heading.
+        self.axes = ShowAxes(show.origin.heading_deg if show.origin is not None else 0.0)
 
     def rows(self, rows: list[int] | np.ndarray) -> CompiledShow:
         """The same show restricted to some drones (array rows, slot − 1), in that order.

@@ -92,16 +92,13 @@ def _homes(args: argparse.Namespace, n: int) -> tuple[F64, GeoOrigin | None]:
             where="--vehicles",
             why="the show's t = 0 positions are the homes, one per vehicle",
         )
-    pos = np.array(compile_show(show).homes, dtype=np.float64).reshape(n, 3)
+    cs = compile_show(show)
+    # The show's x axis points origin.heading_deg clockwise from north; the SITL's is north.
+    pos = cs.axes.to_north(np.asarray(cs.homes, dtype=np.float64).reshape(n, 3))
     pos[:, 2] = 0.0  # homes are on the ground below the t = 0 positions
     origin = None
     if show.origin is not None:
         origin = GeoOrigin(show.origin.lat, show.origin.lon, show.origin.alt_amsl)
-        # The show's x axis points heading_deg clockwise from north; the SITL's is north.
-        h = math.radians(show.origin.heading_deg)
-        x, y = pos[:, 0].copy(), pos[:, 1].copy()
-        pos[:, 0] = x * math.cos(h) - y * math.sin(h)
-        pos[:, 1] = x * math.sin(h) + y * math.cos(h)
     return pos, origin
 
 

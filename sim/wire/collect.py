@@ -50,10 +50,12 @@ def collect(
     start = run.start_utc
     d = np.load(track_path)
     t_show = d["utc"] - (start if start is not None else d["utc"][-1] + 1e9)
-    tr = Track(t_show, d["pos"], d["vel"], d["armed"])
+    # The SITL records in its north-aligned frame; the show is scored in its own.
+    pos, vel = cs.axes.from_north(d["pos"]), cs.axes.from_north(d["vel"])
+    tr = Track(t_show, pos, vel, d["armed"])
     dead = {f["sysid"] - 1: float(f["at_s"]) for f in run.faults if f["kind"] == "kill-agent"}
     scored = score_track(show, cs, tr, settle_s=cfg.settle_s, dead_from=dead)
-    final = d["pos"][-1]
+    final = pos[-1]
     homes = np.asarray(cs.homes)
     landed = [s for s in range(1, n + 1) if not d["armed"][-1, s - 1] and final[s - 1, 2] < 0.3]
     report: dict[str, Any] = {

@@ -18,8 +18,6 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gcs import BrokerUrl, free_port, parse_mqtt
 from shared.errors import SkyformError
 from shared.show.evaluate import CompiledShow, compile_show
@@ -114,7 +112,9 @@ async def _fly(run: _Run) -> dict[str, Any]:
     cfg, n = run.cfg, run.n
     wall0 = time.monotonic()
     cpu0 = time.process_time()
-    homes = np.array(run.cs.homes, dtype=np.float64)
+    # The SITL's frame is north-aligned (its NED is what an autopilot's is): a show whose
+    # x axis is turned (origin.heading_deg) has its homes turned into it.
+    homes = run.cs.axes.to_north(run.cs.homes)
     homes[:, 2] = 0.0
     n_workers = min(cfg.workers or default_workers(n), n)
     groups = [list(range(1 + w, n + 1, n_workers)) for w in range(n_workers)]

@@ -35,9 +35,10 @@ class Track:
 
 
 def footprint(cs: CompiledShow) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Horizontal box (m) the show visits (sampled every ~2 s): the turbulence's extent."""
+    """Horizontal box (m) the show visits (sampled every ~2 s) in the SITL's north-aligned
+    frame: the turbulence's extent."""
     ts = np.linspace(0.0, cs.duration, max(2, int(cs.duration / 2.0)))
-    p = cs.sample(ts).pos[..., :2].reshape(-1, 2)
+    p = cs.axes.to_north(cs.sample(ts).pos)[..., :2].reshape(-1, 2)
     lo, hi = p.min(axis=0), p.max(axis=0)
     return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 

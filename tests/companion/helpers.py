@@ -9,7 +9,6 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import numpy as np
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
@@ -56,7 +55,7 @@ FAST_PARAMS = {
 
 def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4, **kw: object) -> FleetConfig:
     cs = compile_show(parse_show(show_json))
-    homes = np.array(cs.homes, dtype=np.float64)
+    homes = cs.axes.to_north(cs.homes)  # the SITL is north-aligned, as `skyform sim --show`
     homes[:, 2] = 0.0
     return FleetConfig(
         n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 
 from companion.agent import run_agents
 from companion.lifecycle import Phase
+from shared.show import compile_show, parse_show
 from sim.sitl import Flavour, SimFleet
 from tests.companion.helpers import SHOW_RGB, fleet_config, make_agent, short_show
 
@@ -70,6 +72,42 @@ async def test_one_agent_flies_and_lands(
             r, g, b = SHOW_RGB  # the agent drove the show's LED colour (LED_CONTROL)
             assert fleet.vehicles[0].led_rgb == r << 16 | g << 8 | b
         assert (tmp_path / "agent-1.control.csv").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("heading", [90.0, -30.0])
+async def test_a_show_frame_turned_from_north_is_flown_turned(heading: float) -> None:
+    """A show whose x axis is ``heading`` clockwise from north (origin.heading_deg): the
+    leader's 4 m leg along that axis is flown along that true bearing, and the agent's
+    own position is the truth turned back into the show frame (the autopilot's NED is
+    north-aligned whatever the show's heading)."""
+    doc = json.loads(short_show(5.0, drones=1))
+    doc["origin"] = {"lat": 47.0, "lon": 8.0, "alt_amsl": 400.0, "heading_deg": heading}
+    show = json.dumps(doc)
+    axes = compile_show(parse_show(show)).axes
+    async with SimFleet(fleet_config(show)) as fleet:
+        agent, _ = make_agent(fleet.api_ports[0], 1, show, LEAD_S["pymavlink"])
+        seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+        async def watch() -> None:
+            while agent.life.phase is not Phase.SHOW:  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
+            while agent.life.phase is Phase.SHOW:
+                st = agent.own_state()
+                if st is not None:
+                    seen.append((fleet.positions()[0], st[0]))
+                await asyncio.sleep(0.1)
+
+        async with asyncio.timeout(30), asyncio.TaskGroup() as tg:
+            tg.create_task(watch())
+            r = tg.create_task(agent.run())
+        assert r.result() == 0
+    truth = np.array([t for t, _ in seen])  # north-aligned: x north, y east
+    own = np.array([o for _, o in seen])  # the agent's, show frame
+    assert len(seen) > 20
+    leg = truth[-1, :2] - truth[0, :2]
+    h = np.radians(heading)
+    assert np.linalg.norm(leg - 4.0 * np.array([np.cos(h), np.sin(h)])) < 1.0, leg
+    assert np.abs(axes.from_north(truth) - own).max() < 0.3
 
 
 async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> None:

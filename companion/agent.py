@@ -751,6 +751,7 @@ class Agent:
             failsafe=self.failsafe,
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
             led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
+            geo=tel.geodetic(),
         )
 
     def _led_sent(self) -> tuple[int, int, int] | None:

@@ -15,7 +15,12 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Protocol
 
+import numpy as np
+
 from shared.errors import ConfigError
+from shared.geodesy import GeoOrigin, local_to_geodetic
+
+Geo = tuple[float, float, float]
 
 __all__ = ["Autopilot", "FcUrl", "Flavour", "Telemetry", "flavour_from_heartbeat", "parse_fc_url"]
 
@@ -54,6 +59,8 @@ class Telemetry:
     battery: float | None = None  # remaining 0..1
     gps_ok: bool = False
     home_amsl: float | None = None  # m, from GLOBAL_POSITION_INT (alt - relative_alt)
+    global_pos: Geo | None = None  # GLOBAL_POSITION_INT: lat, lon [deg], alt AMSL [m]
+    home_geo: Geo | None = None  # HOME_POSITION: lat, lon [deg], alt AMSL [m]
     fc_unix: float | None = None  # s, SYSTEM_TIME.time_unix_usec
     fc_unix_at: float = 0.0  # local unix s when fc_unix arrived
     heartbeat_time: float = -1e18  # monotonic s of the last autopilot HEARTBEAT
@@ -83,6 +90,30 @@ class Telemetry:
         self.pos_stamp = stamp
         self.pos_seq += 1
         return True
+
+    def record_geo(self, lat: float, lon: float, alt_amsl: float, *, home: bool = False) -> None:
+        """A geodetic fix (or, ``home``, the autopilot's home); (0, 0) and non-finite
+        values are what an autopilot without a fix sends, and are ignored."""
+        if not all(map(math.isfinite, (lat, lon, alt_amsl))) or (lat == 0.0 and lon == 0.0):
+            return
+        if abs(lat) > 90.0 or abs(lon) > 180.0:
+            return
+        if home:
+            self.home_geo = (lat, lon, alt_amsl)
+        else:
+            self.global_pos = (lat, lon, alt_amsl)
+
+    def geodetic(self) -> Geo | None:
+        """Where the vehicle is on the globe (lat, lon [deg], alt AMSL [m]): the autopilot's
+        global position, else its home moved by its local NED position; None without
+        either. What the GCS assigns slots from before a show gives a common frame."""
+        if self.global_pos is not None:
+            return self.global_pos
+        if self.home_geo is None or self.pos_ned is None:
+            return None
+        n, e, d = self.pos_ned
+        lat, lon, alt = local_to_geodetic(GeoOrigin(*self.home_geo), np.array([n, e, -d]))
+        return (float(lat), float(lon), float(alt))
 
     def record_fc_time(self, fc_unix: float, local_unix: float) -> None:
         """One SYSTEM_TIME sample: the autopilot's UTC and the local UTC when it arrived."""

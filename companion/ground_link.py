@@ -94,6 +94,7 @@ class AgentStatus:
     failsafe: str  # "" when none
     loop_jitter_p99_ms: float | None = None
     led: tuple[int, int, int] | None = None  # live LED colour: vehicle's report, else last sent
+    geo: tuple[float, float, float] | None = None  # lat, lon [deg], alt AMSL [m]: see Telemetry
     extra: dict[str, Any] = field(default_factory=dict)
 
 

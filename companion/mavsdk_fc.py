@@ -210,6 +210,12 @@ class MavsdkAutopilot:
     def _on_home(self, home: Any) -> None:
         if math.isfinite(home.absolute_altitude_m):
             self.telemetry.home_amsl = float(home.absolute_altitude_m)
+            self.telemetry.record_geo(
+                float(home.latitude_deg),
+                float(home.longitude_deg),
+                float(home.absolute_altitude_m),
+                home=True,
+            )
 
     # ---- commands ----------------------------------------------------------------------
 

@@ -117,6 +117,7 @@ class MqttLink(CommandQueue):
             link_quality=_finite(extra.get("link_quality")),
             preflight_ok=bool(preflight),
             led=status.led,
+            geo=status.geo,
         )
         await self._send(Topics.vehicle(self.sysid, "telemetry"), tel.encode(), QOS["telemetry"])
 

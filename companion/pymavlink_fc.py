@@ -297,6 +297,7 @@ class PymavlinkAutopilot:
         elif typ == "GLOBAL_POSITION_INT":
             if m.lat != 0 or m.lon != 0:
                 t.home_amsl = (m.alt - m.relative_alt) * 1e-3
+                t.record_geo(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
         elif typ == "SYSTEM_TIME":
             if m.time_unix_usec > 0:
                 t.record_fc_time(m.time_unix_usec * 1e-6, self._wall())

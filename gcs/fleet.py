@@ -27,6 +27,8 @@ class VehicleView(BaseModel):
     preflight_ok: bool
     led: tuple[int, int, int] | None = None
     """live LED colour (r, g, b), None from agents that do not report it"""
+    geo: tuple[float, float, float] | None = None
+    """latitude, longitude [deg], altitude AMSL [m] from the vehicle's autopilot"""
     last_seen: float
     """GCS UTC seconds of the last message"""
     age_s: float
@@ -156,6 +158,7 @@ class FleetRegistry:
             "link_quality": t.link_quality,
             "preflight_ok": t.preflight_ok,
             "led": t.led,
+            "geo": t.geo,
             "last_seen": e.last_seen,
             "age_s": age,
         }

@@ -6,14 +6,14 @@ import asyncio
 import secrets
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from gcs.acks import Delivery
 from gcs.admission import Admitted, admit
 from gcs.assign import auto_assign, check_explicit
-from gcs.fleet import FleetRegistry
+from gcs.fleet import FleetRegistry, VehicleView
 from gcs.mqtt import FleetLink, Outgoing
 from gcs.settings import Settings
 from gcs.store import FleetPlan, ShowRecord, Store
@@ -25,9 +25,35 @@ from shared.fleet_protocol import (
     new_ack_id,
     show_digest,
 )
+from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.show import CompiledShow, compile_show, parse_show
 
+Vec3 = tuple[float, float, float]
+
 __all__ = ["Conflict", "GcsService", "NotFound", "Rejected"]
+
+
+def _positions_in(cs: CompiledShow, views: Iterable[VehicleView]) -> dict[int, Vec3]:
+    """Each online vehicle's position in the show's frame, for the automatic assignment.
+
+    A vehicle's geodetic fix placed through the show's origin (and turned by its heading)
+    where both exist: that is all an idle agent knows before a show gives it a frame.
+    Otherwise the position it reports, which is in the frame of the show it has loaded
+    (a fleet without geodetic fixes, e.g. a local-frame simulation, shares that frame).
+    """
+    origin = cs.show.origin
+    geo = GeoOrigin(origin.lat, origin.lon, origin.alt_amsl) if origin is not None else None
+    out: dict[int, Vec3] = {}
+    for v in views:
+        if not v.online:
+            continue
+        if geo is not None and v.geo is not None:
+            north = geodetic_to_local(geo, *v.geo)
+            x, y, z = (float(c) for c in cs.axes.from_north(north))
+            out[v.sysid] = (x, y, z)
+        elif v.pos is not None:
+            out[v.sysid] = v.pos
+    return out
 
 
 class Rejected(Exception):
@@ -186,9 +212,7 @@ class GcsService:
                 mapping = dict(explicit)
             else:
                 cs = await self.compiled(show_id)
-                vehicles = {
-                    v.sysid: v.pos for v in self.registry.views() if v.online and v.pos is not None
-                }
+                vehicles = _positions_in(cs, self.registry.views())
                 try:
                     mapping = auto_assign(cs.homes, vehicles)
                 except ValueError as exc:

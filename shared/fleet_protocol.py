@@ -95,6 +95,9 @@ SysId = Annotated[int, Field(ge=1, le=65535)]
 RGB8 = Annotated[int, Field(ge=0, le=255)]
 """One LED colour channel."""
 
+Lat = Annotated[float, Field(ge=-90.0, le=90.0)]
+Lon = Annotated[float, Field(ge=-180.0, le=180.0)]
+
 
 HEX64 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
 """32 bytes as lowercase hex (a SHA-256 digest, a neighbour key)."""
@@ -150,7 +153,9 @@ class Telemetry(_Msg):
     state: str = Field("idle", description="agent phase: idle, loaded, ready, preflight, armed, …")
     show_id: str | None = None
     slot: int | None = None
-    pos: tuple[float, float, float] | None = Field(None, description="show frame ENU (m)")
+    pos: tuple[float, float, float] | None = Field(
+        None, description="the loaded show's frame: x along its axis, y right of it, z up (m)"
+    )
     battery: float | None = Field(None, description="state of charge 0..1")
     clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
     link_quality: float | None = Field(None, description="0..1")
@@ -159,6 +164,12 @@ class Telemetry(_Msg):
         None,
         description="live LED colour (r, g, b): what the vehicle reports, else what the agent "
         "last commanded; absent from agents that predate it",
+    )
+    geo: tuple[Lat, Lon, float] | None = Field(
+        None,
+        description="where the vehicle is on the globe: latitude, longitude [deg], altitude "
+        "AMSL [m], from its autopilot; known before any show is loaded, so the GCS assigns "
+        "slots from it (pos is in a loaded show's frame only)",
     )
 
 

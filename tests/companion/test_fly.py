@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from pathlib import Path
 
@@ -170,3 +171,30 @@ async def test_garbage_and_replays_are_counted_and_ignored() -> None:
     assert link.accepted == 1
     assert table.entries[2].pkt.pos == (1.0, 2.0, 3.0)
     assert table.rejected == {"replayed or too old": 1, "size": 1, "tag": 1, "foreign show": 1}
+
+
+@pytest.mark.parametrize("api", ["pymavlink", "mavsdk"])
+async def test_status_carries_the_autopilots_geodetic_fix(api: str) -> None:
+    """What the GCS assigns slots from: the agent reports where its vehicle is on the globe
+    (pymavlink: GLOBAL_POSITION_INT; MAVSDK: its home moved by the local position)."""
+    from shared.geodesy import GeoOrigin, local_to_geodetic
+
+    show = short_show(5.0)
+    origin = GeoOrigin(47.3977, 8.5456, 488.0)
+    async with SimFleet(fleet_config(show, origin=origin)) as fleet:
+        agent, _ = make_agent(fleet.api_ports[1], 2, show, 30.0, api)
+        task = asyncio.create_task(agent.run())
+        try:
+            async with asyncio.timeout(15):
+                while agent.status().geo is None:  # noqa: ASYNC110
+                    await asyncio.sleep(0.1)
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        lat, lon, alt = agent.status().geo  # type: ignore[misc]
+        want = local_to_geodetic(origin, fleet.positions()[1])
+        north, east = (lat - float(want[0])) * 111_000, (lon - float(want[1])) * 75_000
+        assert abs(north) < 0.05
+        assert abs(east) < 0.05
+        assert abs(alt - float(want[2])) < 0.05

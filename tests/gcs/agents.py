@@ -14,12 +14,13 @@ from companion.mqtt_link import MqttLink
 @dataclass
 class SimAgent:
     sysid: int
-    pos: tuple[float, float, float]
+    pos: tuple[float, float, float] | None
     phase: str = "idle"
     slot: int | None = None
     received: list[GroundCommand] = field(default_factory=list)
     clock_offset_ms: float = 2.0
     led: tuple[int, int, int] | None = None  # live LED colour reported (None: not reported)
+    geo: tuple[float, float, float] | None = None  # the autopilot's lat, lon, alt AMSL
     link: MqttLink | None = None
     stopping: bool = False
     """set by :func:`running_agents` before it cancels the agent"""
@@ -67,6 +68,7 @@ class SimAgent:
                     neighbours_alive=0,
                     failsafe="",
                     led=self.led,
+                    geo=self.geo,
                     extra={"clock_offset_ms": self.clock_offset_ms, "preflight_ok": True},
                 )
             )

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from companion.ground_link import Land, LoadShow, StartAt
+from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.show import compile_show, parse_show
 from sim.generate import generate
 from tests.gcs.agents import SimAgent, running_agents
@@ -80,6 +81,34 @@ async def test_upload_load_start_land(broker: Any, make_gcs: Callable[..., Any])
         r = await client.post("/fleet/12/hold")
         assert r.json()["acked"] == [12]
         assert (await client.post("/fleet/99/hold")).status_code == 404
+
+
+async def test_idle_vehicles_are_assigned_from_their_geodetic_fixes(
+    broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """Real agents know no show frame before a show is loaded, so they report no ``pos``:
+    the automatic assignment places their autopilots' fixes through the show's origin,
+    turned by its heading (90°: a 2 x 2 grid turned onto itself, so ignoring it misassigns)."""
+    doc = generate("grid", N)
+    doc["origin"] = {"lat": 47.3977, "lon": 8.5456, "alt_amsl": 488.0, "heading_deg": 90.0}
+    data = json.dumps(doc).encode()
+    cs = compile_show(parse_show(data))
+    o = GeoOrigin(47.3977, 8.5456, 488.0)
+    lat, lon, alt = local_to_geodetic(o, cs.axes.to_north(cs.homes))
+    # standing on the homes in reverse order, as above, each 30 cm off its spot
+    agents = [
+        SimAgent(11 + k, None, geo=(float(lat[i]) + 2.7e-6, float(lon[i]), float(alt[i])))
+        for k, i in enumerate(range(N - 1, -1, -1))
+    ]
+    async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
+        r = await client.post("/shows", content=data, headers={"content-type": "application/json"})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        await wait_fleet(client, N, lambda v: v["online"] and v["geo"] is not None)
+        assert all(v["pos"] is None for v in (await client.get("/fleet")).json())
+        r = await client.post(f"/shows/{sid}/load")
+        assert r.status_code == 200, r.text
+        assert r.json()["assignment"] == {str(i + 1): 11 + N - 1 - i for i in range(N)}
 
 
 async def test_start_refused_unless_ready(any_broker: Any, make_gcs: Callable[..., Any]) -> None:

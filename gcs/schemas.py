@@ -88,5 +88,8 @@ class StartResult(BaseModel):
 class Preview(BaseModel):
     show_id: str
     t: list[float]
-    pos: list[list[list[float]]] = Field(description="[frame][drone] = [x, y, z] (m, ENU)")
+    pos: list[list[list[float]]] = Field(
+        description="[frame][drone] = [x, y, z] (m, the show frame: x north or along the "
+        "origin heading, y to its right, z up)"
+    )
     colors: list[list[list[int]]] = Field(description="[frame][drone] = [r, g, b]")

@@ -41,7 +41,6 @@ from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
-from shared.frames import ShowAxes
 from shared.neighbour_packet import StateFlags
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
@@ -152,7 +151,6 @@ class LoadedShow:
     refs: ReferenceBlocks | None = None
     lights: LightCue | None = None
     fence: list[tuple[float, float]] | None = None  # the geofence polygon, local [m]
-    axes: ShowAxes = field(default_factory=ShowAxes)  # the show frame's heading: MAVLink edge
 
     def __post_init__(self) -> None:
         self.home_t = (float(self.home[0]), float(self.home[1]), float(self.home[2]))
@@ -343,7 +341,6 @@ class Agent:
             refs=ReferenceBlocks(mine, 1.0 / self.cfg.rate, self.cfg.reference_block),
             lights=LightCue(mine, row=0),
             fence=fence_polygon(show),
-            axes=cs.axes,
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
         nl.adopt(self._probe)  # hand the bound socket over
@@ -382,7 +379,7 @@ class Agent:
         t = self.fc.telemetry
         if self.show is None or t.pos_ned is None or t.vel_ned is None:
             return None
-        axes = self.show.axes  # the autopilot's NED is north-aligned, the show's x may not be
+        axes = self.show.cs.axes  # the autopilot's NED is north-aligned, the show's x may not be
         x, y, z = axes.from_ned(t.pos_ned)
         h = self.show.home_t
         pos = np.array((h[0] + x, h[1] + y, h[2] + z))
@@ -700,7 +697,7 @@ class Agent:
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             v = np.zeros(3)
             vx = vy = vz = 0.0
-        self.fc.send_velocity(show.axes.to_ned((vx, vy, vz)), 0.0)
+        self.fc.send_velocity(show.cs.axes.to_ned((vx, vy, vz)), 0.0)
         self.stats.setpoints += 1
         rgb = show.lights.due(ts, now) if show.lights is not None else None
         if rgb is not None:

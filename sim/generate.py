@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from shared.errors import ConfigError
-from shared.frames import F64
+from shared.frames import F64, ShowAxes
 
 __all__ = ["KINDS", "generate"]
 
@@ -109,11 +109,7 @@ def _landing_shape(homes: F64, heading_deg: float, prev: F64) -> F64:
     When the turned home set is the home set itself (a full turn, or a grid that looks
     the same after a half turn) every drone lands on its own home: ``homes`` unchanged.
     """
-    h = math.radians(heading_deg)
-    c, s = math.cos(h), math.sin(h)
-    body = homes.copy()  # body = R(χ)ᵀ · world, χ clockwise from north (x north, y east)
-    body[:, 0] = c * homes[:, 0] + s * homes[:, 1]
-    body[:, 1] = -s * homes[:, 0] + c * homes[:, 1]
+    body = ShowAxes(heading_deg).from_north(homes)  # R(χ)ᵀ · world, χ clockwise from north
     a, b = np.round(homes, 6), np.round(body, 6)
     if np.array_equal(a[np.lexsort(a.T[::-1])], b[np.lexsort(b.T[::-1])]):
         return homes

@@ -224,12 +224,7 @@ class CompiledShow:
     def colors_steady_until(self, t: float) -> float:
         """The latest show time (s) up to which every drone's colour stays what it is at
         ``t`` (``inf`` when it never changes again; ``t`` itself where one is fading)."""
-        lights = self._lights
-        if lights is None:
-            return math.inf
-        if isinstance(lights, Spline):
-            return t  # a spline between equal keyframes still moves
-        return lights.steady_until(t)
+        return math.inf if self._lights is None else self._lights.steady_until(t)
 
 
 def _take_rows(interp: Interpolant, idx: np.ndarray) -> Interpolant:

@@ -143,6 +143,10 @@ class Spline:
             cs = CubicSpline(self.times, self.values, axis=0, bc_type="clamped")
             object.__setattr__(self, "_cs", cs)
 
+    def steady_until(self, t: float) -> float:
+        """As for the other interpolants; a spline moves even between equal keyframes."""
+        return math.inf if len(self.times) <= 1 or t >= self.times[-1] else t
+
     def __call__(self, t: F64 | float) -> Derivs:
         tt = np.asarray(t, dtype=np.float64)
         vshape = self.values.shape[1:]

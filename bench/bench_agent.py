@@ -123,9 +123,12 @@ class Rig:
         fc.flavour = fc.expect = None
         # What the vehicle and the neighbours would send, encoded ahead (their cost).
         vc = mav.MAVLink(None, srcSystem=2, srcComponent=1)
+        # The agent's reference holds its own slot in row 0 and its neighbours (slots 1
+        # and 3, table order) in rows 1 and 2: the drone sits on its own reference, so
+        # the tick does a tracking drone's work, not a saturated one's.
         ref = a._reference(10.0).pos
         home = a.show.home
-        p = ref[1] - home
+        p = ref[0] - home
         self.lpn = [
             mav.MAVLink_local_position_ned_message(
                 k, float(p[0]), float(p[1]), float(-p[2]), 0.1, 0.0, -0.05
@@ -136,12 +139,12 @@ class Rig:
         self.nb = [
             [
                 encode(
-                    NeighbourPacket(s, sid, k + 1, 10.0 + k * 0.02, tuple(ref[s - 1]), (0.1, 0, 0)),
+                    NeighbourPacket(s, sid, k + 1, 10.0 + k * 0.02, tuple(ref[row]), (0.1, 0, 0)),
                     KEY,
                 )
                 for k in range(60_000)
             ]
-            for s in (1, 3)
+            for s, row in ((1, 1), (3, 2))
         ]
         fc._on_datagram(self.hb, ("127.0.0.1", ports[0]))
         fc.handshakes = 1
@@ -201,6 +204,9 @@ async def cpu_per_tick(ticks: int) -> dict[str, float]:
     assert a.failsafe == "", a.failsafe
     assert a.nlink is not None
     assert a.nlink.accepted >= 2 * ticks
+    # On its reference (the leader creeps 1 cm/s), so no command saturates.
+    assert max(a.stats.track_err[-ticks:]) < 0.2, max(a.stats.track_err[-ticks:])
+    assert a.show.table.slots == [1, 3], a.show.table.slots
     us = out * 1e6
     res = {
         "tick_p50_us": float(np.percentile(us, 50)),

@@ -101,13 +101,13 @@ class _TrackLags:
         np.sqrt(speed, out=speed)
         np.sqrt(vxy, out=vxy)
         flat = vxy > 1e-3
-        all_flat = bool(flat.all())
+        all_flat = np.count_nonzero(flat) == n
         inv = np.divide(1.0, vxy, out=np.zeros(n), where=True if all_flat else flat)
         cx, sx = vx * inv, vy * inv
         if not all_flat:
             cx[~flat] = 1.0  # no horizontal direction: north, by convention
         moving = speed > 1e-12
-        all_moving = bool(moving.all())
+        all_moving = np.count_nonzero(moving) == n
         if all_moving:
             np.divide(1.0, speed, out=inv)
         else:
@@ -239,7 +239,9 @@ class FormationController:
         est: F64 | None = None
         if self.use_observer:
             grounded = state.on_ground
-            frozen = grounded[:, None] if grounded is not None and grounded.any() else None
+            frozen = None
+            if grounded is not None and np.count_nonzero(grounded):
+                frozen = grounded[:, None]
             x = np.empty((self.n, 6), order="F")
             x[:, :3] = state.pos
             x[:, 3:] = vel

@@ -1,7 +1,9 @@
 """Command limits shared by every controller: speed, climb/descent and turn rate.
 
 Written for few array operations per call: the agent runs them for one drone every
-control period, where each numpy call's fixed cost, not the arithmetic, is the bill.
+control period, where each numpy call's fixed cost, not the arithmetic, is the bill
+(hence ``np.count_nonzero`` for "any"/"all" of a mask: a few times cheaper than
+``ndarray.any()`` on small arrays, and as fast on a fleet's).
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ def to_command(
     np.sqrt(vxy, out=vxy)
     chi = np.arctan2(y, x)
     small = vxy < 1e-3
-    held = bool(small.any())
+    held = np.count_nonzero(small) > 0
     if held:
         np.copyto(chi, chi_prev, where=small)
     flown = vxy if speed_xy is None else speed_xy
@@ -96,7 +98,7 @@ def to_command(
     over *= flown
     limited = over > lim.max_accel * dt
     limited &= flown > hover_speed
-    if limited.any():
+    if np.count_nonzero(limited):
         i = np.flatnonzero(limited)
         f = flown[i]
         max_step = lim.max_accel * dt / np.maximum(f, 1e-9)

@@ -91,7 +91,7 @@ class SuperTwistingObserver:
         est = self.estimate
         ups += est
         phi *= self._scaled_l2(dt)
-        if frozen is not None and frozen.any():
+        if frozen is not None and np.count_nonzero(frozen):
             np.copyto(self.x_hat, x, where=frozen)
             np.copyto(ups, 0.0, where=frozen)
             np.copyto(phi, 0.0, where=frozen)

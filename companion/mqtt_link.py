@@ -6,6 +6,15 @@ with backoff 0.2 s → 5 s. Retained assignment and show messages are merged int
 ``LoadShow``; a repeated id (a retained message after a reconnect, or a re-send the
 GCS made because our ack was lost) is answered with the earlier result again and is
 not handed to the agent twice.
+
+A command that arrives past its ``expires_utc`` plus ``clock_bound_s`` (the broker
+queued it in our persistent session while we were offline) is answered ``ok=False,
+"expired"`` and never handed to the agent. ``connected`` is True only while the broker
+link is up *and* the GCS's retained presence says it is online: an external broker
+outlives a crashed GCS (whose last will marks it offline), and the agent's lost-GCS
+policy must see that. Before any GCS presence has been seen on a connection the link
+counts as not connected (no GCS has been heard from); the GCS publishes its presence on
+every connect, so with a GCS up that lasts one round trip after subscribing.
 """
 
 from __future__ import annotations
@@ -75,6 +84,7 @@ class MqttLink(CommandQueue):
         tls: bool = False,
         now: Callable[[], float] = time.time,
         send_timeout_s: float = 2.0,
+        clock_bound_s: float = 2.0,
     ) -> None:
         self.sysid = sysid
         self.host, self.port = host, port
@@ -82,6 +92,11 @@ class MqttLink(CommandQueue):
         self._tls = tls
         self._now = now
         self._send_timeout = send_timeout_s
+        self.clock_bound_s = clock_bound_s
+        """how far our clock may be from the GCS's: added to a command's expiry"""
+        self.gcs_online: bool | None = None
+        """the GCS's retained presence on this connection (None: none seen yet)"""
+        self._assign_id: str | None = None
         self._client: aiomqtt.Client | None = None
         super().__init__()
         self._done: OrderedDict[str, tuple[bool, str]] = OrderedDict()
@@ -95,7 +110,8 @@ class MqttLink(CommandQueue):
     # -- GroundLink -----------------------------------------------------------
     @property
     def connected(self) -> bool:
-        return self._client is not None
+        """The broker link is up and the GCS says it is online (see the module docstring)."""
+        return self._client is not None and self.gcs_online is True
 
     async def publish_state(self, status: AgentStatus) -> None:
         extra = status.extra
@@ -118,6 +134,7 @@ class MqttLink(CommandQueue):
             preflight_ok=bool(preflight),
             led=status.led,
             geo=status.geo,
+            assign_id=self._assign_id,
         )
         await self._send(Topics.vehicle(self.sysid, "telemetry"), tel.encode(), QOS["telemetry"])
 
@@ -128,6 +145,7 @@ class MqttLink(CommandQueue):
         a = self._assignment
         if ok and a is not None and a.id == command_id:
             self._loaded = (a.show_id, a.sha256, a.slot, a.neighbour_key)
+            self._assign_id = a.id
         msg = Ack(id=command_id, sysid=self.sysid, ok=ok, detail=detail)
         await self._send(Topics.vehicle(self.sysid, "ack"), msg.encode(), QOS["ack"])
 
@@ -181,7 +199,11 @@ class MqttLink(CommandQueue):
                     tls_params=aiomqtt.TLSParameters() if self._tls else None,
                 ) as client:
                     await client.subscribe(
-                        [(me(self.sysid, "cmd"), QOS["cmd"]), (me(self.sysid, "assign"), 1)]
+                        [
+                            (me(self.sysid, "cmd"), QOS["cmd"]),
+                            (me(self.sysid, "assign"), 1),
+                            (Topics.gcs_presence, QOS["presence"]),
+                        ]
                     )
                     if self._show_topic is not None:
                         await client.subscribe(self._show_topic, 1)
@@ -206,6 +228,7 @@ class MqttLink(CommandQueue):
                 log.info("agent %d: broker lost (%s); retrying in %.1f s", self.sysid, exc, backoff)
             finally:
                 self._client = None
+                self.gcs_online = None  # the retained presence comes again on resubscribe
             await asyncio.sleep(backoff)
             backoff = min(backoff * 2, 5.0)
 
@@ -213,7 +236,10 @@ class MqttLink(CommandQueue):
         if not isinstance(payload, bytes | bytearray):
             return
         try:
-            if topic.endswith("/cmd"):
+            if topic == Topics.gcs_presence:
+                # an empty payload clears the retained flag: no GCS is there to say online
+                self.gcs_online = bool(payload) and Presence.model_validate_json(payload).online
+            elif topic.endswith("/cmd"):
                 await self._on_command(Command.model_validate_json(payload))
             elif topic.endswith("/assign"):
                 await self._on_assign(client, payload)
@@ -234,6 +260,13 @@ class MqttLink(CommandQueue):
         if await self._repeat(c.id):
             return
         self._seen.add(c.id)
+        if c.expired(self._now(), self.clock_bound_s):
+            # queued by the broker while we were offline, or held up past the GCS's
+            # deadline: the GCS no longer waits for it, and a stale start or land must
+            # not fire now
+            log.warning("agent %d: command %s (%s) expired; ignored", self.sysid, c.id, c.kind)
+            await self.ack(c.id, False, "expired")
+            return
         if c.kind == "start":
             if c.at_utc is None:
                 await self.ack(c.id, False, "start without at_utc")

@@ -26,7 +26,18 @@ an agent that reboots or reconnects gets its job again without asking; the GCS
 also re-publishes them after every (re)connect, which covers a broker that
 restarted without persistence. Commands are not retained (a stale ``land``
 must never fire on reconnect); the GCS re-sends them until acknowledged or the
-deadline passes.
+deadline passes. Not retained is not enough: the agents' persistent sessions make
+the broker queue QoS 1 commands for an agent that is offline and hand them all
+over when it reconnects, minutes later maybe. So a command carries when it was
+issued and when the GCS stops waiting for it (``issued_utc``, ``expires_utc``),
+and an agent answers one that reaches it past ``expires_utc`` plus its clock
+bound with ``ok=false, detail="expired"`` and does not run it. Both fields were
+added to protocol v1 as optional: a command without them (an older GCS) never
+expires, and an older agent ignores them.
+
+The GCS's own presence (``gcs/presence``, retained, last will offline) is what an
+agent's ground link calls "connected": the broker being up is not enough, since
+with an external broker a crashed GCS leaves the broker running.
 """
 
 from __future__ import annotations
@@ -138,6 +149,20 @@ class Command(_Msg):
     kind: CommandKind
     show_id: str | None = None
     at_utc: float | None = Field(None, description="start time, UTC seconds since the epoch")
+    issued_utc: float | None = Field(
+        None, description="when the GCS issued it (UTC s); absent from older GCSs"
+    )
+    expires_utc: float | None = Field(
+        None,
+        description="when the GCS stops re-sending it (UTC s): an agent that gets it later "
+        "(plus its clock bound) acks it ok=false 'expired' and does not run it; absent: "
+        "never expires (older GCSs)",
+    )
+
+    def expired(self, now_utc: float, clock_bound_s: float) -> bool:
+        """True when this command arrived too late to run at ``now_utc`` (agent's clock,
+        trusted to ``clock_bound_s`` against the GCS's)."""
+        return self.expires_utc is not None and now_utc > self.expires_utc + clock_bound_s
 
 
 class Ack(_Msg):
@@ -170,6 +195,11 @@ class Telemetry(_Msg):
         description="where the vehicle is on the globe: latitude, longitude [deg], altitude "
         "AMSL [m], from its autopilot; known before any show is loaded, so the GCS assigns "
         "slots from it (pos is in a loaded show's frame only)",
+    )
+    assign_id: str | None = Field(
+        None,
+        description="ack id of the assignment the agent last loaded (the GCS starts a show "
+        "only on vehicles that acknowledged its current one); absent from older agents",
     )
 
 

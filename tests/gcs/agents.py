@@ -21,12 +21,15 @@ class SimAgent:
     clock_offset_ms: float = 2.0
     led: tuple[int, int, int] | None = None  # live LED colour reported (None: not reported)
     geo: tuple[float, float, float] | None = None  # the autopilot's lat, lon, alt AMSL
+    clock_bound_s: float = 2.0  # the link's allowance for a command past its expiry
     link: MqttLink | None = None
     stopping: bool = False
     """set by :func:`running_agents` before it cancels the agent"""
 
     async def run(self, port: int, hz: float = 20.0) -> None:
-        async with MqttLink(self.sysid, "127.0.0.1", port) as link:
+        async with MqttLink(
+            self.sysid, "127.0.0.1", port, clock_bound_s=self.clock_bound_s
+        ) as link:
             self.link = link
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._publish(link, hz))

@@ -22,8 +22,16 @@ def test_topics_and_payloads() -> None:
     assert parse_vehicle_topic("skyform/v2/vehicle/7/ack") is None
     assert parse_vehicle_topic("skyform/v1/vehicle/x/ack") is None
     assert Command(id="land-1.7", kind="land", at_utc=None).encode() == (
-        b'{"v":1,"id":"land-1.7","kind":"land","show_id":null,"at_utc":null}'
+        b'{"v":1,"id":"land-1.7","kind":"land","show_id":null,"at_utc":null,'
+        b'"issued_utc":null,"expires_utc":null}'
     )
+    # a command from a GCS that predates the expiry fields decodes, and never expires
+    old = Command.model_validate_json(b'{"v":1,"id":"land-1.7","kind":"land"}')
+    assert old.expires_utc is None
+    assert not old.expired(now_utc=1e12, clock_bound_s=0.0)
+    c = Command(id="x", kind="abort", issued_utc=100.0, expires_utc=105.0)
+    assert not c.expired(now_utc=106.0, clock_bound_s=2.0)
+    assert c.expired(now_utc=107.5, clock_bound_s=2.0)
     assert Ack.model_validate_json(b'{"v":1,"id":"a","sysid":3}') == Ack(id="a", sysid=3)
     assert QOS["telemetry"] == 0
     assert QOS["cmd"] == QOS["ack"] == QOS["assign"] == 1

@@ -17,11 +17,13 @@ class Delivery:
     acked: list[int] = field(default_factory=list)
     refused: dict[int, str] = field(default_factory=dict)
     missing: list[int] = field(default_factory=list)
+    cancelled: list[int] = field(default_factory=list)
+    """vehicles it stopped being sent to before they answered (a stop command overtook it)"""
     attempts: int = 0
 
     @property
     def complete(self) -> bool:
-        return not self.refused and not self.missing
+        return not self.refused and not self.missing and not self.cancelled
 
 
 class AckTracker:

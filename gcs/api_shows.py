@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import re
 from typing import Annotated, Any
+from urllib.parse import quote
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
@@ -140,8 +142,22 @@ async def get_show_file(show_id: str, svc: Svc) -> Response:
     return Response(
         data,
         media_type="application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="{rec.id}-{rec.filename}"'},
+        headers={"Content-Disposition": content_disposition(f"{rec.id}-{rec.filename}")},
     )
+
+
+def content_disposition(name: str) -> str:
+    """``attachment`` with the name as an ASCII ``filename`` (anything outside printable
+    ASCII replaced by ``_``) and, where that lost something, the full name as an RFC 5987
+    ``filename*`` (UTF-8, percent-encoded). Control characters (CR/LF), quotes and
+    backslashes are dropped first. (Header values must be Latin-1: the raw name of a
+    Cyrillic upload gave a 500.)"""
+    clean = re.sub(r'[\x00-\x1f\x7f"\\]', "", name)
+    ascii_name = re.sub(r"[^\x20-\x7e]", "_", clean)
+    header = f'attachment; filename="{ascii_name}"'
+    if ascii_name != clean:
+        header += f"; filename*=UTF-8''{quote(clean, safe='')}"
+    return header
 
 
 @router.get("/{show_id}/preview", response_model=Preview, dependencies=[Depends(require_read)])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -128,8 +128,12 @@ class FleetRegistry:
                 yield
         self._json, self._json_at, self._json_gen = b"[" + b",".join(parts) + b"]", at, gen
 
-    def sysids(self) -> list[int]:
-        return sorted(self._v)
+    def sysids(self, seen_within_s: float | None = None) -> list[int]:
+        """Every vehicle seen, or those heard from in the last ``seen_within_s``."""
+        if seen_within_s is None:
+            return sorted(self._v)
+        since = self._now() - seen_within_s
+        return sorted(s for s, e in self._v.items() if e.last_seen >= since)
 
     def get(self, sysid: int) -> VehicleView | None:
         e = self._v.get(sysid)
@@ -163,8 +167,21 @@ class FleetRegistry:
             "age_s": age,
         }
 
-    def not_ready(self, sysids: list[int], show_id: str, clock_bound_ms: float) -> dict[int, str]:
-        """Why each of ``sysids`` may not start ``show_id`` (empty when all may)."""
+    def not_ready(
+        self,
+        sysids: list[int],
+        show_id: str,
+        clock_bound_ms: float,
+        slots: Mapping[int, int] | None = None,
+        assign_ids: Mapping[int, str] | None = None,
+    ) -> dict[int, str]:
+        """Why each of ``sysids`` may not start ``show_id`` (empty when all may).
+
+        ``slots`` (sysid → slot of the plan): a vehicle must report that slot, or after a
+        re-load it missed two vehicles would fly one slot. ``assign_ids`` (sysid → ack id
+        of its current assignment): a vehicle that reports an assignment id must report
+        that one (a re-load with the same slots but a new neighbour key it missed);
+        agents that predate the field report none and are checked by slot only."""
         out: dict[int, str] = {}
         now = self._now()
         for s in sysids:
@@ -177,6 +194,14 @@ class FleetRegistry:
                 out[s] = f"silent for {now - e.last_seen:.1f} s"
             elif t.show_id != show_id:
                 out[s] = f"has show {t.show_id!r}, not {show_id!r}"
+            elif slots is not None and t.slot != slots.get(s):
+                out[s] = f"reports slot {t.slot}, not its assigned slot {slots.get(s)}"
+            elif (
+                assign_ids is not None
+                and t.assign_id is not None
+                and t.assign_id != assign_ids.get(s)
+            ):
+                out[s] = "has not loaded its current assignment (still flies an earlier one)"
             elif not t.preflight_ok:
                 out[s] = "pre-flight checks not passed"
             elif t.clock_offset_ms is None or abs(t.clock_offset_ms) > clock_bound_ms:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Container, Mapping
 
 import aiomqtt
 from pydantic import ValidationError
@@ -29,6 +30,10 @@ log = logging.getLogger("skyform.gcs.mqtt")
 
 Outgoing = tuple[str, bytes, str, bool]
 """(topic, payload, ack id, retain) for one vehicle"""
+
+
+def _not_in(sysid: int, cancelled: Container[int]) -> bool:
+    return sysid not in cancelled
 
 
 class FleetLink:
@@ -81,10 +86,14 @@ class FleetLink:
         while True:
             try:
                 async with self._make_client() as client:
-                    await self._on_connect(client)
-                    backoff = 0.2
-                    async for msg in client.messages:
-                        self._dispatch(str(msg.topic), msg.payload)
+                    try:
+                        await self._on_connect(client)
+                        backoff = 0.2
+                        async for msg in client.messages:
+                            self._dispatch(str(msg.topic), msg.payload)
+                    except asyncio.CancelledError:
+                        await self._say_offline(client)
+                        raise
             except aiomqtt.MqttError as exc:
                 log.warning("broker %s:%s: %s", self.url.host, self.url.port, exc)
             finally:
@@ -113,6 +122,14 @@ class FleetLink:
         self.connects += 1
         self.connected.set()
 
+    @staticmethod
+    async def _say_offline(client: aiomqtt.Client) -> None:
+        """On a clean stop: the broker sends the last will only for a lost connection, and
+        an agent must not take a GCS that was shut down for one that is still there."""
+        offline = Presence(online=False).encode()
+        with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
+            await client.publish(Topics.gcs_presence, offline, 1, retain=True, timeout=1.0)
+
     def _dispatch(self, topic: str, payload: object) -> None:
         parsed = parse_vehicle_topic(topic)
         if parsed is None or not isinstance(payload, bytes | bytearray):
@@ -132,9 +149,19 @@ class FleetLink:
 
     # -- publishing -----------------------------------------------------------
     async def publish(
-        self, topic: str, payload: bytes, qos: int, retain: bool = False, timeout_s: float = 5.0
+        self,
+        topic: str,
+        payload: bytes,
+        qos: int,
+        retain: bool = False,
+        timeout_s: float = 5.0,
+        still_wanted: Callable[[], bool] | None = None,
     ) -> None:
-        """Publish once the link is up; raises TimeoutError past the deadline."""
+        """Publish once the link is up; raises TimeoutError past the deadline.
+
+        ``still_wanted`` is asked right before the message is handed to the client (after
+        any wait for the link): False drops it. aiomqtt queues the message in paho before
+        its first suspension, so nothing published after that answer can overtake it."""
         async with asyncio.timeout(timeout_s):
             while True:
                 await self.connected.wait()
@@ -142,6 +169,8 @@ class FleetLink:
                 if client is None:
                     await asyncio.sleep(0.05)
                     continue
+                if still_wanted is not None and not still_wanted():
+                    return
                 try:
                     await client.publish(topic, payload, qos, retain=retain)
                     return
@@ -160,10 +189,19 @@ class FleetLink:
             await self.publish(topic, b"", 1, retain=True, timeout_s=timeout_s)
 
     async def deliver(
-        self, out: Mapping[int, Outgoing], deadline_s: float, retry_s: float
+        self,
+        out: Mapping[int, Outgoing],
+        deadline_s: float,
+        retry_s: float,
+        cancelled: Container[int] = (),
     ) -> Delivery:
         """Send one message per vehicle, re-send the unanswered every ``retry_s``, until all
-        have answered or ``deadline_s`` passes."""
+        have answered or ``deadline_s`` passes.
+
+        A vehicle that turns up in ``cancelled`` (a live set another task adds to) is not
+        sent to again from then on, not even a copy waiting for the link, and is no longer
+        waited for (from the next re-send round on); it is reported in ``cancelled``
+        unless it answered first."""
         result = Delivery()
         futs = {sysid: self.tracker.expect(o[2]) for sysid, o in out.items()}
         pending = set(out)
@@ -171,17 +209,29 @@ class FleetLink:
         end = loop.time() + deadline_s
         try:
             while pending and loop.time() < end:
+                pending -= {s for s in pending if s in cancelled}
+                if not pending:
+                    break
                 result.attempts += 1
                 for sysid in sorted(pending):
                     topic, payload, _, retain = out[sysid]
                     left = end - loop.time()
                     if left <= 0:
                         break
+                    if sysid in cancelled:
+                        continue
                     with contextlib.suppress(TimeoutError):
                         qos = 1
                         if retain:
                             self._retained[topic] = payload
-                        await self.publish(topic, payload, qos, retain, timeout_s=left)
+                        await self.publish(
+                            topic,
+                            payload,
+                            qos,
+                            retain,
+                            timeout_s=left,
+                            still_wanted=functools.partial(_not_in, sysid, cancelled),
+                        )
                 wait = [futs[s] for s in pending]
                 left = min(retry_s, end - loop.time())
                 if left > 0:
@@ -198,9 +248,12 @@ class FleetLink:
                         result.acked.append(sysid)
                     else:
                         result.refused[sysid] = ack.detail or "refused"
+                elif sysid in cancelled:
+                    result.cancelled.append(sysid)
                 else:
                     result.missing.append(sysid)
                 self.tracker.forget(o[2])
         result.acked.sort()
         result.missing.sort()
+        result.cancelled.sort()
         return result

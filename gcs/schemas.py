@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from datetime import datetime
 from typing import Annotated, Any
 
@@ -10,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from gcs.acks import Delivery
 
 __all__ = [
+    "MAX_START_LEAD_S",
     "DeliveryOut",
     "LoadRequest",
     "LoadResult",
@@ -39,6 +41,11 @@ class DeliveryOut(BaseModel):
     acked: list[int]
     refused: dict[str, str]
     missing: list[int] = Field(description="vehicles that did not answer before the deadline")
+    cancelled: list[int] = Field(
+        [],
+        description="vehicles it was no longer sent to before they answered: a hold, land, "
+        "rtl or abort for them overtook it (a start only)",
+    )
     attempts: int
 
     @classmethod
@@ -48,6 +55,7 @@ class DeliveryOut(BaseModel):
             acked=d.acked,
             refused={str(k): v for k, v in d.refused.items()},
             missing=d.missing,
+            cancelled=d.cancelled,
             attempts=d.attempts,
         )
 
@@ -65,17 +73,32 @@ class LoadResult(BaseModel):
     delivery: DeliveryOut
 
 
+MAX_START_LEAD_S = 86400.0
+"""How far ahead a start may be set (24 h): a typo in the year must not arm a show that
+locks the GCS out of every other show until its far-off end."""
+
+
 class StartRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    at: datetime | None = Field(None, description="UTC start time (ISO 8601 with offset)")
-    in_s: Annotated[float, Field(gt=0, le=86400)] | None = Field(None, description="start in s")
+    at: datetime | None = Field(
+        None, description="UTC start time (ISO 8601 with offset), at most 24 h ahead"
+    )
+    in_s: Annotated[float, Field(gt=0, le=MAX_START_LEAD_S)] | None = Field(
+        None, description="start in s"
+    )
 
     @model_validator(mode="after")
     def _one(self) -> StartRequest:
         if (self.at is None) == (self.in_s is None):
             raise ValueError("give exactly one of 'at' and 'in_s'")
-        if self.at is not None and self.at.tzinfo is None:
-            raise ValueError("'at' needs a UTC offset, e.g. 2025-06-01T21:00:00Z")
+        if self.at is not None:
+            if self.at.tzinfo is None:
+                raise ValueError("'at' needs a UTC offset, e.g. 2025-06-01T21:00:00Z")
+            if self.at.timestamp() > time.time() + MAX_START_LEAD_S:
+                raise ValueError(
+                    f"'at' is more than 24 h ahead ({self.at.isoformat()}); a start is set "
+                    "at most 24 h in advance"
+                )
         return self
 
 

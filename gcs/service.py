@@ -6,7 +6,7 @@ import asyncio
 import secrets
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Container, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,6 +29,11 @@ from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.show import CompiledShow, compile_show, parse_show
 
 Vec3 = tuple[float, float, float]
+
+RECENT_S = 60.0
+"""A fleet-wide command goes to the assigned vehicles and to every other vehicle heard from
+in this long (one silent for longer is gone, and waiting the deadline for it tells nobody
+anything); a vehicle's own route reaches any vehicle ever seen."""
 
 __all__ = ["Conflict", "GcsService", "NotFound", "Rejected"]
 
@@ -78,6 +83,21 @@ class NotFound(Exception):
     pass
 
 
+class _StartRun:
+    """One start request in progress, from its arrival until its delivery ends: a hold,
+    land, rtl or abort adds its targets to ``cancelled`` before it sends anything, and the
+    start is sent to none of them from then on."""
+
+    def __init__(self) -> None:
+        self.cancelled: set[int] = set()
+        self.fleet_wide = False
+        """a fleet-wide stop arrived: the start is off altogether"""
+
+    def __contains__(self, sysid: object) -> bool:
+        """Whether the start may no longer be sent to ``sysid``."""
+        return self.fleet_wide or sysid in self.cancelled
+
+
 @dataclass(frozen=True)
 class Uploaded:
     record: ShowRecord
@@ -109,6 +129,9 @@ class GcsService:
         self.now = now
         self._compiled: OrderedDict[str, CompiledShow] = OrderedDict()
         self._lock = asyncio.Lock()
+        self._starts: set[_StartRun] = set()
+        self._assign_ids: dict[int, str] = {}
+        """sysid → the ack id of its current assignment (what its telemetry must report)"""
 
     # -- shows ----------------------------------------------------------------
     async def upload(self, data: bytes, filename: str) -> Uploaded:
@@ -151,13 +174,17 @@ class GcsService:
         return cs
 
     async def delete(self, show_id: str) -> None:
-        plan = await asyncio.to_thread(self.store.plan)
-        if plan.show_id == show_id:
-            raise Conflict("show is loaded on the fleet; load another show first")
-        if not await asyncio.to_thread(self.store.delete_show, show_id):
-            raise NotFound(show_id)
-        self._compiled.pop(show_id, None)
-        await self.link.unretain(Topics.show(show_id))
+        # under the lock: a load of this show cannot run between the check and the delete
+        # (it would point the plan at a deleted show), and the store refuses a loaded show
+        # in the same transaction as the delete
+        async with self._lock:
+            outcome = await asyncio.to_thread(self.store.delete_show, show_id)
+            if outcome == "loaded":
+                raise Conflict("show is loaded on the fleet; load another show first")
+            if outcome == "missing":
+                raise NotFound(show_id)
+            self._compiled.pop(show_id, None)
+            await self.link.unretain(Topics.show(show_id))
 
     # -- fleet plan -----------------------------------------------------------
     async def plan(self) -> FleetPlan:
@@ -169,6 +196,7 @@ class GcsService:
         assert plan.show_id is not None
         assert plan.neighbour_key is not None
         out: dict[int, Outgoing] = {}
+        self._assign_ids = {}
         for slot, sysid in plan.assignment.items():
             a = Assignment(
                 id=new_ack_id("load"),
@@ -179,6 +207,7 @@ class GcsService:
                 neighbour_key=plan.neighbour_key,
             )
             out[sysid] = (Topics.vehicle(sysid, "assign"), a.encode(), a.id, True)
+            self._assign_ids[sysid] = a.id
         return out
 
     async def restore(self) -> None:
@@ -233,34 +262,76 @@ class GcsService:
             return plan, delivery
 
     async def start(self, show_id: str, at_utc: float) -> tuple[FleetPlan, Delivery]:
-        async with self._lock:
-            plan = await self.plan()
-            if plan.show_id != show_id:
-                raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
-            if at_utc <= self.now():
-                raise Rejected("start time is in the past", [_problem("at: in the past")])
-            sysids = sorted(plan.assignment.values())
-            bad = self.registry.not_ready(sysids, show_id, self.settings.clock_bound_ms)
-            if bad:
-                raise Conflict(
-                    f"{len(bad)} of {len(sysids)} vehicles not ready",
-                    {"not_ready": {str(k): v for k, v in bad.items()}},
-                )
-            await asyncio.to_thread(self.store.set_start, at_utc)
-            plan = await self.plan()
-            cmd_id = new_ack_id("start")
-            delivery = await self._send(sysids, "start", cmd_id, show_id=show_id, at_utc=at_utc)
-            return plan, delivery
+        # registered before waiting for the lock: a stop sent while this request waits
+        # (behind a load) or prepares cancels it as surely as one sent while it re-sends
+        run = _StartRun()
+        self._starts.add(run)
+        try:
+            async with self._lock:
+                return await self._start(run, show_id, at_utc)
+        finally:
+            self._starts.discard(run)
+
+    async def _start(
+        self, run: _StartRun, show_id: str, at_utc: float
+    ) -> tuple[FleetPlan, Delivery]:
+        if run.fleet_wide:  # a fleet-wide stop came while this waited for its turn
+            raise Conflict("start called off: a fleet-wide stop command came in meanwhile")
+        plan = await self.plan()
+        if plan.show_id != show_id:
+            raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
+        if at_utc <= self.now():
+            raise Rejected("start time is in the past", [_problem("at: in the past")])
+        sysids = sorted(plan.assignment.values())
+        slots = {v: k for k, v in plan.assignment.items()}
+        bad = self.registry.not_ready(
+            sysids, show_id, self.settings.clock_bound_ms, slots, self._assign_ids
+        )
+        if bad:
+            raise Conflict(
+                f"{len(bad)} of {len(sysids)} vehicles not ready",
+                {"not_ready": {str(k): v for k, v in bad.items()}},
+            )
+        await asyncio.to_thread(self.store.set_start, at_utc)
+        if run.fleet_wide:  # a fleet-wide stop came in meanwhile (it may have cleared first)
+            await asyncio.to_thread(self.store.clear_start, at_utc)
+            raise Conflict("start called off: a fleet-wide stop command came in meanwhile")
+        plan = await self.plan()
+        cmd_id = new_ack_id("start")
+        delivery = await self._send(
+            sysids, "start", cmd_id, show_id=show_id, at_utc=at_utc, cancelled=run
+        )
+        return plan, delivery
 
     async def command(self, kind: CommandKind, sysid: int | None = None) -> Delivery:
+        """A hold, land, rtl or abort for one vehicle or the fleet.
+
+        Before anything is sent, every start in progress stops sending to the vehicles
+        concerned (a vehicle that missed the start's first copy must not get the stop and
+        then a start re-sent after it), and a fleet-wide one calls a start still being
+        prepared off. A fleet-wide land, rtl or abort that reached every assigned vehicle
+        ends the show: its start time is cleared, so another show may be loaded."""
+        for run in self._starts:  # before the first await: nothing is sent in between
+            if sysid is None:
+                run.fleet_wide = True
+            else:
+                run.cancelled.add(sysid)
         plan = await self.plan()
         if sysid is None:
-            targets = sorted(set(plan.assignment.values()) | set(self.registry.sysids()))
+            assigned = set(plan.assignment.values())
+            targets = sorted(assigned | set(self.registry.sysids(seen_within_s=RECENT_S)))
         else:
             if sysid not in plan.assignment.values() and self.registry.get(sysid) is None:
                 raise NotFound(str(sysid))
             targets = [sysid]
-        return await self._send(targets, kind, new_ack_id(kind), show_id=plan.show_id)
+        delivery = await self._send(targets, kind, new_ack_id(kind), show_id=plan.show_id)
+        if sysid is None and kind != "hold" and plan.start_at is not None:
+            reached = set(delivery.acked) | set(delivery.refused)
+            if set(plan.assignment.values()) <= reached:
+                # every vehicle of the show has it; one that did not answer may still fly
+                # the show, so then the start time stands (a load waits for its end)
+                await asyncio.to_thread(self.store.clear_start, plan.start_at)
+        return delivery
 
     async def _send(
         self,
@@ -269,13 +340,23 @@ class GcsService:
         base_id: str,
         show_id: str | None = None,
         at_utc: float | None = None,
+        cancelled: Container[int] = (),
     ) -> Delivery:
+        s = self.settings
+        issued = self.now()
         out: dict[int, Outgoing] = {}
         for sysid in sysids:
-            c = Command(id=f"{base_id}.{sysid}", kind=kind, show_id=show_id, at_utc=at_utc)
+            c = Command(
+                id=f"{base_id}.{sysid}",
+                kind=kind,
+                show_id=show_id,
+                at_utc=at_utc,
+                issued_utc=issued,
+                # the agent runs no copy past the moment this delivery stops waiting for it
+                expires_utc=issued + s.ack_timeout_s,
+            )
             out[sysid] = (Topics.vehicle(sysid, "cmd"), c.encode(), c.id, False)
-        s = self.settings
-        return await self.link.deliver(out, s.ack_timeout_s, s.retry_s)
+        return await self.link.deliver(out, s.ack_timeout_s, s.retry_s, cancelled)
 
 
 def _problem(text: str) -> dict[str, Any]:

@@ -13,7 +13,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 __all__ = ["FleetPlan", "ShowRecord", "Store"]
 
@@ -141,10 +141,24 @@ class Store:
         rows = self._rows(f"SELECT {col} FROM shows WHERE id = ?", (show_id,))
         return bytes(rows[0][0]) if rows else None
 
-    def delete_show(self, show_id: str) -> bool:
+    def delete_show(self, show_id: str) -> Literal["deleted", "loaded", "missing"]:
+        """Delete a show unless it is the loaded one (checked in the same transaction)."""
         with self._lock:
-            cur = self._db.execute("DELETE FROM shows WHERE id = ?", (show_id,))
-            return cur.rowcount > 0
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                loaded = self._db.execute(
+                    "SELECT 1 FROM state WHERE key = 'show_id' AND value = ?", (show_id,)
+                ).fetchone()
+                n = 0
+                if loaded is None:
+                    n = self._db.execute("DELETE FROM shows WHERE id = ?", (show_id,)).rowcount
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+        if loaded is not None:
+            return "loaded"
+        return "deleted" if n > 0 else "missing"
 
     # -- fleet plan ----------------------------------------------------------
     def set_plan(self, show_id: str, assignment: dict[int, int], neighbour_key: str) -> None:
@@ -159,6 +173,11 @@ class Store:
 
     def set_start(self, start_at: float) -> None:
         self._tx([("INSERT OR REPLACE INTO state VALUES ('start_at', ?)", (repr(start_at),))])
+
+    def clear_start(self, start_at: float) -> None:
+        """Forget the start time, if it is still ``start_at`` (not a later start's)."""
+        sql = "DELETE FROM state WHERE key = 'start_at' AND value = ?"
+        self._tx([(sql, (repr(start_at),))])
 
     def plan(self) -> FleetPlan:
         state = dict(self._rows("SELECT key, value FROM state"))

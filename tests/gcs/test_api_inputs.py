@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable
 from typing import Any
+from urllib.parse import unquote
 
 import httpx
 import pytest
@@ -113,3 +115,54 @@ async def test_open_reads(any_broker: Any, make_gcs: Callable[..., Any]) -> None
         assert (await client.get("/fleet", headers=anon)).status_code == 200
         assert (await client.post("/fleet/hold", headers=anon)).status_code == 401
         assert isinstance(client, httpx.AsyncClient)
+
+
+async def test_show_file_with_any_upload_name(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """The file comes back under a name outside Latin-1 (was a 500): an ASCII ``filename``
+    and the whole name as RFC 5987 ``filename*``; CR/LF and quotes never reach the header."""
+    data = json.dumps(show()).encode()
+    async with make_gcs(any_broker.port) as client:
+        r = await client.post("/shows", files={"file": ("шоу.json", data, "application/json")})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        r = await client.get(f"/shows/{sid}/file")
+        assert r.status_code == 200
+        assert r.content == data
+        cd = r.headers["content-disposition"]
+        assert f'filename="{sid}-___.json"' in cd
+        assert unquote(cd.split("filename*=UTF-8''")[1]) == f"{sid}-шоу.json"
+
+        r = await client.post("/shows", params={"filename": 'a"b\r\nc\\✈.json'}, content=data)
+        sid = r.json()["id"]
+        r = await client.get(f"/shows/{sid}/file")
+        assert r.status_code == 200
+        cd = r.headers["content-disposition"]
+        assert "\r" not in cd
+        assert "\n" not in cd
+        assert cd.count('"') == 2
+        assert f'filename="{sid}-abc_.json"' in cd
+        assert unquote(cd.split("filename*=UTF-8''")[1]) == f"{sid}-abc✈.json"
+
+
+async def test_load_racing_delete_is_one_or_the_other(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A load and a delete of one show at once: either the load wins (the delete is 409)
+    or the delete does (the load is 404); never a 500, never a plan on a deleted show."""
+    data = json.dumps(show()).encode()
+    async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
+        for load_first in (True, False, True, False):
+            sid = (await client.post("/shows", content=data)).json()["id"]
+            load = client.post(f"/shows/{sid}/load", json={"assignment": {"1": 5, "2": 6, "3": 7}})
+            delete = client.delete(f"/shows/{sid}")
+            calls = (load, delete) if load_first else (delete, load)
+            codes = {r.request.method: r.status_code for r in await asyncio.gather(*calls)}
+            shows = {s["id"]: s for s in (await client.get("/shows")).json()}
+            if codes["DELETE"] == 204:
+                assert codes["POST"] == 404
+                assert sid not in shows
+            else:
+                assert codes == {"POST": 200, "DELETE": 409}
+                assert shows[sid]["loaded"]

@@ -41,6 +41,7 @@ from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
+from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.neighbour_packet import StateFlags
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
@@ -86,6 +87,8 @@ class AgentConfig:
     hold_then_land_s: float = 2.0
     takeoff_timeout_s: float = 30.0
     connect_timeout_s: float = 15.0
+    arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
+    max_start_ahead_s: float = 86400.0  # a start further ahead is refused
     exit_when_landed: bool = True
     controller: str = "smdo-dsc"
     reference_block: int = 50  # ticks of show reference sampled at once (0: exact each tick)
@@ -303,10 +306,29 @@ class Agent:
                 raise ConfigError(
                     "cannot start", where=str(self.life.phase), why="load a show first"
                 )
+            lead = cmd.utc - self.wall()
+            if lead > self.cfg.max_start_ahead_s:
+                raise ConfigError(
+                    "start too far ahead",
+                    where=f"in {lead:.0f} s",
+                    why=f"at most {self.cfg.max_start_ahead_s:.0f} s",
+                )
             self.show.start_utc = cmd.utc
+            if self._preflight_inputs():  # else the sequence waits for them, then checks
+                problem = self.preflight_problem()
+                if problem:
+                    self.show.start_utc = None
+                    raise ConfigError("pre-flight failed", where=str(self.life.phase), why=problem)
             self.life.fire(Event.START, now, f"start at {cmd.utc:.3f}")
-            self._spawn(self._start_sequence(), "start")
+            self._spawn(self._start_sequence(cmd.command_id), "start")
             return "starting"
+        if self.life.phase is Phase.PREFLIGHT and isinstance(cmd, Hold | Land | Abort | Rtl):
+            # Not yet armed (or arming): any of these means "do not go". The start
+            # sequence sees the phase change after each of its awaits and stands down.
+            assert self.show is not None
+            self.show.start_utc = None
+            self.life.fire(Event.ABORT, now, f"start cancelled ({type(cmd).__name__.lower()})")
+            return "start cancelled"
         if isinstance(cmd, Hold):
             await self._hold("commanded")
         elif isinstance(cmd, Land | Abort):
@@ -316,8 +338,10 @@ class Agent:
         return str(self.life.phase)
 
     def _load(self, cmd: LoadShow) -> None:
-        if self.life.flying:
-            raise ConfigError("cannot load a show in flight", where=str(self.life.phase))
+        if self.life.phase not in (Phase.IDLE, Phase.LOADED, Phase.LANDED):
+            # In flight, or between start and take-off: the start sequence flies the show
+            # it was started with; a new one must wait until this one is cancelled or over.
+            raise ConfigError("cannot load a show now", where=str(self.life.phase))
         show = parse_show(cmd.show_json, source="load show")
         if not 1 <= cmd.slot <= show.drones:
             raise ConfigError("bad slot", where=str(cmd.slot), why=f"the show has 1..{show.drones}")
@@ -438,10 +462,20 @@ class Agent:
 
     # ---- start sequence ----------------------------------------------------------------
 
-    async def _start_sequence(self) -> None:
+    async def _start_sequence(self, command_id: str) -> None:
+        """Pre-flight, arm and take off to the show's start position before t = 0.
+
+        Runs beside the command loop, so a hold/land/abort/rtl or a failsafe may change
+        the phase at any of its awaits: after each it carries on only if this show is
+        still loaded and the phase is still the one it left (a cancelled start that had
+        already armed is landed, which disarms on the ground)."""
         now = self.mono
         show = self.show
         assert show is not None
+
+        def still(phase: Phase) -> bool:
+            return self.show is show and self.life.phase is phase and show.start_utc is not None
+
         try:
             async with asyncio.timeout(self.cfg.connect_timeout_s):
                 await self.fc.wait_connected()
@@ -449,25 +483,44 @@ class Agent:
                     await asyncio.sleep(0.05)
         except TimeoutError:
             pass  # the pre-flight checks name what is missing
-        problem = await self._preflight()
+        # On the ground until arm_lead_s before t = 0: a start far ahead is not spent
+        # hovering on the battery.
+        while still(Phase.PREFLIGHT):
+            ts = self.show_time()
+            if ts is None or ts >= -self.cfg.arm_lead_s:
+                break
+            await asyncio.sleep(min(0.1, -self.cfg.arm_lead_s - ts))
+        if not still(Phase.PREFLIGHT):
+            return
+        problem = self.preflight_problem()
         if problem:
+            show.start_utc = None
             self.life.fire(Event.PREFLIGHT_FAILED, now(), problem)
             self.stats.failsafes.append(f"preflight: {problem}")
-            await self.ground.ack("start", False, f"pre-flight failed: {problem}")
+            await self.ground.ack(command_id, False, f"pre-flight failed: {problem}")
             return
         self.life.fire(Event.PREFLIGHT_OK, now(), "checks passed")
-        if not await self.fc.arm():
+        armed = await self.fc.arm()
+        if not still(Phase.PREFLIGHT):
+            if armed:
+                log.warning("start cancelled while arming: landing (disarms on the ground)")
+                await self.fc.land()
+            return
+        if not armed:
+            show.start_utc = None
             self.life.fire(Event.PREFLIGHT_FAILED, now(), "arming refused")
+            await self.ground.ack(command_id, False, "arming refused")
             return
         self.life.fire(Event.ARMED, now(), "armed")
         ref0 = self._reference(0.0).pos[0]
         alt = float(max(ref0[2], self.cfg.air_floor_m))
         if not await self.fc.takeoff(alt):
-            await self._land("takeoff refused")
+            if still(Phase.ARMED):
+                await self._land("takeoff refused")
             return
         try:
             async with asyncio.timeout(self.cfg.takeoff_timeout_s):
-                while True:
+                while still(Phase.ARMED):
                     st = self.own_state()
                     if st is not None and st[0][2] >= alt - 0.3:
                         break
@@ -475,6 +528,8 @@ class Agent:
         except TimeoutError:
             await self._land("takeoff timeout")
             return
+        if not still(Phase.ARMED):
+            return  # landed, held or sent home meanwhile: that command flies it now
         self.life.fire(Event.AT_START, now(), f"airborne at {alt:.1f} m")
         self._streaming_since = now()
         self._offboard_pending = True
@@ -484,7 +539,8 @@ class Agent:
         need_time = self.cfg.max_clock_offset_s < math.inf and t.fc_unix is None
         return t.pos_ned is not None and t.battery is not None and t.gps_ok and not need_time
 
-    async def _preflight(self) -> str:
+    def preflight_problem(self) -> str:
+        """What stops this vehicle from starting its show now (\"\" when nothing does)."""
         t = self.fc.telemetry
         if not self.fc.link_ok():
             return "no flight-controller link"
@@ -494,6 +550,13 @@ class Agent:
             return f"battery {t.battery:.0%} too low to start"
         if t.pos_ned is None or math.hypot(t.pos_ned[0], t.pos_ned[1]) > self.cfg.home_tolerance_m:
             return "not at the planned home"
+        off_home = self._distance_from_home()
+        if off_home is not None and off_home > self.cfg.home_tolerance_m:
+            assert self.show is not None
+            return (
+                f"{off_home:.1f} m from slot {self.show.slot}'s planned home"
+                f" (fix placed through the show's origin; at most {self.cfg.home_tolerance_m} m)"
+            )
         off = self.clock_offset()
         if (
             self.cfg.clock_source == "system"
@@ -505,9 +568,24 @@ class Agent:
         if off is None and self.cfg.max_clock_offset_s < math.inf:
             return "clock not synced: no SYSTEM_TIME from the autopilot"
         ts = self.show_time()
-        if ts is not None and self.show is not None and ts > self.show.cs.duration:
-            return "start time already past the show's end"
+        if ts is not None and ts > 0.0:
+            # Taking off now would meet the formation mid-show, across its paths.
+            return f"the show started {ts:.1f} s ago"
         return ""
+
+    def _distance_from_home(self) -> float | None:
+        """Horizontal distance [m] of the autopilot's geodetic fix from this slot's home,
+        where the show has an origin (else None: a local-frame show trusts the pad).
+        The local position alone cannot tell: it is relative to where the autopilot
+        booted, so a drone on the wrong pad reads 0 there."""
+        show = self.show
+        geo = self.fc.telemetry.geodetic()
+        origin = show.cs.show.origin if show is not None else None
+        if show is None or origin is None or geo is None:
+            return None
+        here = geodetic_to_local(GeoOrigin(origin.lat, origin.lon, origin.alt_amsl), *geo)
+        x, y, _ = show.cs.axes.from_north(here)
+        return math.hypot(float(x) - show.home_t[0], float(y) - show.home_t[1])
 
     # ---- failsafe actions --------------------------------------------------------------
 
@@ -593,6 +671,14 @@ class Agent:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW):
                 self._offboard_pending = True
+        if phase in (Phase.ARMED, Phase.HOLD, Phase.RTL) or (
+            phase in (Phase.TAKEOFF, Phase.SHOW) and ts is None
+        ):
+            # Not tracking the show, but in the air (or about to be): the battery and
+            # the ground link are still watched.
+            if not self._low_battery() and phase is not Phase.RTL:
+                await self._ground_link_check(now)
+            return
         if phase not in (Phase.TAKEOFF, Phase.SHOW) or ts is None:
             return
         if phase is Phase.TAKEOFF and ts >= 0.0:
@@ -617,10 +703,7 @@ class Agent:
 
     async def _failsafes(self, st: tuple[np.ndarray, np.ndarray], ts: float, now: float) -> None:
         assert self.show is not None
-        tel = self.fc.telemetry
-        if tel.battery is not None and tel.battery < self.cfg.low_battery:
-            self._flag(f"low battery {tel.battery:.0%}")
-            self._spawn(self._land("low battery"), "land")
+        if self._low_battery():
             return
         breach = predicted_breach(
             st[0], st[1], self.cfg.breach_horizon_s, self.show.cs.show, self.show.fence
@@ -630,6 +713,19 @@ class Agent:
             self._land_at = now + self.cfg.hold_then_land_s
             await self._hold(breach)
             return
+        await self._ground_link_check(now)
+
+    def _low_battery(self) -> bool:
+        """Land on a low battery (any flying phase but landing); True when it did."""
+        tel = self.fc.telemetry
+        if tel.battery is None or tel.battery >= self.cfg.low_battery:
+            return False
+        self._flag(f"low battery {tel.battery:.0%}")
+        self._spawn(self._land("low battery"), "land")
+        return True
+
+    async def _ground_link_check(self, now: float) -> None:
+        """The lost-GCS policy (``gcs_policy``) once the link is down ``gcs_timeout_s``."""
         if not self.ground.connected:
             self._gcs_lost_at = self._gcs_lost_at or now
             if (
@@ -749,7 +845,16 @@ class Agent:
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
             led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
             geo=tel.geodetic(),
+            extra=self._preflight_report(),
         )
+
+    def _preflight_report(self) -> dict[str, object]:
+        """What the GCS gates a start on: this agent's own pre-flight result, while a show
+        is loaded and not started (elsewhere the question does not arise)."""
+        if self.show is None or self.life.phase is not Phase.LOADED:
+            return {"preflight_ok": False}
+        problem = self.preflight_problem()
+        return {"preflight_ok": not problem, "preflight": problem}
 
     def _led_sent(self) -> tuple[int, int, int] | None:
         """The LED colour last commanded (the vehicle's own report is preferred)."""

@@ -161,8 +161,32 @@ def run(args: argparse.Namespace) -> int:
     cfg, link = build(args)
     agent = Agent(cfg, link)
     try:
-        return asyncio.run(agent.run())
-    except ConnectionError as exc:  # the FC link cannot be opened (serial port, TCP refused)
+        return asyncio.run(_run(agent))
+    except OSError as exc:  # the FC link cannot be opened (serial port, TCP refused, port taken)
+        raise _fc_error(args.fc, exc) from None
+    except ExceptionGroup as group:  # raised inside the agent's task group
+        found = group.subgroup(OSError)
+        if found is None:
+            raise
+        leaf: BaseException = found
+        while isinstance(leaf, BaseExceptionGroup):
+            leaf = leaf.exceptions[0]
+        raise _fc_error(args.fc, leaf) from None
+
+
+async def _run(agent: Agent) -> int:
+    host, port = agent.cfg.bind
+    try:
+        await agent.open()
+    except OSError as exc:  # taken, not ours, or a host name that does not resolve
         raise ConfigError(
-            "cannot open the flight-controller link", where=args.fc, why=str(exc)
+            "cannot bind the neighbour socket",
+            where=f"--bind {host}:{port}",
+            why=getattr(exc, "strerror", None) or str(exc),
         ) from None
+    return await agent.run()
+
+
+def _fc_error(url: str, exc: BaseException) -> ConfigError:
+    why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+    return ConfigError("cannot open the flight-controller link", where=url, why=why)

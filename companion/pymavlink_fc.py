@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import os
 import time
@@ -35,6 +36,8 @@ from companion.tlog import TlogWriter
 from companion.udp import UdpSocket
 
 __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
+
+log = logging.getLogger("skyform.agent")
 
 LINK_TIMEOUT_S = 1.5  # no HEARTBEAT/position for this long: the link is lost
 # What the agent reads, at the rate it needs it: only the controller's input
@@ -181,16 +184,38 @@ class PymavlinkAutopilot:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._heartbeat_loop(), name="fc-heartbeat")
             tg.create_task(self._watch_loop(), name="fc-watch")
-            if self._reader is not None:
+            if self.url.scheme == "tcp":
                 tg.create_task(self._tcp_rx(), name="fc-tcp-rx")
 
     async def _tcp_rx(self) -> None:
-        assert self._reader is not None
+        """Read the TCP link; when the autopilot (or a router between) drops it, the link
+        is down (``link_ok`` goes False on the silence, as for UDP) and is dialled again
+        with backoff: a dropped TCP link in flight must not end the agent."""
+        backoff = 0.5
         while True:
-            data = await self._reader.read(4096)
-            if not data:
-                raise ConnectionError(f"{self.url}: the autopilot closed the TCP link")
-            self._on_datagram(data, ("tcp", 0))
+            reader = self._reader
+            try:
+                data = await reader.read(4096) if reader is not None else b""
+            except OSError as exc:
+                log.warning("%s: TCP link lost (%s)", self.url, exc)
+                data = b""
+            if data:
+                backoff = 0.5
+                self._on_datagram(data, ("tcp", 0))
+                continue
+            if self._writer is not None:
+                self._writer.close()
+            self._reader = self._writer = None
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2.0, 5.0)
+            try:
+                async with asyncio.timeout(5.0):
+                    self._reader, self._writer = await asyncio.open_connection(
+                        self.url.host, self.url.port
+                    )
+                log.info("%s: TCP link re-established", self.url)
+            except (OSError, TimeoutError):
+                pass
 
     async def _heartbeat_loop(self) -> None:
         while True:

@@ -13,6 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
 from companion.ground_link import StandaloneLink
+from shared.geodesy import GeoOrigin
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
 from sim.sitl import Flavour, FleetConfig
@@ -57,6 +58,9 @@ def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4, **kw: object) -
     cs = compile_show(parse_show(show_json))
     homes = cs.axes.to_north(cs.homes)  # the SITL is north-aligned, as `skyform sim --show`
     homes[:, 2] = 0.0
+    o = cs.show.origin  # placed where the show is, as `skyform sim --show`
+    if o is not None and "origin" not in kw:
+        kw["origin"] = GeoOrigin(o.lat, o.lon, o.alt_amsl)
     return FleetConfig(
         n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False,
         params=dict(FAST_PARAMS[flavour]), **kw,  # type: ignore[arg-type]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+
 import pytest
 
 from shared.broker_url import parse_mqtt
@@ -70,3 +72,26 @@ def test_bad_standalone_options_stop_before_flying(
     err = capsys.readouterr().err
     assert expected in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("which", ["bind", "udpin"])
+def test_a_taken_port_is_a_clean_error(which: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """The neighbour port (--bind) or the autopilot port (--fc udpin://) held by another
+    process: one message naming the option, exit 2, no traceback."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("127.0.0.1", 0))
+        port = held.getsockname()[1]
+        fc, bind = "udpout://127.0.0.1:9", "127.0.0.1:0"
+        if which == "bind":
+            bind = f"127.0.0.1:{port}"
+        else:
+            fc = f"udpin://127.0.0.1:{port}"
+        args = ["agent", "--sysid", "1", "--fc", fc, "--bind", bind]
+        code = main([*args, "--show", "shows/default.json", "--slot", "1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    if which == "bind":
+        assert f"cannot bind the neighbour socket at --bind 127.0.0.1:{port}" in err
+    else:
+        assert f"cannot open the flight-controller link at {fc}" in err

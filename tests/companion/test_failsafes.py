@@ -147,21 +147,29 @@ async def test_clock_not_synced_refuses_to_start(
 ) -> None:
     agent, fake, clocks, link = rig
     agent.life.phase = Phase.LOADED
+    assert agent.show is not None
+    agent.show.start_utc = None  # loaded, not started
     agent.cfg.max_clock_offset_s = limit
     agent.cfg.connect_timeout_s = 0.3  # how long it waits for SYSTEM_TIME
     fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on the ground at home
     if offset is not None:
         fake.telemetry.fc_unix = clocks.wall - offset
         fake.telemetry.fc_unix_at = clocks.wall
-    assert await agent._preflight() == refused
+    assert agent.preflight_problem() == refused
     if refused:
         from companion.ground_link import StartAt
+        from shared.errors import ConfigError
 
-        await agent._apply(StartAt("start", clocks.wall + 5))
-        await asyncio.sleep(0.01 if offset is not None else 0.4)
+        if offset is not None:  # every input there: refused at once, under the command's id
+            with pytest.raises(ConfigError) as err:
+                await agent._apply(StartAt("start-7", clocks.wall + 5))
+            assert err.value.why == refused
+        else:  # waits for SYSTEM_TIME first, then refuses under the same id
+            await agent._apply(StartAt("start-7", clocks.wall + 5))
+            await asyncio.sleep(0.4)
+            assert link.acks[-1] == ("start-7", False, f"pre-flight failed: {refused}")
         assert phase_of(agent) is Phase.LOADED  # back to loaded, never armed
         assert "arm" not in fake.calls
-        assert link.acks[-1] == ("start", False, f"pre-flight failed: {refused}")
 
 
 @pytest.mark.parametrize(

@@ -8,6 +8,8 @@ dropped, the socket stays bound), then deletes the shadows to restore the link.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import os
 import time
 from typing import Any
 
@@ -107,3 +109,46 @@ async def test_sitl_clock_offset_refuses_the_start() -> None:
         assert not fleet.vehicles[0].armed
         assert link.acks[-1][:2] == ("start", False)
         assert "clock not synced: offset" in link.acks[-1][2]
+
+
+async def test_a_dropped_tcp_link_is_dialled_again() -> None:
+    """An autopilot (or a telemetry router) that closes the TCP link: the link goes down
+    and is dialled again; the agent's autopilot task must not end on it."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from companion.autopilot import parse_fc_url
+    from companion.pymavlink_fc import PymavlinkAutopilot
+
+    vehicle = mav.MAVLink(None, srcSystem=7, srcComponent=1)
+    hb = mav.MAVLink_heartbeat_message(2, 12, 129, 0, 4, 3).pack(vehicle)
+    accepted: list[int] = []
+    stop = asyncio.Event()
+
+    async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        accepted.append(len(accepted) + 1)
+        with contextlib.suppress(ConnectionError):
+            writer.write(hb)
+            await writer.drain()
+            while len(accepted) > 1 and not stop.is_set():  # the first link is dropped at once
+                await asyncio.sleep(0.1)
+                writer.write(hb)
+                await writer.drain()
+        writer.close()
+        with contextlib.suppress(ConnectionError):
+            await writer.wait_closed()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    fc = PymavlinkAutopilot(parse_fc_url(f"tcp://127.0.0.1:{port}"), 7)
+    async with server, fc:
+        task = asyncio.create_task(fc.run())
+        await _until(lambda: len(accepted) >= 2 and fc.telemetry.heartbeat_time > 0, 8.0)
+        assert not task.done()  # still running: the drop ended nothing
+        before = fc.telemetry.heartbeat_time
+        await _until(lambda: fc.telemetry.heartbeat_time > before, 3.0)  # and reading again
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        stop.set()
+        await asyncio.sleep(0.3)  # the handler closes its side

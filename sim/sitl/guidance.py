@@ -59,18 +59,26 @@ def goto(pos: Vec3, target: Vec3, xy_max: float, lim: Limits) -> Vec3:
 
 
 def track(pos: Vec3, sp: Setpoint, xy_vel_max: float, xy_pos_max: float, lim: Limits) -> Vec3:
-    """GUIDED / OFFBOARD: velocity feed-forward + position correction + acceleration lead."""
+    """GUIDED / OFFBOARD: velocity feed-forward + position correction + acceleration lead.
+
+    A NaN component (PX4: that axis masked out) adds nothing on that axis."""
     vx = vy = vz = 0.0
     if sp.vel is not None:
-        vx, vy, vz = sp.vel
+        a, b, c = sp.vel
+        vx, vy, vz = (a if a == a else 0.0), (b if b == b else 0.0), (c if c == c else 0.0)
     if sp.pos is not None:
-        vx += KP_POS * (sp.pos[0] - pos[0])
-        vy += KP_POS * (sp.pos[1] - pos[1])
-        vz += KP_POS * (sp.pos[2] - pos[2])
+        a, b, c = sp.pos
+        if a == a:  # not NaN
+            vx += KP_POS * (a - pos[0])
+        if b == b:
+            vy += KP_POS * (b - pos[1])
+        if c == c:
+            vz += KP_POS * (c - pos[2])
     if sp.acc is not None:
-        vx += ACC_LEAD * sp.acc[0]
-        vy += ACC_LEAD * sp.acc[1]
-        vz += ACC_LEAD * sp.acc[2]
+        a, b, c = sp.acc
+        vx += ACC_LEAD * a if a == a else 0.0
+        vy += ACC_LEAD * b if b == b else 0.0
+        vz += ACC_LEAD * c if c == c else 0.0
     return limit((vx, vy, vz), xy_vel_max if sp.pos is None else xy_pos_max, lim)
 
 

@@ -33,7 +33,7 @@ from sim.sitl.inbound import (
     SetpointIn,
     TimesyncIn,
 )
-from sim.sitl.modes import Flavour, Mode, ModeCodec
+from sim.sitl.modes import CUSTOM_MODE_ENABLED, Flavour, Mode, ModeCodec
 from sim.sitl.params import ParamStore, Tuning, default_params
 from sim.sitl.setpoints import Setpoint, Vec3, alt_to_amsl, interpret
 
@@ -47,6 +47,7 @@ CMD_NAV_RTL = 20
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
 CMD_DO_SET_MODE = 176
+MSG_SET_MODE = 11  # ArduPilot acks SET_MODE with COMMAND_ACK.command = MAVLINK_MSG_ID_SET_MODE
 CMD_DO_CHANGE_SPEED = 178
 CMD_DO_SET_HOME = 179
 CMD_DO_REPOSITION = 192
@@ -201,8 +202,7 @@ class Vehicle:
                 self._setpoint(msg, now)
                 return []
             case SetModeIn():
-                result = self._set_mode(self.codec.decode_custom(msg.custom_mode), now)
-                return [self._ack(CMD_DO_SET_MODE, result, msg, link)]
+                return [self._set_mode_msg(msg, link, now)]
             case ParamIn():
                 return self._param(msg, link)
             case MissionIn():
@@ -232,6 +232,21 @@ class Vehicle:
             case GcsHeartbeat():
                 return []
         return []
+
+    def _set_mode_msg(self, msg: SetModeIn, link: int, now: float) -> Reply:
+        """SET_MODE (message 11). ArduPilot (GCS_Common.cpp handle_set_mode) takes it only
+        with CUSTOM_MODE_ENABLED in base_mode (else DENIED) and acks it as command 11.
+        PX4 (mavlink_receiver.cpp) turns it into MAV_CMD_DO_SET_MODE and acks that (176)."""
+        if self.flavour is Flavour.ARDUPILOT:
+            if not msg.base_mode & CUSTOM_MODE_ENABLED:
+                return self._ack(MSG_SET_MODE, DENIED, msg, link)
+            mode = self.codec.decode_custom(msg.custom_mode)
+            result = self._set_mode(mode, now)
+            # ArduPilot answers FAILED when set_mode refuses (unknown mode included).
+            result = FAILED if result in (DENIED, UNSUPPORTED) else result
+            return self._ack(MSG_SET_MODE, result, msg, link)
+        result = self._set_mode(self.codec.decode_custom(msg.custom_mode), now)
+        return self._ack(CMD_DO_SET_MODE, result, msg, link)
 
     def _ack(self, command: int, result: int, msg: Inbound, link: int) -> Reply:
         return Reply(tm.command_ack(command, result, msg.src_system, msg.src_component), link)
@@ -303,6 +318,7 @@ class Vehicle:
                 if self.flavour is Flavour.PX4 and self.mode is Mode.GUIDED and stale:
                     return DENIED
             self.armed = True
+            self.failsafe = ""  # a failsafe belongs to the flight it happened in
             self._armed_at = now
             self._landed_since = None
             self._target = self._kin.pos
@@ -316,6 +332,7 @@ class Vehicle:
 
     def _disarm(self) -> None:
         self.armed = False
+        self.failsafe = ""
         self._takeoff_alt = 0.0
         self._landed_since = None
         if self.flavour is Flavour.PX4 and self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
@@ -347,13 +364,21 @@ class Vehicle:
         self._target = (x, y, target)
         self._takeoff_alt = target
         if self.flavour is Flavour.PX4:
-            self.mode = Mode.TAKEOFF
+            self.mode = Mode.TAKEOFF  # an operator's mode change: it ends a failsafe
+            self.failsafe = ""
         else:
             self._sp = Setpoint(pos=self._target)
             self._sp_streamed = False
         return ACCEPTED
 
     def _set_mode(self, mode: Mode | None, now: float) -> int:
+        """An operator's mode change; an accepted one ends any failsafe (the operator took over)."""
+        result = self._change_mode(mode, now)
+        if result == ACCEPTED:
+            self.failsafe = ""
+        return result
+
+    def _change_mode(self, mode: Mode | None, now: float) -> int:
         if mode is None:
             return UNSUPPORTED
         if mode is self.mode:
@@ -370,7 +395,6 @@ class Vehicle:
 
     def _enter(self, mode: Mode, now: float) -> None:
         self.mode = mode
-        self.failsafe = "" if mode is Mode.GUIDED else self.failsafe
         if mode is not Mode.TAKEOFF:
             self._takeoff_alt = 0.0
         x, y, z = self._kin.pos
@@ -403,6 +427,7 @@ class Vehicle:
             loc = geodetic_to_local(self.origin, lat, lon, alt)
             x, y, z = float(loc[0]), float(loc[1]), float(loc[2])
         if self.flavour is Flavour.PX4:  # PX4: hold (AUTO.LOITER) at the new position
+            self.failsafe = ""  # an operator's mode change ends a failsafe
             self._enter(Mode.HOLD, now)
             self._target = (x, y, z)
             return ACCEPTED
@@ -411,6 +436,7 @@ class Vehicle:
             if not _i(p[1]) & 1:
                 return DENIED
             self._enter(Mode.GUIDED, now)
+            self.failsafe = ""
         self._sp = Setpoint(pos=(x, y, z))
         self._sp_streamed = False
         return ACCEPTED
@@ -423,6 +449,7 @@ class Vehicle:
             home=self.home,
             home_amsl=self.home_geo[2],
             origin=self.origin,
+            flavour=self.flavour,
         )
         if sp is None:
             return

@@ -131,9 +131,12 @@ async def test_set_mode_rules_px4(px4: SimFleet, connect: Connect) -> None:
     assert mode_of(px4) is Mode.GUIDED
     assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 4, 4) == DENIED  # no mission
     assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 42, 0) == UNSUPPORTED
-    # SET_MODE (message 11) with the packed PX4 custom_mode.
+    # SET_MODE (message 11) with the packed PX4 custom_mode: PX4 makes it a DO_SET_MODE
+    # and acks that (command 176; ArduPilot acks command 11, test_autopilot_rules.py).
+    c.inbox.clear()
     c.send(mav.MAVLink_set_mode_message(1, 1, 4 << 16 | 6 << 24))
-    await c.recv("COMMAND_ACK", where=lambda m: m.result == ACCEPTED)
+    ack = await c.recv("COMMAND_ACK")
+    assert (ack.command, ack.result) == (mav.MAV_CMD_DO_SET_MODE, ACCEPTED)
     assert mode_of(px4) is Mode.LAND
 
 

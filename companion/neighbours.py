@@ -10,6 +10,7 @@ back to leader tracking when no one is).
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -33,6 +34,11 @@ from shared.neighbour_packet import (
 __all__ = ["AUTO_BASE_PORT", "NeighbourLink", "NeighbourTable", "Peer", "auto_peers", "load_peers"]
 
 AUTO_BASE_PORT = 15500  # --peers auto: slot k's agent listens on AUTO_BASE_PORT + sysid
+
+
+log = logging.getLogger("skyform.agent")
+
+REORDER_S = 0.2  # s of show time a packet may arrive behind its sender's newest
 
 
 @dataclass(frozen=True)
@@ -194,6 +200,7 @@ class NeighbourLink:
         self.key = key
         self.show_id = show_id
         self.window = ReplayWindow(64)
+        self._newest_t: dict[int, float] = {}  # per sender sysid: newest show time accepted
         self.peers: dict[int, Peer] = {}
         self._mono = monotonic
         self._tr: UdpSocket | None = None
@@ -233,9 +240,21 @@ class NeighbourLink:
         if isinstance(r, Rejected):
             self.table.rejected[r.value] += 1
             return
-        if not self.window.check(r.sysid, r.seq):
-            self.table.rejected[Rejected.REPLAY.value] += 1
-            return
+        newest = self._newest_t.get(r.sysid)
+        # Older than this sender's newest by more than a network reordering: a replay,
+        # whatever its sequence (so replays cannot move the window either).
+        stale = newest is not None and r.t < newest - REORDER_S
+        if stale or not self.window.check(r.sysid, r.seq):
+            # Authentic, behind the window, but newer than anything this sender sent: its
+            # agent restarted (sequence from 1 again); take it and start its window anew.
+            if stale or newest is None or r.t <= newest:
+                self.table.rejected[Rejected.REPLAY.value] += 1
+                return
+            log.info("neighbour %d restarted its sequence (%d): window reset", r.sysid, r.seq)
+            self.window.forget(r.sysid)
+            self.window.check(r.sysid, r.seq)
+        if newest is None or r.t > newest:
+            self._newest_t[r.sysid] = r.t
         if self.table.update(r, self._mono()):
             self.accepted += 1
 

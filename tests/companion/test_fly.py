@@ -173,6 +173,33 @@ async def test_garbage_and_replays_are_counted_and_ignored() -> None:
     assert table.rejected == {"replayed or too old": 1, "size": 1, "tag": 1, "foreign show": 1}
 
 
+async def test_a_restarted_neighbour_is_heard_again_but_replays_are_not() -> None:
+    """A neighbour's agent restarted mid-show sends from sequence 1 again: its fresh
+    packets (newer show time) are taken at once; old packets replayed stay refused."""
+    from companion.neighbours import NeighbourLink, NeighbourTable, Peer
+    from shared.neighbour_packet import NeighbourPacket, encode
+
+    key = b"k" * 32
+    table = NeighbourTable([2], np.array([1.0]), 1.0)
+    link = NeighbourLink(table, key, 9, monotonic=lambda: 0.0)
+    link.set_peers({2: Peer(2, 2, "127.0.0.1", 1)})
+    old = [
+        encode(NeighbourPacket(2, 9, k, 0.02 * k, (k, 0, 0), (0, 0, 0)), key) for k in range(1, 501)
+    ]
+    for p in old:
+        link.on_datagram(p)
+    assert link.accepted == 500
+    link.on_datagram(old[10])  # a replay of an old packet: far behind, and an old time
+    assert link.accepted == 500
+    link.on_datagram(encode(NeighbourPacket(2, 9, 1, 12.0, (7, 7, 7), (0, 0, 0)), key))
+    assert link.accepted == 501  # restarted: sequence 1, show time 12 s > 10 s
+    assert table.entries[2].pkt.pos == (7.0, 7.0, 7.0)
+    link.on_datagram(old[-1])  # its last packet before the restart, replayed
+    link.on_datagram(encode(NeighbourPacket(2, 9, 2, 12.02, (8, 8, 8), (0, 0, 0)), key))
+    assert link.accepted == 502  # the restarted sequence goes on
+    assert table.rejected == {"replayed or too old": 2}
+
+
 @pytest.mark.parametrize("api", ["pymavlink", "mavsdk"])
 async def test_status_carries_the_autopilots_geodetic_fix(api: str) -> None:
     """What the GCS assigns slots from: the agent reports where its vehicle is on the globe

@@ -1,0 +1,203 @@
+"""The start sequence against commands and checks, sans-io: an agent with a loaded show,
+an in-memory autopilot and hand-driven clocks (the sequence's own waits are real)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from collections.abc import AsyncIterator
+
+import pytest
+
+from companion.agent import Agent, AgentConfig, show_id_of
+from companion.autopilot import parse_fc_url
+from companion.ground_link import Abort, Hold, Land, LoadShow, Rtl, StartAt
+from companion.lifecycle import Phase
+from shared.errors import ConfigError
+from shared.geodesy import GeoOrigin, local_to_geodetic
+from tests.companion.helpers import KEY, Clocks, FakeAutopilot, GcsLink, short_show
+
+SHOW = short_show(8.0)
+Rig = tuple[Agent, FakeAutopilot, Clocks, GcsLink]
+
+
+class SlowArm(FakeAutopilot):
+    """Arming takes a while, as it does on a real vehicle (pre-arm checks, ESC beeps)."""
+
+    async def arm(self) -> bool:
+        self.calls.append("arm")
+        await asyncio.sleep(0.3)
+        return True
+
+
+async def loaded_agent(show: str = SHOW, fake: FakeAutopilot | None = None) -> Rig:
+    clocks = Clocks()
+    link = GcsLink()
+    cfg = AgentConfig(
+        sysid=1,
+        fc=parse_fc_url("udpout://127.0.0.1:9"),
+        peers=None,
+        max_clock_offset_s=float("inf"),
+        connect_timeout_s=2.0,
+    )
+    agent = Agent(cfg, link, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
+    fake = fake or FakeAutopilot()
+    fake.telemetry.armed = False
+    fake.telemetry.landed = True
+    fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on its pad
+    agent.fc = fake
+    await agent.open()
+    agent._load(LoadShow("load", show, 1, KEY, show_id_of(show)))
+    return agent, fake, clocks, link
+
+
+@contextlib.asynccontextmanager
+async def running(show: str = SHOW, fake: FakeAutopilot | None = None) -> AsyncIterator[Rig]:
+    """The loaded agent with a task group for what it spawns; sockets closed after."""
+    agent, fake, clocks, link = await loaded_agent(show, fake)
+    try:
+        async with asyncio.TaskGroup() as tg:
+            agent._tg = tg
+            yield agent, fake, clocks, link
+            for t in list(agent._tasks):
+                t.cancel()
+    finally:
+        agent._probe.close()
+        if agent.nlink is not None:
+            agent.nlink.close()
+
+
+@pytest.fixture
+async def rig() -> AsyncIterator[Rig]:
+    async with running() as r:
+        yield r
+
+
+def airborne(fake: FakeAutopilot) -> None:
+    fake.telemetry.armed = True
+    fake.telemetry.landed = False
+    fake.telemetry.pos_ned = (0.0, 0.0, -3.0)
+
+
+@pytest.mark.parametrize("command", [Abort, Land, Hold, Rtl])
+async def test_a_command_before_arming_cancels_the_start(rig: Rig, command: type) -> None:
+    agent, fake, clocks, _ = rig
+    fake.telemetry.gps_ok = False  # the sequence waits for a fix
+    await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+    await asyncio.sleep(0.1)
+    assert agent.life.phase is Phase.PREFLIGHT
+    assert await agent._apply(command("c-1")) == "start cancelled"
+    assert agent.life.phase is Phase.LOADED
+    fake.telemetry.gps_ok = True  # the fix arrives: nothing may arm now
+    await asyncio.sleep(0.3)
+    assert agent.life.phase is Phase.LOADED
+    assert fake.calls == []
+    assert agent.show is not None
+    assert agent.show.start_utc is None
+
+
+async def test_an_abort_while_arming_lands_and_never_takes_off() -> None:
+    async with running(fake=SlowArm()) as (agent, fake, clocks, _):
+        await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+        await asyncio.sleep(0.1)
+        assert fake.calls == ["arm"]  # arming in progress
+        await agent._apply(Abort("c-1"))
+        await asyncio.sleep(0.4)
+        assert fake.calls == ["arm", "land"]  # landed on the pad: disarms, no take-off
+        assert agent.life.phase is Phase.LOADED
+
+
+async def test_a_load_between_start_and_takeoff_is_refused(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    fake.telemetry.gps_ok = False
+    await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+    await asyncio.sleep(0.05)
+    before = agent.show
+    with pytest.raises(ConfigError, match="cannot load a show now"):
+        await agent._apply(LoadShow("load-2", SHOW, 2, KEY, show_id_of(SHOW)))
+    assert agent.show is before
+    assert agent.show is not None
+    assert agent.show.slot == 1
+
+
+async def test_a_far_start_waits_on_the_ground_until_the_arming_lead(rig: Rig) -> None:
+    agent, fake, clocks, _ = rig
+    await agent._apply(StartAt("start-1", clocks.wall + 100.0))
+    await asyncio.sleep(0.3)
+    assert agent.life.phase is Phase.PREFLIGHT
+    assert fake.calls == []  # 100 s ahead, arm lead 30 s: still on the ground
+    clocks.advance(100.0 - agent.cfg.arm_lead_s + 0.5)
+    await asyncio.sleep(0.3)
+    assert fake.calls[:2] == ["arm", "takeoff"]
+
+
+@pytest.mark.parametrize(
+    ("start_in", "why"),
+    [(-5.0, "the show started 5.0 s ago"), (3.0 * 86400, "at most 86400 s")],
+)
+async def test_a_start_in_the_past_or_too_far_ahead_is_refused(
+    rig: Rig, start_in: float, why: str
+) -> None:
+    agent, fake, clocks, _ = rig
+    with pytest.raises(ConfigError) as err:
+        await agent._apply(StartAt("start-1", clocks.wall + start_in))
+    assert err.value.why == why
+    assert agent.life.phase is Phase.LOADED
+    assert fake.calls == []
+
+
+async def test_the_status_carries_the_real_preflight_result(rig: Rig) -> None:
+    agent, fake, _, _ = rig
+    assert agent.status().extra == {"preflight_ok": True, "preflight": ""}
+    fake.telemetry.battery = 0.15
+    extra = agent.status().extra
+    assert extra["preflight_ok"] is False
+    assert extra["preflight"] == "battery 15% too low to start"
+
+
+@pytest.mark.parametrize(("north_m", "ok"), [(0.5, True), (40.0, False)])
+async def test_a_drone_on_the_wrong_pad_fails_preflight(north_m: float, ok: bool) -> None:
+    """The local position is relative to where the autopilot booted (0 on any pad): the
+    geodetic fix, placed through the show's origin and heading, tells the pads apart."""
+    doc = json.loads(SHOW)
+    doc["origin"] = {"lat": 47.0, "lon": 8.0, "alt_amsl": 400.0, "heading_deg": 90.0}
+    async with running(json.dumps(doc)) as (agent, fake, _, _):
+        assert agent.show is not None
+        home = agent.show.cs.axes.to_north(agent.show.home)  # the pad, north-aligned
+        home[0] += north_m
+        lat, lon, alt = local_to_geodetic(GeoOrigin(47.0, 8.0, 400.0), home)
+        fake.telemetry.global_pos = (float(lat), float(lon), float(alt))
+        problem = agent.preflight_problem()
+        assert (problem == "") is ok, problem
+        if not ok:
+            assert problem.startswith("40.0 m from slot 1's planned home")
+
+
+async def test_low_battery_in_hold_lands() -> None:
+    async with running() as (agent, fake, clocks, _):
+        airborne(fake)
+        agent.life.phase = Phase.HOLD
+        assert agent.show is not None
+        agent.show.start_utc = clocks.wall - 2.0
+        fake.telemetry.battery = 0.05
+        await agent._tick(0.02)
+        await asyncio.sleep(0)
+        assert agent.life.phase is Phase.LANDING
+        assert fake.calls == ["land"]
+        assert agent.failsafe == "low battery 5%"
+
+
+async def test_lost_gcs_in_hold_applies_the_land_policy() -> None:
+    async with running() as (agent, fake, clocks, link):
+        airborne(fake)
+        agent.cfg.gcs_policy = "land"
+        agent.cfg.gcs_timeout_s = 1.0
+        agent.life.phase = Phase.HOLD
+        link.up = False
+        for _ in range(60):
+            clocks.advance(0.02)
+            await agent._tick(0.02)
+            await asyncio.sleep(0)
+        assert agent.life.phase is Phase.LANDING
+        assert fake.calls[-1] == "land"

@@ -87,6 +87,7 @@ class AgentConfig:
     hold_then_land_s: float = 2.0
     takeoff_timeout_s: float = 30.0
     connect_timeout_s: float = 15.0
+    land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
     max_start_ahead_s: float = 86400.0  # a start further ahead is refused
     exit_when_landed: bool = True
@@ -202,6 +203,7 @@ class Agent:
         self._handshakes_seen = 0
         self._gcs_lost_at: float | None = None
         self._land_at: float | None = None
+        self._land_asked: float | None = None  # when a land was last sent (monotonic)
         self._tasks: set[asyncio.Task[object]] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
@@ -601,6 +603,7 @@ class Agent:
 
     async def _land(self, reason: str) -> None:
         if self.life.fire(Event.LAND, self.mono(), reason) or self.life.phase is Phase.LANDING:
+            self._land_asked = self.mono()
             await self.fc.land()
 
     async def _enter_offboard(self) -> None:
@@ -671,6 +674,19 @@ class Agent:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW):
                 self._offboard_pending = True
+        if phase is Phase.LANDING:
+            asked = self._land_asked
+            if (
+                tel.mode != "land"
+                and not tel.landed
+                and (asked is None or now - asked >= self.cfg.land_retry_s)
+            ):
+                # The autopilot is not landing (the command's acks lost, or it was
+                # refused): ask again rather than hover until its battery failsafe.
+                log.warning("autopilot in %r, not landing: land again", tel.mode)
+                self._land_asked = now
+                self._spawn(self.fc.land(), "land")
+            return
         if phase in (Phase.ARMED, Phase.HOLD, Phase.RTL) or (
             phase in (Phase.TAKEOFF, Phase.SHOW) and ts is None
         ):
@@ -686,6 +702,7 @@ class Agent:
             phase = Phase.SHOW
         if phase is Phase.SHOW and ts >= show.cs.duration:
             self.life.fire(Event.SHOW_END, now, "show over")
+            self._land_asked = now
             self._spawn(self.fc.land(), "land")
             return
         if tel.pos_seq and tel.pos_seq == self._seen_seq:

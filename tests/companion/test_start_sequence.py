@@ -201,3 +201,19 @@ async def test_lost_gcs_in_hold_applies_the_land_policy() -> None:
             await asyncio.sleep(0)
         assert agent.life.phase is Phase.LANDING
         assert fake.calls[-1] == "land"
+
+
+@pytest.mark.parametrize(("mode", "resent"), [("guided", True), ("land", False)])
+async def test_a_land_the_autopilot_did_not_take_is_sent_again(mode: str, resent: bool) -> None:
+    async with running() as (agent, fake, clocks, _):
+        airborne(fake)
+        agent.life.phase = Phase.SHOW
+        await agent._land("show over")
+        assert fake.calls == ["land"]
+        fake.telemetry.mode = mode  # still flying guided: the land went nowhere
+        for _ in range(int(2 * agent.cfg.land_retry_s / 0.02) + 5):
+            clocks.advance(0.02)
+            await agent._tick(0.02)
+            await asyncio.sleep(0)
+        assert agent.life.phase is Phase.LANDING
+        assert fake.calls == (["land"] * 3 if resent else ["land"])

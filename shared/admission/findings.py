@@ -54,6 +54,9 @@ class AdmissionConfig(BaseModel):
     """Takeoff/landing: horizontal distance (m) allowed between the end point and the home."""
     ground_tolerance: Annotated[float, Field(gt=0)] = 0.2
     """Takeoff/landing: |z| (m) allowed at t = 0 and at the end for 'on the ground'."""
+    ground_spacing: Annotated[float, Field(gt=0)] = 0.8
+    """Takeoff/landing: least horizontal distance (m) between two homes, and between two
+    drones' touchdown points (operators place drones about 1 m apart on the ground)."""
     battery_endurance: Annotated[float, Field(gt=0)] = 900.0
     """Flight time (s) one battery gives; a longer airborne time rejects the show."""
     battery_reserve: Annotated[float, Field(gt=0, le=1.0)] = 0.8

@@ -1,8 +1,13 @@
 """Dense sampling of the planned paths and the kinematic / energy rules over them.
 
 Samples every ``sample_dt`` s from 0 to the show's duration, in chunks so memory
-stays bounded (a chunk is (T_chunk, N, 3)). Acceleration is the larger of the
-analytic value and the mean acceleration over a 0.5 s window (velocity
+stays bounded (a chunk is (T_chunk, N, 3)), plus the keyframe samples of
+:func:`keyframe_times`: the start of every formation and leader keyframe segment
+(a linear segment's velocity is constant, so the speed rules see each one
+exactly, however short; its ends are the path's corners, so the position rules
+and separation see every vertex) and, for min-jerk segments, the instants of
+peak speed and acceleration. Acceleration is the larger of the analytic value
+and, on the regular grid, the mean acceleration over a 0.5 s window (velocity
 difference / window), so piecewise-linear imported paths, whose analytic
 acceleration is zero, are still held to the limit. Local frame x north, y east,
 z up; m, m/s, m/s².
@@ -14,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from shared.admission.findings import AdmissionConfig, Finding
 from shared.admission.geofence import is_convex, signed_distance
@@ -23,7 +29,7 @@ from shared.admission.tracker import Worst
 from shared.frames import F64
 from shared.show.evaluate import CompiledShow
 
-__all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks"]
+__all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks", "keyframe_times"]
 
 ACCEL_WINDOW = 0.5
 """Window (s) of the mean-acceleration estimate."""
@@ -42,18 +48,66 @@ class Chunk:
     acc: F64
 
 
-def iter_chunks(cs: CompiledShow, dt: float) -> Iterator[Chunk]:
-    """Sample the compiled show every dt seconds (t = 0 .. duration inclusive)."""
+_MINJERK_PEAKS = (0.5 - 3**0.5 / 6, 0.5, 0.5 + 3**0.5 / 6)
+"""Fractions of a min-jerk segment where its speed (0.5) and acceleration peak."""
+
+
+def _segment_times(interp: str, times: F64) -> F64:
+    """Keyframe times of one interpolant, with the min-jerk peaks inside each segment."""
+    if interp != "smooth" or len(times) < 2:
+        return times
+    t0, h = times[:-1], np.diff(times)
+    inner = [t0 + f * h for f in _MINJERK_PEAKS]
+    return np.concatenate([times, *inner])
+
+
+def keyframe_times(cs: CompiledShow) -> F64:
+    """Show times (s) the regular grid must not step over: see the module docstring.
+
+    Formation keyframes (linear or min-jerk) and leader keyframes (min-jerk or
+    spline knots); sorted, unique, within [0, duration].
+    """
+    show = cs.show
+    ft = np.array([k.t for k in show.formations.keyframes], dtype=np.float64)
+    lt = np.array([k.t for k in show.leader.keyframes], dtype=np.float64)
+    ts = np.concatenate(
+        [_segment_times(show.formations.interp, ft), _segment_times(show.leader.interp, lt)]
+    )
+    ts = np.unique(ts[(ts >= 0.0) & (ts <= cs.duration)])
+    out: F64 = ts
+    return out
+
+
+def iter_chunks(cs: CompiledShow, dt: float, extra: F64 | None = None) -> Iterator[Chunk]:
+    """Sample the compiled show every dt seconds (t = 0 .. duration inclusive).
+
+    ``extra`` (sorted times, s): further samples merged in time order into the
+    chunks (e.g. :func:`keyframe_times`); at those the acceleration is the analytic
+    one (the 0.5 s mean is a property of the regular grid, which already sees every
+    velocity step within half a window of it).
+    """
     n_t = int(np.floor(cs.duration / dt + 1e-9)) + 1
-    ts_all = np.minimum(np.arange(n_t) * dt, cs.duration)
+    # rounded so that grid times equal keyframe times written as decimals (0.1 · 3 → 0.3)
+    ts_all = np.minimum(np.round(np.arange(n_t) * dt, 9), cs.duration)
     if ts_all[-1] < cs.duration:
         ts_all = np.append(ts_all, cs.duration)
+    ex = np.empty(0) if extra is None else np.setdiff1d(extra, ts_all)
+    ex = ex[(ex >= 0.0) & (ex <= cs.duration)]
     m = max(1, round(ACCEL_WINDOW / 2 / dt))
     for i0 in range(0, len(ts_all), _CHUNK):
         i1 = min(i0 + _CHUNK, len(ts_all))
         lo, hi = max(i0 - m, 0), min(i1 + m, len(ts_all))
         tw = ts_all[lo:hi]
-        pos, vel, amag = sample_pos_vel(cs, tw)
+        e0 = int(np.searchsorted(ex, ts_all[i0]))
+        e1 = int(np.searchsorted(ex, ts_all[i1])) if i1 < len(ts_all) else len(ex)
+        if e1 > e0:  # one evaluation for the grid and the extra samples
+            pos, vel, amag = sample_pos_vel(cs, np.concatenate([tw, ex[e0:e1]]))
+            n_w = len(tw)
+            extra_s = (ex[e0:e1], pos[n_w:], vel[n_w:], amag[n_w:])
+            pos, vel, amag = pos[:n_w], vel[:n_w], amag[:n_w]
+        else:
+            pos, vel, amag = sample_pos_vel(cs, tw)
+            extra_s = None
         a, b = i0 - lo, i1 - lo
         k = np.arange(a, b)
         kp, km = np.minimum(k + m, len(tw) - 1), np.maximum(k - m, 0)
@@ -63,7 +117,20 @@ def iter_chunks(cs: CompiledShow, dt: float) -> Iterator[Chunk]:
         else:
             dv = vel[kp] - vel[km]
         mean_acc = norm3(dv) / span[:, None]
-        yield Chunk(ts=tw[a:b], pos=pos[a:b], vel=vel[a:b], acc=np.maximum(amag[a:b], mean_acc))
+        ch = Chunk(ts=tw[a:b], pos=pos[a:b], vel=vel[a:b], acc=np.maximum(amag[a:b], mean_acc))
+        yield ch if extra_s is None else _merge(ch, *extra_s)
+
+
+def _merge(ch: Chunk, te: F64, pos: F64, vel: F64, acc: F64) -> Chunk:
+    """The chunk with the samples at times te (and their states) put in time order."""
+    ts = np.concatenate([ch.ts, te])
+    order = np.argsort(ts, kind="stable")
+    return Chunk(
+        ts=ts[order],
+        pos=np.concatenate([ch.pos, pos])[order],
+        vel=np.concatenate([ch.vel, vel])[order],
+        acc=np.concatenate([ch.acc, acc])[order],
+    )
 
 
 def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
@@ -138,7 +205,7 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     zmin = rule(
         "kinematics.altitude_min",
         lim.min_altitude,
-        "flies away from home at altitude",
+        "flies away from the homes at altitude",
         "m",
         "limits.min_altitude",
         below=True,
@@ -161,7 +228,8 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     first_air = np.full(n, np.inf)
     last_air = np.full(n, -np.inf)
     homes_xy = cs.homes[:, :2]
-    for ch in iter_chunks(cs, cfg.sample_dt):
+    home_tree = cKDTree(homes_xy) if lim.min_altitude > 0 else None
+    for ch in iter_chunks(cs, cfg.sample_dt, keyframe_times(cs)):
         v = ch.vel
         vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
         vxy = np.sqrt(vx * vx + vy * vy)
@@ -180,12 +248,14 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         z = ch.pos[..., 2]
         zmax.update(ch.ts, z)
         zgnd.update(ch.ts, z)
-        if lim.min_altitude > 0:
-            away = np.hypot(*(ch.pos[..., :2] - homes_xy).transpose(2, 0, 1)) > cfg.home_tolerance
-            zmin.update(ch.ts, np.where(away, z, np.inf))
+        if home_tree is not None and z.min() < lim.min_altitude:
+            low = _away_from_homes(ch.pos, z, lim.min_altitude, homes_xy, home_tree, cfg)
+            zmin.update(ch.ts, low)
         if fence is not None and poly is not None:
             fence.update(ch.ts, signed_distance(ch.pos[..., :2], poly, convex=convex))
-        sep.update(ch.ts, ch.pos)
+        # windows of about 1 s (10 grid samples) whatever keyframe samples the chunk holds
+        n_win = max(1, round((ch.ts[-1] - ch.ts[0]) / (10 * cfg.sample_dt)))
+        sep.update(ch.ts, ch.pos, stride=-(-len(ch.ts) // n_win))
         air = z >= cfg.ground_height
         any_air = air.any(axis=0)
         if any_air.any():
@@ -205,6 +275,26 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     if sf is not None:
         out.append(sf)
     out.extend(_energy(first_air, last_air, cfg))
+    return out
+
+
+def _away_from_homes(
+    pos: F64, z: F64, floor: float, homes_xy: F64, tree: cKDTree, cfg: AdmissionConfig
+) -> F64:
+    """Altitudes (T, N) where the drone is more than home_tolerance from every home, else inf.
+
+    A drone may be low over any home (taking off, landing on its own or on another
+    drone's home); only the samples below ``floor`` that are away from their own
+    home are looked up in the tree of homes.
+    """
+    tol = cfg.home_tolerance
+    cand = (z < floor) & (np.hypot(*(pos[..., :2] - homes_xy).transpose(2, 0, 1)) > tol)
+    ti, di = np.nonzero(cand)
+    if ti.size:
+        d, _ = tree.query(pos[ti, di, :2], distance_upper_bound=tol * (1 + 1e-9) + 1e-12)
+        near = np.asarray(d) <= tol
+        cand[ti[near], di[near]] = False
+    out: F64 = np.where(cand, z, np.inf)
     return out
 
 

@@ -38,7 +38,7 @@ _WANT = [h.lower() for h in HEADER.split(",")]
 
 
 def _header_ok(line: str) -> bool:
-    return [h.strip().lower() for h in line.split(",")][:7] == _WANT
+    return [h.strip().lower() for h in line.split(",")] == _WANT
 
 
 def _fast_rows(text: str) -> F64 | None:
@@ -56,10 +56,10 @@ def _fast_rows(text: str) -> F64 | None:
     if not 1 <= n_rows <= MAX_ROWS:
         return None
     try:
-        arr: F64 = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, usecols=range(7))
+        arr: F64 = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
     except ValueError:
         return None
-    return arr if arr.shape[0] == n_rows else None
+    return arr if arr.shape == (n_rows, len(_WANT)) else None
 
 
 def _rows(text: str, where: str) -> F64:
@@ -78,12 +78,24 @@ def _rows(text: str, where: str) -> F64:
     if len(lines) > MAX_ROWS:
         raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
     try:
-        arr: F64 = np.loadtxt(
-            io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2, usecols=range(7)
-        )
+        arr: F64 = np.loadtxt(io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2)
     except ValueError as exc:
+        _check_columns(text, where)
         raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
+    if arr.shape[1] != len(_WANT):
+        _check_columns(text, where)
     return arr
+
+
+def _check_columns(text: str, where: str) -> None:
+    """Raise naming the first line (1-based, blank lines counted) without 7 columns."""
+    for i, ln in enumerate(text.splitlines()):
+        if i and ln.strip() and (n := ln.count(",") + 1) != len(_WANT):
+            raise ShowError(
+                f"CSV row has {n} columns, expected {len(_WANT)}",
+                where=f"{where}:{i + 1}",
+                why=f"got {ln.strip()[:80]!r}; the columns are {HEADER!r}",
+            )
 
 
 def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:

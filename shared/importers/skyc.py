@@ -4,7 +4,8 @@ A ``.skyc`` is a ZIP whose ``show.json`` holds ``swarm.drones[].settings``
 with ``home``, ``trajectory`` (``version`` 1, ``points`` =
 ``[[t, [x, y, z], [control points…]], …]``, t in s after ``takeoffTime``;
 the control points of a point belong to the Bézier segment that *ends* there,
-0/1/2 of them for a linear/quadratic/cubic segment), ``lights`` (``version`` 1,
+0/1/2 of them for a linear/quadratic/cubic segment; two points at one time must
+be one place — a jump is rejected naming the drone and time), ``lights`` (``version`` 1,
 base64 bytecode, see :mod:`shared.importers.lights`), optional ``landAt``;
 ``settings.validation`` limits and ``settings.geofence``; frame NWU (x north,
 y west, z up), which maps to the local frame as (x, −y, z).
@@ -34,6 +35,8 @@ __all__ = ["BezierPath", "parse_skyc", "read_skyc_json"]
 
 MAX_DRONES = 20_000
 MAX_POINTS_PER_DRONE = 1_000_000
+JUMP_TOLERANCE = 1e-3
+"""Two trajectory points at one time may differ by at most this much (m): else a jump."""
 
 
 def _num(v: Any, where: str) -> float:
@@ -54,7 +57,8 @@ def _vec(v: Any, where: str, n: int = 3) -> list[float]:
 class BezierPath:
     """One drone's trajectory in show time (s), NWU metres, with evaluation."""
 
-    def __init__(self, traj: Any, where: str) -> None:
+    def __init__(self, traj: Any, where: str, drone: int = 1) -> None:
+        """``drone``: its slot (1..N), named in errors."""
         if not isinstance(traj, dict):
             raise ShowError("trajectory must be an object", where=where)
         if traj.get("version", 1) != 1:
@@ -94,8 +98,18 @@ class BezierPath:
             ctrl = item[2] if len(item) == 3 else []
             if not isinstance(ctrl, list) or len(ctrl) > 2:
                 raise ShowError("at most 2 control points per segment", where=f"{w}[2]")
+            p = _vec(item[1], f"{w}[1]")
+            if self.t and t == self.t[-1] and math.dist(p, self.p[-1]) > JUMP_TOLERANCE:
+                raise ShowError(
+                    f"drone {drone} is at two places at t = {t - t0:g} s",
+                    where=f"{w}[0]",
+                    why=(
+                        f"points[{k - 1}] and points[{k}] share the time but are "
+                        f"{math.dist(p, self.p[-1]):.3f} m apart (an instant jump)"
+                    ),
+                )
             self.t.append(t)
-            self.p.append(_vec(item[1], f"{w}[1]"))
+            self.p.append(p)
             self.ctrl.append([_vec(c, f"{w}[2][{j}]") for j, c in enumerate(ctrl)])
         self.ta = np.asarray(self.t)
 
@@ -178,7 +192,7 @@ def parse_skyc(obj: Any, source: str, dt: float = 0.05) -> tuple[Tracks, list[Be
         st = d.get("settings") if isinstance(d, dict) else None
         if not isinstance(st, dict):
             raise ShowError("drone has no settings object", where=w)
-        paths.append(BezierPath(st.get("trajectory"), f"{w}.trajectory"))
+        paths.append(BezierPath(st.get("trajectory"), f"{w}.trajectory", i + 1))
         if "home" in st:
             _vec(st["home"], f"{w}.home")
         light_code.append(_light_bytes(st.get("lights"), f"{w}.lights"))

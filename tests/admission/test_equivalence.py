@@ -9,7 +9,7 @@ import pytest
 from matplotlib.path import Path as MplPath
 
 from shared.admission.geofence import is_convex, signed_distance
-from shared.admission.kinematics import ACCEL_WINDOW, iter_chunks
+from shared.admission.kinematics import ACCEL_WINDOW, iter_chunks, keyframe_times
 from shared.admission.separation import SeparationCheck
 from shared.show import compile_show, parse_show
 from sim.generate import generate
@@ -103,6 +103,26 @@ def test_chunked_sampling_matches_one_pass() -> None:
     mean = np.linalg.norm(s.vel[kp] - s.vel[km], axis=-1) / (ts[kp] - ts[km])[:, None]
     want = np.maximum(np.linalg.norm(s.acc, axis=-1), mean)
     assert np.allclose(np.concatenate([c.acc for c in chunks]), want, rtol=1e-12, atol=1e-12)
+
+
+def test_keyframe_samples_are_merged_in_time_order() -> None:
+    """Keyframe samples join the grid in order; the grid's states and accelerations are kept."""
+    cs = compile_show(parse_show(generate("demo", 12)))
+    extra = keyframe_times(cs)
+    grid = list(iter_chunks(cs, 0.1))
+    both = list(iter_chunks(cs, 0.1, extra))
+    ts = np.concatenate([c.ts for c in both])
+    assert np.all(np.diff(ts) > 0)
+    assert set(extra) <= set(ts)
+    assert len(extra) > len(cs.show.formations.keyframes)  # min-jerk peaks inside segments
+    s = cs.sample(ts)
+    assert np.array_equal(np.concatenate([c.pos for c in both]), s.pos)
+    assert np.array_equal(np.concatenate([c.vel for c in both]), s.vel)
+    acc = np.concatenate([c.acc for c in both])
+    g_ts = np.concatenate([c.ts for c in grid])
+    on_grid = np.isin(ts, g_ts)
+    assert np.array_equal(acc[on_grid], np.concatenate([c.acc for c in grid]))
+    assert np.allclose(acc[~on_grid], np.linalg.norm(s.acc[~on_grid], axis=-1), rtol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(3))

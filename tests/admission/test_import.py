@@ -137,3 +137,74 @@ def test_skyc_needs_zip() -> None:
     with pytest.raises(Exception, match="must be a ZIP"):
         import_show(b"{}", "x.skyc")
     assert io  # keep import for readers of this module
+
+
+def _csv_50fps(y: float, spike_at: float | None = None) -> bytes:
+    """A 50 fps Skybrush CSV: climb to 10 m, hover, land at y (NWU, m); one frame off by −4 m."""
+    rows = []
+    for k in range(40 * 50 + 1):
+        s = k / 50
+        z = 0.0 if s < 2 or s > 32 else min(10.0, s - 2) if s < 20 else max(0.0, 30 - s)
+        dy = -4.0 if spike_at is not None and abs(s - spike_at) < 1e-9 else 0.0
+        rows.append(f"{k * 20},0.0000,{y + dy:.4f},{z:.4f},255,255,255")
+    return "\n".join(["Time [msec],x,y,z,Red,Green,Blue", *rows, ""]).encode()
+
+
+def test_csv_one_frame_jump_between_samples_is_rejected() -> None:
+    """A 20 ms jump onto the neighbour at 15.04 s, between the 0.1 s samples, is seen."""
+    show, rep = admit_bytes(
+        zip_bytes({"d1.csv": _csv_50fps(0.0), "d2.csv": _csv_50fps(-4.0)}), "z.zip"
+    )
+    assert show is not None
+    assert rep.admitted, rep.errors
+    data = zip_bytes({"d1.csv": _csv_50fps(0.0, spike_at=15.04), "d2.csv": _csv_50fps(-4.0)})
+    show, rep = admit_bytes(data, "z.zip")
+    assert show is not None
+    bad = {f.rule: f for f in rep.errors}
+    assert bad["kinematics.speed_xy"].value == pytest.approx(200.0)  # 4 m in 20 ms
+    assert bad["separation.min_distance"].t == pytest.approx(15.04)
+    assert bad["separation.min_distance"].drones == [1, 2]
+
+
+def _skyc_with_points(points: list[list[object]]) -> bytes:
+    obj = skyc_show(2)
+    obj["swarm"]["drones"][0]["settings"]["trajectory"]["points"] = points
+    return skyc_bytes(obj)
+
+
+def test_skyc_jump_at_one_time_is_rejected_naming_drone_and_time() -> None:
+    up = [[0.0, [0, 0, 0], []], [8.0, [0, 0, 10], []]]
+    end = [[16.0, [0, 0, 10], []], [36.0, [0, 0, 0], []]]
+    # a repeated point (same time, same place) is harmless
+    show, rep = admit_bytes(_skyc_with_points([*up, [8.0, [0, 0, 10], []], *end]), "s.skyc")
+    assert show is not None, rep.findings
+    assert rep.admitted, rep.errors
+    show, rep = admit_bytes(_skyc_with_points([*up, [8.0, [5, 0, 10], []], *end]), "s.skyc")
+    assert show is None
+    (f,) = rep.errors
+    assert "drone 1" in f.message
+    assert "t = 8 s" in f.message
+    assert "swarm.drones[0].settings.trajectory.points[2]" in f.message
+
+
+@pytest.mark.parametrize(
+    ("body", "line", "n"),
+    [
+        (b"0,0,0,0,0,0,0,9\n10000,0,0,0,0,0,0\n", 2, 8),  # what loadtxt's usecols let through
+        (b"0,0,0,0,0,0,0\n10000,0,0,0,0,0,0,9\n", 3, 8),
+        (b"0,0,0,0,0,0,0\r\n\r\n10000,0,0,0,0,0,0,0\r\n", 4, 8),  # line-by-line path
+        (b"0,0,0,0,0,0,0\n10000,0,0,0,0,0\n", 3, 6),
+    ],
+)
+def test_csv_rows_need_exactly_7_columns(body: bytes, line: int, n: int) -> None:
+    head = b"Time [msec],x,y,z,Red,Green,Blue\n"
+    show, rep = admit_bytes(zip_bytes({"d1.csv": head + body}), "c.zip")
+    assert show is None
+    (f,) = rep.errors
+    assert f"has {n} columns, expected 7" in f.message
+    assert f"c.zip: d1.csv:{line}" in f.message
+    ok = b"0,0,0,0,0,0,0\n10000,0,0,0,0,0,0\n"
+    show, rep = admit_bytes(zip_bytes({"d1.csv": head + ok}), "c.zip")
+    assert show is not None, rep.findings
+    show, _ = admit_bytes(zip_bytes({"d1.csv": head.replace(b"Blue", b"Blue,Yaw") + ok}), "c.zip")
+    assert show is None

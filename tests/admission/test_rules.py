@@ -130,3 +130,95 @@ def test_finding_fields() -> None:
     assert f.limit == 120.0
     assert "drone" in f.message
     assert "limits.max_altitude" in f.message
+
+
+def _pair(offsets: list[tuple[float, list[list[float]]]], **over: Any) -> dict[str, Any]:
+    """Two drones on linear formation keyframes (t, offsets) under a fixed leader."""
+    d = hover(2, duration=offsets[-1][0], **over)
+    d["leader"]["keyframes"] = [{"t": 0, "pos": [0, 0, 0]}]
+    d["formations"] = {
+        "interp": "linear",
+        "keyframes": [{"t": t, "offsets": o} for t, o in offsets],
+    }
+    return d
+
+
+def _parked(gap: float) -> dict[str, Any]:
+    """Two drones that sit on their homes, gap m apart, the whole show."""
+    return _pair([(0, [[0, 0, 0], [gap, 0, 0]]), (10, [[0, 0, 0], [gap, 0, 0]])])
+
+
+def test_homes_are_held_a_ground_spacing_apart() -> None:
+    assert admit(parse_show(_parked(1.0))).admitted  # what operators lay out
+    r = rules(_parked(0.3))
+    assert r["takeoff.home_spacing"] == "error", r
+    assert r["landing.occupied"] == "error", r  # they also end there
+    assert rules(_parked(0.3), AdmissionConfig(ground_spacing=0.25)) == {}
+    rep = admit(parse_show(_pair([(0, [[0, 0, 0]] * 2), (10, [[0, 0, 0]] * 2)])))
+    f = next(f for f in rep.errors if f.rule == "takeoff.home_spacing")
+    assert (f.drones, f.value, f.t) == ([1, 2], 0.0, 0.0)
+
+
+# drone 2 flies over drone 1, which has landed at home, and lands on it
+_ON_TOP = [
+    (0, [[0, 0, 0], [0, 4, 0]]),
+    (10, [[0, 0, 5], [0, 4, 5]]),
+    (20, [[0, 0, 0], [0, 4, 5]]),
+    (35, [[0, 0, 0], [0, 0, 5]]),
+    (50, [[0, 0, 0], [0, 0, 0]]),
+    (60, [[0, 0, 0], [0, 0, 0]]),
+]
+# the two swap homes at 5 m and land on each other's (now free) homes
+_SWAP = [
+    (0, [[0, 0, 0], [0, 6, 0]]),
+    (10, [[0, 0, 5], [0, 6, 10]]),
+    (30, [[0, 6, 5], [0, 0, 10]]),
+    (40, [[0, 6, 5], [0, 0, 5]]),
+    (55, [[0, 6, 0], [0, 0, 0]]),
+    (60, [[0, 6, 0], [0, 0, 0]]),
+]
+
+
+def test_landing_on_an_occupied_spot_is_rejected() -> None:
+    rep = admit(parse_show(_pair(_ON_TOP)))
+    f = next(f for f in rep.errors if f.rule == "landing.occupied")
+    assert f.drones == [1, 2]
+    assert f.value == 0.0
+    assert "landing.other_home" not in {w.rule for w in rep.warnings}
+    # both within 1 m of drone 1's home, 0.9 m apart: still one home for two drones
+    near = [*_ON_TOP[:-2], (50, [[0, -0.45, 0], [0, 0.45, 0]]), (60, [[0, -0.45, 0], [0, 0.45, 0]])]
+    f = next(f for f in admit(parse_show(_pair(near))).errors if f.rule == "landing.occupied")
+    assert "home of drone 1" in f.message
+
+
+def test_landing_on_a_free_home_is_a_warning() -> None:
+    rep = admit(parse_show(_pair(_SWAP)))
+    assert rep.admitted, rep.errors
+    assert [(f.rule, f.drones) for f in rep.findings] == [("landing.other_home", [1, 2])]
+
+
+def test_min_altitude_is_waived_over_any_home() -> None:
+    """Landing on the other drone's home (allowed) is low near a home, not away from them."""
+    lim = {"min_separation": 1.5, "min_altitude": 2.0}
+    rep = admit(parse_show(_pair(_SWAP, limits=lim)))
+    assert rep.admitted, rep.errors
+    low = [*_SWAP[:3], (40, [[0, 3, 1.0], [0, 0, 5]]), *_SWAP[4:]]  # 1 m up, 3 m from homes
+    assert rules(_pair(low, limits=lim))["kinematics.altitude_min"] == "error"
+
+
+def _hop(t0: float, t1: float, dy: float, interp: str = "linear") -> dict[str, Any]:
+    """Drone 1 hovers 6 m from drone 2, moves dy m towards it from t0 to t1 and back."""
+    a, b = [[0, 0, 5], [0, 6, 5]], [[0, dy, 5], [0, 6, 5]]
+    d = _pair([(0, [[0, 0, 0], [0, 6, 0]]), (10, a), (t0, a), (t1, b), (2 * t1 - t0, a),
+               (40, a), (50, [[0, 0, 0], [0, 6, 0]])])  # fmt: skip
+    d["formations"]["interp"] = interp
+    return d
+
+
+@pytest.mark.parametrize("interp", ["linear", "smooth"])
+def test_excursions_between_samples_are_seen(interp: str) -> None:
+    """Keyframe segments inside one 0.1 s step: their speed and their corners are sampled."""
+    r = rules(_hop(15.01, 15.03, 6.0, interp))  # onto drone 2 and back within 15.01..15.05
+    assert r.get("kinematics.speed_xy") == "error", r
+    assert r.get("separation.min_distance") == "error", r
+    assert admit(parse_show(_hop(15.01, 23.01, 3.0, interp))).admitted  # 3 m in 8 s

@@ -23,8 +23,10 @@ from shared.frames import F64, wrap_angle
 __all__ = ["SuperTwistingObserver", "switching"]
 
 
-def switching(e: F64, fn: ObserverFn, boundary: float, out: F64 | None = None) -> F64:
-    """φ(e): the discontinuous sgn or a continuous approximation of it (into ``out`` if given)."""
+def switching(e: F64, fn: ObserverFn, boundary: float | F64, out: F64 | None = None) -> F64:
+    """φ(e): the discontinuous sgn or a continuous approximation of it (into ``out`` if given).
+
+    ``boundary`` is δ, a scalar or one per channel (C,) broadcast over e (N, C)."""
     if fn == "sgn":
         return np.sign(e, out=out)
     r: F64 = np.divide(e, boundary, out=out)
@@ -60,6 +62,7 @@ class SuperTwistingObserver:
         self._wrapped = bool(self.angle.any())
         self._neg_l1 = -self.lambda1
         self._dt_l2: tuple[float, F64] = (0.0, np.zeros(c))
+        self._dt_layer: tuple[float, F64] = (0.0, np.zeros(c))
         self.x_hat = np.zeros((n, c))
         self.estimate = np.zeros((n, c))
         self._upsilon = np.zeros((n, c))
@@ -82,7 +85,7 @@ class SuperTwistingObserver:
         e = self.x_hat - x
         if self._wrapped:
             e = np.where(self.angle, wrap_angle(e), e)
-        phi = switching(e, self.fn, self.boundary)
+        phi = switching(e, self.fn, self._layer(dt))
         # υ = −λ1 |e|^½ φ(e) + ω̂ ;  ω̂ ← ω̂ − dt λ2 φ(e)
         ups = np.abs(e, out=e)
         np.sqrt(ups, out=ups)
@@ -98,6 +101,21 @@ class SuperTwistingObserver:
         est -= phi
         self._upsilon = ups
         return est
+
+    def _layer(self, dt: float) -> F64:
+        """The boundary layer δ per channel at step dt: at least ``boundary``, and wide
+        enough that the explicit step does not chatter. Inside the layer the correction
+        λ1|e|^½·e/δ has slope up to 1.5·λ1/√δ (1/s) at |e| = δ; an explicit step is
+        monotone while slope·dt ≤ 1, i.e. δ ≥ (1.5·λ1·dt)². At the default 50 Hz that is
+        below the default δ on every channel (0.016 m/s on the velocity channels), so
+        nothing changes there; at 10 Hz the velocity channels' δ becomes 0.4 m/s instead of
+        an observer that rang at ~0.6 m/s² per step (commands to 2× max_accel at 5 Hz)."""
+        d, v = self._dt_layer
+        if d != dt:
+            r = 1.5 * self.lambda1 * dt
+            v = np.maximum(self.boundary, r * r)
+            self._dt_layer = (dt, v)
+        return v
 
     def _scaled_l2(self, dt: float) -> F64:
         d, v = self._dt_l2

@@ -85,7 +85,7 @@ def run_validate(args: argparse.Namespace) -> int:
                 )
             )
         else:
-            print(f"skyform validate: {exc.message}", file=sys.stderr)
+            print(f"skyform validate: error: {exc.message}", file=sys.stderr)
         return 2
     show, rep = (
         admit_files(raw, args.show, cfg)

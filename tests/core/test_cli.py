@@ -43,6 +43,10 @@ def test_bad_input_is_a_message_not_a_traceback(tmp_path: Path, capsys) -> None:
     assert "wind item steady='fast' is malformed" in capsys.readouterr().err
     assert main(["validate", str(bad)]) == 1
     assert main(["validate", str(tmp_path / "missing.json")]) == 2
+    # one shape for every such line: skyform CMD: error: what at where (why)
+    assert f"skyform validate: error: show file not found at {tmp_path / 'missing.json'}" in (
+        capsys.readouterr().err
+    )
 
 
 def test_schema_is_json_schema(capsys) -> None:

@@ -90,6 +90,8 @@ class AgentConfig:
     land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
     max_start_ahead_s: float = 86400.0  # a start further ahead is refused
+    # A one-shot run (standalone: one show, no GCS to retry): exit once landed, or with
+    # status 1 when its start is refused (nobody else would tell the operator).
     exit_when_landed: bool = True
     controller: str = "smdo-dsc"
     reference_block: int = 50  # ticks of show reference sampled at once (0: exact each tick)
@@ -297,6 +299,8 @@ class Agent:
             except SkyformError as exc:
                 log.warning("command %s refused: %s", cmd.command_id, exc.message)
                 await self.ground.ack(cmd.command_id, False, exc.message)
+                if isinstance(cmd, StartAt):
+                    self._start_refused(exc.message)
 
     async def _apply(self, cmd: object) -> str:
         now = self.mono()
@@ -500,6 +504,7 @@ class Agent:
             self.life.fire(Event.PREFLIGHT_FAILED, now(), problem)
             self.stats.failsafes.append(f"preflight: {problem}")
             await self.ground.ack(command_id, False, f"pre-flight failed: {problem}")
+            self._start_refused(f"pre-flight failed: {problem}")
             return
         self.life.fire(Event.PREFLIGHT_OK, now(), "checks passed")
         armed = await self.fc.arm()
@@ -512,6 +517,7 @@ class Agent:
             show.start_utc = None
             self.life.fire(Event.PREFLIGHT_FAILED, now(), "arming refused")
             await self.ground.ack(command_id, False, "arming refused")
+            self._start_refused("arming refused")
             return
         self.life.fire(Event.ARMED, now(), "armed")
         ref0 = self._reference(0.0).pos[0]
@@ -535,6 +541,12 @@ class Agent:
         self.life.fire(Event.AT_START, now(), f"airborne at {alt:.1f} m")
         self._streaming_since = now()
         self._offboard_pending = True
+
+    def _start_refused(self, why: str) -> None:
+        if self.cfg.exit_when_landed:
+            log.error("start refused: %s", why)
+            self._flag(f"start refused: {why}")
+            self._done.set()
 
     def _preflight_inputs(self) -> bool:
         t = self.fc.telemetry

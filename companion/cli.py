@@ -148,7 +148,12 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
     show = parse_show(text, source=args.show)  # bad show: ShowError, exit 2
     if not 1 <= args.slot <= show.drones:
         raise ConfigError("bad --slot", where=str(args.slot), why=f"the show has 1..{show.drones}")
-    start = parse_start(args.start_at, time.time()) if args.start_at else None
+    now = time.time()
+    start = parse_start(args.start_at, now) if args.start_at else None
+    if start is not None and start < now:
+        raise ConfigError(
+            "--start-at is in the past", where=args.start_at, why=f"{now - start:.0f} s ago"
+        )
     try:
         key = bytes.fromhex(args.key) if args.key else b"skyform:" + text.encode()
     except ValueError:

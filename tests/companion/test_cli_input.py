@@ -61,6 +61,7 @@ def test_bad_standalone_show_is_a_clean_error(
         (["--slot", "11"], "bad --slot at 11"),
         (["--slot", "1", "--log-dir", "/proc/no-such/dir"], "cannot write the log folder"),
         (["--slot", "1", "--max-clock-offset", "nan"], "bad --max-clock-offset"),
+        (["--slot", "1", "--start-at", "2020-01-01T00:00:00Z"], "--start-at is in the past"),
     ],
 )
 def test_bad_standalone_options_stop_before_flying(

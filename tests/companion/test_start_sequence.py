@@ -217,3 +217,18 @@ async def test_a_land_the_autopilot_did_not_take_is_sent_again(mode: str, resent
             await asyncio.sleep(0)
         assert agent.life.phase is Phase.LANDING
         assert fake.calls == (["land"] * 3 if resent else ["land"])
+
+
+async def test_a_one_shot_agent_whose_start_is_refused_ends_with_the_reason() -> None:
+    """Standalone (no GCS to retry or to tell the operator): a refused start ends the run."""
+    async with running() as (agent, fake, clocks, link):
+        fake.telemetry.battery = 0.15
+        link.push(StartAt("start-1", clocks.wall + 10.0))
+        task = asyncio.create_task(agent._commands())
+        async with asyncio.timeout(5):
+            await agent._done.wait()
+        task.cancel()
+        why = "pre-flight failed at loaded (battery 15% too low to start)"
+        assert link.acks == [("start-1", False, why)]
+        assert agent.failsafe == f"start refused: {why}"
+        assert fake.calls == []

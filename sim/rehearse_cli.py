@@ -14,7 +14,7 @@ from shared.show.evaluate import compile_show
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
 from sim.sensors import SENSORS, sensor_spec
-from sim.show_files import import_path, write_output
+from sim.show_files import check_output_file, import_path, write_output
 from sim.verdict import judge
 from sim.wind import check_seed, parse_wind
 
@@ -85,12 +85,18 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     if args.animate:
         _check_animation_path(args.animate)
+        check_output_file(args.animate, "--animate")
+    if args.plot:
+        check_plot_path(args.plot)
+    if args.json and args.json != "-":
+        check_output_file(args.json, "--json")
     imp = import_path(args.show)
     show = imp.show
     if imp.format != "json":
         print(f"{args.show}: rehearsing its skyform conversion ({imp.format})", file=sys.stderr)
     for note in imp.notes:
         print(f"note: {note}", file=sys.stderr)
+    parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     # --- full-stack rehearsal (issue 8) ---
     if getattr(args, "wire", False) and not args.fast:
         from sim.wire.cli import run_wire_cli, too_big_for_wire
@@ -98,7 +104,6 @@ def run(args: argparse.Namespace) -> int:
         if not too_big_for_wire(args, show.drones):
             return run_wire_cli(args, imp)
     # --- end full-stack rehearsal ---
-    parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     names = list(CONTROLLERS) if args.compare else [args.controller]
     planned = planned_separation(compile_show(show))
     work = show.drones * show.duration * args.rate * len(names)
@@ -143,6 +148,23 @@ def run(args: argparse.Namespace) -> int:
         else:
             write_output(args.json, lambda: Path(args.json).write_text(text + "\n"))
     return 0 if verdict["pass"] else 1
+
+
+def check_plot_path(path: str) -> None:
+    """Refuse a plot path before the rehearsal runs: a format matplotlib cannot write
+    (``p.txt`` was a ValueError after the run) or no suffix at all (``adir`` became
+    ``adir.png``), a directory, a place that cannot be written."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    suffix = Path(path).suffix.lower()
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if suffix[1:] not in kinds:
+        raise ConfigError(
+            f"unknown plot format {suffix or '(none)'!r}",
+            where="--plot",
+            why="one of " + ", ".join(f".{k}" for k in sorted(kinds)),
+        )
+    check_output_file(path, "--plot")
 
 
 def _check_animation_path(path: str) -> None:

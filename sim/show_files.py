@@ -11,13 +11,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from shared.errors import ShowError, SkyformError
+from shared.errors import ConfigError, ShowError, SkyformError
 from shared.importers import Imported, import_files, import_show
 from shared.show import Show
 from shared.show.load import MAX_SHOW_BYTES
 
 __all__ = [
     "MAX_FOLDER_FILES",
+    "check_output_file",
     "import_path",
     "load_show",
     "read_show_bytes",
@@ -81,3 +82,24 @@ def write_output(where: str, write: Callable[[], object]) -> None:
         write()
     except OSError as exc:
         raise SkyformError("cannot write the output", where=where, why=str(exc)) from None
+
+
+def check_output_file(path: str, option: str) -> None:
+    """Refuse an output file before the work that makes it (a rehearsal can take
+    minutes): a directory, a folder that does not exist, a place that cannot be written.
+    Probes by opening the file for append (an existing file keeps its bytes; a new one
+    is removed again)."""
+    p = Path(path)
+    where = f"{option} {path}"
+    if p.is_dir():
+        raise ConfigError("expected a file, got a directory", where=where)
+    existed = p.exists()
+    try:
+        with p.open("ab"):
+            pass
+        if not existed:
+            p.unlink()
+    except OSError as exc:
+        raise ConfigError(
+            "cannot write the output", where=where, why=exc.strerror or str(exc)
+        ) from None

@@ -13,7 +13,7 @@ from typing import Any
 from shared.errors import ConfigError, SkyformError
 from shared.importers import Imported
 from sim.wire.config import WireConfig
-from sim.wire.faults import parse_clock_offset, parse_kill
+from sim.wire.faults import check_fault_times, parse_clock_offset, parse_kill
 
 __all__ = ["WIRE_REALTIME_MAX", "add_wire_args", "format_wire", "run_wire_cli"]
 
@@ -45,15 +45,22 @@ def add_wire_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def wire_config(args: argparse.Namespace) -> WireConfig:
+def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> WireConfig:
+    """The run's configuration, every option checked (``duration_s``: the show's, for
+    the fault times); a ConfigError names the first bad one, before anything starts."""
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError("loss out of range", where="--loss", why="0 ≤ P < 1")
     if args.workers is not None and not 1 <= args.workers <= 32:
         raise ConfigError("bad worker count", where="--workers", why="1..32")
     if not 2.0 <= args.lead <= 120.0:
         raise ConfigError("bad lead time", where="--lead", why="2..120 s")
-    if args.restart_gcs is not None and args.restart_gcs < 0:
-        raise ConfigError("bad time", where="--restart-gcs", why="≥ 0 s of show time")
+    kills = tuple(parse_kill(k) for k in args.kill_agent)
+    if duration_s is not None:
+        check_fault_times(kills, args.restart_gcs, duration_s)
+    if args.log_dir is not None:
+        from companion.cli import _check_log_dir
+
+        _check_log_dir(args.log_dir)
     if args.mqtt not in ("embedded", "process") and not args.mqtt.startswith(
         ("mqtt://", "mqtts://")
     ):
@@ -64,7 +71,7 @@ def wire_config(args: argparse.Namespace) -> WireConfig:
         mqtt=args.mqtt,
         api=args.api,
         loss=args.loss,
-        kills=tuple(parse_kill(k) for k in args.kill_agent),
+        kills=kills,
         restart_gcs_s=args.restart_gcs,
         clock_offsets_ms=tuple(parse_clock_offset(c) for c in args.clock_offset),
         speedup=args.speedup,
@@ -92,8 +99,9 @@ def too_big_for_wire(args: argparse.Namespace, drones: int) -> bool:
 def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     """Fly ``imp`` (the show ``args.show`` read and converted) through the whole stack."""
     from sim.wire.orchestrator import run_wire
+    from sim.wire.procs import ChildError
 
-    cfg = wire_config(args)
+    cfg = wire_config(args, float(imp.show.duration))
     show = imp.show
     # What the GCS is given: the operator's own file when it is skyform JSON, else the
     # conversion that flies (a CSV folder has no single file to upload).
@@ -110,6 +118,10 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     except KeyboardInterrupt:
         print("skyform rehearse: interrupted", file=sys.stderr)
         return 130
+    except ChildError as exc:  # a worker died or refused: the stack's fault, not the input's
+        err = SkyformError("the full-stack rehearsal failed", where="--wire", why=str(exc))
+        print(f"skyform rehearse: error: {err.message}", file=sys.stderr)
+        return 1
     try:
         from sim.verdict import judge
 

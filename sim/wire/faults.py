@@ -17,7 +17,7 @@ import numpy as np
 
 from shared.errors import ConfigError
 
-__all__ = ["Kill", "LossFilter", "parse_clock_offset", "parse_kill"]
+__all__ = ["Kill", "LossFilter", "check_fault_times", "parse_clock_offset", "parse_kill"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,25 @@ def parse_kill(spec: str) -> Kill:
     if not sep or k.sysid < 1 or not math.isfinite(k.at_s) or k.at_s < 0:
         raise ConfigError("bad --kill-agent", where=spec, why="expected SYSID@SECONDS, e.g. 3@20")
     return k
+
+
+def check_fault_times(
+    kills: tuple[Kill, ...], restart_gcs_s: float | None, duration_s: float
+) -> None:
+    """Every fault at a finite show time within the show (0 ≤ T < duration): one
+    scheduled after the end, or at NaN/inf, would silently never happen."""
+    why = f"show time 0 ≤ T < {duration_s:g} s, the show's length"
+    for k in kills:
+        if not (math.isfinite(k.at_s) and 0.0 <= k.at_s < duration_s):
+            raise ConfigError(
+                "fault outside the show", where=f"--kill-agent {k.sysid}@{k.at_s:g}", why=why
+            )
+    if restart_gcs_s is not None and not (
+        math.isfinite(restart_gcs_s) and 0.0 <= restart_gcs_s < duration_s
+    ):
+        raise ConfigError(
+            "fault outside the show", where=f"--restart-gcs {restart_gcs_s:g}", why=why
+        )
 
 
 def parse_clock_offset(spec: str) -> tuple[int, float]:

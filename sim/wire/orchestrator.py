@@ -24,6 +24,7 @@ from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
 from sim.wire.collect import collect
 from sim.wire.config import WireConfig, default_workers, show_params
+from sim.wire.faults import check_fault_times
 from sim.wire.gcs_host import GcsHost
 from sim.wire.procs import Child, ChildError
 
@@ -78,6 +79,7 @@ async def run_wire(show: Show, text: bytes, cfg: WireConfig | None = None) -> di
     for k in cfg.kills:
         if k.sysid > show.drones:
             raise WireError("bad --kill-agent", where=str(k.sysid), why=f"1..{show.drones}")
+    check_fault_times(cfg.kills, cfg.restart_gcs_s, float(show.duration))
     for s, _ in cfg.clock_offsets_ms:
         if s > show.drones:
             raise WireError("bad --clock-offset", where=str(s), why=f"1..{show.drones}")

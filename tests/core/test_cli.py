@@ -93,6 +93,9 @@ def test_rehearse_takes_a_skyc_as_validate_does(tmp_path: Path, capsys) -> None:
 BAD_OPTIONS = [
     (["rehearse", "shows/default.json", "--seed", "-1"], "seed out of range"),
     (["rehearse", "shows/default.json", "--animate", "x.avi"], "unknown animation format"),
+    (["rehearse", "shows/default.json", "--plot", "p.txt"], "unknown plot format '.txt'"),
+    (["rehearse", "shows/default.json", "--plot", "{tmp}"], "unknown plot format '(none)'"),
+    (["rehearse", "shows/default.json", "--json", "/proc/no/such.json"], "cannot write the output"),
     (["sim", "--seed", "-1", "--duration", "0.1"], "seed out of range"),
     (["validate", "shows/default.json", "--battery", "-5"], "bad battery endurance"),
     (["validate", "shows/default.json", "--battery", "nan"], "bad battery endurance"),

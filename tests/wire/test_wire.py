@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import socket
@@ -24,7 +25,8 @@ import pytest
 
 from sim.show_files import load_show
 from sim.wire import WireConfig, run_wire
-from sim.wire.faults import Kill, parse_clock_offset, parse_kill
+from sim.wire.faults import Kill, check_fault_times, parse_clock_offset, parse_kill
+from sim.wire.procs import ChildError
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(110)]
 
@@ -195,6 +197,61 @@ def test_fault_specs() -> None:
             parse_kill(bad)
     with pytest.raises(ConfigError):
         parse_clock_offset("2:30")
+    check_fault_times((Kill(2, 15.9),), 0.0, 16.0)
+    for kills, restart in (((Kill(2, 100.0),), None), ((), math.nan), ((), math.inf), ((), 16.0)):
+        with pytest.raises(ConfigError, match="fault outside the show"):
+            check_fault_times(kills, restart, 16.0)
+
+
+WIRE_BAD_INPUT = [
+    (["--wind", "steady=fast"], "wind item steady='fast' is malformed"),
+    (["--log-dir", "{tmp}/file/logs"], "cannot write the log folder at --log-dir"),
+    (["--plot", "p.txt"], "unknown plot format '.txt'"),
+    (["--plot", "{tmp}"], "unknown plot format '(none)'"),
+    (["--plot", "{tmp}/d.png"], "expected a file, got a directory at --plot"),
+    (["--json", "/proc/no/such.json"], "cannot write the output at --json"),
+    (["--kill-agent", "2@100"], "fault outside the show at --kill-agent 2@100"),
+    (["--restart-gcs", "nan"], "fault outside the show at --restart-gcs nan"),
+    (["--restart-gcs", "inf"], "fault outside the show at --restart-gcs inf"),
+]
+
+
+@pytest.mark.parametrize(("extra", "expected"), WIRE_BAD_INPUT)
+def test_bad_wire_input_is_refused_before_anything_starts(
+    extra: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """Each was a traceback or a silently dropped fault after the whole stack had run."""
+    import sim.wire.orchestrator as orch
+    from sim.cli import main
+
+    def no_run(*_: Any, **__: Any) -> None:
+        raise AssertionError("the stack was started")
+
+    monkeypatch.setattr(orch, "run_wire", no_run)
+    (tmp_path / "file").write_text("")
+    (tmp_path / "d.png").mkdir()
+    argv = ["rehearse", str(SHOW), "--wire", *(a.replace("{tmp}", str(tmp_path)) for a in extra)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"skyform rehearse: error: {expected}" in err
+    assert "Traceback" not in err
+
+
+def test_a_dying_worker_is_one_line_not_a_traceback(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sim.wire.orchestrator as orch
+    from sim.cli import main
+
+    async def dies(*_: Any, **__: Any) -> None:
+        raise ChildError("agents-0 exited: PermissionError")
+
+    monkeypatch.setattr(orch, "run_wire", dies)
+    assert main(["rehearse", str(SHOW), "--wire", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "skyform rehearse: error: the full-stack rehearsal failed at --wire" in err
+    assert "agents-0 exited: PermissionError" in err
 
 
 def test_bad_wire_option_is_one_line_exit_2() -> None:

@@ -12,6 +12,7 @@ from typing import Any
 
 from shared.errors import ConfigError, SkyformError
 from shared.importers import Imported
+from shared.show.model import Limits
 from sim.wire.config import WireConfig
 from sim.wire.faults import check_fault_times, parse_clock_offset, parse_kill
 
@@ -122,12 +123,7 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
         err = SkyformError("the full-stack rehearsal failed", where="--wire", why=str(exc))
         print(f"skyform rehearse: error: {err.message}", file=sys.stderr)
         return 1
-    try:
-        from sim.verdict import judge
-
-        report["verdict"] = judge(report, show.limits)
-    except (KeyError, TypeError) as exc:  # a key the judge wants that --wire lacks
-        report["verdict"] = {"pass": None, "findings": [f"not judged: {exc!r}"]}
+    report["verdict"] = judge_wire(report, show.limits)
     if not args.quiet:
         print(format_wire(report))
     if args.json:
@@ -147,6 +143,20 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     if report["interrupted"]:
         return 130
     return 0 if ok and report["verdict"].get("pass") is not False else 1
+
+
+def judge_wire(report: dict[str, Any], limits: Limits) -> dict[str, Any]:
+    """The fast rehearsal's verdict over a --wire report, and never a pass for a run
+    that was interrupted (Ctrl-C): the rest of the show was not flown, so not judged."""
+    from sim.verdict import judge
+
+    try:
+        v = judge(report, limits)
+    except (KeyError, TypeError) as exc:  # a key the judge wants that --wire lacks
+        v = {"pass": None, "judged_on": report["controller"], "findings": [f"not judged: {exc!r}"]}
+    if report.get("interrupted"):
+        v = {**v, "pass": False, "findings": ["interrupted", *v["findings"]]}
+    return v
 
 
 def _plot(report: dict[str, Any], path: str) -> None:
@@ -203,6 +213,11 @@ def format_wire(r: dict[str, Any]) -> str:
         f"  CPU              {cl['cores_busy']:.2f} cores over {cl['wall_s']:.0f} s; per drone "
         + ", ".join(f"{k} {v:.1f} ms/s" for k, v in cl["per_drone_ms_per_s"].items()),
     ]
+    if r.get("interrupted"):
+        lines.append(
+            "  INTERRUPTED      stopped before the show's end (Ctrl-C), the fleet sent to land: "
+            "the rest of the show was not flown, so the run does not pass"
+        )
     if r.get("start_refused"):
         lines.append(f"  START REFUSED    {json.dumps(r['start_refused'])}")
     for f in r["faults"]:

@@ -134,12 +134,15 @@ def _held() -> set[tuple[str, int]]:
     }
 
 
-def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
+def test_ctrl_c_lands_everyone_and_leaves_nothing(tmp_path: Path) -> None:
     """SIGINT to the orchestrator in flight: POST /fleet/land, every vehicle down,
-    every child gone, every port it had free again; exit 130."""
+    every child gone, every port it had free again; exit 130, and the verdict is no
+    pass (it was 'verdict PASS' over the few seconds flown)."""
     before = _wire_processes()
     env = dict(os.environ, MAVLINK20="1")
+    rep = tmp_path / "r.json"
     cmd = [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--lead", "4"]
+    cmd += ["--json", str(rep)]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
@@ -169,6 +172,12 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing() -> None:
     assert proc.returncode == 130, text[-3000:]
     assert "interrupted: landing every vehicle" in text
     assert "every vehicle landed and disarmed" in text, text[-2000:]
+    assert "INTERRUPTED" in text
+    assert "verdict          FAIL" in text
+    r = json.loads(rep.read_text())
+    assert r["interrupted"]
+    assert r["verdict"]["pass"] is False
+    assert r["verdict"]["findings"][0] == "interrupted"
     assert [p for p in kids if psutil.pid_exists(p)] == []
     assert ports & _held() == set()
     assert _no_wire_children(before) == []

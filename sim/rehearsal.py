@@ -14,7 +14,11 @@ the consensus sums are one sparse product, errors and per-step maxima are
 stored per step and reduced (norms, edge differences, histograms) once per
 batch of steps, the planned separation is computed once per show
 (:func:`planned_separation`, shareable across a comparison) and the flown one
-at ``separation_hz``. Metrics stream; positions are recorded decimated for plots.
+at every control step (``separation_hz``: at that rate instead), each check the
+closest approach along the straight segments since the previous one, from
+candidate pairs kept while the fleet's relative geometry holds
+(:class:`sim.metrics.SeparationTracker`). A pair counts unless both drones are on
+the ground. Metrics stream; positions are recorded decimated for plots.
 
 Speed conventions. Fleet arrays (N, 3) are column-major (F-order: the plant's
 state, the show samples, the controller's working arrays, the wind buffer), so
@@ -36,7 +40,9 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from shared.admission.kinematics import keyframe_times
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import Reference
@@ -44,7 +50,7 @@ from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
 from sim.downwash import DownwashModel
-from sim.metrics import ErrorStats, SeparationTracker, inside_polygon
+from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_altitude_away
 from sim.plant import MultirotorPlant, make_plant
 from sim.sensors import SensorModel, sensor_spec
 from sim.wind import parse_wind
@@ -59,7 +65,8 @@ __all__ = [
 ]
 
 AIRBORNE_Z = 0.5
-"""Drones below this altitude (m) count as on the ground for separation."""
+"""Drones at or below this altitude (m) count as on the ground: a pair of two of them is
+left out of the separation (they stand about a metre apart on their pads)."""
 
 Progress = Callable[[float], None]
 
@@ -75,7 +82,8 @@ class RehearsalConfig:
     substeps: int = 2  # plant RK4 steps per control period
     seed: int = 0
     settle_s: float = 2.0  # s, errors before this are not scored
-    separation_hz: float = 5.0
+    separation_hz: float | None = None  # None: every control step (swept between checks)
+    breach_hz: float = 5.0  # geofence / max-altitude breach counting
     record_hz: float = 10.0
     max_record_values: int = 30_000_000
     tau_spread: float = 0.0  # actuator time constants uniform in [1-s, 1+s]× nominal
@@ -87,7 +95,8 @@ class RehearsalConfig:
 
 @dataclass(frozen=True)
 class PlannedSeparation:
-    """Smallest planned distance (m) between airborne drones, the pair (rows) and when (s)."""
+    """Smallest planned distance (m) between two drones not both on the ground, the pair
+    (rows) and when (s)."""
 
     distance: float
     i: int
@@ -113,24 +122,39 @@ def _block(n: int) -> int:
     return int(max(1, min(64, 200_000 // max(n, 1))))
 
 
-def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
-    """Scan the plan at ``hz`` for its closest airborne pair.
+def planned_step(cs: CompiledShow) -> float:
+    """Scan step (s) of the plan: at most min_separation / (2 × the largest relative speed
+    the limits allow), and 0.1 s."""
+    lim = cs.show.limits
+    v = math.hypot(lim.max_speed_xy, max(lim.max_speed_up, lim.max_speed_down))
+    return min(0.1, lim.min_separation / (4.0 * v)) if v > 0 else 0.1
 
-    A sample whose airborne set and relative geometry (positions less the first
-    drone's, to 1 nm) equal the previous sample's has the previous answer: a rigid
-    formation translating (a climb, a transit) costs no neighbour search.
+
+def planned_separation(cs: CompiledShow, hz: float | None = None) -> PlannedSeparation:
+    """Scan the plan for its closest pair of drones not both on the ground.
+
+    Samples every :func:`planned_step` (or 1/``hz``) s plus every keyframe time (the
+    path's corners and min-jerk peaks, as admission samples them), and between two
+    samples takes the closest approach along the straight segments joining them. A
+    sample whose ground set and relative geometry (positions less the first drone's,
+    to 1 nm) equal the previous computed sample's has the same pair distances all the
+    way: a rigid formation translating (a climb, a transit) costs no neighbour search.
     """
     best = PlannedSeparation(math.inf, -1, -1, 0.0)
-    ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
+    step = planned_step(cs) if hz is None else 1.0 / hz
+    grid = np.arange(0.0, cs.duration + 1e-9, step)
+    ts = np.union1d(grid, keyframe_times(cs))
+    ts = ts[(ts >= 0.0) & (ts <= cs.duration + 1e-9)]
     b = _block(cs.n)
     sep = SeparationTracker()
     prev_rel: np.ndarray | None = None
     prev_mask: np.ndarray | None = None
+    t_last = 0.0
     for k0 in range(0, ts.size, b):
         pos = cs.sample(ts[k0 : k0 + b]).pos
         rel_all = pos - pos[:, :1, :]
         for m in range(pos.shape[0]):
-            p, rel = pos[m], rel_all[m]
+            p, rel, t = pos[m], rel_all[m], float(ts[k0 + m])
             mask = p[:, 2] > AIRBORNE_Z
             if (
                 prev_rel is not None
@@ -138,11 +162,15 @@ def planned_separation(cs: CompiledShow, hz: float = 5.0) -> PlannedSeparation:
                 and np.array_equal(mask, prev_mask)
                 and float(np.abs(rel - prev_rel).max(initial=0.0)) <= 1e-9
             ):
-                continue  # the same geometry: the same closest pair, found earlier
+                t_last = t
+                continue  # the same geometry: the same pair distances, seen already
             prev_rel, prev_mask = rel, mask
-            d, i, j = sep.min_separation(p, mask)
+            # the sweep runs from the last computed sample; a skipped stretch since then
+            # only translated the fleet, so the pair distances run from those at t_last.
+            d, i, j, s = sep.sweep(p, mask)
             if d < best.distance:
-                best = PlannedSeparation(d, i, j, float(ts[k0 + m]))
+                best = PlannedSeparation(d, i, j, t_last + s * (t - t_last))
+            t_last = t
     return best
 
 
@@ -215,10 +243,14 @@ class _StepStats:
     """Per-step fleet maxima (speed, climb, descent, altitude, acceleration) and the
     command's total variation, buffered for ``rows`` steps and reduced per batch."""
 
-    def __init__(self, n: int, rows: int, dt: float) -> None:
+    def __init__(self, n: int, rows: int, dt: float, homes: np.ndarray) -> None:
         self.dt, self.rows = dt, rows
         self.vel = _fleet_rows(rows + 1, n)  # row 0: the step before the batch
         self.z = np.zeros((rows + 1, n))
+        self.pos = _fleet_rows(rows, n)
+        self.homes = homes
+        self.home_tree = cKDTree(np.ascontiguousarray(homes[:, :2]))
+        self.alt_min = math.inf  # lowest altitude away from every home
         self.cmd = _fleet_rows(rows + 1, n)
         self.j = self.jc = 0  # rows filled (state, command) after row 0
         self.have_prev = self.have_prev_cmd = False
@@ -229,6 +261,7 @@ class _StepStats:
     def add(self, pos: np.ndarray, vel: np.ndarray) -> None:
         if self.j == self.rows:
             self.flush()
+        self.pos[self.j] = pos
         self.j += 1
         self.vel[self.j] = vel
         self.z[self.j] = pos[:, 2]
@@ -250,6 +283,8 @@ class _StepStats:
             self.max_up = max(self.max_up, float(v[..., 2].max()))
             self.max_down = max(self.max_down, float(-v[..., 2].min()))
             self.alt_max = max(self.alt_max, float(z.max()))
+            low = min_altitude_away(self.pos[:j], self.homes, self.alt_min, self.home_tree)
+            self.alt_min = min(self.alt_min, low)
             s = 0 if self.have_prev else 1
             if j > s:
                 flying = self.z[s : j + 1] > AIRBORNE_Z
@@ -334,7 +369,8 @@ def rehearse(
     if planned is None:
         planned = planned_separation(cs, cfg.separation_hz)
     steps = math.ceil(show.duration * cfg.rate)
-    sep_every = max(1, round(cfg.rate / cfg.separation_hz))
+    sep_every = 1 if cfg.separation_hz is None else max(1, round(cfg.rate / cfg.separation_hz))
+    breach_every = max(1, round(cfg.rate / cfg.breach_hz))
     rec_every = max(1, round(cfg.rate / cfg.record_hz))
     n_rec = steps // rec_every + 1
     if n_rec * n * 3 > cfg.max_record_values:
@@ -352,6 +388,7 @@ def rehearse(
     rec_dist = np.zeros((n_rec, 3))
     rec_air = np.zeros((n_rec, 3))
     min_sep = (math.inf, -1, -1, 0.0)
+    t_sep = 0.0
     sep_limit = show.limits.min_separation
     sep_violations = 0
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
@@ -359,7 +396,7 @@ def rehearse(
     edges = graph.edges
     blocks = _Blocks(cs, dt, steps)
     rows = _block(n)
-    stats = _StepStats(n, rows, dt)
+    stats = _StepStats(n, rows, dt, cs.homes)
     errors = _ErrorRows(n, rows, edges)
     sep = SeparationTracker()
     tick = max(1, steps // 100)
@@ -382,12 +419,16 @@ def rehearse(
         flying = pos[:, 2] > AIRBORNE_Z
         stats.add(pos, vel)
         lap("metrics")
-        if k % sep_every == 0:
-            d, i, j = sep.min_separation(pos, flying)
+        if k % sep_every == 0 or k == steps:
+            # closest approach since the last check, the drones on straight lines
+            d, i, j, s = sep.sweep(pos, flying)
             if d < min_sep[0]:
-                min_sep = (d, i, j, t)
+                min_sep = (d, i, j, t_sep + s * (t - t_sep))
             if d < sep_limit:
                 sep_violations += 1
+            t_sep = t
+            lap("separation")
+        if k % breach_every == 0:
             if fence is not None:
                 fence_breaches += int((~inside_polygon(pos[flying, :2], fence)).sum())
             alt_breaches += int(np.count_nonzero(pos[:, 2] > max_alt))
@@ -459,6 +500,7 @@ def rehearse(
         "max_descent_mps": round(max_down, 3),
         "max_accel_mps2": round(max_acc, 3),
         "max_altitude_m": round(alt_max, 3),
+        "min_altitude_m": _round(stats.alt_min, 3),
         "command_tv_mps": round(cmd_tv / n, 3),
         "wall_s": round(wall, 3),
         "realtime_factor": round(show.duration / wall, 2) if wall > 0 else None,
@@ -527,5 +569,5 @@ def _footprint(
     return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), z_max
 
 
-def _round(x: float) -> float | None:
-    return None if math.isinf(x) else round(x, 4)
+def _round(x: float, digits: int = 4) -> float | None:
+    return None if math.isinf(x) else round(x, digits)

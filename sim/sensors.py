@@ -115,6 +115,8 @@ class SensorModel:
                 pos=true.pos + self._bias + noise_p,
                 vel=true.vel + noise_v,
                 on_ground=true.on_ground,
+                # the seed plant's own velocity state, measured with the same noise
+                air_vel=None if true.air_vel is None else true.air_vel + noise_v,
             )
             if s.rate_hz > 0:
                 self._next_fix = (

@@ -2,7 +2,9 @@
 
 Judged on one rehearsal report against the show's limits (m, m/s, m/s²):
 flown minimum separation ≥ ``limits.min_separation`` (and compared with the
-planned one), no geofence or altitude breach, speeds and acceleration used
+planned one), no geofence or altitude breach, the lowest altitude flown more than
+the home tolerance (1 m) from every home (``min_altitude_m``) not below
+``limits.min_altitude``, speeds and acceleration used
 within the limits (with ``tolerance``, default 10 %, for transients the
 autopilot rides through). Exit status 0 on pass, 1 on fail.
 """
@@ -37,6 +39,16 @@ def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> di
     if report["altitude_breaches"] or report["max_altitude_m"] > limits.max_altitude:
         ok = False
         f.append(f"altitude {report['max_altitude_m']:.1f} m > {limits.max_altitude:.1f} m limit")
+    if "min_altitude_m" in report:
+        low = report["min_altitude_m"]
+        if low is not None and low < limits.min_altitude:
+            ok = False
+            f.append(
+                f"altitude {low:.2f} m away from the homes < {limits.min_altitude:.1f} m "
+                "minimum altitude limit"
+            )
+    elif limits.min_altitude > 0:
+        f.append("note: minimum altitude not judged (the report has no min_altitude_m)")
     k = 1.0 + tolerance
     checks = [
         ("horizontal speed", report["max_speed_xy_mps"], limits.max_speed_xy, "m/s"),

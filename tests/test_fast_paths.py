@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 
 from sim.downwash import DownwashModel
 from sim.metrics import SeparationTracker, min_separation
@@ -229,3 +230,52 @@ def test_turbulence_lattice_run_is_the_banks_stepped() -> None:
     np.testing.assert_allclose(
         vals[6:10] - vals[5], np.outer(np.arange(1, 5) / 5, vals[10] - vals[5]), atol=1e-12
     )
+
+
+def _sweep_naive(p0: np.ndarray, p1: np.ndarray, air: np.ndarray) -> float:
+    """All pairs with a drone in the air, closest approach on the straight segments."""
+    from sim.metrics import sweep_distances
+
+    a, b = np.triu_indices(p0.shape[0], 1)
+    keep = air[a] | air[b]
+    d, _ = sweep_distances(p0, p1, a[keep], b[keep])
+    return float(d.min()) if d.size else float("inf")
+
+
+def test_separation_sweep_sees_pairs_close_only_between_the_samples() -> None:
+    from sim.metrics import sweep_separation
+
+    rng = np.random.default_rng(3)
+    pos = _fleet(300, 4)
+    pos[:40, 2] = 0.0  # some parked on the ground, 2.5 m apart
+    vel = rng.normal(0.0, 0.5, pos.shape)
+    vel[:40] = 0.0
+    sep = SeparationTracker(margin=1.0)
+    seen_between = 0
+    for k in range(150):
+        prev = pos.copy()
+        pos = pos + 0.2 * vel + np.array([0.0, 0.0, 0.02])
+        pos[:40, 2] = 0.0
+        if k == 60:  # two drones swap places head-on, 0.2 m apart sideways
+            pos[100], pos[101] = prev[101] + [0.2, 0, 0], prev[100] - [0.2, 0, 0]
+        if k == 90:  # one drone passes 0.3 m over a parked one, far from it at both ends
+            pos[150] = 2.0 * (prev[5] + [0.0, 0.0, 0.3]) - prev[150]
+            assert np.linalg.norm(prev[150] - prev[5]) > 2.0
+            assert np.linalg.norm(pos[150] - pos[5]) > 2.0
+        air = pos[:, 2] > 0.5
+        both = air | (prev[:, 2] > 0.5)
+        d, i, j, _s = sep.sweep(pos, air)
+        ref = _sweep_naive(prev, pos, both) if k else _sweep_naive(pos, pos, air)
+        assert d == pytest.approx(ref, abs=1e-9)
+        full = sweep_separation(prev, pos, both) if k else sweep_separation(pos, pos, air)
+        assert d == pytest.approx(full[0], abs=1e-9)
+        p_close = min(np.linalg.norm(prev[i] - prev[j]), np.linalg.norm(pos[i] - pos[j]))
+        if d < 0.5 * p_close:
+            seen_between += 1
+        if k == 60:
+            assert d < 0.45
+        if k == 90:
+            assert d < 0.35
+            assert {i, j} == {5, 150}
+    assert seen_between >= 1
+    assert sep.full < 120  # most answers came from the candidate pairs

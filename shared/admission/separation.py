@@ -1,7 +1,10 @@
-"""Minimum pairwise separation of airborne drones, one k-d tree per sample.
+"""Minimum pairwise separation of drones in the air, one k-d tree per window of samples.
 
-Drones below the ground height (z up, m) are left out: operators place them
-about a metre apart on the ground, closer than any in-flight minimum. For each
+A pair with both drones below the ground height (z up, m) is left out: operators
+place them about a metre apart on their pads, closer than any in-flight minimum.
+A pair with one drone up counts (one flying over, beside or down onto a parked
+drone is a conflict; the homes and touchdown spots themselves are checked apart by
+``takeoff.home_spacing`` / ``landing.occupied``). For each
 window of samples only the pairs that can come closer than the limit are
 produced (``query_pairs``), so the cost is O(N log N) per window instead of
 the all-pairs O(N²) per sample.
@@ -35,7 +38,7 @@ class SeparationCheck:
     def update(self, ts: F64, pos: F64, stride: int = 10) -> None:
         """Fold in positions (T, N, 3) at times ts (T,), local frame, m.
 
-        One tree per window of ``stride`` samples, built on the airborne drones
+        One tree per window of ``stride`` samples, built on every drone
         at the window's middle sample and queried with the radius grown by the
         two largest displacements (m) of any drone from its middle position
         within the window: at every sample of the window a pair is at least
@@ -49,19 +52,15 @@ class SeparationCheck:
             tw = ts[w0 : w0 + stride]
             up = up_all[w0 : w0 + stride]
             mid = len(win) // 2
-            airborne = up.any(axis=0)
-            n_air = int(np.count_nonzero(airborne))
-            if n_air < 2:
+            # A pair counts while either drone is up: one flying over, beside or down onto
+            # a parked drone is a conflict; only two drones both on their pads are not.
+            if pos.shape[1] < 2 or not np.count_nonzero(up):
                 continue
-            if n_air == pos.shape[1]:
-                idx = np.arange(n_air)
-                wa = win
-            else:
-                idx = np.flatnonzero(airborne)
-                wa = win[:, idx]
+            idx = np.arange(pos.shape[1])
+            wa = win
             p = wa[mid]
-            dev = norm3(wa - p).max(axis=0)  # (n_air,) m
-            top2 = float(np.sum(np.partition(dev, -2)[-2:])) if n_air > 2 else float(dev.sum())
+            dev = norm3(wa - p).max(axis=0)  # (N,) m
+            top2 = float(np.sum(np.partition(dev, -2)[-2:])) if len(idx) > 2 else float(dev.sum())
             r = self.min_sep + top2 + 1e-9
             tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
             cand = tree.query_pairs(r, output_type="ndarray")
@@ -73,7 +72,7 @@ class SeparationCheck:
                 continue
             a, b = idx[cand[:, 0]], idx[cand[:, 1]]
             d = norm3(win[:, a] - win[:, b])  # (W, P)
-            close = (d < self.min_sep) & up[:, a] & up[:, b]
+            close = (d < self.min_sep) & (up[:, a] | up[:, b])
             if not close.any():
                 continue
             self.count += int(close.sum())
@@ -119,10 +118,11 @@ def min_separation_naive(pos: F64, ground_height: float) -> float:
     """Reference all-pairs minimum distance (m) over positions (T, N, 3): O(T·N²)."""
     best = float("inf")
     for k in range(pos.shape[0]):
-        p = pos[k][pos[k][:, 2] >= ground_height]
-        if len(p) < 2:
-            continue
+        p = pos[k]
+        up = p[:, 2] >= ground_height
         d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+        d2[~(up[:, None] | up[None, :])] = np.inf  # both on the ground: not a conflict
         np.fill_diagonal(d2, np.inf)
-        best = min(best, float(np.sqrt(d2.min())))
+        if d2.size:
+            best = min(best, float(np.sqrt(d2.min())))
     return best

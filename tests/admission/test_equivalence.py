@@ -60,8 +60,7 @@ def _naive_close(pos: np.ndarray, lim: float, ground: float) -> tuple[int, float
     for p in pos:
         up = p[:, 2] >= ground
         d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-        d[~up, :] = np.inf
-        d[:, ~up] = np.inf
+        d[~(up[:, None] | up[None, :])] = np.inf  # both on the ground: no conflict
         iu = np.triu_indices(len(p), 1)
         dd = d[iu]
         count += int((dd < lim).sum())

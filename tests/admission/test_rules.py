@@ -90,6 +90,24 @@ def test_ground_drones_are_excluded_from_separation() -> None:
     assert "separation.min_distance" not in rules(d)
 
 
+def test_a_drone_beside_a_parked_one_is_a_separation_loss() -> None:
+    """Drone 2 hovers 0.73 m from drone 1, which never leaves its pad: only a pair with
+    both drones on the ground is left out, so this is a conflict."""
+    d = hover()
+    d["leader"]["keyframes"] = [{"t": 0, "pos": [0, 0, 0]}]
+    homes = d["formations"]["keyframes"][0]["offsets"]
+    near = [list(o) for o in homes]
+    near[1] = [homes[0][0] + 0.2, homes[0][1], 0.7]
+    d["formations"]["keyframes"] = [
+        {"t": 0, "offsets": homes}, {"t": 14, "offsets": near},
+        {"t": 26, "offsets": near}, {"t": 40, "offsets": homes},
+    ]  # fmt: skip
+    r = rules(d)
+    assert r.get("separation.min_distance") == "error", r
+    near[1] = [homes[0][0] + 2.0, homes[0][1], 0.7]  # 2 m away: fine
+    assert "separation.min_distance" not in rules(d)
+
+
 def test_takeoff_and_landing_at_home() -> None:
     d = hover()
     d["leader"]["keyframes"][0]["pos"] = [0, 0, 2]

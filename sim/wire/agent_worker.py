@@ -4,6 +4,7 @@ link, neighbour UDP socket and MQTT connection to the GCS broker.
 Protocol (JSON lines): in ``{"config": {...}}`` → out ``{"bound": {sysid: port}}``;
 in ``{"peers": {slot: [sysid, port]}}`` → out ``{"running": true}``;
 in ``{"kill": sysid}`` → out ``{"killed": sysid, "utc": t}``;
+in ``{"peer_killed": sysid}``: that agent is gone (its neighbours' sends to it are counted apart);
 in ``{"stop": true}`` (or stdin closed) → out ``{"stats": {...}}``.
 """
 
@@ -91,6 +92,20 @@ class WireAgent(Agent):
     loss: LossFilter | None = None
     loss_p: float = 0.0
     loss_rng: np.random.Generator | None = None
+    # Killed neighbour sysid → this agent's broadcast count when it was killed: every
+    # broadcast after that sent it a datagram no one receives (not a loss).
+    seq_at_peer_kill: dict[int, int]
+
+    def peer_killed(self, sysid: int) -> None:
+        nl = self.nlink
+        if nl is None or sysid == self.cfg.sysid or sysid in self.seq_at_peer_kill:
+            return
+        if any((p := nl.peers.get(s)) is not None and p.sysid == sysid for s in nl.table.slots):
+            self.seq_at_peer_kill[sysid] = nl.seq
+
+    def sent_to_killed(self) -> int:
+        nl = self.nlink
+        return sum(nl.seq - q for q in self.seq_at_peer_kill.values()) if nl else 0
 
     def _load(self, cmd: LoadShow) -> None:
         super()._load(cmd)
@@ -121,6 +136,7 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
     )
     wall = (lambda: time.time() + off) if off else time.time
     agent = WireAgent(cfg, link, wall=wall)
+    agent.seq_at_peer_kill = {}
     agent.loop_stats = CountingLoopStats(1.0 / rate, lambda: agent.life.flying)
     agent.loss_p = float(c.get("loss", 0.0))
     agent.loss_rng = np.random.default_rng([int(c.get("seed", 0)), sysid, 0x1055])
@@ -151,6 +167,7 @@ def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str
         ),
         "nbr_sent": nl.sent if nl else 0,
         "nbr_accepted": nl.accepted if nl else 0,
+        "nbr_sent_to_killed": agent.sent_to_killed(),
         "nbr_rejected": dict(nl.table.rejected) if nl else {},
         "nbr_stale": nl.table.stale if nl else 0,
         "loss_seen": agent.loss.seen if agent.loss else 0,
@@ -193,6 +210,9 @@ async def main() -> None:
                     t.cancel()
                     killed.add(s)
                     emit({"killed": s, "utc": time.time()})
+            elif "peer_killed" in msg:
+                for a, _ in made:
+                    a.peer_killed(int(msg["peer_killed"]))
             elif "stop" in msg:
                 break
             elif "stats" in msg:

@@ -29,10 +29,37 @@ def _pct(xs: list[float]) -> dict[str, float] | None:
 
 
 def _latency(agents: list[dict[str, Any]], kind: str, t0: float) -> dict[str, float] | None:
+    """From the POST at ``t0`` to each agent's first command of ``kind``: a GCS restarted
+    mid-show delivers the LoadShow again, and that one answers no POST of this run."""
     if t0 <= 0:
         return None
-    xs = [(utc - t0) * 1e3 for a in agents for k, _, utc in a["commands"] if k == kind]
+    xs = []
+    for a in agents:
+        first = next((utc for k, _, utc in a["commands"] if k == kind), None)
+        if first is not None:
+            xs.append((first - t0) * 1e3)
     return _pct(xs)
+
+
+def neighbour_packets(agents: list[dict[str, Any]], injected: float) -> dict[str, Any]:
+    """Neighbour datagrams sent and accepted among live agents: what the others sent to
+    an agent after it was killed (no one left to receive it) is not a loss."""
+    sent = sum(a["nbr_sent"] for a in agents)
+    to_dead = sum(a.get("nbr_sent_to_killed", 0) for a in agents)
+    live = sent - to_dead
+    acc = sum(a["nbr_accepted"] for a in agents)
+    seen = sum(a["loss_seen"] for a in agents)
+    dropped = sum(a["loss_dropped"] for a in agents)
+    return {
+        "sent": sent,
+        "sent_to_killed": to_dead,
+        "accepted": acc,
+        "loss": round(1.0 - acc / live, 4) if live > 0 else None,
+        "injected_loss": injected,
+        "dropped_by_fault": dropped,
+        "dropped_fraction": round(dropped / seen, 4) if seen else 0.0,
+        "stale": sum(a["nbr_stale"] for a in agents),
+    }
 
 
 def collect(
@@ -110,19 +137,7 @@ def collect(
         # the flight the deadlines were lost.
         "by_show_second": _by_second(agents, start),
     }
-    sent = sum(a["nbr_sent"] for a in agents)
-    acc = sum(a["nbr_accepted"] for a in agents)
-    seen = sum(a["loss_seen"] for a in agents)
-    dropped = sum(a["loss_dropped"] for a in agents)
-    report["neighbour_packets"] = {
-        "sent": sent,
-        "accepted": acc,
-        "loss": round(1.0 - acc / sent, 4) if sent else None,
-        "injected_loss": cfg.loss,
-        "dropped_by_fault": dropped,
-        "dropped_fraction": round(dropped / seen, 4) if seen else 0.0,
-        "stale": sum(a["nbr_stale"] for a in agents),
-    }
+    report["neighbour_packets"] = neighbour_packets(agents, cfg.loss)
     report["command_latency_ms"] = {
         "load": _latency(agents, "LoadShow", run.t_load_post),
         "start": _latency(agents, "StartAt", run.t_start_post),

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import secrets
 from contextlib import AbstractAsyncContextManager
 from pathlib import Path
@@ -28,7 +29,17 @@ class GcsHost:
         self._life: AbstractAsyncContextManager[Any] | None = None
         self.starts = 0
 
-    async def start(self) -> None:
+    async def start(self, port_wait_s: float = 10.0) -> None:
+        mqtt = self.settings.mqtt
+        if mqtt.embedded and self.starts:
+            # A restart: an embedded broker that took long to stop (a loaded machine) may
+            # hold its port a moment longer; wait for it rather than fail the run.
+            from gcs.broker import _port_taken
+
+            loop = asyncio.get_running_loop()
+            end = loop.time() + port_wait_s
+            while _port_taken(mqtt.host, mqtt.port) and loop.time() < end:  # noqa: ASYNC110
+                await asyncio.sleep(0.1)  # polls a port: no event to wait on
         app = create_app(self.settings)
         life = app.router.lifespan_context(app)
         await life.__aenter__()

@@ -329,6 +329,26 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
     sched.sort(key=lambda e: e[0])
     end = run.start_utc + float(run.show.duration)
     deadline = end + cfg.land_timeout_s
+    background: list[asyncio.Task[None]] = []
+    try:
+        await _flight_loop(run, gcs, workers, sched, end, deadline, background)
+        await asyncio.gather(*background)  # each bounded by its own timeout
+    finally:
+        for t in background:
+            t.cancel()
+
+
+async def _flight_loop(
+    run: _Run,
+    gcs: GcsHost,
+    workers: list[Child],
+    sched: list[tuple[float, str, Any]],
+    end: float,
+    deadline: float,
+    background: list[asyncio.Task[None]],
+) -> None:
+    cfg = run.cfg
+    assert run.start_utc is not None
     said_show = False
     while True:
         now = time.time()
@@ -336,6 +356,8 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
             _, kind, arg = sched.pop(0)
             if kind == "kill":
                 await run.worker_of[arg.sysid].send({"kill": arg.sysid})
+                for w in workers:
+                    await w.send({"peer_killed": arg.sysid})
                 run.faults.append(
                     {"kind": "kill-agent", "sysid": arg.sysid, "at_s": now - run.start_utc}
                 )
@@ -356,12 +378,9 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
                 run.say(
                     f"fault: GCS restarted at t={now - run.start_utc:.1f} s ({down:.1f} s down)"
                 )
-                fault.update(await _rediscover(run, gcs))
-                run.say(
-                    f"GCS after restart: show found {fault['show_found']}, "
-                    f"{fault['vehicles_found']} of {run.n} vehicles in the show "
-                    f"({fault['found_after_s']} s)"
-                )
+                # In the background: the flight loop keeps the schedule (faults, the
+                # landing check) while the GCS finds the fleet again.
+                background.append(asyncio.create_task(_rediscover(run, gcs, fault)))
         if not said_show and now >= run.start_utc:
             said_show = True
             run.say("show started")
@@ -374,26 +393,45 @@ async def _flight(run: _Run, gcs: GcsHost, workers: list[Child]) -> None:
         await asyncio.sleep(0.1)
 
 
-async def _rediscover(run: _Run, gcs: GcsHost, timeout_s: float = 15.0) -> dict[str, Any]:
+def killed_so_far(run: _Run) -> int:
+    return sum(1 for f in run.faults if f["kind"] == "kill-agent")
+
+
+async def _rediscover(
+    run: _Run, gcs: GcsHost, fault: dict[str, Any], timeout_s: float = 15.0
+) -> None:
     """After a restart: the GCS reads the show back from its database and sees every
-    agent (reconnected over MQTT) on that show, online, in flight."""
+    agent still running (the killed ones never come back: run.n − killed) reconnected
+    over MQTT, online, on that show. Fills in ``fault``; ``found_after_s`` is None when
+    it timed out."""
     show_id = getattr(run, "show_id", None)
     t0 = time.monotonic()
     found: list[int] = []
-    show_found = False
+    show_found = done = False
     while time.monotonic() - t0 < timeout_s:
         with contextlib.suppress(Exception):
             show_found = (await gcs.http.get(f"/shows/{show_id}")).status_code == 200
             fleet = (await gcs.http.get("/fleet")).json()
             found = [v["sysid"] for v in fleet if v["online"] and v["show_id"] == show_id]
-            if show_found and len(found) >= run.n:
+            if show_found and len(found) >= run.n - killed_so_far(run):
+                done = True
                 break
         await asyncio.sleep(0.2)
-    return {
-        "show_found": show_found,
-        "vehicles_found": len(found),
-        "found_after_s": round(time.monotonic() - t0, 2),
-    }
+    fault.update(
+        {
+            "show_found": show_found,
+            "vehicles_found": len(found),
+            "vehicles_expected": run.n - killed_so_far(run),
+            "found_after_s": round(time.monotonic() - t0, 2) if done else None,
+        }
+    )
+    if not done:
+        fault["rediscovery_timed_out_s"] = timeout_s
+    run.say(
+        f"GCS after restart: show found {show_found}, {len(found)} of "
+        f"{fault['vehicles_expected']} running vehicles in the show "
+        + (f"({fault['found_after_s']} s)" if done else f"(not all within {timeout_s:.0f} s)")
+    )
 
 
 async def _land_all(run: _Run, gcs: GcsHost, timeout_s: float = 45.0) -> None:

@@ -184,11 +184,24 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing(tmp_path: Path) -> None:
 
 
 async def test_killed_agent_is_held_and_landed_by_its_autopilot() -> None:
-    cfg = WireConfig(kills=(Kill(3, 7.0),), lead_s=6.0, sitl_params={"SIM_SP_LAND_T": 2.0})
+    """Agent 3 killed at 7 s, then the GCS restarted at 8 s: the GCS finds the four
+    agents still running (it waited for all five, the killed one too, and timed out),
+    and the neighbour figures count no loss for what the others sent the dead one."""
+    cfg = WireConfig(
+        kills=(Kill(3, 7.0),), restart_gcs_s=8.0, lead_s=6.0, sitl_params={"SIM_SP_LAND_T": 2.0}
+    )
     r = await _fly(cfg)
     assert r["flown"]
     assert r["landed"]["all"], r["landed"]  # the killed one too: hold, then LAND
-    (f,) = r["faults"]
+    f, restart = r["faults"]
+    assert restart["kind"] == "restart-gcs"
+    assert restart["vehicles_expected"] == 4, restart
+    assert restart["vehicles_found"] == 4, restart
+    assert restart["show_found"], restart
+    assert restart["found_after_s"] is not None, restart  # found, not timed out
+    nb = r["neighbour_packets"]
+    assert nb["sent_to_killed"] > 0, nb
+    assert nb["loss"] < 0.05, nb  # no loss injected: the dead one's share is not a loss
     assert f["kind"] == "kill-agent"
     assert f["killed_landed"]
     assert r["agents"]["phases"]["3"] != "landed"  # its agent never saw the touchdown

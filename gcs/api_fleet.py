@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path, Response, WebSocket, WebSocketDisconnect
 
 from gcs.api_shows import Svc
-from gcs.auth import require_read, require_write, token_ok
+from gcs.auth import WS_PROTOCOL, require_read, require_write, token_ok, ws_authorization
 from gcs.fleet import FleetRegistry, VehicleView
 from gcs.schemas import DeliveryOut
 from gcs.service import GcsService, NotFound
@@ -63,16 +63,16 @@ for _kind in ("hold", "land", "rtl", "abort"):
 
 @router.websocket("/telemetry")
 async def telemetry(ws: WebSocket) -> None:
-    """Fleet state (the GET /fleet list) pushed at ``telemetry_hz``. Token: header or ?token=."""
+    """Fleet state (the GET /fleet list) pushed at ``telemetry_hz``. Token: the
+    Authorization header, or (browsers) the ``bearer.<base64url>`` subprotocol beside
+    ``skyform.v1``; never the URL, which access logs print."""
     svc: GcsService = ws.app.state.gcs
     s = svc.settings
-    header = ws.headers.get("authorization") or (
-        f"Bearer {ws.query_params['token']}" if "token" in ws.query_params else None
-    )
-    if not s.open_reads and not token_ok(s.token, header):
+    if not s.open_reads and not token_ok(s.token, ws_authorization(ws)):
         await ws.close(code=1008, reason="missing or wrong bearer token")
         return
-    await ws.accept()
+    offered = ws.scope.get("subprotocols", [])
+    await ws.accept(subprotocol=WS_PROTOCOL if WS_PROTOCOL in offered else None)
     try:
         while True:
             body = svc.registry.fleet_json().decode()

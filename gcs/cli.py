@@ -110,5 +110,22 @@ def run(args: argparse.Namespace) -> int:
             where="--mqtt-port",
             why="pick another port for the embedded broker",
         )
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    uvicorn.Server(server_config(create_app(settings), args.host, args.port)).run()
     return 0
+
+
+def server_config(app: Any, host: str, port: int) -> Any:
+    """uvicorn's configuration, its loggers made to hide tokens in query strings (the
+    access log printed ``GET /?token=…`` in full, the error log every WebSocket's URL)."""
+    import logging
+
+    import uvicorn
+
+    from gcs.auth import RedactTokens
+
+    config = uvicorn.Config(app, host=host, port=port, log_level="info")  # sets up logging
+    for name in ("uvicorn.access", "uvicorn.error"):
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in logger.filters):
+            logger.addFilter(RedactTokens())
+    return config

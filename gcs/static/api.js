@@ -1,4 +1,5 @@
-// REST and telemetry-socket access to the GCS (bearer token from the token box or ?token=).
+// REST and telemetry-socket access to the GCS (bearer token from the token box or ?token=,
+// kept in local storage; never in the socket's URL).
 
 const TOKEN_KEY = "skyform.token";
 
@@ -13,8 +14,17 @@ export class ApiError extends Error {
 export class Api {
   constructor(base = "api/v1") {
     this.base = base;
-    const fromUrl = new URLSearchParams(location.search).get("token");
-    this.token = fromUrl || localStorage.getItem(TOKEN_KEY) || "";
+    this.token = localStorage.getItem(TOKEN_KEY) || "";
+    // /?token=T (the URL `skyform gcs` prints): saved like a pasted token, then taken
+    // out of the address bar, so it is neither bookmarked nor shared with the page.
+    const params = new URLSearchParams(location.search);
+    if (params.has("token")) {
+      const fromUrl = params.get("token") || "";
+      if (fromUrl.trim()) this.setToken(fromUrl);
+      params.delete("token");
+      const q = params.toString();
+      history.replaceState(history.state, "", `${location.pathname}${q ? `?${q}` : ""}${location.hash}`);
+    }
   }
 
   setToken(token) {
@@ -58,11 +68,24 @@ export class Api {
     });
   }
 
+  // The socket's URL carries no token (access logs print URLs): a browser cannot set
+  // an Authorization header on a WebSocket, so the token goes as a subprotocol,
+  // "bearer.<base64url of its UTF-8>" beside "skyform.v1" (the one the GCS answers).
   telemetryUrl() {
     const u = new URL(`${this.base}/telemetry`, location.href);
     u.protocol = u.protocol === "https:" ? "wss:" : "ws:";
-    if (this.token) u.searchParams.set("token", this.token);
     return u.toString();
+  }
+
+  telemetryProtocols() {
+    const protos = ["skyform.v1"];
+    if (this.token) {
+      const bytes = new TextEncoder().encode(this.token);
+      let bin = "";
+      for (const b of bytes) bin += String.fromCharCode(b);
+      protos.push(`bearer.${btoa(bin).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "")}`);
+    }
+    return protos;
   }
 }
 
@@ -96,7 +119,7 @@ export class TelemetrySocket {
 
   connect() {
     this.onStatus("connecting");
-    const ws = new WebSocket(this.api.telemetryUrl());
+    const ws = new WebSocket(this.api.telemetryUrl(), this.api.telemetryProtocols());
     this.ws = ws;
     ws.onopen = () => { this.backoff = 500; this.onStatus("live"); };
     ws.onmessage = (ev) => {

@@ -10,6 +10,7 @@ from playwright.async_api import Browser
 
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, pixel, stats, wait_stats
 from tests.gcs.agents import SimAgent, running_agents
+from tests.gcs.conftest import TOKEN
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -129,4 +130,27 @@ async def test_preview_scrub_and_cancelled_command(browser: Browser, tmp_path: P
         await page.click("#confirm-cancel")
         await page.locator("#log li", has_text="abort cancelled").wait_for()
         assert agent.kinds() == []
+        assert gcs.errors() == []
+
+
+async def test_token_in_the_address_is_saved_and_never_in_a_url(
+    browser: Browser, tmp_path: Path
+) -> None:
+    """/?token=T: the token was never saved nor taken out of the address bar, and the
+    telemetry socket carried it as ?token= (printed by uvicorn's access log)."""
+    async with live_gcs(tmp_path) as gcs:
+        page = await open_dashboard(browser, gcs)
+        sockets: list[str] = []
+        page.on("websocket", lambda ws: sockets.append(ws.url))
+        await wait_stats(page, "s.socket === 'live'")
+        assert await page.evaluate("() => location.search") == ""
+        stored = await page.evaluate("() => localStorage.getItem('skyform.token')")
+        assert stored == TOKEN
+        # reopened without the token (a bookmark of the cleaned address): still live, from
+        # the saved token, and no socket URL ever held it
+        await page.goto(f"{gcs.base}/")
+        await page.wait_for_function("() => window.skyformDashboard !== undefined")
+        await wait_stats(page, "s.socket === 'live'")
+        assert sockets
+        assert all("token" not in u and TOKEN not in u for u in sockets), sockets
         assert gcs.errors() == []

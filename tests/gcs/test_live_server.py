@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
+import logging
 from pathlib import Path
 
 import httpx
 import pytest
 import uvicorn
 import websockets
+from websockets.typing import Subprotocol
 
 from gcs.app import create_app
 from gcs.broker import free_port
@@ -42,7 +45,18 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
             with pytest.raises(websockets.InvalidStatus):
                 async with websockets.connect(url):
                     pass
-            async with websockets.connect(f"{url}?token={TOKEN}") as ws:
+            # never in the URL (access logs print it): ?token= no longer opens the socket
+            with pytest.raises(websockets.InvalidStatus):
+                async with websockets.connect(f"{url}?token={TOKEN}"):
+                    pass
+            # the browser's way: the token as a base64url subprotocol beside skyform.v1,
+            # which is the only one the GCS answers with
+            b64 = base64.urlsafe_b64encode(TOKEN.encode()).decode().rstrip("=")
+            protos = [Subprotocol("skyform.v1"), Subprotocol(f"bearer.{b64}")]
+            async with websockets.connect(url, subprotocols=protos) as ws:
+                assert ws.subprotocol == "skyform.v1"
+                assert json.loads(await ws.recv()) is not None
+            async with websockets.connect(url, additional_headers=AUTH) as ws:
                 async with asyncio.timeout(10):
                     while True:
                         fleet = json.loads(await ws.recv())
@@ -61,3 +75,33 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
             done, _ = await asyncio.wait({task}, timeout=10)
         assert done, f"uvicorn did not stop in 30 s; it waits in {task.get_stack(limit=3)}"
         task.result()
+
+
+def test_uvicorn_logs_hide_the_token_in_query_strings() -> None:
+    """``skyform gcs`` logs every request at info: ``GET /?token=…`` (the dashboard's
+    URL) and a socket's URL were printed in full."""
+    from gcs.cli import server_config
+
+    server_config(object(), "127.0.0.1", free_port())
+    lines: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            lines.append(record.getMessage())
+
+    access, error = logging.getLogger("uvicorn.access"), logging.getLogger("uvicorn.error")
+    for lg in (access, error):
+        lg.addHandler(Keep())
+    try:
+        access.info(
+            '%s - "%s %s HTTP/%s" %d', "1.2.3.4:5", "GET", f"/?x=1&token={TOKEN}", "1.1", 200
+        )
+        error.info(
+            '%s - "WebSocket %s" [accepted]', "1.2.3.4:5", f"/api/v1/telemetry?token={TOKEN}"
+        )
+    finally:
+        for lg in (access, error):
+            lg.handlers = [h for h in lg.handlers if not isinstance(h, Keep)]
+    assert len(lines) == 2
+    assert all(TOKEN not in line and "token=[redacted]" in line for line in lines), lines
+    assert "/?x=1&" in lines[0]

@@ -34,33 +34,54 @@ class SeparationCheck:
     count: int = 0
     worst: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict)
     min_seen: float = float("inf")
+    _carry: tuple[float, F64] | None = field(default=None, repr=False)
 
     def update(self, ts: F64, pos: F64, stride: int = 10) -> None:
         """Fold in positions (T, N, 3) at times ts (T,), local frame, m.
 
-        One tree per window of ``stride`` samples, built on every drone
-        at the window's middle sample and queried with the radius grown by the
-        two largest displacements (m) of any drone from its middle position
-        within the window: at every sample of the window a pair is at least
-        ``d_mid − dev_a − dev_b`` apart, so no pair closer than the limit at a
-        sample is missed. The exact distances of the candidates are then taken
-        at every sample.
+        Between consecutive samples a drone is taken to move in a straight line, and a
+        pair-sample's distance is the pair's closest approach over the step that starts
+        at that sample (two drones crossing at 16 m/s relative come up to 0.8 m closer
+        between 0.1 s samples than at either). The last sample waits for the next call
+        (or :meth:`finding`) to close its step, so chunk edges lose nothing.
+
+        One tree per window of ``stride`` samples, built on every drone at the window's
+        middle sample and queried with the radius grown by the two largest displacements
+        (m) of any drone from its middle position over the window and the sample that
+        closes it: a straight step between two points within that radius stays within
+        it, so no pair closer than the limit anywhere in the window is missed. The exact
+        closest approaches of the candidates are then taken step by step.
         """
+        if self._carry is not None:
+            ct, cp = self._carry
+            ts = np.concatenate(([ct], ts))
+            pos = np.concatenate((cp[None], pos))
+        self._carry = (float(ts[-1]), np.array(pos[-1], copy=True))
+        self._scan(ts, pos, stride, len(ts) - 1)
+
+    def _flush(self) -> None:
+        if self._carry is not None:
+            t, p = self._carry
+            self._carry = None
+            self._scan(np.array([t]), p[None], 1, 1)
+
+    def _scan(self, ts: F64, pos: F64, stride: int, counted: int) -> None:
+        """Pair-samples 0..counted-1 of (ts, pos); sample k's step ends at sample k + 1
+        where there is one (else it is the point itself)."""
+        if pos.shape[1] < 2:
+            return
         up_all = pos[..., 2] >= self.ground_height  # (T, N)
-        for w0 in range(0, pos.shape[0], stride):
-            win = pos[w0 : w0 + stride]
-            tw = ts[w0 : w0 + stride]
-            up = up_all[w0 : w0 + stride]
-            mid = len(win) // 2
+        for w0 in range(0, counted, stride):
+            n_w = min(stride, counted - w0)
+            ext = pos[w0 : w0 + n_w + 1]  # the window's samples and the one closing it
+            up_ext = up_all[w0 : w0 + n_w + 1]
             # A pair counts while either drone is up: one flying over, beside or down onto
             # a parked drone is a conflict; only two drones both on their pads are not.
-            if pos.shape[1] < 2 or not np.count_nonzero(up):
+            if not np.count_nonzero(up_ext):
                 continue
-            idx = np.arange(pos.shape[1])
-            wa = win
-            p = wa[mid]
-            dev = norm3(wa - p).max(axis=0)  # (N,) m
-            top2 = float(np.sum(np.partition(dev, -2)[-2:])) if len(idx) > 2 else float(dev.sum())
+            p = ext[n_w // 2]
+            dev = norm3(ext - p).max(axis=0)  # (N,) m
+            top2 = float(np.sum(np.partition(dev, -2)[-2:])) if len(dev) > 2 else float(dev.sum())
             r = self.min_sep + top2 + 1e-9
             tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
             cand = tree.query_pairs(r, output_type="ndarray")
@@ -70,20 +91,36 @@ class SeparationCheck:
                 cand = cand[keep]
             if not len(cand):
                 continue
-            a, b = idx[cand[:, 0]], idx[cand[:, 1]]
-            d = norm3(win[:, a] - win[:, b])  # (W, P)
-            close = (d < self.min_sep) & (up[:, a] | up[:, b])
+            a, b = cand[:, 0], cand[:, 1]
+            rel = ext[:, a] - ext[:, b]  # (W + 1 or W, P, 3)
+            r0 = rel[:n_w]
+            tk = ts[w0 : w0 + n_w]
+            d = norm3(r0)  # (W, P)
+            t_at = np.broadcast_to(tk[:, None], d.shape).copy()
+            up = up_ext[:n_w, a] | up_ext[:n_w, b]
+            m = len(rel) - 1  # steps with an end sample: W, or W - 1 at the very end
+            if m > 0:
+                dr = rel[1 : m + 1] - r0[:m]
+                den = np.einsum("wpi,wpi->wp", dr, dr)
+                f = -np.einsum("wpi,wpi->wp", r0[:m], dr) / np.maximum(den, 1e-300)
+                np.clip(f, 0.0, 1.0, out=f)
+                d[:m] = norm3(r0[:m] + f[..., None] * dr)
+                t_at[:m] = tk[:m, None] + f * (ts[w0 + 1 : w0 + m + 1] - tk[:m])[:, None]
+                up[:m] |= up_ext[1 : m + 1, a] | up_ext[1 : m + 1, b]
+            close = (d < self.min_sep) & up
             if not close.any():
                 continue
             self.count += int(close.sum())
             dm = np.where(close, d, np.inf)
             best_k = np.argmin(dm, axis=0)
-            best = dm[best_k, np.arange(dm.shape[1])]
+            cols = np.arange(dm.shape[1])
+            best = dm[best_k, cols]
+            best_t = t_at[best_k, cols]
             hit = np.flatnonzero(np.isfinite(best))
             for j in hit[np.argsort(best[hit])][: self.max_pairs]:
                 key = (int(a[j]) + 1, int(b[j]) + 1)
                 key = (min(key), max(key))
-                dj, t = float(best[j]), float(tw[best_k[j]])
+                dj, t = float(best[j]), float(best_t[j])
                 if key not in self.worst or dj < self.worst[key][0]:
                     self.worst[key] = (dj, t)
                 self.min_seen = min(self.min_seen, dj)
@@ -92,6 +129,7 @@ class SeparationCheck:
                 self.worst = dict(keep)
 
     def finding(self) -> Finding | None:
+        self._flush()
         if not self.count:
             return None
         top = sorted(self.worst.items(), key=lambda kv: kv[1][0])[: self.max_pairs]
@@ -115,13 +153,23 @@ class SeparationCheck:
 
 
 def min_separation_naive(pos: F64, ground_height: float) -> float:
-    """Reference all-pairs minimum distance (m) over positions (T, N, 3): O(T·N²)."""
+    """Reference all-pairs minimum distance (m) over positions (T, N, 3): O(T·N²), each
+    step's closest approach with straight moves between samples, pairs with a drone up."""
     best = float("inf")
+    up_all = pos[..., 2] >= ground_height
     for k in range(pos.shape[0]):
         p = pos[k]
-        up = p[:, 2] >= ground_height
-        d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
-        d2[~(up[:, None] | up[None, :])] = np.inf  # both on the ground: not a conflict
+        rel = p[:, None, :] - p[None, :, :]
+        up = up_all[k][:, None] | up_all[k][None, :]
+        if k + 1 < pos.shape[0]:
+            q = pos[k + 1]
+            dr = q[:, None, :] - q[None, :, :] - rel
+            den = (dr * dr).sum(-1)
+            f = np.clip(-(rel * dr).sum(-1) / np.maximum(den, 1e-300), 0.0, 1.0)
+            rel = rel + f[..., None] * dr
+            up = up | up_all[k + 1][:, None] | up_all[k + 1][None, :]
+        d2 = (rel * rel).sum(-1)
+        d2[~up] = np.inf  # both on the ground: not a conflict
         np.fill_diagonal(d2, np.inf)
         if d2.size:
             best = min(best, float(np.sqrt(d2.min())))

@@ -10,7 +10,7 @@ from matplotlib.path import Path as MplPath
 
 from shared.admission.geofence import is_convex, signed_distance
 from shared.admission.kinematics import ACCEL_WINDOW, iter_chunks, keyframe_times
-from shared.admission.separation import SeparationCheck
+from shared.admission.separation import SeparationCheck, min_separation_naive
 from shared.show import compile_show, parse_show
 from sim.generate import generate
 
@@ -56,12 +56,21 @@ def test_geofence_matches_reference(seed: int) -> None:
 
 
 def _naive_close(pos: np.ndarray, lim: float, ground: float) -> tuple[int, float]:
+    """All pairs, every step: the closest approach with straight moves between samples."""
     count, best = 0, math.inf
-    for p in pos:
-        up = p[:, 2] >= ground
-        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-        d[~(up[:, None] | up[None, :])] = np.inf  # both on the ground: no conflict
-        iu = np.triu_indices(len(p), 1)
+    up_all = pos[..., 2] >= ground
+    iu = np.triu_indices(pos.shape[1], 1)
+    for k, p in enumerate(pos):
+        rel = p[:, None] - p[None]
+        up = up_all[k][:, None] | up_all[k][None, :]
+        if k + 1 < len(pos):
+            q = pos[k + 1]
+            dr = q[:, None] - q[None] - rel
+            f = np.clip(-(rel * dr).sum(-1) / np.maximum((dr * dr).sum(-1), 1e-300), 0, 1)
+            rel = rel + f[..., None] * dr
+            up |= up_all[k + 1][:, None] | up_all[k + 1][None, :]
+        d = np.linalg.norm(rel, axis=-1)
+        d[~up] = np.inf  # both on the ground: no conflict
         dd = d[iu]
         count += int((dd < lim).sum())
         best = min(best, float(dd.min()))
@@ -78,11 +87,32 @@ def test_separation_matches_all_pairs(seed: int) -> None:
     ts = np.arange(k) * 0.1
     pos = p0 + ts[:, None, None] * vel + 0.3 * np.sin(3 * ts)[:, None, None]
     chk = SeparationCheck(min_sep=1.5, ground_height=0.5)
-    chk.update(ts, pos)
+    half = k // 2  # in two calls, as the admission's chunks come: the edge loses nothing
+    chk.update(ts[:half], pos[:half])
+    chk.update(ts[half:], pos[half:])
+    chk.finding()
     count, best = _naive_close(pos, 1.5, 0.5)
     assert count > 0
     assert chk.count == count
-    assert math.isclose(chk.min_seen, best, rel_tol=1e-12)
+    assert math.isclose(chk.min_seen, best, rel_tol=1e-9)
+    assert math.isclose(min_separation_naive(pos, 0.5), best, rel_tol=1e-9)
+
+
+def test_a_crossing_between_samples_is_caught() -> None:
+    """Two drones cross head-on at 16 m/s relative with a 0.3 m miss halfway between two
+    0.1 s samples: at the samples they are 0.85 m apart, the closest approach is 0.3 m."""
+    ts = np.arange(11) * 0.1
+    x = (ts - 0.55) * 8.0
+    pos = np.zeros((len(ts), 2, 3))
+    pos[:, 0, 0], pos[:, 1, 0] = x, -x
+    pos[:, 0, 1], pos[:, 1, 1] = 0.15, -0.15
+    pos[..., 2] = 10.0
+    chk = SeparationCheck(min_sep=1.0, ground_height=0.5)
+    chk.update(ts, pos)
+    f = chk.finding()
+    assert f is not None
+    assert f.value == pytest.approx(0.3, abs=1e-6)
+    assert f.t == pytest.approx(0.55, abs=1e-6)
 
 
 def test_chunked_sampling_matches_one_pass() -> None:

@@ -15,7 +15,8 @@ import numpy as np
 from shared.show.evaluate import CompiledShow
 from shared.show.model import Show
 from shared.topology import build_graph
-from sim.metrics import ErrorStats, inside_polygon, min_separation
+from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_altitude_away
+from sim.rehearsal import planned_separation
 
 __all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
 
@@ -90,21 +91,27 @@ def score_track(
     min_sep = (math.inf, -1, -1, 0.0)
     sep_violations = fence_breaches = alt_breaches = 0
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
-    last_sep = -math.inf
+    last_breach = -math.inf
+    # Every recorded sample, and the closest approach along the straight moves between
+    # them, as the fast rehearsal sweeps its control steps (a pair counts unless both
+    # drones are on the ground); breaches at 5 Hz, as there.
+    sweep = SeparationTracker()
     for k in range(t.size):
-        if t[k] - last_sep < 0.2 - 1e-6:  # 5 Hz, as the fast rehearsal
-            continue
-        last_sep = t[k]
         p = pos[k]
         air = p[:, 2] > AIRBORNE_Z
-        d, i, j = min_separation(p, air)
+        d, i, j, f = sweep.sweep(p, air)
         if d < min_sep[0]:
-            min_sep = (d, i, j, float(t[k]))
+            t0 = float(t[k - 1]) if k else float(t[k])
+            min_sep = (d, i, j, t0 + f * (float(t[k]) - t0))
         if d < show.limits.min_separation:
             sep_violations += 1
+        if t[k] - last_breach < 0.2 - 1e-6:
+            continue
+        last_breach = t[k]
         if fence is not None:
             fence_breaches += int((~inside_polygon(p[air, :2], fence)).sum())
         alt_breaches += int((p[:, 2] > show.limits.max_altitude).sum())
+    low = min_altitude_away(pos, cs.homes)  # the fast rehearsal's rule, every sample
     vxy = np.hypot(vel[..., 0], vel[..., 1]) if t.size else np.zeros(1)
     max_acc = 0.0
     # Telemetry velocities arrive with jitter (and the odd pair only milliseconds
@@ -118,14 +125,14 @@ def score_track(
         acc = np.linalg.norm(np.diff(vp, axis=0), axis=-1) / dt
         if flying.any():
             max_acc = float(acc[flying].max())
-    planned = _planned_min_sep(cs)
+    planned = planned_separation(cs).distance
     return {
         "tracking_error_m": track.summary(),
         "formation_error_m": form.summary(),
         "min_separation_m": None if math.isinf(min_sep[0]) else round(min_sep[0], 4),
         "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
         "min_separation_t_s": round(min_sep[3], 2),
-        "planned_min_separation_m": planned,
+        "planned_min_separation_m": None if math.isinf(planned) else round(planned, 4),
         "separation_limit_m": show.limits.min_separation,
         "separation_violations": sep_violations,
         "geofence_breaches": fence_breaches,
@@ -136,6 +143,7 @@ def score_track(
         "max_descent_mps": round(float(-vel[..., 2].min()), 3) if t.size else 0.0,
         "max_accel_mps2": round(max_acc, 3),
         "max_altitude_m": round(float(pos[..., 2].max()), 3) if t.size else 0.0,
+        "min_altitude_m": None if math.isinf(low) else round(low, 3),
     }
 
 
@@ -148,15 +156,6 @@ def _spaced(t: np.ndarray, min_dt: float) -> np.ndarray:
             out.append(k)
             last = float(tk)
     return np.asarray(out, dtype=np.int64)
-
-
-def _planned_min_sep(cs: CompiledShow, hz: float = 5.0) -> float | None:
-    ts = np.arange(0.0, cs.duration + 1e-9, 1.0 / hz)
-    best = math.inf
-    for p in cs.sample(ts).pos:
-        d, _, _ = min_separation(p, p[:, 2] > AIRBORNE_Z)
-        best = min(best, d)
-    return None if math.isinf(best) else round(best, 4)
 
 
 def airborne_errors(

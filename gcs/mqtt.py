@@ -92,7 +92,12 @@ class FleetLink:
                         async for msg in client.messages:
                             self._dispatch(str(msg.topic), msg.payload)
                     except asyncio.CancelledError:
-                        await self._say_offline(client)
+                        # An embedded broker stops with this GCS and every agent loses
+                        # its connection, which is what they watch; a message broadcast
+                        # into that shutdown is what hangs amqtt's (its port then stays
+                        # bound and a restarted GCS cannot listen).
+                        if not self.url.embedded:
+                            await self._say_offline(client)
                         raise
             except aiomqtt.MqttError as exc:
                 log.warning("broker %s:%s: %s", self.url.host, self.url.port, exc)

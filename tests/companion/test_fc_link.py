@@ -101,8 +101,8 @@ async def test_sitl_clock_offset_refuses_the_start() -> None:
             r = tg.create_task(agent.run())
             await _until(lambda: any(t.event is Event.PREFLIGHT_FAILED for t in agent.life.history))
             off = agent.clock_offset()
-            agent.stop()
-        assert r.result() == 0
+        assert r.result() == 1  # standalone: a refused start ends the run, with the reason
+        assert agent.failsafe.startswith("start refused: pre-flight failed: clock not synced")
         assert off is not None
         assert 0.4 < off < 0.7, off
         assert agent.life.phase is Phase.LOADED

@@ -14,7 +14,7 @@ the consensus sums are one sparse product, errors and per-step maxima are
 stored per step and reduced (norms, edge differences, histograms) once per
 batch of steps, the planned separation is computed once per show
 (:func:`planned_separation`, shareable across a comparison) and the flown one
-at every control step (``separation_hz``: at that rate instead), each check the
+at ``separation_hz`` (10 Hz; None: every control step), each check the
 closest approach along the straight segments since the previous one, from
 candidate pairs kept while the fleet's relative geometry holds
 (:class:`sim.metrics.SeparationTracker`). A pair counts unless both drones are on
@@ -82,7 +82,10 @@ class RehearsalConfig:
     substeps: int = 2  # plant RK4 steps per control period
     seed: int = 0
     settle_s: float = 2.0  # s, errors before this are not scored
-    separation_hz: float | None = None  # None: every control step (swept between checks)
+    # Flown separation checks per second, each the closest approach along the straight
+    # moves since the last: exact for straight moves, within a·dt²/8 otherwise (5 mm at
+    # 4 m/s² and 10 Hz) at a fifth of the cost of every 50 Hz step. None: every step.
+    separation_hz: float | None = 10.0
     breach_hz: float = 5.0  # geofence / max-altitude breach counting
     record_hz: float = 10.0
     max_record_values: int = 30_000_000
@@ -367,7 +370,7 @@ def rehearse(
     wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None
     drag = plant.params.drag if isinstance(plant, MultirotorPlant) else 0.0
     if planned is None:
-        planned = planned_separation(cs, cfg.separation_hz)
+        planned = planned_separation(cs)  # once per show: its own finer step
     steps = math.ceil(show.duration * cfg.rate)
     sep_every = 1 if cfg.separation_hz is None else max(1, round(cfg.rate / cfg.separation_hz))
     breach_every = max(1, round(cfg.rate / cfg.breach_hz))

@@ -137,6 +137,11 @@ async def _fly(run: _Run) -> dict[str, Any]:
             {
                 "config": {
                     "homes": homes.tolist(),
+                    # where the show is on the globe, as `skyform sim --show`: the agents'
+                    # pre-flight places each vehicle's fix through the show's origin
+                    "origin": None
+                    if (o := run.show.origin) is None
+                    else [o.lat, o.lon, o.alt_amsl],
                     "flavour": cfg.flavour,
                     "wind": cfg.wind,
                     "seed": cfg.seed,

@@ -18,6 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 
+from shared.geodesy import GeoOrigin
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.wind import parse_wind
 from sim.wire.stdio import emit, lines
@@ -82,8 +83,10 @@ async def main() -> None:
         int(c.get("seed", 0)),
         bounds=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
     )
+    origin = c.get("origin")
     cfg = FleetConfig(
         n=n,
+        **({"origin": GeoOrigin(*map(float, origin))} if origin else {}),
         flavour=Flavour(c.get("flavour", "px4")),
         base_port=0,
         gcs_base_port=0,

@@ -75,6 +75,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--gcs-lost", choices=("continue", "hold", "land"), default="continue")
     p.add_argument("--max-clock-offset", type=float, default=0.05, help="[s]")
     p.add_argument("--clock", choices=("system", "fc"), default="system")
+    p.add_argument(
+        "--home-tolerance",
+        type=float,
+        default=2.0,
+        help="[m] how far from its planned home a vehicle may stand to start (RTK: 2; GPS: ~5)",
+    )
     p.set_defaults(func=run)
 
 
@@ -106,12 +112,15 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         raise ConfigError(
             "bad --max-clock-offset", where=str(args.max_clock_offset), why="seconds, > 0"
         )
+    if not (math.isfinite(args.home_tolerance) and args.home_tolerance > 0.0):
+        raise ConfigError("bad --home-tolerance", where=str(args.home_tolerance), why="metres, > 0")
     if args.log_dir is not None:
         _check_log_dir(args.log_dir)
     cfg = AgentConfig(
         sysid=args.sysid, fc=fc, api=args.api, autopilot=args.autopilot, bind=bind, peers=peers,
         rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,
         max_clock_offset_s=args.max_clock_offset, clock_source=args.clock,
+        home_tolerance_m=args.home_tolerance,
         exit_when_landed=args.mqtt is None,
     )  # fmt: skip
     if args.mqtt:

@@ -62,6 +62,7 @@ def test_bad_standalone_show_is_a_clean_error(
         (["--slot", "1", "--log-dir", "/proc/no-such/dir"], "cannot write the log folder"),
         (["--slot", "1", "--max-clock-offset", "nan"], "bad --max-clock-offset"),
         (["--slot", "1", "--start-at", "2020-01-01T00:00:00Z"], "--start-at is in the past"),
+        (["--slot", "1", "--home-tolerance", "-1"], "bad --home-tolerance"),
     ],
 )
 def test_bad_standalone_options_stop_before_flying(

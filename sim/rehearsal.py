@@ -84,7 +84,8 @@ class RehearsalConfig:
     settle_s: float = 2.0  # s, errors before this are not scored
     # Flown separation checks per second, each the closest approach along the straight
     # moves since the last: exact for straight moves, within a_rel·dt²/8 otherwise (1 cm
-    # for two drones each at 4 m/s², at 10 Hz) at a fifth of the cost of every 50 Hz step. None: every step.
+    # for two drones each at 4 m/s², at 10 Hz), at a fifth of the cost of checking every
+    # 50 Hz step. None: every step.
     separation_hz: float | None = 10.0
     breach_hz: float = 5.0  # geofence / max-altitude breach counting
     record_hz: float = 10.0

@@ -20,6 +20,7 @@ import numpy as np
 
 from shared.geodesy import GeoOrigin
 from sim.sitl import Flavour, FleetConfig, SimFleet
+from sim.sitl.fleet import DEFAULT_ORIGIN
 from sim.wind import parse_wind
 from sim.wire.stdio import emit, lines
 
@@ -86,7 +87,7 @@ async def main() -> None:
     origin = c.get("origin")
     cfg = FleetConfig(
         n=n,
-        **({"origin": GeoOrigin(*map(float, origin))} if origin else {}),
+        origin=GeoOrigin(*map(float, origin)) if origin else DEFAULT_ORIGIN,
         flavour=Flavour(c.get("flavour", "px4")),
         base_port=0,
         gcs_base_port=0,

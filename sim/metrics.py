@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 from shared.admission.findings import AdmissionConfig
 from shared.admission.kinematics import _away_from_homes
 from shared.frames import F64
+from shared.geometry import closest_approach
 
 _ADMISSION = AdmissionConfig()  # its home_tolerance: where min_altitude does not apply
 
@@ -122,24 +123,12 @@ def sweep_distances(
     from ``p0`` to ``p1`` (N, 3) at constant speed: distances (m) and the fraction
     s ∈ [0, 1] of the way at which each pair is closest."""
     q0, q1 = p0.T, p1.T  # (3, N): contiguous rows for a column-major fleet
-    d0 = q0.take(b, axis=1)
-    d0 -= q0.take(a, axis=1)
-    dd = q1.take(b, axis=1)
-    dd -= q1.take(a, axis=1)
-    dd -= d0
-    den = np.einsum("ij,ij->j", dd, dd)
-    num = np.einsum("ij,ij->j", d0, dd)
-    s = np.zeros_like(den)
-    np.divide(-num, den, out=s, where=den > 0.0)
-    np.clip(s, 0.0, 1.0, out=s)
-    dd *= s
-    dd += d0
-    dd *= dd
-    dist = dd[0]
-    dist += dd[1]
-    dist += dd[2]
-    np.sqrt(dist, out=dist)
-    return dist, s
+    r0 = q0.take(b, axis=1)
+    r0 -= q0.take(a, axis=1)
+    dr = q1.take(b, axis=1)
+    dr -= q1.take(a, axis=1)
+    dr -= r0
+    return closest_approach(r0, dr, axis=0)
 
 
 def sweep_separation(

@@ -34,9 +34,9 @@ def _n(k: int, what: str) -> str:
 def check_ground_ends(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     """Takeoff on the ground at t = 0, homes apart, landing on a free home at the end.
 
-    Separation leaves drones on the ground out, so two drones sharing a home (or
-    parked closer than ``ground_spacing``) at t = 0, or touching down on one spot,
-    are caught here: homes and touchdown points are held ``ground_spacing`` apart
+    Separation leaves out a pair with both drones on the ground, so two drones sharing
+    a home (or parked closer than ``ground_spacing``) at t = 0, or touching down on one
+    spot, are caught here: homes and touchdown points are held ``ground_spacing`` apart
     (horizontal, m), and no two drones may end on the same home.
     """
     out: list[Finding] = []

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from shared.admission.findings import Finding
 from shared.admission.sampling import norm3
 from shared.frames import F64
+from shared.geometry import closest_approach
 
 __all__ = ["SeparationCheck", "min_separation_naive"]
 
@@ -100,11 +101,7 @@ class SeparationCheck:
             up = up_ext[:n_w, a] | up_ext[:n_w, b]
             m = len(rel) - 1  # steps with an end sample: W, or W - 1 at the very end
             if m > 0:
-                dr = rel[1 : m + 1] - r0[:m]
-                den = np.einsum("wpi,wpi->wp", dr, dr)
-                f = -np.einsum("wpi,wpi->wp", r0[:m], dr) / np.maximum(den, 1e-300)
-                np.clip(f, 0.0, 1.0, out=f)
-                d[:m] = norm3(r0[:m] + f[..., None] * dr)
+                d[:m], f = closest_approach(r0[:m], rel[1 : m + 1] - r0[:m])
                 t_at[:m] = tk[:m, None] + f * (ts[w0 + 1 : w0 + m + 1] - tk[:m])[:, None]
                 up[:m] |= up_ext[1 : m + 1, a] | up_ext[1 : m + 1, b]
             close = (d < self.min_sep) & up
@@ -163,14 +160,12 @@ def min_separation_naive(pos: F64, ground_height: float) -> float:
         up = up_all[k][:, None] | up_all[k][None, :]
         if k + 1 < pos.shape[0]:
             q = pos[k + 1]
-            dr = q[:, None, :] - q[None, :, :] - rel
-            den = (dr * dr).sum(-1)
-            f = np.clip(-(rel * dr).sum(-1) / np.maximum(den, 1e-300), 0.0, 1.0)
-            rel = rel + f[..., None] * dr
+            d, _ = closest_approach(rel, q[:, None, :] - q[None, :, :] - rel)
             up = up | up_all[k + 1][:, None] | up_all[k + 1][None, :]
-        d2 = (rel * rel).sum(-1)
-        d2[~up] = np.inf  # both on the ground: not a conflict
-        np.fill_diagonal(d2, np.inf)
-        if d2.size:
-            best = min(best, float(np.sqrt(d2.min())))
+        else:
+            d = norm3(rel)
+        d[~up] = np.inf  # both on the ground: not a conflict
+        np.fill_diagonal(d, np.inf)
+        if d.size:
+            best = min(best, float(d.min()))
     return best

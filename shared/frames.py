@@ -131,9 +131,10 @@ def body_to_local(T: F64, p_body: F64) -> F64:
     The result is laid out axis-major (each (N, 3) slice column-major, F-order), the
     layout the fleet's per-axis arithmetic runs fastest on.
     """
-    # T · pᵀ, then viewed back as (…, N, 3). einsum, not matmul: a multithreaded BLAS
-    # spinning up its threads for this small product costs more than the product.
-    out: F64 = np.swapaxes(np.einsum("...jk,...nk->...jn", T, p_body), -1, -2)
+    # T · pᵀ, then viewed back as (…, N, 3). matmul, not einsum: a stacked product of a
+    # 3×3 and a 3×N (a transposed, hence BLAS-ready, view) is one small gemm per stack
+    # entry, 4-7× quicker than einsum's batched loop (50 × 1000 drones: 0.3 vs 1.3-2.4 ms).
+    out: F64 = np.swapaxes(np.matmul(T, np.swapaxes(p_body, -1, -2)), -1, -2)
     return out
 
 

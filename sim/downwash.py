@@ -129,14 +129,15 @@ class DownwashModel:
         i, j = self._pairs[:, 0], self._pairs[:, 1]
         d = pos[j] - pos[i]
         r = np.hypot(d[:, 0], d[:, 1])
-        # i below j: Δz = z_j − z_i; and j below i with the sign reversed.
-        w_i = wake_velocity(d[:, 2], r, self.params)
-        w_j = wake_velocity(-d[:, 2], r, self.params)
+        # Only the lower drone of a pair can be in the other's wake: one evaluation per
+        # pair at the gap |Δz|, credited to whichever of i, j is below (a level pair,
+        # Δz = 0, is outside every wake, so the choice there does not matter).
+        j_above = d[:, 2] > 0.0
+        w = wake_velocity(np.abs(d[:, 2]), r, self.params)
+        lower = np.where(j_above, i, j)
         if airborne is not None:
-            w_i = w_i * airborne[j]
-            w_j = w_j * airborne[i]
-        n = pos.shape[0]
-        out[:, 2] += np.bincount(i, w_i, minlength=n) + np.bincount(j, w_j, minlength=n)
+            w *= airborne[np.where(j_above, j, i)]
+        out[:, 2] += np.bincount(lower, w, minlength=pos.shape[0])
 
     def velocity(self, t: float, pos: F64, airborne: NDArray[np.bool_] | None = None) -> F64:
         """Downwash air velocity (N, 3) m/s at time t; only airborne drones make a wake."""

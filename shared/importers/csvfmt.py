@@ -1,5 +1,10 @@
 """Skybrush CSV shows: one file per drone, ``Time [msec],x,y,z,Red,Green,Blue``.
 
+The header may carry units the way exporters spell them (``Time_msec,x_m,y_m,z_m``,
+``x [m]``, ``time [s]``) or be absent (then the time is in ms, as Skybrush writes
+it); without the three colour columns every light is white, as Skybrush reads such
+a file. Other columns are refused, not guessed at.
+
 Positions are NWU metres (x north, y west, z up) → local (x, −y, z); colours
 0–255. Import resamples every drone onto the union of their time stamps;
 export samples a show every ``dt`` s and writes NWU or NED (x north, y east,
@@ -12,6 +17,7 @@ import io
 import math
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -34,24 +40,86 @@ def _natural(name: str) -> list[object]:
     return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", name)]
 
 
-_WANT = [h.lower() for h in HEADER.split(",")]
+_COLS = HEADER.split(",")
 
 
-def _header_ok(line: str) -> bool:
-    return [h.strip().lower() for h in line.split(",")] == _WANT
+@dataclass(frozen=True)
+class _Layout:
+    """What a file's first line says: header or not, the time unit, 4 or 7 columns."""
+
+    header: bool
+    ms_per_unit: float  # 1 for milliseconds, 1000 for seconds
+    columns: int  # 4 (t, x, y, z: white lights, as Skybrush reads them) or 7
 
 
-def _fast_rows(text: str) -> F64 | None:
+_UNIT = re.compile(r"^(?P<base>[a-z]+)\s*(?:[\[(](?P<u1>[a-z]*)[\])]|_(?P<u2>[a-z]+))?$")
+_TIME_UNITS = {"": 1.0, "ms": 1.0, "msec": 1.0, "s": 1000.0, "sec": 1000.0}
+_AXES = (("x",), ("y",), ("z",))
+_RGB = (("red", "r"), ("green", "g"), ("blue", "b"))
+
+
+def _split_name(col: str) -> tuple[str, str] | None:
+    m = _UNIT.match(col.strip().lower())
+    return None if m is None else (m["base"], m["u1"] or m["u2"] or "")
+
+
+def _layout(first: str, where: str) -> _Layout:
+    """Read the first non-blank line: a header (names with optional units, e.g.
+    ``Time [msec],x,y,z,Red,Green,Blue`` or Skybrush's ``Time_msec,x_m,y_m,z_m,…``)
+    or, with no header, the first row (milliseconds, as Skybrush writes them)."""
+    cols = [c.strip() for c in first.split(",")]
+    try:
+        [float(c) for c in cols]
+    except ValueError:
+        pass
+    else:
+        if len(cols) in (4, 7):
+            return _Layout(False, 1.0, len(cols))
+        raise ShowError(
+            f"CSV row has {len(cols)} columns, expected 4 or 7",
+            where=f"{where}:1",
+            why=f"got {first.strip()[:80]!r}; the columns are {HEADER!r} (colours optional)",
+        )
+    want = f"{HEADER!r} (or with units, e.g. 'Time_msec,x_m,y_m,z_m,Red,Green,Blue')"
+    if len(cols) not in (4, 7):
+        raise ShowError(
+            f"unexpected CSV header: {len(cols)} columns, expected 4 or 7",
+            where=f"{where}:1",
+            why=f"got {first.strip()[:80]!r}, expected {want}",
+        )
+    names = [_split_name(c) for c in cols]
+    t = names[0]
+    if t is None or t[0] not in ("time", "t") or t[1] not in _TIME_UNITS:
+        raise ShowError(
+            "unexpected CSV header: the first column must be the time in ms or s",
+            where=f"{where}:1",
+            why=f"got {cols[0][:40]!r}, expected {want}",
+        )
+    for k, (nm, ok) in enumerate(zip(names[1:], (*_AXES, *_RGB), strict=False), start=1):
+        if nm is None or nm[0] not in ok or (k <= 3 and nm[1] not in ("", "m")):
+            unit = " in metres" if k <= 3 else ""
+            raise ShowError(
+                f"unexpected CSV header: column {k + 1} must be {_COLS[k]!r}{unit}",
+                where=f"{where}:1",
+                why=f"got {cols[k][:40]!r}, expected {want}",
+            )
+    return _Layout(True, _TIME_UNITS[t[1]], len(cols))
+
+
+def _fast_rows(text: str, lay: _Layout) -> F64 | None:
     """The common case (what exporters write): header, then one row per '\\n' line.
 
     One ``loadtxt`` over the whole body; None (use :func:`_rows`, which gives the
     line-numbered errors) when anything is unusual: blank lines, other line ends,
     a bad value, too many rows.
     """
-    nl = text.find("\n")
-    if nl <= 0 or not _header_ok(text[:nl]):
-        return None
-    body = text[nl + 1 :].removesuffix("\n")
+    if lay.header:
+        nl = text.find("\n")
+        if nl <= 0:
+            return None
+        body = text[nl + 1 :].removesuffix("\n")
+    else:
+        body = text.removesuffix("\n")
     n_rows = body.count("\n") + 1 if body else 0
     if not 1 <= n_rows <= MAX_ROWS:
         return None
@@ -59,42 +127,43 @@ def _fast_rows(text: str) -> F64 | None:
         arr: F64 = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
     except ValueError:
         return None
-    return arr if arr.shape == (n_rows, len(_WANT)) else None
+    return arr if arr.shape == (n_rows, lay.columns) else None
 
 
-def _rows(text: str, where: str) -> F64:
+def _rows(lines: list[str], lay: _Layout, text: str, where: str) -> F64:
     """Any UTF-8 CSV: blank lines skipped, every line ending; errors name the problem."""
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines:
-        raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
-    if not _header_ok(lines[0]):
-        raise ShowError(
-            "unexpected CSV header",
-            where=f"{where}:1",
-            why=f"got {lines[0][:80]!r}, expected {HEADER!r}",
-        )
-    if len(lines) < 2:
+    body = lines[1:] if lay.header else lines
+    if not body:
         raise ShowError("CSV file has a header but no rows", where=where)
-    if len(lines) > MAX_ROWS:
+    if len(body) > MAX_ROWS:
         raise ShowError("CSV file has too many rows", where=where, why=f"> {MAX_ROWS}")
     try:
-        arr: F64 = np.loadtxt(io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2)
+        arr: F64 = np.loadtxt(io.StringIO("\n".join(body)), delimiter=",", ndmin=2)
     except ValueError as exc:
-        _check_columns(text, where)
-        raise ShowError("CSV rows must hold 7 numbers", where=where, why=str(exc)[:200]) from None
-    if arr.shape[1] != len(_WANT):
-        _check_columns(text, where)
+        _check_columns(text, lay, where)
+        raise ShowError(
+            f"CSV rows must hold {lay.columns} numbers", where=where, why=str(exc)[:200]
+        ) from None
+    if arr.shape[1] != lay.columns:
+        _check_columns(text, lay, where)
     return arr
 
 
-def _check_columns(text: str, where: str) -> None:
-    """Raise naming the first line (1-based, blank lines counted) without 7 columns."""
+def _check_columns(text: str, lay: _Layout, where: str) -> None:
+    """Raise naming the first line (1-based, blank lines counted) of the wrong width."""
+    first = True
     for i, ln in enumerate(text.splitlines()):
-        if i and ln.strip() and (n := ln.count(",") + 1) != len(_WANT):
+        if not ln.strip():
+            continue
+        if first and lay.header:
+            first = False
+            continue
+        first = False
+        if (n := ln.count(",") + 1) != lay.columns:
             raise ShowError(
-                f"CSV row has {n} columns, expected {len(_WANT)}",
+                f"CSV row has {n} columns, expected {lay.columns}",
                 where=f"{where}:{i + 1}",
-                why=f"got {ln.strip()[:80]!r}; the columns are {HEADER!r}",
+                why=f"got {ln.strip()[:80]!r}; the columns are {','.join(_COLS[: lay.columns])!r}",
             )
 
 
@@ -103,31 +172,44 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ShowError("CSV file is not UTF-8 text", where=where, why=str(exc)) from None
-    arr = _fast_rows(text)
+    nl = text.find("\n")
+    head = text[:nl] if nl >= 0 else text
+    arr = None
+    if head.strip():
+        lay = _layout(head, where)
+        arr = _fast_rows(text, lay)
     if arr is None:
-        arr = _rows(text, where)
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        if not lines:
+            raise ShowError("CSV file is empty", where=where, why=f"expected the header {HEADER!r}")
+        lay = _layout(lines[0], where)
+        arr = _rows(lines, lay, text, where)
+    skip = 2 if lay.header else 1  # file line of data row 0 (blank lines aside)
     bad = ~np.isfinite(arr)
     if bad.any():
         r, c = np.argwhere(bad)[0]
         raise ShowError(
             "CSV value is not a finite number",
-            where=f"{where}:{r + 2}",
-            why=f"column {HEADER.split(',')[c]!r} = {arr[r, c]}",
+            where=f"{where}:{r + skip}",
+            why=f"column {_COLS[c]!r} = {arr[r, c]}",
         )
-    t = arr[:, 0] / 1000.0
+    t = arr[:, 0] * (lay.ms_per_unit / 1000.0)
     d = np.diff(t)
     if (d <= 0).any():
         r = int(np.argmax(d <= 0))
+        unit = "ms" if lay.ms_per_unit == 1.0 else "s"
         raise ShowError(
             "CSV times must increase",
-            where=f"{where}:{r + 3}",
-            why=f"{arr[r + 1, 0]} ms after {arr[r, 0]} ms",
+            where=f"{where}:{r + skip + 1}",
+            why=f"{arr[r + 1, 0]:g} {unit} after {arr[r, 0]:g} {unit}",
         )
+    if lay.columns == 4:
+        return t, arr[:, 1:4], np.full((len(t), 3), 255.0)
     rgb = arr[:, 4:7]
     if ((rgb < 0) | (rgb > 255)).any():
         r = int(np.argwhere((rgb < 0) | (rgb > 255))[0][0])
         raise ShowError(
-            "CSV colour out of 0..255", where=f"{where}:{r + 2}", why=f"got {rgb[r].tolist()}"
+            "CSV colour out of 0..255", where=f"{where}:{r + skip}", why=f"got {rgb[r].tolist()}"
         )
     return t, arr[:, 1:4], rgb
 

@@ -208,3 +208,47 @@ def test_csv_rows_need_exactly_7_columns(body: bytes, line: int, n: int) -> None
     assert show is not None, rep.findings
     show, _ = admit_bytes(zip_bytes({"d1.csv": head.replace(b"Blue", b"Blue,Yaw") + ok}), "c.zip")
     assert show is None
+
+
+_ROWS7 = b"0,0,0,0,10,20,30\n10000,0,0,0,10,20,30\n"
+_RGB = [10, 20, 30]
+_WHITE = [255, 255, 255]
+
+
+@pytest.mark.parametrize(
+    ("head", "rows", "rgb"),
+    [
+        (b"Time_msec,x_m,y_m,z_m,Red,Green,Blue\n", _ROWS7, _RGB),  # Skybrush's own spelling
+        (b"Time [ms],x [m],y [m],z [m],R,G,B\n", _ROWS7, _RGB),
+        (b"time [s],x,y,z,red,green,blue\n", b"0,0,0,0,10,20,30\n10,0,0,0,10,20,30\n", _RGB),
+        (b"", _ROWS7, _RGB),  # no header: ms, as Skybrush writes it
+        (b"Time_msec,x_m,y_m,z_m\n", b"0,0,0,0\n10000,0,0,0\n", _WHITE),  # no lights: white
+        (b"", b"0,0,0,0\r\n\r\n10000,0,0,0\r\n", _WHITE),  # line-by-line path
+    ],
+)
+def test_csv_headers_as_exporters_write_them(head: bytes, rows: bytes, rgb: list[int]) -> None:
+    from shared.importers.csvfmt import parse_csv_files
+
+    tr = parse_csv_files({"d1.csv": head + rows, "d2.csv": head + rows}, "c.zip")
+    assert tr.ts.tolist() == [0.0, 10.0]
+    assert tr.colors[-1, 1].tolist() == rgb
+
+
+@pytest.mark.parametrize(
+    ("head", "rows", "says", "line"),
+    [
+        (b"Time [h],x,y,z,Red,Green,Blue\n", _ROWS7, "first column must be the time", 1),
+        (b"Time [msec],x,y,alt,Red,Green,Blue\n", _ROWS7, "column 4 must be 'z' in metres", 1),
+        (b"Time [msec],x [ft],y,z,Red,Green,Blue\n", _ROWS7, "column 2 must be 'x' in metres", 1),
+        (b"Time [msec],x,y,z,Red,Green\n", _ROWS7, "6 columns, expected 4 or 7", 1),
+        (b"Time [msec],x,y,z\n", _ROWS7, "CSV row has 7 columns, expected 4", 2),
+        (b"", b"0,0,0\n", "CSV row has 3 columns, expected 4 or 7", 1),
+        (b"time [s],x,y,z\n", b"0,0,0,0\n0,0,0,0\n", "0 s after 0 s", 3),
+    ],
+)
+def test_csv_header_errors_name_the_column(head: bytes, rows: bytes, says: str, line: int) -> None:
+    show, rep = admit_bytes(zip_bytes({"d1.csv": head + rows}), "c.zip")
+    assert show is None
+    (f,) = rep.errors
+    assert says in f.message, f.message
+    assert f"at c.zip: d1.csv:{line} " in f.message, f.message

@@ -59,7 +59,7 @@ _RGB = (("red", "r"), ("green", "g"), ("blue", "b"))
 
 
 def _split_name(col: str) -> tuple[str, str] | None:
-    m = _UNIT.match(col.strip().lower())
+    m = _UNIT.match(col.strip().strip("\"'").strip().lower())  # some writers quote names
     return None if m is None else (m["base"], m["u1"] or m["u2"] or "")
 
 

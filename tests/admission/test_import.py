@@ -220,6 +220,7 @@ _WHITE = [255, 255, 255]
     [
         (b"Time_msec,x_m,y_m,z_m,Red,Green,Blue\n", _ROWS7, _RGB),  # Skybrush's own spelling
         (b"Time [ms],x [m],y [m],z [m],R,G,B\n", _ROWS7, _RGB),
+        (b'"Time [msec]","x","y","z","Red","Green","Blue"\n', _ROWS7, _RGB),  # quoted names
         (b"time [s],x,y,z,red,green,blue\n", b"0,0,0,0,10,20,30\n10,0,0,0,10,20,30\n", _RGB),
         (b"", _ROWS7, _RGB),  # no header: ms, as Skybrush writes it
         (b"Time_msec,x_m,y_m,z_m\n", b"0,0,0,0\n10000,0,0,0\n", _WHITE),  # no lights: white

@@ -620,7 +620,24 @@ class Agent:
 
     async def _enter_offboard(self) -> None:
         await asyncio.sleep(0.25)  # PX4: OFFBOARD only once setpoints stream
-        if not await self.fc.start_offboard():
+        if self.life.phase not in (Phase.TAKEOFF, Phase.SHOW):
+            return  # held, landed or sent home meanwhile: offboard now would undo that
+        ok = await self.fc.start_offboard()
+        phase = self.life.phase
+        if phase not in (Phase.TAKEOFF, Phase.SHOW):
+            # A hold, land or RTL came while the mode change was in flight (its acks
+            # wait, its resends follow): the autopilot may have taken offboard after
+            # that command. Say it again, or it sits in offboard with no setpoints.
+            log.warning("%s while entering offboard: sent again", phase)
+            if phase is Phase.HOLD:
+                await self.fc.hold()
+            elif phase is Phase.LANDING:
+                self._land_asked = self.mono()
+                await self.fc.land()
+            elif phase is Phase.RTL:
+                await self.fc.rtl()
+            return
+        if not ok:
             log.warning("autopilot refused offboard/guided; retrying")
             self._offboard_pending = True
 
@@ -682,7 +699,12 @@ class Agent:
             log.info("flight-controller link back (handshake %d)", self.fc.handshakes)
             if self.failsafe == "flight-controller link lost":
                 self.failsafe = ""
-            if tel.mode in ("land", "rtl") and self.life.flying:
+            if tel.mode == "rtl" and self.life.flying:
+                # Returning home (commanded before the loss, or its own failsafe): follow
+                # it. Taken as a land, the landing phase's re-sent NAV_LAND would turn
+                # the return into a landing where the drone happens to be.
+                self.life.fire(Event.RTL, now, "autopilot in rtl after link loss")
+            elif tel.mode == "land" and self.life.flying:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW):
                 self._offboard_pending = True
@@ -763,7 +785,8 @@ class Agent:
             ):
                 self._flag("ground link lost")
                 if self.cfg.gcs_policy == "hold":
-                    await self._hold("ground link lost")
+                    if self.life.phase is not Phase.HOLD:  # once, not a mode command per tick
+                        await self._hold("ground link lost")
                 else:
                     self._spawn(self._land("ground link lost"), "land")
         else:

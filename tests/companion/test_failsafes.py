@@ -292,3 +292,72 @@ def test_reference_blocks_match_the_exact_show_reference() -> None:
         assert np.max(np.abs(a.vel - b.vel)) < 1e-3  # m/s
         assert np.max(np.abs(a.leader_pos - b.leader_pos)) < 1e-3
         assert np.allclose(a.offset, b.offset, atol=1e-6)
+
+
+async def test_a_command_while_entering_offboard_is_not_undone(rig: Rig) -> None:
+    """An RTL in the 0.25 s before the switch to offboard: the switch must not follow it
+    (it left the drone in offboard with no setpoints, the RTL lost)."""
+    agent, fake, clocks, _ = rig
+    from companion.ground_link import Rtl
+
+    agent._offboard_pending = True
+    await tick(agent, clocks)  # the switch to offboard is scheduled
+    await agent._apply(Rtl("rtl-1"))
+    await asyncio.sleep(0.4)
+    assert fake.calls == ["rtl"]
+    assert phase_of(agent) is Phase.RTL
+
+
+class SlowOffboard(FakeAutopilot):
+    """The mode change to offboard waits for its ack (resends on a lossy link)."""
+
+    async def start_offboard(self) -> bool:
+        self.calls.append("offboard")
+        await asyncio.sleep(0.3)
+        return True
+
+
+async def test_a_hold_while_offboard_is_in_flight_is_sent_again(rig: Rig) -> None:
+    agent, _, clocks, _ = rig
+    from companion.ground_link import Hold
+
+    slow = SlowOffboard()
+    slow.telemetry = agent.fc.telemetry
+    agent.fc = slow
+    agent._offboard_pending = True
+    await tick(agent, clocks)
+    await asyncio.sleep(0.35)  # offboard asked, its ack not yet in
+    await agent._apply(Hold("hold-1"))
+    await asyncio.sleep(0.4)
+    assert slow.calls == ["offboard", "hold", "hold"]  # the hold has the last word
+    assert phase_of(agent) is Phase.HOLD
+
+
+async def test_fc_link_back_on_rtl_keeps_returning(rig: Rig) -> None:
+    """An RTL, then a short FC link loss: on return the drone still returns home (it was
+    read as a land, and the landing phase's re-sent NAV_LAND landed it in place)."""
+    agent, fake, clocks, _ = rig
+    from companion.ground_link import Rtl
+
+    await tick(agent, clocks, 2)
+    await agent._apply(Rtl("rtl-1"))
+    fake.telemetry.mode = "rtl"
+    fake.ok = False
+    await tick(agent, clocks, 5)
+    fake.ok = True
+    await tick(agent, clocks, int(2 * agent.cfg.land_retry_s / DT))
+    assert phase_of(agent) is Phase.RTL
+    assert fake.calls == ["rtl"]
+
+
+async def test_lost_gcs_hold_is_sent_once(rig: Rig) -> None:
+    """The hold policy holds once; it re-fired the hold (a mode command awaited in the
+    control loop, a logged transition) on every tick while the GCS stayed away."""
+    agent, fake, clocks, link = rig
+    agent.cfg.gcs_policy = "hold"
+    agent.cfg.gcs_timeout_s = 1.0
+    link.up = False
+    await tick(agent, clocks, int(3.0 / DT))
+    assert phase_of(agent) is Phase.HOLD
+    assert fake.calls == ["hold"]
+    assert [tr.event for tr in agent.life.history].count("hold") == 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from collections import deque
 from pathlib import Path
 from typing import TextIO
@@ -9,6 +11,8 @@ from typing import TextIO
 import numpy as np
 
 __all__ = ["ControlLog", "LoopStats"]
+
+log = logging.getLogger("skyform.agent")
 
 HEADER = (
     "t,phase,x,y,z,vx,vy,vz,nbrs,w_px,w_py,w_pz,w_vx,w_vy,w_vz,cmd_vx,cmd_vy,cmd_vz,jitter_ms\n"
@@ -67,6 +71,7 @@ class LoopStats:
 class ControlLog:
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
         self._f: TextIO | None = path.open("w", buffering=256 * 1024)
         self._f.write(HEADER)
 
@@ -80,9 +85,20 @@ class ControlLog:
         nums = ",".join(f"{v:.3f}" for v in vals)
         e = ",".join(f"{v:.4f}" for v in est)
         c = ",".join(f"{v:.3f}" for v in cmd)
-        self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f}\n")
+        try:
+            self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f}\n")
+        except OSError as exc:
+            # A full or failing SD card: the row is written from the control tick, and
+            # raising there in flight ended the agent. Drop the log, keep flying.
+            log.error("control log %s: %s; no longer logging", self.path, exc.strerror or exc)
+            f, self._f = self._f, None
+            with contextlib.suppress(OSError):
+                f.close()
 
     def close(self) -> None:
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            f, self._f = self._f, None
+            try:
+                f.close()
+            except OSError as exc:
+                log.error("control log %s: %s on close", self.path, exc.strerror or exc)

@@ -44,7 +44,7 @@ class DeliveryOut(BaseModel):
     cancelled: list[int] = Field(
         [],
         description="vehicles it was no longer sent to before they answered: a hold, land, "
-        "rtl or abort for them overtook it (a start only)",
+        "rtl or abort for them overtook it (a start, or an earlier hold, land, rtl or abort)",
     )
     attempts: int
 

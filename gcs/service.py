@@ -86,7 +86,8 @@ class NotFound(Exception):
 class _StartRun:
     """One start request in progress, from its arrival until its delivery ends: a hold,
     land, rtl or abort adds its targets to ``cancelled`` before it sends anything, and the
-    start is sent to none of them from then on."""
+    start is sent to none of them from then on. (A hold, land, rtl or abort in progress
+    is tracked the same way: a later one overtakes it for its targets.)"""
 
     def __init__(self) -> None:
         self.cancelled: set[int] = set()
@@ -130,6 +131,8 @@ class GcsService:
         self._compiled: OrderedDict[str, CompiledShow] = OrderedDict()
         self._lock = asyncio.Lock()
         self._starts: set[_StartRun] = set()
+        self._stops: set[_StartRun] = set()
+        """hold/land/rtl/abort deliveries in progress (``cancelled``: overtaken for those)"""
         self._assign_ids: dict[int, str] = {}
         """sysid → the ack id of its current assignment (what its telemetry must report)"""
 
@@ -309,8 +312,10 @@ class GcsService:
         Before anything is sent, every start in progress stops sending to the vehicles
         concerned (a vehicle that missed the start's first copy must not get the stop and
         then a start re-sent after it), and a fleet-wide one calls a start still being
-        prepared off. A fleet-wide land, rtl or abort that reached every assigned vehicle
-        ends the show: its start time is cleared, so another show may be loaded."""
+        prepared off; an earlier hold, land, rtl or abort still being re-sent stops going to
+        them too (the last command sent is the one a vehicle runs last). A fleet-wide
+        land, rtl or abort that reached every assigned vehicle ends the show: its start
+        time is cleared, so another show may be loaded."""
         for run in self._starts:  # before the first await: nothing is sent in between
             if sysid is None:
                 run.fleet_wide = True
@@ -324,7 +329,19 @@ class GcsService:
             if sysid not in plan.assignment.values() and self.registry.get(sysid) is None:
                 raise NotFound(str(sysid))
             targets = [sysid]
-        delivery = await self._send(targets, kind, new_ack_id(kind), show_id=plan.show_id)
+        # An earlier stop still being re-sent to these vehicles goes to them no more (before
+        # this one's first copy): one that missed its first copy would run it after this one,
+        # e.g. a hold re-sent after a land stops the descent and hovers (the land acked).
+        for older in self._stops:
+            older.cancelled.update(targets)
+        mine = _StartRun()
+        self._stops.add(mine)
+        try:
+            delivery = await self._send(
+                targets, kind, new_ack_id(kind), show_id=plan.show_id, cancelled=mine
+            )
+        finally:
+            self._stops.discard(mine)
         if sysid is None and kind != "hold" and plan.start_at is not None:
             reached = set(delivery.acked) | set(delivery.refused)
             if set(plan.assignment.values()) <= reached:

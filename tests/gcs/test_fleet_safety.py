@@ -131,6 +131,60 @@ async def test_stop_overtakes_a_start_still_being_resent(
             assert a.kinds()[n:] == ["Hold"]
 
 
+def drop_first(agent: SimAgent, kind: str) -> asyncio.Event:
+    """The radio loses the first copy of the next ``kind`` command for ``agent``; the
+    event is set when it has."""
+    link = agent.link
+    assert link is not None
+    dropped = asyncio.Event()
+    real = link._on_command
+
+    async def lossy(cmd: Any) -> None:
+        if cmd.kind == kind and not dropped.is_set():
+            dropped.set()
+            return
+        await real(cmd)
+
+    link._on_command = lossy  # type: ignore[method-assign,assignment]
+    return dropped
+
+
+async def test_a_later_stop_overtakes_an_earlier_one_still_being_resent(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A vehicle that missed a fleet-wide hold's first copy gets the land sent after it and
+    then no re-sent hold (it would stop descending and hover while the land reads acked);
+    a per-vehicle command overtakes a fleet-wide one for that vehicle only."""
+    agents = agents_for(51)
+    lossy = agents[2]
+    others = sorted(a.sysid for a in agents if a is not lossy)
+    async with (
+        make_gcs(any_broker.port, retry_s=0.5, ack_timeout_s=4.0) as client,
+        running_agents(agents, any_broker.port),
+    ):
+        await wait_fleet(client, N, lambda v: v["online"])
+        dropped = drop_first(lossy, "hold")
+        hold = asyncio.create_task(client.post("/fleet/hold"))
+        await dropped.wait()
+        r = await client.post("/fleet/land")
+        assert r.json()["complete"], r.json()
+        delivery = (await hold).json()
+        assert lossy.sysid in delivery["cancelled"], delivery
+        assert sorted(delivery["acked"] + delivery["cancelled"]) == [a.sysid for a in agents]
+        assert lossy.kinds() == ["Land"]
+        for a in agents:  # nobody got the hold after the land
+            assert "Hold" not in after(a.kinds(), "Land"), (a.sysid, a.kinds())
+
+        dropped = drop_first(lossy, "abort")
+        abort = asyncio.create_task(client.post("/fleet/abort"))
+        await dropped.wait()
+        assert (await client.post(f"/fleet/{lossy.sysid}/rtl")).json()["complete"]
+        delivery = (await abort).json()
+        assert delivery["cancelled"] == [lossy.sysid], delivery
+        assert delivery["acked"] == others
+        assert lossy.kinds() == ["Land", "Rtl"]
+
+
 async def test_start_needs_every_vehicle_on_its_current_assignment(
     any_broker: Any, make_gcs: Callable[..., Any]
 ) -> None:

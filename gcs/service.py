@@ -283,6 +283,16 @@ class GcsService:
         plan = await self.plan()
         if plan.show_id != show_id:
             raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
+        if plan.start_at is not None:
+            # A start stands (a double click's second request passes the readiness check
+            # on telemetry sampled before the vehicles took the first): a new time would
+            # replace the one they fly and reach any vehicle that missed the first start.
+            rec = await asyncio.to_thread(self.store.get_show, show_id)
+            if self.now() < plan.start_at + (rec.duration if rec else 0.0):
+                raise Conflict(
+                    "the show is already started; land, rtl or abort it first",
+                    {"start_at": plan.start_at},
+                )
         if at_utc <= self.now():
             raise Rejected("start time is in the past", [_problem("at: in the past")])
         sysids = sorted(plan.assignment.values())
@@ -304,6 +314,10 @@ class GcsService:
         delivery = await self._send(
             sysids, "start", cmd_id, show_id=show_id, at_utc=at_utc, cancelled=run
         )
+        if len(delivery.refused) == len(sysids):
+            # every vehicle refused it (pre-flight failed, ...): nothing flies at this time,
+            # so it neither blocks a load until its end nor a start given again
+            await asyncio.to_thread(self.store.clear_start, at_utc)
         return plan, delivery
 
     async def command(self, kind: CommandKind, sysid: int | None = None) -> Delivery:

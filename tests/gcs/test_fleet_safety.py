@@ -185,6 +185,63 @@ async def test_a_later_stop_overtakes_an_earlier_one_still_being_resent(
         assert lossy.kinds() == ["Land", "Rtl"]
 
 
+async def registry_says(svc: Any, agents: list[SimAgent], state: str) -> None:
+    """Wait until the GCS's live table (not the cached GET /fleet body) has ``state``."""
+    async with asyncio.timeout(10):
+        while any(svc.registry.get(a.sysid).state != state for a in agents):  # noqa: ASYNC110
+            await asyncio.sleep(0.02)
+
+
+async def test_a_started_show_is_not_started_again(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A second start while the first stands (a double click on the dashboard: the second
+    request passes the readiness check on telemetry sampled before the vehicles took the
+    first) is refused: the start time stays the one the vehicles fly, and no vehicle gets
+    another (one that missed the first would fly at its own time). A start every vehicle
+    refused starts nothing: its time is not kept, and a start may be given again."""
+    agents = agents_for(61)
+    async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
+        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        await wait_fleet(client, N, lambda v: v["online"])
+        await loaded(client, agents, sid)
+        svc = client._transport.app.state.gcs
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 60})
+        assert r.json()["delivery"]["complete"], r.text
+        first = r.json()["start_at"]
+        for a in agents:  # what the GCS still sees for a moment after the acks
+            a.phase = "loaded"
+        await registry_says(svc, agents, "loaded")
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 120})
+        assert r.status_code == 409, r.text
+        assert "already started" in r.text
+        assert (await svc.plan()).start_at == pytest.approx(first)
+        assert all(a.kinds() == ["LoadShow", "StartAt"] for a in agents)
+
+        assert (await client.post("/fleet/abort")).json()["complete"]
+        for a in agents:
+            a.phase = "loaded"
+            assert a.link is not None
+            real = a.link._on_command
+
+            async def refuse(cmd: Any, link: Any = a.link, real: Any = real) -> None:
+                if cmd.kind == "start":
+                    await link.ack(cmd.id, False, "pre-flight failed")
+                    return
+                await real(cmd)
+
+            a.link._on_command = refuse  # type: ignore[method-assign]
+        await registry_says(svc, agents, "loaded")
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 60})
+        assert r.status_code == 200, r.text
+        assert sorted(r.json()["delivery"]["refused"]) == [str(a.sysid) for a in agents]
+        assert (await svc.plan()).start_at is None
+        for a in agents:
+            del a.link._on_command  # type: ignore[union-attr]
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 60})
+        assert r.json()["delivery"]["complete"], r.text
+
+
 async def test_start_needs_every_vehicle_on_its_current_assignment(
     any_broker: Any, make_gcs: Callable[..., Any]
 ) -> None:

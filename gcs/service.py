@@ -131,8 +131,9 @@ class GcsService:
         self._compiled: OrderedDict[str, CompiledShow] = OrderedDict()
         self._lock = asyncio.Lock()
         self._starts: set[_StartRun] = set()
-        self._stops: set[_StartRun] = set()
-        """hold/land/rtl/abort deliveries in progress (``cancelled``: overtaken for those)"""
+        self._stops: dict[_StartRun, None] = {}
+        """hold/land/rtl/abort requests in progress, oldest first (``cancelled``: the
+        vehicles a later one overtook it for)"""
         self._assign_ids: dict[int, str] = {}
         """sysid → the ack id of its current assignment (what its telemetry must report)"""
 
@@ -335,6 +336,19 @@ class GcsService:
                 run.fleet_wide = True
             else:
                 run.cancelled.add(sysid)
+        # registered before the first await too: a stop issued after this one overtakes it
+        # even where it gets its targets first, and this one overtakes only earlier ones
+        older = list(self._stops)
+        mine = _StartRun()
+        self._stops[mine] = None
+        try:
+            return await self._command(kind, sysid, older, mine)
+        finally:
+            del self._stops[mine]
+
+    async def _command(
+        self, kind: CommandKind, sysid: int | None, older: list[_StartRun], mine: _StartRun
+    ) -> Delivery:
         plan = await self.plan()
         if sysid is None:
             assigned = set(plan.assignment.values())
@@ -346,16 +360,11 @@ class GcsService:
         # An earlier stop still being re-sent to these vehicles goes to them no more (before
         # this one's first copy): one that missed its first copy would run it after this one,
         # e.g. a hold re-sent after a land stops the descent and hovers (the land acked).
-        for older in self._stops:
-            older.cancelled.update(targets)
-        mine = _StartRun()
-        self._stops.add(mine)
-        try:
-            delivery = await self._send(
-                targets, kind, new_ack_id(kind), show_id=plan.show_id, cancelled=mine
-            )
-        finally:
-            self._stops.discard(mine)
+        for run in older:
+            run.cancelled.update(targets)
+        delivery = await self._send(
+            targets, kind, new_ack_id(kind), show_id=plan.show_id, cancelled=mine
+        )
         if sysid is None and kind != "hold" and plan.start_at is not None:
             reached = set(delivery.acked) | set(delivery.refused)
             if set(plan.assignment.values()) <= reached:

@@ -185,6 +185,34 @@ async def test_a_later_stop_overtakes_an_earlier_one_still_being_resent(
         assert lossy.kinds() == ["Land", "Rtl"]
 
 
+async def test_stops_are_ordered_by_arrival_not_by_when_they_are_ready(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A hold that arrives first but reads the plan last is overtaken by the land that
+    arrived after it: the land is what every vehicle runs last."""
+    agents = agents_for(71)
+    async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
+        await wait_fleet(client, N, lambda v: v["online"])
+        svc = client._transport.app.state.gcs
+        real_plan = svc.plan
+        slow = asyncio.Event()
+
+        async def plan() -> Any:
+            if not slow.is_set():  # the first caller (the hold) is slow to read it
+                slow.set()
+                await asyncio.sleep(0.5)
+            return await real_plan()
+
+        svc.plan = plan
+        hold = asyncio.create_task(client.post("/fleet/hold"))
+        await slow.wait()
+        r = await client.post("/fleet/land")
+        assert r.json()["complete"], r.json()
+        delivery = (await hold).json()
+        assert delivery["cancelled"] == [a.sysid for a in agents], delivery
+        assert all(a.kinds() == ["Land"] for a in agents), [a.kinds() for a in agents]
+
+
 async def registry_says(svc: Any, agents: list[SimAgent], state: str) -> None:
     """Wait until the GCS's live table (not the cached GET /fleet body) has ``state``."""
     async with asyncio.timeout(10):

@@ -48,17 +48,31 @@ def settings_from_args(args: argparse.Namespace) -> Any:
             raise ConfigError(f"port {value} out of range", where=f"--{name.replace('_', '-')}")
     if args.token_file is not None:
         try:
-            token = args.token_file.read_text().strip()
+            token = args.token_file.read_text(encoding="utf-8").strip()
         except OSError as exc:
             raise ConfigError(
                 "cannot read the token file", where=str(args.token_file), why=exc.strerror or ""
             ) from None
+        except UnicodeDecodeError:
+            raise ConfigError(
+                "token file is not text", where=str(args.token_file), why="expected UTF-8"
+            ) from None
         if not token:
             raise ConfigError("token file is empty", where=str(args.token_file))
+        where = str(args.token_file)
     else:
         token = args.token or ""
+        where = "--token"
     if args.token is not None and len(args.token) < 8:
         raise ConfigError("token too short", where="--token", why="8 characters at least")
+    if token and not (token.isascii() and token.isprintable() and " " not in token):
+        # A header carries Latin-1 at best, and clients send ASCII: such a token could
+        # never match, and every request would be refused.
+        raise ConfigError(
+            "token has characters an Authorization header cannot carry",
+            where=where,
+            why="printable ASCII without spaces, e.g. the output of `openssl rand -hex 24`",
+        )
     if not token:
         token = secrets.token_urlsafe(24)
         print(f"skyform gcs: bearer token {token}", file=sys.stderr)

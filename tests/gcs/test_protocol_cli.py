@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -74,6 +75,14 @@ def test_cli_settings(tmp_path: pytest.TempPathFactory) -> None:
         settings_from_args(_args("--token", "x"))
     with pytest.raises(ConfigError, match="token file"):
         settings_from_args(_args("--token-file", "/nonexistent/token"))
+    with pytest.raises(ConfigError, match="cannot carry"):
+        settings_from_args(_args("--token", "geheimnis-ü-2026"))
+    with pytest.raises(ConfigError, match="cannot carry"):
+        settings_from_args(_args("--token", "two words here"))
+    bad = Path(str(tmp_path)) / "token"
+    bad.write_bytes(b"\xff\xfe\x00s\x00e\x00c")  # UTF-16, as some editors save
+    with pytest.raises(ConfigError, match="token file is not text"):
+        settings_from_args(_args("--token-file", str(bad)))
     with pytest.raises(ConfigError, match="out of range"):
         settings_from_args(_args("--port", "0", "--token", "abcdefgh1"))
 

@@ -772,7 +772,11 @@ class Agent:
         if tel.battery is None or tel.battery >= self.cfg.low_battery:
             return False
         self._flag(f"low battery {tel.battery:.0%}")
-        self._spawn(self._land("low battery"), "land")
+        # The phase changes now, not when a spawned task gets to run: one land, and no
+        # setpoint after it on this tick.
+        if self.life.fire(Event.LAND, self.mono(), "low battery"):
+            self._land_asked = self.mono()
+            self._spawn(self.fc.land(), "land")
         return True
 
     async def _ground_link_check(self, now: float) -> None:

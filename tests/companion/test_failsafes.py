@@ -361,3 +361,21 @@ async def test_lost_gcs_hold_is_sent_once(rig: Rig) -> None:
     assert phase_of(agent) is Phase.HOLD
     assert fake.calls == ["hold"]
     assert [tr.event for tr in agent.life.history].count("hold") == 1
+
+
+async def test_low_battery_lands_once_with_no_setpoint_after_it(rig: Rig) -> None:
+    """Ticks that come back to back (a late loop does not sleep between them) must not
+    each start a land, nor send a setpoint on the tick the low battery is seen."""
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks)
+    n = len(fake.setpoints)
+    fake.telemetry.battery = 0.15
+    for _ in range(3):  # no await in between: a spawned land has not run yet
+        clocks.advance(DT)
+        await agent._tick(DT)
+    await asyncio.sleep(0)
+    await tick(agent, clocks, 5)
+    assert phase_of(agent) is Phase.LANDING
+    assert fake.calls == ["land"]
+    assert len(fake.setpoints) == n
+    assert [tr.event for tr in agent.life.history].count("land") == 1

@@ -86,6 +86,10 @@ class AgentConfig:
     breach_horizon_s: float = 1.5
     hold_then_land_s: float = 2.0
     takeoff_timeout_s: float = 30.0
+    # Touchdown without a landed state (an autopilot that sends no EXTENDED_SYS_STATE):
+    # disarmed, within this of the home's altitude and slower than this [m, m/s].
+    ground_alt_m: float = 1.0
+    ground_speed: float = 0.5
     connect_timeout_s: float = 15.0
     land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
@@ -206,6 +210,7 @@ class Agent:
         self._gcs_lost_at: float | None = None
         self._land_at: float | None = None
         self._land_asked: float | None = None  # when a land was last sent (monotonic)
+        self._armed_seen = False  # the autopilot reported armed since this flight's arm
         self._tasks: set[asyncio.Task[object]] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
@@ -519,6 +524,7 @@ class Agent:
             await self.ground.ack(command_id, False, "arming refused")
             self._start_refused("arming refused")
             return
+        self._armed_seen = False  # its heartbeat may say "disarmed" a while yet
         self.life.fire(Event.ARMED, now(), "armed")
         ref0 = self._reference(0.0).pos[0]
         alt = float(max(ref0[2], self.cfg.air_floor_m))
@@ -680,8 +686,11 @@ class Agent:
         ts = self.show_time()
         # Touchdown after a landing of any kind.
         tel = self.fc.telemetry
-        if phase in (Phase.LANDING, Phase.RTL, Phase.HOLD) and tel.landed and not tel.armed:
-            self.life.fire(Event.TOUCHDOWN, now, "landed and disarmed")
+        if phase in (Phase.LANDING, Phase.RTL, Phase.HOLD) and not tel.armed and self._on_ground():
+            why = "landed and disarmed"
+            if tel.landed is None:
+                why = "disarmed, low and still (no landed state from the autopilot)"
+            self.life.fire(Event.TOUCHDOWN, now, why)
             if self.cfg.exit_when_landed:
                 self._done.set()
             return
@@ -708,6 +717,12 @@ class Agent:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW):
                 self._offboard_pending = True
+        if self.life.phase in (Phase.ARMED, Phase.TAKEOFF, Phase.SHOW):
+            if tel.armed:
+                self._armed_seen = True
+            elif self._armed_seen:
+                self._disarmed(now)
+                return
         if phase is Phase.LANDING:
             asked = self._land_asked
             if (
@@ -778,6 +793,33 @@ class Agent:
             self._land_asked = self.mono()
             self._spawn(self.fc.land(), "land")
         return True
+
+    def _on_ground(self) -> bool:
+        """The autopilot's landed state; without one (no EXTENDED_SYS_STATE), disarmed
+        within ``ground_alt_m`` of home and slower than ``ground_speed``."""
+        tel = self.fc.telemetry
+        if tel.landed is not None:
+            return tel.landed
+        if tel.armed or tel.pos_ned is None or tel.vel_ned is None:
+            return False
+        return (
+            abs(tel.pos_ned[2]) < self.cfg.ground_alt_m
+            and math.hypot(*tel.vel_ned) < self.cfg.ground_speed
+        )
+
+    def _disarmed(self, now: float) -> None:
+        """The vehicle disarmed while the agent flew it (the autopilot's auto-disarm, a
+        crash, the pilot's kill switch): stop commanding, report, end as landed."""
+        phase = self.life.phase
+        where = "on the ground" if self._on_ground() else "in the air"
+        reason = f"disarmed in {phase}, {where} (not commanded)"
+        self._flag(reason)
+        self._land_at = None
+        self._offboard_pending = False
+        self._streaming_since = None
+        self.life.fire(Event.DISARMED, now, reason)
+        if self.cfg.exit_when_landed:
+            self._done.set()
 
     async def _ground_link_check(self, now: float) -> None:
         """The lost-GCS policy (``gcs_policy``) once the link is down ``gcs_timeout_s``."""

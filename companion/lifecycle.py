@@ -44,6 +44,7 @@ class Event(enum.StrEnum):
     RESUME = "resume"
     TOUCHDOWN = "touchdown"
     ABORT = "abort"
+    DISARMED = "disarmed"  # the vehicle disarmed under the agent (not a landing it flew)
 
 
 P, E = Phase, Event
@@ -64,6 +65,11 @@ _TABLE: dict[tuple[Phase, Event], Phase] = {
     (P.LANDING, E.TOUCHDOWN): P.LANDED,
     (P.RTL, E.TOUCHDOWN): P.LANDED,
     (P.HOLD, E.TOUCHDOWN): P.LANDED,
+    # Auto-disarm, a crash, a kill switch: nothing left to command (the later phases wait
+    # for touchdown, and send no setpoints meanwhile).
+    (P.ARMED, E.DISARMED): P.LANDED,
+    (P.TAKEOFF, E.DISARMED): P.LANDED,
+    (P.SHOW, E.DISARMED): P.LANDED,
 }
 for _p in FLYING:
     _TABLE.setdefault((_p, E.HOLD), P.HOLD)

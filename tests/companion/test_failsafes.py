@@ -379,3 +379,52 @@ async def test_low_battery_lands_once_with_no_setpoint_after_it(rig: Rig) -> Non
     assert fake.calls == ["land"]
     assert len(fake.setpoints) == n
     assert [tr.event for tr in agent.life.history].count("land") == 1
+
+
+@pytest.mark.parametrize(("phase", "show_time"), [(Phase.SHOW, 1.0), (Phase.TAKEOFF, -2.0)])
+async def test_a_disarm_in_flight_stops_commanding_and_ends_the_run(
+    rig: Rig, phase: Phase, show_time: float
+) -> None:
+    """A kill switch, a crash or the autopilot's own disarm while the agent streams
+    setpoints: it went on streaming (and waited for the show's end) to a disarmed vehicle."""
+    agent, fake, clocks, _ = rig
+    assert agent.show is not None
+    agent.show.start_utc = clocks.wall - show_time
+    agent.life.phase = phase
+    put_on_reference(agent, fake)
+    await tick(agent, clocks, 3)
+    n = len(fake.setpoints)
+    assert n == 3
+    fake.telemetry.armed = False  # in the air: it falls
+    await tick(agent, clocks, 10)
+    assert phase_of(agent) is Phase.LANDED
+    assert len(fake.setpoints) == n  # nothing after the disarm
+    assert fake.calls == []  # nor a command to a disarmed vehicle
+    last = agent.life.history[-1]
+    assert (last.old, last.event) == (phase, "disarmed")
+    why = f"disarmed in {phase}, in the air (not commanded)"
+    assert last.reason == why
+    assert agent.failsafe == why
+    assert agent.status().failsafe == why
+    assert agent.status().phase == "landed"
+    assert agent._done.is_set()  # a one-shot agent ends (with a failsafe: exit status 1)
+
+
+@pytest.mark.parametrize(("height", "landed"), [(0.05, True), (3.0, False)])
+async def test_touchdown_without_a_landed_state(rig: Rig, height: float, landed: bool) -> None:
+    """An autopilot that sends no EXTENDED_SYS_STATE (landed None): disarmed, low and
+    still is a touchdown (the agent waited for one for ever); disarmed up high is not."""
+    agent, fake, clocks, _ = rig
+    agent.life.phase = Phase.LANDING
+    fake.telemetry.mode = "land"
+    fake.telemetry.landed = None
+    fake.telemetry.pos_ned = (0.0, 0.0, -height)
+    await tick(agent, clocks, 3)
+    assert phase_of(agent) is Phase.LANDING  # still armed
+    fake.telemetry.armed = False
+    await tick(agent, clocks, 3)
+    assert (phase_of(agent) is Phase.LANDED) is landed
+    assert agent._done.is_set() is landed
+    if landed:
+        assert agent.life.history[-1].reason.startswith("disarmed, low and still")
+        assert agent.failsafe == ""  # a clean landing: exit status 0

@@ -232,3 +232,33 @@ async def test_a_one_shot_agent_whose_start_is_refused_ends_with_the_reason() ->
         assert link.acks == [("start-1", False, why)]
         assert agent.failsafe == f"start refused: {why}"
         assert fake.calls == []
+
+
+async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
+    """The autopilot disarms on the pad after arming (its auto-disarm, a pilot's switch):
+    the start sequence waited for the take-off height until the 30 s take-off timeout."""
+    async with running() as (agent, fake, clocks, _):
+        agent._armed_seen = True  # left from an earlier flight: must not count here
+        await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+        await asyncio.sleep(0.1)
+        assert agent.life.phase is Phase.ARMED  # the take-off never climbs
+        assert fake.calls == ["arm", "takeoff"]
+
+        async def ticks(n: int) -> None:
+            for _ in range(n):
+                clocks.advance(0.02)
+                await agent._tick(0.02)
+                await asyncio.sleep(0)
+
+        await ticks(10)  # the heartbeat still says disarmed: not yet seen armed
+        assert agent.life.phase is Phase.ARMED
+        fake.telemetry.armed = True
+        await ticks(5)
+        fake.telemetry.armed = False  # disarmed on the pad
+        await ticks(2)
+        assert agent.life.phase is Phase.LANDED
+        assert agent.failsafe == "disarmed in armed, on the ground (not commanded)"
+        assert agent._done.is_set()
+        await asyncio.sleep(0.2)
+        assert not [t for t in agent._tasks if t.get_name() == "start"]  # sequence over
+        assert fake.calls == ["arm", "takeoff"]  # no land, no offboard

@@ -787,12 +787,17 @@ class Agent:
         if tel.battery is None or tel.battery >= self.cfg.low_battery:
             return False
         self._flag(f"low battery {tel.battery:.0%}")
-        # The phase changes now, not when a spawned task gets to run: one land, and no
-        # setpoint after it on this tick.
-        if self.life.fire(Event.LAND, self.mono(), "low battery"):
-            self._land_asked = self.mono()
-            self._spawn(self.fc.land(), "land")
+        self._land_in_tick("low battery")
         return True
+
+    def _land_in_tick(self, reason: str) -> None:
+        """A failsafe's land from the control tick. The phase changes now, not when a
+        spawned task gets to run: one land however many ticks follow back to back, and no
+        setpoint after it on this tick. Only the autopilot command is spawned."""
+        now = self.mono()
+        if self.life.fire(Event.LAND, now, reason):
+            self._land_asked = now
+            self._spawn(self.fc.land(), "land")
 
     def _on_ground(self) -> bool:
         """The autopilot's landed state; without one (no EXTENDED_SYS_STATE), disarmed
@@ -834,7 +839,7 @@ class Agent:
                     if self.life.phase is not Phase.HOLD:  # once, not a mode command per tick
                         await self._hold("ground link lost")
                 else:
-                    self._spawn(self._land("ground link lost"), "land")
+                    self._land_in_tick("ground link lost")
         else:
             self._gcs_lost_at = None
 

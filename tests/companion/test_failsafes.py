@@ -428,3 +428,33 @@ async def test_touchdown_without_a_landed_state(rig: Rig, height: float, landed:
     if landed:
         assert agent.life.history[-1].reason.startswith("disarmed, low and still")
         assert agent.failsafe == ""  # a clean landing: exit status 0
+
+
+@pytest.mark.parametrize("phase", [Phase.SHOW, Phase.HOLD])
+async def test_lost_gcs_land_lands_once_with_no_setpoint_after_it(rig: Rig, phase: Phase) -> None:
+    """The land policy spawned a land, the phase changing only when it ran, on each tick
+    until one did: back-to-back ticks (a late loop does not sleep) sent a NAV_LAND each,
+    and the tick it was decided on still sent a show setpoint."""
+    agent, fake, clocks, link = rig
+    agent.cfg.gcs_policy = "land"
+    agent.cfg.gcs_timeout_s = 1.0
+    agent.life.phase = phase
+    link.up = False
+    await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) - 3)
+    assert phase_of(agent) is phase  # not before the timeout
+    seen = []
+    for _ in range(8):  # across the timeout, no await in between: a spawned land waits
+        n = len(fake.setpoints)
+        clocks.advance(DT)
+        await agent._tick(DT)
+        seen.append((phase_of(agent), len(fake.setpoints) - n))
+    assert seen[-1][0] is Phase.LANDING  # decided in the tick, not when a task ran
+    first = next(i for i, (p, _) in enumerate(seen) if p is Phase.LANDING)
+    assert first > 0  # the ticks before it were still under the old phase
+    assert all(sent == 0 for _, sent in seen[first:])  # none on that tick, none after
+    await asyncio.sleep(0)
+    await tick(agent, clocks, 5)
+    assert fake.calls == ["land"]
+    assert [tr.event for tr in agent.life.history].count("land") == 1
+    assert agent.failsafe == "ground link lost"
+    assert phase_of(agent) is Phase.LANDING

@@ -94,6 +94,11 @@ class AgentConfig:
     land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
     max_start_ahead_s: float = 86400.0  # a start further ahead is refused
+    # How far into the show [s of show time] a drone may still leave the ground. A start
+    # received later is refused; a start sequence still on the ground later (waiting for
+    # telemetry, a slow arm) stands down rather than climb into the formation mid-show.
+    # The show's first seconds are on the ground at the homes: a second late is harmless.
+    late_start_s: float = 2.0
     # A one-shot run (standalone: one show, no GCS to retry): exit once landed, or with
     # status 1 when its start is refused (nobody else would tell the operator).
     exit_when_landed: bool = True
@@ -317,6 +322,9 @@ class Agent:
                 raise ConfigError(
                     "cannot start", where=str(self.life.phase), why="load a show first"
                 )
+            late = self._too_late(self._show_clock() - cmd.utc)
+            if late:
+                raise ConfigError("start too late", why=late)
             lead = cmd.utc - self.wall()
             if lead > self.cfg.max_start_ahead_s:
                 raise ConfigError(
@@ -401,11 +409,22 @@ class Agent:
     def show_time(self) -> float | None:
         if self.show is None or self.show.start_utc is None:
             return None
+        return self._show_clock() - self.show.start_utc
+
+    def _show_clock(self) -> float:
+        """Now, UTC [s], on the clock the show runs on (``clock_source``)."""
         now = self.wall()
         if self.cfg.clock_source == "fc":
             off = self.clock_offset()
             now -= off or 0.0
-        return now - self.show.start_utc
+        return now
+
+    def _too_late(self, ts: float | None) -> str:
+        """Why a drone still on the ground at show time ``ts`` must not leave it ("": it may)."""
+        lim = self.cfg.late_start_s
+        if ts is None or ts <= lim:
+            return ""
+        return f"the show started {ts:.1f} s ago; a start may be at most {lim:g} s late"
 
     # ---- own state ---------------------------------------------------------------------
 
@@ -524,6 +543,18 @@ class Agent:
             await self.ground.ack(command_id, False, "arming refused")
             self._start_refused("arming refused")
             return
+        # The last moment on the ground: an arm that took long (its retries, ArduPilot's
+        # mode change first) may end past the grace the checks above saw met.
+        late = self._too_late(self.show_time())
+        if late:
+            show.start_utc = None
+            self.life.fire(Event.PREFLIGHT_FAILED, now(), late)
+            self.stats.failsafes.append(f"start too late: {late}")
+            log.warning("armed too late: landing (disarms on the ground)")
+            await self.fc.land()
+            await self.ground.ack(command_id, False, f"start too late: {late}")
+            self._start_refused(f"start too late: {late}")
+            return
         self._armed_seen = False  # its heartbeat may say "disarmed" a while yet
         self.life.fire(Event.ARMED, now(), "armed")
         ref0 = self._reference(0.0).pos[0]
@@ -587,11 +618,8 @@ class Agent:
             return f"clock not synced: offset {off * 1000:.0f} ms > {lim:.0f} ms"
         if off is None and self.cfg.max_clock_offset_s < math.inf:
             return "clock not synced: no SYSTEM_TIME from the autopilot"
-        ts = self.show_time()
-        if ts is not None and ts > 0.0:
-            # Taking off now would meet the formation mid-show, across its paths.
-            return f"the show started {ts:.1f} s ago"
-        return ""
+        # Taking off later would meet the formation mid-show, across its paths.
+        return self._too_late(self.show_time())
 
     def _distance_from_home(self) -> float | None:
         """Horizontal distance [m] of the autopilot's geodetic fix from this slot's home,

@@ -134,7 +134,10 @@ async def test_a_far_start_waits_on_the_ground_until_the_arming_lead(rig: Rig) -
 
 @pytest.mark.parametrize(
     ("start_in", "why"),
-    [(-5.0, "the show started 5.0 s ago"), (3.0 * 86400, "at most 86400 s")],
+    [
+        (-5.0, "the show started 5.0 s ago; a start may be at most 2 s late"),
+        (3.0 * 86400, "at most 86400 s"),
+    ],
 )
 async def test_a_start_in_the_past_or_too_far_ahead_is_refused(
     rig: Rig, start_in: float, why: str
@@ -262,3 +265,90 @@ async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
         await asyncio.sleep(0.2)
         assert not [t for t in agent._tasks if t.get_name() == "start"]  # sequence over
         assert fake.calls == ["arm", "takeoff"]  # no land, no offboard
+
+
+class ClockedArm(FakeAutopilot):
+    """Arming that takes ``arm_s`` of the hand-driven clocks (retries, a slow pre-arm)."""
+
+    def __init__(self, clocks: Clocks, arm_s: float) -> None:
+        super().__init__()
+        self.clocks, self.arm_s = clocks, arm_s
+
+    async def arm(self) -> bool:
+        self.calls.append("arm")
+        self.clocks.advance(self.arm_s)
+        await asyncio.sleep(0)
+        return True
+
+
+def late_why(agent: Agent, late_s: float) -> str:
+    lim = agent.cfg.late_start_s
+    return f"the show started {late_s:.1f} s ago; a start may be at most {lim:g} s late"
+
+
+@pytest.mark.parametrize("inputs_in", [True, False])
+async def test_a_late_start_is_refused_on_receipt(inputs_in: bool) -> None:
+    """A start whose t = 0 passed more than ``late_start_s`` ago (a GCS re-send, a stale
+    message, a typo) is refused at once, acked false, and ends a one-shot agent. It was
+    accepted ("starting", acked true) whenever the telemetry the pre-flight check reads
+    was not in yet (no fix, no battery, no SYSTEM_TIME): the refusal hung on those."""
+    async with running() as (agent, fake, clocks, link):
+        fake.telemetry.gps_ok = inputs_in
+        assert agent.cfg.late_start_s == 2.0
+        link.push(StartAt("start-1", clocks.wall - 5.0))
+        task = asyncio.create_task(agent._commands())
+        async with asyncio.timeout(5):
+            await agent._done.wait()
+        task.cancel()
+        why = f"start too late ({late_why(agent, 5.0)})"
+        assert link.acks == [("start-1", False, why)]
+        assert agent.failsafe == f"start refused: {why}"
+        assert agent.life.phase is Phase.LOADED
+        assert agent.show is not None
+        assert agent.show.start_utc is None
+        await asyncio.sleep(0.1)
+        assert fake.calls == []
+
+
+async def test_a_start_a_second_late_flies() -> None:
+    """Within the grace: the show's first seconds are on the ground at the homes."""
+    async with running() as (agent, fake, clocks, _):
+        assert await agent._apply(StartAt("start-1", clocks.wall - 1.0)) == "starting"
+        await asyncio.sleep(0.1)
+        assert fake.calls[:2] == ["arm", "takeoff"]
+        assert agent.life.phase is Phase.ARMED
+
+
+async def test_a_start_the_telemetry_wait_made_late_stands_down() -> None:
+    """Accepted on time, but the fix came only after the grace: no arming."""
+    async with running() as (agent, fake, clocks, link):
+        fake.telemetry.gps_ok = False
+        assert await agent._apply(StartAt("start-1", clocks.wall + 1.0)) == "starting"
+        await asyncio.sleep(0.1)
+        clocks.advance(4.0)  # show time +3 s
+        fake.telemetry.gps_ok = True
+        await asyncio.sleep(0.2)
+        why = f"pre-flight failed: {late_why(agent, 3.0)}"
+        assert link.acks[-1] == ("start-1", False, why)
+        assert agent.life.phase is Phase.LOADED
+        assert fake.calls == []
+
+
+async def test_an_arm_that_ends_past_the_grace_lands_on_the_pad() -> None:
+    """Checked before arming, on time; the arm took 3 s (its retries): taking off now
+    would climb into a show 2.5 s in. It lands instead (disarms on the pad), never takes
+    off, and the start is acked false under its own id."""
+    clocks = Clocks()
+    async with running(fake=ClockedArm(clocks, 3.0)) as (agent, fake, _, link):
+        # The rig made its own clocks: drive the agent's and the autopilot's alike.
+        agent.wall = lambda: clocks.wall
+        agent.mono = lambda: clocks.mono
+        assert await agent._apply(StartAt("start-1", clocks.wall + 0.5)) == "starting"
+        await asyncio.sleep(0.2)
+        assert fake.calls == ["arm", "land"]
+        why = f"start too late: {late_why(agent, 2.5)}"
+        assert link.acks[-1] == ("start-1", False, why)
+        assert agent.life.phase is Phase.LOADED
+        assert agent.show is not None
+        assert agent.show.start_utc is None
+        assert not [t for t in agent._tasks if t.get_name() == "start"]

@@ -28,12 +28,34 @@ __all__ = [
     "inside_polygon",
     "min_altitude_away",
     "min_separation",
+    "round_down",
+    "round_up",
     "sweep_distances",
     "sweep_separation",
 ]
 
 _BIN = 0.001
 _BINS = 100_000  # 100 m
+
+
+def round_down(x: float, digits: int) -> float:
+    """``x`` to ``digits`` decimals, rounded towards −∞: a reported minimum (separation,
+    altitude) is never above the one flown, so the verdict on it cannot pass a minimum
+    round() lifted onto its limit (0.99996 m → 1.0 against a 1.0 m limit). Float noise
+    within 1e-6 of the last digit (1.5 computed as 1.4999999999999998) stays on it."""
+    if not math.isfinite(x):
+        return x
+    s = 10.0**digits
+    return math.floor(x * s + 1e-6) / s
+
+
+def round_up(x: float, digits: int) -> float:
+    """``x`` to ``digits`` decimals, rounded towards +∞: a reported maximum (speed,
+    altitude, acceleration) is never below the one flown (see :func:`round_down`)."""
+    if not math.isfinite(x):
+        return x
+    s = 10.0**digits
+    return math.ceil(x * s - 1e-6) / s
 
 
 @dataclass

@@ -50,7 +50,14 @@ from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
 from sim.downwash import DownwashModel
-from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_altitude_away
+from sim.metrics import (
+    ErrorStats,
+    SeparationTracker,
+    inside_polygon,
+    min_altitude_away,
+    round_down,
+    round_up,
+)
 from sim.plant import MultirotorPlant, make_plant
 from sim.sensors import SensorModel, sensor_spec
 from sim.wind import parse_wind
@@ -499,11 +506,12 @@ def rehearse(
         "geofence_breaches": fence_breaches,
         "altitude_breaches": alt_breaches,
         "window_s": [cfg.settle_s, float(show.duration)],
-        "max_speed_xy_mps": round(max_speed_xy, 3),
-        "max_climb_mps": round(max_up, 3),
-        "max_descent_mps": round(max_down, 3),
-        "max_accel_mps2": round(max_acc, 3),
-        "max_altitude_m": round(alt_max, 3),
+        # maxima rounded up and minima down: a number past its limit stays past it
+        "max_speed_xy_mps": round_up(max_speed_xy, 3),
+        "max_climb_mps": round_up(max_up, 3),
+        "max_descent_mps": round_up(max_down, 3),
+        "max_accel_mps2": round_up(max_acc, 3),
+        "max_altitude_m": round_up(alt_max, 3),
         "min_altitude_m": _round(stats.alt_min, 3),
         "command_tv_mps": round(cmd_tv / n, 3),
         "wall_s": round(wall, 3),
@@ -574,4 +582,5 @@ def _footprint(
 
 
 def _round(x: float, digits: int = 4) -> float | None:
-    return None if math.isinf(x) else round(x, digits)
+    """A minimum (m) for the report: None when there was none, else rounded down."""
+    return None if math.isinf(x) else round_down(x, digits)

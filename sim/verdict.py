@@ -26,7 +26,7 @@ def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> di
     if sep is not None and sep < limits.min_separation:
         ok = False
         f.append(
-            f"separation {sep:.2f} m flown < {limits.min_separation:.2f} m limit "
+            f"separation {sep} m flown < {limits.min_separation:.2f} m limit "
             f"({report['separation_violations']} samples below; planned {planned} m)"
         )
     else:
@@ -38,13 +38,13 @@ def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> di
         f.append(f"geofence breached ({report['geofence_breaches']} drone-samples outside)")
     if report["altitude_breaches"] or report["max_altitude_m"] > limits.max_altitude:
         ok = False
-        f.append(f"altitude {report['max_altitude_m']:.1f} m > {limits.max_altitude:.1f} m limit")
+        f.append(f"altitude {report['max_altitude_m']} m > {limits.max_altitude:.1f} m limit")
     if "min_altitude_m" in report:
         low = report["min_altitude_m"]
         if low is not None and low < limits.min_altitude:
             ok = False
             f.append(
-                f"altitude {low:.2f} m away from the homes < {limits.min_altitude:.1f} m "
+                f"altitude {low} m away from the homes < {limits.min_altitude:.1f} m "
                 "minimum altitude limit"
             )
     elif limits.min_altitude > 0:

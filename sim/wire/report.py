@@ -15,7 +15,14 @@ import numpy as np
 from shared.show.evaluate import CompiledShow
 from shared.show.model import Show
 from shared.topology import build_graph
-from sim.metrics import ErrorStats, SeparationTracker, inside_polygon, min_altitude_away
+from sim.metrics import (
+    ErrorStats,
+    SeparationTracker,
+    inside_polygon,
+    min_altitude_away,
+    round_down,
+    round_up,
+)
 from sim.rehearsal import planned_separation
 
 __all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
@@ -129,21 +136,22 @@ def score_track(
     return {
         "tracking_error_m": track.summary(),
         "formation_error_m": form.summary(),
-        "min_separation_m": None if math.isinf(min_sep[0]) else round(min_sep[0], 4),
+        # minima rounded down and maxima up, as the fast rehearsal's
+        "min_separation_m": None if math.isinf(min_sep[0]) else round_down(min_sep[0], 4),
         "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
         "min_separation_t_s": round(min_sep[3], 2),
-        "planned_min_separation_m": None if math.isinf(planned) else round(planned, 4),
+        "planned_min_separation_m": None if math.isinf(planned) else round_down(planned, 4),
         "separation_limit_m": show.limits.min_separation,
         "separation_violations": sep_violations,
         "geofence_breaches": fence_breaches,
         "altitude_breaches": alt_breaches,
         "window_s": [settle_s, dur],
-        "max_speed_xy_mps": round(float(vxy.max()), 3) if t.size else 0.0,
-        "max_climb_mps": round(float(vel[..., 2].max()), 3) if t.size else 0.0,
-        "max_descent_mps": round(float(-vel[..., 2].min()), 3) if t.size else 0.0,
-        "max_accel_mps2": round(max_acc, 3),
-        "max_altitude_m": round(float(pos[..., 2].max()), 3) if t.size else 0.0,
-        "min_altitude_m": None if math.isinf(low) else round(low, 3),
+        "max_speed_xy_mps": round_up(float(vxy.max()), 3) if t.size else 0.0,
+        "max_climb_mps": round_up(float(vel[..., 2].max()), 3) if t.size else 0.0,
+        "max_descent_mps": round_up(float(-vel[..., 2].min()), 3) if t.size else 0.0,
+        "max_accel_mps2": round_up(max_acc, 3),
+        "max_altitude_m": round_up(float(pos[..., 2].max()), 3) if t.size else 0.0,
+        "min_altitude_m": None if math.isinf(low) else round_down(low, 3),
     }
 
 

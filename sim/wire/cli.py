@@ -142,18 +142,32 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     ok = report["flown"] and report["landed"]["all"] and not report["interrupted"]
     if report["interrupted"]:
         return 130
-    return 0 if ok and report["verdict"].get("pass") is not False else 1
+    return 0 if ok and report["verdict"].get("pass") is True else 1
 
 
 def judge_wire(report: dict[str, Any], limits: Limits) -> dict[str, Any]:
     """The fast rehearsal's verdict over a --wire report, and never a pass for a run
-    that was interrupted (Ctrl-C): the rest of the show was not flown, so not judged."""
+    that was interrupted (Ctrl-C): the rest of the show was not flown, so not judged;
+    nor for one that did not fly (the start refused) or left a vehicle not down and
+    disarmed at the end (the exit status said 1 while the verdict said PASS)."""
     from sim.verdict import judge
 
     try:
         v = judge(report, limits)
     except (KeyError, TypeError) as exc:  # a key the judge wants that --wire lacks
         v = {"pass": None, "judged_on": report["controller"], "findings": [f"not judged: {exc!r}"]}
+    landed = report.get("landed") or {}
+    if landed and not landed.get("all", True):
+        down = landed.get("not_landed", [])
+        who = ("vehicles " if len(down) > 1 else "vehicle ") + ", ".join(map(str, down))
+        v = {
+            **v,
+            "pass": False,
+            "findings": [f"not landed: {who} not down and disarmed at the end", *v["findings"]],
+        }
+    if not report.get("flown", True):
+        why = "start refused by the GCS" if report.get("start_refused") else "never started"
+        v = {**v, "pass": False, "findings": [f"not flown ({why})", *v["findings"]]}
     if report.get("interrupted"):
         v = {**v, "pass": False, "findings": ["interrupted", *v["findings"]]}
     return v

@@ -68,7 +68,11 @@ def score_track(
     dead_from: dict[int, float] | None = None,
     floor_m: float = AIR_FLOOR_M,
 ) -> dict[str, Any]:
-    """The fast rehearsal's metrics over ``tr`` (samples in [0, duration] show time).
+    """The fast rehearsal's metrics over ``tr``: tracking and formation errors over
+    [0, duration] show time, the safety figures (separation, geofence and altitude
+    breaches, speeds, acceleration, minimum altitude) over every sample from the start
+    to the end of the recording, since the flight goes on after the show's end: the
+    landing, and a drone held by its failsafe (a killed agent) that lands after it.
 
     Tracking and formation errors are scored where the plan is at or above the
     agents' take-off floor ``floor_m``: below it take-off and touchdown are the
@@ -95,6 +99,9 @@ def score_track(
         de = np.linalg.norm(err[:, edges[:, 0]] - err[:, edges[:, 1]], axis=-1)
         ok = scored[:, edges[:, 0]] & scored[:, edges[:, 1]]
         form.add(de[win][ok[win]])
+    # The safety figures: from the start to the last sample (every vehicle down).
+    flight = tr.t >= 0.0
+    t, pos, vel = tr.t[flight], tr.pos[flight].astype(np.float64), tr.vel[flight].astype(np.float64)
     min_sep = (math.inf, -1, -1, 0.0)
     sep_violations = fence_breaches = alt_breaches = 0
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)

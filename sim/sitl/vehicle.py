@@ -40,7 +40,7 @@ from sim.sitl.setpoints import Setpoint, Vec3, alt_to_amsl, interpret
 __all__ = ["Kinematics", "Reply", "Vehicle", "VehicleConfig"]
 
 # MAV_RESULT / MAV_CMD / MAV_LANDED_STATE / MAV_STATE values used below.
-ACCEPTED, DENIED, UNSUPPORTED, FAILED = 0, 2, 3, 4
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 CMD_NAV_WAYPOINT = 16
 CMD_NAV_LOITER_UNLIM = 17
 CMD_NAV_RTL = 20
@@ -58,6 +58,7 @@ CMD_REQUEST_MESSAGE = 512
 CMD_REQUEST_PROTOCOL_VERSION = 519
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 FORCE_MAGIC = 21196
+FORCE_ARM_MAGIC_APM = 2989  # ArduPilot's magic_force_arm_value (arming only)
 ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
 STANDBY, ACTIVE, CRITICAL = 3, 4, 5
 MISSION_ACCEPTED, MISSION_UNSUPPORTED = 0, 3
@@ -245,8 +246,16 @@ class Vehicle:
             # ArduPilot answers FAILED when set_mode refuses (unknown mode included).
             result = FAILED if result in (DENIED, UNSUPPORTED) else result
             return self._ack(MSG_SET_MODE, result, msg, link)
-        result = self._set_mode(self.codec.decode_custom(msg.custom_mode), now)
+        result = self._refusal(self._set_mode(self.codec.decode_custom(msg.custom_mode), now))
         return self._ack(CMD_DO_SET_MODE, result, msg, link)
+
+    def _refusal(self, result: int) -> int:
+        """A refused arm, disarm or mode change acked as the flavour acks it: PX4's commander
+        answers TEMPORARILY_REJECTED (Commander.cpp, ``TRANSITION_DENIED``), ArduPilot FAILED
+        (GCS_Common.cpp handle_command_component_arm_disarm, _set_mode_common)."""
+        if result != DENIED:
+            return result
+        return TEMPORARILY_REJECTED if self.flavour is Flavour.PX4 else FAILED
 
     def _ack(self, command: int, result: int, msg: Inbound, link: int) -> Reply:
         return Reply(tm.command_ack(command, result, msg.src_system, msg.src_component), link)
@@ -264,17 +273,27 @@ class Vehicle:
         cmd = c.command
         out: list[Reply] = []
         if cmd == CMD_ARM_DISARM:
-            result = self._arm(_finite(p[0]) and p[0] > 0.5, _i(p[1]) == FORCE_MAGIC, now)
+            arm = _finite(p[0]) and p[0] > 0.5
+            magic = _i(p[1])
+            apm_force = arm and self.flavour is Flavour.ARDUPILOT and magic == FORCE_ARM_MAGIC_APM
+            result = self._refusal(self._arm(arm, magic == FORCE_MAGIC or apm_force, now))
         elif cmd == CMD_NAV_TAKEOFF:
             result = self._takeoff(p[6], now)
         elif cmd == CMD_NAV_LAND:
-            result = self._set_mode(Mode.LAND, now)
+            result = self._refusal(self._set_mode(Mode.LAND, now))
         elif cmd == CMD_NAV_RTL:
-            result = self._set_mode(Mode.RTL, now)
+            result = self._refusal(self._set_mode(Mode.RTL, now))
         elif cmd == CMD_NAV_LOITER_UNLIM:
-            result = self._set_mode(Mode.HOLD, now)
+            result = self._refusal(self._set_mode(Mode.HOLD, now))
         elif cmd == CMD_DO_SET_MODE:
             result = self._set_mode(self.codec.decode_do_set_mode(p[0], p[1], p[2]), now)
+            if self.flavour is Flavour.ARDUPILOT and result != ACCEPTED:
+                # GCS_Common.cpp _set_mode_common: DENIED without CUSTOM_MODE_ENABLED,
+                # FAILED when set_mode refuses (an unknown mode included), as for SET_MODE.
+                base = _i(p[0])
+                result = FAILED if base > 0 and base & CUSTOM_MODE_ENABLED else DENIED
+            else:
+                result = self._refusal(result)
         elif cmd == CMD_DO_CHANGE_SPEED:
             self._speed_limit = p[1] if _finite(p[1]) and p[1] > 0 else None
             result = ACCEPTED
@@ -346,9 +365,14 @@ class Vehicle:
             if rel < 1.0:
                 rel = t.takeoff_alt
         else:
-            rel = alt_param if _finite(alt_param) and alt_param > 0 else t.takeoff_alt
-            if self.mode not in (Mode.GUIDED, Mode.HOLD, Mode.ALTCTL, Mode.POSCTL):
+            # ArduCopter (Mode::do_user_takeoff_U_m) refuses with FAILED: disarmed, in a mode
+            # without user takeoff, or a height at or below the current one.
+            user_takeoff = (Mode.GUIDED, Mode.HOLD, Mode.ALTCTL, Mode.POSCTL)
+            if not self.armed or self.mode not in user_takeoff:
                 return FAILED
+            if _finite(alt_param) and alt_param <= self._kin.pos[2] - home_z:
+                return FAILED
+            rel = alt_param if _finite(alt_param) else t.takeoff_alt
         if not self.armed:
             return DENIED
         target = home_z + rel

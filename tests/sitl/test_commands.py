@@ -17,7 +17,7 @@ Connect = Callable[..., Awaitable[Client]]
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
-ACCEPTED, DENIED, UNSUPPORTED, FAILED = 0, 2, 3, 4
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 NAN = math.nan
 
 
@@ -79,7 +79,7 @@ async def test_arm_denied_without_gps_then_accepted_idempotent(connect: Connect)
         c = await connect(fleet)
         st = await c.recv("SYS_STATUS")
         assert not st.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
-        assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == DENIED
+        assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == TEMPORARILY_REJECTED
         assert not fleet.vehicles[0].armed
         await eventually(lambda: fleet.sim_time > 2.2, 3, "GPS fix")
         for _ in range(3):  # MAVSDK resends: each answer is the same
@@ -97,7 +97,7 @@ async def test_takeoff_land_rtl_round_trip(px4: SimFleet, connect: Connect) -> N
     v = px4.vehicles[0]
     assert await c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == DENIED
     assert await c.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACCEPTED
-    assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == DENIED  # RTL: not armable
+    assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == TEMPORARILY_REJECTED  # RTL
     assert await c.command(mav.MAV_CMD_NAV_LOITER_UNLIM) == ACCEPTED
     assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert await c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
@@ -107,7 +107,7 @@ async def test_takeoff_land_rtl_round_trip(px4: SimFleet, connect: Connect) -> N
     await eventually(lambda: v.mode is Mode.HOLD, 8, "takeoff complete")
     assert px4.positions()[0, 2] == pytest.approx(2.5, abs=0.2)
     # In the air: disarm is refused unless forced.
-    assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == DENIED
+    assert await c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == TEMPORARILY_REJECTED
     gp = await c.recv("GLOBAL_POSITION_INT")
     assert gp.relative_alt == pytest.approx(2500, abs=300)
     assert await c.command(mav.MAV_CMD_NAV_LAND) == ACCEPTED
@@ -121,7 +121,7 @@ async def test_takeoff_land_rtl_round_trip(px4: SimFleet, connect: Connect) -> N
 async def test_set_mode_rules_px4(px4: SimFleet, connect: Connect) -> None:
     c = await connect(px4)
     # OFFBOARD (main 6) is refused until setpoints stream.
-    assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == DENIED
+    assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == TEMPORARILY_REJECTED
     sp = mav.MAVLink_set_position_target_local_ned_message(
         0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0x9C7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
     )
@@ -129,7 +129,7 @@ async def test_set_mode_rules_px4(px4: SimFleet, connect: Connect) -> None:
     await asyncio.sleep(0.05)
     assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
     assert mode_of(px4) is Mode.GUIDED
-    assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 4, 4) == DENIED  # no mission
+    assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 4, 4) == TEMPORARILY_REJECTED  # no mission
     assert await c.command(mav.MAV_CMD_DO_SET_MODE, 1, 42, 0) == UNSUPPORTED
     # SET_MODE (message 11) with the packed PX4 custom_mode: PX4 makes it a DO_SET_MODE
     # and acks that (command 176; ArduPilot acks command 11, test_autopilot_rules.py).

@@ -158,7 +158,7 @@ def test_attitude_tilts_into_acceleration_and_battery_drains() -> None:
 def test_never_below_ground_and_forced_disarm_falls() -> None:
     f = fleet()
     v = airborne(f)
-    assert send(f, cmd(400, 0)) == 2  # in the air: denied
+    assert send(f, cmd(400, 0)) == 1  # in the air: PX4 TEMPORARILY_REJECTED
     assert send(f, cmd(400, 0, 21196)) == 0  # forced
     run(f, 3.0)
     assert f.positions()[0, 2] == 0.0

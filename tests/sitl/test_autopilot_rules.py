@@ -1,5 +1,6 @@
 """Autopilot rules over real loopback UDP: failsafes end with their flight or the operator,
-type_mask per flavour, ArduCopter's body frames, SET_MODE acks."""
+type_mask per flavour, the frames each flavour takes (PX4 LOCAL_NED / BODY_NED only,
+ArduCopter's body and offset frames), SET_MODE acks."""
 
 from __future__ import annotations
 
@@ -159,16 +160,71 @@ async def test_z_ignored_position_is_no_ground_target(
         assert fleet.vehicles[0].mode is Mode.GUIDED
 
 
-async def test_nan_in_an_ignored_axis_is_accepted_px4(fly: Callable[..., Any]) -> None:
+async def test_nan_in_a_velocity_axis_keeps_offboard_alive_px4(fly: Callable[..., Any]) -> None:
     north = setpoint(0x7 | 0x20 | 0x1C0 | 0xC00, vx=1.0, vy=0.0, vz=NAN)  # vz ignored: NaN
     async with fly(Flavour.PX4) as (fleet, c):
+        v = fleet.vehicles[0]
         await take_off(fleet, c)
         await offboard(fleet, c, north)  # OFFBOARD needs accepted setpoints
         await stream(c, north, lambda: fleet.positions()[0, 0] > 2.0, 20, "flying north")
-        assert fleet.vehicles[0].mode is Mode.GUIDED
-        # A NaN in a used field still rejects the setpoint: the stream counts as lost.
-        bad = setpoint(0x7 | 0x1C0 | 0xC00, vx=NAN)
-        await stream(c, bad, lambda: fleet.vehicles[0].mode is Mode.HOLD, 20, "offboard loss")
+        assert v.mode is Mode.GUIDED
+        # A NaN in a used field is no rejection on PX4 either: mavlink_receiver.cpp,
+        # handle_message_set_position_target_local_ned, copies vx as it is (NaN: no velocity
+        # target on x) and publishes offboard_control_mode while any velocity axis is not
+        # NaN. The stream stays alive past COM_OF_LOSS_T (1 s) and x stops.
+        nan_x = setpoint(0x7 | 0x1C0 | 0xC00, vx=NAN, vy=0.0, vz=0.0)
+        t0 = fleet.sim_time
+        await stream(c, nan_x, lambda: fleet.sim_time > t0 + 4.0, 20, "4 s of NaN-x setpoints")
+        assert v.mode is Mode.GUIDED
+        assert v.failsafe == ""
+        x = fleet.positions()[0, 0]
+        t1 = fleet.sim_time
+        await stream(c, nan_x, lambda: fleet.sim_time > t1 + 1.0, 10, "1 s more")
+        assert fleet.positions()[0, 0] == pytest.approx(x, abs=0.15)  # no x target: braked
+        assert v.mode is Mode.GUIDED
+
+
+@pytest.mark.parametrize("frame", [mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_OFFSET_NED])
+async def test_offset_frames_are_dropped_px4(fly: Callable[..., Any], frame: int) -> None:
+    """PX4 takes LOCAL_NED and BODY_NED only; any other frame is "coordinate frame
+    unsupported" and the message is dropped (mavlink_receiver.cpp,
+    handle_message_set_position_target_local_ned): no move, and, streamed alone, no
+    setpoint keeps OFFBOARD alive."""
+    async with fly(Flavour.PX4) as (fleet, c):
+        v = fleet.vehicles[0]
+        await take_off(fleet, c)
+        await offboard(fleet, c, setpoint(VEL_ZERO))
+        p0 = fleet.positions()[0].copy()
+        # 3 m north of the vehicle (this height), velocity north 1 m/s: each used if taken.
+        offset = setpoint(0x1C0 | 0xC00, frame=frame, x=3.0, vx=1.0)
+        await stream(c, offset, lambda: v.mode is Mode.HOLD, 20, "offboard loss")
+        assert v.failsafe == "setpoint timeout"
+        assert fleet.positions()[0, 0] == pytest.approx(p0[0], abs=0.2)
+        assert fleet.positions()[0, 1] == pytest.approx(p0[1], abs=0.2)
+
+
+async def test_body_ned_velocity_is_yaw_rotated_and_position_ignored_px4(
+    fly: Callable[..., Any],
+) -> None:
+    """PX4 BODY_NED (mavlink_receiver.cpp, handle_message_set_position_target_local_ned):
+    the position is NaN whatever the mask, the velocity is rotated by the current yaw and
+    the yaw is taken raw (not rotated)."""
+    async with fly(Flavour.PX4) as (fleet, c):
+        v = fleet.vehicles[0]
+        await take_off(fleet, c)
+        east = setpoint(VEL_ZERO, yaw=math.pi / 2)
+        await offboard(fleet, c, east)
+        await stream(c, east, lambda: abs(v.yaw - math.pi / 2) < 0.03, 20, "facing east")
+        p0 = fleet.positions()[0].copy()
+        # Position (0, 0, 0) used by the mask: home on the ground, were it taken. Forward
+        # 1 m/s, yaw east (rotated by the yaw it would be south).
+        forward = setpoint(0x1C0 | 0x800, frame=mav.MAV_FRAME_BODY_NED, vx=1.0, yaw=math.pi / 2)
+        await stream(c, forward, lambda: fleet.positions()[0, 1] > p0[1] + 3.0, 20, "east 3 m")
+        p = fleet.positions()[0]
+        assert p[0] == pytest.approx(p0[0], abs=0.3)  # forward is east
+        assert p[2] == pytest.approx(p0[2], abs=0.2)  # no ground target: height held
+        assert v.yaw == pytest.approx(math.pi / 2, abs=0.05)
+        assert v.mode is Mode.GUIDED
 
 
 async def test_body_ned_position_is_around_the_vehicle_ardupilot(fly: Callable[..., Any]) -> None:

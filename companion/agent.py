@@ -41,6 +41,7 @@ from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import FleetState, Reference
 from shared.errors import ConfigError, SkyformError
+from shared.fleet_protocol import START_CANCELLED
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.neighbour_packet import StateFlags
 from shared.show.evaluate import CompiledShow, compile_show
@@ -346,8 +347,8 @@ class Agent:
             # sequence sees the phase change after each of its awaits and stands down.
             assert self.show is not None
             self.show.start_utc = None
-            self.life.fire(Event.ABORT, now, f"start cancelled ({type(cmd).__name__.lower()})")
-            return "start cancelled"
+            self.life.fire(Event.ABORT, now, f"{START_CANCELLED} ({type(cmd).__name__.lower()})")
+            return START_CANCELLED
         if isinstance(cmd, Hold):
             await self._hold("commanded")
         elif isinstance(cmd, Land | Abort):

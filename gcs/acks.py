@@ -19,6 +19,8 @@ class Delivery:
     missing: list[int] = field(default_factory=list)
     cancelled: list[int] = field(default_factory=list)
     """vehicles it stopped being sent to before they answered (a stop command overtook it)"""
+    notes: dict[int, str] = field(default_factory=dict)
+    """what each vehicle in ``acked`` said with its ack (its detail, "" for none)"""
     attempts: int = 0
 
     @property

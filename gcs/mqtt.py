@@ -251,6 +251,7 @@ class FleetLink:
                     ack = f.result()
                     if ack.ok:
                         result.acked.append(sysid)
+                        result.notes[sysid] = ack.detail
                     else:
                         result.refused[sysid] = ack.detail or "refused"
                 elif sysid in cancelled:

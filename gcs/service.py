@@ -18,6 +18,7 @@ from gcs.mqtt import FleetLink, Outgoing
 from gcs.settings import Settings
 from gcs.store import FleetPlan, ShowRecord, Store
 from shared.fleet_protocol import (
+    START_CANCELLED,
     Assignment,
     Command,
     CommandKind,
@@ -365,11 +366,20 @@ class GcsService:
         delivery = await self._send(
             targets, kind, new_ack_id(kind), show_id=plan.show_id, cancelled=mine
         )
-        if sysid is None and kind != "hold" and plan.start_at is not None:
+        if sysid is None and plan.start_at is not None:
+            assigned = set(plan.assignment.values())
             reached = set(delivery.acked) | set(delivery.refused)
-            if set(plan.assignment.values()) <= reached:
+            if kind != "hold" and assigned <= reached:
                 # every vehicle of the show has it; one that did not answer may still fly
                 # the show, so then the start time stands (a load waits for its end)
+                await asyncio.to_thread(self.store.clear_start, plan.start_at)
+            elif (
+                kind == "hold"
+                and assigned
+                and all(delivery.notes.get(s) == START_CANCELLED for s in assigned)
+            ):
+                # a hold before anybody armed called the start off on every vehicle: all
+                # are loaded on the ground, and the operator may start again
                 await asyncio.to_thread(self.store.clear_start, plan.start_at)
         return delivery
 

@@ -53,6 +53,7 @@ __all__ = [
     "PROTOCOL_VERSION",
     "QOS",
     "READY_STATES",
+    "START_CANCELLED",
     "Ack",
     "AgentState",
     "Assignment",
@@ -99,6 +100,10 @@ AgentState = Literal[
 ]
 READY_STATES = frozenset({"loaded", "ready"})
 """Phases in which an agent with its pre-flight checks passed may be told to start."""
+
+START_CANCELLED = "start cancelled"
+"""An agent's ack detail for a hold, land, rtl or abort that reached it between a start
+and arming: it called the start off and is back to loaded, on the ground."""
 
 SysId = Annotated[int, Field(ge=1, le=65535)]
 """Vehicle id: the MAVLink sysid (1..255) on one network; wider ids for fleets past 255."""

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from companion.ground_link import AgentStatus, GroundCommand, Hold, Land, LoadShow, Rtl, StartAt
 from companion.mqtt_link import MqttLink
+from shared.fleet_protocol import START_CANCELLED
 
 
 @dataclass
@@ -25,6 +26,9 @@ class SimAgent:
     link: MqttLink | None = None
     stopping: bool = False
     """set by :func:`running_agents` before it cancels the agent"""
+    start_phase: str = "armed"
+    """the phase a start puts it in ("preflight": waiting on the ground to arm, where a
+    hold, land, rtl or abort calls the start off, as the real agent's does)"""
 
     async def run(self, port: int, hz: float = 20.0) -> None:
         async with MqttLink(
@@ -35,10 +39,14 @@ class SimAgent:
                 tg.create_task(self._publish(link, hz))
                 async for cmd in link.commands():
                     self.received.append(cmd)
+                    if self.phase == "preflight" and not isinstance(cmd, LoadShow | StartAt):
+                        self.phase = "loaded"
+                        await link.ack(cmd.command_id, True, START_CANCELLED)
+                        continue
                     if isinstance(cmd, LoadShow):
                         self.phase, self.slot = "loaded", cmd.slot
                     elif isinstance(cmd, StartAt):
-                        self.phase = "armed"
+                        self.phase = self.start_phase
                     elif isinstance(cmd, Land):
                         self.phase = "landing"
                     elif isinstance(cmd, Hold):

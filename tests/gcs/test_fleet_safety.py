@@ -270,6 +270,37 @@ async def test_a_started_show_is_not_started_again(
         assert r.json()["delivery"]["complete"], r.text
 
 
+async def test_a_hold_before_anybody_armed_lets_the_show_start_again(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A fleet-wide hold in the countdown, every vehicle still on the ground waiting to
+    arm, calls the start off on each (back to loaded): the GCS forgets the start time, so
+    the operator may start again. One vehicle already past that keeps the start standing."""
+    agents = agents_for(71)
+    for a in agents:
+        a.start_phase = "preflight"
+    async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
+        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        await wait_fleet(client, N, lambda v: v["online"])
+        await loaded(client, agents, sid)
+        svc = client._transport.app.state.gcs
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 120})
+        assert r.json()["delivery"]["complete"], r.text
+        held = (await client.post("/fleet/hold")).json()
+        assert held["complete"], held
+        assert (await svc.plan()).start_at is None
+        await registry_says(svc, agents, "loaded")
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 90})
+        assert r.status_code == 200, r.text
+        assert r.json()["delivery"]["complete"], r.text
+        second = (await svc.plan()).start_at
+        assert second == pytest.approx(r.json()["start_at"])
+
+        agents[0].phase = "armed"  # this one armed before the hold reached it
+        assert (await client.post("/fleet/hold")).json()["complete"]
+        assert (await svc.plan()).start_at == pytest.approx(second)
+
+
 async def test_start_needs_every_vehicle_on_its_current_assignment(
     any_broker: Any, make_gcs: Callable[..., Any]
 ) -> None:

@@ -7,10 +7,12 @@ stays bounded (a chunk is (T_chunk, N, 3)), plus the keyframe samples of
 exactly, however short; its ends are the path's corners, so the position rules
 and separation see every vertex) and, for min-jerk segments, the instants of
 peak speed and acceleration. Acceleration is the larger of the analytic value
-and, on the regular grid, the mean acceleration over a 0.5 s window (velocity
-difference / window), so piecewise-linear imported paths, whose analytic
-acceleration is zero, are still held to the limit. Local frame x north, y east,
-z up; m, m/s, m/s².
+and, on the regular grid, the mean acceleration magnitude over a 0.5 s window
+(the velocity's total variation over the window's samples, keyframe samples
+included, / window), so piecewise-linear imported paths, whose analytic
+acceleration is zero, are still held to the limit, and a path that zigzags
+within the window is held to every swing, not to its net velocity change.
+Local frame x north, y east, z up; m, m/s, m/s².
 """
 
 from __future__ import annotations
@@ -83,8 +85,8 @@ def iter_chunks(cs: CompiledShow, dt: float, extra: F64 | None = None) -> Iterat
 
     ``extra`` (sorted times, s): further samples merged in time order into the
     chunks (e.g. :func:`keyframe_times`); at those the acceleration is the analytic
-    one (the 0.5 s mean is a property of the regular grid, which already sees every
-    velocity step within half a window of it).
+    one (the 0.5 s mean is a property of the regular grid, whose windows take in the
+    velocity of every extra sample within half a window of each grid sample).
     """
     n_t = int(np.floor(cs.duration / dt + 1e-9)) + 1
     # rounded so that grid times equal keyframe times written as decimals (0.1 · 3 → 0.3)
@@ -98,25 +100,40 @@ def iter_chunks(cs: CompiledShow, dt: float, extra: F64 | None = None) -> Iterat
         i1 = min(i0 + _CHUNK, len(ts_all))
         lo, hi = max(i0 - m, 0), min(i1 + m, len(ts_all))
         tw = ts_all[lo:hi]
+        n_w = len(tw)
+        # extra samples inside the windows (their velocities count in the mean) and
+        # those the chunk itself reports, [e0, e1) of them
+        w0 = int(np.searchsorted(ex, tw[0]))
+        w1 = int(np.searchsorted(ex, tw[-1], side="right"))
         e0 = int(np.searchsorted(ex, ts_all[i0]))
         e1 = int(np.searchsorted(ex, ts_all[i1])) if i1 < len(ts_all) else len(ex)
-        if e1 > e0:  # one evaluation for the grid and the extra samples
-            pos, vel, amag = sample_pos_vel(cs, np.concatenate([tw, ex[e0:e1]]))
-            n_w = len(tw)
-            extra_s = (ex[e0:e1], pos[n_w:], vel[n_w:], amag[n_w:])
+        if w1 > w0:  # one evaluation for the grid and the extra samples
+            te = ex[w0:w1]
+            pos, vel, amag = sample_pos_vel(cs, np.concatenate([tw, te]))
+            order = np.argsort(np.concatenate([tw, te]), kind="stable")
+            v_seq = vel[order]
+            rank = np.empty(len(order), dtype=np.intp)
+            rank[order] = np.arange(len(order))
+            g = rank[:n_w]  # where each grid sample sits in time order
+            extra_s = (
+                (ex[e0:e1], *(x[n_w + e0 - w0 : n_w + e1 - w0] for x in (pos, vel, amag)))
+                if e1 > e0
+                else None
+            )
             pos, vel, amag = pos[:n_w], vel[:n_w], amag[:n_w]
         else:
             pos, vel, amag = sample_pos_vel(cs, tw)
-            extra_s = None
+            v_seq, g, extra_s = vel, np.arange(n_w), None
+        # cumulative |Δv| along the samples in time order: a window's difference is the
+        # velocity's total variation in it, so a velocity that swings back and forth
+        # within the window (a zigzag) counts every swing instead of cancelling out
+        cum = np.zeros((len(v_seq), cs.n))
+        np.cumsum(norm3(np.diff(v_seq, axis=0)), axis=0, out=cum[1:])
         a, b = i0 - lo, i1 - lo
         k = np.arange(a, b)
-        kp, km = np.minimum(k + m, len(tw) - 1), np.maximum(k - m, 0)
+        kp, km = np.minimum(k + m, n_w - 1), np.maximum(k - m, 0)
         span = np.maximum(tw[kp] - tw[km], 1e-9)
-        if a >= m and b + m <= len(tw):  # no clipping at the ends: plain slices
-            dv = vel[a + m : b + m] - vel[a - m : b - m]
-        else:
-            dv = vel[kp] - vel[km]
-        mean_acc = norm3(dv) / span[:, None]
+        mean_acc = (cum[g[kp]] - cum[g[km]]) / span[:, None]
         ch = Chunk(ts=tw[a:b], pos=pos[a:b], vel=vel[a:b], acc=np.maximum(amag[a:b], mean_acc))
         yield ch if extra_s is None else _merge(ch, *extra_s)
 
@@ -223,7 +240,9 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
             "geofence_margin (negative = outside)",
             below=True,
         )
-    sep = SeparationCheck(lim.min_separation, cfg.ground_height, cfg.max_pairs_reported)
+    sep = SeparationCheck(
+        lim.min_separation, cfg.ground_height, cfg.max_pairs_reported, cfg.ground_spacing
+    )
     n = cs.n
     first_air = np.full(n, np.inf)
     last_air = np.full(n, -np.inf)

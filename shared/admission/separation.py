@@ -4,7 +4,10 @@ A pair with both drones below the ground height (z up, m) is left out: operators
 place them about a metre apart on their pads, closer than any in-flight minimum.
 A pair with one drone up counts (one flying over, beside or down onto a parked
 drone is a conflict; the homes and touchdown spots themselves are checked apart by
-``takeoff.home_spacing`` / ``landing.occupied``). For each
+``takeoff.home_spacing`` / ``landing.occupied``). Two drones both below the ground
+height still count when closer than ``ground_sep`` (the least pad spacing): two
+drones on their pads are never that close, so one of them is sliding low over the
+launch area onto the other. For each
 window of samples only the pairs that can come closer than the limit are
 produced (``query_pairs``), so the cost is O(N log N) per window instead of
 the all-pairs O(N²) per sample.
@@ -32,7 +35,10 @@ class SeparationCheck:
     min_sep: float
     ground_height: float
     max_pairs: int = 10
+    ground_sep: float = 0.0
+    """A pair with both drones low counts when closer than this (m); 0: never."""
     count: int = 0
+    ground_count: int = 0
     worst: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict)
     min_seen: float = float("inf")
     _carry: tuple[float, F64] | None = field(default=None, repr=False)
@@ -78,17 +84,18 @@ class SeparationCheck:
             up_ext = up_all[w0 : w0 + n_w + 1]
             # A pair counts while either drone is up: one flying over, beside or down onto
             # a parked drone is a conflict; only two drones both on their pads are not.
-            if not np.count_nonzero(up_ext):
+            if not self.ground_sep and not np.count_nonzero(up_ext):
                 continue
             p = ext[n_w // 2]
             dev = norm3(ext - p).max(axis=0)  # (N,) m
             top2 = float(np.sum(np.partition(dev, -2)[-2:])) if len(dev) > 2 else float(dev.sum())
-            r = self.min_sep + top2 + 1e-9
+            reach = max(self.min_sep, self.ground_sep)  # the larger of the two limits
+            r = reach + top2 + 1e-9
             tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
             cand = tree.query_pairs(r, output_type="ndarray")
             if len(cand) and top2 > 0.0:
                 ca, cb = cand[:, 0], cand[:, 1]
-                keep = norm3(p[ca] - p[cb]) - dev[ca] - dev[cb] < self.min_sep + 1e-9
+                keep = norm3(p[ca] - p[cb]) - dev[ca] - dev[cb] < reach + 1e-9
                 cand = cand[keep]
             if not len(cand):
                 continue
@@ -105,6 +112,10 @@ class SeparationCheck:
                 t_at[:m] = tk[:m, None] + f * (ts[w0 + 1 : w0 + m + 1] - tk[:m])[:, None]
                 up[:m] |= up_ext[1 : m + 1, a] | up_ext[1 : m + 1, b]
             close = (d < self.min_sep) & up
+            if self.ground_sep:
+                low = (d < self.ground_sep) & ~up
+                self.ground_count += int(low.sum())
+                close |= low
             if not close.any():
                 continue
             self.count += int(close.sum())
@@ -133,13 +144,19 @@ class SeparationCheck:
         (a, b), (d, t) = top[0]
         listed = ", ".join(f"{i}–{j} {dd:.2f} m at {tt:.1f} s" for (i, j), (dd, tt) in top)
         drones = sorted({s for (i, j), _ in top for s in (i, j)})
+        low = (
+            f"; {self.ground_count} of them with both drones below {self.ground_height:g} m,"
+            f" closer than ground_spacing = {self.ground_sep:g} m"
+            if self.ground_count
+            else ""
+        )
         return Finding(
             severity="error",
             rule="separation.min_distance",
             message=(
                 f"drones {a} and {b} come {d:.2f} m apart at t = {t:.2f} s, below "
                 f"limits.min_separation = {self.min_sep:.3g} m ({self.count} close pair-samples;"
-                f" worst pairs: {listed})"
+                f" worst pairs: {listed}{low})"
             ),
             drones=drones,
             t=round(t, 3),

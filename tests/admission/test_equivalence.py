@@ -129,7 +129,9 @@ def test_chunked_sampling_matches_one_pass() -> None:
     m = max(1, round(ACCEL_WINDOW / 2 / 0.1))
     i = np.arange(len(ts))
     kp, km = np.minimum(i + m, len(ts) - 1), np.maximum(i - m, 0)
-    mean = np.linalg.norm(s.vel[kp] - s.vel[km], axis=-1) / (ts[kp] - ts[km])[:, None]
+    cum = np.concatenate([np.zeros((1, cs.n)), np.cumsum(
+        np.linalg.norm(np.diff(s.vel, axis=0), axis=-1), axis=0)])  # fmt: skip
+    mean = (cum[kp] - cum[km]) / (ts[kp] - ts[km])[:, None]  # |a| averaged over the window
     want = np.maximum(np.linalg.norm(s.acc, axis=-1), mean)
     assert np.allclose(np.concatenate([c.acc for c in chunks]), want, rtol=1e-12, atol=1e-12)
 
@@ -150,7 +152,8 @@ def test_keyframe_samples_are_merged_in_time_order() -> None:
     acc = np.concatenate([c.acc for c in both])
     g_ts = np.concatenate([c.ts for c in grid])
     on_grid = np.isin(ts, g_ts)
-    assert np.array_equal(acc[on_grid], np.concatenate([c.acc for c in grid]))
+    # a grid sample's window now also takes in the keyframe samples' velocities: never less
+    assert np.all(acc[on_grid] >= np.concatenate([c.acc for c in grid]) - 1e-12)
     assert np.allclose(acc[~on_grid], np.linalg.norm(s.acc[~on_grid], axis=-1), rtol=1e-12)
 
 

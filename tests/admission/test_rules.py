@@ -240,3 +240,48 @@ def test_excursions_between_samples_are_seen(interp: str) -> None:
     assert r.get("kinematics.speed_xy") == "error", r
     assert r.get("separation.min_distance") == "error", r
     assert admit(parse_show(_hop(15.01, 23.01, 3.0, interp))).admitted  # 3 m in 8 s
+
+
+def _zigzag(step: float, amp: float) -> dict[str, Any]:
+    """Drone 1 hovers at 5 m and jitters east and back every ``step`` s for 10 s, the swing
+    growing from 0 to ``amp`` m and back: its net velocity change over any 0.5 s is small."""
+    home, up = [[0, 0, 0], [0, 6, 0]], [[0, 0, 5], [0, 6, 5]]
+    n = round(10 / step)
+    kf: list[tuple[float, list[list[float]]]] = [(0, home), (10, up)]
+    for k in range(n):
+        dy = amp * min(k, n - k) / (n / 2) if k % 2 == 0 else 0.0
+        kf.append((round(10 + step * (k + 1), 6), [[0, dy, 5], [0, 6, 5]]))
+    return _pair([*kf, (30, up), (40, home)])
+
+
+@pytest.mark.parametrize(("step", "amp"), [(0.05, 0.25), (0.1, 0.4)])
+def test_a_zigzag_is_held_to_the_acceleration_limit(step: float, amp: float) -> None:
+    """Velocity reversing by up to 8–10 m/s every keyframe (a jittery 10 or 20 Hz CSV):
+    the 0.5 s mean of the acceleration vector cancels out (it was admitted with no finding,
+    at 20 Hz the grid sees only one phase of it), the mean of its magnitude does not."""
+    rep = admit(parse_show(_zigzag(step, amp)))
+    f = next(f for f in rep.errors if f.rule == "kinematics.accel")
+    assert f.drones == [1], f
+    assert f.value is not None
+    assert f.value > 50.0, f
+    assert 10.0 < (f.t or 0.0) < 20.0, f
+    assert admit(parse_show(_zigzag(step, 0.0))).admitted  # the same keyframes, no jitter
+
+
+def test_a_drone_sliding_low_onto_a_parked_one_is_a_separation_loss() -> None:
+    """Drone 2 slides at 0.3 m (below ground_height) from its pad onto drone 1, parked 1 m
+    away, and back: both count as on the ground, so the pair was left out and the show
+    admitted with no finding. Two drones on their pads are never closer than
+    ground_spacing, so a low pair closer than that is a conflict."""
+    home = [[0, 0, 0], [0, 1.0, 0]]
+    over = [[0, 0, 0], [0, 0.0, 0.3]]
+    rep = admit(parse_show(_pair([(0, home), (10, home), (12, over), (14, home), (20, home)])))
+    f = next(f for f in rep.errors if f.rule == "separation.min_distance")
+    assert f.drones == [1, 2], f
+    assert f.value is not None
+    assert f.value < 0.31, f  # the slide passes 0.29 m from it
+    assert 11.0 < (f.t or 0.0) < 12.5, f
+    assert "ground_spacing = 0.8 m" in f.message
+    beside = [[0, 0, 0], [0, 1.0, 0.3]]  # up 0.3 m over its own pad: 1.04 m away, fine
+    ok = _pair([(0, home), (10, home), (12, beside), (14, home), (20, home)])
+    assert admit(parse_show(ok)).admitted

@@ -42,8 +42,16 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
+# Every benchmark in turn, with the options the README quotes (about 15 minutes; figures
+# are printed, nothing is asserted). Each script's docstring gives its full options.
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	PYTHONPATH=. $(PY) bench/bench_validate.py --sizes 100,1000
+	PYTHONPATH=. $(PY) bench/bench_rehearsal.py --sizes 10 100 1000 --budget 30
+	PYTHONPATH=. $(PY) bench/bench_agent.py --seconds 5
+	PYTHONPATH=. $(PY) bench/bench_sitl.py --n 50,100,200 --seconds 5
+	PYTHONPATH=. $(PY) bench/bench_gcs.py
+	PYTHONPATH=. $(PY) bench/bench_wire.py --sizes 5,10,20
+	PYTHONPATH=. $(PY) bench/bench_dashboard.py --runs 1
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

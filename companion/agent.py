@@ -667,8 +667,7 @@ class Agent:
             if phase is Phase.HOLD:
                 await self.fc.hold()
             elif phase is Phase.LANDING:
-                self._land_asked = self.mono()
-                await self.fc.land()
+                await self._land("sent again after entering offboard")
             elif phase is Phase.RTL:
                 await self.fc.rtl()
             return

@@ -228,17 +228,21 @@ class GcsService:
         for topic, payload, _, _ in self._retained_for(plan, rec, canonical).values():
             self.link._retained[topic] = payload
 
+    async def _started_and_running(self, plan: FleetPlan) -> bool:
+        """Whether ``plan`` has a start time standing and its show's planned end is ahead."""
+        if plan.start_at is None or plan.show_id is None:
+            return False
+        rec = await asyncio.to_thread(self.store.get_show, plan.show_id)
+        return self.now() < plan.start_at + (rec.duration if rec else 0.0)
+
     async def load(
         self, show_id: str, explicit: dict[int, int] | None
     ) -> tuple[FleetPlan, Delivery]:
         async with self._lock:
             rec = await self.get(show_id)
             old = await self.plan()
-            if old.start_at is not None and old.show_id is not None:
-                old_rec = await asyncio.to_thread(self.store.get_show, old.show_id)
-                dur = old_rec.duration if old_rec else 0.0
-                if self.now() < old.start_at + dur:
-                    raise Conflict("a started show is still running; land or abort it first")
+            if await self._started_and_running(old):
+                raise Conflict("a started show is still running; land or abort it first")
             if explicit is not None:
                 problems = check_explicit(rec.drones, explicit)
                 if problems:
@@ -285,16 +289,14 @@ class GcsService:
         plan = await self.plan()
         if plan.show_id != show_id:
             raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
-        if plan.start_at is not None:
+        if await self._started_and_running(plan):
             # A start stands (a double click's second request passes the readiness check
             # on telemetry sampled before the vehicles took the first): a new time would
             # replace the one they fly and reach any vehicle that missed the first start.
-            rec = await asyncio.to_thread(self.store.get_show, show_id)
-            if self.now() < plan.start_at + (rec.duration if rec else 0.0):
-                raise Conflict(
-                    "the show is already started; land, rtl or abort it first",
-                    {"start_at": plan.start_at},
-                )
+            raise Conflict(
+                "the show is already started; land, rtl or abort it first",
+                {"start_at": plan.start_at},
+            )
         if at_utc <= self.now():
             raise Rejected("start time is in the past", [_problem("at: in the past")])
         sysids = sorted(plan.assignment.values())

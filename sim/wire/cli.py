@@ -139,10 +139,10 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
                 ) from None
     if args.plot:
         _plot(report, args.plot)
-    ok = report["flown"] and report["landed"]["all"] and not report["interrupted"]
     if report["interrupted"]:
         return 130
-    return 0 if ok and report["verdict"].get("pass") is True else 1
+    # judge_wire fails a run that did not fly or left a vehicle up: the verdict says it all
+    return 0 if report["verdict"].get("pass") is True else 1
 
 
 def judge_wire(report: dict[str, Any], limits: Limits) -> dict[str, Any]:

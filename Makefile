@@ -37,8 +37,11 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
+# Two pytest workers (TEST_WORKERS=1 for one): most tests wait on real-time flights, so two
+# halve the wall time on 2 cores. The --wire tests share one worker (xdist_group "wire").
+TEST_WORKERS ?= 2
 unit: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 test: lint typecheck unit
 

@@ -61,10 +61,17 @@ def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
     if rep.admitted:
         print(
             f"{path}: valid — {rep.name!r}, {rep.drones} drones, {rep.duration or 0:.1f} s"
-            f" ({len(rep.warnings)} warnings)"
+            f" ({_count(len(rep.warnings), 'warning')})"
         )
     else:
-        print(f"{path}: rejected — {len(rep.errors)} errors, {len(rep.warnings)} warnings")
+        print(
+            f"{path}: rejected — {_count(len(rep.errors), 'error')},"
+            f" {_count(len(rep.warnings), 'warning')}"
+        )
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def run_validate(args: argparse.Namespace) -> int:

@@ -28,7 +28,9 @@ from sim.wire import WireConfig, run_wire
 from sim.wire.faults import Kill, check_fault_times, parse_clock_offset, parse_kill
 from sim.wire.procs import ChildError
 
-pytestmark = [pytest.mark.network, pytest.mark.timeout(110)]
+# One xdist group: the orphan checks scan every wire worker of this venv, so two wire
+# runs side by side would each see the other's workers.
+pytestmark = [pytest.mark.network, pytest.mark.timeout(110), pytest.mark.xdist_group("wire")]
 
 SHOW = Path(__file__).with_name("short-5.json")
 BAND_M = 0.10  # |wire − fast| airborne tracking RMS [m]

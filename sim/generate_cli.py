@@ -8,6 +8,7 @@ from pathlib import Path
 
 from shared.errors import SkyformError
 from shared.show import parse_show
+from shared.text import counted
 from sim.generate import KINDS, generate
 
 __all__ = ["register"]
@@ -28,5 +29,6 @@ def run(args: argparse.Namespace) -> int:
         Path(args.out).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
     except OSError as exc:
         raise SkyformError("cannot write the show", where=args.out, why=str(exc)) from None
-    print(f"wrote {args.out}: {show.name!r}, {show.drones} drones, {show.duration:.1f} s")
+    n = counted(show.drones, "drone")
+    print(f"wrote {args.out}: {show.name!r}, {n}, {show.duration:.1f} s")
     return 0

@@ -17,6 +17,7 @@ from shared.admission import AdmissionConfig, AdmissionReport, admit_bytes, admi
 from shared.errors import ConfigError, ShowError
 from shared.importers import export_csv, import_files, import_show
 from shared.show.model import Show
+from shared.text import counted
 from sim.show_files import read_show_source, write_output
 
 __all__ = ["register"]
@@ -29,16 +30,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Accepts .json, .skyc, or a Skybrush CSV ZIP/folder. "
         "Exit 0 valid, 1 invalid (every finding listed), 2 unreadable.",
     )
-    v.add_argument("show")
+    v.add_argument("show", help="show file: skyform-show/1 JSON, .skyc, CSV ZIP or CSV folder")
     v.add_argument("--json", action="store_true", help="print the report (every finding) as JSON")
     v.add_argument("--battery", type=float, default=None, help="battery endurance (s), default 900")
     v.set_defaults(func=run_validate)
     i = sub.add_parser("import", help="convert a .skyc or Skybrush CSV show to skyform JSON")
-    i.add_argument("src")
+    i.add_argument("src", help="a Skybrush .skyc, a ZIP of per-drone CSVs or a folder of them")
     i.add_argument("--out", required=True, help="skyform-show/1 JSON file to write")
     i.set_defaults(func=run_import)
     e = sub.add_parser("export", help="write one Skybrush CSV per drone")
-    e.add_argument("show")
+    e.add_argument("show", help="show file to export (any format `validate` reads)")
     e.add_argument("--out", required=True, help="folder to write drone_0001.csv … into")
     e.add_argument("--frame", choices=("nwu", "ned"), default="nwu")
     e.add_argument("--dt", type=float, default=0.1, help="sample period (s)")
@@ -60,18 +61,15 @@ def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
         print(f"note: {n}", file=sys.stderr)
     if rep.admitted:
         print(
-            f"{path}: valid — {rep.name!r}, {rep.drones} drones, {rep.duration or 0:.1f} s"
-            f" ({_count(len(rep.warnings), 'warning')})"
+            f"{path}: valid — {rep.name!r}, {counted(rep.drones or 0, 'drone')},"
+            f" {rep.duration or 0:.1f} s"
+            f" ({counted(len(rep.warnings), 'warning')})"
         )
     else:
         print(
-            f"{path}: rejected — {_count(len(rep.errors), 'error')},"
-            f" {_count(len(rep.warnings), 'warning')}"
+            f"{path}: rejected — {counted(len(rep.errors), 'error')},"
+            f" {counted(len(rep.warnings), 'warning')}"
         )
-
-
-def _count(n: int, noun: str) -> str:
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def run_validate(args: argparse.Namespace) -> int:
@@ -113,7 +111,7 @@ def run_import(args: argparse.Namespace) -> int:
     for n in imp.notes:
         print(f"note: {n}", file=sys.stderr)
     print(
-        f"{args.src} ({imp.format}) → {args.out}: {imp.show.drones} drones, "
+        f"{args.src} ({imp.format}) → {args.out}: {counted(imp.show.drones, 'drone')}, "
         f"{imp.show.duration:.1f} s, {len(imp.show.formations.keyframes)} keyframes"
     )
     return 0

@@ -12,6 +12,7 @@ from shared.errors import SkyformError
 from shared.frames import F64
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
+from shared.text import counted
 from shared.topology import build_graph
 
 __all__ = ["admit", "check_ground_ends"]
@@ -51,7 +52,7 @@ def check_ground_ends(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
                 rule="takeoff.on_ground",
                 message=(
                     f"drone {k + 1} starts at z = {z0[k]:.2f} m, not on the ground "
-                    f"(|z| ≤ {cfg.ground_tolerance} m at t = 0; {bad.size} drones)"
+                    f"(|z| ≤ {cfg.ground_tolerance} m at t = 0; {counted(int(bad.size), 'drone')})"
                 ),
                 drones=(bad[:20] + 1).tolist(),
                 t=0.0,
@@ -95,7 +96,7 @@ def check_ground_ends(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
                 message=(
                     f"drone {k + 1} ends {float(dist[k]):.2f} m from the nearest home "
                     f"at z = {end[k, 2]:.2f} m (must land within {cfg.home_tolerance} m of a home, "
-                    f"|z| ≤ {cfg.ground_tolerance} m; {off.size} drones)"
+                    f"|z| ≤ {cfg.ground_tolerance} m; {counted(int(off.size), 'drone')})"
                 ),
                 drones=(off[:20] + 1).tolist(),
                 t=round(cs.duration, 3),
@@ -118,7 +119,8 @@ def check_ground_ends(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
                 rule="landing.other_home",
                 message=(
                     f"drone {k + 1} lands on the home of drone {int(near[k]) + 1}, "
-                    f"not its own ({swapped.size} drones land on another drone's home)"
+                    f"not its own ({counted(int(swapped.size), 'drone')} land on another "
+                    "drone's home)"
                 ),
                 drones=(swapped[:20] + 1).tolist(),
                 t=round(cs.duration, 3),

@@ -30,6 +30,7 @@ from shared.admission.separation import SeparationCheck
 from shared.admission.tracker import Worst
 from shared.frames import F64
 from shared.show.evaluate import CompiledShow
+from shared.text import counted
 
 __all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks", "keyframe_times"]
 
@@ -342,7 +343,7 @@ def _energy(first_air: F64, last_air: F64, cfg: AdmissionConfig) -> list[Finding
             rule="energy.flight_time",
             message=(
                 f"drone {k + 1} is airborne {worst:.1f} s, above {cmp} = {limit:.1f} s "
-                f"({int(over.sum())} drones over)"
+                f"({counted(int(over.sum()), 'drone')} over)"
             ),
             drones=(np.flatnonzero(over)[:20] + 1).tolist(),
             t=round(float(last_air[k]), 3),

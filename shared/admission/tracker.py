@@ -60,7 +60,9 @@ class Worst:
         if not self.count:
             return None
         drones = sorted({self.drone, *self.drones})
-        others = f"; {self.count} samples over {len(drones)}+ drones" if self.count > 1 else ""
+        more = "+" if len(drones) >= _MAX_DRONES_LISTED else ""  # the list stops there
+        over = f"{len(drones)}{more} drone{'' if len(drones) == 1 and not more else 's'}"
+        others = f"; {self.count} samples over {over}" if self.count > 1 else ""
         cmp = "below" if self.below else "above"
         msg = (
             f"drone {self.drone} {what} {self.value:.3g} {unit} at t = {self.t:.2f} s, "

@@ -64,6 +64,11 @@ def import_show(data: bytes, filename: str) -> Imported:
             return _from_tracks(tracks, filename, "skyc")
         files = read_zip(data, filename)
         return _from_tracks(parse_csv_files(files, filename), filename, "csv-zip")
+    if filename.lower().endswith(".csv"):
+        # One Skybrush CSV is one drone's trajectory: a one-drone show (a fleet's CSVs
+        # come as a folder or a ZIP). Read as JSON, it was "not valid JSON at 1:1".
+        name = filename.replace("\\", "/").rsplit("/", 1)[-1]
+        return _from_tracks(parse_csv_files({name: data}, filename), filename, "csv")
     if filename.lower().endswith(".skyc"):
         raise ShowError(
             "a .skyc must be a ZIP archive",

@@ -150,7 +150,9 @@ def _rows(lines: list[str], lay: _Layout, text: str, where: str) -> F64:
 
 
 def _check_columns(text: str, lay: _Layout, where: str) -> None:
-    """Raise naming the first line (1-based, blank lines counted) of the wrong width."""
+    """Raise naming the first line (1-based, blank lines counted) of the wrong width, or
+    failing that the first cell that is not a number (numpy's own message counts rows
+    from 0 after the header, columns from 1, and names neither the line nor the column)."""
     first = True
     for i, ln in enumerate(text.splitlines()):
         if not ln.strip():
@@ -165,6 +167,15 @@ def _check_columns(text: str, lay: _Layout, where: str) -> None:
                 where=f"{where}:{i + 1}",
                 why=f"got {ln.strip()[:80]!r}; the columns are {','.join(_COLS[: lay.columns])!r}",
             )
+        for k, cell in enumerate(ln.split(",")):
+            try:
+                float(cell)
+            except ValueError:
+                raise ShowError(
+                    "CSV value is not a number",
+                    where=f"{where}:{i + 1}",
+                    why=f"column {_COLS[k]!r} = {cell.strip()[:40]!r}",
+                ) from None
 
 
 def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:

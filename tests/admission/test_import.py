@@ -253,3 +253,45 @@ def test_csv_header_errors_name_the_column(head: bytes, rows: bytes, says: str, 
     (f,) = rep.errors
     assert says in f.message, f.message
     assert f"at c.zip: d1.csv:{line} " in f.message, f.message
+
+
+@pytest.mark.parametrize(
+    ("rows", "line", "cell"),
+    [
+        (b"0,0,0,0\nabc,1,0,2\n", 3, "column 'Time [msec]' = 'abc'"),
+        (b"\n0,0,0,0\n1000,1,,2\n", 4, "column 'y' = ''"),  # blank lines are counted
+        (b"0,0,0,0\r\n1000,1,0,2m\r\n", 3, "column 'z' = '2m'"),
+    ],
+)
+def test_csv_cell_that_is_not_a_number_names_line_and_column(
+    rows: bytes, line: int, cell: str
+) -> None:
+    """numpy's message said 'at row 1, column 1' (row from 0 after the header, column
+    from 1) for the cell in line 3, column 'Time'."""
+    show, rep = admit_bytes(zip_bytes({"d1.csv": b"Time_msec,x_m,y_m,z_m\n" + rows}), "c.zip")
+    assert show is None
+    (f,) = rep.errors
+    assert "CSV value is not a number" in f.message, f.message
+    assert f"at c.zip: d1.csv:{line} ({cell})" in f.message, f.message
+
+
+def test_one_csv_file_is_a_one_drone_show(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A single Skybrush CSV was read as JSON ('not valid JSON at 1:1')."""
+    src = tmp_path / "Drone 7.csv"
+    src.write_bytes(
+        b"Time_msec,x_m,y_m,z_m,Red,Green,Blue\n0,0,0,0,255,0,0\n5000,0,0,3,0,255,0\n"
+        b"10000,0,0,0,0,0,255\n"
+    )
+    out = tmp_path / "one.json"
+    assert main(["import", str(src), "--out", str(out)]) == 0
+    assert f"{src} (csv) → {out}: 1 drone, 10.0 s" in capsys.readouterr().out
+    show = parse_show(out.read_bytes())
+    assert show.drones == 1
+    assert main(["validate", str(src)]) == 0
+    assert ": valid — " in capsys.readouterr().out
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"Time_msec,x_m,y_m,z_m\n0,0,0,0\n1000,0,0,x\n")
+    assert main(["validate", str(bad)]) == 2
+    assert f"{bad}: bad.csv:3 (column 'z' = 'x')" in capsys.readouterr().err

@@ -17,6 +17,16 @@ def _m(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.2f} m"
 
 
+def _separation(r: dict[str, Any]) -> str:
+    if r["min_separation_m"] is None and r["planned_min_separation_m"] is None:
+        return "n/a (one drone)" if r["drones"] == 1 else "n/a"
+    return (
+        f"{_m(r['min_separation_m'])} flown "
+        f"(slots {r['min_separation_pair'][0]}-{r['min_separation_pair'][1]} "
+        f"at t={r['min_separation_t_s']:.1f} s), {_m(r['planned_min_separation_m'])} planned"
+    )
+
+
 def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"Skyform rehearsal — {r['show']}",
@@ -24,9 +34,7 @@ def format_report(r: dict[str, Any]) -> str:
         f"plant {r['plant']}, wind {r['wind']}, seed {r['seed']}",
         f"  tracking error   {_stat(r['tracking_error_m'])}",
         f"  formation error  {_stat(r['formation_error_m'])}",
-        f"  min separation   {_m(r['min_separation_m'])} flown "
-        f"(slots {r['min_separation_pair'][0]}-{r['min_separation_pair'][1]} "
-        f"at t={r['min_separation_t_s']:.1f} s), {_m(r['planned_min_separation_m'])} planned",
+        f"  min separation   {_separation(r)}",
         f"  max speed        {r['max_speed_xy_mps']:.2f} m/s horizontal, "
         f"{r['max_climb_mps']:.2f} up, {r['max_descent_mps']:.2f} down; "
         f"max altitude {r['max_altitude_m']:.1f} m",

@@ -29,6 +29,8 @@ def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> di
             f"separation {sep} m flown < {limits.min_separation:.2f} m limit "
             f"({report['separation_violations']} samples below; planned {planned} m)"
         )
+    elif sep is None:
+        f.append("separation not judged: no pair of drones")
     else:
         f.append(
             f"separation ok: {sep} m flown, {planned} m planned, limit {limits.min_separation} m"

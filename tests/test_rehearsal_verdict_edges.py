@@ -123,3 +123,21 @@ def test_wire_numbers_just_past_their_limits_fail() -> None:
         change(tr.pos, tr.vel)
         r = _wire_report(show, tr)
         assert judge(r, show.limits)["pass"] is False, (name, r)
+
+
+def test_one_drone_report_says_there_is_no_pair() -> None:
+    """A one-drone show (a single CSV) printed 'n/a flown (slots 0-0 at t=0.0 s)' and a
+    verdict 'separation ok: None m flown, None m planned'."""
+    from sim.report import format_report
+
+    raw = _show().model_dump(mode="json")
+    raw["drones"] = 1
+    raw["formations"]["keyframes"][0]["offsets"] = [[0, 0, 0]]
+    show = parse_show(raw)
+    r = rehearse(show, RehearsalConfig(record=False)).report
+    assert r["min_separation_m"] is None
+    r["verdict"] = judge(r, show.limits)
+    assert "separation not judged: no pair of drones" in r["verdict"]["findings"]
+    text = format_report(r)
+    assert "min separation   n/a (one drone)" in text
+    assert "None" not in text

@@ -204,6 +204,12 @@ def _steady(value: str, ctx: _Ctx) -> WindComponent:
     speed, frm = _pair("steady", value)
     if speed < 0 or speed > 40:
         raise ConfigError("steady wind speed out of range", where="--wind", why="0..40 m/s")
+    if not 0 <= frm <= 360:  # 2700 for 270 is a typo, not a bearing to wrap
+        raise ConfigError(
+            "steady wind direction out of range",
+            where="--wind",
+            why=f"got {frm:g}°, expected the bearing it blows from, 0..360°: 270 is from the west",
+        )
     # The spec's bearing is true (from north); the field runs in the frame's own axes.
     ctx.steady = SteadyWind(speed, frm - ctx.heading_deg)
     return ctx.steady
@@ -242,7 +248,13 @@ def _shear(value: str, ctx: _Ctx) -> WindComponent:
 
 def _turb(value: str, ctx: _Ctx) -> WindComponent:
     v = value.strip()
-    w20 = LEVELS_W20[v] if v in LEVELS_W20 else _num("turb", v)
+    if v not in LEVELS_W20 and not re.fullmatch(_NUM, v):
+        raise ConfigError(
+            f"wind item turb={value!r} is malformed",
+            where="--wind",
+            why=f"expected {'|'.join(LEVELS_W20)} or W20 in m/s",
+        )
+    w20 = LEVELS_W20[v] if v in LEVELS_W20 else float(v)
     if not 0 <= w20 <= 40:
         raise ConfigError(
             "turbulence W20 out of range", where="--wind", why="light|moderate|severe"

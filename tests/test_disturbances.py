@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
+from shared.errors import ConfigError
 from sim.downwash import DownwashModel, WakeParams, wake_velocity
 from sim.gusts import GustTrain, one_minus_cosine
 from sim.turbulence import LEVELS_W20, DrydenField, _bank, dryden_params, dryden_psd
@@ -94,3 +95,20 @@ def test_downwash_only_inside_the_wake() -> None:
     assert w[2, 2] == 0.0
     assert w[3, 2] == 0.0  # 10 m below: beyond the wake's reach
     assert np.all(w[:, :2] == 0)
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ("steady=5@2700", "steady wind direction out of range"),  # a typo for 270
+        ("steady=5@-90", "steady wind direction out of range"),
+        ("turb=extreme", "expected light|moderate|severe or W20 in m/s"),
+    ],
+)
+def test_wind_spec_typos_are_refused(spec: str, says: str) -> None:
+    with pytest.raises(ConfigError) as ei:
+        parse_wind(spec, 3)
+    assert says in str(ei.value), str(ei.value)
+    assert "--wind" in str(ei.value)
+    parse_wind("steady=5@360,turb=moderate", 3)  # the edges of the range still parse
+    parse_wind("steady=5@0,turb=12", 3)

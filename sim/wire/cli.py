@@ -210,6 +210,15 @@ def _ms(d: dict[str, float] | None) -> str:
     )
 
 
+def _links(nb: dict[str, Any]) -> str:
+    """The neighbour packets' loss, a fraction in the JSON, as a percentage here ('0.2
+    lost of 1000 sent' read as a count)."""
+    if not nb["sent"]:
+        return "none sent (no neighbours)"
+    lost = "n/a" if nb["loss"] is None else f"{nb['loss']:.1%}"
+    return f"{lost} lost of {nb['sent']} sent (injected {nb['injected_loss']:.0%})"
+
+
 def format_wire(r: dict[str, Any]) -> str:
     from sim.report import format_report
 
@@ -220,8 +229,7 @@ def format_wire(r: dict[str, Any]) -> str:
         f"down and disarmed (max {ld['max_dist_from_home_m']:.2f} m from home)",
         f"  control loops    {lp['missed']} of {lp['ticks']} deadlines missed "
         f"({(lp['fraction'] or 0) * 100:.2f} %), jitter p99 ≤ {lp['jitter_p99_ms_max']:.2f} ms",
-        f"  neighbour links  {nb['loss'] if nb['loss'] is not None else 'n/a'} lost of "
-        f"{nb['sent']} sent (injected {nb['injected_loss']:.0%})",
+        f"  neighbour links  {_links(nb)}",
         f"  GCS → agent      load {_ms(r['command_latency_ms']['load'])}; "
         f"start {_ms(r['command_latency_ms']['start'])}",
         f"  CPU              {cl['cores_busy']:.2f} cores over {cl['wall_s']:.0f} s; per drone "

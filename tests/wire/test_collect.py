@@ -63,3 +63,16 @@ def test_a_worker_counts_the_broadcasts_after_a_neighbour_was_killed() -> None:
     WireAgent.peer_killed(me, 3)  # type: ignore[arg-type]  # told twice: the first counts
     assert me.seq_at_peer_kill == {3: 40}
     assert WireAgent.sent_to_killed(me) == 60  # type: ignore[arg-type]
+
+
+def test_the_report_prints_neighbour_loss_as_a_percentage() -> None:
+    """The loss is a fraction in the JSON; the text said '0.2 lost of 1000 sent' (read as
+    a count) and, for a one-drone show, 'n/a lost of 0 sent'."""
+    from sim.wire.cli import _links
+
+    nb = {"sent": 1000, "loss": 0.2, "injected_loss": 0.2}
+    assert _links(nb) == "20.0% lost of 1000 sent (injected 20%)"
+    assert (
+        _links({**nb, "loss": 0.0, "injected_loss": 0.0}) == "0.0% lost of 1000 sent (injected 0%)"
+    )
+    assert _links({"sent": 0, "loss": None, "injected_loss": 0.0}) == "none sent (no neighbours)"

@@ -149,6 +149,7 @@ def agent_stats(agent: WireAgent, link: TimedMqttLink, killed: bool) -> dict[str
     nl = agent.nlink
     return {
         "sysid": agent.cfg.sysid,
+        "autopilot_link": type(agent.fc).__name__,  # the backend that flew: --api, checked
         "phase": str(agent.life.phase),
         "killed": killed,
         "failsafes": list(agent.stats.failsafes),

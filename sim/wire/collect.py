@@ -98,6 +98,7 @@ def collect(
         "tau_spread": 0.0,
         "seed": cfg.seed,
         "rate_hz": cfg.rate,
+        "api": cfg.api,
         **scored,
         "observer_error_mps2": None,
         "command_tv_mps": None,
@@ -145,6 +146,7 @@ def collect(
     }
     report["agents"] = {
         "phases": {str(a["sysid"]): a["phase"] for a in agents},
+        "autopilot_links": sorted({a.get("autopilot_link", "?") for a in agents}),
         "failsafes": {str(a["sysid"]): a["failsafes"] for a in agents if a["failsafes"]},
         "mqtt_connects": {str(a["sysid"]): a["mqtt_connects"] for a in agents},
         "errors": errors,

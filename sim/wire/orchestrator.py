@@ -70,10 +70,8 @@ async def run_wire(show: Show, text: bytes, cfg: WireConfig | None = None) -> di
             why="the agent's control loop sleeps in wall time (companion/agent.py has no "
             "injectable sleep), so a faster SITL clock would break its timing and clock checks",
         )
-    if cfg.api != "pymavlink":
-        raise WireError(
-            "--api mavsdk is not available in the agent yet", where="--api", why="use pymavlink"
-        )
+    if cfg.api not in ("pymavlink", "mavsdk"):
+        raise WireError("bad --api", where=cfg.api, why="pymavlink or mavsdk")
     if not 0.0 <= cfg.loss < 1.0:
         raise WireError("bad --loss", where=str(cfg.loss), why="0 ≤ P < 1")
     for k in cfg.kills:

@@ -93,6 +93,7 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     fast_keys |= {"tracking_error_m", "formation_error_m", "min_separation_m"}
     fast_keys |= {"planned_min_separation_m", "window_s", "wall_s", "realtime_factor"}
     assert fast_keys <= set(r)
+    assert r["agents"]["autopilot_links"] == ["PymavlinkAutopilot"]  # the default --api
     assert r["neighbour_packets"]["loss"] < 0.05
     assert r["formation_error_m"]["rms"] < 0.15
     assert r["command_latency_ms"]["load"]["p50"] > 0
@@ -114,6 +115,16 @@ async def test_twenty_percent_neighbour_loss_and_a_gcs_restart() -> None:
     assert restart["show_found"], restart
     assert restart["vehicles_found"] == 5, restart
     assert restart["agents_reconnected"] == 5, restart
+    assert not any(r["agents"]["failsafes"].values()), r["agents"]["failsafes"]
+
+
+async def test_agents_fly_through_mavsdk() -> None:
+    """``--api mavsdk``: every agent commands its vehicle through MAVSDK-Python 4.x (it
+    was refused as 'not available in the agent yet', though the agent has it)."""
+    r = await _fly(WireConfig(api="mavsdk", lead_s=6.0))
+    _check_flown(r)
+    assert r["api"] == "mavsdk"
+    assert r["agents"]["autopilot_links"] == ["MavsdkAutopilot"], r["agents"]
     assert not any(r["agents"]["failsafes"].values()), r["agents"]["failsafes"]
 
 

@@ -10,6 +10,7 @@ from urllib.parse import quote
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import Message
 
 from gcs.auth import require_read, require_write
@@ -22,7 +23,7 @@ from gcs.schemas import (
     StartRequest,
     StartResult,
 )
-from gcs.service import GcsService, NotFound
+from gcs.service import GcsService, NotFound, Rejected
 from gcs.store import ShowRecord
 
 router = APIRouter(prefix="/shows", tags=["shows"])
@@ -70,13 +71,27 @@ def _out(rec: ShowRecord, loaded: str | None) -> ShowOut:
     )
 
 
-async def _read_capped(request: Request, cap: int) -> bytes:
+async def _read_capped(request: Request, cap: int, idle_s: float) -> bytes:
     length = request.headers.get("content-length")
     if length is not None and length.isdigit() and int(length) > cap:
         raise HTTPException(413, f"upload larger than the {cap}-byte cap")
     chunks: list[bytes] = []
     total = 0
-    async for chunk in request.stream():
+    stream = request.stream()
+    while True:
+        # uvicorn has no body timeout: a client gone mid-upload (its link dropped, no
+        # FIN) held the request open for ever
+        try:
+            async with asyncio.timeout(idle_s):
+                chunk = await anext(stream, None)
+        except TimeoutError:
+            raise HTTPException(
+                408,
+                f"upload stalled: no data for {idle_s:g} s after {total} bytes",
+                headers={"Connection": "close"},
+            ) from None
+        if chunk is None:
+            break
         total += len(chunk)
         if total > cap:
             raise HTTPException(413, f"upload larger than the {cap}-byte cap")
@@ -95,11 +110,35 @@ async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[byte
         return {"type": "http.request", "body": body, "more_body": False}
 
     replay = Request(request.scope, receive)
-    async with replay.form(max_files=1, max_fields=10, max_part_size=cap) as form:
+    try:
+        form = await replay.form(max_files=1, max_fields=10, max_part_size=cap)
+    except StarletteHTTPException as exc:  # starlette's 400 for a body it cannot parse
+        raise Rejected(
+            "multipart upload unreadable", [_unreadable(f"multipart body: {exc.detail}")]
+        ) from None
+    try:
         f = form.get("file")
         if not isinstance(f, UploadFile):
-            raise HTTPException(422, {"message": "multipart upload needs a 'file' part"})
+            raise Rejected(
+                "multipart upload needs a 'file' part",
+                [_unreadable("multipart upload needs a 'file' part", "file")],
+            )
         return await f.read(), f.filename or "upload"
+    finally:
+        await form.close()
+
+
+def _unreadable(message: str, field: str | None = None) -> dict[str, Any]:
+    return {
+        "severity": "error",
+        "rule": "structure.unreadable",
+        "message": message,
+        "field": field,
+        "drones": [],
+        "t": None,
+        "value": None,
+        "limit": None,
+    }
 
 
 @router.post(
@@ -112,7 +151,7 @@ async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[byte
 )
 async def upload_show(request: Request, svc: Svc, filename: str = "upload.json") -> ShowOut:
     cap = svc.settings.max_upload_bytes
-    body = await _read_capped(request, cap)
+    body = await _read_capped(request, cap, svc.settings.upload_idle_s)
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         body, filename = await _multipart_file(request, body, cap)

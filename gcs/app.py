@@ -5,10 +5,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import math
 import warnings
 from collections.abc import AsyncIterator
+from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
@@ -83,6 +87,12 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(api_fleet.router, prefix="/api/v1")
     mount_dashboard(app)
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own handler echoes each bad input back; a body with 1e400 or NaN
+        # (Python's JSON reader takes both) made that echo unencodable: a 500
+        return JSONResponse({"detail": _finite(jsonable_encoder(exc.errors()))}, 422)
+
     @app.exception_handler(Rejected)
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:
         return JSONResponse({"detail": {"message": exc.message, "findings": exc.findings}}, 422)
@@ -96,6 +106,17 @@ def create_app(settings: Settings) -> FastAPI:
         return JSONResponse({"detail": f"not found: {exc}"}, 404)
 
     return app
+
+
+def _finite(value: Any) -> Any:
+    """``value`` (decoded JSON) with every NaN or infinity written as a string ("inf")."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
 
 
 def _now() -> float:

@@ -83,7 +83,7 @@ class StartRequest(BaseModel):
     at: datetime | None = Field(
         None, description="UTC start time (ISO 8601 with offset), at most 24 h ahead"
     )
-    in_s: Annotated[float, Field(gt=0, le=MAX_START_LEAD_S)] | None = Field(
+    in_s: Annotated[float, Field(gt=0, le=MAX_START_LEAD_S, allow_inf_nan=False)] | None = Field(
         None, description="start in s"
     )
 

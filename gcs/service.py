@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import secrets
 import time
 from collections import OrderedDict
@@ -204,7 +205,7 @@ class GcsService:
         self._assign_ids = {}
         for slot, sysid in plan.assignment.items():
             a = Assignment(
-                id=new_ack_id("load"),
+                id=_assign_ack_id(plan.neighbour_key, slot, sysid),
                 sysid=sysid,
                 show_id=plan.show_id,
                 sha256=rec.sha256,
@@ -288,6 +289,7 @@ class GcsService:
             raise Conflict("start called off: a fleet-wide stop command came in meanwhile")
         plan = await self.plan()
         if plan.show_id != show_id:
+            await self.get(show_id)  # an unknown id is a 404, not "not loaded"
             raise Conflict(f"show {show_id} is not loaded (loaded: {plan.show_id})")
         if await self._started_and_running(plan):
             # A start stands (a double click's second request passes the readiness check
@@ -409,6 +411,17 @@ class GcsService:
             )
             out[sysid] = (Topics.vehicle(sysid, "cmd"), c.encode(), c.id, False)
         return await self.link.deliver(out, s.ack_timeout_s, s.retry_s, cancelled)
+
+
+def _assign_ack_id(neighbour_key: str, slot: int, sysid: int) -> str:
+    """The ack id of one vehicle's assignment: new with every load (each load draws a new
+    neighbour key), the same for the same plan after a restart. A restarted GCS that
+    re-publishes the plan it had with new ids made every agent take it for a new load: on
+    the ground each loaded its show again, in the air each refused it (logged as a refused
+    load) — the embedded broker hands a reconnecting agent its retained show after its
+    assignment. With the same ids an agent answers its earlier answer."""
+    digest = hashlib.sha256(f"{neighbour_key}:{slot}:{sysid}".encode()).hexdigest()
+    return new_ack_id("load", digest[:12])
 
 
 def _problem(text: str) -> dict[str, Any]:

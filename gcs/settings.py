@@ -19,6 +19,9 @@ class Settings:
     open_reads: bool = False
     """Serve GET endpoints and the telemetry socket without the token."""
     max_upload_bytes: int = 64 * 1024 * 1024
+    upload_idle_s: float = 30.0
+    """An upload whose body stops arriving for this long is refused (408), so a client
+    that went away mid-upload (a dropped link) does not hold its request for ever."""
     cors_origins: tuple[str, ...] = ()
     ack_timeout_s: float = 5.0
     """Deadline for every agent to acknowledge a load or a command."""

@@ -166,3 +166,84 @@ async def test_load_racing_delete_is_one_or_the_other(
             else:
                 assert codes == {"POST": 200, "DELETE": 409}
                 assert shows[sid]["loaded"]
+
+
+async def test_non_finite_numbers_in_a_body_are_422(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """``1e400`` and ``NaN`` (Python's JSON reader takes both) in a load or start body: a
+    422 naming the field, as for any bad value. FastAPI's own handler echoed the input
+    back and could not encode it: a 500, with the traceback in the GCS's log."""
+    async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
+        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        cases = [
+            (f"/shows/{sid}/load", b'{"assignment": {"1": 1e400, "2": 2, "3": 3}}', "1"),
+            (f"/shows/{sid}/load", b'{"assignment": {"1": NaN, "2": 2, "3": 3}}', "1"),
+            (f"/shows/{sid}/start", b'{"in_s": NaN}', "in_s"),
+            (f"/shows/{sid}/start", b'{"in_s": 1e400}', "in_s"),
+            (f"/shows/{sid}/start", b'{"in_s": -Infinity}', "in_s"),
+        ]
+        for path, body, field in cases:
+            r = await client.post(path, content=body, headers={"content-type": "application/json"})
+            assert r.status_code == 422, (body, r.status_code, r.text)
+            errors = r.json()["detail"]
+            assert any(e["loc"][-1] == field for e in errors), (body, errors)
+            assert all(isinstance(e["input"], str | dict | int) for e in errors), errors
+        assert (await client.get("/dashboard/plan")).json()["show_id"] is None
+
+
+async def test_malformed_multipart_is_422_with_findings(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A multipart body that does not parse (no boundary, garbage) or has no ``file``
+    part: 422 with a finding like every other unreadable upload (was starlette's bare
+    400 ``Invalid multipart data.``), and nothing stored."""
+    async with make_gcs(any_broker.port) as client:
+        for ctype, body, text in [
+            ("multipart/form-data", b"garbage", "boundary"),
+            ("multipart/form-data; boundary=xyz", b"garbage", "multipart"),
+            (
+                "multipart/form-data; boundary=xyz",
+                b'--xyz\r\nContent-Disposition: form-data; name="other"\r\n\r\n1\r\n--xyz--\r\n',
+                "'file'",
+            ),
+        ]:
+            r = await client.post("/shows", content=body, headers={"content-type": ctype})
+            assert r.status_code == 422, (ctype, body, r.status_code, r.text)
+            findings = r.json()["detail"]["findings"]
+            assert findings
+            assert findings[0]["rule"] == "structure.unreadable"
+            assert text in findings[0]["message"], findings
+        assert (await client.get("/shows")).json() == []
+
+
+async def test_start_of_an_unknown_show_is_404(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """Unknown ids are 404 on every route: a start of one was 409 "not loaded"."""
+    async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
+        r = await client.post("/shows/nope/start", json={"in_s": 20})
+        assert r.status_code == 404, r.text
+        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        r = await client.post(f"/shows/{sid}/start", json={"in_s": 20})
+        assert r.status_code == 409, r.text  # known, but not loaded
+        assert "not loaded" in r.text
+
+
+async def test_stalled_upload_is_refused_not_held(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A body that stops arriving (the client's link dropped mid-upload) gets a 408 once
+    ``upload_idle_s`` passes with no data; it used to hold the request for ever."""
+    stall = asyncio.Event()
+
+    async def body() -> Any:
+        yield b'{"format": "skyform-show/1", '
+        await stall.wait()  # never set: the rest never comes
+
+    async with make_gcs(any_broker.port, upload_idle_s=0.5) as client:
+        async with asyncio.timeout(10):
+            r = await client.post("/shows", content=body())
+        assert r.status_code == 408, r.text
+        assert "stalled" in r.json()["detail"]
+        assert (await client.get("/shows")).json() == []

@@ -5,12 +5,17 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from companion.ground_link import Abort, Land
+from gcs.broker import free_port
+from gcs.settings import BrokerUrl
 from tests.gcs.agents import running_agents
+from tests.gcs.conftest import gcs_client, settings_for
 from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
@@ -75,3 +80,37 @@ async def test_broker_restart(broker: Any, make_gcs: Callable[..., Any]) -> None
         # the retained show is back on the broker (a fresh agent would get it)
         assert (await client.get(f"/shows/{sid}")).json()["loaded"]
         assert json.loads(data)["drones"] == N
+
+
+async def test_embedded_gcs_restart_is_no_new_load(tmp_path: Path) -> None:
+    """``skyform gcs`` as run at the field (embedded broker) restarted mid-show: the plan
+    it re-publishes keeps its assignments' ack ids, so each agent answers its earlier
+    answer instead of taking it for a new load. With fresh ids, the embedded broker's
+    retained show (handed over after the assignment on reconnect) made every agent load
+    its show again, or, in the air, log a refused load."""
+    port = free_port()
+    settings = replace(
+        settings_for(port, tmp_path / "gcs.sqlite"), mqtt=BrokerUrl(port=port, embedded=True)
+    )
+    data = small_show()
+    agents = agents_at_homes(data)
+    async with running_agents(agents, port):
+        async with gcs_client(settings) as client:
+            sid, start_at = await _loaded_and_started(client, data)
+            ids = dict(client._transport.app.state.gcs._assign_ids)
+            assert sorted(ids) == sorted(a.sysid for a in agents)
+        for a in agents:
+            a.phase = "show"  # flying through the restart
+        async with gcs_client(settings) as client:
+            gcs = client._transport.app.state.gcs
+            assert gcs._assign_ids == ids
+            await wait_fleet(client, N, lambda v: v["online"])
+            await asyncio.sleep(1.0)  # the re-published retained messages reach the agents
+            assert all(a.kinds().count("LoadShow") == 1 for a in agents), [
+                a.kinds() for a in agents
+            ]
+            assert all(a.link is not None and a.link._assign_id == ids[a.sysid] for a in agents)
+            plan = await gcs.plan()
+            assert (plan.show_id, plan.start_at) == (sid, start_at)
+            r = await client.post("/fleet/land")
+            assert r.json()["complete"], r.json()

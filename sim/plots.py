@@ -61,13 +61,20 @@ def _scatter(ax: Axes, x: np.ndarray, y: np.ndarray, rgb: np.ndarray, s: float) 
 def plot_rehearsal(
     show: Show, runs: Sequence[tuple[str, RehearsalResult]], path: str | Path
 ) -> Path:
-    """Write the rehearsal figure to ``path`` (PNG); ``runs[0]`` is drawn in the views."""
+    """Write the rehearsal figure to ``path`` (PNG); ``runs[0]`` is drawn in the views.
+
+    The observer row draws the SMDO estimate of the ``smdo-dsc`` run, else of the first
+    run that recorded one (a ``--wire`` run's estimates are on board the agents, NaN in
+    its recording), and is left out when no run has one."""
     name0, res = runs[0]
     instants = show_instants(show)
     n = res.positions.shape[1]
     dot = float(np.clip(2000.0 / max(n, 1), 2.0, 40.0))
-    fig = plt.figure(figsize=(4.2 * len(instants), 12), dpi=100)
-    gs = fig.add_gridspec(4, len(instants), height_ratios=[1, 1, 0.8, 0.8])
+    observed = [(nm, r) for nm, r in runs if r.estimates.size and np.isfinite(r.estimates).any()]
+    obs = next((x for x in observed if x[0] == "smdo-dsc"), observed[0] if observed else None)
+    rows = 4 if obs is not None else 3
+    fig = plt.figure(figsize=(4.2 * len(instants), 12 if obs is not None else 9.6), dpi=100)
+    gs = fig.add_gridspec(rows, len(instants), height_ratios=[1, 1, 0.8, 0.8][:rows])
     for c, t in enumerate(instants):
         k = _frame(res, t)
         p, rgb = res.positions[k], res.colors[k].astype(float)
@@ -88,17 +95,24 @@ def plot_rehearsal(
     ax.set_ylabel("fleet RMS tracking error (m)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    ax = fig.add_subplot(gs[3, :])
-    smdo = next((r for name, r in runs if name == "smdo-dsc"), res)
-    for i, (lab, col) in enumerate(zip("NEU", ("C0", "C1", "C2"), strict=True)):
-        ax.plot(smdo.times, smdo.disturbance[:, i], color=col, lw=1.0, label=f"true {lab}")
-        ax.plot(
-            smdo.times, smdo.estimates[:, 3 + i], color=col, lw=1.0, ls="--", label=f"SMDO ω̂ {lab}"
-        )
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("drone 1 velocity-channel disturbance (m/s²)")
-    ax.legend(fontsize=7, ncol=6)
-    ax.grid(alpha=0.3)
+    if obs is not None:
+        obs_name, smdo = obs
+        ax = fig.add_subplot(gs[3, :])
+        for i, (lab, col) in enumerate(zip("NEU", ("C0", "C1", "C2"), strict=True)):
+            ax.plot(smdo.times, smdo.disturbance[:, i], color=col, lw=1.0, label=f"true {lab}")
+            ax.plot(
+                smdo.times,
+                smdo.estimates[:, 3 + i],
+                color=col,
+                lw=1.0,
+                ls="--",
+                label=f"SMDO ω̂ {lab}",
+            )
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("drone 1 velocity-channel disturbance (m/s²)")
+        ax.set_title(f"observer of the {obs_name} run", fontsize=9)
+        ax.legend(fontsize=7, ncol=6)
+        ax.grid(alpha=0.3)
     fig.suptitle(f"{show.name}: {n} drones", fontsize=11)
     fig.tight_layout()
     out = Path(path)

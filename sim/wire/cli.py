@@ -8,13 +8,17 @@ import json
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from shared.errors import ConfigError, SkyformError
 from shared.importers import Imported
 from shared.show.model import Limits
+from sim.show_files import write_output
 from sim.wire.config import WireConfig
 from sim.wire.faults import check_fault_times, parse_clock_offset, parse_kill
+
+if TYPE_CHECKING:
+    from sim.rehearsal import RehearsalResult
 
 __all__ = ["WIRE_REALTIME_MAX", "add_wire_args", "format_wire", "run_wire_cli"]
 
@@ -46,6 +50,25 @@ def add_wire_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+# Fast-rehearsal options a --wire run cannot honour (it flies the agents' own smdo-dsc on
+# the SITL's multirotor, with the SITL's true states): each was silently ignored.
+_FAST_ONLY = (
+    ("compare", False, "--compare", "the four controllers are compared in the fast rehearsal"),
+    ("controller", "smdo-dsc", "--controller", "the agents fly smdo-dsc"),
+    ("plant", "multirotor", "--plant", "the SITL's vehicles are multirotors"),
+    ("sensor", "none", "--sensor", "the SITL reports its true states"),
+    ("latency", None, "--latency", "the SITL reports its true states"),
+)
+
+
+def _refuse_fast_only(args: argparse.Namespace) -> None:
+    for attr, default, flag, why in _FAST_ONLY:
+        if getattr(args, attr, default) != default:
+            raise ConfigError(
+                f"{flag} is a fast-rehearsal option", where=flag, why=f"{why}; add --fast"
+            )
+
+
 def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> WireConfig:
     """The run's configuration, every option checked (``duration_s``: the show's, for
     the fault times); a ConfigError names the first bad one, before anything starts."""
@@ -55,6 +78,7 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
         raise ConfigError("bad worker count", where="--workers", why="1..32")
     if not 2.0 <= args.lead <= 120.0:
         raise ConfigError("bad lead time", where="--lead", why="2..120 s")
+    _refuse_fast_only(args)
     kills = tuple(parse_kill(k) for k in args.kill_agent)
     if duration_s is not None:
         check_fault_times(kills, args.restart_gcs, duration_s)
@@ -115,7 +139,8 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     # background job): the children live in their own sessions and never see it.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        report = asyncio.run(run_wire(show, text, cfg))
+        results: dict[str, RehearsalResult] = {}
+        report = asyncio.run(run_wire(show, text, cfg, results))
     except KeyboardInterrupt:
         print("skyform rehearse: interrupted", file=sys.stderr)
         return 130
@@ -137,8 +162,16 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
                 raise SkyformError(
                     "cannot write the output", where=args.json, why=str(exc)
                 ) from None
-    if args.plot:
-        _plot(report, args.plot)
+    if args.plot and "wire" in results:
+        from sim.plots import plot_rehearsal
+
+        runs = [(name, results[name]) for name in ("wire", "fast") if name in results]
+        write_output(args.plot, lambda: plot_rehearsal(show, runs, args.plot))
+    if getattr(args, "animate", None) and "wire" in results:
+        from sim.plots import animate_rehearsal
+
+        flown = results["wire"]
+        write_output(args.animate, lambda: animate_rehearsal(show, flown, args.animate))
     if report["interrupted"]:
         return 130
     # judge_wire fails a run that did not fly or left a vehicle up: the verdict says it all
@@ -171,31 +204,6 @@ def judge_wire(report: dict[str, Any], limits: Limits) -> dict[str, Any]:
     if report.get("interrupted"):
         v = {**v, "pass": False, "findings": ["interrupted", *v["findings"]]}
     return v
-
-
-def _plot(report: dict[str, Any], path: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    cmp = report.get("fast_comparison", {}).get("airborne_tracking_error_m", {})
-    names = ["wire", "fast"]
-    vals = [cmp.get(k, {}).get("rms", 0.0) * 100 for k in names]
-    p95 = [cmp.get(k, {}).get("p95", 0.0) * 100 for k in names]
-    ax.bar([0, 1], vals, width=0.35, label="rms")
-    ax.bar([0.4, 1.4], p95, width=0.35, label="p95")
-    ax.set_xticks([0.2, 1.2], names)
-    ax.set_ylabel("airborne tracking error [cm]")
-    ax.set_title(f"{report['show']}: --wire vs fast")
-    ax.legend()
-    try:
-        fig.savefig(path, dpi=100)
-    except OSError as exc:
-        raise SkyformError("cannot write the plot", where=path, why=str(exc)) from None
-    finally:
-        plt.close(fig)
 
 
 def _cm(d: dict[str, float] | None) -> str:

@@ -12,6 +12,7 @@ import numpy as np
 from sim.wire.report import Track, airborne_errors, score_track
 
 if TYPE_CHECKING:
+    from sim.rehearsal import RehearsalResult
     from sim.wire.orchestrator import _Run
 
 __all__ = ["collect"]
@@ -185,6 +186,7 @@ def collect(
         "cores_busy": round(sum(split.values()) / flight_s, 3),
         "per_drone_ms_per_s": {k: round(v / flight_s / n * 1e3, 3) for k, v in split.items()},
     }
+    run.results["wire"] = _flown(run, tr)
     if cfg.compare_fast:
         report["fast_comparison"] = _compare_fast(run, tr, dead, report)
     report["events"] = [
@@ -262,6 +264,35 @@ def _rms(x: np.ndarray) -> float | None:
     return round(float(np.sqrt(np.mean(x * x))), 4) if x.size else None
 
 
+def _flown(run: _Run, tr: Track) -> RehearsalResult:
+    """The flown paths (0..duration, show frame) as the fast rehearsal records its own,
+    for the same plot. The agents' observer estimates are on board, not in the SITL's
+    states: those rows are NaN (unknown), and the plot draws the observer from a run
+    that has them."""
+    from sim.rehearsal import RehearsalResult
+
+    cs = run.cs
+    keep = (tr.t >= 0) & (tr.t <= cs.duration)
+    t = tr.t[keep].astype(np.float64)
+    pos = tr.pos[keep].astype(np.float32)
+    planned = cs.sample(t).pos.astype(np.float32) if t.size else np.zeros_like(pos)
+    err = np.linalg.norm(pos.astype(np.float64) - planned, axis=-1)
+    rms_t = np.sqrt(np.mean(err * err, axis=1)) if t.size else np.zeros(0)
+    colors = cs.colors(t) if t.size else np.zeros((0, run.n, 3), dtype=np.uint8)
+    nan = np.full((t.size, 3), np.nan)
+    return RehearsalResult(
+        report={},
+        times=t,
+        positions=pos,
+        planned=planned,
+        colors=colors,
+        tracking_rms_t=rms_t,
+        estimates=np.full((t.size, 6), np.nan),
+        disturbance=nan,
+        air=nan.copy(),
+    )
+
+
 def _compare_fast(
     run: _Run, tr: Track, dead: dict[int, float], report: dict[str, Any]
 ) -> dict[str, Any]:
@@ -279,6 +310,7 @@ def _compare_fast(
         ),
     )
     wall = time.perf_counter() - t0
+    run.results["fast"] = fast
     fr = fast.report
     cs = run.cs
     keep = (tr.t >= 0) & (tr.t <= cs.duration)

@@ -16,7 +16,7 @@ import tempfile
 import time
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs import BrokerUrl, free_port, parse_mqtt
 from shared.errors import SkyformError
@@ -27,6 +27,9 @@ from sim.wire.config import WireConfig, default_workers, show_params
 from sim.wire.faults import check_fault_times
 from sim.wire.gcs_host import GcsHost
 from sim.wire.procs import Child, ChildError
+
+if TYPE_CHECKING:
+    from sim.rehearsal import RehearsalResult
 
 __all__ = ["WireError", "run_wire"]
 
@@ -53,6 +56,8 @@ class _Run:
         self.interrupted = False
         self.refused: dict[str, Any] | None = None
         self.gcs_down_s = 0.0
+        # The flown and the fast rehearsal's recordings ("wire", "fast"), for the plot.
+        self.results: dict[str, RehearsalResult] = {}
 
     def say(self, msg: str) -> None:
         self.events.append({"utc": time.time(), "msg": msg})
@@ -60,8 +65,17 @@ class _Run:
             self.cfg.progress(msg)
 
 
-async def run_wire(show: Show, text: bytes, cfg: WireConfig | None = None) -> dict[str, Any]:
-    """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack."""
+async def run_wire(
+    show: Show,
+    text: bytes,
+    cfg: WireConfig | None = None,
+    results: dict[str, RehearsalResult] | None = None,
+) -> dict[str, Any]:
+    """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack.
+
+    ``results``, when given, receives the recordings the plot draws: ``"wire"`` (the
+    flown paths from the SITL's true states, show frame, 0..duration) and ``"fast"``
+    (the fast rehearsal of the same show and seed)."""
     cfg = cfg or WireConfig()
     if cfg.speedup != 1.0:
         raise WireError(
@@ -88,7 +102,11 @@ async def run_wire(show: Show, text: bytes, cfg: WireConfig | None = None) -> di
             work = cfg.workdir
             work.mkdir(parents=True, exist_ok=True)
         run = _Run(show, text, cfg, work)
-        return await _fly(run)
+        try:
+            return await _fly(run)
+        finally:
+            if results is not None:
+                results.update(run.results)
 
 
 @contextlib.asynccontextmanager

@@ -4,6 +4,7 @@ the per-agent figures the workers report, as collect() reads them)."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -76,3 +77,32 @@ def test_the_report_prints_neighbour_loss_as_a_percentage() -> None:
         _links({**nb, "loss": 0.0, "injected_loss": 0.0}) == "0.0% lost of 1000 sent (injected 0%)"
     )
     assert _links({"sent": 0, "loss": None, "injected_loss": 0.0}) == "none sent (no neighbours)"
+
+
+def test_a_recording_without_observer_estimates_is_drawn_without_that_row(tmp_path: Path) -> None:
+    """A --wire recording has no observer estimates (they are on board the agents): the
+    plot draws the views and the tracking error, and no observer row of NaN."""
+    from PIL import Image
+
+    from sim.plots import plot_rehearsal
+    from sim.rehearsal import RehearsalResult
+    from sim.show_files import load_show
+
+    show = load_show(Path(__file__).with_name("short-5.json"))
+    t = np.linspace(0.0, 16.0, 81)
+    pos = np.zeros((t.size, 5, 3), dtype=np.float32)
+    pos[:, :, 1] = np.arange(5) * 2.0
+    flown = RehearsalResult(
+        report={},
+        times=t,
+        positions=pos,
+        planned=pos.copy(),
+        colors=np.full((t.size, 5, 3), 255, dtype=np.uint8),
+        tracking_rms_t=np.full(t.size, 0.05),
+        estimates=np.full((t.size, 6), np.nan),
+        disturbance=np.full((t.size, 3), np.nan),
+        air=np.full((t.size, 3), np.nan),
+    )
+    out = plot_rehearsal(show, [("wire", flown)], tmp_path / "w.png")
+    with Image.open(out) as im:
+        assert im.size == (1260, 960)  # three rows (9.6 in at 100 dpi), not four (12 in)

@@ -75,7 +75,8 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
     before = _wire_processes()
     env = dict(os.environ, MAVLINK20="1")
-    args = f"--lead 6 --json {out}"
+    png = tmp_path / "flown.png"
+    args = f"--lead 6 --json {out} --plot {png}"
     proc = subprocess.run(
         ["make", "-s", "rehearse", f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
         cwd=ROOT,
@@ -94,6 +95,12 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     fast_keys |= {"planned_min_separation_m", "window_s", "wall_s", "realtime_factor"}
     assert fast_keys <= set(r)
     assert r["agents"]["autopilot_links"] == ["PymavlinkAutopilot"]  # the default --api
+    # The flown swarm drawn as the fast rehearsal draws its own (it was a bar chart of two
+    # RMS figures): views, tracking over time for wire and fast, the fast run's observer.
+    from PIL import Image
+
+    with Image.open(png) as im:
+        assert im.size == (1260, 1200), im.size  # four rows: the fast run has its observer
     assert r["neighbour_packets"]["loss"] < 0.05
     assert r["formation_error_m"]["rms"] < 0.15
     assert r["command_latency_ms"]["load"]["p50"] > 0
@@ -248,6 +255,12 @@ WIRE_BAD_INPUT = [
     (["--kill-agent", "2@100"], "fault outside the show at --kill-agent 2@100"),
     (["--restart-gcs", "nan"], "fault outside the show at --restart-gcs nan"),
     (["--restart-gcs", "inf"], "fault outside the show at --restart-gcs inf"),
+    # fast-rehearsal options that --wire ignored without a word
+    (["--compare"], "--compare is a fast-rehearsal option at --compare"),
+    (["--controller", "pd"], "--controller is a fast-rehearsal option"),
+    (["--plant", "seed"], "--plant is a fast-rehearsal option"),
+    (["--sensor", "gps"], "--sensor is a fast-rehearsal option"),
+    (["--latency", "0.1"], "--latency is a fast-rehearsal option"),
 ]
 
 

@@ -5,7 +5,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
+from collections.abc import Iterator
 from types import TracebackType
+from typing import Any
 
 from amqtt.broker import Broker
 
@@ -40,6 +42,42 @@ def _port_taken(host: str, port: int) -> bool:
     return bind_error(host, port) is not None
 
 
+class _Subscriptions(dict[str, list[tuple[Any, int]]]):
+    """amqtt's topic filter → subscribers table, walked over a snapshot: amqtt awaits
+    inside its loops over it (a reconnecting client's retained messages, each broadcast's
+    topic filtering), and another client subscribing meanwhile raised "dictionary changed
+    size during iteration", which dropped the connecting client (agents reconnecting
+    together after a GCS restart)."""
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(super().keys()))
+
+    def items(self) -> Any:
+        return list(super().items())
+
+
+class _Broker(Broker):  # type: ignore[misc]  # amqtt ships no type information
+    """amqtt 0.12.1's Broker with its reconnect path mended (constraints.txt pins it)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._subscriptions = _Subscriptions()
+
+    async def _publish_retained_messages_for_subscription(
+        self, subscription: tuple[str, int], session: Any
+    ) -> None:
+        # On a session's reconnect amqtt offers it the retained messages of every filter
+        # any client subscribed to (an agent got every vehicle's assignment and every
+        # show): only the session's own filters, at the QoS it asked for.
+        topic_filter = subscription[0]
+        subs = self._subscriptions.get(topic_filter, ())
+        mine = [q for s, q in subs if s.client_id == session.client_id]
+        if mine:
+            await super()._publish_retained_messages_for_subscription(
+                (topic_filter, max(mine)), session
+            )
+
+
 class EmbeddedBroker:
     """``async with EmbeddedBroker(port=0) as b: ... b.port`` (0 picks a free port)."""
 
@@ -56,7 +94,7 @@ class EmbeddedBroker:
                 why="another broker (a system Mosquitto holds 1883) or program uses it; "
                 "pick another with --mqtt-port",
             )
-        self._broker = Broker(
+        self._broker = _Broker(
             {
                 "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}"}},
                 "plugins": {

@@ -271,6 +271,12 @@ class MqttLink(CommandQueue):
             if c.at_utc is None:
                 await self.ack(c.id, False, "start without at_utc")
                 return
+            loaded = self._loaded[0] if self._loaded else None
+            if c.show_id is not None and c.show_id != loaded:
+                # A start names the show it starts: never fly another one (a GCS whose
+                # load every vehicle refused believed the new show loaded).
+                await self.ack(c.id, False, f"start of show {c.show_id}, loaded: {loaded}")
+                return
             self._queue.put_nowait(StartAt(c.id, c.at_utc))
         else:
             cmd: GroundCommand
@@ -293,6 +299,7 @@ class MqttLink(CommandQueue):
             return
         if self._loaded == (a.show_id, a.sha256, a.slot, a.neighbour_key):
             self._assignment = a
+            self._seen.add(a.id)  # or the retained show that follows queued a second load
             await self.ack(a.id, True, "already loaded")
             return
         self._assignment = a

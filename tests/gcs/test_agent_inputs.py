@@ -72,3 +72,54 @@ async def test_malformed_ground_messages_are_ignored(any_broker: Any) -> None:
     assert ack["id"] == "ok"
     assert ack["ok"] is True
     assert agent.kinds() == ["Hold"]  # the good command, and nothing from the bad ones
+
+
+async def _acks(gcs: aiomqtt.Client, want: int) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    async with asyncio.timeout(10):
+        async for msg in gcs.messages:
+            if str(msg.topic).endswith("/ack"):
+                out.append(json.loads(bytes(msg.payload)))  # type: ignore[arg-type]
+                if len(out) == want:
+                    break
+    return out
+
+
+async def test_a_start_of_another_show_is_refused_and_a_repeat_assignment_loads_once(
+    any_broker: Any,
+) -> None:
+    """(1) A start names its show: the agent refuses one for a show it has not loaded
+    (a GCS whose load every vehicle refused believed the new show loaded). (2) The same
+    plan under a new ack id is answered 'already loaded', and the retained show that
+    follows it no longer queues a second load."""
+    import time
+
+    from shared.fleet_protocol import ShowBlob
+
+    agent = SimAgent(7, (0.0, 0.0, 0.0))
+    blob = ShowBlob(show_id="s1", sha256=SHA, show={"format": "skyform-show/1"})
+    async with (
+        running_agents([agent], any_broker.port),
+        aiomqtt.Client("127.0.0.1", any_broker.port) as gcs,
+    ):
+        await gcs.subscribe(Topics.vehicle(7, "ack"))
+        await gcs.publish(Topics.show("s1"), blob.encode(), qos=1, retain=True)
+        await gcs.publish(Topics.vehicle(7, "assign"), _assign(), qos=1, retain=True)
+        (loaded,) = await _acks(gcs, 1)
+        assert (loaded["id"], loaded["ok"]) == ("a1", True)
+        at = time.time() + 60
+        other = Command(id="st-other", kind="start", show_id="s2", at_utc=at)
+        mine = Command(id="st-mine", kind="start", show_id="s1", at_utc=at)
+        await gcs.publish(Topics.vehicle(7, "cmd"), other.encode(), qos=1)
+        await gcs.publish(Topics.vehicle(7, "cmd"), mine.encode(), qos=1)
+        refused, started = await _acks(gcs, 2)
+        assert (refused["id"], refused["ok"]) == ("st-other", False)
+        assert refused["detail"] == "start of show s2, loaded: s1"
+        assert (started["id"], started["ok"]) == ("st-mine", True)
+        # the same plan again under a new id, then its show re-published (a GCS restart)
+        await gcs.publish(Topics.vehicle(7, "assign"), _assign(id="a2"), qos=1, retain=True)
+        (again,) = await _acks(gcs, 1)
+        assert (again["id"], again["ok"], again["detail"]) == ("a2", True, "already loaded")
+        await gcs.publish(Topics.show("s1"), blob.encode(), qos=1, retain=True)
+        await asyncio.sleep(1.0)
+    assert agent.kinds() == ["LoadShow", "StartAt"], agent.kinds()

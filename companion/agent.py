@@ -55,6 +55,9 @@ GcsPolicy = Literal["continue", "hold", "land"]
 
 
 _FLYING = StateFlags.ARMED | StateFlags.AIRBORNE
+# Phases in which the agent flies the vehicle (or waits on the autopilot's own hold,
+# land or return): an autopilot found in a pilot's stick mode there was taken over.
+_PILOT_WATCH = (Phase.TAKEOFF, Phase.SHOW, Phase.HOLD, Phase.LANDING, Phase.RTL)
 _FLYING_SHOW = _FLYING | StateFlags.IN_SHOW
 
 
@@ -217,7 +220,12 @@ class Agent:
         self._land_at: float | None = None
         self._land_asked: float | None = None  # when a land was last sent (monotonic)
         self._armed_seen = False  # the autopilot reported armed since this flight's arm
+        # A pilot took the vehicle over (the autopilot in a stick mode): the agent sends it
+        # nothing more (no setpoint, land, hold or offboard) until the GCS commands it.
+        self._pilot = False
         self._tasks: set[asyncio.Task[object]] = set()
+        self.interrupted = ""  # the signal that stopped the run ("" when none did)
+        self._stand_down: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
         self._seen_seq = 0  # the last position sample the controller used
@@ -277,6 +285,13 @@ class Agent:
                     tg.create_task(self._status_loop(), name="status"),
                 ]
                 await self._done.wait()
+                if self.interrupted:
+                    # Stopped from outside (Ctrl-C, SIGTERM): nothing of the run may
+                    # command the vehicle any more, then it is landed if it flies.
+                    for t in tasks[1:] + list(self._tasks):
+                        t.cancel()
+                    self._stand_down = tg.create_task(self._land_on_stop(), name="stop")
+                    await asyncio.wait({self._stand_down})
                 for t in tasks + list(self._tasks):
                     t.cancel()
         finally:
@@ -293,6 +308,46 @@ class Agent:
 
     def stop(self) -> None:
         self._done.set()
+
+    def interrupt(self, why: str) -> None:
+        """Stop the run from outside (``skyform agent`` on SIGINT / SIGTERM): a vehicle in
+        the air is commanded to land first (it was left streaming nothing, so PX4 held
+        and ArduCopter hovered in GUIDED until its battery failsafe; and SIGTERM, the way
+        a service manager stops the agent, ended the process with both logs empty).
+        A second call gives up waiting for the land's acknowledgement."""
+        if self.interrupted:
+            if self._stand_down is not None:
+                self._stand_down.cancel()
+            return
+        log.warning("%s: stopping", why)
+        self.interrupted = why
+        self._done.set()
+
+    async def _land_on_stop(self) -> None:
+        phase, tel = self.life.phase, self.fc.telemetry
+        why = f"stopped by {self.interrupted} in {phase}"
+        airborne = phase in (Phase.ARMED, Phase.TAKEOFF, Phase.SHOW, Phase.HOLD) or (
+            phase is Phase.PREFLIGHT and tel.armed
+        )
+        if phase is Phase.LANDING and tel.mode != "land":
+            airborne = True  # the show-end land not taken yet
+        if self._pilot or phase is Phase.RTL or not airborne:
+            # On the ground, returning home on its own, or flown by a pilot: left as is.
+            log.warning("%s: the vehicle is left as it is", why)
+            return
+        self._flag(f"{why}: landing")
+        if phase is not Phase.PREFLIGHT:
+            self.life.fire(Event.LAND, self.mono(), why)
+        if not self.fc.link_ok():
+            log.error("%s: no flight-controller link to land on", why)
+            return
+        try:
+            async with asyncio.timeout(3.0):
+                ok = await self.fc.land()
+        except TimeoutError:
+            ok = False
+        if not ok:
+            log.error("%s: the land was not acknowledged", why)
 
     def _spawn(self, coro: Coroutine[object, object, object], name: str) -> None:
         assert self._tg is not None
@@ -349,6 +404,8 @@ class Agent:
             self.show.start_utc = None
             self.life.fire(Event.ABORT, now, f"{START_CANCELLED} ({type(cmd).__name__.lower()})")
             return START_CANCELLED
+        if isinstance(cmd, Hold | Land | Abort | Rtl):
+            self._pilot = False  # the operator's own command: the agent flies it again
         if isinstance(cmd, Hold):
             await self._hold("commanded")
         elif isinstance(cmd, Land | Abort):
@@ -564,15 +621,29 @@ class Agent:
             if still(Phase.ARMED):
                 await self._land("takeoff refused")
             return
+        # A pilot's stick mode once the takeoff has shown (a pad left in position mode
+        # reads "manual" until the autopilot's takeoff mode shows): a pilot took over.
+        auto_seen = False
+
+        def piloted() -> bool:
+            nonlocal auto_seen
+            mode = self.fc.telemetry.mode
+            auto_seen = auto_seen or mode in ("takeoff", "guided", "hold")
+            return auto_seen and mode == "manual"
+
         try:
             async with asyncio.timeout(self.cfg.takeoff_timeout_s):
-                while still(Phase.ARMED):
+                while still(Phase.ARMED) and not piloted():
                     st = self.own_state()
                     if st is not None and st[0][2] >= alt - 0.3:
                         break
                     await asyncio.sleep(0.05)
         except TimeoutError:
-            await self._land("takeoff timeout")
+            if self.fc.telemetry.mode != "manual":
+                await self._land("takeoff timeout")
+                return
+        if still(Phase.ARMED) and (piloted() or self.fc.telemetry.mode == "manual"):
+            self._pilot_took_over(now())
             return
         if not still(Phase.ARMED):
             return  # landed, held or sent home meanwhile: that command flies it now
@@ -663,6 +734,8 @@ class Agent:
             # A hold, land or RTL came while the mode change was in flight (its acks
             # wait, its resends follow): the autopilot may have taken offboard after
             # that command. Say it again, or it sits in offboard with no setpoints.
+            if self._pilot:
+                return  # a pilot's mode took over meanwhile: the next tick stands off
             log.warning("%s while entering offboard: sent again", phase)
             if phase is Phase.HOLD:
                 await self.fc.hold()
@@ -722,7 +795,7 @@ class Agent:
             if self.cfg.exit_when_landed:
                 self._done.set()
             return
-        if self._land_at is not None and now >= self._land_at:
+        if self._land_at is not None and now >= self._land_at and not self._pilot:
             self._land_at = None
             await self._land(self.failsafe or "hold then land")
         # FC link loss and recovery.
@@ -743,8 +816,11 @@ class Agent:
                 self.life.fire(Event.RTL, now, "autopilot in rtl after link loss")
             elif tel.mode == "land" and self.life.flying:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
-            elif phase in (Phase.TAKEOFF, Phase.SHOW):
-                self._offboard_pending = True
+            elif phase in (Phase.TAKEOFF, Phase.SHOW) and tel.mode != "manual":
+                self._offboard_pending = True  # (a pilot's mode: taken over, below)
+        if tel.mode == "manual" and not self._pilot and self.life.phase in _PILOT_WATCH:
+            self._pilot_took_over(now)
+            return
         if self.life.phase in (Phase.ARMED, Phase.TAKEOFF, Phase.SHOW):
             if tel.armed:
                 self._armed_seen = True
@@ -768,7 +844,9 @@ class Agent:
             phase in (Phase.TAKEOFF, Phase.SHOW) and ts is None
         ):
             # Not tracking the show, but in the air (or about to be): the battery and
-            # the ground link are still watched.
+            # the ground link are still watched (not under a pilot: the pilot flies it).
+            if self._pilot:
+                return
             if not self._low_battery() and phase is not Phase.RTL:
                 await self._ground_link_check(now)
             return
@@ -839,6 +917,24 @@ class Agent:
             abs(tel.pos_ned[2]) < self.cfg.ground_alt_m
             and math.hypot(*tel.vel_ned) < self.cfg.ground_speed
         )
+
+    def _pilot_took_over(self, now: float) -> None:
+        """The autopilot is in a pilot's stick mode (position, altitude, stabilised, …),
+        which neither the agent nor an autopilot failsafe selects: a pilot took the
+        vehicle over (a GCS mode change, the RC mode switch). The agent had gone on
+        streaming ignored setpoints, then sent its show-end NAV_LAND (or, landing, its
+        land again every 3 s) and pulled the vehicle out of the pilot's hands. Now it
+        stands off: no setpoint or command, the failsafe reported, landed once the
+        vehicle is on the ground and disarmed. A GCS hold / land / RTL is obeyed again."""
+        phase = self.life.phase
+        reason = f"pilot took control in {phase} (autopilot in a manual mode): agent stands off"
+        self._flag(reason)
+        self._pilot = True
+        self._land_at = None
+        self._offboard_pending = False
+        self._streaming_since = None
+        if phase is not Phase.HOLD:
+            self.life.fire(Event.HOLD, now, reason)  # the phase only: nothing is sent
 
     def _disarmed(self, now: float) -> None:
         """The vehicle disarmed while the agent flew it (the autopilot's auto-disarm, a

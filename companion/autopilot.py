@@ -54,7 +54,9 @@ class Telemetry:
     pos_seq: int = 0  # position samples received (0: this back end does not count them)
     pos_stamp: float | None = None  # the sample's own time [s] (autopilot time_boot_ms)
     armed: bool = False
-    mode: str = ""  # flavour-neutral: "guided", "hold", "land", "rtl", "takeoff", "other"
+    # flavour-neutral: "guided", "hold", "land", "rtl", "takeoff", "manual" (a pilot's
+    # stick mode: position, altitude, stabilised, acro, ArduCopter LOITER), "other"
+    mode: str = ""
     landed: bool | None = None  # EXTENDED_SYS_STATE on ground (None: unknown)
     battery: float | None = None  # remaining 0..1
     gps_ok: bool = False

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import logging
 import math
+import signal
 import time
 from datetime import datetime
 from pathlib import Path
@@ -198,7 +199,23 @@ async def _run(agent: Agent) -> int:
             where=f"--bind {host}:{port}",
             why=getattr(exc, "strerror", None) or str(exc),
         ) from None
-    return await agent.run()
+    # Ctrl-C and SIGTERM (how a service manager stops it) end the run through the agent:
+    # a flying vehicle is landed, the logs are flushed and closed; a second one hurries.
+    loop = asyncio.get_running_loop()
+    signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
+    try:
+        for sig in signals:
+            loop.add_signal_handler(sig, agent.interrupt, sig.name)
+    except (ValueError, RuntimeError, NotImplementedError):  # not the main thread
+        signals = ()
+    try:
+        code = await agent.run()
+    finally:
+        for sig in signals:
+            loop.remove_signal_handler(sig)
+    if agent.interrupted:
+        return 128 + int(signal.Signals[agent.interrupted])
+    return code
 
 
 def _fc_error(url: str, exc: BaseException) -> ConfigError:

@@ -33,12 +33,16 @@ log = logging.getLogger("skyform.agent")
 LINK_TIMEOUT_S = 1.5  # no position update for this long: the link is lost
 POSITION_RATE_HZ = 50.0
 # mavsdk.plugins.telemetry.FlightMode values → the flavour-neutral names of Telemetry.mode
-_MODES = {7: "guided", 3: "hold", 6: "land", 5: "rtl", 2: "takeoff"}
+# (MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED, RATTITUDE: a pilot's stick modes, "manual")
+_MODES = {7: "guided", 3: "hold", 6: "land", 5: "rtl", 2: "takeoff"} | dict.fromkeys(
+    range(9, 15), "manual"
+)
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # LandedState; 0 (unknown) → None
 
 
 def mode_name(flight_mode: int) -> str:
-    """MAVSDK ``FlightMode`` → "guided" / "hold" / "land" / "rtl" / "takeoff" / "other"."""
+    """MAVSDK ``FlightMode`` → "guided" / "hold" / "land" / "rtl" / "takeoff" / "manual" /
+    "other"."""
     return _MODES.get(int(flight_mode), "other")
 
 

@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import os
+import socket
 import time
 from collections.abc import Callable
 from types import TracebackType
@@ -60,18 +61,44 @@ STREAM_RATES_HZ: dict[int, float] = {
 # Velocity only (ignore position, acceleration, yaw rate); yaw used (see README, yaw policy).
 VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
 LED_VALUE_NAME = "LED_RGB"  # NAMED_VALUE_INT the vehicle reports its LED colour in, 0xRRGGBB
-_APM_MODES = {4: "guided", 5: "hold", 17: "hold", 6: "rtl", 9: "land"}
+# "manual": a mode the pilot flies on the sticks, which neither the agent nor an
+# autopilot failsafe ever selects (ArduCopter STABILIZE, ACRO, ALT_HOLD, LOITER, DRIFT,
+# SPORT, FLIP, AUTOTUNE, POSHOLD, FLOWHOLD, ZIGZAG, TURTLE; the agent's hold is BRAKE):
+# the autopilot found in one means a pilot took the vehicle over (see Agent._tick).
+_APM_MODES = {4: "guided", 17: "hold", 6: "rtl", 9: "land"} | dict.fromkeys(
+    (0, 1, 2, 5, 11, 13, 14, 15, 16, 22, 24, 28), "manual"
+)
 _PX4_MODES = {(6, 0): "guided", (4, 3): "hold", (4, 5): "rtl", (4, 6): "land", (4, 2): "takeoff"}
+# PX4 main modes MANUAL, ALTCTL, POSCTL (and its ORBIT), ACRO, STABILIZED, RATTITUDE.
+_PX4_MANUAL = frozenset((1, 2, 3, 5, 7, 8))
 
 
 def decode_mode(flavour: Flavour | None, custom_mode: int) -> str:
-    """HEARTBEAT.custom_mode → "guided" / "hold" / "land" / "rtl" / "takeoff" / "other"."""
+    """HEARTBEAT.custom_mode → "guided" / "hold" / "land" / "rtl" / "takeoff" /
+    "manual" (a pilot's stick mode) / "other"."""
     if flavour is Flavour.ARDUPILOT:
         return _APM_MODES.get(custom_mode, "other")
     if flavour is Flavour.PX4:
         main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        if main in _PX4_MANUAL:
+            return "manual"
         return _PX4_MODES.get((main, sub if main == 4 else 0), "other")
     return "other"
+
+
+async def resolve_udp(host: str, port: int, timeout_s: float = 5.0) -> tuple[str, int]:
+    """``host`` as the IPv4 address a UDP socket sends to, resolved once, here: a name
+    handed to ``sendto`` was looked up again on every datagram (a blocking DNS query in
+    the control loop), and one that does not resolve was dropped in silence, read as a
+    flight controller that never answered. OSError (gaierror, TimeoutError) when it
+    does not resolve."""
+    loop = asyncio.get_running_loop()
+    async with asyncio.timeout(timeout_s):
+        infos = await loop.getaddrinfo(host, port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+    if not infos:
+        raise OSError(f"{host} has no IPv4 address")
+    addr = infos[0][4]
+    return str(addr[0]), int(addr[1])
 
 
 class PymavlinkAutopilot:
@@ -119,7 +146,7 @@ class PymavlinkAutopilot:
     async def __aenter__(self) -> PymavlinkAutopilot:
         u = self.url
         if u.scheme == "udpout":
-            self._peer = (u.host, u.port)
+            self._peer = await resolve_udp(u.host, u.port)
             self._transport = UdpSocket.bind("0.0.0.0", 0, self._on_datagram)
         elif u.scheme == "udpin":
             self._transport = UdpSocket.bind(u.host, u.port, self._on_datagram)

@@ -97,3 +97,34 @@ def test_a_taken_port_is_a_clean_error(which: str, capsys: pytest.CaptureFixture
         assert f"cannot bind the neighbour socket at --bind 127.0.0.1:{port}" in err
     else:
         assert f"cannot open the flight-controller link at {fc}" in err
+
+
+def test_an_fc_host_that_does_not_resolve_is_a_clean_error(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """It was handed to sendto on every datagram and dropped in silence there: the agent
+    waited 15 s, refused its start for "no flight-controller link" and exited 1."""
+    fc = "udpout://no-such-host.invalid:14540"
+    args = ["agent", "--sysid", "1", "--fc", fc, "--bind", "127.0.0.1:0"]
+    code = main([*args, "--show", "shows/default.json", "--slot", "1", "--start-at", "+60"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert f"cannot open the flight-controller link at {fc}" in err
+
+
+async def test_an_fc_host_name_is_resolved_once() -> None:
+    """A name in udpout:// is looked up when the link opens, not by each sendto (a
+    blocking DNS query per setpoint in the control loop)."""
+    from companion.autopilot import parse_fc_url
+    from companion.pymavlink_fc import PymavlinkAutopilot
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as fc:
+        fc.bind(("127.0.0.1", 0))
+        fc.settimeout(2.0)
+        port = fc.getsockname()[1]
+        async with PymavlinkAutopilot(parse_fc_url(f"udpout://localhost:{port}"), 1) as ap:
+            assert ap._peer == ("127.0.0.1", port)
+            ap.send_velocity((0.0, 0.0, 0.0), 0.0)
+            data, _ = fc.recvfrom(512)
+        assert data[0] == 0xFD  # a MAVLink 2 frame arrived

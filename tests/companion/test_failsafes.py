@@ -458,3 +458,45 @@ async def test_lost_gcs_land_lands_once_with_no_setpoint_after_it(rig: Rig, phas
     assert [tr.event for tr in agent.life.history].count("land") == 1
     assert agent.failsafe == "ground link lost"
     assert phase_of(agent) is Phase.LANDING
+
+
+async def test_a_pilot_mode_while_landing_is_not_landed_again(rig: Rig) -> None:
+    """Landing at the show's end, a pilot switches to position mode: the agent sent its
+    land again every 3 s (the "autopilot not landing" retry), taking the vehicle back
+    from the pilot each time. Now it stands off, and still sees the touchdown."""
+    agent, fake, clocks, _ = rig
+    agent.life.phase = Phase.LANDING
+    agent._land_asked = clocks.mono
+    fake.telemetry.mode = "manual"
+    await tick(agent, clocks, int(10 / DT))
+    assert fake.calls == []  # no land, hold or offboard over 10 s
+    assert phase_of(agent) is Phase.HOLD
+    assert agent.failsafe.startswith("pilot took control in landing")
+    fake.telemetry.battery = 0.05  # nor a low-battery land under the pilot
+    await tick(agent, clocks, 10)
+    assert fake.calls == []
+    fake.telemetry.armed, fake.telemetry.landed = False, True
+    await tick(agent, clocks)
+    assert phase_of(agent) is Phase.LANDED
+
+
+async def test_fc_link_back_in_a_pilot_mode_does_not_reenter_offboard(rig: Rig) -> None:
+    """The link lost mid-show and a pilot in position mode when it returns: the agent
+    re-entered offboard, pulling the vehicle back from the pilot."""
+    agent, fake, clocks, _ = rig
+    await tick(agent, clocks, 2)
+    n = len(fake.setpoints)
+    fake.ok = False
+    await tick(agent, clocks, 5)
+    fake.ok = True
+    fake.telemetry.mode = "manual"
+    await tick(agent, clocks, 5)
+    await asyncio.sleep(0.3)  # an _enter_offboard would have run by now
+    assert fake.calls == []
+    assert len(fake.setpoints) == n
+    assert phase_of(agent) is Phase.HOLD
+    # A GCS command gives the agent the vehicle back.
+    from companion.ground_link import Land
+
+    await agent._apply(Land("land-1"))
+    assert fake.calls == ["land"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import socket
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -69,7 +70,22 @@ def load_peers(path: str) -> dict[int, Peer]:
     for p in peers.values():
         if not (1 <= p.sysid <= 255 and 1 <= p.port <= 65535 and p.slot >= 1):
             raise ConfigError("bad peer entry", where=f"--peers {path} slot {p.slot}")
-    return peers
+    return {s: _resolved(p, path) for s, p in peers.items()}
+
+
+def _resolved(p: Peer, path: str) -> Peer:
+    """``p`` with its host as the IPv4 address, looked up once at start-up: a name handed
+    to ``sendto`` was looked up on every datagram (a blocking DNS query in the control
+    loop), and one that did not resolve was dropped there in silence."""
+    try:
+        infos = socket.getaddrinfo(p.host, p.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+    except OSError as exc:
+        raise ConfigError(
+            f"peer host {p.host!r} does not resolve",
+            where=f"--peers {path} slot {p.slot}",
+            why=str(exc),
+        ) from None
+    return Peer(p.slot, p.sysid, str(infos[0][4][0]), p.port)
 
 
 def auto_peers(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -128,3 +129,31 @@ async def test_an_fc_host_name_is_resolved_once() -> None:
             ap.send_velocity((0.0, 0.0, 0.0), 0.0)
             data, _ = fc.recvfrom(512)
         assert data[0] == 0xFD  # a MAVLink 2 frame arrived
+
+
+def test_peer_hosts_are_resolved_once_at_start_up(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A --peers host name was handed to sendto on every datagram (a blocking DNS query in
+    the control loop) and, when it did not resolve, dropped there in silence."""
+    from companion.neighbours import load_peers
+
+    good = tmp_path / "peers.json"
+    good.write_text(
+        '{"peers": [{"slot": 1, "sysid": 1, "host": "localhost", "port": 15501},'
+        ' {"slot": 2, "sysid": 2, "host": "127.0.0.2", "port": 15502}]}'
+    )
+    peers = load_peers(str(good))
+    assert [(p.host, p.port) for p in peers.values()] == [
+        ("127.0.0.1", 15501),
+        ("127.0.0.2", 15502),
+    ]
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        '{"peers": [{"slot": 1, "sysid": 1, "host": "no-such-host.invalid", "port": 1}]}'
+    )
+    args = ["agent", "--sysid", "2", "--fc", "udpout://127.0.0.1:14540", "--peers", str(bad)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"peer host 'no-such-host.invalid' does not resolve at --peers {bad} slot 1" in err
+    assert "Traceback" not in err

@@ -215,6 +215,7 @@ class Agent:
         self._streaming_since: float | None = None
         self._offboard_pending = False
         self._fc_was_ok = True
+        self._fc_up_once = False  # the link has been up since the agent started
         self._handshakes_seen = 0
         self._gcs_lost_at: float | None = None
         self._land_at: float | None = None
@@ -804,9 +805,13 @@ class Agent:
                 self._flag("flight-controller link lost")
             self._fc_was_ok = False
             return
+        first, self._fc_up_once = not self._fc_up_once, True
         if not self._fc_was_ok:
             self._fc_was_ok = True
-            log.info("flight-controller link back (handshake %d)", self.fc.handshakes)
+            if first:  # the first link at start-up is no recovery
+                log.info("flight-controller link up")
+            else:
+                log.info("flight-controller link back (handshake %d)", self.fc.handshakes)
             if self.failsafe == "flight-controller link lost":
                 self.failsafe = ""
             if tel.mode == "rtl" and self.life.flying:

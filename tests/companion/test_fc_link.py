@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import os
 import time
 from typing import Any
@@ -43,7 +44,8 @@ async def _until(cond: Any, limit_s: float = 10.0) -> None:
 
 
 @pytest.mark.parametrize("api", ["pymavlink", "mavsdk"])
-async def test_fc_link_cut_and_restored(api: str) -> None:
+async def test_fc_link_cut_and_restored(api: str, caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="skyform.agent")
     show = short_show(7.0)
     async with SimFleet(fleet_config(show)) as fleet:
         agent, link = make_agent(fleet.api_ports[0], 1, show, LEAD_S[api], api)
@@ -89,6 +91,11 @@ async def test_fc_link_cut_and_restored(api: str) -> None:
         assert np.all(np.isfinite(err))
         assert float(err[-20:].mean()) < 0.5
         assert not vehicle.armed
+    said = [r.getMessage() for r in caplog.records if "flight-controller link" in r.getMessage()]
+    # the first link is no recovery ("link back (handshake 0)" at start-up said it was)
+    assert said[0] == "flight-controller link up", said
+    assert [m for m in said if m.startswith("flight-controller link back")], said
+    assert not any("handshake 0" in m for m in said), said
 
 
 async def test_sitl_clock_offset_refuses_the_start() -> None:

@@ -82,6 +82,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default=2.0,
         help="[m] how far from its planned home a vehicle may stand to start (RTK: 2; GPS: ~5)",
     )
+    p.add_argument(
+        "--late-start",
+        type=float,
+        default=2.0,
+        help="[s] how far into the show the drone may still leave the ground (0..60)",
+    )
     p.set_defaults(func=run)
 
 
@@ -115,13 +121,15 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         )
     if not (math.isfinite(args.home_tolerance) and args.home_tolerance > 0.0):
         raise ConfigError("bad --home-tolerance", where=str(args.home_tolerance), why="metres, > 0")
+    if not (math.isfinite(args.late_start) and 0.0 <= args.late_start <= 60.0):
+        raise ConfigError("bad --late-start", where=str(args.late_start), why="seconds, 0..60")
     if args.log_dir is not None:
         _check_log_dir(args.log_dir)
     cfg = AgentConfig(
         sysid=args.sysid, fc=fc, api=args.api, autopilot=args.autopilot, bind=bind, peers=peers,
         rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,
         max_clock_offset_s=args.max_clock_offset, clock_source=args.clock,
-        home_tolerance_m=args.home_tolerance,
+        home_tolerance_m=args.home_tolerance, late_start_s=args.late_start,
         exit_when_landed=args.mqtt is None,
     )  # fmt: skip
     if args.mqtt:

@@ -64,6 +64,8 @@ def test_bad_standalone_show_is_a_clean_error(
         (["--slot", "1", "--max-clock-offset", "nan"], "bad --max-clock-offset"),
         (["--slot", "1", "--start-at", "2020-01-01T00:00:00Z"], "--start-at is in the past"),
         (["--slot", "1", "--home-tolerance", "-1"], "bad --home-tolerance"),
+        (["--slot", "1", "--late-start", "-1"], "bad --late-start at -1.0 (seconds, 0..60)"),
+        (["--slot", "1", "--late-start", "nan"], "bad --late-start"),
     ],
 )
 def test_bad_standalone_options_stop_before_flying(
@@ -157,3 +159,17 @@ def test_peer_hosts_are_resolved_once_at_start_up(
     err = capsys.readouterr().err
     assert f"peer host 'no-such-host.invalid' does not resolve at --peers {bad} slot 1" in err
     assert "Traceback" not in err
+
+
+def test_late_start_reaches_the_agent() -> None:
+    """--late-start sets how far into the show a drone may still leave the ground (it was
+    fixed at 2 s: a fleet on slow GPS fixes needs more, a tight show less)."""
+    from companion.cli import build
+    from sim.cli import build_parser
+
+    base = ["agent", "--sysid", "1", "--fc", "udpout://127.0.0.1:9", "--bind", "127.0.0.1:0"]
+    base += ["--mqtt", "mqtt://127.0.0.1:1883"]  # under a GCS: no show needed to build
+    cfg, _ = build(build_parser().parse_args(base))
+    assert cfg.late_start_s == 2.0
+    cfg, _ = build(build_parser().parse_args([*base, "--late-start", "0.5"]))
+    assert cfg.late_start_s == 0.5

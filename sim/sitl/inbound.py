@@ -84,12 +84,14 @@ class SetpointIn(_Header):
 
 @dataclass(frozen=True)
 class ParamIn(_Header):
-    """PARAM_REQUEST_LIST (kind 'list'), PARAM_REQUEST_READ ('read'), PARAM_SET ('set')."""
+    """PARAM_REQUEST_LIST (kind 'list'), PARAM_REQUEST_READ ('read'), PARAM_SET ('set';
+    ``param_type`` is its MAV_PARAM_TYPE)."""
 
     kind: str
     name: str
     index: int
     value: float
+    param_type: int = 9
 
 
 @dataclass(frozen=True)
@@ -247,6 +249,7 @@ def decode(m: Any) -> Inbound | None:
             _name(m.param_id),
             -1,
             _f(m.param_value),
+            int(m.param_type),
         )
     mission = {
         "MISSION_REQUEST_LIST": "list",

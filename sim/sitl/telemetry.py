@@ -8,6 +8,7 @@ protocol over pymavlink's message objects — so nothing untyped leaks out.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -40,6 +41,7 @@ AUTOPILOT_VERSION = 148
 HOME_POSITION = 242
 EXTENDED_SYS_STATE = 245
 NAMED_VALUE_INT = 252
+PROTOCOL_VERSION = 300
 
 DEFAULT_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
@@ -278,6 +280,37 @@ def param_value(name: str, value: float, count: int, index: int) -> WireMessage:
     m: WireMessage = mav.MAVLink_param_value_message(
         name.encode(), value, mav.MAV_PARAM_TYPE_REAL32, count, index
     )
+    return m
+
+
+def statustext(text: str, severity: int = mav.MAV_SEVERITY_INFO) -> WireMessage:
+    """STATUSTEXT (one chunk: at most 50 characters, as the autopilots cut it)."""
+    m: WireMessage = mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+    return m
+
+
+class _ProtocolVersionMessage(mav.MAVLink_message):  # type: ignore[misc]
+    """PROTOCOL_VERSION (id 300, common.xml), which pymavlink's dialects do not generate."""
+
+    id = PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+
+    def __init__(self, version: int, min_version: int, max_version: int) -> None:
+        mav.MAVLink_message.__init__(self, self.id, self.msgname)
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+
+    def pack(self, mav: object, force_mavlink1: bool = False) -> bytes:
+        payload = self.unpacker.pack(self.version, self.min_version, self.max_version, *[0] * 16)
+        buf: bytes = self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        return buf
+
+
+def protocol_version(s: VehicleSnapshot | None = None) -> WireMessage:
+    """PROTOCOL_VERSION as PX4 sends it (MAVLink 2 spoken, 1 understood): QGC asks PX4 for
+    it and falls back to MAVLink 1 when it does not come."""
+    m: WireMessage = _ProtocolVersionMessage(200, 100, 200)
     return m
 
 

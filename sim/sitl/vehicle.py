@@ -34,7 +34,7 @@ from sim.sitl.inbound import (
     TimesyncIn,
 )
 from sim.sitl.modes import CUSTOM_MODE_ENABLED, Flavour, Mode, ModeCodec
-from sim.sitl.params import ParamStore, Tuning, default_params
+from sim.sitl.params import MAV_PARAM_TYPE_REAL32, ParamStore, Tuning, default_params
 from sim.sitl.setpoints import Setpoint, Vec3, alt_to_amsl, interpret
 
 __all__ = ["Kinematics", "Reply", "Vehicle", "VehicleConfig"]
@@ -59,11 +59,20 @@ CMD_REQUEST_PROTOCOL_VERSION = 519
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 FORCE_MAGIC = 21196
 FORCE_ARM_MAGIC_APM = 2989  # ArduPilot's magic_force_arm_value (arming only)
+INT32_MAX = 2**31 - 1  # COMMAND_INT x/y "no change" (PX4)
+INT_NAN_BITS = 0x7FF80000  # a NaN's bits in COMMAND_INT x/y: PX4 denies the command
 ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
 STANDBY, ACTIVE, CRITICAL = 3, 4, 5
 MISSION_ACCEPTED, MISSION_UNSUPPORTED = 0, 3
 
 G = 9.80665
+# The commands that ask for one message (the legacy ones stand for REQUEST_MESSAGE of it).
+_REQUESTS = {
+    CMD_REQUEST_MESSAGE: -1,
+    CMD_GET_HOME_POSITION: tm.HOME_POSITION,
+    CMD_REQUEST_AUTOPILOT_CAPABILITIES: tm.AUTOPILOT_VERSION,
+    CMD_REQUEST_PROTOCOL_VERSION: tm.PROTOCOL_VERSION,
+}
 
 
 @dataclass(frozen=True)
@@ -272,6 +281,10 @@ class Vehicle:
         p = c.params
         cmd = c.command
         out: list[Reply] = []
+        if c.is_int and self.flavour is Flavour.PX4 and p[4] == p[5] == INT_NAN_BITS:
+            # PX4 (mavlink_receiver.cpp): x and y that are a float NaN's bits sent as int32
+            # ("NAN was by accident sent as int") → DENIED before the command is looked at.
+            return [self._ack(cmd, DENIED, c, link)]
         if cmd == CMD_ARM_DISARM:
             arm = _finite(p[0]) and p[0] > 0.5
             magic = _i(p[1])
@@ -299,18 +312,8 @@ class Vehicle:
             result = ACCEPTED
         elif cmd == CMD_DO_REPOSITION:
             result = self._reposition(c, now)
-        elif cmd in (
-            CMD_GET_HOME_POSITION,
-            CMD_REQUEST_MESSAGE,
-            CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-        ):
-            mid = (
-                _i(p[0])
-                if cmd == CMD_REQUEST_MESSAGE
-                else tm.AUTOPILOT_VERSION
-                if cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES
-                else tm.HOME_POSITION
-            )
+        elif cmd in _REQUESTS:
+            mid = _i(p[0]) if cmd == CMD_REQUEST_MESSAGE else _REQUESTS[cmd]
             one = self.build(mid)
             result = ACCEPTED if one is not None else UNSUPPORTED
             out.append(self._ack(cmd, result, c, link))
@@ -436,12 +439,19 @@ class Vehicle:
         if not self._flying:
             return DENIED
         x, y, z = self._kin.pos
-        if c.is_int and p[4] != 0 and p[5] != 0:
+        px4 = self.flavour is Flavour.PX4
+        if c.is_int and px4 and p[4] == p[5] == INT32_MAX:
+            lat = lon = math.nan  # PX4 (mavlink_receiver.cpp): INT32_MAX x and y = no change
+        elif c.is_int and p[4] != 0 and p[5] != 0:
             lat, lon = p[4] * 1e-7, p[5] * 1e-7
         elif not c.is_int and _finite(p[4]) and _finite(p[5]):
             lat, lon = p[4], p[5]
         else:
             lat = lon = math.nan
+        if not px4 and _finite(lat) and not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
+            # ArduCopter (handle_command_int_do_reposition; COMMAND_LONG is converted to it):
+            # check_latlng fails → DENIED, nothing changes.
+            return DENIED
         if _finite(lat):
             alt = (
                 self.origin.alt + z
@@ -450,7 +460,9 @@ class Vehicle:
             )
             loc = geodetic_to_local(self.origin, lat, lon, alt)
             x, y, z = float(loc[0]), float(loc[1]), float(loc[2])
-        if self.flavour is Flavour.PX4:  # PX4: hold (AUTO.LOITER) at the new position
+        elif px4 and _finite(p[6]):  # PX4 (Navigator): the altitude applies on its own
+            z = alt_to_amsl(p[6], c.frame, self.home_geo[2]) - self.origin.alt
+        if px4:  # PX4: hold (AUTO.LOITER) at the new position
             self.failsafe = ""  # an operator's mode change ends a failsafe
             self._enter(Mode.HOLD, now)
             self._target = (x, y, z)
@@ -500,6 +512,16 @@ class Vehicle:
             if hit is None:
                 return []
             return [Reply(tm.param_value(hit[0], hit[1], count, store.index(hit[0])), link)]
+        if self.flavour is Flavour.PX4:
+            # PX4 (mavlink_parameters.cpp): an unknown name or a type other than the
+            # parameter's (all REAL32 here: an INT32 write would carry an int's bytes) is
+            # refused with a STATUSTEXT and no PARAM_VALUE; nothing changes.
+            if p.name not in store:
+                return [Reply(tm.statustext(f"[pm] unknown param: {p.name}"), link)]
+            if p.param_type != MAV_PARAM_TYPE_REAL32:
+                text = f"[pm] param types mismatch param: {p.name}"
+                return [Reply(tm.statustext(text), link)]
+        # ArduPilot (GCS_Param.cpp handle_param_set) takes the float whatever the type.
         if not _finite(p.value) or not store.set(p.name, p.value):
             return []
         self.tuning = Tuning.from_params(self.flavour, store)
@@ -680,6 +702,8 @@ class Vehicle:
         s = snap or self.snapshot()
         if msg_id == tm.AUTOPILOT_VERSION:
             return tm.autopilot_version(s, self.sysid, self.flavour is Flavour.PX4)
+        if msg_id == tm.PROTOCOL_VERSION:  # PX4 has it; ArduPilot answers UNSUPPORTED
+            return tm.protocol_version() if self.flavour is Flavour.PX4 else None
         builder = tm.BUILDERS.get(msg_id)
         return builder(s) if builder is not None else None
 

@@ -283,6 +283,12 @@ def param_value(name: str, value: float, count: int, index: int) -> WireMessage:
     return m
 
 
+def message_interval(msg_id: int, interval_us: int) -> WireMessage:
+    """MESSAGE_INTERVAL: -1 the stream is off, 0 not available, else its interval (µs)."""
+    m: WireMessage = mav.MAVLink_message_interval_message(msg_id & 0xFFFF, interval_us)
+    return m
+
+
 def statustext(text: str, severity: int = mav.MAV_SEVERITY_INFO) -> WireMessage:
     """STATUSTEXT (one chunk: at most 50 characters, as the autopilots cut it)."""
     m: WireMessage = mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)

@@ -53,6 +53,7 @@ CMD_DO_SET_HOME = 179
 CMD_DO_REPOSITION = 192
 CMD_GET_HOME_POSITION = 410
 CMD_ARM_DISARM = 400
+CMD_GET_MESSAGE_INTERVAL = 510
 CMD_SET_MESSAGE_INTERVAL = 511
 CMD_REQUEST_MESSAGE = 512
 CMD_REQUEST_PROTOCOL_VERSION = 519
@@ -323,6 +324,15 @@ class Vehicle:
         elif cmd == CMD_SET_MESSAGE_INTERVAL:
             ok = self.schedules[link].set_interval(_i(p[0]), p[1] if _finite(p[1]) else 0.0)
             result = ACCEPTED if ok else UNSUPPORTED
+        elif cmd == CMD_GET_MESSAGE_INTERVAL:
+            # MESSAGE_INTERVAL on this link, as both autopilots answer: the interval in µs,
+            # -1 for a stream turned off, 0 for a message this vehicle does not stream.
+            mid = _i(p[0])
+            iv = self.schedules[link].interval(mid)
+            us = round(iv * 1e6) if iv > 0 else (-1 if mid in tm.STREAMABLE else 0)
+            out.append(self._ack(cmd, ACCEPTED, c, link))
+            out.append(Reply(tm.message_interval(mid, us), link))
+            return out
         else:
             result = UNSUPPORTED
         return [self._ack(cmd, result, c, link)]

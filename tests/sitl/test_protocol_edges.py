@@ -185,3 +185,32 @@ async def test_ardupilot_denies_a_reposition_out_of_range(make_client: MakeClien
         await asyncio.sleep(1.0)
         np.testing.assert_allclose(fleet.positions()[0], before, atol=0.3)
         assert fleet.vehicles[0].mode is Mode.GUIDED
+
+
+@pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
+async def test_get_message_interval_answers_message_interval(
+    flavour: Flavour, make_client: MakeClient
+) -> None:
+    """MAV_CMD_GET_MESSAGE_INTERVAL (510) was UNSUPPORTED; both autopilots answer with
+    MESSAGE_INTERVAL: the stream's interval in µs, -1 when it is off, 0 when not available."""
+    async with SimFleet(config(flavour)) as fleet:
+        c = make_client(fleet.api_ports[0])
+        c.hello()
+        await c.recv("HEARTBEAT")
+
+        async def interval(msg_id: int) -> int:
+            c.inbox.clear()
+            c.send(mav.MAVLink_command_long_message(1, 1, 510, 0, msg_id, 0, 0, 0, 0, 0, 0))
+            ack = await c.recv("COMMAND_ACK", where=lambda m: m.command == 510)
+            assert ack.result == ACCEPTED
+            mi = await c.recv("MESSAGE_INTERVAL", where=lambda m: m.message_id == msg_id)
+            return int(mi.interval_us)
+
+        lpn = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+        c.send(mav.MAVLink_command_long_message(1, 1, 511, 0, lpn, 20_000, 0, 0, 0, 0, 0))
+        await c.recv("COMMAND_ACK", where=lambda m: m.command == 511)
+        assert await interval(lpn) == 20_000
+        c.send(mav.MAVLink_command_long_message(1, 1, 511, 0, lpn, -1, 0, 0, 0, 0, 0))
+        await c.recv("COMMAND_ACK", where=lambda m: m.command == 511)
+        assert await interval(lpn) == -1
+        assert await interval(mav.MAVLINK_MSG_ID_PARAM_VALUE) == 0  # not a stream

@@ -1,4 +1,4 @@
-"""The live dashboard: static files under ``/static``, the page at ``/`` and one read route.
+"""The live dashboard: static files under ``/static``, the page at ``/`` and two read routes.
 
 The page is plain HTML, CSS and JavaScript modules shipped as package data in
 ``gcs/static`` (no build step, no CDN). ``mount_dashboard(app)`` is the only hook.
@@ -34,6 +34,15 @@ async def dashboard_plan(request: Request) -> dict[str, Any]:
         "assignment": {str(k): v for k, v in sorted(plan.assignment.items())},
         "server_time": svc.now(),
     }
+
+
+@router.get("/dashboard/shows/{show_id}/axes", dependencies=[Depends(require_read)])
+async def dashboard_axes(show_id: str, request: Request) -> dict[str, Any]:
+    """The show frame's heading (its x axis, degrees clockwise from true north; y is 90°
+    clockwise from x), so the page can draw show-frame positions north-up, east-right."""
+    svc: GcsService = request.app.state.gcs
+    cs = await svc.compiled(show_id)
+    return {"show_id": show_id, "heading_deg": cs.axes.heading_deg}
 
 
 def mount_dashboard(app: FastAPI) -> None:

@@ -15,6 +15,9 @@ export class Api {
   constructor(base = "api/v1") {
     this.base = base;
     this.token = localStorage.getItem(TOKEN_KEY) || "";
+    // the GCS answered 401 to the last request (no token, or a wrong one); cleared by any
+    // answer that is not 401. A socket refused at the handshake cannot say why, this can.
+    this.unauthorized = false;
     // /?token=T (the URL `skyform gcs` prints): saved like a pasted token, then taken
     // out of the address bar, so it is neither bookmarked nor shared with the page.
     const params = new URLSearchParams(location.search);
@@ -29,6 +32,7 @@ export class Api {
 
   setToken(token) {
     this.token = token.trim();
+    this.unauthorized = false;
     if (this.token) localStorage.setItem(TOKEN_KEY, this.token);
     else localStorage.removeItem(TOKEN_KEY);
   }
@@ -48,6 +52,7 @@ export class Api {
       init.body = body;
     }
     const r = await fetch(`${this.base}${path}`, init);
+    this.unauthorized = r.status === 401;
     const text = await r.text();
     let data = null;
     if (text) {

@@ -12,6 +12,16 @@ export function log(msg, level = "info") {
   while (box.children.length > 50) box.lastChild.remove();
 }
 
+// A UTC instant (s since the epoch) in the operator's zone, named, and in UTC: the GCS,
+// the agents and `--start-at` speak UTC, the clock on the wall may not.
+export function fmtWhen(sec, withDate = false) {
+  const d = new Date(sec * 1000);
+  const opts = { hour: "2-digit", minute: "2-digit", second: "2-digit", timeZoneName: "short" };
+  const local = withDate ? d.toLocaleString([], { ...opts, year: "numeric", month: "short", day: "numeric" }) : d.toLocaleTimeString([], opts);
+  const utc = d.toISOString().replace("T", " ").slice(withDate ? 0 : 11, 19);
+  return `${local} (${utc} UTC)`;
+}
+
 const describe = (e) => {
   if (!(e instanceof ApiError)) return String(e && e.message ? e.message : e);
   const d = e.detail;
@@ -45,7 +55,7 @@ export function confirmAction(title, text, danger = false) {
 export class Controls {
   constructor(api, hooks) {
     this.api = api;
-    this.hooks = hooks; // {onToken, onShows, onUploaded(show), onRejected(findings), selectedShow(), fleetSize()}
+    this.hooks = hooks; // {onToken, onShows, onFleetAction, onUploaded(show), onRejected(findings), selectedShow(), fleetSize()}
     this._token();
     this._upload();
     this._showButtons();
@@ -99,6 +109,7 @@ export class Controls {
       try {
         const r = await this.api.post(`/shows/${show.id}/load`, {});
         log(`loaded ${show.id}: ${delivery(r.delivery)}`, r.delivery.complete ? "ok" : "warn");
+        this.hooks.onFleetAction();
       } catch (e) { log(`load failed: ${describe(e)}`, "bad"); }
       this.hooks.onShows();
     });
@@ -108,11 +119,12 @@ export class Controls {
       const at = document.getElementById("start-at").value;
       const inS = Number(document.getElementById("start-in").value);
       const body = at ? { at: new Date(at).toISOString() } : { in_s: inS > 0 ? inS : 30 };
-      const when = body.at ? `at ${new Date(body.at).toLocaleString()}` : `in ${body.in_s} s`;
+      const when = body.at ? `at ${fmtWhen(new Date(body.at).getTime() / 1000, true)}` : `in ${body.in_s} s`;
       if (!(await confirmAction("Start", `Start “${show.name}” ${when}?`, true))) return;
       try {
         const r = await this.api.post(`/shows/${show.id}/start`, body);
-        log(`start at ${new Date(r.start_at * 1000).toLocaleTimeString()}: ${delivery(r.delivery)}`, r.delivery.complete ? "ok" : "warn");
+        log(`start at ${fmtWhen(r.start_at)}: ${delivery(r.delivery)}`, r.delivery.complete ? "ok" : "warn");
+        this.hooks.onFleetAction();
       } catch (e) { log(`start refused: ${describe(e)}`, "bad"); }
       this.hooks.onShows();
     });
@@ -126,6 +138,7 @@ export class Controls {
         const label = kind === "rtl" ? "RTL" : kind[0].toUpperCase() + kind.slice(1);
         const ok = await confirmAction(label, `Send ${label.toUpperCase()} to all ${n} vehicles?`, kind === "abort" || kind === "land");
         if (!ok) return log(`${kind} cancelled`);
+        this.hooks.onFleetAction();
         try {
           const d = await this.api.post(`/fleet/${kind}`);
           log(`${kind}: ${delivery(d)}`, d.complete ? "ok" : "warn");

@@ -4,12 +4,14 @@
 // Drones are drawn in their live LED colour (fleet rows' `led`), else the planned one.
 
 import { Api, TelemetrySocket } from "./api.js";
-import { Controls, log } from "./controls.js";
+import { Controls, fmtWhen, log } from "./controls.js";
 import { FleetTable } from "./fleet_table.js";
-import { PreviewData, Timeline, renderFindings, fmtT } from "./preview.js";
+import { PreviewData, ShowAxes, Timeline, renderFindings, fmtT } from "./preview.js";
 import { Camera, Frame, PerspectiveView, TopView, bounds } from "./scene.js";
 
 const IDLE_RGB = [120, 144, 176];
+const NORTH_UP = new ShowAxes(0); // fleet positions with no show loaded
+const STALE_MS = 600; // no telemetry frame for this long (4 Hz socket): age the last one here
 const OFF_RGB = [64, 68, 78]; // a reported unlit LED, drawn dim so the drone stays visible
 
 // The live LED colour from a fleet row (`led`, or `color`), or null when it reports none.
@@ -48,14 +50,17 @@ const st = {
   fleetBounds: [-10, -10, 0, 10, 10, 20],
   rafFrames: 0,
   fitKey: "",
+  restaleAt: 0,
+  enu: new Float32Array(3),
 };
 
 // ---- data ---------------------------------------------------------------------------
 
 function getPreview(id) {
   if (!st.previews.has(id)) {
-    const p = api.get(`/shows/${id}/preview?frames=200`).then((raw) => {
-      const pd = new PreviewData(raw);
+    const axes = api.get(`/dashboard/shows/${id}/axes`).then((a) => new ShowAxes(a.heading_deg));
+    const p = Promise.all([api.get(`/shows/${id}/preview?frames=200`), axes]).then(([raw, ax]) => {
+      const pd = new PreviewData(raw, ax);
       pd.bounds = bounds(pd.pos);
       pd.bounds = [pd.bounds[0] - 3, pd.bounds[1] - 3, pd.bounds[2], pd.bounds[3] + 3, pd.bounds[4] + 3, pd.bounds[5] + 3];
       return pd;
@@ -77,18 +82,19 @@ async function refreshPlan() {
       camera.fitted = false;
     } else if (!p.show_id) st.loaded = null;
     $("plan").textContent = p.show_id
-      ? `loaded ${p.show_id}${p.start_at ? `, start ${new Date(p.start_at * 1000).toLocaleTimeString()}` : ", not started"}`
+      ? `loaded ${p.show_id}${p.start_at ? `, start ${fmtWhen(p.start_at)}` : ", not started"}`
       : "no show loaded";
   } catch (e) {
-    $("plan").textContent = `plan: ${e.status === 401 ? "token needed" : e.message}`;
+    $("plan").textContent = `plan: ${e.status === 401 ? authWhy() : e.status ? e.message : "GCS unreachable"}`;
   }
+  renderConn();
 }
 
 async function refreshShows() {
   try {
     st.shows = await api.get("/shows");
   } catch (e) {
-    log(`shows: ${e.status === 401 ? "token needed" : e.message}`, "warn");
+    log(`shows: ${e.status === 401 ? authWhy() : e.message}`, "warn");
     return;
   }
   const sel = $("shows");
@@ -150,6 +156,11 @@ function applyFleet() {
     if (st.ghostPos.length !== L.n * 3) { st.ghostPos = new Float32Array(L.n * 3); st.ghostRgb = new Uint8Array(L.n * 3); }
     L.sample(tShow, st.ghostPos, st.ghostRgb);
   }
+  // ages are as of the snapshot: add the time since it arrived, so a fleet the GCS stopped
+  // reporting (socket down, GCS restarting) goes silent in the table instead of looking fresh
+  const late = Math.max(0, performance.now() - st.fleetAt) / 1000;
+  const ax = L ? L.axes : NORTH_UP;
+  const e = st.enu;
   const rows = new Array(fleet.length);
   for (let i = 0; i < fleet.length; i++) {
     const v = fleet[i];
@@ -157,17 +168,21 @@ function applyFleet() {
     let posErr = null;
     if (L && v.pos && slot != null && slot >= 1 && slot <= L.n) {
       const o = (slot - 1) * 3;
-      posErr = Math.hypot(v.pos[0] - st.ghostPos[o], v.pos[1] - st.ghostPos[o + 1], v.pos[2] - st.ghostPos[o + 2]);
+      ax.toEnu(v.pos, 0, e, 0);
+      posErr = Math.hypot(e[0] - st.ghostPos[o], e[1] - st.ghostPos[o + 1], e[2] - st.ghostPos[o + 2]);
     }
     rows[i] = {
       sysid: v.sysid, state: v.state, online: v.online, battery: v.battery, posErr,
-      clock_offset_ms: v.clock_offset_ms, link_quality: v.link_quality, age: v.age_s, slot,
+      clock_offset_ms: v.clock_offset_ms, link_quality: v.link_quality,
+      age: v.age_s == null ? null : v.age_s + late, slot,
     };
   }
   table.setData(rows);
   st.rows = rows;
   if (!L) {
-    const b = bounds(Float32Array.from(fleet.flatMap((v) => v.pos || [])));
+    const flat = new Float32Array(fleet.length * 3).fill(NaN);
+    fleet.forEach((v, i) => { if (v.pos) ax.toEnu(v.pos, 0, flat, 3 * i); });
+    const b = bounds(flat);
     st.fleetBounds = [b[0] - 5, b[1] - 5, b[2], b[3] + 5, b[4] + 5, b[5] + 5];
   }
 }
@@ -193,6 +208,7 @@ function buildFrame(nowMs) {
     L.sample(tShow, st.ghostPos, st.ghostRgb);
   }
   const n = fleet.length;
+  const ax = L ? L.axes : NORTH_UP;
   frame.ensure(Math.max(n, L ? L.n : 0));
   frame.n = n;
   frame.m = L ? L.n : 0;
@@ -200,7 +216,7 @@ function buildFrame(nowMs) {
   for (let i = 0; i < n; i++) {
     const v = fleet[i];
     const o = 3 * i;
-    if (v.pos) { frame.pos[o] = v.pos[0]; frame.pos[o + 1] = v.pos[1]; frame.pos[o + 2] = v.pos[2]; }
+    if (v.pos) ax.toEnu(v.pos, 0, frame.pos, o);
     else frame.pos[o] = NaN;
     const slot = v.slot ?? st.slotOf.get(v.sysid) ?? null;
     // live LED colour (agent/vehicle report) first, else the plan's colour for the slot
@@ -229,12 +245,20 @@ function loop(nowMs) {
   st.rafFrames++;
   cost.frames++;
   mark = performance.now();
+  const quiet = mark - st.fleetAt;
+  if (!st.pending && st.fleetAt && quiet > STALE_MS && mark - st.restaleAt > 250) {
+    st.pending = st.fleet; // nothing new: age the last snapshot (see applyFleet)
+    st.restaleAt = mark;
+  }
   if (st.pending) applyFleet();
   const b = buildFrame(nowMs);
   const key = `${st.mode}:${st.preview ? st.preview.showId : ""}:${st.loaded ? st.loaded.showId : ""}`;
+  const aspect = persp.aspect();
+  // refit when the window changes shape a lot (the fit depends on the view's aspect)
+  if (camera.fitted && Math.abs(Math.log(aspect / camera.fitAspect)) > 0.15) camera.fitted = false;
   if (!camera.fitted || key !== st.fitKey) {
     if (frame.n || frame.m) {
-      camera.fit(b);
+      camera.fit(b, aspect);
       const show = st.mode === "preview" ? st.preview : st.loaded;
       if (key !== st.fitKey && show) camera.faceShow(show.pos);
       st.fitKey = key;
@@ -249,7 +273,8 @@ function loop(nowMs) {
   table.render();
   spent("table");
   const c = table.counts;
-  const summary = `${st.fleet.length} vehicles · ${c[2]} red · ${c[1]} amber`;
+  const stale = st.fleetAt && quiet > 1000 ? ` · no telemetry for ${(quiet / 1000).toFixed(0)} s` : "";
+  const summary = `${st.fleet.length} vehicles · ${c[2]} red · ${c[1]} amber${stale}`;
   if ($("summary").textContent !== summary) $("summary").textContent = summary;
   requestAnimationFrame(loop);
 }
@@ -259,12 +284,24 @@ function loop(nowMs) {
 const socket = new TelemetrySocket(
   api,
   (fleet) => { st.pending = fleet; st.fleetAt = performance.now(); st.telemetryFrames++; },
-  (s) => { st.socket = s; const el = $("conn"); el.textContent = s; el.dataset.state = s === "live" ? "ok" : s.startsWith("closed") ? "bad" : "warn"; },
+  (s) => { st.socket = s; renderConn(); },
 );
+
+// 401 from the GCS: no token, or one it does not take (both close the socket the same way)
+function authWhy() { return api.token ? "token rejected" : "token needed"; }
+
+function renderConn() {
+  let s = st.socket;
+  if (s.startsWith("closed") && api.unauthorized) s = `closed: ${authWhy()}`;
+  const el = $("conn");
+  if (el.textContent !== s) el.textContent = s;
+  el.dataset.state = s === "live" ? "ok" : s.startsWith("closed") ? "bad" : "warn";
+}
 
 new Controls(api, {
   onToken: () => { socket.restart(); refreshShows(); refreshPlan(); },
   onShows: () => { refreshShows(); refreshPlan(); },
+  onFleetAction: () => { timeline.setPlaying(false); setMode("live"); }, // show the fleet, not a preview
   onUploaded: (show) => selectShow(show.id),
   onRejected: (name, findings, why) => {
     $("findings-title").textContent = `Findings: ${name} (rejected)`;

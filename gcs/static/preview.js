@@ -1,10 +1,32 @@
 // Show preview: the sampled trajectory from GET /shows/{id}/preview, interpolated at any
 // show time; the timeline (scrub, play) and the admission findings (click to jump).
 
+// The show frame's x axis is `heading_deg` clockwise from true north, y 90° clockwise
+// from x, z up (shared/frames.py). The views draw east-north-up, so every show-frame
+// position crosses this once: (x, y) → (east, north).
+export class ShowAxes {
+  constructor(headingDeg = 0) {
+    const h = ((Number(headingDeg) || 0) * Math.PI) / 180;
+    this.headingDeg = Number(headingDeg) || 0;
+    this.c = Math.cos(h);
+    this.s = Math.sin(h);
+  }
+
+  // show-frame [x, y, z] at p[i..] → ENU at out[o..]
+  toEnu(p, i, out, o) {
+    const x = p[i], y = p[i + 1];
+    out[o] = x * this.s + y * this.c; // east
+    out[o + 1] = x * this.c - y * this.s; // north
+    out[o + 2] = p[i + 2];
+  }
+}
+
 export class PreviewData {
-  // p: {show_id, t: [F], pos: [F][N][3], colors: [F][N][3]}
-  constructor(p) {
+  // p: {show_id, t: [F], pos: [F][N][3] (show frame), colors: [F][N][3]}; positions are
+  // kept east-north-up (through `axes`, the show's heading)
+  constructor(p, axes = new ShowAxes(0)) {
     this.showId = p.show_id;
+    this.axes = axes;
     this.t = Float64Array.from(p.t);
     this.frames = this.t.length;
     this.n = this.frames ? p.pos[0].length : 0;
@@ -16,7 +38,7 @@ export class PreviewData {
       const pf = p.pos[f], cf = p.colors[f];
       for (let i = 0; i < n; i++) {
         const o = (f * n + i) * 3;
-        this.pos[o] = pf[i][0]; this.pos[o + 1] = pf[i][1]; this.pos[o + 2] = pf[i][2];
+        axes.toEnu(pf[i], 0, this.pos, o);
         this.rgb[o] = cf[i][0]; this.rgb[o + 1] = cf[i][1]; this.rgb[o + 2] = cf[i][2];
       }
     }

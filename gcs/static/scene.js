@@ -11,14 +11,19 @@ export class Camera {
     this.dist = 80; // m from the target
     this.target = [0, 0, 10];
     this.fitted = false;
+    this.fitAspect = 0; // width / height of the view the last fit was for
   }
 
-  fit(bounds) {
+  // Frame the bounds' sphere in the view: FOV is vertical, so a view narrower than it is
+  // tall (a half-screen window, a phone) fits the narrower horizontal angle.
+  fit(bounds, aspect = 1.6) {
     const [x0, y0, z0, x1, y1, z1] = bounds;
     this.target = [(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2];
     const r = Math.max(5, Math.hypot(x1 - x0, y1 - y0, z1 - z0) / 2);
-    this.dist = (r / Math.tan(FOV / 2)) * 1.25;
+    const half = Math.min(Math.tan(FOV / 2), Math.tan(FOV / 2) * aspect);
+    this.dist = (r / half) * 1.25;
     this.fitted = true;
+    this.fitAspect = aspect;
   }
 
   // Face the audience to the show: look perpendicular to the principal horizontal axis
@@ -138,6 +143,8 @@ export class PerspectiveView {
     this.onInteract = () => {};
     this._bindMouse();
   }
+
+  aspect() { return (this.canvas.clientWidth || 1) / (this.canvas.clientHeight || 1); }
 
   _bindMouse() {
     const cv = this.canvas;

@@ -53,6 +53,8 @@ class LiveGcs:
     mqtt_port: int
     app: Any
     http: httpx.AsyncClient
+    server: uvicorn.Server
+    """set ``server.should_exit = True`` to take the GCS away under an open page"""
     console: list[tuple[str, str]] = field(default_factory=list)
     """(type, text) of every console message and uncaught page error"""
 
@@ -87,7 +89,7 @@ async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
                 await asyncio.sleep(0.02)
             await app.state.gcs.link.connected.wait()
         async with httpx.AsyncClient(base_url=f"{base}/api/v1", headers=AUTH, timeout=20) as c:
-            yield LiveGcs(base, broker.port, app, c)
+            yield LiveGcs(base, broker.port, app, c, server)
     finally:
         server.should_exit = True
         await asyncio.wait_for(task, 15)
@@ -104,8 +106,12 @@ async def browser() -> AsyncIterator[Browser]:
             await b.close()
 
 
-async def open_dashboard(browser: Browser, gcs: LiveGcs, width: int = 1600) -> Page:
-    page = await browser.new_page(viewport={"width": width, "height": 1000})
+async def open_dashboard(
+    browser: Browser, gcs: LiveGcs, width: int = 1600, url: str | None = None, **kw: Any
+) -> Page:
+    """A page on the dashboard (``url``: another address on it; ``kw``: ``new_page``
+    options such as ``timezone_id``)."""
+    page = await browser.new_page(viewport={"width": width, "height": 1000}, **kw)
 
     def on_console(m: ConsoleMessage) -> None:
         gcs.console.append((m.type, m.text))
@@ -115,7 +121,7 @@ async def open_dashboard(browser: Browser, gcs: LiveGcs, width: int = 1600) -> P
 
     page.on("console", on_console)
     page.on("pageerror", on_error)
-    await page.goto(gcs.page_url())
+    await page.goto(url or gcs.page_url())
     await page.wait_for_function("() => window.skyformDashboard !== undefined")
     return page
 

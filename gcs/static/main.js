@@ -228,7 +228,11 @@ function buildFrame(nowMs) {
     frame.pair[i] = g;
     frame.hl[i] = 0;
   }
-  timeline.show(Math.max(0, tShow), L ? L.duration : 0, st.plan.start_at ? "live" : "live (not started)");
+  // After the show's end the clock stops at its duration ("live 4:01 / 1:59.5" counted on).
+  const dur = L ? L.duration : 0;
+  const ended = st.plan.start_at && L && tShow > dur;
+  const what = !st.plan.start_at ? "live (not started)" : ended ? "live (show over)" : "live";
+  timeline.show(ended ? dur : Math.max(0, tShow), dur, what);
   return L ? L.bounds : st.fleetBounds;
 }
 

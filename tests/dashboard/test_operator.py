@@ -183,3 +183,28 @@ async def test_narrow_window_keeps_every_drone_in_view(browser: Browser, tmp_pat
             assert 0 <= p["y"] <= box["height"], (p, box)
         await page.screenshot(path=str(OUT / "narrow.png"))
         assert gcs.errors() == []
+
+
+async def test_the_live_clock_stops_at_the_show_end(browser: Browser, tmp_path: Path) -> None:
+    """After the planned end the label counted on ('live 4:01 / 1:59.5'): it now stops at
+    the show's duration and says the show is over."""
+    import time
+
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
+        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
+        show_id = r.json()["id"]
+        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
+            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
+                await asyncio.sleep(0.05)
+        assert (await gcs.http.post(f"/shows/{show_id}/load", json={})).status_code == 200
+        # a start that stood 1000 s ago (a show of 119.5 s: long over)
+        await asyncio.to_thread(gcs.app.state.gcs.store.set_start, time.time() - 1000.0)
+        page = await open_dashboard(browser, gcs)
+        label = page.locator("#tlabel")
+        await page.wait_for_function(
+            "() => document.querySelector('#tlabel').textContent.includes('show over')",
+            timeout=10_000,
+        )
+        assert await label.inner_text() == "live (show over) 1:59.5 / 1:59.5"
+        assert gcs.errors() == []

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import socket
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -20,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.udp import UdpSocket
+from companion.udp import UdpSocket, resolve_ipv4
 from shared.control.types import NeighbourInputs, Reference
 from shared.errors import ConfigError
 from shared.frames import F64
@@ -74,18 +73,17 @@ def load_peers(path: str) -> dict[int, Peer]:
 
 
 def _resolved(p: Peer, path: str) -> Peer:
-    """``p`` with its host as the IPv4 address, looked up once at start-up: a name handed
-    to ``sendto`` was looked up on every datagram (a blocking DNS query in the control
-    loop), and one that did not resolve was dropped there in silence."""
+    """``p`` with its host as the IPv4 address, looked up once at start-up (before the
+    event loop runs) rather than by every neighbour datagram's ``sendto``."""
     try:
-        infos = socket.getaddrinfo(p.host, p.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+        host, _ = resolve_ipv4(p.host, p.port)
     except OSError as exc:
         raise ConfigError(
             f"peer host {p.host!r} does not resolve",
             where=f"--peers {path} slot {p.slot}",
             why=str(exc),
         ) from None
-    return Peer(p.slot, p.sysid, str(infos[0][4][0]), p.port)
+    return Peer(p.slot, p.sysid, host, p.port)
 
 
 def auto_peers(

@@ -14,7 +14,6 @@ import contextlib
 import logging
 import math
 import os
-import socket
 import time
 from collections.abc import Callable
 from types import TracebackType
@@ -34,7 +33,7 @@ from companion.autopilot import (
 )
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
-from companion.udp import UdpSocket
+from companion.udp import UdpSocket, resolve_ipv4
 
 __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
 
@@ -87,18 +86,11 @@ def decode_mode(flavour: Flavour | None, custom_mode: int) -> str:
 
 
 async def resolve_udp(host: str, port: int, timeout_s: float = 5.0) -> tuple[str, int]:
-    """``host`` as the IPv4 address a UDP socket sends to, resolved once, here: a name
-    handed to ``sendto`` was looked up again on every datagram (a blocking DNS query in
-    the control loop), and one that does not resolve was dropped in silence, read as a
-    flight controller that never answered. OSError (gaierror, TimeoutError) when it
-    does not resolve."""
-    loop = asyncio.get_running_loop()
+    """:func:`~companion.udp.resolve_ipv4` off the event loop, within ``timeout_s``: a
+    flight controller's name that did not resolve read as one that never answered.
+    OSError (gaierror, TimeoutError) when it does not resolve."""
     async with asyncio.timeout(timeout_s):
-        infos = await loop.getaddrinfo(host, port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
-    if not infos:
-        raise OSError(f"{host} has no IPv4 address")
-    addr = infos[0][4]
-    return str(addr[0]), int(addr[1])
+        return await asyncio.to_thread(resolve_ipv4, host, port)
 
 
 class PymavlinkAutopilot:

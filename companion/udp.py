@@ -17,9 +17,22 @@ import socket
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["Addr", "UdpSocket"]
+__all__ = ["Addr", "UdpSocket", "resolve_ipv4"]
 
 Addr = tuple[str, int]
+
+
+def resolve_ipv4(host: str, port: int) -> Addr:
+    """``(host, port)`` with the host as the IPv4 address a UDP socket sends to, looked up
+    once, here: a name handed to ``sendto`` is looked up again on every datagram (a
+    blocking DNS query), and one that does not resolve is dropped there in silence.
+    OSError (``socket.gaierror``) when it does not resolve. Blocking: call it before the
+    event loop runs, or through ``asyncio.to_thread``."""
+    infos = socket.getaddrinfo(host, port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+    if not infos:
+        raise OSError(f"{host} has no IPv4 address")
+    addr = infos[0][4]
+    return str(addr[0]), int(addr[1])
 
 
 class UdpSocket:

@@ -34,6 +34,7 @@ from companion.autopilot import (
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
 from companion.udp import UdpSocket, resolve_ipv4
+from shared.mavlink_frame import parse_datagram
 
 __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
 
@@ -299,7 +300,11 @@ class PymavlinkAutopilot:
                 self._position(*lp)
                 return
         try:
-            msgs = self.codec.parse_buffer(data)
+            msgs = (
+                parse_datagram(self.codec, data)  # drops what a bad datagram left behind
+                if self._transport is not None
+                else self.codec.parse_buffer(data)  # TCP, serial: frames span reads
+            )
         except mav.MAVError:
             self.bad += 1
             return

@@ -25,7 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-__all__ = ["STX_V2", "crc16", "decode_exact", "frame_v2"]
+__all__ = ["STX_V2", "crc16", "decode_exact", "frame_v2", "parse_datagram"]
 
 _mcrf4xx: Callable[[bytes, int], int] | None
 try:
@@ -88,3 +88,17 @@ def decode_exact(data: bytes, cls: Any) -> tuple[int, int, tuple[Any, ...]] | No
     if plen < body.size:
         payload += bytes(body.size - plen)
     return data[5], data[6], body.unpack(payload)
+
+
+def parse_datagram(codec: Any, data: bytes) -> list[Any]:
+    """The messages of one UDP datagram, through pymavlink's parser ``codec``.
+
+    A datagram holds whole frames, so whatever a previous one left half-parsed (garbage
+    that began like a frame header and claimed up to 255 bytes) is dropped first: kept,
+    it swallowed the next datagram — another client's good frames — into one bad frame.
+    For UDP only: a byte stream (TCP, serial) carries frames across reads."""
+    if codec.buf_len():
+        codec.buf = bytearray()
+        codec.buf_index = 0
+        codec.expected_length = mav.HEADER_LEN_V1 + 2  # pymavlink's initial state
+    return list(codec.parse_buffer(data) or ())

@@ -15,6 +15,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.udp import Addr, UdpSocket
+from shared.mavlink_frame import parse_datagram
 from sim.sitl.inbound import decode_setpoint_frame
 from sim.sitl.telemetry import WireMessage
 
@@ -69,7 +70,7 @@ class MavlinkEndpoint:
                 self._on_message(sp, addr)
                 return
         try:
-            msgs = self.codec.parse_buffer(data)
+            msgs = parse_datagram(self.codec, data)
         except mav.MAVError:
             self.rejected += 1
             return

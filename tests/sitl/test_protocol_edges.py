@@ -214,3 +214,38 @@ async def test_get_message_interval_answers_message_interval(
         await c.recv("COMMAND_ACK", where=lambda m: m.command == 511)
         assert await interval(lpn) == -1
         assert await interval(mav.MAVLINK_MSG_ID_PARAM_VALUE) == 0  # not a stream
+
+
+async def test_a_garbage_datagram_does_not_swallow_the_next_clients_frames(
+    make_client: MakeClient,
+) -> None:
+    """Garbage that begins like a MAVLink 2 header claiming 255 bytes stayed half-parsed,
+    and the next datagram — another client's good request — went into that bogus frame
+    (one BAD_DATA, no answer). A datagram holds whole frames: each is parsed afresh."""
+    async with SimFleet(config(Flavour.PX4)) as fleet:
+        good = make_client(fleet.api_ports[0], sysid=200)
+        good.hello()
+        await good.recv("HEARTBEAT")
+        bad = make_client(fleet.api_ports[0], sysid=201)
+        bad.sock.send(b"\xfd\xff\x00\x00\x07\x01")  # a header start, then nothing
+        await asyncio.sleep(0.1)
+        good.inbox.clear()
+        good.send(mav.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1))
+        pv = await good.recv("PARAM_VALUE", within=2.0)
+        assert pv.param_id == "MIS_TAKEOFF_ALT"
+
+
+def test_the_parser_drops_a_partial_frame_between_datagrams() -> None:
+    from shared.mavlink_frame import parse_datagram
+
+    codec = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    codec.robust_parsing = True
+    hb = mav.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav.MAVLink(None, 1, 1))
+    assert parse_datagram(codec, b"\xfd\xff\x00") == []
+    (m,) = parse_datagram(codec, hb)
+    assert m.get_type() == "HEARTBEAT"
+    # the stream parser (TCP, serial) keeps a partial frame across reads, as it must
+    stream = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    assert stream.parse_buffer(hb[:5]) is None
+    (m,) = stream.parse_buffer(hb[5:])
+    assert m.get_type() == "HEARTBEAT"

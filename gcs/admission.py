@@ -16,7 +16,7 @@ from shared.errors import ShowError, SkyformError
 from shared.show import Show, compile_show, parse_show
 from shared.topology import build_graph
 
-__all__ = ["Admitted", "admit"]
+__all__ = ["Admitted", "admit", "finding"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,8 @@ class Admitted:
         return [f for f in self.findings if f.get("severity") != "error"]
 
 
-def _finding(rule: str, message: str, field: str | None = None) -> dict[str, Any]:
+def finding(rule: str, message: str, field: str | None = None) -> dict[str, Any]:
+    """One error finding in the shape the admission report gives (the API's 422 bodies)."""
     return {
         "severity": "error",
         "rule": rule,
@@ -50,11 +51,11 @@ def _finding(rule: str, message: str, field: str | None = None) -> dict[str, Any
 
 def _from_show_error(exc: ShowError) -> list[dict[str, Any]]:
     if not exc.details:
-        return [_finding("structure", exc.message, exc.where or None)]
+        return [finding("structure", exc.message, exc.where or None)]
     out = []
     for d in exc.details:
         field, _, msg = d.partition(": ")
-        out.append(_finding("structure", d, field if msg else None))
+        out.append(finding("structure", d, field if msg else None))
     return out
 
 
@@ -66,7 +67,7 @@ def _fallback(data: bytes, filename: str) -> Admitted:
     except ShowError as exc:
         return Admitted(None, _from_show_error(exc), "json", [])
     except SkyformError as exc:
-        return Admitted(None, [_finding("topology", exc.message, "topology")], "json", [])
+        return Admitted(None, [finding("topology", exc.message, "topology")], "json", [])
     return Admitted(show, [], "json", [])
 
 
@@ -83,5 +84,5 @@ def admit(data: bytes, filename: str) -> Admitted:
         return Admitted(None, _from_show_error(exc), "", [])
     findings = [f.model_dump(mode="json") for f in report.findings]
     if show is None and not any(f.get("severity") == "error" for f in findings):
-        findings.append(_finding("admission", "show was not admitted"))
+        findings.append(finding("admission", "show was not admitted"))
     return Admitted(show, findings, str(report.format), list(report.notes))

@@ -13,6 +13,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import Message
 
+from gcs.admission import finding
 from gcs.auth import require_read, require_write
 from gcs.schemas import (
     DeliveryOut,
@@ -114,31 +115,19 @@ async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[byte
         form = await replay.form(max_files=1, max_fields=10, max_part_size=cap)
     except StarletteHTTPException as exc:  # starlette's 400 for a body it cannot parse
         raise Rejected(
-            "multipart upload unreadable", [_unreadable(f"multipart body: {exc.detail}")]
+            "multipart upload unreadable",
+            [finding("structure.unreadable", f"multipart body: {exc.detail}")],
         ) from None
     try:
         f = form.get("file")
         if not isinstance(f, UploadFile):
             raise Rejected(
                 "multipart upload needs a 'file' part",
-                [_unreadable("multipart upload needs a 'file' part", "file")],
+                [finding("structure.unreadable", "multipart upload needs a 'file' part", "file")],
             )
         return await f.read(), f.filename or "upload"
     finally:
         await form.close()
-
-
-def _unreadable(message: str, field: str | None = None) -> dict[str, Any]:
-    return {
-        "severity": "error",
-        "rule": "structure.unreadable",
-        "message": message,
-        "field": field,
-        "drones": [],
-        "t": None,
-        "value": None,
-        "limit": None,
-    }
 
 
 @router.post(

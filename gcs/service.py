@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gcs.acks import Delivery
-from gcs.admission import Admitted, admit
+from gcs.admission import Admitted, admit, finding
 from gcs.assign import auto_assign, check_explicit
 from gcs.fleet import FleetRegistry, VehicleView
 from gcs.mqtt import FleetLink, Outgoing
@@ -425,14 +425,4 @@ def _assign_ack_id(neighbour_key: str, slot: int, sysid: int) -> str:
 
 
 def _problem(text: str) -> dict[str, Any]:
-    field, _, _ = text.partition(": ")
-    return {
-        "severity": "error",
-        "rule": "request",
-        "message": text,
-        "field": field,
-        "drones": [],
-        "t": None,
-        "value": None,
-        "limit": None,
-    }
+    return finding("request", text, text.partition(": ")[0])

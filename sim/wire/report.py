@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.agent import AgentConfig
 from shared.show.evaluate import CompiledShow
 from shared.show.model import Show
 from shared.topology import build_graph
@@ -23,13 +24,12 @@ from sim.metrics import (
     round_down,
     round_up,
 )
-from sim.rehearsal import planned_separation
+from sim.rehearsal import AIRBORNE_Z, planned_separation
 
 __all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
 
-AIRBORNE_Z = 0.5  # m, as in sim.rehearsal: below this a drone counts as on the ground
 ACCEL_WINDOW_S = 0.2  # s, the shortest interval accelerations are measured over
-AIR_FLOOR_M = 1.5  # m, the agent's reference floor while airborne (AgentConfig.air_floor_m)
+AIR_FLOOR_M = AgentConfig.air_floor_m  # m, the agent's reference floor while airborne
 
 
 @dataclass(frozen=True)

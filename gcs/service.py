@@ -269,7 +269,36 @@ class GcsService:
             out = self._retained_for(plan, rec, canonical)
             s = self.settings
             delivery = await self.link.deliver(out, s.ack_timeout_s, s.retry_s)
+            if mapping and len(delivery.refused) == len(mapping):
+                # Every vehicle said no (in the air, or between a start and its take-off):
+                # each still holds what it had, so the plan it refused must not replace the
+                # one the fleet flies — a start would then be refused by every vehicle.
+                await self._put_back(old, plan)
+                raise Conflict(
+                    f"every vehicle refused the load; the fleet plan is unchanged "
+                    f"(loaded: {old.show_id})",
+                    {"refused": {str(k): v for k, v in sorted(delivery.refused.items())}},
+                )
             return plan, delivery
+
+    async def _put_back(self, old: FleetPlan, refused: FleetPlan) -> None:
+        """Undo a load: the stored plan and the retained messages are ``old``'s again."""
+        await asyncio.to_thread(self.store.put_plan, old)
+        for sysid in set(refused.assignment.values()) - set(old.assignment.values()):
+            await self.link.unretain(Topics.vehicle(sysid, "assign"))
+        if refused.show_id != old.show_id:
+            assert refused.show_id is not None
+            await self.link.unretain(Topics.show(refused.show_id))
+        self._assign_ids = {}
+        if old.show_id is None:
+            return
+        rec = await asyncio.to_thread(self.store.get_show, old.show_id)
+        canonical = await asyncio.to_thread(self.store.show_bytes, old.show_id)
+        if rec is None or canonical is None:
+            return
+        await self.link.retain(Topics.show(rec.id), _blob(rec.id, rec.sha256, canonical))
+        for topic, payload, _, _ in self._retained_for(old, rec, canonical).values():
+            await self.link.retain(topic, payload)
 
     async def start(self, show_id: str, at_utc: float) -> tuple[FleetPlan, Delivery]:
         # registered before waiting for the lock: a stop sent while this request waits

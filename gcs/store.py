@@ -173,6 +173,24 @@ class Store:
         ]
         self._tx(stmts)
 
+    def put_plan(self, plan: FleetPlan) -> None:
+        """Put back a plan exactly as ``plan()`` returned it (start time included)."""
+        stmts: list[tuple[str, tuple[Any, ...]]] = [
+            ("DELETE FROM assignment", ()),
+            ("DELETE FROM state WHERE key IN ('show_id', 'neighbour_key', 'start_at')", ()),
+        ]
+        stmts += [
+            ("INSERT INTO assignment VALUES (?, ?)", (s, v)) for s, v in plan.assignment.items()
+        ]
+        for key, value in (
+            ("show_id", plan.show_id),
+            ("neighbour_key", plan.neighbour_key),
+            ("start_at", None if plan.start_at is None else repr(plan.start_at)),
+        ):
+            if value is not None:
+                stmts.append(("INSERT INTO state VALUES (?, ?)", (key, value)))
+        self._tx(stmts)
+
     def set_start(self, start_at: float) -> None:
         self._tx([("INSERT OR REPLACE INTO state VALUES ('start_at', ?)", (repr(start_at),))])
 

@@ -29,6 +29,9 @@ class SimAgent:
     start_phase: str = "armed"
     """the phase a start puts it in ("preflight": waiting on the ground to arm, where a
     hold, land, rtl or abort calls the start off, as the real agent's does)"""
+    refuse_loads: str | None = None
+    """when set, every load is refused with this detail and changes nothing (as a real
+    agent in the air refuses one)"""
 
     async def run(self, port: int, hz: float = 20.0) -> None:
         async with MqttLink(
@@ -42,6 +45,9 @@ class SimAgent:
                     if self.phase == "preflight" and not isinstance(cmd, LoadShow | StartAt):
                         self.phase = "loaded"
                         await link.ack(cmd.command_id, True, START_CANCELLED)
+                        continue
+                    if isinstance(cmd, LoadShow) and self.refuse_loads is not None:
+                        await link.ack(cmd.command_id, False, self.refuse_loads)
                         continue
                     if isinstance(cmd, LoadShow):
                         self.phase, self.slot = "loaded", cmd.slot

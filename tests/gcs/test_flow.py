@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from collections.abc import Callable
 from typing import Any
@@ -144,3 +145,51 @@ async def test_load_reports_silent_vehicles(any_broker: Any, make_gcs: Callable[
         assert not body["delivery"]["complete"]
         assert body["delivery"]["missing"] == [200]
         assert body["delivery"]["attempts"] >= 2  # re-sent before giving up
+
+
+async def test_a_load_every_vehicle_refuses_leaves_the_plan_as_it_was(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """Vehicles that refuse a load (a real agent in the air does) keep the show they hold: the
+    GCS answers 409 and keeps that plan — stored and retained on the broker — so the loaded
+    show still starts (it used to store the refused one, whose start every vehicle refused)."""
+    import aiomqtt
+
+    from shared.fleet_protocol import Topics
+
+    data = small_show()
+    doc = json.loads(data)
+    doc["name"] = "another show"
+    other = json.dumps(doc).encode()
+    agents = agents_at_homes(data)
+    explicit = {str(i + 1): a.sysid for i, a in enumerate(agents)}
+    async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
+        first = (await client.post("/shows", content=data)).json()["id"]
+        second = (await client.post("/shows", content=other)).json()["id"]
+        await wait_fleet(client, N, lambda v: v["online"])
+        r = await client.post(f"/shows/{first}/load", json={"assignment": explicit})
+        assert r.json()["delivery"]["complete"], r.text
+        for a in agents:
+            a.refuse_loads = "cannot load a show now at armed"
+        r = await client.post(f"/shows/{second}/load", json={"assignment": explicit})
+        assert r.status_code == 409, r.text
+        assert f"unchanged (loaded: {first})" in r.json()["detail"]["message"], r.text
+        refused = r.json()["detail"]["refused"]
+        assert refused == {str(a.sysid): "cannot load a show now at armed" for a in agents}
+        loaded = {s["id"]: s["loaded"] for s in (await client.get("/shows")).json()}
+        assert loaded == {first: True, second: False}
+        # the broker holds the first show and its assignments again, not the second
+        retained: dict[str, bytes] = {}
+        async with aiomqtt.Client("127.0.0.1", any_broker.port) as sub:
+            await sub.subscribe(Topics.show("+"), qos=1)
+            await sub.subscribe(Topics.vehicle(agents[0].sysid, "assign"), qos=1)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(1.5):
+                    async for msg in sub.messages:
+                        retained[str(msg.topic)] = bytes(msg.payload)  # type: ignore[arg-type]
+        assert set(retained) == {Topics.show(first), Topics.vehicle(agents[0].sysid, "assign")}
+        assert json.loads(retained[Topics.vehicle(agents[0].sysid, "assign")])["show_id"] == first
+        await wait_fleet(client, N, lambda v: v["state"] == "loaded" and v["show_id"] == first)
+        r = await client.post(f"/shows/{first}/start", json={"in_s": 30})
+        assert r.status_code == 200, r.text
+        assert r.json()["delivery"]["complete"]

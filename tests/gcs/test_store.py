@@ -18,3 +18,31 @@ def test_every_commit_is_on_disk_before_it_returns(tmp_path: Path) -> None:
         assert store._rows("PRAGMA synchronous") == [(2,)]  # FULL
     finally:
         store.close()
+
+
+def test_a_plan_put_back_is_the_plan_read_before(tmp_path: Path) -> None:
+    """Undoing a refused load puts the earlier plan back whole: its start time (or none),
+    or no plan at all, and survives a reopen."""
+    from gcs.store import FleetPlan
+
+    path = tmp_path / "gcs.sqlite"
+    store = Store(path)
+    try:
+        empty = store.plan()
+        assert empty == FleetPlan(None, {}, None, None)
+        store.set_plan("a", {1: 11, 2: 12}, "k" * 64)
+        store.set_start(1_800_000_000.25)
+        before = store.plan()
+        store.set_plan("b", {1: 12, 2: 13}, "j" * 64)
+        store.put_plan(before)
+        assert store.plan() == before
+        store.put_plan(empty)
+        assert store.plan() == empty
+        store.put_plan(before)
+    finally:
+        store.close()
+    store = Store(path)
+    try:
+        assert store.plan() == FleetPlan("a", {1: 11, 2: 12}, "k" * 64, 1_800_000_000.25)
+    finally:
+        store.close()

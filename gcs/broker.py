@@ -116,6 +116,13 @@ class EmbeddedBroker:
         if self._broker is None:
             return
         broker, self._broker = self._broker, None
+        # Stop listening first: amqtt closes its listeners only after every session has
+        # been cleaned up, so a shutdown that hangs there held the port, and a GCS started
+        # again at once (a restart at the field) found its broker port taken.
+        for server in getattr(broker, "_servers", {}).values():
+            instance = getattr(server, "instance", None)
+            if isinstance(instance, asyncio.Server):
+                instance.close()
         task = asyncio.ensure_future(broker.shutdown())
         done, _ = await asyncio.wait({task}, timeout=timeout_s)
         if done:

@@ -54,3 +54,25 @@ async def test_stop_of_a_real_broker_with_a_client_connected() -> None:
         await writer.drain()
         await asyncio.sleep(0.1)
     writer.close()
+
+
+async def test_the_port_is_free_once_stop_returns_even_when_shutdown_hangs() -> None:
+    """amqtt closes its listener last, after the sessions' clean-up where it hangs: the
+    port stayed held, and a GCS restarted at once found its broker port taken."""
+    from gcs.broker import bind_error
+
+    b = EmbeddedBroker(port=0)
+    await b.start()
+    _, writer = await asyncio.open_connection("127.0.0.1", b.port)
+    writer.write(b"\x10\x0d\x00\x04MQTT\x04\x02\x00\x0a\x00\x01c")  # CONNECT, stays open
+    await writer.drain()
+    await asyncio.sleep(0.1)
+
+    async def hang(client_id: str) -> None:
+        await asyncio.sleep(3600)
+
+    assert b._broker is not None
+    b._broker._cleanup_session = hang  # type: ignore[method-assign]
+    await asyncio.wait_for(b.stop(timeout_s=0.3), 5)
+    assert bind_error("127.0.0.1", b.port) is None
+    writer.close()

@@ -50,7 +50,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-downwash", action="store_true", help="ignore neighbour downwash")
     p.add_argument("--rate", type=float, default=50.0, help="control rate, Hz (default 50)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same numbers)")
-    p.add_argument("--json", metavar="PATH", help="write the report as JSON ('-' for stdout)")
+    p.add_argument(
+        "--json", metavar="PATH", help="write the report as JSON ('-': stdout, the text to stderr)"
+    )
     p.add_argument("--plot", metavar="PNG", help="write views, errors and observer plots")
     p.add_argument("--animate", metavar="GIF", help="render the flown show (GIF, or .mp4)")
     p.add_argument("--quiet", action="store_true", help="no text report, no progress bar")
@@ -90,6 +92,13 @@ def run(args: argparse.Namespace) -> int:
         check_plot_path(args.plot)
     if args.json and args.json != "-":
         check_output_file(args.json, "--json")
+    wire = getattr(args, "wire", False) and not args.fast
+    if not wire:
+        from sim.wire.cli import refuse_wire_only
+
+        refuse_wire_only(
+            args, "--fast runs the fast rehearsal" if args.fast else "add --wire to fly it"
+        )
     imp = import_path(args.show)
     show = imp.show
     if imp.format != "json":
@@ -98,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"note: {note}", file=sys.stderr)
     parse_wind(args.wind, show.drones, args.seed)  # reject a bad spec before any work
     # --- full-stack rehearsal (issue 8) ---
-    if getattr(args, "wire", False) and not args.fast:
+    if wire:
         from sim.wire.cli import run_wire_cli, too_big_for_wire
 
         if not too_big_for_wire(args, show.drones):
@@ -128,10 +137,12 @@ def run(args: argparse.Namespace) -> int:
         row["verdict"] = judge(row, show.limits)
     verdict = rows[0]["verdict"]
     if not args.quiet:
-        print(format_report(rows[0]))
+        # stdout is the JSON's with --json -: the text goes to stderr then
+        out = sys.stderr if args.json == "-" else sys.stdout
+        print(format_report(rows[0]), file=out)
         if args.compare:
-            print()
-            print(format_comparison(rows))
+            print(file=out)
+            print(format_comparison(rows), file=out)
     if args.plot:
         from sim.plots import plot_rehearsal
 

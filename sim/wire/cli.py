@@ -15,12 +15,23 @@ from shared.importers import Imported
 from shared.show.model import Limits
 from sim.show_files import write_output
 from sim.wire.config import WireConfig
-from sim.wire.faults import check_fault_times, parse_clock_offset, parse_kill
+from sim.wire.faults import (
+    check_fault_times,
+    check_one_per_sysid,
+    parse_clock_offset,
+    parse_kill,
+)
 
 if TYPE_CHECKING:
     from sim.rehearsal import RehearsalResult
 
-__all__ = ["WIRE_REALTIME_MAX", "add_wire_args", "format_wire", "run_wire_cli"]
+__all__ = [
+    "WIRE_REALTIME_MAX",
+    "add_wire_args",
+    "format_wire",
+    "refuse_wire_only",
+    "run_wire_cli",
+]
 
 WIRE_REALTIME_MAX = 40
 """Most drones this 2-core machine rehearses with --wire in real time (bench/bench_wire.py)."""
@@ -33,21 +44,56 @@ def add_wire_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="fly through the whole stack: GCS + broker, SITL, one agent per vehicle",
     )
-    g.add_argument("--mqtt", default="embedded", help="embedded | process | mqtt://HOST:PORT")
-    g.add_argument("--api", default="pymavlink", choices=("pymavlink", "mavsdk"))
-    g.add_argument("--loss", type=float, default=0.0, help="neighbour packet loss P (0..1)")
+    d = _WIRE_DEFAULTS
+    g.add_argument("--mqtt", default=d["mqtt"], help="embedded | process | mqtt://HOST:PORT")
+    g.add_argument("--api", default=d["api"], choices=("pymavlink", "mavsdk"))
+    g.add_argument("--loss", type=float, default=d["loss"], help="neighbour packet loss P (0..1)")
     g.add_argument("--kill-agent", action="append", default=[], metavar="SYSID@T")
-    g.add_argument("--restart-gcs", type=float, default=None, metavar="T")
+    g.add_argument("--restart-gcs", type=float, default=d["restart_gcs"], metavar="T")
     g.add_argument("--clock-offset", action="append", default=[], metavar="SYSID=MS")
-    g.add_argument("--speedup", type=float, default=1.0, help="SITL speed-up (1 only, for now)")
-    g.add_argument("--workers", type=int, default=None, help="agent processes (default 2+)")
     g.add_argument(
-        "--log-dir", type=Path, default=None, help="each agent's control log (CSV) and tlog here"
+        "--speedup", type=float, default=d["speedup"], help="SITL speed-up (1 only, for now)"
     )
-    g.add_argument("--lead", type=float, default=8.0, help="start this many s after the command")
+    g.add_argument("--workers", type=int, default=d["workers"], help="agent processes (default 2+)")
+    g.add_argument(
+        "--log-dir",
+        type=Path,
+        default=d["log_dir"],
+        help="each agent's control log (CSV) and tlog here",
+    )
+    g.add_argument(
+        "--lead", type=float, default=d["lead"], help="start this many s after the command"
+    )
     g.add_argument(
         "--force-wire", action="store_true", help=f"--wire even above {WIRE_REALTIME_MAX} drones"
     )
+
+
+# The options only a --wire run honours, by dest, with their defaults: one given while
+# the fast rehearsal runs (no --wire, --fast, or a show too large) would be dropped
+# without a word, and a fault asked for is the point of the run.
+_WIRE_DEFAULTS: dict[str, Any] = {
+    "mqtt": "embedded",
+    "api": "pymavlink",
+    "loss": 0.0,
+    "kill_agent": [],
+    "restart_gcs": None,
+    "clock_offset": [],
+    "speedup": 1.0,
+    "workers": None,
+    "log_dir": None,
+    "lead": 8.0,
+    "force_wire": False,
+}
+
+
+def refuse_wire_only(args: argparse.Namespace, why: str) -> None:
+    """A ConfigError for the first --wire option given (``why``: why the fast rehearsal
+    runs instead), before any work."""
+    for dest, default in _WIRE_DEFAULTS.items():
+        if getattr(args, dest, default) != default:
+            flag = "--" + dest.replace("_", "-")
+            raise ConfigError(f"{flag} is a --wire option", where=flag, why=why)
 
 
 # Fast-rehearsal options a --wire run cannot honour (it flies the agents' own smdo-dsc on
@@ -58,6 +104,8 @@ _FAST_ONLY = (
     ("plant", "multirotor", "--plant", "the SITL's vehicles are multirotors"),
     ("sensor", "none", "--sensor", "the SITL reports its true states"),
     ("latency", None, "--latency", "the SITL reports its true states"),
+    ("spread", 0.3, "--spread", "the SITL's vehicles have no actuator spread"),
+    ("no_downwash", False, "--no-downwash", "the SITL has no downwash"),
 )
 
 
@@ -80,6 +128,8 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
         raise ConfigError("bad lead time", where="--lead", why="2..120 s")
     _refuse_fast_only(args)
     kills = tuple(parse_kill(k) for k in args.kill_agent)
+    offsets = tuple(parse_clock_offset(c) for c in args.clock_offset)
+    check_one_per_sysid(kills, offsets)
     if duration_s is not None:
         check_fault_times(kills, args.restart_gcs, duration_s)
     if args.log_dir is not None:
@@ -98,7 +148,7 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
         loss=args.loss,
         kills=kills,
         restart_gcs_s=args.restart_gcs,
-        clock_offsets_ms=tuple(parse_clock_offset(c) for c in args.clock_offset),
+        clock_offsets_ms=offsets,
         speedup=args.speedup,
         rate=args.rate,
         workers=args.workers,
@@ -109,9 +159,16 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
 
 
 def too_big_for_wire(args: argparse.Namespace, drones: int) -> bool:
-    """True (after a message) when --wire should give way to the fast rehearsal."""
+    """True (after a message) when --wire should give way to the fast rehearsal; a
+    ConfigError when a --wire option was given (a fault the fast rehearsal would not fly)."""
     if drones <= WIRE_REALTIME_MAX or args.force_wire:
         return False
+    refuse_wire_only(
+        args,
+        f"{drones} drones is beyond the {WIRE_REALTIME_MAX} this machine rehearses with --wire "
+        "in real time, and the fast rehearsal that runs instead has no such option; "
+        "add --force-wire, or drop it",
+    )
     print(
         f"skyform rehearse: {drones} drones is beyond the {WIRE_REALTIME_MAX} this machine "
         "rehearses with --wire in real time; running the fast rehearsal instead "
@@ -150,7 +207,8 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
         return 1
     report["verdict"] = judge_wire(report, show.limits)
     if not args.quiet:
-        print(format_wire(report))
+        # stdout is the JSON's with --json -: the text goes to stderr then
+        print(format_wire(report), file=sys.stderr if args.json == "-" else sys.stdout)
     if args.json:
         text_out = json.dumps(report, indent=2)
         if args.json == "-":
@@ -244,9 +302,12 @@ def format_wire(r: dict[str, Any]) -> str:
         + ", ".join(f"{k} {v:.1f} ms/s" for k, v in cl["per_drone_ms_per_s"].items()),
     ]
     if r.get("interrupted"):
+        at = r.get("interrupted_at_s")
+        when = "" if at is None else f" at t={at:.1f} s"
         lines.append(
-            "  INTERRUPTED      stopped before the show's end (Ctrl-C), the fleet sent to land: "
-            "the rest of the show was not flown, so the run does not pass"
+            f"  INTERRUPTED      stopped{when}, before the show's end (Ctrl-C), the fleet sent to "
+            "land: the rest of the show was not flown, so the run does not pass; errors scored "
+            f"to the interrupt ({r['window_s'][0]:.1f}–{r['window_s'][1]:.1f} s)"
         )
     if r.get("start_refused"):
         lines.append(f"  START REFUSED    {json.dumps(r['start_refused'])}")

@@ -9,13 +9,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.wire.report import Track, airborne_errors, score_track
+from sim.wire.report import Track, airborne_errors, path_errors, score_track, scored_mask
 
 if TYPE_CHECKING:
     from sim.rehearsal import RehearsalResult
     from sim.wire.orchestrator import _Run
 
-__all__ = ["collect"]
+__all__ = ["collect", "realtime_factor", "scored_until"]
 
 
 def _pct(xs: list[float]) -> dict[str, float] | None:
@@ -82,7 +82,8 @@ def collect(
     pos, vel = cs.axes.from_north(d["pos"]), cs.axes.from_north(d["vel"])
     tr = Track(t_show, pos, vel, d["armed"])
     dead = {f["sysid"] - 1: float(f["at_s"]) for f in run.faults if f["kind"] == "kill-agent"}
-    scored = score_track(show, cs, tr, settle_s=cfg.settle_s, dead_from=dead)
+    end_s = scored_until(run)
+    scored = score_track(show, cs, tr, settle_s=cfg.settle_s, end_s=end_s, dead_from=dead)
     final = pos[-1]
     homes = np.asarray(cs.homes)
     landed = [s for s in range(1, n + 1) if not d["armed"][-1, s - 1] and final[s - 1, 2] < 0.3]
@@ -104,16 +105,16 @@ def collect(
         "observer_error_mps2": None,
         "command_tv_mps": None,
         "wall_s": round(wall["total_s"], 3),
-        "realtime_factor": None,
+        # older tracks have no host clock; their utc follows it within 2 ms (SimFleet)
+        "realtime_factor": realtime_factor(
+            t_show, d["t"], d["wall"] if "wall" in d.files else d["utc"], end_s
+        ),
     }
-    # Flight: from the start command to the last vehicle down.
-    flight = (t_show >= 0) & (t_show <= show.duration)
-    if flight.sum() > 2:
-        span_sim = float(d["t"][flight][-1] - d["t"][flight][0])
-        report["realtime_factor"] = round(cfg.speedup, 2) if span_sim > 0 else None
     report["flown"] = start is not None
     report["start_refused"] = run.refused
     report["interrupted"] = run.interrupted
+    # the show time of the Ctrl-C, where window_s ends (None: not interrupted in the show)
+    report["interrupted_at_s"] = round(end_s, 2) if run.interrupted and start is not None else None
     report["landed"] = {
         "all": len(landed) == n,
         "count": len(landed),
@@ -162,7 +163,7 @@ def collect(
             if a["miss_at"] and start is not None
         },
     }
-    report["faults"] = _fault_effects(run, tr, report)
+    report["faults"] = []  # below: the loss's baseline is the fast comparison's
     report["sitl"] = {
         "ticks": sitl_stats["ticks"],
         "late_ticks": sitl_stats["late_ticks"],
@@ -188,63 +189,136 @@ def collect(
     }
     run.results["wire"] = _flown(run, tr)
     if cfg.compare_fast:
-        report["fast_comparison"] = _compare_fast(run, tr, dead, report)
+        report["fast_comparison"] = _compare_fast(run, tr, dead, report, end_s)
+    report["faults"] = _fault_effects(run, tr, report, end_s)
     report["events"] = [
         {"t_s": round(e["utc"] - start, 2) if start else None, "msg": e["msg"]} for e in run.events
     ]
     return report
 
 
-def _fault_effects(run: _Run, tr: Track, report: dict[str, Any]) -> list[dict[str, Any]]:
-    cs, out = run.cs, []
+def scored_until(run: _Run) -> float:
+    """Show time [s] the tracking and formation errors are scored to: the show's end, or
+    the Ctrl-C's time when the run was interrupted in the show (after it the fleet was
+    sent to land: that descent is not the show, and it read as metres of error)."""
+    dur = float(run.show.duration)
+    if run.interrupted and run.start_utc is not None and run.interrupted_utc is not None:
+        return max(0.0, min(dur, run.interrupted_utc - run.start_utc))
+    return dur
+
+
+def realtime_factor(
+    t_show: np.ndarray, sim_t: np.ndarray, wall: np.ndarray, end_s: float
+) -> float | None:
+    """Simulated seconds per host second over the show flown (show time ``t_show`` [s]
+    in 0..``end_s``), from the SITL's recorded samples: its simulated time ``sim_t`` [s]
+    and host clock ``wall`` [s]. 1.0 in real time; below it where the SITL fell behind
+    (it drops steps rather than spiral). None without two samples over a span."""
+    flight = (t_show >= 0.0) & (t_show <= end_s)
+    if flight.sum() < 2:
+        return None
+    span_wall = float(wall[flight][-1] - wall[flight][0])
+    if span_wall <= 0.0:
+        return None
+    return round(float(sim_t[flight][-1] - sim_t[flight][0]) / span_wall, 3)
+
+
+def _fault_effects(
+    run: _Run, tr: Track, report: dict[str, Any], end_s: float
+) -> list[dict[str, Any]]:
+    """Each fault with what it measurably did to the errors [m]: the same samples as
+    the report's tracking error (``scored_mask``: settle..end_s, plan at or above the
+    air floor), each drone left out from the time its agent was killed, unless said."""
+    cs, n, out = run.cs, run.n, []
     ref = cs.sample(np.clip(tr.t, 0.0, cs.duration)).pos
     err = np.linalg.norm(tr.pos.astype(np.float64) - ref, axis=-1)
-    inshow = (tr.t >= run.cfg.settle_s) & (tr.t <= cs.duration)
+    scored = scored_mask(tr.t, ref, settle_s=run.cfg.settle_s, end_s=end_s)
+    kills = {f["sysid"]: float(f["at_s"]) for f in run.faults if f["kind"] == "kill-agent"}
+    live = scored.copy()
+    for s, at in kills.items():
+        live[tr.t >= at, s - 1] = False
     for f in run.faults:
         f = dict(f)
+        at = float(f["at_s"])
         if f["kind"] == "kill-agent":
             row = f["sysid"] - 1
-            before = inshow & (tr.t < f["at_s"])
-            after = inshow & (tr.t >= f["at_s"] + 2.0)
-            others = np.ones(run.n, dtype=bool)
+            others = np.ones(n, dtype=bool)
             others[row] = False
-            f["others_tracking_rms_before_m"] = _rms(err[before][:, others])
-            f["others_tracking_rms_after_m"] = _rms(err[after][:, others])
-            f["killed_drift_max_m"] = (
-                round(float(err[after, row].max()), 3) if after.any() else None
-            )
+            before = live & (tr.t < at)[:, None] & others
+            after = live & (tr.t >= at + 2.0)[:, None]  # its row is not live from `at`
+            f["others_tracking_rms_before_m"] = _rms(err[before])
+            f["others_tracking_rms_after_m"] = _rms(err[after])
+            # the held vehicle against the plan it no longer flies, while that is airborne
+            drift = err[:, row][scored[:, row] & (tr.t >= at + 2.0)]
+            f["killed_drift_max_m"] = round(float(drift.max()), 3) if drift.size else None
             f["killed_landed"] = f["sysid"] not in report["landed"]["not_landed"]
-            f["effect"] = (
+            held = (
                 "setpoint-timeout failsafe held and landed the vehicle"
                 if f["killed_landed"]
                 else "vehicle not down at the end"
             )
+            f["effect"] = (
+                f"{held}; the others' tracking rms {_m(f['others_tracking_rms_before_m'])} "
+                f"before, {_m(f['others_tracking_rms_after_m'])} after"
+            )
         elif f["kind"] == "restart-gcs":
             conn = report["agents"]["mqtt_connects"]
-            f["agents_reconnected"] = sum(1 for v in conn.values() if v >= 2)
-            f["effect"] = "agents kept flying (ground link lost policy: continue) and reconnected"
+            # the agents still running at the restart: a killed one cannot reconnect
+            running = [s for s in range(1, n + 1) if kills.get(s, np.inf) > at]
+            back = sum(1 for s in running if conn.get(str(s), 0) >= 2)
+            f["agents_running"] = len(running)
+            f["agents_reconnected"] = back
+            f["tracking_rms_before_m"] = _rms(err[live & (tr.t < at)[:, None]])
+            f["tracking_rms_after_m"] = _rms(err[live & (tr.t >= at)[:, None]])
+            f["effect"] = (
+                f"{back} of {len(running)} running agents reconnected"
+                + ("" if back == len(running) else f", {len(running) - back} did not")
+                + f"; fleet tracking rms {_m(f['tracking_rms_before_m'])} before, "
+                f"{_m(f['tracking_rms_after_m'])} after"
+            )
         out.append(f)
     if run.cfg.loss > 0:
+        wire = report["formation_error_m"]["rms"]
+        fc = report.get("fast_comparison")
+        base = fc["airborne_formation_error_m"]["fast"]["rms"] if fc else None
         out.append(
             {
                 "kind": "loss",
                 "p": run.cfg.loss,
                 "measured": report["neighbour_packets"]["loss"],
-                "effect": f"formation error rms {report['formation_error_m']['rms']:.3f} m",
+                "formation_rms_m": wire,
+                "fast_formation_rms_m": base,  # the same show without loss, same window
+                "effect": f"formation error rms {wire:.3f} m"
+                + (
+                    " (no baseline: the fast comparison was not run)"
+                    if base is None
+                    else f" against {base:.3f} m in the fast rehearsal without loss "
+                    f"({(wire - base) * 100:+.1f} cm)"
+                ),
             }
         )
     for s, ms in run.cfg.clock_offsets_ms:
+        own = np.zeros(n, dtype=bool)
+        own[s - 1] = True
+        mine, theirs = _rms(err[live & own]), _rms(err[live & ~own])
         out.append(
             {
                 "kind": "clock-offset",
                 "sysid": s,
                 "ms": ms,
+                "tracking_rms_m": mine,
+                "others_tracking_rms_m": theirs,
                 "effect": "start refused by the GCS"
                 if run.refused
-                else f"flew {ms:.0f} ms off the fleet's clock",
+                else f"flew {ms:.0f} ms off the fleet's clock: tracking rms {_m(mine)} "
+                f"against {_m(theirs)} for the others",
             }
         )
     return out
+
+
+def _m(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f} m"
 
 
 def _by_second(agents: list[dict[str, Any]], start: float | None) -> dict[str, int]:
@@ -294,8 +368,11 @@ def _flown(run: _Run, tr: Track) -> RehearsalResult:
 
 
 def _compare_fast(
-    run: _Run, tr: Track, dead: dict[int, float], report: dict[str, Any]
+    run: _Run, tr: Track, dead: dict[int, float], report: dict[str, Any], end_s: float
 ) -> dict[str, Any]:
+    """The fast rehearsal of the same show, wind and seed, and both runs' airborne
+    tracking and formation errors [m] over the same samples (``scored_mask`` to
+    ``end_s``, show time [s])."""
     from sim.rehearsal import RehearsalConfig, rehearse
 
     t0 = time.perf_counter()
@@ -319,8 +396,11 @@ def _compare_fast(
     alive = np.ones((t.size, run.n), dtype=bool)
     for row, td in dead.items():
         alive[t >= td, row] = False
-    wire_air = airborne_errors(t, tr.pos[keep], planned, settle_s=run.cfg.settle_s, alive=alive)
-    fast_air = airborne_errors(fast.times, fast.positions, fast.planned, settle_s=run.cfg.settle_s)
+    settle = run.cfg.settle_s
+    wire_air = airborne_errors(t, tr.pos[keep], planned, settle_s=settle, end_s=end_s, alive=alive)
+    fast_air, fast_form = path_errors(
+        run.show, cs, fast.times, fast.positions, fast.planned, settle_s=settle, end_s=end_s
+    )
     delta = wire_air["rms"] - fast_air["rms"]
     return {
         "fast": {
@@ -331,6 +411,7 @@ def _compare_fast(
             "realtime_factor": fr["realtime_factor"],
         },
         "airborne_tracking_error_m": {"wire": wire_air, "fast": fast_air},
+        "airborne_formation_error_m": {"wire": report["formation_error_m"], "fast": fast_form},
         "airborne_rms_delta_m": round(delta, 4),
         "note": "airborne: samples where the plan is at or above the agent's 1.5 m floor; "
         "below it the autopilot takes off and lands. Same wind spec and seed; the fast "

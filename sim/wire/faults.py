@@ -17,7 +17,14 @@ import numpy as np
 
 from shared.errors import ConfigError
 
-__all__ = ["Kill", "LossFilter", "check_fault_times", "parse_clock_offset", "parse_kill"]
+__all__ = [
+    "Kill",
+    "LossFilter",
+    "check_fault_times",
+    "check_one_per_sysid",
+    "parse_clock_offset",
+    "parse_kill",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,33 @@ def check_fault_times(
         raise ConfigError(
             "fault outside the show", where=f"--restart-gcs {restart_gcs_s:g}", why=why
         )
+
+
+def check_one_per_sysid(
+    kills: tuple[Kill, ...], clock_offsets_ms: tuple[tuple[int, float], ...]
+) -> None:
+    """At most one --kill-agent and one --clock-offset per sysid: a second kill of an
+    agent already stopped is no fault (it counted twice, and the GCS restart then
+    waited for one vehicle too few), and of two offsets only the last was applied."""
+    killed: dict[int, float] = {}
+    for k in kills:
+        if k.sysid in killed:
+            raise ConfigError(
+                "duplicate fault",
+                where=f"--kill-agent {k.sysid}@{k.at_s:g}",
+                why=f"agent {k.sysid} is already killed at {killed[k.sysid]:g} s; "
+                "one --kill-agent per sysid",
+            )
+        killed[k.sysid] = k.at_s
+    offset: dict[int, float] = {}
+    for s, ms in clock_offsets_ms:
+        if s in offset:
+            raise ConfigError(
+                "duplicate fault",
+                where=f"--clock-offset {s}={ms:g}",
+                why=f"agent {s} already runs {offset[s]:g} ms off; one --clock-offset per sysid",
+            )
+        offset[s] = ms
 
 
 def parse_clock_offset(spec: str) -> tuple[int, float]:

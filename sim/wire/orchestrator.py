@@ -24,7 +24,7 @@ from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
 from sim.wire.collect import collect
 from sim.wire.config import WireConfig, default_workers, show_params
-from sim.wire.faults import check_fault_times
+from sim.wire.faults import check_fault_times, check_one_per_sysid
 from sim.wire.gcs_host import GcsHost
 from sim.wire.procs import Child, ChildError
 
@@ -54,6 +54,7 @@ class _Run:
         self.sitl: Child | None = None
         self.worker_of: dict[int, Child] = {}
         self.interrupted = False
+        self.interrupted_utc: float | None = None  # UTC [s] of the Ctrl-C: the scoring ends there
         self.refused: dict[str, Any] | None = None
         self.gcs_down_s = 0.0
         # The flown and the fast rehearsal's recordings ("wire", "fast"), for the plot.
@@ -92,6 +93,7 @@ async def run_wire(
         if k.sysid > show.drones:
             raise WireError("bad --kill-agent", where=str(k.sysid), why=f"1..{show.drones}")
     check_fault_times(cfg.kills, cfg.restart_gcs_s, float(show.duration))
+    check_one_per_sysid(cfg.kills, cfg.clock_offsets_ms)
     for s, _ in cfg.clock_offsets_ms:
         if s > show.drones:
             raise WireError("bad --clock-offset", where=str(s), why=f"1..{show.drones}")
@@ -220,6 +222,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
             if task is not None:
                 task.uncancel()
             run.interrupted = True
+            run.interrupted_utc = time.time()
             run.say("interrupted: landing every vehicle")
             await _land_all(run, gcs)
         cpu_main = time.process_time() - cpu_fly0

@@ -26,7 +26,15 @@ from sim.metrics import (
 )
 from sim.rehearsal import AIRBORNE_Z, planned_separation
 
-__all__ = ["AIR_FLOOR_M", "Track", "airborne_errors", "footprint", "score_track"]
+__all__ = [
+    "AIR_FLOOR_M",
+    "Track",
+    "airborne_errors",
+    "footprint",
+    "path_errors",
+    "score_track",
+    "scored_mask",
+]
 
 ACCEL_WINDOW_S = 0.2  # s, the shortest interval accelerations are measured over
 AIR_FLOOR_M = AgentConfig.air_floor_m  # m, the agent's reference floor while airborne
@@ -59,17 +67,37 @@ def _alive_mask(t: np.ndarray, n: int, dead_from: dict[int, float]) -> np.ndarra
     return alive
 
 
+def scored_mask(
+    t: np.ndarray,
+    planned: np.ndarray,
+    *,
+    settle_s: float,
+    end_s: float,
+    floor_m: float = AIR_FLOOR_M,
+) -> np.ndarray:
+    """(T, N) True where a sample counts as tracking (and formation) error: show time
+    ``t`` [s] within [settle_s, end_s] and the plan ``planned`` (T, N, 3) [m, z up] at or
+    above ``floor_m``. Below the floor take-off and touchdown are the autopilot's (the
+    agent holds the floor), so a landing is not a tracking error. The one rule every
+    wire figure of the errors uses: the report's, the faults' and the fast comparison's."""
+    win = (t >= settle_s) & (t <= end_s)
+    return (planned[..., 2] >= floor_m) & win[:, None]
+
+
 def score_track(
     show: Show,
     cs: CompiledShow,
     tr: Track,
     *,
     settle_s: float = 2.0,
+    end_s: float | None = None,
     dead_from: dict[int, float] | None = None,
     floor_m: float = AIR_FLOOR_M,
 ) -> dict[str, Any]:
     """The fast rehearsal's metrics over ``tr``: tracking and formation errors over
-    [0, duration] show time, the safety figures (separation, geofence and altitude
+    [settle_s, end_s] show time (``end_s`` [s]: the show's duration, or earlier for a run
+    interrupted then: what followed was the landing, not the show; the report's
+    ``window_s``), the safety figures (separation, geofence and altitude
     breaches, speeds, acceleration, minimum altitude) over every sample from the start
     to the end of the recording, since the flight goes on after the show's end: the
     landing, and a drone held by its failsafe (a killed agent) that lands after it.
@@ -82,23 +110,15 @@ def score_track(
     formation errors from then on; separation counts every drone.
     """
     dur = float(show.duration)
+    end = dur if end_s is None else max(0.0, min(float(end_s), dur))
     keep = (tr.t >= 0.0) & (tr.t <= dur)
     t, pos, vel = tr.t[keep], tr.pos[keep].astype(np.float64), tr.vel[keep].astype(np.float64)
     n = cs.n
     ref = cs.sample(t).pos if t.size else np.zeros((0, n, 3))
     alive = _alive_mask(t, n, dead_from or {})
-    graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
-    edges = graph.edges
-    track, form = ErrorStats(), ErrorStats()
-    win = t >= settle_s
-    scored = alive & (ref[..., 2] >= floor_m) if t.size else alive
-    err = pos - ref
-    e_norm = np.linalg.norm(err, axis=-1)
-    track.add(e_norm[win][scored[win]])
-    if edges.size:
-        de = np.linalg.norm(err[:, edges[:, 0]] - err[:, edges[:, 1]], axis=-1)
-        ok = scored[:, edges[:, 0]] & scored[:, edges[:, 1]]
-        form.add(de[win][ok[win]])
+    track, form = path_errors(
+        show, cs, t, pos, ref, settle_s=settle_s, end_s=end, alive=alive, floor_m=floor_m
+    )
     # The safety figures: from the start to the last sample (every vehicle down).
     flight = tr.t >= 0.0
     t, pos, vel = tr.t[flight], tr.pos[flight].astype(np.float64), tr.vel[flight].astype(np.float64)
@@ -141,8 +161,8 @@ def score_track(
             max_acc = float(acc[flying].max())
     planned = planned_separation(cs).distance
     return {
-        "tracking_error_m": track.summary(),
-        "formation_error_m": form.summary(),
+        "tracking_error_m": track,
+        "formation_error_m": form,
         # minima rounded down and maxima up, as the fast rehearsal's
         "min_separation_m": None if math.isinf(min_sep[0]) else round_down(min_sep[0], 4),
         "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
@@ -152,7 +172,7 @@ def score_track(
         "separation_violations": sep_violations,
         "geofence_breaches": fence_breaches,
         "altitude_breaches": alt_breaches,
-        "window_s": [settle_s, dur],
+        "window_s": [settle_s, round(end, 2)],
         "max_speed_xy_mps": round_up(float(vxy.max()), 3) if t.size else 0.0,
         "max_climb_mps": round_up(float(vel[..., 2].max()), 3) if t.size else 0.0,
         "max_descent_mps": round_up(float(-vel[..., 2].min()), 3) if t.size else 0.0,
@@ -160,6 +180,36 @@ def score_track(
         "max_altitude_m": round_up(float(pos[..., 2].max()), 3) if t.size else 0.0,
         "min_altitude_m": None if math.isinf(low) else round_down(low, 3),
     }
+
+
+def path_errors(
+    show: Show,
+    cs: CompiledShow,
+    t: np.ndarray,
+    pos: np.ndarray,
+    planned: np.ndarray,
+    *,
+    settle_s: float,
+    end_s: float,
+    alive: np.ndarray | None = None,
+    floor_m: float = AIR_FLOOR_M,
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Tracking and formation error summaries [m] of flown ``pos`` against ``planned``
+    (both (T, N, 3), show frame) at show times ``t`` [s], over ``scored_mask`` and, when
+    given, ``alive`` (T, N). Formation error: the difference of two neighbours' tracking
+    errors, per edge of the show's graph, where both are scored. The wire run and the
+    fast rehearsal of the same show are scored by this one rule."""
+    scored = scored_mask(t, planned, settle_s=settle_s, end_s=end_s, floor_m=floor_m)
+    if alive is not None:
+        scored &= alive
+    edges = build_graph(show.topology, cs.homes, cs.leader(0.0).pos).edges
+    track, form = ErrorStats(), ErrorStats()
+    err = pos.astype(np.float64) - planned.astype(np.float64)
+    track.add(np.linalg.norm(err, axis=-1)[scored])
+    if edges.size:
+        de = np.linalg.norm(err[:, edges[:, 0]] - err[:, edges[:, 1]], axis=-1)
+        form.add(de[scored[:, edges[:, 0]] & scored[:, edges[:, 1]]])
+    return track.summary(), form.summary()
 
 
 def _spaced(t: np.ndarray, min_dt: float) -> np.ndarray:
@@ -179,16 +229,18 @@ def airborne_errors(
     planned: np.ndarray,
     *,
     settle_s: float = 2.0,
+    end_s: float = math.inf,
     floor_m: float = AIR_FLOOR_M,
     alive: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """Tracking error where the plan is airborne (planned z ≥ ``floor_m``, t ≥ settle).
+    """Tracking error [m] where the plan is airborne (``scored_mask``: planned z ≥
+    ``floor_m``, settle_s ≤ t ≤ end_s show time [s]).
 
     The like-for-like comparison: below the floor the agent flies the autopilot's own
     takeoff and landing (its documented policy) while the fast rehearsal follows the
     plan down to the ground, so only the airborne part is comparable.
     """
-    m = (planned[..., 2] >= floor_m) & (t >= settle_s)[:, None]
+    m = scored_mask(t, planned, settle_s=settle_s, end_s=end_s, floor_m=floor_m)
     if alive is not None:
         m &= alive
     e = np.linalg.norm(pos.astype(np.float64) - planned.astype(np.float64), axis=-1)[m]

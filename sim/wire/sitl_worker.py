@@ -3,7 +3,8 @@
 Protocol (JSON lines): in ``{"config": {...}}`` →
 out ``{"ports": {"ports": [...], "epoch": UTC, "cpu_s": s}}``;
 then ``{"status": {...}}`` twice a second; in ``{"stop": {"out": PATH}}`` → the track is
-written to PATH (``.npz``: t [s sim], utc, pos (T, N, 3), vel, armed (T, N)) and out
+written to PATH (``.npz``: t [s sim], utc, wall [s host UTC], pos (T, N, 3), vel,
+armed (T, N)) and out
 ``{"stopped": {"cpu_s", "ticks", "late_ticks", "dropped_steps"}}``.
 """
 
@@ -31,6 +32,7 @@ class Recorder:
         self.hz = hz
         self.t: list[float] = []
         self.utc: list[float] = []
+        self.wall: list[float] = []
         self.pos: list[np.ndarray] = []
         self.vel: list[np.ndarray] = []
         self.armed: list[np.ndarray] = []
@@ -39,6 +41,9 @@ class Recorder:
         f = self.fleet
         self.t.append(f.sim_time)
         self.utc.append(f.utc())
+        # The host's clock as well, the realtime_factor's denominator: utc() follows it
+        # only while SimFleet re-anchors its epoch (speed-up 1, no fixed epoch).
+        self.wall.append(time.time())
         self.pos.append(f.positions().astype(np.float32))
         self.vel.append(f.velocities().astype(np.float32))
         self.armed.append(np.array([v.armed for v in f.vehicles]))
@@ -55,6 +60,7 @@ class Recorder:
             path,
             t=t,
             utc=np.asarray(self.utc),
+            wall=np.asarray(self.wall),
             pos=np.stack(self.pos),
             vel=np.stack(self.vel),
             armed=np.stack(self.armed),

@@ -116,12 +116,18 @@ async def test_twenty_percent_neighbour_loss_and_a_gcs_restart() -> None:
     assert r["formation_error_m"]["rms"] < 0.2
     restart, loss = r["faults"]
     assert loss["kind"] == "loss"
+    # measured against the fast rehearsal of the same show and seed without loss
+    fast_form = r["fast_comparison"]["airborne_formation_error_m"]["fast"]["rms"]
+    assert loss["fast_formation_rms_m"] == fast_form
+    assert loss["formation_rms_m"] == r["formation_error_m"]["rms"]
     # The GCS came back over the same database and broker port and found everything:
     # the show, and every agent (reconnected over MQTT) online on it, still flying.
     assert restart["kind"] == "restart-gcs"
     assert restart["show_found"], restart
     assert restart["vehicles_found"] == 5, restart
     assert restart["agents_reconnected"] == 5, restart
+    assert restart["agents_running"] == 5, restart
+    assert restart["effect"].startswith("5 of 5 running agents reconnected;"), restart
     assert not any(r["agents"]["failsafes"].values()), r["agents"]["failsafes"]
 
 
@@ -196,6 +202,11 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing(tmp_path: Path) -> None:
     assert "verdict          FAIL" in text
     r = json.loads(rep.read_text())
     assert r["interrupted"]
+    # scored to the interrupt, a few s into the 16 s show: the landing after it read
+    # 3.09 m of tracking error over [2, 16]
+    assert 0.0 < r["interrupted_at_s"] < 10.0, r["interrupted_at_s"]
+    assert r["window_s"] == [2.0, r["interrupted_at_s"]]
+    assert r["tracking_error_m"]["rms"] < 0.5, r["tracking_error_m"]
     assert r["verdict"]["pass"] is False
     assert r["verdict"]["findings"][0] == "interrupted"
     assert [p for p in kids if psutil.pid_exists(p)] == []
@@ -225,8 +236,11 @@ async def test_killed_agent_is_held_and_landed_by_its_autopilot() -> None:
     assert f["kind"] == "kill-agent"
     assert f["killed_landed"]
     assert r["agents"]["phases"]["3"] != "landed"  # its agent never saw the touchdown
-    assert f["others_tracking_rms_after_m"] < 1.0  # the others kept the picture
-    assert r["tracking_error_m"]["rms"] < 1.0
+    # the others kept the picture: their airborne error stays the fleet's (≈ 0.1 m),
+    # where the landing under the floor, counted, read 0.82 m
+    assert f["others_tracking_rms_after_m"] < 0.3, f
+    assert f["others_tracking_rms_before_m"] < 0.3, f
+    assert r["tracking_error_m"]["rms"] < 0.3
 
 
 def test_fault_specs() -> None:

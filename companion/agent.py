@@ -48,7 +48,14 @@ from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
 from shared.topology import build_graph
 
-__all__ = ["Agent", "AgentConfig", "LoadedShow", "run_agents", "show_id_of"]
+__all__ = [
+    "MAX_START_AHEAD_S",
+    "Agent",
+    "AgentConfig",
+    "LoadedShow",
+    "run_agents",
+    "show_id_of",
+]
 
 log = logging.getLogger("skyform.agent")
 GcsPolicy = Literal["continue", "hold", "land"]
@@ -59,6 +66,9 @@ _FLYING = StateFlags.ARMED | StateFlags.AIRBORNE
 # land or return): an autopilot found in a pilot's stick mode there was taken over.
 _PILOT_WATCH = (Phase.TAKEOFF, Phase.SHOW, Phase.HOLD, Phase.LANDING, Phase.RTL)
 _FLYING_SHOW = _FLYING | StateFlags.IN_SHOW
+# A start further ahead than this [s] is refused (the GCS's start, ``--start-at``).
+MAX_START_AHEAD_S = 86400.0
+REJECTED_LOG_S = 10.0  # at most one "neighbour packets rejected" line per this [s]
 
 
 def show_id_of(show_json: str) -> int:
@@ -97,7 +107,7 @@ class AgentConfig:
     connect_timeout_s: float = 15.0
     land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
-    max_start_ahead_s: float = 86400.0  # a start further ahead is refused
+    max_start_ahead_s: float = MAX_START_AHEAD_S  # a start further ahead is refused
     # How far into the show [s of show time] a drone may still leave the ground. A start
     # received later is refused; a start sequence still on the ground later (waiting for
     # telemetry, a slow arm) stands down rather than climb into the formation mid-show.
@@ -216,7 +226,9 @@ class Agent:
         self._offboard_pending = False
         self._fc_was_ok = True
         self._fc_up_once = False  # the link has been up since the agent started
-        self._handshakes_seen = 0
+        self._handshakes_seen = 0  # fc.handshakes when the agent last looked
+        self._rejected_logged: dict[str, int] = {}
+        self._rejected_log_at = -math.inf  # monotonic s of the last rejected-packets line
         self._gcs_lost_at: float | None = None
         self._land_at: float | None = None
         self._land_asked: float | None = None  # when a land was last sent (monotonic)
@@ -297,6 +309,7 @@ class Agent:
                     t.cancel()
         finally:
             self._tg = None
+            self._log_run_summary()
             if self.nlink is not None:
                 self.nlink.close()
             self._probe.close()
@@ -309,6 +322,24 @@ class Agent:
 
     def stop(self) -> None:
         self._done.set()
+
+    def _log_run_summary(self) -> None:
+        """The control loop's timing and the neighbour packets refused, once at the end."""
+        loop = self.loop_stats.summary()
+        if loop:
+            log.info(
+                "control loop: jitter p50 %.2f ms, p99 %.2f ms; CPU per tick p50 %.2f ms,"
+                " p99 %.2f ms; %d skips over %d deadlines",
+                loop["jitter_p50_ms"], loop["jitter_p99_ms"], loop["cpu_p50_ms"],
+                loop["cpu_p99_ms"], loop["skipped"], loop["skipped_ticks"],
+            )  # fmt: skip
+        if self.show is not None and self.nlink is not None:
+            rej = dict(self.show.table.rejected)
+            log.info(
+                "neighbour packets: %d accepted, rejected %s",
+                self.nlink.accepted,
+                _counts(rej) if rej else "none",
+            )
 
     def interrupt(self, why: str) -> None:
         """Stop the run from outside (``skyform agent`` on SIGINT / SIGTERM): a vehicle in
@@ -386,8 +417,8 @@ class Agent:
             if lead > self.cfg.max_start_ahead_s:
                 raise ConfigError(
                     "start too far ahead",
-                    where=f"in {lead:.0f} s",
-                    why=f"at most {self.cfg.max_start_ahead_s:.0f} s",
+                    where=f"in {lead:.4g} s",
+                    why=f"at most {self.cfg.max_start_ahead_s:g} s",
                 )
             self.show.start_utc = cmd.utc
             if self._preflight_inputs():  # else the sequence waits for them, then checks
@@ -396,6 +427,8 @@ class Agent:
                     self.show.start_utc = None
                     raise ConfigError("pre-flight failed", where=str(self.life.phase), why=problem)
             self.life.fire(Event.START, now, f"start at {cmd.utc:.3f}")
+            if self.nlink is not None:  # this run's packets only (see neighbour_packet)
+                self.nlink.bind_run(cmd.utc)
             self._spawn(self._start_sequence(cmd.command_id), "start")
             return "starting"
         if self.life.phase is Phase.PREFLIGHT and isinstance(cmd, Hold | Land | Abort | Rtl):
@@ -464,6 +497,24 @@ class Agent:
 
     def clock_offset(self) -> float | None:
         return self.fc.telemetry.clock_offset()
+
+    def _log_clock(self, when: str) -> None:
+        """The clock offset, where it comes from and the bound it is held to."""
+        off = self.clock_offset()
+        value = "unknown" if off is None else f"{off * 1000:+.1f} ms"
+        bound = self.cfg.max_clock_offset_s
+        held = (
+            f"bound ±{bound * 1000:g} ms"
+            if self.cfg.clock_source == "system" and math.isfinite(bound)
+            else "not bounded: the show runs on the autopilot's clock"
+            if self.cfg.clock_source == "fc"
+            else "not bounded"
+        )
+        log.info(
+            "%s: clock offset (system − autopilot) %s, from SYSTEM_TIME (the least of the"
+            " last %d samples), %s",
+            when, value, self.fc.telemetry.offsets.maxlen or 0, held,
+        )  # fmt: skip
 
     def show_time(self) -> float | None:
         if self.show is None or self.show.start_utc is None:
@@ -590,6 +641,7 @@ class Agent:
             self._start_refused(f"pre-flight failed: {problem}")
             return
         self.life.fire(Event.PREFLIGHT_OK, now(), "checks passed")
+        self._log_clock("pre-flight")
         armed = await self.fc.arm()
         if not still(Phase.PREFLIGHT):
             if armed:
@@ -810,8 +862,8 @@ class Agent:
             self._fc_was_ok = True
             if first:  # the first link at start-up is no recovery
                 log.info("flight-controller link up")
-            else:
-                log.info("flight-controller link back (handshake %d)", self.fc.handshakes)
+            # A recovery is logged below once its re-handshake is done (fc.handshakes
+            # counts it): here the handshake has not run yet.
             if self.failsafe == "flight-controller link lost":
                 self.failsafe = ""
             if tel.mode == "rtl" and self.life.flying:
@@ -823,6 +875,11 @@ class Agent:
                 self.life.fire(Event.LAND, now, f"autopilot in {tel.mode} after link loss")
             elif phase in (Phase.TAKEOFF, Phase.SHOW) and tel.mode != "manual":
                 self._offboard_pending = True  # (a pilot's mode: taken over, below)
+        hs = self.fc.handshakes
+        if hs != self._handshakes_seen:
+            if self._handshakes_seen:  # the first handshake is the link coming up
+                log.info("flight-controller link back (handshake %d)", hs)
+            self._handshakes_seen = hs
         if tel.mode == "manual" and not self._pilot and self.life.phase in _PILOT_WATCH:
             self._pilot_took_over(now)
             return
@@ -859,6 +916,7 @@ class Agent:
             return
         if phase is Phase.TAKEOFF and ts >= 0.0:
             self.life.fire(Event.AT_START, now, "t = 0")
+            self._log_clock("show start")
             phase = Phase.SHOW
         if phase is Phase.SHOW and ts >= show.cs.duration:
             self.life.fire(Event.SHOW_END, now, "show over")
@@ -1051,6 +1109,7 @@ class Agent:
                 show.controller.estimates[0],
                 v,
                 self.loop_stats.last_jitter,
+                self.clock_offset(),
             )
 
     # ---- status ------------------------------------------------------------------------
@@ -1077,7 +1136,7 @@ class Agent:
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
             led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
             geo=tel.geodetic(),
-            extra=self._preflight_report(),
+            extra=self._preflight_report() | self._link_report(),
         )
 
     def _preflight_report(self) -> dict[str, object]:
@@ -1088,6 +1147,33 @@ class Agent:
         problem = self.preflight_problem()
         return {"preflight_ok": not problem, "preflight": problem}
 
+    def _link_report(self) -> dict[str, object]:
+        """The neighbour links: ``link_quality`` (0..1, the fraction of the packets the
+        neighbours sent that arrived over the last few seconds; absent before any was
+        heard) and ``neighbour_rejected`` (packets refused so far, per reason)."""
+        out: dict[str, object] = {}
+        if self.show is None or self.nlink is None:
+            return out
+        q = self.nlink.link_quality(self.mono())
+        if q is not None:
+            out["link_quality"] = q
+        out["neighbour_rejected"] = dict(self.show.table.rejected)
+        return out
+
+    def _log_rejected(self) -> None:
+        """Neighbour packets refused since the last line, at most every REJECTED_LOG_S."""
+        if self.show is None:
+            return
+        now = self.mono()
+        rej = self.show.table.rejected
+        if now - self._rejected_log_at < REJECTED_LOG_S or rej == self._rejected_logged:
+            return
+        new = {k: d for k, n in rej.items() if (d := n - self._rejected_logged.get(k, 0)) > 0}
+        self._rejected_logged = dict(rej)
+        if new:  # (a new show's table starts its counts afresh)
+            log.warning("neighbour packets rejected: %s", _counts(new))
+            self._rejected_log_at = now
+
     def _led_sent(self) -> tuple[int, int, int] | None:
         """The LED colour last commanded (the vehicle's own report is preferred)."""
         lights = self.show.lights if self.show is not None else None
@@ -1096,7 +1182,13 @@ class Agent:
     async def _status_loop(self) -> None:
         while True:
             await self.ground.publish_state(self.status())
+            self._log_rejected()
             await asyncio.sleep(0.5)
+
+
+def _counts(by_reason: dict[str, int]) -> str:
+    """``{"tag": 3, "another run": 1}`` → ``"3 tag, 1 another run"``."""
+    return ", ".join(f"{n} {why}" for why, n in sorted(by_reason.items()))
 
 
 async def run_agents(agents: Sequence[Agent]) -> list[int]:

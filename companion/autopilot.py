@@ -93,6 +93,31 @@ class Telemetry:
         self.pos_seq += 1
         return True
 
+    def heard(self, now: float, silence_s: float) -> bool:
+        """The autopilot heard at monotonic ``now`` [s] (a HEARTBEAT, or the position
+        stream where that stands in for it). After a silence of ``silence_s`` or more (the
+        link was lost: cut, or the autopilot restarted) what it said before is no longer
+        taken as its state: :meth:`new_session`. True when that happened."""
+        gap = self.heartbeat_time > -1e17 and now - self.heartbeat_time >= silence_s
+        self.heartbeat_time = now
+        if gap:
+            self.new_session()
+        return gap
+
+    def new_session(self) -> None:
+        """Forget the state an autopilot reported before a link loss or a restart: its
+        landed state (a restarted vehicle sits on its pad while the last report said "in
+        the air"), battery, global position and LED, each streamed again within a second
+        (the landed state at 2 Hz; until it comes the agent's touchdown test falls back
+        to disarmed, low and still). Armed and mode come with each HEARTBEAT and the
+        position is fresh whenever the link reads up. Kept: the home (sent once, not
+        streamed; a restart keeps the pad), the fix flag (pre-flight only) and the clock
+        offsets (UTC is one clock across a restart, and ``--clock fc`` runs on them)."""
+        self.landed = None
+        self.battery = None
+        self.global_pos = None
+        self.led_rgb = None
+
     def record_geo(self, lat: float, lon: float, alt_amsl: float, *, home: bool = False) -> None:
         """A geodetic fix (or, ``home``, the autopilot's home); (0, 0) and non-finite
         values are what an autopilot without a fix sends, and are ignored."""

@@ -12,7 +12,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Literal
 
-from companion.agent import Agent, AgentConfig, show_id_of
+from companion.agent import MAX_START_AHEAD_S, Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
@@ -170,7 +170,13 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
     start = parse_start(args.start_at, now) if args.start_at else None
     if start is not None and start < now:
         raise ConfigError(
-            "--start-at is in the past", where=args.start_at, why=f"{now - start:.0f} s ago"
+            "--start-at is in the past", where=args.start_at, why=f"{now - start:.4g} s ago"
+        )
+    if start is not None and start - now > MAX_START_AHEAD_S:
+        raise ConfigError(
+            "--start-at is too far ahead",
+            where=args.start_at,
+            why=f"{start - now:.4g} s from now; at most {MAX_START_AHEAD_S:g} s",
         )
     try:
         key = bytes.fromhex(args.key) if args.key else b"skyform:" + text.encode()

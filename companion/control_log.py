@@ -14,8 +14,10 @@ __all__ = ["ControlLog", "LoopStats"]
 
 log = logging.getLogger("skyform.agent")
 
+# clock_offset_ms: system clock minus autopilot clock (empty while unknown).
 HEADER = (
-    "t,phase,x,y,z,vx,vy,vz,nbrs,w_px,w_py,w_pz,w_vx,w_vy,w_vz,cmd_vx,cmd_vy,cmd_vz,jitter_ms\n"
+    "t,phase,x,y,z,vx,vy,vz,nbrs,w_px,w_py,w_pz,w_vx,w_vy,w_vz,cmd_vx,cmd_vy,cmd_vz,jitter_ms,"
+    "clock_offset_ms\n"
 )
 
 
@@ -77,16 +79,18 @@ class ControlLog:
 
     def row(
         self, t: float, phase: str, pos: np.ndarray, vel: np.ndarray, nbrs: int,
-        est: np.ndarray, cmd: np.ndarray, jitter: float,
+        est: np.ndarray, cmd: np.ndarray, jitter: float, clock_offset: float | None = None,
     ) -> None:  # fmt: skip
+        """One control step: show time [s], state [m, m/s], jitter and offset [s]."""
         if self._f is None:
             return
         vals = [*pos, *vel]
         nums = ",".join(f"{v:.3f}" for v in vals)
         e = ",".join(f"{v:.4f}" for v in est)
         c = ",".join(f"{v:.3f}" for v in cmd)
+        off = "" if clock_offset is None else f"{clock_offset * 1e3:.2f}"
         try:
-            self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f}\n")
+            self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f},{off}\n")
         except OSError as exc:
             # A full or failing SD card: the row is written from the control tick, and
             # raising there in flight ended the agent. Drop the log, keep flying.

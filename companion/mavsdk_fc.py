@@ -46,6 +46,19 @@ def mode_name(flight_mode: int) -> str:
     return _MODES.get(int(flight_mode), "other")
 
 
+async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
+    """Dial the autopilot's TCP port once and hang up: MAVSDK's ``tcpout://`` takes a
+    refused or unreachable port without an error and dials it in the background, so the
+    agent waited out its 15 s connect timeout and reported "no flight-controller link"
+    where pymavlink says at once that the link cannot be opened. OSError (refused,
+    unreachable, TimeoutError) when it cannot connect."""
+    async with asyncio.timeout(timeout_s):
+        _, writer = await asyncio.open_connection(host, port)
+    writer.close()
+    with contextlib.suppress(OSError):
+        await writer.wait_closed()
+
+
 class MavsdkAutopilot:
     """Async context manager; ``run()`` must be running for anything to happen."""
 
@@ -82,6 +95,8 @@ class MavsdkAutopilot:
     async def __aenter__(self) -> MavsdkAutopilot:
         from mavsdk.asyncio import Configuration, Mavsdk
 
+        if self.url.scheme == "tcp":
+            await _probe_tcp(self.url.host, self.url.port)
         cfg = Configuration.create_manual(self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, True)
         self._sdk = Mavsdk(cfg)
         try:
@@ -182,7 +197,7 @@ class MavsdkAutopilot:
         t = self.telemetry
         p, v = pv.position, pv.velocity
         now = self._mono()
-        t.heartbeat_time = now
+        t.heard(now, LINK_TIMEOUT_S)  # after a silence: the old reports are forgotten
         # MAVSDK gives no sample time: the arrival time stands in (stamp None).
         t.record_position(
             (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), now

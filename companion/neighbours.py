@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +39,7 @@ AUTO_BASE_PORT = 15500  # --peers auto: slot k's agent listens on AUTO_BASE_PORT
 log = logging.getLogger("skyform.agent")
 
 REORDER_S = 0.2  # s of show time a packet may arrive behind its sender's newest
+QUALITY_WINDOW_S = 5.0  # s: the link quality counts the packets of this last stretch
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,9 @@ class NeighbourTable:
 
     def bind_sysids(self, peers: dict[int, Peer]) -> None:
         self._by_sysid = {p.sysid: p.slot for p in peers.values() if p.slot in self.slots}
+
+    def is_neighbour(self, sysid: int) -> bool:
+        return sysid in self._by_sysid
 
     def update(self, pkt: NeighbourPacket, now: float) -> bool:
         slot = self._by_sysid.get(pkt.sysid)
@@ -201,7 +205,11 @@ class NeighbourTable:
 
 
 class NeighbourLink:
-    """The UDP endpoint: send our state to the peers, feed the table with what arrives."""
+    """The UDP endpoint: send our state to the peers, feed the table with what arrives.
+
+    Bound to a run (:meth:`bind_run`, the show's start UTC) it sends that start in every
+    packet and refuses packets of another run; unbound (before a start) it takes any.
+    """
 
     def __init__(
         self,
@@ -215,6 +223,10 @@ class NeighbourLink:
         self.show_id = show_id
         self.window = ReplayWindow(64)
         self._newest_t: dict[int, float] = {}  # per sender sysid: newest show time accepted
+        self.start_utc: float | None = None  # the run's start [UTC s]; None: not bound
+        # Per neighbour sysid: (monotonic arrival [s], sequence) of its fresh packets
+        # over the last QUALITY_WINDOW_S, for link_quality().
+        self._heard: dict[int, deque[tuple[float, int]]] = {}
         self.peers: dict[int, Peer] = {}
         self._mono = monotonic
         self._tr: UdpSocket | None = None
@@ -249,8 +261,37 @@ class NeighbourLink:
             self._tr.close()
             self._tr = None
 
+    def bind_run(self, start_utc: float) -> None:
+        """Exchange packets of the run that starts at ``start_utc`` (UTC [s]) only. What
+        was taken before (another run's windows, show times) is forgotten."""
+        if self.start_utc == start_utc:
+            return
+        self.start_utc = start_utc
+        self.window = ReplayWindow(self.window.size)
+        self._newest_t.clear()
+        self._heard.clear()
+        self.table.entries.clear()  # states of another run's show time
+
+    def link_quality(self, now: float, window_s: float = QUALITY_WINDOW_S) -> float | None:
+        """The fraction (0..1) of the packets the neighbours sent this drone over the last
+        ``window_s`` [s] that arrived, counted from each sender's sequence numbers (so
+        whatever rate it sends at); a neighbour heard in this run but silent for the
+        table's ``drop_s`` counts 0. The mean over the neighbours heard; None before any
+        (on the ground, a show without neighbours)."""
+        if not self._heard:
+            return None
+        total = 0.0
+        for q in self._heard.values():
+            while q and q[0][0] < now - window_s:
+                q.popleft()
+            if not q or now - q[-1][0] >= self.table.drop_s:
+                continue  # silent: nothing of what it sent arrived
+            seqs = [k for _, k in q]
+            total += min(1.0, len(q) / (max(seqs) - min(seqs) + 1))
+        return total / len(self._heard)
+
     def on_datagram(self, data: bytes) -> None:
-        r = decode(data, self.key, self.show_id)
+        r = decode(data, self.key, self.show_id, self.start_utc)
         if isinstance(r, Rejected):
             self.table.rejected[r.value] += 1
             return
@@ -269,7 +310,15 @@ class NeighbourLink:
             self.window.check(r.sysid, r.seq)
         if newest is None or r.t > newest:
             self._newest_t[r.sysid] = r.t
-        if self.table.update(r, self._mono()):
+        now = self._mono()
+        if self.table.is_neighbour(r.sysid):
+            q = self._heard.get(r.sysid)
+            if q is None:
+                q = self._heard[r.sysid] = deque()
+            elif q and r.seq < q[-1][1] - self.window.size:
+                q.clear()  # its agent restarted (sequence from 1): count from here
+            q.append((now, r.seq))
+        if self.table.update(r, now):
             self.accepted += 1
 
     def set_peers(self, peers: dict[int, Peer]) -> None:
@@ -296,7 +345,9 @@ class NeighbourLink:
         if self._tr is None or self.paused:
             return
         self.seq += 1
-        buf = encode_state(sysid, self.show_id, self.seq, t, pos, vel, flags, self.key)
+        buf = encode_state(
+            sysid, self.show_id, self.seq, t, pos, vel, flags, self.key, self.start_utc or 0.0
+        )
         sendto = self._tr.sendto
         for dest in self._dests:
             sendto(buf, dest)

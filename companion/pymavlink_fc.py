@@ -41,6 +41,7 @@ __all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mo
 log = logging.getLogger("skyform.agent")
 
 LINK_TIMEOUT_S = 1.5  # no HEARTBEAT/position for this long: the link is lost
+REBOOT_STEP_S = 1.0  # a position sample's boot time this far back [s]: a restart
 # What the agent reads, at the rate it needs it: only the controller's input
 # (LOCAL_POSITION_NED) streams at the control rate; the link watch (HEARTBEAT, 2 Hz
 # against a 1.5 s timeout), landed state and health at 2 Hz, the rest at 1 Hz. Streams
@@ -331,7 +332,7 @@ class PymavlinkAutopilot:
                 return
             if self.flavour is None:
                 self.flavour = flavour_from_heartbeat(m.autopilot) or self.expect
-            t.heartbeat_time = self._mono()
+            t.heard(self._mono(), LINK_TIMEOUT_S)
             t.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             t.mode = decode_mode(self.flavour, m.custom_mode)
         elif typ == "EXTENDED_SYS_STATE":
@@ -362,7 +363,14 @@ class PymavlinkAutopilot:
     def _position(
         self, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float, vz: float
     ) -> None:
-        self.telemetry.record_position((x, y, z), (vx, vy, vz), self._mono(), time_boot_ms * 1e-3)
+        t = self.telemetry
+        stamp = time_boot_ms * 1e-3
+        if t.pos_stamp is not None and stamp < t.pos_stamp - REBOOT_STEP_S:
+            # Its boot clock went back: the autopilot restarted (perhaps quicker than the
+            # link timeout, so no silence told it). Its old reports are not its state.
+            log.warning("autopilot restarted (boot time %.1f s → %.1f s)", t.pos_stamp, stamp)
+            t.new_session()
+        t.record_position((x, y, z), (vx, vy, vz), self._mono(), stamp)
 
     # ---- send --------------------------------------------------------------------------
 

@@ -1,18 +1,25 @@
 """Neighbour-state packets: a sans-io, versioned, authenticated binary codec.
 
-Wire format (little endian, 56 bytes)::
+Wire format (little endian, 64 bytes)::
 
     offset size field
          0    3 magic  b"SKN"
-         3    1 version (1)
+         3    1 version (2)
          4    2 sysid   (uint16)
          6    2 flags   (uint16, :class:`StateFlags`)
          8    4 show id (uint32)
         12    4 sequence (uint32, per sender, increasing)
-        16    8 timestamp (float64, show time [s] of the state)
-        24   12 position (3 × float32, local frame x north, y east, z up [m])
-        36   12 velocity (3 × float32, same frame [m/s])
-        48    8 tag: HMAC-SHA256(key, bytes 0..47) truncated to 8 bytes
+        16    8 run start (float64, the show's start time, UTC [s since the epoch])
+        24    8 timestamp (float64, show time [s] of the state)
+        32   12 position (3 × float32, local frame x north, y east, z up [m])
+        44   12 velocity (3 × float32, same frame [m/s])
+        56    8 tag: HMAC-SHA256(key, bytes 0..55) truncated to 8 bytes
+
+The run start binds a packet to one run of a show: the key and the show id are the
+same every time a show is flown (standalone, the key is derived from the show text),
+so without it a packet captured in an earlier run was authentic in the next one, and
+its later show time passed for a neighbour's restarted sequence. Version 1 (56 bytes,
+no run start) is refused.
 
 :func:`decode` never raises on bad input: it returns a :class:`Rejected` reason.
 :class:`ReplayWindow` accepts each (sysid, sequence) at most once and refuses
@@ -31,6 +38,7 @@ from dataclasses import dataclass
 __all__ = [
     "MAGIC",
     "PACKET_SIZE",
+    "RUN_TOLERANCE_S",
     "VERSION",
     "NeighbourPacket",
     "Rejected",
@@ -42,9 +50,14 @@ __all__ = [
 ]
 
 MAGIC = b"SKN"
-VERSION = 1
+VERSION = 2
 TAG_SIZE = 8
-_BODY = struct.Struct("<3sBHHIId6f")
+_BODY = struct.Struct("<3sBHHIIdd6f")
+# How far apart two drones' run starts [s] may be and still be one run: a GCS start is
+# one UTC time for all; standalone agents given the same ``--start-at +SECONDS`` from
+# one script compute it each on their own, a few hundred ms apart. Two runs of a show
+# are at least a take-off apart, far more than this.
+RUN_TOLERANCE_S = 1.0
 PACKET_SIZE = _BODY.size + TAG_SIZE
 
 
@@ -62,7 +75,7 @@ class StateFlags(enum.IntFlag):
 
 @dataclass(frozen=True)
 class NeighbourPacket:
-    """One neighbour's state at show time ``t`` [s]."""
+    """One neighbour's state at show time ``t`` [s] of the run started at ``start`` (UTC [s])."""
 
     sysid: int
     show_id: int
@@ -71,6 +84,7 @@ class NeighbourPacket:
     pos: tuple[float, float, float]
     vel: tuple[float, float, float]
     flags: StateFlags = StateFlags.NONE
+    start: float = 0.0
 
 
 class Rejected(enum.Enum):
@@ -81,6 +95,7 @@ class Rejected(enum.Enum):
     VERSION = "version"
     TAG = "tag"
     SHOW = "foreign show"
+    RUN = "another run"
     VALUE = "non-finite value"
     REPLAY = "replayed or too old"
 
@@ -96,8 +111,10 @@ _isfinite = math.isfinite
 
 
 def encode(p: NeighbourPacket, key: bytes) -> bytes:
-    """The 56-byte datagram for ``p`` under ``key``."""
-    return encode_state(p.sysid, p.show_id, p.seq, p.t, p.pos, p.vel, int(p.flags), key)
+    """The 64-byte datagram for ``p`` under ``key``."""
+    return encode_state(
+        p.sysid, p.show_id, p.seq, p.t, p.pos, p.vel, int(p.flags), key, start=p.start
+    )
 
 
 def encode_state(
@@ -109,8 +126,10 @@ def encode_state(
     vel: tuple[float, float, float],
     flags: int,
     key: bytes,
+    start: float = 0.0,
 ) -> bytes:
-    """:func:`encode` from the fields (no packet object: a sender's hot path)."""
+    """:func:`encode` from the fields (no packet object: a sender's hot path);
+    ``start`` is the run's start time, UTC [s]."""
     body = _BODY.pack(
         MAGIC,
         VERSION,
@@ -118,6 +137,7 @@ def encode_state(
         int(flags) & 0xFFFF,
         show_id & 0xFFFFFFFF,
         seq & 0xFFFFFFFF,
+        start,
         t,
         *pos,
         *vel,
@@ -125,8 +145,13 @@ def encode_state(
     return body + _tag(key, body)
 
 
-def decode(data: bytes, key: bytes, show_id: int) -> NeighbourPacket | Rejected:
-    """Check and unpack one datagram; never raises."""
+def decode(
+    data: bytes, key: bytes, show_id: int, start: float | None = None
+) -> NeighbourPacket | Rejected:
+    """Check and unpack one datagram; never raises.
+
+    ``start``: this run's start time, UTC [s]; a packet whose run started more than
+    :data:`RUN_TOLERANCE_S` away from it is :attr:`Rejected.RUN` (None: any run)."""
     if len(data) != PACKET_SIZE:
         return Rejected.SIZE
     body = data[:_BODY_SIZE]
@@ -136,13 +161,17 @@ def decode(data: bytes, key: bytes, show_id: int) -> NeighbourPacket | Rejected:
         return Rejected.VERSION
     if not hmac.compare_digest(data[_BODY_SIZE:], _tag(key, body)):
         return Rejected.TAG
-    _, _, sysid, flags, sid, seq, t, px, py, pz, vx, vy, vz = _BODY.unpack(body)
+    _, _, sysid, flags, sid, seq, run, t, px, py, pz, vx, vy, vz = _BODY.unpack(body)
     if sid != show_id:
         return Rejected.SHOW
     f = _isfinite
-    if not (f(t) and f(px) and f(py) and f(pz) and f(vx) and f(vy) and f(vz)):
+    if not (f(run) and f(t) and f(px) and f(py) and f(pz) and f(vx) and f(vy) and f(vz)):
         return Rejected.VALUE
-    return NeighbourPacket(sysid, sid, seq, t, (px, py, pz), (vx, vy, vz), _FLAGS[flags & 0x3F])
+    if start is not None and not abs(run - start) <= RUN_TOLERANCE_S:
+        return Rejected.RUN
+    return NeighbourPacket(
+        sysid, sid, seq, t, (px, py, pz), (vx, vy, vz), _FLAGS[flags & 0x3F], run
+    )
 
 
 class ReplayWindow:
@@ -178,6 +207,6 @@ class ReplayWindow:
         return True
 
     def forget(self, sysid: int) -> None:
-        """Drop a sender's history (it restarted with a new key epoch or show)."""
+        """Drop a sender's history (its agent restarted: sequence from 1 again)."""
         self._top.pop(sysid, None)
         self._seen.pop(sysid, None)

@@ -66,6 +66,16 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
     at = [text.find(w) for w in steps]
     assert min(at) >= 0, text[-3000:]
     assert at == sorted(at), text[-3000:]
+    # The clock offset (pre-flight and at t = 0), the loop's timing and the neighbour
+    # packets refused were measured but never reported standalone.
+    for said in (
+        "pre-flight: clock offset (system − autopilot) ",
+        "show start: clock offset (system − autopilot) ",
+        "bound ±50 ms",
+        "control loop: jitter p50 ",
+        "neighbour packets: 0 accepted, rejected none",
+    ):
+        assert said in text, (said, text[-3000:])
     tlog = logs / "agent-1.tlog"
     m = mavutil.mavlink_connection(str(tlog))
     kinds = set()
@@ -82,5 +92,7 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
     ts = [float(r["t"]) for r in shown]
     assert min(ts) < 0.5  # the whole 6 s show was flown under control
     assert max(ts) > 5.5
+    assert all(r["clock_offset_ms"] for r in shown)  # known throughout the show
+    assert max(abs(float(r["clock_offset_ms"])) for r in shown) < 50.0
     err = max(abs(float(r["z"]) - 2.5) for r in shown if float(r["t"]) < 0.5)
     assert err < 0.5  # at the show's start position by t = 0

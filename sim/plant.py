@@ -4,10 +4,12 @@ Two plants, same interface, vectorised over the fleet (arrays (N,) / (N, 3)),
 local frame x = north, y = east, z = up (m, m/s, rad):
 
 * :class:`MultirotorPlant` (default for light shows): the autopilot's velocity
-  loop — per-axis first-order response to a velocity setpoint with a weak
-  integral term and acceleration limits, as ArduCopter GUIDED / PX4 OFFBOARD
-  velocity control behaves. Wind acts as a drag force ``c_d (W - V)`` on the
-  airframe, i.e. through the velocity response.
+  loop — per-axis PI response to a velocity setpoint (proportional part a
+  first-order lag τ, integral time T_i) with acceleration limits, as ArduCopter
+  GUIDED / PX4 OFFBOARD velocity control behaves. Wind acts as a drag force
+  ``c_d (W - V)`` on the airframe, i.e. through the velocity response; the
+  integral term removes the steady error drag would leave (v = v_sp / (1 + τ c_d)
+  without it: 92 % of the setpoint in still air).
 * :class:`SeedPlant`: the design paper's six-state model (x, y, z, v, γ, χ)
   with actuator lags τ_v, τ_γ, τ_χ; wind adds to the kinematics as in the paper.
 
@@ -55,11 +57,16 @@ class Plant(Protocol):
 
 @dataclass(frozen=True)
 class MultirotorParams:
-    """Autopilot velocity-loop model. Times in s, accelerations in m/s², drag in 1/s."""
+    """Autopilot velocity-loop model. Times in s, accelerations in m/s², drag in 1/s.
+
+    ``integral_time`` T_i is the velocity PI's P/I ratio: ArduCopter's PSC_VELXY_P 2 /
+    PSC_VELXY_I 1 and PX4's MPC_Z_VEL_P_ACC 4 / MPC_Z_VEL_I_ACC 2 are both 2 s (PX4's
+    horizontal 1.8 / 0.4 is 4.5 s). ``math.inf`` turns the integral term off.
+    """
 
     tau_xy: float = 0.35
     tau_z: float = 0.30
-    integral_time: float = math.inf  # velocity-loop I-term off by default (see docstring)
+    integral_time: float = 2.0
     accel_max_xy: float = 6.0
     accel_max_z: float = 4.0
     drag: float = 0.25
@@ -78,20 +85,26 @@ def _scale(n: int, spread: F64 | None) -> F64:
     return np.ones(n) if spread is None else np.asarray(spread, dtype=np.float64).reshape(n)
 
 
-def _clip_accel(a: F64, a_xy: float, a_z: float) -> tuple[F64, np.ndarray]:
-    """Limit horizontal norm and vertical magnitude; also say which drones saturate."""
-    ax, ay = a[:, 0], a[:, 1]
-    axy = np.sqrt(ax * ax + ay * ay)
-    k = np.minimum(1.0, a_xy / np.maximum(axy, 1e-12))
-    out = a * k[:, None]
-    az = a[:, 2]
-    np.minimum(np.maximum(az, -a_z), a_z, out=out[:, 2])
-    sat = (k < 1.0) | (np.abs(az) > a_z)
-    return out, sat
+def _clip_accel_flag_inplace(a: F64, a_xy: float, a_z: float) -> np.ndarray | None:
+    """Limit each drone's horizontal acceleration norm to ``a_xy`` and its vertical one to
+    ``a_z`` (m/s²), in place; the mask of the drones limited, or None when none is."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    axy2 = ax * ax + ay * ay
+    sat_xy = axy2 > a_xy * a_xy
+    sat = sat_xy | (np.abs(az) > a_z)
+    if not sat.any():
+        return None
+    if sat_xy.any():
+        k = np.minimum(1.0, a_xy / np.maximum(np.sqrt(axy2), 1e-12))
+        ax *= k
+        ay *= k
+    np.maximum(az, -a_z, out=az)
+    np.minimum(az, a_z, out=az)
+    return sat
 
 
 def _clip_accel_inplace(a: F64, a_xy: float, a_z: float) -> None:
-    """:func:`_clip_accel` without the saturation flags, in place, in fewer operations."""
+    """:func:`_clip_accel_flag_inplace` without the mask, in fewer operations."""
     ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
     axy2 = ax * ax
     axy2 += ay * ay
@@ -183,12 +196,14 @@ class MultirotorPlant:
             a_cmd = np.subtract(vel_sp, vel, out=self.accel)
             a_cmd *= self._inv_tau
             if inv_ti:
-                err = a_cmd.copy(order="K")
-                a_cmd, sat = _clip_accel(err + self.integ, p.accel_max_xy, p.accel_max_z)
-                # Anti-windup: the integrator only runs on drones whose command is not limited.
-                self.integ += np.where(sat[:, None], 0.0, h * inv_ti * err)
-                self.accel[...] = a_cmd
-                a_cmd = self.accel
+                # PI: a = e/τ + ∫ e/(τ T_i) dt, the integral stepped (Euler) with the substep.
+                err = np.multiply(a_cmd, h * inv_ti, out=tmp2)
+                a_cmd += self.integ
+                sat = _clip_accel_flag_inplace(a_cmd, p.accel_max_xy, p.accel_max_z)
+                if sat is not None:
+                    # Anti-windup: the integrator only runs on drones whose command is not limited.
+                    err[sat] = 0.0
+                self.integ += err
             else:  # no I-term: the integrator stays at zero
                 _clip_accel_inplace(a_cmd, p.accel_max_xy, p.accel_max_z)
             # RK4 of dv/dt = a_cmd + c (wind − v), c = drag in the air and 0 on the ground:

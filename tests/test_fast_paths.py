@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -60,17 +61,20 @@ def test_downwash_candidates_are_refreshed_by_relative_motion() -> None:
     assert fast.refreshes == n0
 
 
-def test_multirotor_step_is_rk4() -> None:
-    """The closed-form step equals the literal RK4 of the velocity loop (air and ground)."""
-    from sim.plant import MultirotorPlant
+@pytest.mark.parametrize("integral_time", [math.inf, 2.0])
+def test_multirotor_step_is_rk4(integral_time: float) -> None:
+    """The closed-form step equals the literal RK4 of the velocity loop (air and ground),
+    with the velocity PI's integral term off and on (Euler per substep, anti-windup)."""
+    from sim.plant import MultirotorParams, MultirotorPlant
 
     rng = np.random.default_rng(7)
     n = 50
     pos0 = np.column_stack((rng.normal(0, 5, (n, 2)), rng.uniform(0.0, 3.0, n)))
     pos0[:10, 2] = 0.0  # some on the ground
-    plant = MultirotorPlant(pos0, tau_scale=rng.uniform(0.7, 1.3, n))
-    ref = MultirotorPlant(pos0, tau_scale=plant.tau_scale)
-    prm = ref.params
+    prm = MultirotorParams(integral_time=integral_time)
+    plant = MultirotorPlant(pos0, prm, tau_scale=rng.uniform(0.7, 1.3, n))
+    ref = MultirotorPlant(pos0, prm, tau_scale=plant.tau_scale)
+    saturated = 0
     for _ in range(100):
         sp = rng.normal(0.0, 3.0, (n, 3))
         sp[:5, 2] = -1.0  # these stay down
@@ -79,12 +83,17 @@ def test_multirotor_step_is_rk4() -> None:
         h = 0.01
         for _ in range(2):  # the literal RK4, as the plant was written before
             err = (sp - ref.vel) * ref._inv_tau
-            axy = np.hypot(err[:, 0], err[:, 1])
+            u = err + ref.integ
+            axy = np.hypot(u[:, 0], u[:, 1])
             k = np.minimum(1.0, prm.accel_max_xy / np.maximum(axy, 1e-12))
-            a = err.copy()
+            a = u.copy()
             a[:, 0] *= k
             a[:, 1] *= k
-            a[:, 2] = np.clip(err[:, 2], -prm.accel_max_z, prm.accel_max_z)
+            a[:, 2] = np.clip(u[:, 2], -prm.accel_max_z, prm.accel_max_z)
+            if math.isfinite(integral_time):
+                sat = (k < 1.0) | (np.abs(u[:, 2]) > prm.accel_max_z)
+                saturated += int(sat.sum())
+                ref.integ = ref.integ + np.where(sat[:, None], 0.0, h / integral_time * err)
             air = np.where(ref._ground[:, None], 0.0, 1.0)
 
             def f(
@@ -103,7 +112,9 @@ def test_multirotor_step_is_rk4() -> None:
         np.testing.assert_allclose(plant.pos, ref.pos, rtol=0, atol=1e-11)
         np.testing.assert_allclose(plant.vel, ref.vel, rtol=0, atol=1e-11)
         np.testing.assert_array_equal(plant.on_ground, ref.on_ground)
+        np.testing.assert_allclose(plant.integ, ref.integ, rtol=0, atol=1e-11)
     assert plant.on_ground.any()
+    assert saturated > 0 or not math.isfinite(integral_time)  # anti-windup exercised
 
 
 def _to_command_polar(

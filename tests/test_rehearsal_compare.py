@@ -71,8 +71,8 @@ def test_compare_in_wind_orders_controllers_and_draws(tmp_path: Path) -> None:
     assert all(set(r) == keys for r in rows.values())
     rms = {k: r["tracking_error_m"]["rms"] for k, r in rows.items()}
     assert rms["smdo-dsc"] < 0.05
-    assert rms["smdo-dsc"] * 3 < rms["dsc"] < rms["pd"] * 1.5
-    assert rms["smdo-dsc"] * 3 < rms["pd"]
+    assert rms["smdo-dsc"] * 1.3 < rms["dsc"] < rms["pd"]
+    assert rms["smdo-dsc"] * 2 < rms["pd"]
     assert doc["verdict"]["judged_on"] == "smdo-dsc"
     assert code == (0 if doc["verdict"]["pass"] else 1)
     assert rows["smdo-dsc"]["observer_error_mps2"] is not None

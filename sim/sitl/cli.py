@@ -13,12 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from companion.udp import resolve_ipv4
 from shared.errors import ConfigError
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
+from sim.sitl.params import default_params, param_ranges
 from sim.wind import check_seed
 
 __all__ = ["build_config", "register", "run"]
@@ -58,10 +60,32 @@ def register(subparsers: Any) -> None:
 
 
 def _addr(spec: str) -> Addr:
+    """``HOST:PORT`` with the host resolved once, here, to its IPv4 address: a name handed
+    to ``sendto`` would be looked up on every datagram (and dropped there in silence)."""
     host, sep, port = spec.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ConfigError(f"bad address {spec!r}", where="--gcs-out", why="expected HOST:PORT")
-    return host, int(port)
+    try:
+        return resolve_ipv4(host, int(port))
+    except OSError as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        raise ConfigError(f"cannot resolve {host!r}", where="--gcs-out", why=why) from None
+
+
+def _check_params(params: dict[str, float], flavour: Flavour) -> None:
+    """Each ``--param`` inside the range its autopilot documents (an unknown name is ignored,
+    as the vehicles ignore a PARAM_SET of one)."""
+    known = default_params(flavour, 1)
+    ranges = param_ranges(flavour)
+    for name, value in params.items():
+        r = ranges.get(name)
+        if name in known and r is not None and not r.admits(value):
+            kind = "an integer " if r.integer else ""
+            raise ConfigError(
+                f"bad parameter {name}={value:g}",
+                where="--param",
+                why=f"{name} takes {kind}{r.lo:g}..{r.hi:g} on {flavour.value}",
+            )
 
 
 def _key(spec: str | None) -> bytes | None:
@@ -142,6 +166,8 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         raise ConfigError(f"bad rate scale {args.rate_scale}", where="--rate-scale", why="0.01..10")
     if not math.isfinite(args.gps_delay) or args.gps_delay < 0:
         raise ConfigError(f"bad GPS delay {args.gps_delay}", where="--gps-delay", why=">= 0 s")
+    params = _params(args.param)
+    _check_params(params, Flavour(args.autopilot))
     homes, show_origin = _homes(args, n)
     origin = parse_origin(args.origin) if args.origin else show_origin
     if origin is None:
@@ -161,7 +187,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         gcs_out=_addr(args.gcs_out) if args.gcs_out else None,
         signing_key=_key(args.signing_key),
         gps_delay_s=float(args.gps_delay),
-        params=_params(args.param),
+        params=params,
     )
 
 

@@ -80,6 +80,7 @@ SENSORS_PRESENT: int = int(_SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK)
 GPS_BIT: int = int(mav.MAV_SYS_STATUS_SENSOR_GPS)
 PREARM_BIT: int = int(mav.MAV_SYS_STATUS_PREARM_CHECK)
 BATTERY_BIT: int = int(mav.MAV_SYS_STATUS_SENSOR_BATTERY)
+GEOFENCE_BIT: int = int(mav.MAV_SYS_STATUS_GEOFENCE)
 
 CAPABILITIES: int = int(
     mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -138,6 +139,7 @@ class VehicleSnapshot:
     home_lon: float
     home_alt: float
     led_rgb: int
+    sensors_enabled: int = SENSORS_PRESENT
 
 
 def _e7(deg: float) -> int:
@@ -155,7 +157,7 @@ def heartbeat(s: VehicleSnapshot) -> WireMessage:
 def sys_status(s: VehicleSnapshot) -> WireMessage:
     m: WireMessage = FastMessage(
         mav.MAVLink_sys_status_message,
-        SENSORS_PRESENT, SENSORS_PRESENT, s.sensors_health, 250,
+        SENSORS_PRESENT, s.sensors_enabled, s.sensors_health, 250,
         int(s.voltage * 1000), int(s.current * 100), round(s.remaining * 100),
         0, 0, 0, 0, 0, 0,
     )  # fmt: skip

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl import guidance as gd
+from sim.sitl import params as pm
 from sim.sitl import telemetry as tm
 from sim.sitl.battery import Battery
 from sim.sitl.inbound import (
@@ -34,7 +35,13 @@ from sim.sitl.inbound import (
     TimesyncIn,
 )
 from sim.sitl.modes import CUSTOM_MODE_ENABLED, Flavour, Mode, ModeCodec
-from sim.sitl.params import MAV_PARAM_TYPE_REAL32, ParamStore, Tuning, default_params
+from sim.sitl.params import (
+    MAV_PARAM_TYPE_REAL32,
+    ParamStore,
+    Tuning,
+    default_params,
+    param_ranges,
+)
 from sim.sitl.setpoints import Setpoint, Vec3, alt_to_amsl, interpret
 
 __all__ = ["Kinematics", "Reply", "Vehicle", "VehicleConfig"]
@@ -130,7 +137,9 @@ class Vehicle:
 
     def __post_init__(self) -> None:
         self.codec = ModeCodec(self.config.flavour)
-        self.params = ParamStore(default_params(self.config.flavour, self.sysid))
+        self.params = ParamStore(
+            default_params(self.config.flavour, self.sysid), param_ranges(self.config.flavour)
+        )
         self.tuning = Tuning.from_params(self.config.flavour, self.params)
         px4 = self.config.flavour is Flavour.PX4
         self.mode = Mode.HOLD if px4 else Mode.GUIDED
@@ -342,7 +351,10 @@ class Vehicle:
             if self.armed:
                 return ACCEPTED
             if not force:
-                if not self.gps_ok(now) or self.battery.soc < 0.15:
+                # ArduPilot's ARMING_CHECK 0 skips the configurable checks (the battery's);
+                # a GPS fix stays required: its position modes need one (mandatory checks).
+                checks = self.tuning.arming_checks
+                if not self.gps_ok(now) or (checks and self.battery.soc < 0.15):
                     return DENIED
                 if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
                     return DENIED
@@ -377,6 +389,8 @@ class Vehicle:
             rel = t.takeoff_alt if not _finite(alt_param) else alt_param - self.home_geo[2]
             if rel < 1.0:
                 rel = t.takeoff_alt
+            if rel <= 0.0:  # MIS_TAKEOFF_ALT 0 (its minimum): nowhere to climb to
+                return DENIED
         else:
             # ArduCopter (Mode::do_user_takeoff_U_m) refuses with FAILED: disarmed, in a mode
             # without user takeoff, or a height at or below the current one.
@@ -390,6 +404,14 @@ class Vehicle:
             return DENIED
         target = home_z + rel
         if self._takeoff_alt > 0.0:  # already taking off: a resend, or a new height
+            if (
+                self.flavour is Flavour.ARDUPILOT
+                and self._flying
+                and abs(target - self._takeoff_alt) > 1e-3
+            ):
+                # ArduCopter (do_user_takeoff) refuses once off the ground (not
+                # land_complete); a resend of the same takeoff (a lost ack) stays ACCEPTED.
+                return FAILED
             self._takeoff_alt = target
             return ACCEPTED
         if self._flying:
@@ -531,7 +553,15 @@ class Vehicle:
             if p.param_type != MAV_PARAM_TYPE_REAL32:
                 text = f"[pm] param types mismatch param: {p.name}"
                 return [Reply(tm.statustext(text), link)]
-        # ArduPilot (GCS_Param.cpp handle_param_set) takes the float whatever the type.
+            if _finite(p.value) and not store.admits(p.name, p.value):
+                # Outside the documented range (the firmware leaves it to the GCS; this SITL
+                # refuses it as it refuses the wrong type): a STATUSTEXT, no PARAM_VALUE.
+                r = store.range(p.name)
+                span = f" ({r.lo:g}..{r.hi:g})" if r is not None else ""
+                text = f"[pm] param out of range: {p.name}{span}"
+                return [Reply(tm.statustext(text), link)]
+        # ArduPilot (GCS_Param.cpp handle_param_set) takes the float whatever the type;
+        # NaN/inf and (here) a value outside the documented range: no PARAM_VALUE.
         if not _finite(p.value) or not store.set(p.name, p.value):
             return []
         self.tuning = Tuning.from_params(self.flavour, store)
@@ -598,13 +628,33 @@ class Vehicle:
         if self.mode is Mode.GUIDED and self._sp_streamed:
             if now - self._sp_time > t.setpoint_timeout:
                 self.failsafe = "setpoint timeout"
-                self._enter(Mode.HOLD if self.flavour is Flavour.PX4 else Mode.BRAKE, now)
+                self._setpoint_lost(now)
         elif (
             self.failsafe == "setpoint timeout"
             and self.mode in (Mode.HOLD, Mode.BRAKE)
             and now - self._sp_time > t.setpoint_timeout + t.setpoint_land_after
         ):
             self._enter(Mode.LAND, now)
+
+    def _setpoint_lost(self, now: float) -> None:
+        """Setpoint-loss failsafe. ArduCopter: BRAKE (then LAND after SIM_SP_LAND_T).
+        PX4: COM_OBL_RC_ACT: 3 Return, 4 Land, 5 Hold (held), 6 Terminate and 7 Disarm
+        (motors off); 0-2 (Position, Altitude, Stabilized) need sticks this SITL has not,
+        so PX4's fallback: hold, then LAND after SIM_SP_LAND_T."""
+        if self.flavour is not Flavour.PX4:
+            self._enter(Mode.BRAKE, now)
+            return
+        action = self.tuning.setpoint_loss_action
+        if action == pm.OBL_RETURN:
+            self._enter(Mode.RTL, now)
+        elif action == pm.OBL_LAND:
+            self._enter(Mode.LAND, now)
+        elif action in (pm.OBL_TERMINATE, pm.OBL_DISARM):
+            self._disarm()
+        else:
+            self._enter(Mode.HOLD, now)
+            if action == pm.OBL_HOLD:
+                self.failsafe = "setpoint timeout, hold"  # held, no LAND after it
 
     def _lim(self) -> gd.Limits:
         t = self.tuning
@@ -670,6 +720,10 @@ class Vehicle:
         roll, pitch = gd.tilt(self.yaw, kin.accel) if self._flying else (0.0, 0.0)
         gps = self.gps_ok(now)
         health = tm.SENSORS_PRESENT
+        enabled = tm.SENSORS_PRESENT
+        if self.flavour is Flavour.ARDUPILOT and not self.tuning.fence_enabled:
+            # AC_Fence: present (fence types configured), not enabled, not failed (healthy).
+            enabled &= ~tm.GEOFENCE_BIT
         if not gps:
             health &= ~(tm.GPS_BIT | tm.PREARM_BIT)
         if self.battery.soc < 0.15:
@@ -695,6 +749,7 @@ class Vehicle:
             rates=(0.0, 0.0, self.yaw_rate),
             gps_fix=(6 if gps else 1),
             sensors_health=health,
+            sensors_enabled=enabled,
             voltage=self.battery.voltage,
             current=self.battery.current,
             remaining=self.battery.soc,

@@ -94,9 +94,12 @@ def test_smdo_dsc_beats_baselines_in_wind() -> None:
         ]["rms"]
         for c in ("smdo-dsc", "dsc", "pd")
     }
+    # The plant's velocity loop has an autopilot's integral term (sim/plant.py): it rejects
+    # the wind's steady drag for the baselines too, so the observer's lead is the gust and
+    # actuator-lag part (it was 3x and more against a plant without the term).
     assert rms["smdo-dsc"] < 0.05
-    assert rms["smdo-dsc"] * 3 < rms["dsc"]
-    assert rms["smdo-dsc"] * 3 < rms["pd"]
+    assert rms["smdo-dsc"] * 1.5 < rms["dsc"]
+    assert rms["smdo-dsc"] < rms["pd"]
 
 
 def test_disconnected_topology_is_rejected() -> None:

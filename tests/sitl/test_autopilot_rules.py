@@ -238,14 +238,18 @@ async def test_body_ned_position_is_around_the_vehicle_ardupilot(fly: Callable[.
             return math.hypot(p[0] - x, p[1] - y) < 0.15 and abs(p[2] - 2.5) < 0.15
 
         await stream(c, east, lambda: at(4.0, 0.0) and abs(v.yaw - math.pi / 2) < 0.05, 20, "east")
-        # BODY_NED 2 m forward (z 0: this height), sent once: from (4, 0) facing east → (4, 2).
+        # BODY_NED 2 m forward (z 0: this height), sent once: from (4, 0) facing east → (4, 2),
+        # around where the vehicle is when it arrives (within 0.15 m of (4, 0) by then).
+        x0, y0 = (float(q) for q in fleet.positions()[0, :2])
         c.send(setpoint(POS_ONLY, frame=mav.MAV_FRAME_BODY_NED, x=2.0))
-        await eventually(lambda: at(4.0, 2.0), 15, "2 m forward of the vehicle")
+        await eventually(lambda: at(x0, y0 + 2.0), 15, "2 m forward of the vehicle")
         # BODY_OFFSET_NED and LOCAL_OFFSET_NED are around the vehicle too.
+        x0, y0 = (float(q) for q in fleet.positions()[0, :2])
         c.send(setpoint(POS_ONLY, frame=mav.MAV_FRAME_BODY_OFFSET_NED, x=1.0))
-        await eventually(lambda: at(4.0, 3.0), 15, "1 m further forward")
+        await eventually(lambda: at(x0, y0 + 1.0), 15, "1 m further forward")
+        x0, y0 = (float(q) for q in fleet.positions()[0, :2])
         c.send(setpoint(POS_ONLY, frame=mav.MAV_FRAME_LOCAL_OFFSET_NED, x=1.0))
-        await eventually(lambda: at(5.0, 3.0), 15, "1 m north")
+        await eventually(lambda: at(x0 + 1.0, y0), 15, "1 m north")
 
 
 async def test_set_mode_message_acks_ardupilot(fly: Callable[..., Any]) -> None:

@@ -30,6 +30,9 @@ pytestmark = pytest.mark.timeout(60)
         (["--speedup", "0"], "--speedup"),
         (["--home-grid", "-1"], "--home-grid"),
         (["--gcs-out", "nowhere"], "--gcs-out"),
+        (["--gcs-out", "nohost.invalid:14550"], "at --gcs-out ("),
+        (["--param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T takes 0..60"),
+        (["--autopilot", "ardupilot", "--param", "FENCE_ENABLE=2"], "--param"),
         (["--signing-key", "abc"], "--signing-key"),
         (["--param", "RTL_ALT"], "--param"),
         (["--wind", "gale=9"], "--wind"),
@@ -104,3 +107,9 @@ def test_homes_from_a_show(capsys: pytest.CaptureFixture[str]) -> None:
     assert np.all(cfg.homes[:, 2] == 0.0)
     assert main(["sim", "-n", str(show.drones + 1), "--show", str(SHOW)]) == 2
     assert "--vehicles" in capsys.readouterr().err
+
+
+def test_gcs_out_host_is_resolved_once_at_start_up() -> None:
+    """The name becomes the address ``sendto`` gets (no lookup per datagram)."""
+    args = build_parser().parse_args(["sim", "--gcs-out", "localhost:14550"])
+    assert build_config(args).gcs_out == ("127.0.0.1", 14550)

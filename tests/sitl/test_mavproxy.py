@@ -19,7 +19,7 @@ MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
 
 
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed in this environment")
-async def test_mavproxy_connects_and_changes_mode(tmp_path: Path) -> None:
+async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
     assert MAVPROXY is not None
     cfg = FleetConfig(n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
     async with SimFleet(cfg) as fleet:
@@ -50,7 +50,14 @@ async def test_mavproxy_connects_and_changes_mode(tmp_path: Path) -> None:
             await proc.stdin.drain()
             await eventually(lambda: fleet.vehicles[0].mode is Mode.HOLD, 5, "mode change")
             await eventually(lambda: "LOITER" in text(), 5, "MAVProxy shows LOITER")
-            await eventually(lambda: "Received 15 parameters" in text(), 10, "param download")
+            await eventually(lambda: "Received 16 parameters" in text(), 10, "param download")
+            # Arming with ARMING_CHECK = 1 (all checks, ArduCopter's default) known: no
+            # "Arming checks disabled" (MAVProxy's arm module says it when it finds neither
+            # ARMING_CHECK nor ARMING_SKIPCHK, or a mask with checks off).
+            proc.stdin.write(b"arm throttle\n")
+            await proc.stdin.drain()
+            await eventually(lambda: fleet.vehicles[0].armed, 5, "arming")
+            await eventually(lambda: "ARMED" in text(), 5, "MAVProxy sees the vehicle armed")
         finally:
             if proc.returncode is None:
                 proc.terminate()
@@ -64,4 +71,5 @@ async def test_mavproxy_connects_and_changes_mode(tmp_path: Path) -> None:
                 await reader
         out = "".join(lines).lower()
         assert "fence breach" not in out
+        assert "arming checks disabled" not in out
         assert "ftp: request timed out" not in out

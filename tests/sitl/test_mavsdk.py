@@ -45,21 +45,21 @@ async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
             await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
             await offboard.start()
             p0 = fleet.positions()[0].copy()
-            t0 = fleet.sim_time
-            for _ in range(40):  # 2 s of wall time at 20 Hz: north 2 m/s, east 1 m/s
+            for k in range(70):  # 3.5 s of wall time at 20 Hz: north 2 m/s, east 1 m/s
                 await offboard.set_velocity_ned(VelocityNedYaw(2.0, 1.0, 0.0, 0.0))
                 await asyncio.sleep(0.05)
-            p1 = fleet.positions()[0].copy()
-            elapsed = fleet.sim_time - t0
+                if k == 39:  # past the transient (4 s simulated): steady state from here
+                    p1, t1 = fleet.positions()[0].copy(), fleet.sim_time
+            p2, t2 = fleet.positions()[0].copy(), fleet.sim_time
             mode = fleet.vehicles[0].mode.value
             assert mode == "guided"
-            d = p1 - p0
-            # First-order velocity loop: lag ~ tau (0.35 s) of the commanded motion.
-            assert d[0] == pytest.approx(2.0 * (elapsed - 0.35), abs=0.8)
-            assert d[1] == pytest.approx(1.0 * (elapsed - 0.35), abs=0.5)
-            assert abs(d[2]) < 0.3
+            assert abs((p2 - p0)[2]) < 0.3
+            # Steady state: the autopilot's velocity loop (PI) flies the commanded velocity,
+            # not the 92 % a loop without an integral term leaves against the airframe drag.
+            mean = (p2 - p1)[:2] / (t2 - t1)
+            assert mean == pytest.approx([2.0, 1.0], abs=0.04)
             v = fleet.velocities()[0]
-            assert math.hypot(v[0] - 2.0, v[1] - 1.0) < 0.3
+            assert math.hypot(v[0] - 2.0, v[1] - 1.0) < 0.03
             await offboard.stop()
             await action.land()
             await eventually(lambda: not fleet.vehicles[0].armed, 30, "land and disarm")

@@ -1,4 +1,5 @@
-"""The live dashboard: static files under ``/static``, the page at ``/`` and two read routes.
+"""The live dashboard: static files under ``/static``, the page at ``/``, two read routes and
+the preview of a show file that is not stored (a rejected upload's).
 
 The page is plain HTML, CSS and JavaScript modules shipped as package data in
 ``gcs/static`` (no build step, no CDN). ``mount_dashboard(app)`` is the only hook.
@@ -6,15 +7,20 @@ The page is plain HTML, CSS and JavaScript modules shipped as package data in
 
 from __future__ import annotations
 
+import asyncio
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, FastAPI, Request
+import numpy as np
+from fastapi import APIRouter, Depends, FastAPI, Query, Request
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from gcs.auth import require_read
-from gcs.service import GcsService
+from gcs.admission import admit, finding
+from gcs.api_shows import _read_capped
+from gcs.auth import require_read, require_write
+from gcs.service import GcsService, Rejected
+from shared.show import compile_show
 
 __all__ = ["STATIC_DIR", "mount_dashboard"]
 
@@ -45,8 +51,52 @@ async def dashboard_axes(show_id: str, request: Request) -> dict[str, Any]:
     return {"show_id": show_id, "heading_deg": cs.axes.heading_deg}
 
 
+@router.post(
+    "/dashboard/preview",
+    dependencies=[Depends(require_write)],
+    responses={413: {"description": "over the size cap"}, 422: {"description": "no show"}},
+)
+async def dashboard_preview(
+    request: Request,
+    filename: str = "upload.json",
+    frames: Annotated[int, Query(ge=2, le=500)] = 200,
+) -> dict[str, Any]:
+    """Sampled positions of a show file sent as the body (raw bytes, as ``POST /shows``
+    takes them), stored nowhere: a rejected upload's, so the page can jump to the drones
+    and times its findings name. The body of ``GET /shows/{id}/preview`` (``t`` [s],
+    ``pos`` [m] in the show frame, ``colors`` RGB 0..255) with ``show_id`` null, plus the
+    show frame's ``heading_deg`` and the admission ``findings``. A file that does not
+    parse into a show is a 422 with its findings (nothing to preview)."""
+    svc: GcsService = request.app.state.gcs
+    cap = svc.settings.max_upload_bytes
+    body = await _read_capped(request, cap, svc.settings.upload_idle_s)
+    adm = await asyncio.to_thread(admit, body, filename)
+    if adm.show is None:
+        raise Rejected("show cannot be previewed", adm.errors or adm.findings)
+    show = adm.show
+
+    def sample() -> dict[str, Any]:
+        cs = compile_show(show)
+        t = np.linspace(0.0, cs.duration, frames)
+        return {
+            "show_id": None,
+            "t": t.tolist(),
+            "pos": np.round(cs.sample(t).pos, 2).tolist(),
+            "colors": cs.colors(t).tolist(),
+            "heading_deg": cs.axes.heading_deg,
+            "findings": adm.findings,
+        }
+
+    try:
+        return await asyncio.to_thread(sample)
+    except ValueError as exc:  # parsed, yet not a trajectory the evaluator can sample
+        raise Rejected(
+            "show cannot be previewed", [finding("preview", f"cannot sample the show: {exc}")]
+        ) from None
+
+
 def mount_dashboard(app: FastAPI) -> None:
-    """Serve the dashboard at ``/`` (assets under ``/static``) and its plan route under /api/v1."""
+    """Serve the dashboard at ``/`` (assets under ``/static``) and its routes under /api/v1."""
     app.include_router(router, prefix="/api/v1")
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="dashboard-static")
 

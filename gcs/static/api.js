@@ -73,6 +73,16 @@ export class Api {
     });
   }
 
+  // Sampled positions of a show file the GCS does not store (a rejected upload), in the
+  // shape of GET /shows/{id}/preview plus heading_deg (POST /dashboard/preview).
+  previewFile(file, frames = 200) {
+    const q = encodeURIComponent(file.name || "upload.json");
+    return this.request("POST", `/dashboard/preview?filename=${q}&frames=${frames}`, {
+      body: file,
+      headers: { "Content-Type": "application/octet-stream" },
+    });
+  }
+
   // The socket's URL carries no token (access logs print URLs): a browser cannot set
   // an Authorization header on a WebSocket, so the token goes as a subprotocol,
   // "bearer.<base64url of its UTF-8>" beside "skyform.v1" (the one the GCS answers).

@@ -55,7 +55,7 @@ export function confirmAction(title, text, danger = false) {
 export class Controls {
   constructor(api, hooks) {
     this.api = api;
-    this.hooks = hooks; // {onToken, onShows, onFleetAction, onUploaded(show), onRejected(findings), selectedShow(), fleetSize()}
+    this.hooks = hooks; // {onToken, onShows, onFleetAction, onUploaded(show), onRejected(name, findings, why, file), selectedShow(), fleetSize()}
     this._token();
     this._upload();
     this._showButtons();
@@ -86,7 +86,7 @@ export class Controls {
       } catch (e) {
         const findings = e instanceof ApiError && e.detail && Array.isArray(e.detail.findings) ? e.detail.findings : [];
         log(`rejected ${f.name}: ${describe(e)}${findings.length ? `, ${findings.length} findings` : ""}`, "bad");
-        this.hooks.onRejected(f.name, findings, describe(e));
+        this.hooks.onRejected(f.name, findings, describe(e), f);
       }
     };
     zone.addEventListener("dragover", (e) => { e.preventDefault(); zone.classList.add("over"); });

@@ -1,6 +1,6 @@
 // The dashboard: wires the API, the telemetry socket, the views, the fleet table, the
 // preview and the controls. Telemetry is buffered and applied once per animation frame.
-// Test hook: window.skyformDashboard (stats(), measureFps(ms), selectShow(id)).
+// Test hook: window.skyformDashboard (stats(), rows(), measureFps(ms), selectShow(id)).
 // Drones are drawn in their live LED colour (fleet rows' `led`), else the planned one.
 
 import { Api, TelemetrySocket } from "./api.js";
@@ -52,19 +52,25 @@ const st = {
   fitKey: "",
   restaleAt: 0,
   enu: new Float32Array(3),
+  rows: [], // the fleet table rows last applied (test hook)
+  planAt: new Float32Array(3), // one slot's planned ENU position (position error)
+  rejectedSeq: 0, // bumped per rejected-file preview and per show picked (the latest wins)
 };
 
 // ---- data ---------------------------------------------------------------------------
 
+// PreviewData with its view bounds (the trajectory's, 3 m of margin).
+function previewData(raw, axes) {
+  const pd = new PreviewData(raw, axes);
+  const b = bounds(pd.pos);
+  pd.bounds = [b[0] - 3, b[1] - 3, b[2], b[3] + 3, b[4] + 3, b[5] + 3];
+  return pd;
+}
+
 function getPreview(id) {
   if (!st.previews.has(id)) {
     const axes = api.get(`/dashboard/shows/${id}/axes`).then((a) => new ShowAxes(a.heading_deg));
-    const p = Promise.all([api.get(`/shows/${id}/preview?frames=200`), axes]).then(([raw, ax]) => {
-      const pd = new PreviewData(raw, ax);
-      pd.bounds = bounds(pd.pos);
-      pd.bounds = [pd.bounds[0] - 3, pd.bounds[1] - 3, pd.bounds[2], pd.bounds[3] + 3, pd.bounds[4] + 3, pd.bounds[5] + 3];
-      return pd;
-    });
+    const p = Promise.all([api.get(`/shows/${id}/preview?frames=200`), axes]).then(([raw, ax]) => previewData(raw, ax));
     p.catch(() => st.previews.delete(id));
     st.previews.set(id, p);
   }
@@ -109,6 +115,7 @@ async function refreshShows() {
 }
 
 async function selectShow(id) {
+  st.rejectedSeq++; // a rejected file's preview still on its way no longer replaces this one
   await refreshShows();
   $("shows").value = id;
   st.selected = st.shows.find((s) => s.id === id) || null;
@@ -120,6 +127,28 @@ async function selectShow(id) {
   top.bounds = st.preview.bounds;
   setMode("preview");
   timeline.jump(0);
+}
+
+// A rejected upload: the GCS stores nothing, so the file the operator dropped is sampled
+// (POST /dashboard/preview) and previewed, and its findings jump into that preview.
+async function previewRejected(file, name, findings) {
+  const seq = ++st.rejectedSeq;
+  let raw;
+  try {
+    raw = await api.previewFile(file);
+  } catch (e) {
+    log(`no preview of ${name}: ${e.message}`, "warn"); // findings stay listed, not clickable
+    return;
+  }
+  if (seq !== st.rejectedSeq) return; // another drop or a show picked meanwhile
+  st.preview = previewData({ ...raw, show_id: `rejected:${seq}:${name}` }, new ShowAxes(raw.heading_deg));
+  st.selected = null; // nothing to load: Load / Start act on stored shows only
+  $("shows").value = "";
+  timeline.setDuration(st.preview.duration);
+  top.bounds = st.preview.bounds;
+  setMode("preview");
+  timeline.jump(0);
+  renderFindings($("findings"), findings, jumpTo);
 }
 
 function jumpTo(f) {
@@ -144,6 +173,16 @@ function showTimeNow() {
   return Date.now() / 1000 + p.offset - p.start_at;
 }
 
+// Show time [s] at which fleet row v's position was sampled: the GCS's receipt of it
+// (`last_seen`, GCS UTC s, the clock `start_at` is on), else now less its age (`age_s` as
+// of the snapshot, plus `late` s since the snapshot came in). 0 before a start.
+function sampleShowTime(v, tShow, late) {
+  const p = st.plan;
+  if (!p.start_at) return 0;
+  if (typeof v.last_seen === "number") return v.last_seen - p.start_at;
+  return tShow - late - (v.age_s ?? 0);
+}
+
 // ---- per animation frame --------------------------------------------------------------
 
 function applyFleet() {
@@ -152,24 +191,22 @@ function applyFleet() {
   st.fleet = fleet;
   const tShow = showTimeNow();
   const L = st.loaded;
-  if (L) {
-    if (st.ghostPos.length !== L.n * 3) { st.ghostPos = new Float32Array(L.n * 3); st.ghostRgb = new Uint8Array(L.n * 3); }
-    L.sample(tShow, st.ghostPos, st.ghostRgb);
-  }
   // ages are as of the snapshot: add the time since it arrived, so a fleet the GCS stopped
   // reporting (socket down, GCS restarting) goes silent in the table instead of looking fresh
   const late = Math.max(0, performance.now() - st.fleetAt) / 1000;
   const ax = L ? L.axes : NORTH_UP;
-  const e = st.enu;
+  const e = st.enu, plan = st.planAt;
   const rows = new Array(fleet.length);
   for (let i = 0; i < fleet.length; i++) {
     const v = fleet[i];
     const slot = v.slot ?? st.slotOf.get(v.sysid) ?? null;
     let posErr = null;
     if (L && v.pos && slot != null && slot >= 1 && slot <= L.n) {
-      const o = (slot - 1) * 3;
+      // against the plan when the position was sampled, not now: a report `age_s` old
+      // compared with the plan at now reads as (telemetry delay × speed) of error
+      L.sampleOne(sampleShowTime(v, tShow, late), slot - 1, plan, 0);
       ax.toEnu(v.pos, 0, e, 0);
-      posErr = Math.hypot(e[0] - st.ghostPos[o], e[1] - st.ghostPos[o + 1], e[2] - st.ghostPos[o + 2]);
+      posErr = Math.hypot(e[0] - plan[0], e[1] - plan[1], e[2] - plan[2]);
     }
     rows[i] = {
       sysid: v.sysid, state: v.state, online: v.online, battery: v.battery, posErr,
@@ -307,10 +344,11 @@ new Controls(api, {
   onShows: () => { refreshShows(); refreshPlan(); },
   onFleetAction: () => { timeline.setPlaying(false); setMode("live"); }, // show the fleet, not a preview
   onUploaded: (show) => selectShow(show.id),
-  onRejected: (name, findings, why) => {
+  onRejected: (name, findings, why, file) => {
     $("findings-title").textContent = `Findings: ${name} (rejected)`;
     const list = findings.length ? findings : [{ severity: "error", rule: "upload", message: why }];
-    renderFindings($("findings"), list, null); // a rejected show has no preview to jump into
+    renderFindings($("findings"), list, null); // clickable once the file's preview is in
+    if (file && list.some((f) => f.t != null || (f.drones && f.drones.length))) previewRejected(file, name, list);
   },
   selectedShow: () => st.selected,
   fleetSize: () => st.fleet.length,
@@ -361,9 +399,11 @@ window.skyformDashboard = {
       fleet: st.fleet.length, telemetryFrames: st.telemetryFrames, socket: st.socket,
       tableRows: table.rows.length, tableRenders: table.renders, visibleRows: table.visibleRows(),
       counts: table.counts, rafFrames: st.rafFrames, loaded: st.loaded ? st.loaded.showId : null,
-      selected: st.selected ? st.selected.id : null,
+      selected: st.selected ? st.selected.id : null, preview: st.preview ? st.preview.showId : null,
+      highlight: [...st.highlight].sort((a, b) => a - b),
     };
   },
+  rows: () => st.rows, // the fleet table's rows (posErr [m], age [s], ...)
   measureFps,
   camera,
   selectShow,

@@ -44,17 +44,32 @@ export class PreviewData {
     }
   }
 
-  // Positions (linear between samples) and colours (nearest earlier sample) at show time t.
-  sample(t, outPos, outRgb) {
-    const n = this.n, F = this.frames;
-    if (!F) return;
+  // The samples around show time t (clamped to the show): [f0, f1, a], t = t[f0] + a·(t[f1] − t[f0]).
+  _bracket(t) {
+    const F = this.frames;
     const tc = Math.max(0, Math.min(this.duration, t));
     let f = Math.min(F - 2, Math.max(0, Math.floor((tc / (this.duration || 1)) * (F - 1))));
     while (f > 0 && this.t[f] > tc) f--;
     while (f < F - 2 && this.t[f + 1] < tc) f++;
     const f1 = Math.min(F - 1, f + 1);
     const span = this.t[f1] - this.t[f];
-    const a = span > 0 ? Math.max(0, Math.min(1, (tc - this.t[f]) / span)) : 0;
+    return [f, f1, span > 0 ? Math.max(0, Math.min(1, (tc - this.t[f]) / span)) : 0];
+  }
+
+  // Planned ENU position [m] of drone i (0-based) at show time t [s] into out[o..] (false: no samples).
+  sampleOne(t, i, out, o) {
+    if (!this.frames) return false;
+    const [f, f1, a] = this._bracket(t);
+    const o0 = (f * this.n + i) * 3, o1 = (f1 * this.n + i) * 3;
+    for (let k = 0; k < 3; k++) out[o + k] = this.pos[o0 + k] + (this.pos[o1 + k] - this.pos[o0 + k]) * a;
+    return true;
+  }
+
+  // Positions (linear between samples) and colours (nearest earlier sample) at show time t.
+  sample(t, outPos, outRgb) {
+    const n = this.n, F = this.frames;
+    if (!F) return;
+    const [f, f1, a] = this._bracket(t);
     const o0 = f * n * 3, o1 = f1 * n * 3;
     const c0 = (a > 0.999 ? o1 : o0);
     for (let k = 0; k < n * 3; k++) {

@@ -1,7 +1,9 @@
 """Fixtures for the browser tests: a real uvicorn GCS (own broker) and headless Chromium.
 
-Chromium is Debian's ``/usr/bin/chromium`` driven by Playwright (never ``playwright install``);
-without either, the tests skip and say why.
+Chromium is Debian's ``/usr/bin/chromium`` (``SKYFORM_CHROMIUM`` names another binary) driven
+by Playwright (never ``playwright install``); without either, every test that asks for the
+``browser`` fixture skips and says why. The skip is the fixture's, not this module's: a
+module-level ``pytest.skip`` in a conftest is a collection error, not a skip.
 """
 
 from __future__ import annotations
@@ -9,10 +11,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import importlib.util
+import os
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
@@ -24,7 +27,7 @@ from gcs.settings import BrokerUrl, Settings
 from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
 from tests.gcs.conftest import AUTH, TOKEN
 
-CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM = Path(os.environ.get("SKYFORM_CHROMIUM", "/usr/bin/chromium"))
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
@@ -37,14 +40,16 @@ CHROMIUM_ARGS = [
 ]
 OUT = Path(__file__).resolve().parents[2] / "out" / "dashboard"
 
-if not CHROMIUM.exists():
-    pytest.skip(
-        f"{CHROMIUM} absent (apt-get install chromium chromium-driver)", allow_module_level=True
-    )
-if importlib.util.find_spec("playwright") is None:
-    pytest.skip("playwright not installed (pip install -e '.[test]')", allow_module_level=True)
+if TYPE_CHECKING:  # at run time only the browser fixture imports Playwright (it may be absent)
+    from playwright.async_api import Browser, ConsoleMessage, Error, Page
 
-from playwright.async_api import Browser, ConsoleMessage, Error, Page, async_playwright  # noqa: E402
+
+def skip_without_browser() -> None:
+    """Skip the calling test when Chromium or Playwright is missing."""
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} absent (apt-get install chromium chromium-driver)")
+    if importlib.util.find_spec("playwright") is None:
+        pytest.skip("playwright not installed (pip install -e '.[test]')")
 
 
 @dataclass
@@ -98,6 +103,9 @@ async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
 
 @pytest.fixture
 async def browser() -> AsyncIterator[Browser]:
+    skip_without_browser()
+    from playwright.async_api import async_playwright
+
     async with async_playwright() as pw:
         b = await pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
-from playwright.async_api import Browser
 
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, pixel, stats, wait_stats
 from tests.gcs.agents import SimAgent, running_agents
 from tests.gcs.conftest import TOKEN
+
+if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
+    from playwright.async_api import Browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 

@@ -16,14 +16,16 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
-from playwright.async_api import Browser
 
 from gcs.fleet import FleetRegistry
 from shared.fleet_protocol import Telemetry
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, wait_stats
+
+if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
+    from playwright.async_api import Browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.timeout(60)]
 

@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import asyncio
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
-from playwright.async_api import Browser
 
 from tests.dashboard.conftest import live_gcs, open_dashboard, pixel, stats, wait_stats
 from tests.dashboard.test_dashboard import DEFAULT, HOMES
 from tests.gcs.agents import SimAgent, running_agents
+
+if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
+    from playwright.async_api import Browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 

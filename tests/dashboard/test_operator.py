@@ -6,13 +6,16 @@ from __future__ import annotations
 import asyncio
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
-from playwright.async_api import Browser, Page
 
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, stats, wait_stats
 from tests.dashboard.test_dashboard import DEFAULT, HOMES
 from tests.gcs.agents import SimAgent, running_agents
+
+if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
+    from playwright.async_api import Browser, Page
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 

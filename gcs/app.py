@@ -95,7 +95,10 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.exception_handler(Rejected)
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:
-        return JSONResponse({"detail": {"message": exc.message, "findings": exc.findings}}, 422)
+        # findings are finite (shared.admission.findings), but a number this reply cannot
+        # encode must give its 422, never a 500
+        body = {"message": exc.message, "findings": _finite(exc.findings)}
+        return JSONResponse({"detail": body}, 422)
 
     @app.exception_handler(Conflict)
     async def _conflict(_: Request, exc: Conflict) -> JSONResponse:

@@ -46,6 +46,15 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         value = getattr(args, name)
         if not 1 <= value <= 65535:
             raise ConfigError(f"port {value} out of range", where=f"--{name.replace('_', '-')}")
+    mqtt = parse_mqtt(args.mqtt, args.mqtt_port)
+    if mqtt.embedded and mqtt.port == args.port:
+        # checked before anything binds: else uvicorn and the broker both tried, and
+        # one died with Errno 98 amid the other's start-up noise
+        raise ConfigError(
+            f"port {args.port} is given twice",
+            where="--port and --mqtt-port",
+            why="the HTTP server and the embedded broker each need a port of their own",
+        )
     if args.token_file is not None:
         try:
             token = args.token_file.read_text(encoding="utf-8").strip()
@@ -63,8 +72,10 @@ def settings_from_args(args: argparse.Namespace) -> Any:
     else:
         token = args.token or ""
         where = "--token"
-    if args.token is not None and len(args.token) < 8:
-        raise ConfigError("token too short", where="--token", why="8 characters at least")
+    # one rule for either source (a short token in a file guesses as easily); only the
+    # random one generated below is exempt
+    if (args.token_file is not None or args.token is not None) and len(token) < 8:
+        raise ConfigError("token too short", where=where, why="8 characters at least")
     if token and not (token.isascii() and token.isprintable() and " " not in token):
         # A header carries Latin-1 at best, and clients send ASCII: such a token could
         # never match, and every request would be refused.
@@ -78,7 +89,7 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         print(f"skyform gcs: bearer token {token}", file=sys.stderr)
     return Settings(
         db=args.db,
-        mqtt=parse_mqtt(args.mqtt, args.mqtt_port),
+        mqtt=mqtt,
         token=token,
         open_reads=args.open_reads,
         cors_origins=tuple(args.cors),

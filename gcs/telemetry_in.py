@@ -124,6 +124,8 @@ class TelemetryIn(asyncio.BufferedProtocol):
         self.connect_timeout_s = connect_timeout_s
         self.subscribed = asyncio.Event()
         self.bad_messages = 0
+        self._warned: set[int] = set()
+        """sysids whose dropped telemetry was logged, until one of theirs is taken"""
         self.connects = 0
         self._buf = bytearray()
         self._read = memoryview(bytearray(READ_BYTES))
@@ -217,12 +219,28 @@ class TelemetryIn(asyncio.BufferedProtocol):
             for sysid, p in pubs:  # one bad message must not cost the others
                 try:
                     t = Telemetry.model_validate_json(p)
-                except ValidationError:
-                    self.bad_messages += 1
+                except ValidationError as exc:
+                    self._drop(sysid, f"malformed ({exc.error_count()} errors)")
                     continue
                 if t.sysid == sysid:
                     good.append(t)
-        self.registry.telemetry_batch(good)
+        kept: list[Telemetry] = []
+        for t in good:
+            why = t.out_of_range()
+            if why is None:
+                self._warned.discard(t.sysid)
+                kept.append(t)
+            else:
+                self._drop(t.sysid, why)
+        self.registry.telemetry_batch(kept)
+
+    def _drop(self, sysid: int, why: str) -> None:
+        """Count a sample not taken; log it once per vehicle until one from it is taken
+        (a vehicle repeats itself 5 times a second: one line, not a flood)."""
+        self.bad_messages += 1
+        if sysid not in self._warned:
+            self._warned.add(sysid)
+            log.warning("telemetry from sysid %d dropped: %s", sysid, why)
 
     # -- connection loop --------------------------------------------------------
     async def run(self) -> None:

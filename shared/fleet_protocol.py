@@ -48,6 +48,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from shared.show.model import MAX_COORDINATE_M
+
 __all__ = [
     "PREFIX",
     "PROTOCOL_VERSION",
@@ -206,6 +208,30 @@ class Telemetry(_Msg):
         description="ack id of the assignment the agent last loaded (the GCS starts a show "
         "only on vehicles that acknowledged its current one); absent from older agents",
     )
+
+    def out_of_range(self) -> str | None:
+        """Why this sample lies outside the documented ranges, or None when it does not.
+
+        battery and link_quality 0..1, slot ≥ 1, every coordinate of ``pos`` and the
+        altitude of ``geo`` within ±MAX_COORDINATE_M (100 km). The GCS drops such a sample
+        (a battery of 1e308 served as a state of charge, a position the assignment cannot
+        place); the model itself takes them, so an agent never fails to build its own
+        report from what its autopilot says.
+        """
+        # plain comparisons: this runs on every sample (thousands a second)
+        b, q, p, g = self.battery, self.link_quality, self.pos, self.geo
+        if b is not None and not 0.0 <= b <= 1.0:
+            return f"battery {b:g} not in 0..1"
+        if q is not None and not 0.0 <= q <= 1.0:
+            return f"link_quality {q:g} not in 0..1"
+        if self.slot is not None and self.slot < 1:
+            return f"slot {self.slot} not ≥ 1"
+        m = MAX_COORDINATE_M
+        if p is not None and not (-m <= p[0] <= m and -m <= p[1] <= m and -m <= p[2] <= m):
+            return f"pos {list(p)} beyond ±{m:g} m"
+        if g is not None and not -m <= g[2] <= m:
+            return f"geo altitude {g[2]:g} m beyond ±{m:g} m"
+        return None
 
 
 class Event(_Msg):

@@ -50,7 +50,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _print(rep: AdmissionReport, as_json: bool, path: str) -> None:
     if as_json:
-        out = rep.model_dump(mode="json")
+        # pydantic's JSON writer gives null for a float that is not finite, where
+        # json.dumps would write Infinity, which is not JSON
+        out = json.loads(rep.model_dump_json())
         out["valid"] = rep.admitted
         print(json.dumps(out))
         return

@@ -191,17 +191,24 @@ def admit(
     """
     cfg = config or AdmissionConfig()
     findings: list[Finding] = []
-    cs = compile_show(show)
-    try:
-        build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
-    except SkyformError as exc:
-        findings.append(
-            Finding(
-                severity="error", rule="structure.topology", message=exc.message, field="topology"
+    # Keyframes a hair apart (1e-200 s) give speeds that overflow to inf and 0 · inf = NaN:
+    # those breach every limit (NaN counts as a breach, see Worst), so numpy's warnings
+    # about them say nothing the findings do not, and went to the user's terminal.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        cs = compile_show(show)
+        try:
+            build_graph(show.topology, cs.homes, cs.leader(0.0).pos)
+        except SkyformError as exc:
+            findings.append(
+                Finding(
+                    severity="error",
+                    rule="structure.topology",
+                    message=exc.message,
+                    field="topology",
+                )
             )
-        )
-    findings.extend(check_ground_ends(cs, cfg))
-    findings.extend(check_kinematics(cs, cfg))
+        findings.extend(check_ground_ends(cs, cfg))
+        findings.extend(check_kinematics(cs, cfg))
     return AdmissionReport.from_findings(
         findings,
         name=show.name,

@@ -3,14 +3,17 @@
 A finding names its rule id, the drone slots involved (1..N), the show time t
 (s from show start), the measured value and the limit it was held against, in
 the rule's units (m, m/s, m/s², s). Errors reject the show; warnings are kept
-with it.
+with it. ``t``, ``value`` and ``limit`` are finite or null: JSON has no
+infinity, and a value that overflowed (a degenerate show) is null while the
+message still says ``inf``.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 __all__ = ["AdmissionConfig", "AdmissionReport", "Finding", "Severity"]
 
@@ -35,6 +38,13 @@ class Finding(BaseModel):
     count: int = Field(
         default=1, description="how many samples/pairs breached (worst one reported)"
     )
+
+    @field_validator("t", "value", "limit")
+    @classmethod
+    def _finite_or_null(cls, v: float | None) -> float | None:
+        # an inf here made the report unencodable: a 500 from the GCS, `Infinity` from
+        # `skyform validate --json`
+        return v if v is None or math.isfinite(v) else None
 
 
 class AdmissionConfig(BaseModel):

@@ -169,6 +169,12 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         return w
 
     hr = cfg.headroom
+
+    def share(name: str, limit: float, unit: str) -> str:
+        # "80 % of limits.max_speed_xy (4 m/s)": the rule's own limit beside the share
+        # of it that the finding's "= 3.2 m/s" gives
+        return f"{hr * 100:.0f} % of {name} ({limit:.3g} {unit})"
+
     sxy = rule(
         "kinematics.speed_xy",
         lim.max_speed_xy,
@@ -186,28 +192,28 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         hr * lim.max_speed_xy,
         "flies horizontally at",
         "m/s",
-        f"{hr:.0%} of limits.max_speed_xy",
+        share("limits.max_speed_xy", lim.max_speed_xy, "m/s"),
     )
     hup = warn(
         "feasibility.climb",
         hr * lim.max_speed_up,
         "climbs at",
         "m/s",
-        f"{hr:.0%} of limits.max_speed_up",
+        share("limits.max_speed_up", lim.max_speed_up, "m/s"),
     )
     hdn = warn(
         "feasibility.descent",
         hr * lim.max_speed_down,
         "descends at",
         "m/s",
-        f"{hr:.0%} of limits.max_speed_down",
+        share("limits.max_speed_down", lim.max_speed_down, "m/s"),
     )
     hac = warn(
         "feasibility.accel",
         hr * lim.max_accel,
         "accelerates at",
         "m/s²",
-        f"{hr:.0%} of limits.max_accel",
+        share("limits.max_accel", lim.max_accel, "m/s²"),
     )
     zmax = rule(
         "kinematics.altitude_max", lim.max_altitude, "is at altitude", "m", "limits.max_altitude"
@@ -233,14 +239,9 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     if cs.show.geofence is not None:
         poly = np.asarray(cs.show.geofence.polygon, dtype=np.float64)
         convex = is_convex(poly)
-        fence = rule(
-            "geofence.margin",
-            cfg.geofence_margin,
-            "is inside the geofence by",
-            "m",
-            "geofence_margin (negative = outside)",
-            below=True,
-        )
+        # tracked as the signed distance to the fence edge (m, positive inside), held
+        # below the margin; the finding's wording is _fence_finding's
+        fence = Worst("geofence.margin", cfg.geofence_margin, "error", below=True)
     sep = SeparationCheck(
         lim.min_separation, cfg.ground_height, cfg.max_pairs_reported, cfg.ground_spacing
     )
@@ -252,7 +253,7 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
     for ch in iter_chunks(cs, cfg.sample_dt, keyframe_times(cs)):
         v = ch.vel
         vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-        vxy = np.sqrt(vx * vx + vy * vy)
+        vxy = np.hypot(vx, vy)  # no overflow in the squares of a huge speed
         nvz = -vz
         for w, val in (
             (sxy, vxy),
@@ -291,11 +292,32 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         f = w.finding(what, unit, name)
         if f is not None:
             out.append(f)
+    if fence is not None:
+        ff = _fence_finding(fence, cfg.geofence_margin)
+        if ff is not None:
+            out.append(ff)
     sf = sep.finding()
     if sf is not None:
         out.append(sf)
     out.extend(_energy(first_air, last_air, cfg))
     return out
+
+
+def _fence_finding(w: Worst, margin: float) -> Finding | None:
+    """The ``geofence.margin`` finding: the worst drone's place against the fence.
+
+    Its ``value`` is that drone's signed distance to the fence edge (m; positive
+    inside, negative outside), its ``limit`` the required margin inside (m).
+    """
+
+    def measured(d: float) -> str:
+        if d < 0:
+            return f"is outside the geofence by {-d:.3g} m"
+        return f"is only {d:.3g} m inside the geofence"
+
+    return w.finding(
+        "", "m", f"where geofence_margin asks for {margin:.3g} m inside its edge", measured=measured
+    )
 
 
 def _away_from_homes(
@@ -331,7 +353,7 @@ def _energy(first_air: F64, last_air: F64, cfg: AdmissionConfig) -> list[Finding
     elif worst > cfg.battery_reserve * lim:
         sev, cmp, limit = (
             "warning",
-            f"{cfg.battery_reserve:.0%} of battery_endurance",
+            f"{cfg.battery_reserve * 100:.0f} % of battery_endurance ({lim:.1f} s)",
             (cfg.battery_reserve * lim),
         )
     else:

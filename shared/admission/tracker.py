@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,10 +35,10 @@ class Worst:
         if values.size == 0:
             return
         # One fast reduction first: most samples of most shows breach nothing.
-        if self.below:
-            if not values.min() < self.limit:
-                return
-        elif not values.max() > self.limit:
+        m = values.min() if self.below else values.max()
+        if m != m:  # NaN (a degenerate show): unknown counts as a breach, never as fine
+            values = np.nan_to_num(values, nan=-np.inf if self.below else np.inf)
+        elif (not m < self.limit) if self.below else (not m > self.limit):
             return
         bad: NDArray[np.bool_] = values < self.limit if self.below else values > self.limit
         n_bad = int(bad.sum())
@@ -55,19 +56,33 @@ class Worst:
         if self.drone < 0 or worse:
             self.value, self.t, self.drone = v, float(ts[ti]), int(di) + 1
 
-    def finding(self, what: str, unit: str, limit_name: str) -> Finding | None:
-        """The finding for this rule, or None when nothing breached."""
+    def finding(
+        self,
+        what: str,
+        unit: str,
+        limit_name: str,
+        *,
+        measured: Callable[[float], str] | None = None,
+    ) -> Finding | None:
+        """The finding for this rule, or None when nothing breached.
+
+        The message reads ``drone K {what} {value} {unit} at t = …, above/below
+        {limit_name} = {limit} {unit}``; ``measured`` (value → text) replaces
+        ``{what} {value} {unit}``, and then ``limit_name`` is the whole comparison.
+        """
         if not self.count:
             return None
         drones = sorted({self.drone, *self.drones})
         more = "+" if len(drones) >= _MAX_DRONES_LISTED else ""  # the list stops there
         over = f"{len(drones)}{more} drone{'' if len(drones) == 1 and not more else 's'}"
         others = f"; {self.count} samples over {over}" if self.count > 1 else ""
-        cmp = "below" if self.below else "above"
-        msg = (
-            f"drone {self.drone} {what} {self.value:.3g} {unit} at t = {self.t:.2f} s, "
-            f"{cmp} {limit_name} = {self.limit:.3g} {unit}{others}"
-        )
+        if measured is None:
+            cmp = "below" if self.below else "above"
+            head = f"{what} {self.value:.3g} {unit}"
+            against = f"{cmp} {limit_name} = {self.limit:.3g} {unit}"
+        else:
+            head, against = measured(self.value), limit_name
+        msg = f"drone {self.drone} {head} at t = {self.t:.2f} s, {against}{others}"
         return Finding(
             severity=self.severity,
             rule=self.rule,

@@ -204,6 +204,13 @@ def _parse_one(name: str, raw: bytes, where: str) -> tuple[F64, F64, F64]:
             where=f"{where}:{r + skip}",
             why=f"column {_COLS[c]!r} = {arr[r, c]}",
         )
+    if len(arr) < 2:
+        raise ShowError(
+            "CSV file has a single row",
+            where=where,
+            why="a trajectory needs at least two rows, at increasing times: one sample "
+            "is a show of no duration",
+        )
     t = arr[:, 0] * (lay.ms_per_unit / 1000.0)
     d = np.diff(t)
     if (d <= 0).any():

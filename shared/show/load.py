@@ -11,7 +11,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from shared.errors import ShowError
-from shared.show.model import Show
+from shared.show.model import MAX_COORDINATE_M, Show
 
 __all__ = ["MAX_SHOW_BYTES", "format_validation_error", "parse_show"]
 
@@ -31,12 +31,27 @@ def _loc(loc: tuple[int | str, ...]) -> str:
     return out
 
 
+def _out_of_frame(err: Any) -> bool:
+    """Whether ``err`` is a coordinate beyond ±MAX_COORDINATE_M (pydantic's ge/le error)."""
+    ctx = err.get("ctx") or {}
+    bound = ctx.get("le", ctx.get("ge"))
+    return err["type"] in {"less_than_equal", "greater_than_equal"} and (
+        isinstance(bound, int | float) and abs(bound) == MAX_COORDINATE_M
+    )
+
+
 def format_validation_error(exc: ValidationError) -> list[str]:
     """One line per problem: ``field.path: message (got value)``."""
     lines = []
     for err in exc.errors(include_url=False):
         where = _loc(tuple(err["loc"]))
         msg = err["msg"].removeprefix("Value error, ")
+        if _out_of_frame(err):
+            msg = (
+                f"coordinate out of range: |value| ≤ {MAX_COORDINATE_M:g} m "
+                f"({MAX_COORDINATE_M / 1000:g} km, the most any show position, offset "
+                "or altitude may be)"
+            )
         got = err.get("input")
         shown = ""
         if err["type"] not in {"missing"} and not isinstance(got, dict | list):
@@ -45,14 +60,45 @@ def format_validation_error(exc: ValidationError) -> list[str]:
     return lines
 
 
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's dict; raises _DuplicateKey for a key given twice.
+
+    Readers disagree on which of two equal keys counts (Python's ``json`` keeps the last,
+    others the first or refuse), so a show whose meaning depends on it is refused.
+    """
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise _DuplicateKey(key)
+            seen.add(key)
+    return obj
+
+
 def parse_show(data: str | bytes | dict[str, Any], source: str = "<show>") -> Show:
-    """Validate a show given as JSON text or an already-decoded object."""
+    """Validate a show given as JSON text or an already-decoded object.
+
+    JSON text with a key given twice in one object is refused (``ShowError``).
+    """
     if isinstance(data, str | bytes):
         try:
-            obj = json.loads(data)
+            obj = json.loads(data, object_pairs_hook=_unique_keys)
         except json.JSONDecodeError as exc:
             raise ShowError(
                 "not valid JSON", where=f"{source}:{exc.lineno}:{exc.colno}", why=exc.msg
+            ) from None
+        except _DuplicateKey as exc:
+            raise ShowError(
+                f"duplicate key {exc.key!r} in a JSON object",
+                where=source,
+                why="each key may appear once per object: which one counts would be a guess",
             ) from None
         except UnicodeDecodeError as exc:
             raise ShowError("not UTF-8 text", where=source, why=str(exc)) from None

@@ -6,16 +6,24 @@ are ``[forward, right, up]`` in the virtual structure's frame, which the
 leader's heading χ0 (from north, clockwise) and pitch γ0 (climbing positive)
 rotate into the local frame. Drone slots are numbered 1..N; array entries are
 in slot order; in the communication graph the leader is node 0 and slot k is node k.
+
+Types are strict: a number must be a JSON number (an integer is fine where a float
+is asked for; a string such as ``"1"`` or a boolean is refused), an integer an
+integer. Every coordinate and offset (leader positions, formation offsets, fence
+vertices, the origin's altitude) lies within ±:data:`MAX_COORDINATE_M` (100 km), far
+more than any show spans: the admission rules square and difference these numbers, and
+huge ones (1e200) overflowed to inf.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, model_validator
 
 __all__ = [
     "FORMAT",
+    "MAX_COORDINATE_M",
     "ControllerOverrides",
     "Formations",
     "Geofence",
@@ -30,18 +38,31 @@ __all__ = [
 
 FORMAT = "skyform-show/1"
 
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
-RGB = tuple[
-    Annotated[int, Field(ge=0, le=255)],
-    Annotated[int, Field(ge=0, le=255)],
-    Annotated[int, Field(ge=0, le=255)],
+MAX_COORDINATE_M = 100_000.0
+"""Largest |coordinate| (m): positions, offsets and fence vertices in the local frame, and
+the origin's altitude AMSL."""
+
+Coord = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)]
+"""One coordinate (m) of the local or body frame."""
+
+# Strict(False) on the tuples only: a decoded JSON array is a list, which strict mode
+# refuses as a tuple; their elements stay strict (the models' config).
+Vec3 = Annotated[tuple[Coord, Coord, Coord], Strict(False)]
+Vec2 = Annotated[tuple[Coord, Coord], Strict(False)]
+RGB = Annotated[
+    tuple[
+        Annotated[int, Field(ge=0, le=255)],
+        Annotated[int, Field(ge=0, le=255)],
+        Annotated[int, Field(ge=0, le=255)],
+    ],
+    Strict(False),
 ]
 Time = Annotated[float, Field(ge=0.0)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    # strict: pydantic's lax mode took "1" and true as numbers, 10.0 as an integer
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
 
 
 def _check_increasing(times: list[float], where: str) -> None:
@@ -58,7 +79,7 @@ class Origin(_Strict):
 
     lat: Annotated[float, Field(ge=-90, le=90)]
     lon: Annotated[float, Field(ge=-180, le=180)]
-    alt_amsl: float = 0.0
+    alt_amsl: Coord = 0.0
     heading_deg: float = Field(0.0, description="local x axis, degrees from true north, clockwise")
 
 
@@ -170,7 +191,10 @@ class EdgesTopology(_Strict):
     """Explicit undirected edges ``[a, b, weight]`` between graph nodes (0 = leader)."""
 
     kind: Literal["edges"]
-    edges: Annotated[list[tuple[int, int, Annotated[float, Field(gt=0)]]], Field(min_length=1)]
+    edges: Annotated[
+        list[Annotated[tuple[int, int, Annotated[float, Field(gt=0)]], Strict(False)]],
+        Field(min_length=1),
+    ]
     pinned: Pinned | None = None
 
 

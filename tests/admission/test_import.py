@@ -3,21 +3,45 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
+import math
 import struct
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from shared.admission import admit_bytes, admit_files
-from shared.importers import export_csv, import_show, parse_skyc
+from shared.importers import export_csv, import_show
 from shared.importers.lights import decode_light_program
 from shared.show import compile_show, parse_show
 from sim.cli import main
 
 from .builders import hover, light_program, skyc_bytes, skyc_show, zip_bytes
+
+
+def bezier_reference(points: list[Any], ts: np.ndarray) -> np.ndarray:
+    """A .skyc trajectory at show times ts (K,) → NWU positions (K, 3), evaluated here.
+
+    Each point ``[t, pos, controls]`` ends a Bézier segment from the point before; its
+    Bernstein coefficients are that point's position, the controls, then ``pos``:
+    B(u) = Σ_i C(n, i) (1 − u)^(n − i) u^i P_i, u = (t − t0) / (t1 − t0). Before the
+    first point and after the last the drone stays where it is.
+    """
+    out = np.empty((len(ts), 3))
+    out[:] = points[0][1]
+    for (t0, p0, _), (t1, p1, ctrl) in itertools.pairwise(points):
+        inside = (ts >= t0) & (ts <= t1)
+        u = (ts[inside] - t0) / (t1 - t0)
+        coeffs = np.array([p0, *ctrl, p1], dtype=np.float64)
+        n = len(coeffs) - 1
+        basis = [math.comb(n, i) * (1 - u) ** (n - i) * u**i for i in range(n + 1)]
+        out[inside] = sum(b[:, None] * c for b, c in zip(basis, coeffs, strict=True))
+    out[ts > points[-1][0]] = points[-1][1]
+    return out
 
 
 def test_skyc_converts_validates_and_stays_within_1cm() -> None:
@@ -27,10 +51,14 @@ def test_skyc_converts_validates_and_stays_within_1cm() -> None:
     assert rep.admitted, [f.message for f in rep.findings if f.severity == "error"]
     assert show.limits.max_altitude == 50
     assert show.limits.min_separation == 1.5
-    _, paths = parse_skyc(skyc_show(), "t")
+    # measured against the Bernstein sums of the file's own control points, not against
+    # the importer's evaluator, which would agree with itself whatever it got wrong
+    drones = skyc_show()["swarm"]["drones"]
     ts = np.linspace(0.0, show.duration, 20_001)
     got = compile_show(show).sample(ts).pos
-    want = np.stack([p(ts) for p in paths], axis=1)
+    want = np.stack(
+        [bezier_reference(d["settings"]["trajectory"]["points"], ts) for d in drones], axis=1
+    )
     want[..., 1] *= -1  # NWU → local east
     err = float(np.linalg.norm(got - want, axis=-1).max())
     assert err < 0.01, f"converted path deviates {err * 100:.2f} cm from the Bézier"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from shared.errors import ShowError
 from shared.show import compile_show, parse_show
 from shared.show.load import MAX_SHOW_BYTES
+from shared.show.model import MAX_COORDINATE_M
 from sim.generate import KINDS, generate
 from sim.show_files import load_show
 
@@ -143,3 +145,72 @@ def test_row_subset_matches_the_fleet() -> None:
         np.testing.assert_allclose(part.vel, full.vel[[6, 2]])
         np.testing.assert_array_equal(sub.colors(t), cs.colors(t)[[6, 2]])
     np.testing.assert_allclose(sub.homes, cs.homes[[6, 2]])
+
+
+def test_coordinates_beyond_100_km_are_refused_naming_the_field() -> None:
+    """A finite but huge coordinate (1e200) overflowed the admission rules to inf (a 500
+    from the GCS): every position, offset, fence vertex and the origin's altitude is held
+    to ±MAX_COORDINATE_M, with a message naming the field."""
+    doc = line_show(n=2)
+    doc["leader"]["keyframes"][2]["pos"] = [1e200, 0, 15]
+    doc["formations"]["keyframes"][0]["offsets"][1] = [0.0, -2e5, 0.0]
+    doc["geofence"] = {"polygon": [[-1e6, 0], [0, 50], [50, 0]]}
+    doc["origin"] = {"lat": 47.0, "lon": 8.0, "alt_amsl": 1e308}
+    details = _err(doc).details
+    for where, got in [
+        ("leader.keyframes[2].pos[0]", "1e+200"),
+        ("formations.keyframes[0].offsets[1][1]", "-200000.0"),
+        ("geofence.polygon[0][0]", "-1000000.0"),
+        ("origin.alt_amsl", "1e+308"),
+    ]:
+        line = next((d for d in details if d.startswith(f"{where}: ")), None)
+        assert line is not None, (where, details)
+        assert "coordinate out of range: |value| ≤ 100000 m" in line
+        assert f"(got {got})" in line
+    assert len(details) == 4, details
+    edge = line_show(n=1)
+    edge["leader"]["keyframes"][2]["pos"] = [MAX_COORDINATE_M, -MAX_COORDINATE_M, 15]
+    assert parse_show(edge).leader.keyframes[2].pos[:2] == (1e5, -1e5)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        (("leader", "keyframes", 2, "pos"), ["1", "2", "15"], "Input should be a valid number"),
+        (("leader", "keyframes", 2, "pos"), [True, False, 15], "Input should be a valid number"),
+        (("duration",), "30", "Input should be a valid number"),
+        (("drones",), 1.0, "Input should be a valid integer"),
+        (("drones",), True, "Input should be a valid integer"),
+        (("topology", "k"), "2", "Input should be a valid integer"),
+        (("name",), 5, "Input should be a valid string"),
+    ],
+)
+def test_numbers_must_be_json_numbers(field: tuple[Any, ...], value: Any, message: str) -> None:
+    """Strict types: pydantic's lax mode took "1" and true as coordinates, 1.0 as a drone
+    count; an integer where a float is asked for stays fine."""
+    doc = line_show(n=1)
+    parent: Any = doc
+    for key in field[:-1]:
+        parent = parent[key]
+    parent[field[-1]] = value
+    path = ".".join(str(k) for k in field).replace(".2.", "[2].")
+    details = _err(doc).details
+    assert any(d.startswith(path) and message in d for d in details), (path, details)
+    # the same document decoded by hand (an importer's dict) is held to the same types
+    with pytest.raises(ShowError):
+        parse_show(doc)
+    ints = line_show(n=1)
+    assert isinstance(ints["leader"]["keyframes"][0]["t"], int)  # JSON integers, as floats
+    assert parse_show(json.dumps(ints)).leader.keyframes[0].t == 0.0
+
+
+def test_duplicate_keys_are_refused_naming_the_key() -> None:
+    """Python's JSON reader kept the last of two equal keys, silently; other readers keep
+    the first: a show meaning two things is refused."""
+    text = json.dumps(line_show(n=1))
+    twice = text.replace('"duration": 30.0', '"duration": 30.0, "duration": 3000.0', 1)
+    assert twice != text
+    e = _err(twice)
+    assert "duplicate key 'duration'" in e.message
+    nested = text.replace('"t": 3,', '"t": 3, "t": 4,', 1)
+    assert "duplicate key 't'" in _err(nested).message

@@ -247,3 +247,83 @@ async def test_stalled_upload_is_refused_not_held(
         assert r.status_code == 408, r.text
         assert "stalled" in r.json()["detail"]
         assert (await client.get("/shows")).json() == []
+
+
+def _strict_json(text: str) -> Any:
+    def refuse(name: str) -> Any:
+        raise AssertionError(f"not standard JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+async def test_out_of_range_and_mistyped_coordinates_are_422_naming_the_field(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """A coordinate of 1e200 overflowed the kinematics to inf and the 422 could not be
+    encoded: a 500. Strings and booleans as coordinates were admitted."""
+    cases: list[tuple[Any, str]] = [
+        ([1e200, 0, 15], "coordinate out of range"),
+        (["1", "2", "15"], "Input should be a valid number"),
+        ([True, False, 15], "Input should be a valid number"),
+    ]
+    async with make_gcs(any_broker.port) as client:
+        for pos, text in cases:
+            doc = show()
+            doc["leader"]["keyframes"][-1]["pos"] = pos
+            r = await client.post("/shows", content=json.dumps(doc).encode())
+            assert r.status_code == 422, (pos, r.status_code, r.text)
+            findings = _strict_json(r.text)["detail"]["findings"]
+            where = f"leader.keyframes[{len(doc['leader']['keyframes']) - 1}].pos[0]"
+            assert any(f["field"] == where and text in f["message"] for f in findings), findings
+        assert (await client.get("/shows")).json() == []
+
+
+async def test_a_rejection_with_a_non_finite_number_is_still_a_422(tmp_path: Any) -> None:
+    """Belt and braces: the findings handler writes inf and NaN as strings, as the request
+    validation handler does, instead of failing to encode them (a 500)."""
+    from starlette.requests import Request
+
+    from gcs.app import create_app
+    from gcs.service import Rejected
+    from tests.gcs.conftest import settings_for
+
+    app = create_app(settings_for(1, tmp_path / "gcs.sqlite"))
+    handler = app.exception_handlers[Rejected]
+    bad = Rejected("show rejected", [{"rule": "r", "value": float("inf"), "t": float("nan")}])
+    resp = await handler(Request({"type": "http", "method": "POST", "headers": []}), bad)
+    assert resp.status_code == 422
+    assert _strict_json(bytes(resp.body))["detail"]["findings"] == [
+        {"rule": "r", "value": "inf", "t": "nan"}
+    ]
+
+
+async def test_telemetry_out_of_range_is_not_served_nor_assigned(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """Vehicles reporting pos ±1e308 and battery 1e308 were served by /fleet, and the
+    automatic load answered scipy's "cost matrix is infeasible"."""
+    import aiomqtt
+
+    from shared.fleet_protocol import Telemetry, Topics
+
+    bad = [
+        Telemetry(sysid=1, t=1.0, pos=(1e308, 1e308, 0.0), battery=0.9),
+        Telemetry(sysid=2, t=1.0, pos=(-1e308, 1e308, 0.0), battery=0.9),
+        Telemetry(sysid=3, t=1.0, pos=(0.0, 3.0, 0.0), battery=1e308),
+    ]
+    good = Telemetry(sysid=4, t=1.0, pos=(0.0, 0.0, 0.0), battery=0.9)
+    async with make_gcs(any_broker.port) as client:
+        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        async with aiomqtt.Client("127.0.0.1", any_broker.port) as c:
+            for tel in [*bad, good]:  # one connection: the broker keeps their order
+                await c.publish(Topics.vehicle(tel.sysid, "telemetry"), tel.encode(), 1)
+            for _ in range(200):  # until the good one, published last, is in
+                fleet = (await client.get("/fleet")).json()
+                if fleet:
+                    break
+                await asyncio.sleep(0.05)
+        assert [v["sysid"] for v in fleet] == [4]
+        r = await client.post(f"/shows/{sid}/load")
+        assert r.status_code == 409, r.text
+        msg = r.json()["detail"]["message"]
+        assert msg == "3 slots but only 1 vehicles report a position", msg

@@ -85,6 +85,39 @@ def test_cli_settings(tmp_path: pytest.TempPathFactory) -> None:
         settings_from_args(_args("--token-file", str(bad)))
     with pytest.raises(ConfigError, match="out of range"):
         settings_from_args(_args("--port", "0", "--token", "abcdefgh1"))
+    short = Path(str(tmp_path)) / "short-token"
+    short.write_text("abc1234\n")  # 7 characters: held to the rule --token is held to
+    with pytest.raises(ConfigError, match=f"token too short at {short}"):
+        settings_from_args(_args("--token-file", str(short)))
+    short.write_text("abcd12345\n")
+    assert settings_from_args(_args("--token-file", str(short))).token == "abcd12345"
+
+
+def test_one_port_for_http_and_the_embedded_broker_is_refused_before_binding(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Was uvicorn's Errno 98 amid amqtt's start-up noise, exit 3."""
+    import socket
+
+    from sim.cli import main
+
+    with socket.socket() as s:  # a port free now (nothing is meant to bind it)
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    db = tmp_path / "gcs.sqlite"
+    argv = ["gcs", "--port", port, "--mqtt-port", port, "--db", str(db), "--mqtt", "embedded"]
+    assert main([*argv, "--token", "abcdefgh1"]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        f"skyform gcs: error: port {port} is given twice at --port and --mqtt-port "
+        "(the HTTP server and the embedded broker each need a port of their own)"
+    ]
+    assert not db.exists()  # refused before anything was opened or bound
+    # an external broker on that port number is another host's business
+    ext = settings_from_args(
+        _args("--port", port, "--mqtt", f"mqtt://h:{port}", "--token", "x" * 8)
+    )
+    assert ext.mqtt.port == int(port)
 
 
 def test_cli_refuses_what_it_cannot_serve_before_serving(

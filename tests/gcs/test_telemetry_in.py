@@ -226,3 +226,47 @@ async def test_live_against_broker(broker: Any) -> None:
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
+
+
+def test_status_out_of_its_documented_range_is_dropped_counted_and_logged(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A battery of 1e308 (documented 0..1) and a position of 1e308 m were taken and served
+    by /fleet; the position then broke the automatic assignment."""
+    t, reg, _ = subscriber()
+    cases = {
+        1: {"battery": 1e308},
+        2: {"pos": (1e308, 1e308, 0.0)},
+        3: {"link_quality": 1.5},
+        4: {"geo": (47.0, 8.0, 1e308)},
+        5: {"slot": 0},
+        6: {"battery": -0.1},
+    }
+    chunk = b"".join(
+        publish(Topics.vehicle(s, "telemetry"), tel(s, **kw)) for s, kw in cases.items()
+    )
+    good = publish(Topics.vehicle(9, "telemetry"), tel(9, battery=1.0, link_quality=0.0))
+    with caplog.at_level("WARNING", logger="skyform.gcs.telemetry"):
+        t.data_received(chunk + good)
+        t.data_received(chunk)  # the same again: counted, not logged again
+    assert reg.sysids() == [9]
+    assert t.bad_messages == 2 * len(cases)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == len(cases), lines
+    assert "telemetry from sysid 1 dropped: battery 1e+308 not in 0..1" in lines
+    assert any(line.startswith("telemetry from sysid 2 dropped: pos ") for line in lines)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="skyform.gcs.telemetry"):
+        t.data_received(publish(Topics.vehicle(1, "telemetry"), tel(1, battery=0.5)))
+        t.data_received(publish(Topics.vehicle(1, "telemetry"), tel(1, battery=2.0)))
+    assert reg.get(1) is not None  # a good sample is taken, and a later bad one logged anew
+    assert [r.getMessage() for r in caplog.records] == [
+        "telemetry from sysid 1 dropped: battery 2 not in 0..1"
+    ]
+
+
+def test_out_of_range_reads_the_documented_ranges() -> None:
+    ok = Telemetry(sysid=1, t=0.0, pos=(1e5, -1e5, 0.0), battery=0.0, link_quality=1.0, slot=1)
+    assert ok.out_of_range() is None
+    assert Telemetry(sysid=1, t=0.0, geo=(0.0, 0.0, -1e5)).out_of_range() is None
+    assert Telemetry(sysid=1, t=0.0, pos=(0.0, 100_001.0, 0.0)).out_of_range() is not None

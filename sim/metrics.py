@@ -1,6 +1,7 @@
 """Streaming metrics for rehearsals: O(N·k) memory whatever the show's length.
 
-Error distributions are kept as 1 mm histograms (exact RMS and max, p95 to 1 mm);
+Error distributions are kept as histograms (exact RMS and max; quantiles to 1 mm below
+100 m and to 0.01 % of the value above it, up to 10 000 km: see :class:`ErrorStats`);
 samples are buffered and binned in batches (one ``bincount`` per ~1 M values, or
 per call once a call brings 100 k, not per step). Also: point-in-polygon for the geofence,
 the separation (pairs with a drone in the air; at points, or swept along the straight
@@ -34,8 +35,16 @@ __all__ = [
     "sweep_separation",
 ]
 
-_BIN = 0.001
-_BINS = 100_000  # 100 m
+_BIN = 0.001  # m, width of the linear bins
+_BINS = 100_000  # linear bins: [0, 100 m)
+_LIN_TOP = _BINS * _BIN  # m
+# Above 100 m (a diverged run) log-spaced bins of relative width _REL: a diverged run's
+# p95 is then its own, not the 100 m top of the linear range, at bounded memory (the
+# histogram only grows to the largest bin used: 115 k more bins, 0.9 MB, at _TOP).
+_REL = 1e-4
+_LOG_STEP = math.log1p(_REL)
+_TOP = 1e7  # m: larger errors (and non-finite ones) share the last bin
+_LAST = _BINS + math.ceil(math.log(_TOP / _LIN_TOP) / _LOG_STEP)
 
 
 def round_down(x: float, digits: int) -> float:
@@ -60,7 +69,12 @@ def round_up(x: float, digits: int) -> float:
 
 @dataclass
 class ErrorStats:
-    """Running RMS / p95 / max of non-negative errors (m)."""
+    """Running RMS / p95 / max of non-negative errors (m).
+
+    Quantiles come from a histogram: 1 mm bins below 100 m, log-spaced bins of 0.01 %
+    relative width from 100 m to 10 000 km, so a quantile is exact to 1 mm below 100 m
+    and to 0.01 % of its value above (upper bin edge, never above the max). Errors past
+    10 000 km, or non-finite, share the last bin (a quantile there reads the max)."""
 
     count: int = 0
     sum_sq: float = 0.0
@@ -77,11 +91,17 @@ class ErrorStats:
         self.count += int(e.size)
         self.sum_sq += float(np.einsum("i,i->", e, e))  # not BLAS: see sim.rehearsal
         top = float(e.max())
+        if math.isnan(top):  # a blown-up state: an unbounded error, not a 0 m one
+            top = math.inf
         self.max = max(self.max, top)
         b = e * (1.0 / _BIN)
-        if top >= _BINS * _BIN:
-            np.minimum(b, _BINS, out=b)
+        far = None
+        if top >= _LIN_TOP:
+            far = ~(e < _LIN_TOP)  # NaN included
+            b[far] = 0.0  # cast below, then rebinned on the log scale
         idx = b.astype(np.intp)  # bincount's own index type: no second cast
+        if far is not None:
+            idx[far] = _log_bins(e[far])
         if idx.size >= _BINS:  # big enough to bin on its own: no copy into a batch
             self._bin(idx)
             return
@@ -98,15 +118,26 @@ class ErrorStats:
 
     def _bin(self, idx: np.ndarray) -> None:
         counts = np.bincount(idx)  # as long as the largest bin used, not all 100 m
+        if counts.size > self.hist.size:  # log bins used: grow only as far as needed
+            self.hist = np.concatenate(
+                (self.hist, np.zeros(counts.size - self.hist.size, dtype=np.int64))
+            )
         self.hist[: counts.size] += counts
 
     def quantile(self, q: float) -> float:
+        """The ``q`` quantile (m): the upper edge of the bin holding it, capped at the max."""
         if self.count == 0:
             return 0.0
         self._flush()
         c = np.cumsum(self.hist)
         k = int(np.searchsorted(c, q * self.count))
-        return min((k + 1) * _BIN, self.max)
+        if k < _BINS:
+            edge = (k + 1) * _BIN
+        elif k >= _LAST:
+            edge = math.inf
+        else:
+            edge = _LIN_TOP * math.exp((k - _BINS + 1) * _LOG_STEP)
+        return min(edge, self.max)
 
     def summary(self) -> dict[str, float]:
         rms = (self.sum_sq / self.count) ** 0.5 if self.count else 0.0
@@ -115,6 +146,18 @@ class ErrorStats:
             "p95": round(self.quantile(0.95), 5),
             "max": round(self.max, 5),
         }
+
+
+def _log_bins(e: np.ndarray) -> np.ndarray:
+    """Bin indices of errors e ≥ 100 m (or NaN): ``_BINS + ⌊ln(e / 100 m) / ln(1 + _REL)⌋``,
+    at most ``_LAST``."""
+    # NaN and anything past _TOP clamp to 2 × _TOP: past the last edge, so into _LAST
+    x = np.log(np.minimum(np.nan_to_num(e, nan=2.0 * _TOP), 2.0 * _TOP) * (1.0 / _LIN_TOP))
+    x *= 1.0 / _LOG_STEP
+    k: np.ndarray = x.astype(np.intp)
+    k += _BINS
+    np.minimum(k, _LAST, out=k)
+    return k
 
 
 def min_separation(pos: F64, air: np.ndarray | None = None) -> tuple[float, int, int]:

@@ -46,6 +46,7 @@ from shared.admission.kinematics import keyframe_times
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import Reference
+from shared.frames import polar_from_velocity, velocity_from_polar
 from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
@@ -67,6 +68,7 @@ __all__ = [
     "PlannedSeparation",
     "RehearsalConfig",
     "RehearsalResult",
+    "observer_channel",
     "planned_separation",
     "rehearse",
 ]
@@ -124,8 +126,18 @@ class RehearsalResult:
     colors: np.ndarray = field(repr=False)  # (T, N, 3) uint8
     tracking_rms_t: np.ndarray = field(repr=False)  # (T,) fleet RMS tracking error over time
     estimates: np.ndarray = field(repr=False)  # (T, 6) observer estimate ω̂ of drone 0
-    disturbance: np.ndarray = field(repr=False)  # (T, 3) true velocity-channel disturbance, drone 0
+    # (T, 3) drone 0's true disturbance in the channel the wind enters (observer_channel),
+    # show frame (x along its heading, y to the right, z up): zero on the ground, where
+    # the plants feel no wind
+    disturbance: np.ndarray = field(repr=False)
     air: np.ndarray = field(repr=False)  # (T, 3) air velocity at drone 0 (wind + downwash)
+    # (T, 3) the observer's estimate of ``disturbance``, same frame and units; (0, 3) when
+    # no observer runs (dsc, pd) or its estimates are not known (a --wire run's)
+    observed: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    # "velocity" (m/s², the multirotor plant: the drag c_d (W − V)), "position" (m/s, the
+    # seed plant: the air velocity W in its kinematics) or None (no observer)
+    observer_channel: str | None = None
+    airborne: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
 
 
 def _block(n: int) -> int:
@@ -398,6 +410,8 @@ def rehearse(
     rec_est = np.zeros((n_rec, 6))
     rec_dist = np.zeros((n_rec, 3))
     rec_air = np.zeros((n_rec, 3))
+    rec_vel = np.zeros((n_rec, 3))  # drone 0's own velocity state (m/s)
+    rec_up = np.zeros(n_rec, dtype=bool)  # drone 0 in the air, its disturbance recorded
     min_sep = (math.inf, -1, -1, 0.0)
     t_sep = 0.0
     sep_limit = show.limits.min_separation
@@ -461,8 +475,14 @@ def rehearse(
             wash.add_to(w, t, pos, flying)
         lap("wind")
         if r < n_rec and k % rec_every == 0:
-            rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
+            grounded = st.on_ground is not None and bool(st.on_ground[0])
+            # the wind acts through the drag on the multirotor, in the kinematics of the
+            # seed plant; on the ground on neither
+            if not grounded:
+                rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
+            rec_up[r] = not grounded
             rec_air[r] = w[0]
+            rec_vel[r] = st.own_vel[0]
             r = _record(
                 r, t, pos, ref.pos, ctrl.estimates[0], rec_t, rec_p, rec_r, rec_rms, rec_est, n
             )
@@ -482,6 +502,9 @@ def rehearse(
         progress(1.0)
     wall = time.perf_counter() - wall0
     colors = cs.colors(rec_t[:r]) if r else np.zeros((0, n, 3), dtype=np.uint8)
+    channel = observer_channel(cfg.controller, cfg.plant)
+    observed = _observed(cfg.controller, channel, rec_est[:r], rec_vel[:r])
+    obs_err = _observer_error(observed, rec_dist[:r], rec_up[:r])
     report: dict[str, Any] = {
         "show": show.name,
         "drones": n,
@@ -490,13 +513,15 @@ def rehearse(
         "plant": cfg.plant,
         "wind": wind.spec,
         "sensor": cfg.sensor,
+        "latency_s": round(sensors.latency_s, 6),  # applied: whole control steps
         "downwash": cfg.downwash,
         "tau_spread": cfg.tau_spread,
         "seed": cfg.seed,
         "rate_hz": cfg.rate,
         "tracking_error_m": track.summary(),
         "formation_error_m": form.summary(),
-        "observer_error_mps2": _observer_error(rec_est[:r], rec_dist[:r], cfg),
+        "observer_error_mps2": obs_err if channel == "velocity" else None,
+        "observer_error_mps": obs_err if channel == "position" else None,
         "min_separation_m": _round(min_sep[0]),
         "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
         "min_separation_t_s": round(min_sep[3], 2),
@@ -527,6 +552,9 @@ def rehearse(
         estimates=rec_est[:r],
         disturbance=rec_dist[:r],
         air=rec_air[:r],
+        observed=observed,
+        observer_channel=channel,
+        airborne=rec_up[:r],
     )
 
 
@@ -553,14 +581,50 @@ def _record(
     return r + 1
 
 
-def _observer_error(est: np.ndarray, dist: np.ndarray, cfg: RehearsalConfig) -> float | None:
-    """RMS (m/s²) of ω̂_V − true velocity-channel disturbance, drone 0, airborne samples."""
-    if cfg.controller != "smdo-dsc" or cfg.plant != "multirotor" or est.shape[0] == 0:
+def observer_channel(controller: str, plant: str) -> Literal["velocity", "position"] | None:
+    """The observer channel the wind enters, for ``controller`` on ``plant``; None when the
+    controller runs no observer (``dsc`` has it switched off, ``pd`` has none).
+
+    The multirotor plant feels the wind as a drag acceleration c_d (W − V) in its velocity
+    response (m/s²); the seed plant, as in the paper, as the air velocity W added to its
+    position kinematics (m/s), its velocity states (v, γ, χ) untouched."""
+    if controller not in ("smdo-dsc", "seed"):
         return None
-    keep = np.any(est[:, 3:] != 0.0, axis=1)
-    if not keep.any():
+    return "position" if plant == "seed" else "velocity"
+
+
+def _observed(controller: str, channel: str | None, est: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    """Drone 0's estimate (T, 3) of the disturbance in ``channel``, in the show frame:
+    position channel ω̂_x (m/s); velocity channel ω̂_V (m/s²), for ``seed``'s channels
+    (v m/s², γ and χ rad/s) turned into the same axes through ∂V/∂(v, γ, χ) at the drone's
+    velocity ``vel`` (T, 3): ω̂_v·f + v·ω̂_γ·u + v·cos γ·ω̂_χ·r, f along V, u above it, r to
+    its right (the map the smdo-dsc law uses for the seed vehicle's lags)."""
+    if channel is None or est.shape[1] < 6:
+        return np.zeros((0, 3))
+    if channel == "position":
+        return est[:, :3].copy()
+    if controller != "seed":
+        return est[:, 3:6].copy()
+    v, gamma, chi = polar_from_velocity(vel)
+    one = np.ones_like(v)
+    fwd = velocity_from_polar(one, gamma, chi)
+    up = velocity_from_polar(one, gamma + 0.5 * math.pi, chi)
+    right = velocity_from_polar(one, np.zeros_like(v), chi + 0.5 * math.pi)
+    out: np.ndarray = (
+        fwd * est[:, 3:4]
+        + up * (v * est[:, 4])[:, None]
+        + right * (v * np.cos(gamma) * est[:, 5])[:, None]
+    )
+    return out
+
+
+def _observer_error(observed: np.ndarray, dist: np.ndarray, airborne: np.ndarray) -> float | None:
+    """RMS of |estimate − true disturbance| (m/s² or m/s, as the channel) of drone 0 over
+    the recorded samples with it in the air (the observers are held or zeroed on the
+    ground, where no plant feels the wind); None without an observer or such a sample."""
+    if observed.shape[0] == 0 or not airborne.any():
         return None
-    e = est[keep, 3:] - dist[keep]
+    e = observed[airborne] - dist[airborne]
     return round(math.sqrt(float((e * e).sum(axis=1).mean())), 4)
 
 

@@ -8,7 +8,9 @@ z up) plus:
   ``vertical_factor`` times the horizontal ones;
 * white velocity noise σ_v (Doppler velocity);
 * a sample-and-hold at the sensor rate (zero-order hold between fixes) and a
-  telemetry latency (whole control steps; the controller acts on old data).
+  telemetry latency (whole control steps, the nearest to the latency asked for, a
+  half step rounding up: 10 ms at 50 Hz is one 20 ms step, not none; the controller
+  acts on old data; :attr:`SensorModel.latency_s` is the latency applied).
 
 Presets (``--sensor``): ``none`` (perfect, immediate); ``rtk`` (σ_p 1 cm,
 σ_b 1.5 cm over 60 s → ~2 cm total, σ_v 3 cm/s, 20 Hz, 40 ms latency) and
@@ -88,8 +90,15 @@ class SensorModel:
         s = self.spec
         self._axis = np.array([1.0, 1.0, s.vertical_factor])
         self._bias = self.rng.normal(0.0, 1.0, (self.n, 3)) * s.pos_bias * self._axis
-        self._delay = round(s.latency_s / self.dt)
+        # Half up, not round()'s half to even (which made 10 ms at 50 Hz no latency at
+        # all); the 1e-9 keeps 0.03 / 0.02 = 1.4999999999999998 on its half step.
+        self._delay = math.floor(s.latency_s / self.dt + 0.5 + 1e-9)
         self._queue = deque(maxlen=self._delay + 1)
+
+    @property
+    def latency_s(self) -> float:
+        """The latency applied (s): the spec's, in whole control steps."""
+        return self._delay * self.dt
 
     @property
     def perfect(self) -> bool:

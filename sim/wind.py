@@ -16,7 +16,8 @@ A wind spec is a preset name or ``key=value`` items joined by commas:
 * ``gust=AMP`` or ``gust=AMP@LEN_S``: a seeded train of 1-cosine gusts
   (:mod:`sim.gusts`), amplitude m/s, length s (default 4).
 
-Presets: ``none``/``calm``; ``light`` = ``steady=3@270,shear,turb=light,gust=1.5``;
+Presets: ``none``/``calm`` (alone: an empty spec or item, or calm among other items,
+is refused); ``light`` = ``steady=3@270,shear,turb=light,gust=1.5``;
 ``moderate`` = ``steady=6@270,shear,turb=moderate,gust=3``; ``severe`` =
 ``steady=10@270,shear,turb=severe,gust=5``. Items after a preset override the
 preset's item of the same key (``moderate,steady=8@90``).
@@ -291,14 +292,29 @@ _ORDER = {"steady": 0, "shear": 1}
 
 
 def _expand(text: str) -> list[str]:
-    """Items with presets expanded; a later item overrides an earlier one of the same key."""
+    """Items with presets expanded; a later item overrides an earlier one of the same key.
+
+    An empty spec or item (``''``, ``,``, ``steady=5@270,``) and a calm preset among other
+    items (``moderate,none``: calm would mean nothing there) are refused: each is a typo,
+    and taking it as calm would rehearse in the wrong wind without a word."""
+    items = [raw.strip() for raw in text.split(",")]
+    if "" in items:
+        raise ConfigError(
+            f"empty wind item in {text!r}" if text.strip() else "empty wind spec",
+            where="--wind",
+            why="items are joined by single commas; 'none' for calm",
+        )
+    calm = [i for i in items if i in PRESETS and not PRESETS[i]]
+    if calm and len(items) > 1:
+        raise ConfigError(
+            f"wind preset {calm[0]!r} combined with other items in {text!r}",
+            where="--wind",
+            why=f"{calm[0]!r} means no wind: give it alone",
+        )
     out: dict[str, str] = {}
-    for raw in text.split(","):
-        item = raw.strip()
-        if not item:
-            continue
+    for item in items:
         if item in PRESETS:
-            for sub in _expand(PRESETS[item]):
+            for sub in _expand(PRESETS[item]) if PRESETS[item] else []:
                 out[sub.partition("=")[0]] = sub
             continue
         out[item.partition("=")[0]] = item

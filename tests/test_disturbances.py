@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.signal import welch
 
 from shared.errors import ConfigError
+from sim.cli import main
 from sim.downwash import DownwashModel, WakeParams, wake_velocity
 from sim.gusts import GustTrain, one_minus_cosine
 from sim.turbulence import LEVELS_W20, DrydenField, _bank, dryden_params, dryden_psd
@@ -112,3 +114,32 @@ def test_wind_spec_typos_are_refused(spec: str, says: str) -> None:
     assert "--wind" in str(ei.value)
     parse_wind("steady=5@360,turb=moderate", 3)  # the edges of the range still parse
     parse_wind("steady=5@0,turb=12", 3)
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ("", "empty wind spec"),
+        (",", "empty wind item in ','"),
+        ("steady=5@270,", "empty wind item"),
+        ("moderate,,gust=2", "empty wind item"),
+        ("moderate,none", "wind preset 'none' combined with other items"),
+        ("calm,steady=5@270", "wind preset 'calm' combined with other items"),
+    ],
+)
+def test_empty_and_mixed_calm_wind_specs_are_refused(spec: str, says: str) -> None:
+    """They used to rehearse in calm (or, for ``moderate,none``, in moderate) without a word."""
+    with pytest.raises(ConfigError) as ei:
+        parse_wind(spec, 3)
+    assert says in str(ei.value), str(ei.value)
+    assert "--wind" in str(ei.value)
+    assert parse_wind("none", 3).components == []
+    assert parse_wind(" calm ", 3).components == []
+
+
+def test_cli_refuses_an_empty_wind_item(capsys: pytest.CaptureFixture[str]) -> None:
+    show = Path(__file__).resolve().parents[1] / "shows" / "default.json"
+    assert main(["rehearse", str(show), "--wind", ",", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("skyform rehearse: error: empty wind item"), err
+    assert "at --wind (" in err

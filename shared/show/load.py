@@ -18,16 +18,30 @@ __all__ = ["MAX_SHOW_BYTES", "format_validation_error", "parse_show"]
 MAX_SHOW_BYTES = 512 * 1024 * 1024
 
 
+_UNION_TAGS = {"knn", "tree", "complete", "edges"}
+"""the ``topology`` union's tags, which pydantic puts in an error's path after the field"""
+
+_TYPE_LABELS = {"int", "float", "str", "bool", "none"}
+
+
+def _branch(part: int | str) -> bool:
+    """Whether a path part is pydantic's label for one branch of a union (``list[int]``,
+    ``literal['all','nearest']``, ``constrained-int``): never one of the show's field names,
+    which are identifiers."""
+    return isinstance(part, str) and ("[" in part or "-" in part or part in _TYPE_LABELS)
+
+
 def _loc(loc: tuple[int | str, ...]) -> str:
     out = ""
+    prev: int | str | None = None
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
+        elif (prev == "topology" and part in _UNION_TAGS) or _branch(part):
+            pass  # not part of the user's path (a tag, or which branch pydantic tried)
         else:
-            # Discriminated-union tags (e.g. 'knn') are not part of the user's path.
-            if part in {"knn", "tree", "complete", "edges"}:
-                continue
             out += f".{part}" if out else part
+        prev = part
     return out
 
 
@@ -40,11 +54,34 @@ def _out_of_frame(err: Any) -> bool:
     )
 
 
+def _relevant(errors: list[Any]) -> list[Any]:
+    """Drop a union's branches the value plainly is not: where one branch took the value
+    and found problems inside it (``pinned: [0, "x"]`` is a list), the other branches'
+    "should be 'all' or 'nearest'" is noise."""
+    deep: set[tuple[int | str, ...]] = set()
+    for err in errors:
+        loc = tuple(err["loc"])
+        for i, part in enumerate(loc):
+            if _branch(part) and len(loc) > i + 1:
+                deep.add(loc[:i])
+    out = []
+    for err in errors:
+        loc = tuple(err["loc"])
+        at = next((i for i, part in enumerate(loc) if _branch(part)), None)
+        if at is not None and len(loc) == at + 1 and loc[:at] in deep:
+            continue
+        out.append(err)
+    return out
+
+
 def format_validation_error(exc: ValidationError) -> list[str]:
-    """One line per problem: ``field.path: message (got value)``."""
-    lines = []
-    for err in exc.errors(include_url=False):
-        where = _loc(tuple(err["loc"]))
+    """One line per problem: ``field.path: message (got value)``; a value no branch of a
+    union takes gets one line naming what each branch wants."""
+    problems: list[tuple[str, list[str], str]] = []  # where, messages, "(got …)"
+    union_line: dict[tuple[str, str], int] = {}  # a union's (where, got) -> its problem
+    for err in _relevant(exc.errors(include_url=False)):
+        loc = tuple(err["loc"])
+        where = _loc(loc)
         msg = err["msg"].removeprefix("Value error, ")
         if _out_of_frame(err):
             msg = (
@@ -56,8 +93,16 @@ def format_validation_error(exc: ValidationError) -> list[str]:
         shown = ""
         if err["type"] not in {"missing"} and not isinstance(got, dict | list):
             shown = f" (got {got!r})"
-        lines.append(f"{where}: {msg}{shown}" if where else f"{msg}{shown}")
-    return lines
+        if loc and _branch(loc[-1]):
+            i = union_line.setdefault((where, shown), len(problems))
+            if i < len(problems):
+                problems[i][1].append(msg)
+                continue
+        problems.append((where, [msg], shown))
+    return [
+        f"{where}: {'; or: '.join(msgs)}{shown}" if where else f"{'; or: '.join(msgs)}{shown}"
+        for where, msgs, shown in problems
+    ]
 
 
 class _DuplicateKey(ValueError):

@@ -214,3 +214,38 @@ def test_duplicate_keys_are_refused_naming_the_key() -> None:
     assert "duplicate key 'duration'" in e.message
     nested = text.replace('"t": 3,', '"t": 3, "t": 4,', 1)
     assert "duplicate key 't'" in _err(nested).message
+
+
+@pytest.mark.parametrize(
+    ("topology", "lines"),
+    [
+        (
+            {"kind": "edges", "edges": [[1, 2, -1.0]], "pinned": "all"},
+            ["topology.edges[0][2]: Input should be greater than 0 (got -1.0)"],
+        ),
+        (
+            {"kind": "knn", "k": 4, "pinned": "some"},
+            [
+                "topology.pinned: Input should be 'all' or 'nearest'; or: Input should be a "
+                "valid list (got 'some')"
+            ],
+        ),
+        (
+            {"kind": "knn", "k": 4, "pinned": [0, "x"]},
+            [
+                "topology.pinned[0]: Input should be greater than or equal to 1 (got 0)",
+                "topology.pinned[1]: Input should be a valid integer (got 'x')",
+            ],
+        ),
+    ],
+)
+def test_topology_problems_name_the_users_path(topology: dict[str, Any], lines: list[str]) -> None:
+    """The union's tag is left out of the path, not the field that shares its name
+    ('topology[0][2]' for an edge's weight), and a value no branch of a union takes is one
+    problem in the user's words, not one per branch with pydantic's branch labels
+    ('topology.pinned.literal[...]', 'topology.pinned.list[constrained-int]')."""
+    doc = hover_show()
+    doc["topology"] = topology
+    with pytest.raises(ShowError) as exc:
+        parse_show(json.dumps(doc))
+    assert str(exc.value).splitlines()[1:] == [f"  - {line}" for line in lines]

@@ -58,17 +58,28 @@ def _f(x: float | None, scale: float = 1.0, w: int = 7) -> str:
     return f"{'n/a':>{w}}" if x is None else f"{x * scale:{w}.2f}"
 
 
+def _observer(r: dict[str, Any]) -> str:
+    """The observer error cell with its unit, which depends on the plant."""
+    for key, unit in (("observer_error_mps2", "m/s²"), ("observer_error_mps", "m/s")):
+        x = r.get(key)
+        if x is not None:
+            return f"{x:>5.2f} {unit:<4}"
+    return f"{'n/a':>10}"
+
+
 def format_comparison(rows: list[dict[str, Any]]) -> str:
     """One table: tracking / formation RMS, p95, max (cm), min separation (m),
-    command total variation (m/s per drone), observer estimate RMS error (m/s²)."""
+    command total variation (m/s per drone), observer estimate RMS error (m/s² on the
+    multirotor plant, where the wind is a force; m/s on the seed plant, where it adds to
+    the kinematics)."""
     head = (
         f"{'controller':<10} {'track rms':>9} {'p95':>7} {'max':>7} {'form rms':>8} "
-        f"{'p95':>7} {'max':>7} {'min sep':>7} {'cmd TV':>8} {'obs err':>7}"
+        f"{'p95':>7} {'max':>7} {'min sep':>7} {'cmd TV':>8} {'obs err':>10}"
     )
     out = [
         head,
         f"{'':<10} {'cm':>9} {'cm':>7} {'cm':>7} {'cm':>8} {'cm':>7} {'cm':>7} "
-        f"{'m':>7} {'m/s':>8} {'m/s²':>7}",
+        f"{'m':>7} {'m/s':>8} {'':>10}",
         "-" * len(head),
     ]
     for r in rows:
@@ -77,6 +88,6 @@ def format_comparison(rows: list[dict[str, Any]]) -> str:
             f"{r['controller']:<10} {_f(t['rms'], 100, 9)} {_f(t['p95'], 100)} "
             f"{_f(t['max'], 100)} {_f(f['rms'], 100, 8)} {_f(f['p95'], 100)} "
             f"{_f(f['max'], 100)} {_f(r['min_separation_m'])} {r['command_tv_mps']:8.1f} "
-            f"{_f(r.get('observer_error_mps2'))}"
+            f"{_observer(r)}"
         )
     return "\n".join(out)

@@ -138,5 +138,11 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_schema(args: argparse.Namespace) -> int:
-    print(json.dumps(Show.model_json_schema(), indent=2))
+    text = json.dumps(Show.model_json_schema(), indent=2) + "\n"
+
+    def write() -> None:
+        sys.stdout.write(text)
+        sys.stdout.flush()  # a full disk or a closed pipe shows here, not at exit
+
+    write_output("stdout", write)
     return 0

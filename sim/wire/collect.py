@@ -102,7 +102,9 @@ def collect(
         "rate_hz": cfg.rate,
         "api": cfg.api,
         **scored,
-        "observer_error_mps2": None,
+        "observer_error_mps2": None,  # the agents' estimates stay on board
+        "observer_error_mps": None,
+        "latency_s": None,  # not injected: the stack's own, which the agents measure
         "command_tv_mps": None,
         "wall_s": round(wall["total_s"], 3),
         # older tracks have no host clock; their utc follows it within 2 ms (SimFleet)

@@ -55,6 +55,20 @@ def test_schema_is_json_schema(capsys) -> None:
     assert "leader" in schema["properties"]
 
 
+def test_schema_to_a_full_disk_is_a_clean_error() -> None:
+    """``skyform schema > /dev/full`` gave an OSError traceback."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        r = subprocess.run(
+            [sys.executable, "-m", "sim.cli", "schema"], stdout=full, capture_output=False,
+            stderr=subprocess.PIPE, text=True, timeout=60,
+        )  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.startswith("skyform schema: error: cannot write the output at stdout")
+    assert "Traceback" not in r.stderr
+
+
 def test_console_script_runs_make_rehearse_equivalent(tmp_path: Path) -> None:
     """`make rehearse` runs `skyform rehearse shows/default.json`; run the same entry point."""
     env = dict(os.environ, MAVLINK20="1")

@@ -5,8 +5,8 @@
   LEDs at a few show instants (the middles of the formation holds), tracking
   RMS error over time per controller, and drone 1's observer estimate against
   the true disturbance in the channel the wind enters (the multirotor's
-  velocity channel, c_d (W − V) in m/s²; the seed plant's position channel, W
-  in m/s).
+  velocity channel, c_d (W − V) plus the autopilot velocity integral in m/s²; the
+  seed plant's position channel, W in m/s).
 * :func:`animate_rehearsal`: the show as the audience sees it (side view, east
   right), GIF via Pillow, or MP4 when the path ends in ``.mp4`` and ffmpeg is present.
 
@@ -134,7 +134,7 @@ def plot_rehearsal(
             ax.plot(smdo.times, est[:, i], color=col, lw=1.0, ls="--", label=f"SMDO ω̂ {lab}")
         ax.set_xlabel("t (s)")
         pos_ch = smdo.observer_channel == "position"
-        ax.set_ylabel("W (m/s)" if pos_ch else "c_d (W − V) (m/s²)")
+        ax.set_ylabel("W (m/s)" if pos_ch else "c_d (W − V) + integral (m/s²)")
         ax.set_title(
             f"drone 1: {'position' if pos_ch else 'velocity'}-channel disturbance and the "
             f"observer of the {obs_name} run",

@@ -134,7 +134,8 @@ class RehearsalResult:
     # (T, 3) the observer's estimate of ``disturbance``, same frame and units; (0, 3) when
     # no observer runs (dsc, pd) or its estimates are not known (a --wire run's)
     observed: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
-    # "velocity" (m/s², the multirotor plant: the drag c_d (W − V)), "position" (m/s, the
+    # "velocity" (m/s², the multirotor plant: the drag c_d (W − V) plus the autopilot's
+    # velocity integral), "position" (m/s, the
     # seed plant: the air velocity W in its kinematics) or None (no observer)
     observer_channel: str | None = None
     airborne: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
@@ -389,6 +390,7 @@ def rehearse(
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None
     drag = plant.params.drag if isinstance(plant, MultirotorPlant) else 0.0
+    integ = plant.integ if isinstance(plant, MultirotorPlant) else None
     if planned is None:
         planned = planned_separation(cs)  # once per show: its own finer step
     steps = math.ceil(show.duration * cfg.rate)
@@ -477,9 +479,17 @@ def rehearse(
         if r < n_rec and k % rec_every == 0:
             grounded = st.on_ground is not None and bool(st.on_ground[0])
             # the wind acts through the drag on the multirotor, in the kinematics of the
-            # seed plant; on the ground on neither
+            # seed plant; on the ground on neither. On the multirotor the autopilot's
+            # velocity integral acts beside it, which the observer's first-order model has
+            # not either: what it should estimate is their sum (0 in a steady wind, once
+            # the integral has taken the drag out).
             if not grounded:
-                rec_dist[r] = drag * (w[0] - vel[0]) if drag else w[0]
+                if drag:
+                    rec_dist[r] = drag * (w[0] - vel[0])
+                    if integ is not None:
+                        rec_dist[r] += integ[0]
+                else:
+                    rec_dist[r] = w[0]
             rec_up[r] = not grounded
             rec_air[r] = w[0]
             rec_vel[r] = st.own_vel[0]

@@ -109,6 +109,19 @@ def test_observer_error_wherever_an_observer_runs(
         assert rep[key] < 1.0
 
 
+def test_the_multirotor_observer_is_scored_against_drag_plus_the_autopilot_integral() -> None:
+    """In a steady wind the plant's velocity integral takes the drag out, and the observer
+    rightly estimates almost nothing: scored against the drag alone (1.25 m/s² here) it read
+    as a 1 m/s² error of an observer that is right."""
+    show = load_show(str(DEFAULT))
+    res = rehearse(show, RehearsalConfig(wind="steady=5@270", rate=25))
+    up = res.airborne
+    late = up & (np.arange(up.size) > up.size // 2)  # the integral has settled
+    drag = np.linalg.norm(res.disturbance[late], axis=1)
+    assert float(np.median(drag)) < 0.3  # drag + integral: near 0 once settled
+    assert res.report["observer_error_mps2"] < 0.3
+
+
 @pytest.mark.parametrize(("latency", "applied"), [(0.01, 0.02), (0.03, 0.04), (0.05, 0.06)])
 def test_latency_rounds_half_up_to_whole_steps(latency: float, applied: float) -> None:
     """At 50 Hz (20 ms steps): round()'s half to even made 10 ms no latency and 50 ms 40 ms."""

@@ -29,6 +29,8 @@ class VehicleView(BaseModel):
     """live LED colour (r, g, b), None from agents that do not report it"""
     geo: tuple[float, float, float] | None = None
     """latitude, longitude [deg], altitude AMSL [m] from the vehicle's autopilot"""
+    sampled_utc: float | None = None
+    """UTC seconds (the agent's clock, which its show runs on) its position was sampled at"""
     last_seen: float
     """GCS UTC seconds of the last message"""
     age_s: float
@@ -163,6 +165,7 @@ class FleetRegistry:
             "preflight_ok": t.preflight_ok,
             "led": t.led,
             "geo": t.geo,
+            "sampled_utc": t.t,
             "last_seen": e.last_seen,
             "age_s": age,
         }

@@ -173,12 +173,15 @@ function showTimeNow() {
   return Date.now() / 1000 + p.offset - p.start_at;
 }
 
-// Show time [s] at which fleet row v's position was sampled: the GCS's receipt of it
-// (`last_seen`, GCS UTC s, the clock `start_at` is on), else now less its age (`age_s` as
-// of the snapshot, plus `late` s since the snapshot came in). 0 before a start.
+// Show time [s] at which fleet row v's position was sampled: the agent's own sample time
+// (`sampled_utc`, on the clock its show runs on: the plan it tracks at that sample), else
+// the GCS's receipt of it (`last_seen`, GCS UTC s, the clock `start_at` is on), else now
+// less its age (`age_s` as of the snapshot, plus `late` s since the snapshot came in).
+// 0 before a start.
 function sampleShowTime(v, tShow, late) {
   const p = st.plan;
   if (!p.start_at) return 0;
+  if (typeof v.sampled_utc === "number") return v.sampled_utc - p.start_at;
   if (typeof v.last_seen === "number") return v.last_seen - p.start_at;
   return tShow - late - (v.age_s ?? 0);
 }

@@ -27,9 +27,12 @@ SHOW_T = 5.0  # [s] show time of the report: every drone of the default show mov
 AGE = 1.5  # [s] how old the report is when the table is read
 
 
+@pytest.mark.parametrize("lag", [0.0, 0.8])
 async def test_position_error_of_an_old_report_on_plan_is_zero(
-    browser: Browser, tmp_path: Path
+    browser: Browser, tmp_path: Path, lag: float
 ) -> None:
+    """``lag``: the report reaches the GCS that long after the agent sampled it (a slow
+    link): compared with the plan at its receipt it read lag × speed (1.3 m here)."""
     agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
     cs = compile_show(parse_show(DEFAULT.read_text()))
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
@@ -49,10 +52,12 @@ async def test_position_error_of_an_old_report_on_plan_is_zero(
         now = time.time()
         start_at = now - SHOW_T
         await asyncio.to_thread(svc.store.set_start, start_at)
-        # one report exactly on the plan at its own time, then nothing
-        x, y, z = (float(c) for c in cs.sample(np.array([SHOW_T])).pos[0, slot - 1])
+        # one report exactly on the plan at its own (sample) time, then nothing
+        x, y, z = (float(c) for c in cs.sample(np.array([SHOW_T - lag])).pos[0, slot - 1])
         svc.registry.telemetry(
-            Telemetry(sysid=10, t=now, state="show", show_id=show_id, slot=slot, pos=(x, y, z))
+            Telemetry(
+                sysid=10, t=now - lag, state="show", show_id=show_id, slot=slot, pos=(x, y, z)
+            )
         )
         page = await open_dashboard(browser, gcs)
         await wait_stats(page, f"s.loaded === '{show_id}' && s.fleet === 10")

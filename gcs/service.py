@@ -216,18 +216,25 @@ class GcsService:
             self._assign_ids[sysid] = a.id
         return out
 
-    async def restore(self) -> None:
-        """After a restart: hold the loaded show's retained messages again."""
-        plan = await self.plan()
+    async def _plan_messages(self, plan: FleetPlan) -> dict[str, bytes]:
+        """The retained messages that hold ``plan`` (its show, then each vehicle's
+        assignment), topic → payload; none without a show. Sets ``_assign_ids``."""
+        self._assign_ids = {}
         if plan.show_id is None:
-            return
+            return {}
         rec = await asyncio.to_thread(self.store.get_show, plan.show_id)
         canonical = await asyncio.to_thread(self.store.show_bytes, plan.show_id)
         if rec is None or canonical is None:
-            return
-        self.link._retained[Topics.show(rec.id)] = _blob(rec.id, rec.sha256, canonical)
+            return {}
+        out = {Topics.show(rec.id): _blob(rec.id, rec.sha256, canonical)}
         for topic, payload, _, _ in self._retained_for(plan, rec, canonical).values():
-            self.link._retained[topic] = payload
+            out[topic] = payload
+        return out
+
+    async def restore(self) -> None:
+        """After a restart: hold the loaded show's retained messages again."""
+        plan = await self.plan()
+        self.link._retained.update(await self._plan_messages(plan))
 
     async def _started_and_running(self, plan: FleetPlan) -> bool:
         """Whether ``plan`` has a start time standing and its show's planned end is ahead."""
@@ -289,15 +296,7 @@ class GcsService:
         if refused.show_id != old.show_id:
             assert refused.show_id is not None
             await self.link.unretain(Topics.show(refused.show_id))
-        self._assign_ids = {}
-        if old.show_id is None:
-            return
-        rec = await asyncio.to_thread(self.store.get_show, old.show_id)
-        canonical = await asyncio.to_thread(self.store.show_bytes, old.show_id)
-        if rec is None or canonical is None:
-            return
-        await self.link.retain(Topics.show(rec.id), _blob(rec.id, rec.sha256, canonical))
-        for topic, payload, _, _ in self._retained_for(old, rec, canonical).values():
+        for topic, payload in (await self._plan_messages(old)).items():
             await self.link.retain(topic, payload)
 
     async def start(self, show_id: str, at_utc: float) -> tuple[FleetPlan, Delivery]:

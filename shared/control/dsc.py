@@ -20,11 +20,18 @@ Departures from the paper, and why (see README, "Control core"):
   (v_c, γ_c, χ_c) at the end.
 * Commands are saturated (speed, climb, descent, turn rate) and the filter
   state is fed the saturated u_d, so nothing winds up.
+* Measurement delay: ω̂_V enters step 2 through a first-order lag τ_w (four
+  control periods), the observer is linear inside its boundary layer (smdo.py),
+  and its model rate can use the command issued ``delay_s`` ago
+  (the one a delayed measurement answers, Smith-predictor style). Without
+  either, 40–80 ms of telemetry latency drove the velocity observer into a
+  ~2.4 Hz limit cycle (ω̂_V a ~0.6 m/s² vector turning ~34° per sample).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -173,6 +180,8 @@ class _StepConstants:
     dt: float = math.nan
     a: float = 0.0  # DSC filter gain 1 − exp(−dt/τ_f)
     rate: float = 0.0  # (1 − a)/τ_f: the filter's derivative per unit of (u_d − ū) before
+    delay: int = 0  # control steps of measurement delay the observer's model accounts for
+    b: float = 1.0  # gain 1 − exp(−dt/τ_w) of the filter on ω̂_V, τ_w = tau_w_steps·dt
 
 
 class FormationController:
@@ -202,6 +211,10 @@ class FormationController:
         self.vel_cmd = np.zeros((n, 3), order="F")
         self.chi_cmd = np.zeros(n)
         self._k = _StepConstants()
+        # The commands of the last ``delay`` steps and this one: hist[0] is the one the
+        # delayed measurement answers (the observer's model input).
+        self._hist: deque[Command] = deque([Command.hold(n)], maxlen=1)
+        self._w = np.zeros((n, 3), order="F")  # filtered ω̂_V entering step 2
         self._started = False
 
     @property
@@ -218,14 +231,31 @@ class FormationController:
         self.u_bar = np.array(vel, dtype=np.float64, copy=True, order="F")
         self.vel_cmd = self.u_bar.copy()
         self.chi_cmd = polar_from_velocity(vel)[2]
+        # Before the first commands the drones were flying (or holding) their velocity.
+        hold = Command.from_velocity(self.u_bar.copy(), self.chi_cmd.copy())
+        self._hist = deque([hold], maxlen=1)
+        self._w = np.zeros((self.n, 3), order="F")
         self._started = True
 
     def _constants(self, dt: float) -> _StepConstants:
         k = self._k
         if k.dt != dt:
-            a = 1.0 - math.exp(-dt / self.g.tau_f)
-            k = self._k = _StepConstants(dt, a, (1.0 - a) / self.g.tau_f)
+            g = self.g
+            a = 1.0 - math.exp(-dt / g.tau_f)
+            d = max(0, math.floor(g.delay_s / dt + 0.5))
+            b = 1.0 - math.exp(-1.0 / g.tau_w_steps) if g.tau_w_steps > 0 else 1.0
+            k = self._k = _StepConstants(dt, a, (1.0 - a) / g.tau_f, d, b)
         return k
+
+    def _delayed(self, cmd: Command, delay: int) -> Command:
+        """Record ``cmd`` and return the one issued ``delay`` steps before it (before the
+        first ones, a hold at the filtered velocity): the command the measured velocity,
+        ``delay`` steps old, answers."""
+        h = self._hist
+        if h.maxlen != delay + 1:  # the first step, or a new control rate
+            h = self._hist = deque([h[0]] * (delay + 1), maxlen=delay + 1)
+        h.append(cmd)
+        return h[0]
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         """One control period: measurements in, (v_c, γ_c, χ_c) out."""
@@ -249,6 +279,7 @@ class FormationController:
             if frozen is not None:
                 # Sitting on the ground is not a disturbance: start afresh at lift-off.
                 np.copyto(est, 0.0, where=frozen)
+                np.copyto(self._w, 0.0, where=frozen)
         # Step 1: the desired velocity, less the position-channel disturbance, clipped.
         u_d = desired_velocity(state, ref, nb, g.k1)
         if est is not None:
@@ -266,24 +297,32 @@ class FormationController:
         diff *= kc.rate
         corr += diff
         if est is not None:
-            corr -= est[:, 3:]
+            # ω̂_V through its own first-order lag τ_w (exact discretisation): the
+            # observer's ~2 Hz loop sees a sample or two of measurement delay as phase
+            # lag and would otherwise ring through the command (a limit cycle).
+            w = est[:, 3:]
+            if kc.b < 1.0:
+                w = self._w
+                w += kc.b * (est[:, 3:] - w)
+            corr -= w
         lags = _TrackLags.of(vel, g)
         vel_c = lags.apply(corr)
         vel_c += vel
         clip_velocity(vel_c, self.lim, out=vel_c)
         cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, g.hover_speed, lags.speed_xy)
+        model_cmd = cmd if kc.delay == 0 else self._delayed(cmd, kc.delay)
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
         if self.use_observer:
             f = np.empty((self.n, 6), order="F")
             f[:, :3] = vel
-            f[:, 3:] = self._model_rate(vel, cmd, lags)
+            f[:, 3:] = self._model_rate(vel, model_cmd, lags)
             self.obs.predict(f, dt)
         return cmd
 
     def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags) -> F64:
-        """Nominal dV/dt under the command just issued (the observer's f)."""
-        cart = lags.apply(self.vel_cmd - vel, inverse=True)
+        """Nominal dV/dt of the measured velocity ``vel`` under ``cmd`` (the observer's f)."""
+        cart = lags.apply(cmd.velocity() - vel, inverse=True)
         if self.g.vehicle_model != "seed":
             return cart
         # The paper's lags act on (v, γ, χ); map their rates through ∂V/∂(v, γ, χ).

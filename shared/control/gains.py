@@ -33,6 +33,17 @@ class Gains:
     boundary: float = 0.05  # boundary-layer width of sat/tanh (m or m/s): smoother commands
     hover_speed: float = 0.3  # m/s, below it γ and χ are not trusted (see docs)
     kp: float = 1.5  # 1/s, PD baseline position gain
+    # control periods, time constant of a first-order filter on the velocity-channel
+    # estimate ω̂_V entering step 2 (0: none); 4 is 0.08 s at 50 Hz, 0.16 s at 25 Hz.
+    # The observer's loop (~2 Hz) rings into a limit cycle once the measurement lags
+    # by a sample or two, the more the longer a period; the filter takes its loop gain
+    # off there and passes the gusts it is for. See README "Control core".
+    tau_w_steps: float = 4.0
+    # s, measurement delay the velocity-channel observer models (telemetry latency, plus
+    # half the sample-and-hold period where fixes are held): its model rate uses the
+    # command issued that long ago, the one the measured velocity answers (Smith-predictor
+    # style). Rounded to whole control steps; 0: the measurement is taken as current.
+    delay_s: float = 0.0
     # Nominal actuator model of the velocity-channel observer: "multirotor"
     # (first-order response of the velocity vector, as an autopilot's velocity
     # loop) or "seed" (the paper's lags on speed, flight-path angle and course).

@@ -7,9 +7,11 @@ disturbance ω (the design paper, §4)::
 
 (the paper writes the last as -λ2 sgn(ω̂ - υ); since ω̂ - υ = λ1|e|^½ φ(e) the
 sign is that of e = x̂ - x). φ is sgn, sat(e/δ) or tanh(e/δ) with a boundary
-layer δ to stop chattering. Discretised with a fixed explicit step at the
-control rate. Channels flagged as angles use wrapped errors. A channel can be
-frozen per drone (e.g. γ, χ near hover): x̂ tracks x and ω̂ is held.
+layer δ to stop chattering; with sat/tanh the |e|^½ is held at δ^½ inside the
+layer, so that there the observer is linear with damping ζ = λ1/(2√λ2) ≈ 0.7
+(λ1 = 1.5√L, λ2 = 1.1L) instead of none at small errors. Discretised with a
+fixed explicit step at the control rate. Channels flagged as angles use wrapped
+errors. A channel can be frozen per drone (e.g. γ, χ near hover): x̂ tracks x and ω̂ is held.
 """
 
 from __future__ import annotations
@@ -85,9 +87,15 @@ class SuperTwistingObserver:
         e = self.x_hat - x
         if self._wrapped:
             e = np.where(self.angle, wrap_angle(e), e)
-        phi = switching(e, self.fn, self._layer(dt))
-        # υ = −λ1 |e|^½ φ(e) + ω̂ ;  ω̂ ← ω̂ − dt λ2 φ(e)
+        layer = self._layer(dt)
+        phi = switching(e, self.fn, layer)
+        # υ = −λ1 max(|e|, δ)^½ φ(e) + ω̂ ;  ω̂ ← ω̂ − dt λ2 φ(e). Inside the layer the
+        # correction is linear, −λ1 e/√δ (with |e|^½ its gain, and so the observer's
+        # damping, vanished at small errors: an undamped ~2 Hz loop that a sample or
+        # two of measurement delay turned into a limit cycle); outside it is the STA's.
         ups = np.abs(e, out=e)
+        if self.fn != "sgn":
+            np.maximum(ups, layer, out=ups)
         np.sqrt(ups, out=ups)
         ups *= self._neg_l1
         ups *= phi
@@ -105,8 +113,9 @@ class SuperTwistingObserver:
     def _layer(self, dt: float) -> F64:
         """The boundary layer δ per channel at step dt: at least ``boundary``, and wide
         enough that the explicit step does not chatter. Inside the layer the correction
-        λ1|e|^½·e/δ has slope up to 1.5·λ1/√δ (1/s) at |e| = δ; an explicit step is
-        monotone while slope·dt ≤ 1, i.e. δ ≥ (1.5·λ1·dt)². At the default 50 Hz that is
+        λ1·e/√δ has slope λ1/√δ (1/s; it was up to 1.5·λ1/√δ with λ1|e|^½·e/δ there,
+        the bound keeps that margin); an explicit step is monotone while slope·dt ≤ 1,
+        i.e. δ ≥ (1.5·λ1·dt)² with the margin. At the default 50 Hz that is
         below the default δ on every channel (0.016 m/s on the velocity channels), so
         nothing changes there; at 10 Hz the velocity channels' δ becomes 0.4 m/s instead of
         an observer that rang at ~0.6 m/s² per step (commands to 2× max_accel at 5 Hz)."""

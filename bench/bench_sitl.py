@@ -131,8 +131,8 @@ async def realtime(n: int, seconds: float, links: int, agent: bool = False) -> d
     if agent:
         from companion.pymavlink_fc import STREAM_RATES_HZ
 
-        tick = cfg.tick_hz
-        got = {m: min(hz, tick) for m, hz in STREAM_RATES_HZ.items()}
+        top = fleet.max_stream_hz  # the fastest a stream is sent (the telemetry sub-tick)
+        got = {m: min(hz, top) for m, hz in STREAM_RATES_HZ.items()}
         expected = sum({**DEFAULT_RATES_HZ, **got}.values()) * n
     else:
         expected = sum(DEFAULT_RATES_HZ.values()) * n * links

@@ -5,14 +5,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Battery"]
+__all__ = ["DEFAULT_CAPACITY_MAH", "Battery", "pack_capacity"]
+
+DEFAULT_CAPACITY_MAH = 5000.0
+
+
+def pack_capacity(param_mah: float) -> float:
+    """The simulated pack's capacity [mAh] for a BAT1_CAPACITY (PX4) / BATT_CAPACITY
+    (ArduPilot) value: that value; one ≤ 0 (PX4's -1 "unknown", ArduPilot's 0 "not set",
+    where the firmware estimates from the voltage alone) flies the default pack."""
+    return param_mah if param_mah > 0.0 else DEFAULT_CAPACITY_MAH
 
 
 @dataclass
 class Battery:
-    """State of charge ``soc`` (0..1), current [A], consumed [mAh] of a ``cells``-S pack."""
+    """State of charge ``soc`` (0..1), current [A], consumed [mAh] of a ``cells``-S pack.
 
-    capacity_mah: float = 5000.0
+    ``capacity_mah`` may change while flying (a PARAM_SET): what is left then drains at the
+    new capacity's rate (``soc`` is not re-derived from ``consumed_mah``)."""
+
+    capacity_mah: float = DEFAULT_CAPACITY_MAH
     cells: int = 4
     soc: float = 1.0
     current: float = 0.0

@@ -4,9 +4,13 @@
 ...     fleet.api_ports, fleet.gcs_ports      # where to send (udpout://127.0.0.1:PORT)
 ...     fleet.positions()                     # true local positions (N, 3), z up
 
-The tick loop steps the plant at ``tick_hz`` simulated Hz, runs every vehicle's
-autopilot, and sends the telemetry due; simulated time runs ``speedup`` times
-faster than the event loop's clock. Inbound datagrams are handled as they arrive.
+The tick loop runs every vehicle's autopilot at ``tick_hz`` simulated Hz and sends the
+telemetry due. Each tick is ``substeps`` sub-ticks (2 at the default 25 Hz): at each the
+plant steps by ``sub_dt`` under the autopilots' last setpoints, and streams faster than
+the tick are sent from that true state, stamped with its time; so a stream reaches
+``max_stream_hz`` (``MAX_STREAM_HZ``, 50 Hz, or the tick rate when faster) whatever the
+tick. Simulated time runs ``speedup`` times faster than the event loop's clock. Inbound
+datagrams are handled as they arrive.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from sim.plant import MultirotorPlant, SeedPlant
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
+from sim.sitl.telemetry import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
 
 __all__ = ["FleetConfig", "FleetStats", "SimFleet", "grid_homes"]
@@ -86,7 +91,7 @@ class FleetConfig:
     homes: F64 | None = None  # (N, 3) local; default a 3 m grid
     plant: str = "multirotor"
     speedup: float = 1.0
-    tick_hz: float = 25.0
+    tick_hz: float = 25.0  # the autopilots' rate [Hz]; telemetry sub-ticks make ≥ 50 Hz
     rate_scale: float = 1.0
     wind: str | None = None
     seed: int = 0
@@ -100,6 +105,8 @@ class FleetConfig:
 
 @dataclass
 class FleetStats:
+    """Ticks run (the autopilots' steps); late and dropped count the loop's sub-ticks."""
+
     ticks: int = 0
     late_ticks: int = 0
     dropped_steps: int = 0
@@ -121,6 +128,16 @@ class SimFleet:
         )
         self.wind = wind if wind is not None else load_wind(config.wind, config.n, config.seed)
         self.dt = 1.0 / config.tick_hz
+        # Telemetry sub-ticks per tick, so that a stream can be sent at MAX_STREAM_HZ (the
+        # companion agent asks for LOCAL_POSITION_NED at 50 Hz); the autopilots still run
+        # once per tick. With 2 sub-ticks the plant takes the same two 20 ms substeps of a
+        # 25 Hz tick as before, one per sub-tick: the flight is the same, sampled twice as often.
+        self.substeps = max(1, math.ceil(MAX_STREAM_HZ / config.tick_hz - 1e-9))
+        self.sub_dt = self.dt / self.substeps
+        self.max_stream_hz = config.tick_hz * self.substeps
+        self._plant_substeps = 2 if self.substeps == 1 else 1
+        self._sub = 0  # sub-ticks of the current tick done
+        self._wind = np.zeros((config.n, 3))
         self.sim_time = 0.0
         self.stats = FleetStats()
         epoch = time.time() if config.unix_epoch is None else config.unix_epoch
@@ -129,6 +146,7 @@ class SimFleet:
             flavour=config.flavour,
             gps_delay_s=config.gps_delay_s,
             rate_scale=config.rate_scale,
+            max_stream_hz=self.max_stream_hz,
             unix_epoch=epoch,
         )
         n_links = 2 if config.gcs_link else 1
@@ -141,10 +159,11 @@ class SimFleet:
             v.set_home_geo(float(hlat[i]), float(hlon[i]), float(halt[i]))
             for name, value in config.params.items():
                 v.params.set(name, value)
-            v.tuning = type(v.tuning).from_params(v.flavour, v.params)
+            v.retune()
         self.links: list[list[MavlinkEndpoint]] = []
         self._sp = np.zeros((config.n, 3))
         self._prev_vel = np.zeros((config.n, 3))
+        self._prev_time = 0.0
         self._task: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self._update_kinematics()
@@ -266,7 +285,8 @@ class SimFleet:
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         cfg = self.config
-        wall_dt = self.dt / cfg.speedup
+        wall_dt = self.sub_dt / cfg.speedup  # one sub-tick
+        drop_after = 5 * self.substeps * wall_dt
         free = cfg.unix_epoch is None and cfg.speedup == 1.0
         if free:
             # The clock starts with the tick loop, not when the fleet was built: binding
@@ -282,12 +302,12 @@ class SimFleet:
                 await asyncio.sleep(delay)
             else:
                 self.stats.late_ticks += 1
-                if delay < -5 * wall_dt:  # fell behind: drop steps rather than spiral
+                if delay < -drop_after:  # 5 ticks behind: drop steps rather than spiral
                     skipped = int(-delay / wall_dt)
                     self.stats.dropped_steps += skipped
                     k += skipped
                 await asyncio.sleep(0)
-            self.step()
+            self.substep()
             if free:
                 # SYSTEM_TIME is GPS time, i.e. UTC, whatever the tick loop's lateness:
                 # a busy machine delays ticks, never the vehicles' clocks.
@@ -296,29 +316,51 @@ class SimFleet:
                     self._set_epoch(self.epoch + drift)
 
     def step(self) -> None:
-        """One tick: plant → autopilots → telemetry (public so benchmarks can drive it)."""
-        dt = self.dt
+        """One tick (``dt`` s): its ``substeps`` sub-ticks at once (public so that tests and
+        benchmarks can drive the fleet by hand)."""
+        for _ in range(self.substeps - self._sub):
+            self.substep()
+
+    def substep(self) -> None:
+        """One sub-tick (``sub_dt`` s): plant → (at the tick's end) autopilots → telemetry."""
+        h = self.sub_dt
         plant = self.plant
-        wind = self.wind.velocity(self.sim_time, plant.pos)
+        if self._sub == 0:  # the wind is sampled once per tick, as the tick used to
+            self._wind = self.wind.velocity(self.sim_time, plant.pos)
+        ps = self._plant_substeps
         if isinstance(plant, MultirotorPlant):
-            plant.step_velocity(dt, self._sp, wind)
+            plant.step_velocity(h, self._sp, self._wind, ps)
         else:
             speed, gamma, chi = polar_from_velocity(self._sp)
-            plant.step(dt, Command(speed, gamma, chi), wind)
-        self.sim_time += dt
-        self.stats.ticks += 1
-        kins = self._update_kinematics()
+            plant.step(h, Command(speed, gamma, chi), self._wind, ps)
+        self.sim_time += h
+        self._sub += 1
         now = self.sim_time
-        sp = self._sp
-        for i, v in enumerate(self.vehicles):
-            sp[i] = v.control(now, dt, kins[i])
+        tick = self._sub == self.substeps
+        if tick:  # the tick's end: the autopilots run on its state
+            self._sub = 0
+            self.stats.ticks += 1
+            kins = self._update_kinematics()
+            sp = self._sp
+            for i, v in enumerate(self.vehicles):
+                sp[i] = v.control(now, self.dt, kins[i])
         if not self.links:
             return
+        # Between ticks only streams faster than the tick are due (the others keep the
+        # tick's timing): the state is observed anew only when one of them is.
+        faster_than = 0.0 if tick else self.dt
+        observed = tick
         for v, eps in zip(self.vehicles, self.links, strict=True):
             active = tuple(k for k, ep in enumerate(eps) if ep.has_peers)
             if not active:
                 continue
-            for k, msgs in zip(active, v.telemetry_links(now, active), strict=True):
+            dues = v.due_links(now, active, faster_than)
+            if not any(dues):
+                continue
+            if not observed:
+                self._update_kinematics()  # every vehicle's, vectorised, once a sub-tick
+                observed = True
+            for k, msgs in zip(active, v.build_links(now, dues), strict=True):
                 ep = eps[k]
                 for m in msgs:
                     ep.send(m)
@@ -329,9 +371,11 @@ class SimFleet:
         vel = plant.vel
         if isinstance(plant, MultirotorPlant):
             acc = plant.accel
-        else:
-            acc = (vel - self._prev_vel) / self.dt
+        else:  # since the last update: a sub-tick, or a tick when no link needs sub-ticks
+            span = self.sim_time - self._prev_time
+            acc = (vel - self._prev_vel) / span if span > 0 else np.zeros_like(vel)
         self._prev_vel = np.array(vel, copy=True)
+        self._prev_time = self.sim_time
         lat, lon, alt = local_to_geodetic(self.config.origin, pos)
         ground = plant.on_ground.tolist()
         kins = [

@@ -19,6 +19,7 @@ from sim.sitl.fastframe import FastMessage
 __all__ = [
     "DEFAULT_RATES_HZ",
     "LED_VALUE_NAME",
+    "MAX_STREAM_HZ",
     "StreamSchedule",
     "VehicleSnapshot",
     "WireMessage",
@@ -383,27 +384,52 @@ BUILDERS = {
 }
 
 
+MAX_STREAM_HZ = 50.0
+"""The fastest the SITL sends a stream [Hz]: the fleet sub-ticks at least this often
+(``sim.sitl.fleet``); a faster SET_MESSAGE_INTERVAL is accepted and capped to it."""
+
+_DUE_SLACK = 1e-6
+"""A stream due within this much of ``now`` [s] is sent now: sub-tick and stream times are
+float sums of the same period, so "due at 0.06" must not wait for the next sub-tick."""
+
+
 class StreamSchedule:
     """Message intervals for one link and when each is next due (simulated seconds)."""
 
     def __init__(
-        self, rates_hz: dict[int, float] | None = None, rate_scale: float = 1.0, phase: float = 0.0
+        self,
+        rates_hz: dict[int, float] | None = None,
+        rate_scale: float = 1.0,
+        phase: float = 0.0,
+        max_hz: float = MAX_STREAM_HZ,
     ) -> None:
         """``phase`` (0..1) staggers the first send of each stream by that part of its interval,
-        so that a fleet's 1 Hz messages do not all fall on the same tick."""
+        so that a fleet's 1 Hz messages do not all fall on the same tick. ``max_hz`` is the
+        fastest the caller calls :meth:`due` [Hz]: no interval is kept shorter than its period,
+        so :meth:`interval` (GET_MESSAGE_INTERVAL) is the interval actually delivered."""
         self._phase = phase % 1.0
+        self._min_interval = 1.0 / max_hz
         base = DEFAULT_RATES_HZ if rates_hz is None else rates_hz
-        self._default = {k: (1.0 / (v * rate_scale) if v > 0 else 0.0) for k, v in base.items()}
+        self._default = {
+            k: (self._cap(1.0 / (v * rate_scale)) if v > 0 else 0.0) for k, v in base.items()
+        }
         self._interval = dict(self._default)
         self._next: dict[int, float] = {}
         self._soonest = -math.inf  # no stream is due before this time
+        self._soonest_fast = -math.inf  # nor one faster than the tick (sub-ticks)
+
+    def _cap(self, interval: float) -> float:
+        # ArduPilot (GCS_MAVLINK::set_ap_message_interval) caps a stream at 80 % of its loop
+        # rate, accepts the request and reports the capped interval; so does this schedule.
+        return max(interval, self._min_interval)
 
     def interval(self, msg_id: int) -> float:
-        """Current interval [s]; 0 when the stream is off."""
+        """Current interval [s] (never shorter than ``1 / max_hz``); 0 when the stream is off."""
         return self._interval.get(msg_id, 0.0)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in µs."""
+        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in µs (capped at
+        ``max_hz``: 10 000 µs asked with ``max_hz`` 50 keeps 20 000 µs)."""
         if msg_id not in STREAMABLE:
             return False
         if interval_us < 0:
@@ -411,29 +437,44 @@ class StreamSchedule:
         elif interval_us == 0:
             self._interval[msg_id] = self._default.get(msg_id, 0.0)
         else:
-            self._interval[msg_id] = interval_us * 1e-6
+            self._interval[msg_id] = self._cap(interval_us * 1e-6)
         self._next.pop(msg_id, None)
-        self._soonest = -math.inf
+        self._soonest = self._soonest_fast = -math.inf
         return True
 
-    def due(self, now: float) -> list[int]:
-        """Message ids due at ``now``; advances their next-due times."""
-        if now < self._soonest:
+    def due(self, now: float, faster_than: float = 0.0) -> list[int]:
+        """Message ids due at ``now``; advances their next-due times.
+
+        ``faster_than`` > 0 [s] (a telemetry sub-tick between two ticks of that length):
+        only streams with a shorter interval are sent; the others stay due for the tick,
+        so streams no faster than the tick keep the tick's timing (and share its snapshot).
+        """
+        late = now + _DUE_SLACK  # due up to this: due now
+        if late < (self._soonest_fast if faster_than else self._soonest):
             return []
         out: list[int] = []
         nxt = self._next
-        soonest = math.inf
+        soonest = soonest_fast = math.inf
+        # Called for every link at every sub-tick: plain comparisons, no min() calls.
         for mid, iv in self._interval.items():
             if iv <= 0.0:
                 continue
             t = nxt.get(mid)
-            if t is None and self._phase:
+            if t is None:
                 # Each stream gets its own offset (golden-ratio spread over message ids).
-                t = nxt[mid] = now + ((self._phase + 0.618 * mid) % 1.0) * iv
-            if t is None or now >= t:
+                t = nxt[mid] = (
+                    now + ((self._phase + 0.618 * mid) % 1.0) * iv if self._phase else now
+                )
+            fast = iv < faster_than
+            if t <= late and (fast or not faster_than):
                 out.append(mid)
                 # Keep the phase but never fall behind by more than one period.
-                t = nxt[mid] = now + iv if t is None or now - t > iv else t + iv
-            soonest = min(soonest, t)
+                t = nxt[mid] = now + iv if now - t > iv else t + iv
+            if t < soonest:
+                soonest = t
+            if fast and t < soonest_fast:
+                soonest_fast = t
         self._soonest = soonest
+        if faster_than:
+            self._soonest_fast = soonest_fast
         return out

@@ -19,7 +19,7 @@ from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl import guidance as gd
 from sim.sitl import params as pm
 from sim.sitl import telemetry as tm
-from sim.sitl.battery import Battery
+from sim.sitl.battery import Battery, pack_capacity
 from sim.sitl.inbound import (
     CommandIn,
     FtpIn,
@@ -111,6 +111,7 @@ class VehicleConfig:
     flavour: Flavour = Flavour.PX4
     gps_delay_s: float = 0.0  # no GPS fix (arming denied) for this long after boot
     rate_scale: float = 1.0  # multiplies every default stream rate
+    max_stream_hz: float = tm.MAX_STREAM_HZ  # the fastest stream [Hz]: the fleet's sub-tick rate
     unix_epoch: float = 1.7e9  # UTC at boot [s] (SYSTEM_TIME, GPS_RAW_INT); the fleet sets it
     cells: int = 4
 
@@ -145,12 +146,16 @@ class Vehicle:
         self.mode = Mode.HOLD if px4 else Mode.GUIDED
         self.armed = False
         self.led_rgb = 0
-        self.battery = Battery(self.tuning.capacity_mah, self.config.cells)
+        self.battery = Battery(pack_capacity(self.tuning.capacity_mah), self.config.cells)
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.failsafe = ""
         self.schedules = [
-            tm.StreamSchedule(rate_scale=self.config.rate_scale, phase=self._phase())
+            tm.StreamSchedule(
+                rate_scale=self.config.rate_scale,
+                phase=self._phase(),
+                max_hz=self.config.max_stream_hz,
+            )
             for _ in range(self.n_links)
         ]
         self._sp = Setpoint()
@@ -180,6 +185,12 @@ class Vehicle:
 
     def set_home_geo(self, lat: float, lon: float, alt: float) -> None:
         self.home_geo = (lat, lon, alt)
+
+    def retune(self) -> None:
+        """Re-read the parameters (after overrides at start-up and after each PARAM_SET):
+        the tuning, and the pack's capacity (BAT1_CAPACITY / BATT_CAPACITY, mAh)."""
+        self.tuning = Tuning.from_params(self.flavour, self.params)
+        self.battery.capacity_mah = pack_capacity(self.tuning.capacity_mah)
 
     def observe(self, kin: Kinematics) -> None:
         """Take the true state (the fleet calls this after each plant step)."""
@@ -564,7 +575,7 @@ class Vehicle:
         # NaN/inf and (here) a value outside the documented range: no PARAM_VALUE.
         if not _finite(p.value) or not store.set(p.name, p.value):
             return []
-        self.tuning = Tuning.from_params(self.flavour, store)
+        self.retune()
         msg = tm.param_value(p.name, store.get(p.name), count, store.index(p.name))
         return [Reply(msg, None)]
 
@@ -731,7 +742,7 @@ class Vehicle:
         status = CRITICAL if self.failsafe else ACTIVE if self.armed else STANDBY
         lat, lon, alt = (kin.lat, kin.lon, kin.alt_amsl) if gps else (0.0, 0.0, 0.0)
         return tm.VehicleSnapshot(
-            time_boot_ms=int((now - self.boot_time) * 1000),
+            time_boot_ms=self._boot_ms(now),
             time_unix_usec=int((self.unix_epoch + now) * 1e6),
             custom_mode=self.codec.custom_mode(self.mode),
             base_mode=self.codec.base_mode(self.mode, self.armed),
@@ -776,18 +787,34 @@ class Vehicle:
         """Streamed messages due on ``link`` at ``now``."""
         return self.telemetry_links(now, (link,))[0]
 
+    def _boot_ms(self, now: float) -> int:
+        # Rounded, not truncated: a sample at 0.06 s (a float sum of 20 ms sub-ticks,
+        # 0.0599999…) is stamped 60 ms, so 50 Hz samples are 20 ms apart, never 19 then 21.
+        return round((now - self.boot_time) * 1000)
+
     def telemetry_links(self, now: float, links: tuple[int, ...]) -> list[list[tm.WireMessage]]:
-        """Streamed messages due on each of ``links``; one snapshot, each message built once."""
-        dues = [self.schedules[k].due(now) for k in links]
+        """Streamed messages due on each of ``links`` at ``now``."""
+        return self.build_links(now, self.due_links(now, links))
+
+    def due_links(
+        self, now: float, links: tuple[int, ...], faster_than: float = 0.0
+    ) -> list[list[int]]:
+        """Message ids due on each of ``links`` at ``now`` (see StreamSchedule.due)."""
+        return [self.schedules[k].due(now, faster_than) for k in links]
+
+    def build_links(self, now: float, dues: list[list[int]]) -> list[list[tm.WireMessage]]:
+        """The messages for ``dues`` (from :meth:`due_links`), from the state last observed,
+        stamped ``now`` (its time); one snapshot, each message built once."""
         if not any(dues):
-            return [[] for _ in links]
+            return [[] for _ in dues]
+        self._now = now
         if all(mid == tm.LOCAL_POSITION_NED for due in dues for mid in due):
             # Most ticks send only the position stream: no full snapshot for it.
             kin, (hx, hy, hz) = self._kin, self.home
             px, py, pz = kin.pos
             vx, vy, vz = kin.vel
             lpn = tm.local_position(
-                int((self._now - self.boot_time) * 1000),
+                self._boot_ms(now),
                 (px - hx, py - hy, -(pz - hz)),
                 (vx, vy, -vz),
             )

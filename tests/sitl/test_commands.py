@@ -172,8 +172,8 @@ async def test_set_message_interval(px4: SimFleet, connect: Connect) -> None:
     n_local = sum(m.get_type() == "LOCAL_POSITION_NED" for m in c.inbox)
     n_att = sum(m.get_type() == "ATTITUDE" for m in c.inbox)
     assert n_att == 0
-    # The tick is 25 Hz: 50 Hz streams send at most one per tick.
-    assert n_local >= 0.8 * 25 * dt
+    # Streamed at the 50 Hz asked (telemetry sub-ticks), not capped at the 25 Hz tick.
+    assert n_local >= 0.8 * 50 * dt
 
 
 async def test_params(apm: SimFleet, connect: Connect) -> None:

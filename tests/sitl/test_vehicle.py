@@ -227,7 +227,7 @@ async def test_a_failing_tick_loop_surfaces_from_async_with() -> None:
     def boom() -> None:
         raise RuntimeError("plant exploded")
 
-    f.step = boom  # type: ignore[method-assign]
+    f.substep = boom  # type: ignore[method-assign]  # what the tick loop calls
     with pytest.raises(ExceptionGroup) as info:
         async with f:
             await asyncio.sleep(5)  # cancelled as soon as the loop fails

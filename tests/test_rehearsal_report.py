@@ -103,9 +103,13 @@ def test_observer_error_wherever_an_observer_runs(
     e = res.observed[up] - res.disturbance[up]
     assert rep[key] == pytest.approx(math.sqrt(float((e * e).sum(axis=1).mean())), abs=1e-4)
     if plant == "seed":
-        # the seed plant's position channel disturbance is the 5 m/s air velocity, and the
-        # observers follow it: the error is a small part of it
-        np.testing.assert_allclose(np.linalg.norm(res.disturbance[up], axis=1), 5.0, atol=0.05)
+        # the seed plant's position channel disturbance is the air velocity at the drone: the
+        # 5 m/s wind, plus a neighbour's downwash where one flies above it; and the observers
+        # follow it: the error is a small part of it
+        np.testing.assert_allclose(res.disturbance[up], res.air[up])
+        assert float(np.median(np.linalg.norm(res.disturbance[up], axis=1))) == pytest.approx(
+            5.0, abs=0.05
+        )
         assert rep[key] < 1.0
 
 

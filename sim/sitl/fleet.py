@@ -64,7 +64,7 @@ def load_wind(spec: str | None, n: int, seed: int) -> WindField:
 
     A malformed spec raises :class:`shared.errors.ConfigError` (from sim.wind).
     """
-    if not spec:
+    if spec is None:  # no --wind; an empty spec is refused by parse_wind like any bad one
         return _NoWind()
     try:
         mod = importlib.import_module("sim.wind")

@@ -36,6 +36,7 @@ pytestmark = pytest.mark.timeout(60)
         (["--signing-key", "abc"], "--signing-key"),
         (["--param", "RTL_ALT"], "--param"),
         (["--wind", "gale=9"], "--wind"),
+        (["--wind", ""], "--wind"),  # was taken as calm
         (["--show", "/nonexistent/show.json"], "show"),
     ],
 )

@@ -189,7 +189,8 @@ async def test_dashboard_on_a_flying_sitl_fleet(browser: Browser, tmp_path: Path
         assert all(r["age"] < 3 and r["posErr"] is not None for r in rows), rows
         OUT.mkdir(parents=True, exist_ok=True)
         await page.screenshot(path=str(OUT / "real-stack.png"))
-        print(f"\nposition error in flight [m]: {[round(r['posErr'], 2) for r in rows]}")
+        # a healthy flight tracks to centimetres: no row crosses the 1 m amber threshold
+        assert max(r["posErr"] for r in rows) < 1.0, rows
         # hold from the page reaches the fleet, and the vehicles report it
         await page.click("[data-command=hold]")
         await page.locator("#confirm[open]").wait_for()

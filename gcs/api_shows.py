@@ -72,7 +72,7 @@ def _out(rec: ShowRecord, loaded: str | None) -> ShowOut:
     )
 
 
-async def _read_capped(request: Request, cap: int, idle_s: float) -> bytes:
+async def read_capped(request: Request, cap: int, idle_s: float) -> bytes:
     length = request.headers.get("content-length")
     if length is not None and length.isdigit() and int(length) > cap:
         raise HTTPException(413, f"upload larger than the {cap}-byte cap")
@@ -140,7 +140,7 @@ async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[byte
 )
 async def upload_show(request: Request, svc: Svc, filename: str = "upload.json") -> ShowOut:
     cap = svc.settings.max_upload_bytes
-    body = await _read_capped(request, cap, svc.settings.upload_idle_s)
+    body = await read_capped(request, cap, svc.settings.upload_idle_s)
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         body, filename = await _multipart_file(request, body, cap)

@@ -17,7 +17,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from gcs.admission import admit, finding
-from gcs.api_shows import _read_capped
+from gcs.api_shows import read_capped
 from gcs.auth import require_read, require_write
 from gcs.service import GcsService, Rejected
 from shared.show import compile_show
@@ -69,7 +69,7 @@ async def dashboard_preview(
     parse into a show is a 422 with its findings (nothing to preview)."""
     svc: GcsService = request.app.state.gcs
     cap = svc.settings.max_upload_bytes
-    body = await _read_capped(request, cap, svc.settings.upload_idle_s)
+    body = await read_capped(request, cap, svc.settings.upload_idle_s)
     adm = await asyncio.to_thread(admit, body, filename)
     if adm.show is None:
         raise Rejected("show cannot be previewed", adm.errors or adm.findings)

@@ -22,7 +22,7 @@ from gcs.acks import AckTracker, Delivery
 from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
 from gcs.telemetry_in import TelemetryIn
-from shared.fleet_protocol import QOS, Ack, Presence, Telemetry, Topics, parse_vehicle_topic
+from shared.fleet_protocol import QOS, Ack, Presence, Topics, parse_vehicle_topic
 
 __all__ = ["FleetLink", "Outgoing"]
 
@@ -141,11 +141,8 @@ class FleetLink:
             return
         sysid, kind = parsed
         try:
-            if kind == "telemetry":
-                tel = Telemetry.model_validate_json(payload)
-                if tel.sysid == sysid:
-                    self.registry.telemetry(tel)
-            elif kind == "ack":
+            # telemetry is not subscribed here: gcs.telemetry_in takes it, range-checked
+            if kind == "ack":
                 self.tracker.resolve(Ack.model_validate_json(payload))
             elif kind == "presence" and payload:
                 self.registry.presence(sysid, Presence.model_validate_json(payload).online)

@@ -16,7 +16,6 @@ datagrams are handled as they arrive.
 from __future__ import annotations
 
 import asyncio
-import importlib
 import math
 import time
 from collections.abc import Callable
@@ -35,6 +34,7 @@ from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
 from sim.sitl.telemetry import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
+from sim.wind import parse_wind
 
 __all__ = ["FleetConfig", "FleetStats", "SimFleet", "grid_homes"]
 
@@ -60,17 +60,13 @@ def grid_homes(n: int, spacing: float) -> F64:
 
 
 def load_wind(spec: str | None, n: int, seed: int) -> WindField:
-    """``sim.wind.parse_wind`` when that module is present; zero wind otherwise.
+    """``sim.wind.parse_wind`` of ``spec``; zero wind without one (no ``--wind``).
 
-    A malformed spec raises :class:`shared.errors.ConfigError` (from sim.wind).
+    A malformed spec, an empty one included, raises :class:`shared.errors.ConfigError`.
     """
-    if spec is None:  # no --wind; an empty spec is refused by parse_wind like any bad one
+    if spec is None:
         return _NoWind()
-    try:
-        mod = importlib.import_module("sim.wind")
-    except ModuleNotFoundError:
-        return _NoWind()
-    model: WindField = mod.parse_wind(spec, n, seed)
+    model: WindField = parse_wind(spec, n, seed)
     return model
 
 

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
 import math
 import os
 import time
+from collections.abc import AsyncIterator
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -19,6 +22,22 @@ from shared.show.load import parse_show
 from sim.sitl import Flavour, FleetConfig
 
 KEY = b"k" * 32
+
+
+@contextlib.asynccontextmanager
+async def agent_tasks(agent: Agent) -> AsyncIterator[None]:
+    """A task group for what ``agent`` spawns (cancelled at the end), its sockets closed
+    after: the set-up every test that drives ``Agent._tick`` by hand needs."""
+    try:
+        async with asyncio.TaskGroup() as tg:
+            agent._tg = tg
+            yield
+            for t in list(agent._tasks):
+                t.cancel()
+    finally:
+        agent._probe.close()
+        if agent.nlink is not None:
+            agent.nlink.close()
 
 
 SHOW_RGB = (255, 80, 0)  # every drone's LED colour in short_show

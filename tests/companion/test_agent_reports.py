@@ -19,7 +19,14 @@ from companion.lifecycle import Phase
 from companion.neighbours import Peer
 from shared.neighbour_packet import NeighbourPacket, encode
 from sim.cli import main
-from tests.companion.helpers import KEY, Clocks, FakeAutopilot, GcsLink, short_show
+from tests.companion.helpers import (
+    KEY,
+    Clocks,
+    FakeAutopilot,
+    GcsLink,
+    agent_tasks,
+    short_show,
+)
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -39,16 +46,8 @@ async def rig() -> AsyncIterator[Rig]:
     await agent.open()
     agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
     agent.set_peers({s: Peer(s, s, "127.0.0.1", 9) for s in (1, 2, 3)})
-    try:
-        async with asyncio.TaskGroup() as tg:
-            agent._tg = tg
-            yield agent, fake, clocks
-            for t in list(agent._tasks):
-                t.cancel()
-    finally:
-        agent._probe.close()
-        if agent.nlink is not None:
-            agent.nlink.close()
+    async with agent_tasks(agent):
+        yield agent, fake, clocks
 
 
 def _fly(agent: Agent, clocks: Clocks) -> None:

@@ -16,7 +16,14 @@ from companion.lifecycle import Phase
 from companion.safety import inside_polygon, predicted_breach
 from shared.frames import ned_to_local
 from shared.show.load import parse_show
-from tests.companion.helpers import KEY, Clocks, FakeAutopilot, GcsLink, short_show
+from tests.companion.helpers import (
+    KEY,
+    Clocks,
+    FakeAutopilot,
+    GcsLink,
+    agent_tasks,
+    short_show,
+)
 
 SHOW = short_show(8.0)
 DT = 0.02
@@ -43,12 +50,8 @@ async def rig() -> AsyncIterator[Rig]:
     agent.life.phase = Phase.SHOW
     agent._streaming_since = clocks.mono
     put_on_reference(agent, fake)
-    async with asyncio.TaskGroup() as tg:
-        agent._tg = tg
+    async with agent_tasks(agent):
         yield agent, fake, clocks, link
-        agent._probe.close()
-        if agent.nlink is not None:
-            agent.nlink.close()
 
 
 def put_on_reference(agent: Agent, fake: FakeAutopilot, dz: float = 0.0) -> None:

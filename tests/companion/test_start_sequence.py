@@ -16,7 +16,14 @@ from companion.ground_link import Abort, Hold, Land, LoadShow, Rtl, StartAt
 from companion.lifecycle import Phase
 from shared.errors import ConfigError
 from shared.geodesy import GeoOrigin, local_to_geodetic
-from tests.companion.helpers import KEY, Clocks, FakeAutopilot, GcsLink, short_show
+from tests.companion.helpers import (
+    KEY,
+    Clocks,
+    FakeAutopilot,
+    GcsLink,
+    agent_tasks,
+    short_show,
+)
 
 SHOW = short_show(8.0)
 Rig = tuple[Agent, FakeAutopilot, Clocks, GcsLink]
@@ -56,16 +63,8 @@ async def loaded_agent(show: str = SHOW, fake: FakeAutopilot | None = None) -> R
 async def running(show: str = SHOW, fake: FakeAutopilot | None = None) -> AsyncIterator[Rig]:
     """The loaded agent with a task group for what it spawns; sockets closed after."""
     agent, fake, clocks, link = await loaded_agent(show, fake)
-    try:
-        async with asyncio.TaskGroup() as tg:
-            agent._tg = tg
-            yield agent, fake, clocks, link
-            for t in list(agent._tasks):
-                t.cancel()
-    finally:
-        agent._probe.close()
-        if agent.nlink is not None:
-            agent.nlink.close()
+    async with agent_tasks(agent):
+        yield agent, fake, clocks, link
 
 
 @pytest.fixture

@@ -101,6 +101,29 @@ async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
         await broker.stop()
 
 
+async def wait_online(gcs: LiveGcs, n: int, timeout_s: float = 10.0) -> None:
+    """Until ``n`` vehicles are online at the GCS (the automatic assignment needs every
+    vehicle seen)."""
+    async with asyncio.timeout(timeout_s):
+        while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < n:  # noqa: ASYNC110
+            await asyncio.sleep(0.05)
+
+
+async def upload_and_load(gcs: LiveGcs, show: Path, n: int) -> tuple[str, dict[str, Any]]:
+    """Upload ``show``, wait for ``n`` vehicles, load it automatically, every vehicle
+    acknowledging: (show id, the load's answer)."""
+    data = await asyncio.to_thread(show.read_bytes)
+    r = await gcs.http.post(f"/shows?filename={show.name}", content=data)
+    assert r.status_code == 201, r.text
+    show_id = r.json()["id"]
+    await wait_online(gcs, n)
+    r = await gcs.http.post(f"/shows/{show_id}/load", json={})
+    assert "delivery" in r.json(), r.text
+    assert r.json()["delivery"]["complete"], r.text
+    load: dict[str, Any] = r.json()
+    return show_id, load
+
+
 @pytest.fixture
 async def browser() -> AsyncIterator[Browser]:
     skip_without_browser()

@@ -3,13 +3,19 @@ agent reports one, and in the show's planned colour when it does not."""
 
 from __future__ import annotations
 
-import asyncio
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import live_gcs, open_dashboard, pixel, stats, wait_stats
+from tests.dashboard.conftest import (
+    live_gcs,
+    open_dashboard,
+    pixel,
+    stats,
+    upload_and_load,
+    wait_stats,
+)
 from tests.dashboard.test_dashboard import DEFAULT, HOMES
 from tests.gcs.agents import SimAgent, running_agents
 
@@ -27,15 +33,7 @@ async def test_live_led_colour_wins_over_the_plan(browser: Browser, tmp_path: Pa
     agents[0].led = LIVE
     agents[1].led = (0, 0, 0)
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
-        assert r.status_code == 201, r.text
-        show_id = r.json()["id"]
-        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
-            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
-        r = await gcs.http.post(f"/shows/{show_id}/load", json={})
-        assert "delivery" in r.json(), r.text
-        assert r.json()["delivery"]["complete"], r.text
+        show_id, _ = await upload_and_load(gcs, DEFAULT, 10)
         fleet = (await gcs.http.get("/fleet")).json()
         assert {v["sysid"]: v["led"] for v in fleet}[10] == list(LIVE)
         page = await open_dashboard(browser, gcs)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, stats, wait_stats
+from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, stats, wait_online, wait_stats
 from tests.dashboard.test_dashboard import DEFAULT, HOMES
 from tests.gcs.agents import SimAgent, running_agents
 
@@ -141,9 +141,7 @@ async def test_load_shows_the_live_fleet_and_times_name_utc(
         await wait_stats(page, "s.fleet === 10")
         await page.set_input_files("#file", str(DEFAULT))
         s = await wait_stats(page, "s.selected !== null && s.mode === 'preview'")
-        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
-            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
+        await wait_online(gcs, 10)
         await page.click("#load")
         await page.click("#confirm-ok")
         await page.locator("#log li.log-ok", has_text="10 acked").wait_for(timeout=10_000)
@@ -170,9 +168,7 @@ async def test_narrow_window_keeps_every_drone_in_view(browser: Browser, tmp_pat
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
         r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
         show_id = r.json()["id"]
-        async with asyncio.timeout(10):
-            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
+        await wait_online(gcs, 10)
         r = await gcs.http.post(f"/shows/{show_id}/load", json={})
         assert r.json()["delivery"]["complete"], r.text
         page = await open_dashboard(browser, gcs, width=400)
@@ -197,9 +193,7 @@ async def test_the_live_clock_stops_at_the_show_end(browser: Browser, tmp_path: 
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
         r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
         show_id = r.json()["id"]
-        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
-            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
+        await wait_online(gcs, 10)
         assert (await gcs.http.post(f"/shows/{show_id}/load", json={})).status_code == 200
         # a start that stood 1000 s ago (a show of 119.5 s: long over)
         await asyncio.to_thread(gcs.app.state.gcs.store.set_start, time.time() - 1000.0)

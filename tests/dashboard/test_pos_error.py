@@ -14,7 +14,7 @@ import pytest
 
 from shared.fleet_protocol import Telemetry
 from shared.show import compile_show, parse_show
-from tests.dashboard.conftest import live_gcs, open_dashboard, wait_stats
+from tests.dashboard.conftest import live_gcs, open_dashboard, upload_and_load, wait_stats
 from tests.dashboard.test_dashboard import DEFAULT, HOMES
 from tests.gcs.agents import SimAgent, running_agents
 
@@ -36,15 +36,8 @@ async def test_position_error_of_an_old_report_on_plan_is_zero(
     agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
     cs = compile_show(parse_show(DEFAULT.read_text()))
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
-        assert r.status_code == 201, r.text
-        show_id = r.json()["id"]
-        async with asyncio.timeout(10):  # the automatic assignment needs every vehicle seen
-            while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < 10:  # noqa: ASYNC110
-                await asyncio.sleep(0.05)
-        r = await gcs.http.post(f"/shows/{show_id}/load", json={})
-        assert r.json()["delivery"]["complete"], r.text
-        slot = {v: int(k) for k, v in r.json()["assignment"].items()}[10]
+        show_id, load = await upload_and_load(gcs, DEFAULT, 10)
+        slot = {v: int(k) for k, v in load["assignment"].items()}[10]
         # vehicle 10 goes quiet (its own reports would overwrite the one fed below)
         agents[0].stopping = True
         await asyncio.sleep(0.5)

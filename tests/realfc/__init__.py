@@ -1,0 +1,1 @@
+"""Helpers for tests against the real ArduCopter SITL binary (see sitl.py)."""

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import logging
 import math
@@ -21,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from companion.autopilot import Autopilot, FcUrl, Flavour
+from companion.autopilot import GNSS_CLOCK_LAG_S, LIMIT_PARAMS, Autopilot, FcUrl, Flavour
 from companion.control_log import ControlLog, LoopStats
 from companion.ground_link import (
     Abort,
@@ -39,7 +40,7 @@ from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.control.types import FleetState, Reference
+from shared.control.types import Command, FleetState, Reference
 from shared.errors import ConfigError, SkyformError
 from shared.fleet_protocol import START_CANCELLED
 from shared.geodesy import GeoOrigin, geodetic_to_local
@@ -69,6 +70,11 @@ _FLYING_SHOW = _FLYING | StateFlags.IN_SHOW
 # A start further ahead than this [s] is refused (the GCS's start, ``--start-at``).
 MAX_START_AHEAD_S = 86400.0
 REJECTED_LOG_S = 10.0  # at most one "neighbour packets rejected" line per this [s]
+LINK_SILENCE_S = 1.5  # no heartbeat / position for this long [s]: not heard / not arriving
+# EKF_STATUS_REPORT / ESTIMATOR_STATUS flags a guided start needs set, and those it
+# needs clear (ESTIMATOR_STATUS_FLAGS, shared by ArduPilot and PX4).
+_EKF_NEEDS = ((16, "no absolute horizontal position"), (32, "no absolute vertical position"))
+_EKF_BAD = ((128, "constant-position mode"), (1024, "not initialised"), (32768, "GNSS glitch"))
 
 
 def show_id_of(show_json: str) -> int:
@@ -104,7 +110,14 @@ class AgentConfig:
     # disarmed, within this of the home's altitude and slower than this [m, m/s].
     ground_alt_m: float = 1.0
     ground_speed: float = 0.5
-    connect_timeout_s: float = 15.0
+    # How long the start waits for the autopilot to be ready (heartbeat, streams, its
+    # estimator using GNSS, a position, battery, UTC) before the pre-flight names what is
+    # missing [s]: ArduCopter's EKF takes ~40 s after boot to use GNSS.
+    connect_timeout_s: float = 120.0
+    # The autopilot's guided/offboard limits against the show's (see Agent.check_limits):
+    # "warn" logs a gap, "check" also refuses a show whose plan needs more than the
+    # autopilot allows, "set" raises every limit below the show's to it (restored after).
+    autopilot_limits: Literal["warn", "check", "set"] = "warn"
     land_retry_s: float = 3.0  # landing but the autopilot not in land mode: ask again
     arm_lead_s: float = 30.0  # arm and take off this long before t = 0, not at the command
     max_start_ahead_s: float = MAX_START_AHEAD_S  # a start further ahead is refused
@@ -241,6 +254,14 @@ class Agent:
         self._stand_down: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self._bound: tuple[str, int] | None = None
+        # The autopilot's guided/offboard limits read at pre-flight, SI (m/s, m/s², m/s³)
+        # by kind ("speed_xy", "speed_up", "speed_down", "accel_xy", "accel_up",
+        # "accel_down", "jerk_xy", "jerk_z"); the raw parameters in autopilot_params.
+        self.autopilot_limits: dict[str, float] = {}
+        self.autopilot_params: dict[str, float] = {}
+        self._limits_problem = ""
+        self._restore: dict[str, float] = {}  # parameters set for the show: their old values
+        self.readiness = ""  # what the start waits for ("" when nothing)
         self._seen_seq = 0  # the last position sample the controller used
         self._seen_stamp: float | None = None
         self._seen_time = 0.0
@@ -305,6 +326,8 @@ class Agent:
                         t.cancel()
                     self._stand_down = tg.create_task(self._land_on_stop(), name="stop")
                     await asyncio.wait({self._stand_down})
+                if self._restore:
+                    await self._restore_params()
                 for t in tasks + list(self._tasks):
                     t.cancel()
         finally:
@@ -498,23 +521,43 @@ class Agent:
     def clock_offset(self) -> float | None:
         return self.fc.telemetry.clock_offset()
 
+    def _clock_lag_allowed(self) -> float:
+        """How far the autopilot's UTC may lag the system's for its flavour's GNSS time
+        source [s] (see companion.autopilot.GNSS_CLOCK_LAG_S)."""
+        return GNSS_CLOCK_LAG_S.get(self.fc.flavour, 0.0)
+
     def _log_clock(self, when: str) -> None:
-        """The clock offset, where it comes from and the bound it is held to."""
-        off = self.clock_offset()
-        value = "unknown" if off is None else f"{off * 1000:+.1f} ms"
+        """The clock offset, its uncertainty, where it comes from and the bound it is
+        held to."""
+        est = self.fc.telemetry.clock_estimate()
+        if est is None:
+            value = "unknown"
+        elif est.source == "timesync":
+            value = (
+                f"{est.offset * 1000:+.1f} ms ± {est.uncertainty * 1000:.1f} ms, from"
+                " SYSTEM_TIME placed on this clock by TIMESYNC"
+            )
+        else:
+            value = (
+                f"{est.offset * 1000:+.1f} ms, from SYSTEM_TIME (the least of the last"
+                f" {self.fc.telemetry.offsets.maxlen or 0} samples; spread"
+                f" {est.uncertainty * 1000:.1f} ms)"
+            )
         bound = self.cfg.max_clock_offset_s
+        lag = self._clock_lag_allowed()
         held = (
             f"bound ±{bound * 1000:g} ms"
+            + (
+                f" (+{lag * 1000:g} ms of GNSS-time lag allowed for {self.fc.flavour})"
+                if lag
+                else ""
+            )
             if self.cfg.clock_source == "system" and math.isfinite(bound)
             else "not bounded: the show runs on the autopilot's clock"
             if self.cfg.clock_source == "fc"
             else "not bounded"
         )
-        log.info(
-            "%s: clock offset (system − autopilot) %s, from SYSTEM_TIME (the least of the"
-            " last %d samples), %s",
-            when, value, self.fc.telemetry.offsets.maxlen or 0, held,
-        )  # fmt: skip
+        log.info("%s: clock offset (system − autopilot) %s, %s", when, value, held)
 
     def show_time(self) -> float | None:
         if self.show is None or self.show.start_utc is None:
@@ -616,13 +659,11 @@ class Agent:
         def still(phase: Phase) -> bool:
             return self.show is show and self.life.phase is phase and show.start_utc is not None
 
-        try:
-            async with asyncio.timeout(self.cfg.connect_timeout_s):
-                await self.fc.wait_connected()
-                while not self._preflight_inputs():  # noqa: ASYNC110  # telemetry poll
-                    await asyncio.sleep(0.05)
-        except TimeoutError:
-            pass  # the pre-flight checks name what is missing
+        if self.cfg.autopilot_limits == "warn":  # read beside the wait: never delays the start
+            self._spawn(self._limits_when_heard(), "limits")
+        await self._wait_ready()
+        if self.cfg.autopilot_limits != "warn" and still(Phase.PREFLIGHT):
+            await self.check_limits()
         # On the ground until arm_lead_s before t = 0: a start far ahead is not spent
         # hovering on the battery.
         while still(Phase.PREFLIGHT):
@@ -704,6 +745,184 @@ class Agent:
         self._streaming_since = now()
         self._offboard_pending = True
 
+    async def _wait_ready(self) -> None:
+        """Wait (at most ``connect_timeout_s``) for the autopilot's heartbeat, its estimate
+        (:meth:`not_ready`) and the pre-flight's inputs, saying what it waits for in the
+        log every 5 s and in the status (``readiness``). At the deadline the pre-flight
+        checks name what is missing."""
+        t0 = self.mono()
+        said = t0 - 3.0  # the first line after 2 s of waiting, then every 5 s
+        try:
+            async with asyncio.timeout(self.cfg.connect_timeout_s):
+                while True:
+                    why = self.not_ready()
+                    if not why and self._preflight_inputs():
+                        break
+                    why = why or self._missing_input()
+                    now = self.mono()
+                    self.readiness = f"waiting for the autopilot's {why}, {now - t0:.0f} s"
+                    if now - said >= 5.0:
+                        said = now
+                        log.info("%s", self.readiness)
+                    await asyncio.sleep(0.05)
+        except TimeoutError:
+            pass
+        if self.mono() - t0 >= 1.0 and not self.not_ready():
+            log.info("autopilot ready after %.1f s", self.mono() - t0)
+        self.readiness = ""
+
+    def not_ready(self) -> str:
+        """What the autopilot's estimate still lacks for a guided start ("": nothing): a
+        heartbeat, a GNSS fix (GPS_RAW_INT), an estimator using it (ArduPilot
+        EKF_STATUS_REPORT / PX4 ESTIMATOR_STATUS: absolute horizontal and vertical
+        position, not in constant-position mode), and LOCAL_POSITION_NED arriving. As
+        "position: <why>" or "heartbeat: <why>", for the readiness messages."""
+        t = self.fc.telemetry
+        now = self.mono()
+        if not self.fc.link_ok() and now - t.heartbeat_time >= LINK_SILENCE_S:
+            return "heartbeat: none heard yet"
+        if t.gps_fix is not None and t.gps_fix < 3:
+            return f"position: no 3D GNSS fix yet (GPS_RAW_INT fix type {t.gps_fix})"
+        flags = t.ekf_flags if t.ekf_flags is not None else t.estimator_flags
+        if flags is not None:
+            lacks = [what for bit, what in _EKF_NEEDS if not flags & bit]
+            lacks += [what for bit, what in _EKF_BAD if flags & bit]
+            if lacks:
+                src = "EKF_STATUS_REPORT" if t.ekf_flags is not None else "ESTIMATOR_STATUS"
+                return (
+                    f"position: EKF not using GNSS yet ({src} flags 0x{flags:x}:"
+                    f" {', '.join(lacks)})"
+                )
+        if t.pos_ned is None or not self.fc.link_ok():  # link_ok: position fresh
+            return "position: no LOCAL_POSITION_NED from the autopilot yet"
+        return ""
+
+    def _missing_input(self) -> str:
+        """The pre-flight input still missing, for the readiness messages."""
+        t = self.fc.telemetry
+        if t.battery is None:
+            return "battery: no battery state yet"
+        if not t.gps_ok:
+            return "position: GNSS not healthy yet (SYS_STATUS)"
+        return "clock: no SYSTEM_TIME yet"
+
+    # ---- the autopilot's limits --------------------------------------------------------
+
+    def show_needs(self) -> dict[str, tuple[float, float]]:
+        """Per limit kind (see ``autopilot_limits``): (what this slot's plan itself
+        reaches, the show's limit) [m/s, m/s²], the plan sampled every 0.1 s. The
+        controller's commands are saturated at the show's limits, so an autopilot that
+        allows less clips the law's corrections; one that allows less than the plan
+        cannot fly it."""
+        show = self.show
+        assert show is not None
+        lim = show.cs.show.limits
+        sm = show.cs.rows([show.slot - 1]).sample(np.arange(0.0, show.cs.duration, 0.1))
+        v, a = sm.vel[:, 0], sm.acc[:, 0]
+        vxy = float(np.hypot(v[:, 0], v[:, 1]).max(initial=0.0))
+        axy = float(np.hypot(a[:, 0], a[:, 1]).max(initial=0.0))
+        up, dn = float(v[:, 2].max(initial=0.0)), float(-v[:, 2].min(initial=0.0))
+        aup, adn = float(a[:, 2].max(initial=0.0)), float(-a[:, 2].min(initial=0.0))
+        return {
+            "speed_xy": (vxy, lim.max_speed_xy),
+            "speed_up": (up, lim.max_speed_up),
+            "speed_down": (dn, lim.max_speed_down),
+            "accel_xy": (axy, lim.max_accel),
+            "accel_up": (aup, lim.max_accel),
+            "accel_down": (adn, lim.max_accel),
+        }
+
+    async def check_limits(self) -> None:
+        """Read the autopilot's guided/offboard limits (``LIMIT_PARAMS``) into
+        ``autopilot_limits`` and compare them with the show's (:meth:`show_needs`).
+        A limit below the show's is logged; with ``autopilot_limits`` "set" it is raised
+        to the show's (logged, the old value restored after the show); with "check" a
+        limit below what the plan itself needs refuses the start (``preflight_problem``
+        names the parameter, its value and what the show needs). An autopilot that
+        does not answer a parameter is not held to it."""
+        self._limits_problem = ""
+        read = getattr(self.fc, "read_params", None)
+        table = LIMIT_PARAMS.get(self.fc.flavour) if self.fc.flavour is not None else None
+        if read is None or table is None or self.show is None or not self.fc.link_ok():
+            return
+        try:
+            async with asyncio.timeout(10.0):
+                got: dict[str, float] = await read(list(table))
+        except TimeoutError:
+            got = {}
+        self.autopilot_params = dict(got)
+        self.autopilot_limits = {}
+        for name, value in got.items():
+            kind, scale = table[name]
+            for k in ("accel_up", "accel_down") if kind == "accel_z" else (kind,):
+                self.autopilot_limits[k] = value * scale
+        missing = [n for n in table if n not in got]
+        if missing:
+            log.info("autopilot limits not reported (not checked): %s", ", ".join(missing))
+        needs = self.show_needs()
+        refuse: list[str] = []
+        for name, value in got.items():
+            kind, scale = table[name]
+            kinds = ("accel_up", "accel_down") if kind == "accel_z" else (kind,)
+            if kinds[0] not in needs:
+                continue  # jerk: read and exposed, the show states no jerk limit
+            plan = max(needs[k][0] for k in kinds)
+            limit = max(needs[k][1] for k in kinds)
+            have = value * scale
+            if have >= limit - 1e-9:
+                continue
+            unit = "m/s" if kind.startswith("speed") else "m/s²"
+            said = (
+                f"{name} = {value:g} ({have:.2f} {unit}) < the show's limit {limit:g} {unit}"
+                f" (its plan reaches {plan:.2f} {unit})"
+            )
+            if self.cfg.autopilot_limits == "set":
+                setp = getattr(self.fc, "set_param", None)
+                new = limit / scale
+                if setp is not None and await setp(name, new):
+                    self._restore.setdefault(name, value)
+                    self.autopilot_params[name] = new
+                    for k in kinds:
+                        self.autopilot_limits[k] = limit
+                    log.warning("autopilot limit set for the show: %s -> %g", said, new)
+                    continue
+                refuse.append(f"{said}; setting it to {new:g} was refused")
+            elif plan > have and self.cfg.autopilot_limits == "check":
+                refuse.append(said)
+            else:
+                log.warning("autopilot limit below the show's (commands clipped): %s", said)
+        if refuse:
+            self._limits_problem = "autopilot limit below the show: " + "; ".join(refuse)
+        log.info(
+            "autopilot limits: %s",
+            ", ".join(f"{k} {v:.2f}" for k, v in sorted(self.autopilot_limits.items())) or "none",
+        )
+
+    async def _limits_when_heard(self) -> None:
+        """:meth:`check_limits` once the autopilot is heard (at most ``connect_timeout_s``)."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(self.cfg.connect_timeout_s):
+                while not self.fc.link_ok():  # noqa: ASYNC110  # telemetry poll
+                    await asyncio.sleep(0.1)
+                await self.check_limits()
+
+    async def _restore_params(self) -> None:
+        """Put back the parameters set for the show (logged; a refusal is reported)."""
+        setp = getattr(self.fc, "set_param", None)
+        pending, self._restore = self._restore, {}
+        if setp is None:
+            return
+        for name, value in pending.items():
+            try:
+                async with asyncio.timeout(5.0):
+                    ok = await setp(name, value)
+            except TimeoutError:
+                ok = False
+            if ok:
+                log.info("autopilot limit restored after the show: %s = %g", name, value)
+            else:
+                log.error("could not restore %s to %g on the autopilot", name, value)
+
     def _start_refused(self, why: str) -> None:
         if self.cfg.exit_when_landed:
             log.error("start refused: %s", why)
@@ -719,7 +938,15 @@ class Agent:
         """What stops this vehicle from starting its show now (\"\" when nothing does)."""
         t = self.fc.telemetry
         if not self.fc.link_ok():
-            return "no flight-controller link"
+            why = self.not_ready()
+            if why.startswith("heartbeat:") or not why:
+                return "no flight-controller link"
+            return f"autopilot not ready: no {why}"
+        why = self.not_ready()
+        if why:
+            return f"autopilot not ready: {why.split(': ', 1)[-1]}"
+        if self._limits_problem:
+            return self._limits_problem
         if not t.gps_ok:
             return "no position fix"
         if t.battery is not None and t.battery < self.cfg.low_battery + 0.1:
@@ -733,14 +960,26 @@ class Agent:
                 f"{off_home:.1f} m from slot {self.show.slot}'s planned home"
                 f" (fix placed through the show's origin; at most {self.cfg.home_tolerance_m} m)"
             )
-        off = self.clock_offset()
-        if (
-            self.cfg.clock_source == "system"
-            and off is not None
-            and abs(off) > self.cfg.max_clock_offset_s
-        ):
-            lim = self.cfg.max_clock_offset_s * 1000
-            return f"clock not synced: offset {off * 1000:.0f} ms > {lim:.0f} ms"
+        est = t.clock_estimate()
+        off = None if est is None else est.offset
+        if self.cfg.clock_source == "system" and est is not None and off is not None:
+            lim = self.cfg.max_clock_offset_s
+            lag = self._clock_lag_allowed()
+            how = (
+                f" (± {est.uncertainty * 1000:.0f} ms, by TIMESYNC)"
+                if est.source == "timesync"
+                else ""
+            )
+            if off > lim + lag:
+                allowed = (
+                    f" ({lim * 1000:.0f} + {lag * 1000:.0f} ms GNSS-time lag of {self.fc.flavour})"
+                )
+                return (
+                    f"clock not synced: offset {off * 1000:.0f} ms{how} >"
+                    f" {(lim + lag) * 1000:.0f} ms" + (allowed if lag else "")
+                )
+            if off < -lim:
+                return f"clock not synced: offset {off * 1000:.0f} ms{how} < {-lim * 1000:.0f} ms"
         if off is None and self.cfg.max_clock_offset_s < math.inf:
             return "clock not synced: no SYSTEM_TIME from the autopilot"
         # Taking off later would meet the formation mid-show, across its paths.
@@ -845,6 +1084,8 @@ class Agent:
             if tel.landed is None:
                 why = "disarmed, low and still (no landed state from the autopilot)"
             self.life.fire(Event.TOUCHDOWN, now, why)
+            if self._restore and not self.cfg.exit_when_landed:
+                self._spawn(self._restore_params(), "restore-params")
             if self.cfg.exit_when_landed:
                 self._done.set()
             return
@@ -1083,7 +1324,7 @@ class Agent:
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             v = np.zeros(3)
             vx = vy = vz = 0.0
-        self.fc.send_velocity(show.cs.axes.to_ned((vx, vy, vz)), 0.0)
+        self._send(cmd, show, (vx, vy, vz))
         self.stats.setpoints += 1
         rgb = show.lights.due(ts, now) if show.lights is not None else None
         if rgb is not None:
@@ -1112,6 +1353,37 @@ class Agent:
                 self.clock_offset(),
             )
 
+    def _send(self, cmd: Command, show: LoadedShow, v: tuple[float, float, float]) -> None:
+        """The command as a setpoint: velocity alone, velocity + acceleration feed-forward
+        (``cmd.accel``), or position + velocity + acceleration (``cmd.position``), each
+        turned from the show frame to the autopilot's north-aligned NED by the show's
+        axes. A position is also moved to the autopilot's LOCAL_NED origin: own_state()
+        reads p_show = home + from_ned(p_ned), home being this slot's planned ground home
+        (z = 0) and the autopilot's origin where it booted on that pad, so
+        p_ned = to_ned(p_show − home). A non-finite acceleration or position is dropped
+        (the velocity alone is sent)."""
+        axes = show.cs.axes
+        vel = axes.to_ned(v)
+        acc, pos = cmd.accel, cmd.position
+        if acc is None and pos is None:
+            self.fc.send_velocity(vel, 0.0)
+            return
+        a_ned = p_ned = None
+        if acc is not None:
+            ax, ay, az = float(acc[0, 0]), float(acc[0, 1]), float(acc[0, 2])
+            if math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az):
+                a_ned = axes.to_ned((ax, ay, az))
+        if pos is not None:
+            h = show.home_t
+            px, py, pz = float(pos[0, 0]) - h[0], float(pos[0, 1]) - h[1], float(pos[0, 2]) - h[2]
+            if math.isfinite(px) and math.isfinite(py) and math.isfinite(pz):
+                p_ned = axes.to_ned((px, py, pz))
+        send = getattr(self.fc, "send_setpoint", None)
+        if send is None or (a_ned is None and p_ned is None):
+            self.fc.send_velocity(vel, 0.0)
+            return
+        send(vel, 0.0, a_ned, p_ned)
+
     # ---- status ------------------------------------------------------------------------
 
     def status(self) -> AgentStatus:
@@ -1136,7 +1408,7 @@ class Agent:
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
             led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
             geo=tel.geodetic(),
-            extra=self._preflight_report() | self._link_report(),
+            extra=self._preflight_report() | self._link_report() | self._ready_report(),
         )
 
     def _preflight_report(self) -> dict[str, object]:
@@ -1146,6 +1418,16 @@ class Agent:
             return {"preflight_ok": False}
         problem = self.preflight_problem()
         return {"preflight_ok": not problem, "preflight": problem}
+
+    def _ready_report(self) -> dict[str, object]:
+        """What the start waits for (``readiness``, while it waits) and the autopilot's
+        limits read at pre-flight (``autopilot_limits``, SI, once read)."""
+        out: dict[str, object] = {}
+        if self.readiness:
+            out["readiness"] = self.readiness
+        if self.autopilot_limits:
+            out["autopilot_limits"] = dict(self.autopilot_limits)
+        return out
 
     def _link_report(self) -> dict[str, object]:
         """The neighbour links: ``link_quality`` (0..1, the fraction of the packets the

@@ -22,7 +22,17 @@ from shared.geodesy import GeoOrigin, local_to_geodetic
 
 Geo = tuple[float, float, float]
 
-__all__ = ["Autopilot", "FcUrl", "Flavour", "Telemetry", "flavour_from_heartbeat", "parse_fc_url"]
+__all__ = [
+    "GNSS_CLOCK_LAG_S",
+    "LIMIT_PARAMS",
+    "Autopilot",
+    "ClockEstimate",
+    "FcUrl",
+    "Flavour",
+    "Telemetry",
+    "flavour_from_heartbeat",
+    "parse_fc_url",
+]
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
@@ -33,6 +43,55 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 class Flavour(enum.StrEnum):
     ARDUPILOT = "ardupilot"
     PX4 = "px4"
+
+
+# How late an autopilot's UTC (SYSTEM_TIME) may run behind true UTC because it is set
+# from its GNSS receiver without compensating the fix's latency [s]. ArduPilot copies
+# the GNSS time into its clock when a fix is processed: 181-214 ms behind on ArduCopter's
+# own SITL (its simulated receiver alone lags 100 ms), and a u-blox at 5-10 Hz is in the
+# same range. The agent accepts (system − autopilot) in
+# [−max_clock_offset, max_clock_offset + this]; PX4 compensates, so it gets none.
+GNSS_CLOCK_LAG_S: dict[Flavour | None, float] = {Flavour.ARDUPILOT: 0.25, Flavour.PX4: 0.0}
+
+# The guided/offboard limits the pre-flight reads, per flavour: parameter → (what it
+# bounds, its scale to SI). Kinds: "speed_xy", "speed_up", "speed_down" [m/s],
+# "accel_xy", "accel_up", "accel_down" [m/s²] (an "accel_z" bounds both), "jerk_xy",
+# "jerk_z" [m/s³]. ArduCopter keeps speeds in cm/s and accelerations in cm/s².
+LIMIT_PARAMS: dict[Flavour, dict[str, tuple[str, float]]] = {
+    Flavour.ARDUPILOT: {
+        "WPNAV_SPEED": ("speed_xy", 0.01),
+        "WPNAV_SPEED_UP": ("speed_up", 0.01),
+        "WPNAV_SPEED_DN": ("speed_down", 0.01),
+        "WPNAV_ACCEL": ("accel_xy", 0.01),
+        "WPNAV_ACCEL_Z": ("accel_z", 0.01),
+        "PSC_JERK_XY": ("jerk_xy", 1.0),
+        "PSC_JERK_Z": ("jerk_z", 1.0),
+    },
+    Flavour.PX4: {
+        "MPC_XY_VEL_MAX": ("speed_xy", 1.0),
+        "MPC_Z_VEL_MAX_UP": ("speed_up", 1.0),
+        "MPC_Z_VEL_MAX_DN": ("speed_down", 1.0),
+        "MPC_ACC_HOR": ("accel_xy", 1.0),
+        "MPC_ACC_UP_MAX": ("accel_up", 1.0),
+        "MPC_ACC_DOWN_MAX": ("accel_down", 1.0),
+        "MPC_JERK_AUTO": ("jerk_xy", 1.0),
+        "MPC_JERK_MAX": ("jerk_z", 1.0),
+    },
+}
+
+
+@dataclass(frozen=True)
+class ClockEstimate:
+    """Local UTC minus the autopilot's UTC [s], ± ``uncertainty`` [s], and how it was
+    measured: "timesync" (SYSTEM_TIME's own boot time placed on the local clock
+    through TIMESYNC round trips, so the link's delay is measured, not assumed) or
+    "arrival" (SYSTEM_TIME's arrival time; the delay only ever adds, so the least of
+    the recent samples is kept and the true offset is at most that: the uncertainty is
+    the window's spread, an indication only)."""
+
+    offset: float
+    uncertainty: float
+    source: str
 
 
 def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
@@ -70,6 +129,14 @@ class Telemetry:
 
     bad_positions: int = 0  # samples refused as not finite (no estimate yet, a fault)
     offsets: deque[float] = field(default_factory=lambda: deque(maxlen=8))
+    # The autopilot's estimate, for the readiness wait: EKF_STATUS_REPORT.flags
+    # (ArduPilot), ESTIMATOR_STATUS.flags (PX4), GPS_RAW_INT.fix_type; None: never seen.
+    ekf_flags: int | None = None
+    estimator_flags: int | None = None
+    gps_fix: int | None = None
+    # TIMESYNC round trips: (rtt [s], local UTC − autopilot boot time [s]) per sample.
+    syncs: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))
+    fc_boot: float | None = None  # SYSTEM_TIME.time_boot_ms [s] of the fc_unix sample
 
     def record_position(
         self,
@@ -142,25 +209,56 @@ class Telemetry:
         lat, lon, alt = local_to_geodetic(GeoOrigin(*self.home_geo), np.array([n, e, -d]))
         return (float(lat), float(lon), float(alt))
 
-    def record_fc_time(self, fc_unix: float, local_unix: float) -> None:
-        """One SYSTEM_TIME sample: the autopilot's UTC and the local UTC when it arrived."""
+    def record_fc_time(
+        self, fc_unix: float, local_unix: float, fc_boot: float | None = None
+    ) -> None:
+        """One SYSTEM_TIME sample: the autopilot's UTC [s], the local UTC when it arrived
+        [s] and, where the message carries it, the autopilot's boot time of the sample
+        [s] (time_boot_ms: the same instant as its UTC)."""
         self.fc_unix = fc_unix
         self.fc_unix_at = local_unix
+        self.fc_boot = fc_boot
         self.offsets.append(local_unix - fc_unix)
 
-    def clock_offset(self) -> float | None:
-        """Local clock minus autopilot clock [s].
+    def record_timesync(self, sent_local: float, fc_time: float, got_local: float) -> None:
+        """One TIMESYNC round trip: sent and answered at local UTC ``sent_local`` /
+        ``got_local`` [s], the autopilot's clock (tc1, its boot time on ArduPilot, PX4
+        and the project's SITL) ``fc_time`` [s] when it answered, taken as the middle
+        of the round trip (± half of it)."""
+        rtt = got_local - sent_local
+        if 0.0 <= rtt < 1.0:
+            self.syncs.append((rtt, 0.5 * (sent_local + got_local) - fc_time))
 
-        Each sample arrives late by the link and scheduling delay, which only ever
-        adds to (local − autopilot); the smallest of the last 8 samples is the best
-        estimate (the NTP minimum filter), so one delayed message does not read as
-        a clock step.
-        """
-        if self.offsets:
-            return min(self.offsets)
+    def clock_estimate(self) -> ClockEstimate | None:
+        """Local UTC minus the autopilot's UTC (see :class:`ClockEstimate`); None before
+        any SYSTEM_TIME. Through TIMESYNC: the autopilot's UTC at its boot time B is the
+        sample's U, and B is local time B + (local − boot) from the quickest recent
+        round trip, so the offset is (B + boot offset) − U, ± half that round trip plus
+        time_boot_ms's 1 ms. A TIMESYNC answer on another clock than time_boot_ms
+        (inconsistent with the arrival bound by more than a second, or above it) is
+        not trusted and the arrival estimate is used."""
         if self.fc_unix is None or self.fc_unix <= 0:
             return None
-        return self.fc_unix_at - self.fc_unix
+        arrival = min(self.offsets) if self.offsets else self.fc_unix_at - self.fc_unix
+        spread = max(self.offsets) - arrival if self.offsets else 0.0
+        if self.syncs and self.fc_boot is not None:
+            rtt, boot_off = min(self.syncs)
+            unc = 0.5 * rtt + 0.001
+            off = self.fc_boot + boot_off - self.fc_unix
+            if arrival - 1.0 <= off <= arrival + unc + 0.002:
+                return ClockEstimate(off, unc, "timesync")
+        return ClockEstimate(arrival, spread, "arrival")
+
+    def clock_offset(self) -> float | None:
+        """Local clock minus autopilot clock [s]: :meth:`clock_estimate`'s offset.
+
+        Without TIMESYNC each sample arrives late by the link and scheduling delay,
+        which only ever adds to (local − autopilot); the smallest of the last 8
+        samples is the best estimate (the NTP minimum filter), so one delayed message
+        does not read as a clock step.
+        """
+        est = self.clock_estimate()
+        return None if est is None else est.offset
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--rate", type=float, default=50.0, help="control rate [Hz]")
     p.add_argument("--log-dir", type=Path, default=None)
     p.add_argument("--gcs-lost", choices=("continue", "hold", "land"), default="continue")
-    p.add_argument("--max-clock-offset", type=float, default=0.05, help="[s]")
+    p.add_argument(
+        "--max-clock-offset",
+        type=float,
+        default=0.05,
+        help="[s] system clock vs the autopilot's UTC (ArduPilot's GNSS time may lag 0.25 s more)",
+    )
+    p.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=120.0,
+        help="[s] how long the start waits for the autopilot's position (EKF using GNSS)",
+    )
+    p.add_argument(
+        "--set-limits",
+        action="store_true",
+        help="raise the autopilot's guided limits (WPNAV_*, MPC_*) below the show's to the"
+        " show's for the flight, restored after; without it a show whose plan needs more is"
+        " refused",
+    )
     p.add_argument("--clock", choices=("system", "fc"), default="system")
     p.add_argument(
         "--home-tolerance",
@@ -123,6 +141,8 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         raise ConfigError("bad --home-tolerance", where=str(args.home_tolerance), why="metres, > 0")
     if not (math.isfinite(args.late_start) and 0.0 <= args.late_start <= 60.0):
         raise ConfigError("bad --late-start", where=str(args.late_start), why="seconds, 0..60")
+    if not (math.isfinite(args.ready_timeout) and 0.0 < args.ready_timeout <= 3600.0):
+        raise ConfigError("bad --ready-timeout", where=str(args.ready_timeout), why="0..3600 s")
     if args.log_dir is not None:
         _check_log_dir(args.log_dir)
     cfg = AgentConfig(
@@ -130,7 +150,8 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,
         max_clock_offset_s=args.max_clock_offset, clock_source=args.clock,
         home_tolerance_m=args.home_tolerance, late_start_s=args.late_start,
-        exit_when_landed=args.mqtt is None,
+        exit_when_landed=args.mqtt is None, connect_timeout_s=args.ready_timeout,
+        autopilot_limits="set" if args.set_limits else "check",
     )  # fmt: skip
     if args.mqtt:
         try:

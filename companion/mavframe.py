@@ -40,12 +40,16 @@ def pack_setpoint(
     type_mask: int,
     vel: tuple[float, float, float],
     yaw: float,
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    acc: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> bytes:
-    """SET_POSITION_TARGET_LOCAL_NED with velocity and yaw (position, acceleration and yaw
-    rate zero; ``type_mask`` says which are used), NED [m/s], yaw [rad]."""
+    """SET_POSITION_TARGET_LOCAL_NED with velocity and yaw, and the position and
+    acceleration where given (zero otherwise; ``type_mask`` says which fields the
+    autopilot uses): NED, position [m], velocity [m/s], acceleration [m/s²], yaw [rad];
+    yaw rate zero."""
     payload = _SP_BODY.pack(
-        time_boot_ms, 0.0, 0.0, 0.0, vel[0], vel[1], vel[2], 0.0, 0.0, 0.0, yaw, 0.0,
-        type_mask, target_system, target_component, frame,
+        time_boot_ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2],
+        yaw, 0.0, type_mask, target_system, target_component, frame,
     )  # fmt: skip
     return frame_v2(_SP_ID, _SP_EXTRA, payload, seq, sysid, compid)
 

@@ -3,8 +3,13 @@
 Identifies as MAV_TYPE_ONBOARD_CONTROLLER (component 191), detects the flavour from
 the first autopilot HEARTBEAT, asks for the streams it needs with
 SET_MESSAGE_INTERVAL (falling back to REQUEST_DATA_STREAM on ArduPilot when a
-rate is refused or unanswered) and redoes that handshake whenever the link returns
-after a loss. Every received and sent packet can be written to a ``.tlog``.
+rate is refused or unanswered) as soon as the autopilot's heartbeat is heard — before
+waiting for any data: ArduPilot streams nothing on a port until asked — and redoes
+that handshake whenever the heartbeat returns after a silence. It measures the
+autopilot's clock through TIMESYNC (sent every second, answered by ArduPilot and
+PX4), reads and writes parameters, and sends setpoints with velocity, velocity +
+acceleration, or position + velocity + acceleration. Every received and sent packet
+can be written to a ``.tlog``.
 """
 
 from __future__ import annotations
@@ -36,7 +41,16 @@ from companion.tlog import TlogWriter
 from companion.udp import UdpSocket, resolve_ipv4
 from shared.mavlink_frame import parse_datagram
 
-__all__ = ["LINK_TIMEOUT_S", "STREAM_RATES_HZ", "PymavlinkAutopilot", "decode_mode"]
+__all__ = [
+    "FLAVOUR_STREAMS_HZ",
+    "LINK_TIMEOUT_S",
+    "POS_VEL_ACC_TYPE_MASK",
+    "STREAM_RATES_HZ",
+    "VELOCITY_TYPE_MASK",
+    "VEL_ACC_TYPE_MASK",
+    "PymavlinkAutopilot",
+    "decode_mode",
+]
 
 log = logging.getLogger("skyform.agent")
 
@@ -47,7 +61,7 @@ REBOOT_STEP_S = 1.0  # a position sample's boot time this far back [s]: a restar
 # against a 1.5 s timeout), landed state and health at 2 Hz, the rest at 1 Hz. Streams
 # the agent never reads are turned off on its link (0 Hz: interval -1), so neither
 # the autopilot nor the agent spends a packet on them: ATTITUDE (10 Hz by default)
-# and GPS_RAW_INT (the fix is SYS_STATUS's GPS health bit).
+# GPS_RAW_INT at 1 Hz: the fix type the readiness wait reports.
 STREAM_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     mav.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
@@ -57,10 +71,22 @@ STREAM_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mav.MAVLINK_MSG_ID_ATTITUDE: 0.0,
-    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
-# Velocity only (ignore position, acceleration, yaw rate); yaw used (see README, yaw policy).
-VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
+# The estimator's health, per flavour (the other flavour does not know the message; a
+# refusal of one of these is no reason for the REQUEST_DATA_STREAM fallback).
+FLAVOUR_STREAMS_HZ: dict[Flavour, dict[int, float]] = {
+    Flavour.ARDUPILOT: {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0},
+    Flavour.PX4: {mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0},
+}
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits set = fields ignored: position 0x7,
+# velocity 0x38, acceleration 0x1C0, yaw 0x400, yaw rate 0x800. Yaw always used (see
+# README, yaw policy), yaw rate never.
+VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800  # velocity only
+VEL_ACC_TYPE_MASK = 0x7 | 0x800  # velocity + acceleration feed-forward
+POS_VEL_ACC_TYPE_MASK = 0x800  # position + velocity + acceleration
+TIMESYNC_PERIOD_S = 1.0
+PARAM_TIMEOUT_S = 0.7  # one PARAM_REQUEST_READ / PARAM_SET round, then asked again
 LED_VALUE_NAME = "LED_RGB"  # NAMED_VALUE_INT the vehicle reports its LED colour in, 0xRRGGBB
 # "manual": a mode the pilot flies on the sticks, which neither the agent nor an
 # autopilot failsafe ever selects (ArduCopter STABILIZE, ACRO, ALT_HOLD, LOITER, DRIFT,
@@ -93,6 +119,9 @@ async def resolve_udp(host: str, port: int, timeout_s: float = 5.0) -> tuple[str
     OSError (gaierror, TimeoutError) when it does not resolve."""
     async with asyncio.timeout(timeout_s):
         return await asyncio.to_thread(resolve_ipv4, host, port)
+
+
+_ZERO = (0.0, 0.0, 0.0)
 
 
 class PymavlinkAutopilot:
@@ -129,6 +158,9 @@ class PymavlinkAutopilot:
         self._serial_fd = -1
         self.dropped = 0  # writes a full serial buffer refused
         self._acks: dict[int, asyncio.Future[int]] = {}
+        self._params: dict[str, asyncio.Future[tuple[float, int]]] = {}
+        self._param_types: dict[str, int] = {}
+        self._sync_sent: dict[int, float] = {}  # TIMESYNC ts1 [ns] → local UTC sent [s]
         self._connected = asyncio.Event()
         self._was_ok = False
         self.sent = 0
@@ -205,6 +237,7 @@ class PymavlinkAutopilot:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._heartbeat_loop(), name="fc-heartbeat")
             tg.create_task(self._watch_loop(), name="fc-watch")
+            tg.create_task(self._timesync_loop(), name="fc-timesync")
             if self.url.scheme == "tcp":
                 tg.create_task(self._tcp_rx(), name="fc-tcp-rx")
 
@@ -252,10 +285,25 @@ class PymavlinkAutopilot:
             )
             await asyncio.sleep(1.0)
 
-    async def _watch_loop(self) -> None:
-        """Handshake when the autopilot appears, again after each loss."""
+    async def _timesync_loop(self) -> None:
+        """A TIMESYNC request every second while the autopilot is heard (ts1: the local
+        UTC in ns, which the answer echoes; see Telemetry.record_timesync)."""
         while True:
-            ok = self.link_ok()
+            if self.heartbeat_ok():
+                now = self._wall()
+                ts1 = int(now * 1e9)
+                self._sync_sent[ts1] = now
+                while len(self._sync_sent) > 8:
+                    del self._sync_sent[next(iter(self._sync_sent))]
+                self._send(mav.MAVLink_timesync_message(0, ts1))
+            await asyncio.sleep(TIMESYNC_PERIOD_S)
+
+    async def _watch_loop(self) -> None:
+        """Handshake (stream requests) as soon as the autopilot's heartbeat is heard, and
+        again each time it returns after a silence: the streams are asked for before
+        any of them is waited on."""
+        while True:
+            ok = self.heartbeat_ok()
             if ok and not self._was_ok:
                 await self._handshake()
                 self.handshakes += 1
@@ -267,25 +315,29 @@ class PymavlinkAutopilot:
 
     async def _handshake(self) -> None:
         refused = False
-        for msg_id, hz in STREAM_RATES_HZ.items():
+        extra = FLAVOUR_STREAMS_HZ.get(self.flavour, {}) if self.flavour is not None else {}
+        for msg_id, hz in (STREAM_RATES_HZ | extra).items():
             interval = 1e6 / hz if hz > 0 else -1.0  # -1: stream off
             res = await self._command(
                 mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval, tries=2, wait=0.3
             )
-            refused |= hz > 0 and res != mav.MAV_RESULT_ACCEPTED  # "off" refused: harmless
+            # "off" refused, or a flavour's own estimator message: harmless
+            refused |= hz > 0 and msg_id not in extra and res != mav.MAV_RESULT_ACCEPTED
         if refused and self.flavour is Flavour.ARDUPILOT:
             for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, 50), (mav.MAV_DATA_STREAM_ALL, 4)):
                 self._send(mav.MAVLink_request_data_stream_message(self.sysid, 1, stream, hz, 1))
 
     async def wait_connected(self) -> None:
+        """Until the autopilot's heartbeat is heard and its streams were asked for."""
         await self._connected.wait()
 
+    def heartbeat_ok(self) -> bool:
+        """The autopilot's HEARTBEAT heard within LINK_TIMEOUT_S (with or without data)."""
+        return self._mono() - self.telemetry.heartbeat_time < LINK_TIMEOUT_S
+
     def link_ok(self) -> bool:
-        now = self._mono()
-        t = self.telemetry
-        return now - t.heartbeat_time < LINK_TIMEOUT_S and (
-            self.handshakes == 0 or now - t.pos_time < LINK_TIMEOUT_S
-        )
+        """Heartbeat and position both fresh: what flying on this link needs."""
+        return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
     # ---- receive -----------------------------------------------------------------------
 
@@ -350,7 +402,21 @@ class PymavlinkAutopilot:
                 t.record_geo(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
         elif typ == "SYSTEM_TIME":
             if m.time_unix_usec > 0:
-                t.record_fc_time(m.time_unix_usec * 1e-6, self._wall())
+                t.record_fc_time(m.time_unix_usec * 1e-6, self._wall(), m.time_boot_ms * 1e-3)
+        elif typ == "TIMESYNC":
+            self._timesync(m.tc1, m.ts1)
+        elif typ == "EKF_STATUS_REPORT":
+            t.ekf_flags = int(m.flags)
+        elif typ == "ESTIMATOR_STATUS":
+            t.estimator_flags = int(m.flags)
+        elif typ == "GPS_RAW_INT":
+            t.gps_fix = int(m.fix_type)
+        elif typ == "PARAM_VALUE":
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else ""
+            self._param_types[name] = int(m.param_type)
+            pf = self._params.get(name)
+            if pf is not None and not pf.done():
+                pf.set_result((float(m.param_value), int(m.param_type)))
         elif typ == "NAMED_VALUE_INT":
             if m.name.rstrip("\x00") == LED_VALUE_NAME:
                 v = m.value & 0xFFFFFF
@@ -359,6 +425,16 @@ class PymavlinkAutopilot:
             fut = self._acks.get(m.command)
             if fut is not None and not fut.done() and m.result != mav.MAV_RESULT_IN_PROGRESS:
                 fut.set_result(int(m.result))
+
+    def _timesync(self, tc1: int, ts1: int) -> None:
+        """An answer to one of our TIMESYNC requests (ts1 ours), or the autopilot's own
+        request (tc1 0), answered with the local UTC in ns."""
+        if tc1 == 0:
+            self._send(mav.MAVLink_timesync_message(int(self._wall() * 1e9), ts1))
+            return
+        sent = self._sync_sent.pop(ts1, None)
+        if sent is not None:
+            self.telemetry.record_timesync(sent, tc1 * 1e-9, self._wall())
 
     def _position(
         self, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float, vz: float
@@ -443,22 +519,100 @@ class PymavlinkAutopilot:
         return await self._set_mode_apm(4)
 
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
+        """A velocity setpoint, NED [m/s], yaw [rad]."""
+        self._setpoint(VELOCITY_TYPE_MASK, _ZERO, vel_ned, _ZERO, yaw)
+
+    def send_setpoint(
+        self,
+        vel_ned: tuple[float, float, float],
+        yaw: float,
+        accel_ned: tuple[float, float, float] | None = None,
+        pos_ned: tuple[float, float, float] | None = None,
+    ) -> None:
+        """A setpoint in the autopilot's LOCAL_NED frame: velocity [m/s] with the
+        acceleration feed-forward [m/s²] where given, and the position [m] (with
+        velocity and acceleration, zero acceleration when none is given) where given."""
+        if pos_ned is not None:
+            self._setpoint(POS_VEL_ACC_TYPE_MASK, pos_ned, vel_ned, accel_ned or _ZERO, yaw)
+        elif accel_ned is not None:
+            self._setpoint(VEL_ACC_TYPE_MASK, _ZERO, vel_ned, accel_ned, yaw)
+        else:
+            self._setpoint(VELOCITY_TYPE_MASK, _ZERO, vel_ned, _ZERO, yaw)
+
+    def _setpoint(
+        self,
+        mask: int,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        acc: tuple[float, float, float],
+        yaw: float,
+    ) -> None:
         ms = int(self._mono() * 1000) & 0xFFFFFFFF
         c = self.codec
         if not c.signing.sign_outgoing:  # the common case, framed by hand (mavframe.py)
             self._write(
                 pack_setpoint(
                     c.seq, self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, ms, self.sysid, 1,
-                    mav.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK, vel_ned, yaw,
+                    mav.MAV_FRAME_LOCAL_NED, mask, vel, yaw, pos, acc,
                 )
             )  # fmt: skip
             return
         self._send(
             mav.MAVLink_set_position_target_local_ned_message(
-                ms, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK,
-                0, 0, 0, vel_ned[0], vel_ned[1], vel_ned[2], 0, 0, 0, yaw, 0,
+                ms, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, mask,
+                pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2], yaw, 0,
             )
         )  # fmt: skip
+
+    # ---- parameters --------------------------------------------------------------------
+
+    async def read_params(self, names: list[str]) -> dict[str, float]:
+        """PARAM_REQUEST_READ for each name, asked together and again for the missing
+        ones (2 rounds of PARAM_TIMEOUT_S): the values [the parameter's own units] of
+        those the autopilot answered; a name it does not know is left out."""
+        loop = asyncio.get_running_loop()
+        got: dict[str, float] = {}
+        for _ in range(2):
+            missing = [n for n in names if n not in got]
+            if not missing:
+                break
+            futs = {n: loop.create_future() for n in missing}
+            self._params.update(futs)
+            try:
+                for n in missing:
+                    self._send(
+                        mav.MAVLink_param_request_read_message(self.sysid, 1, n.encode(), -1)
+                    )
+                await asyncio.wait(futs.values(), timeout=PARAM_TIMEOUT_S)
+            finally:
+                for n, f in futs.items():
+                    if self._params.get(n) is f:
+                        del self._params[n]
+            got |= {n: f.result()[0] for n, f in futs.items() if f.done()}
+        return got
+
+    async def set_param(self, name: str, value: float) -> bool:
+        """PARAM_SET, resent until the autopilot's PARAM_VALUE echoes ``value`` (3 tries);
+        True when it did."""
+        ptype = self._param_types.get(name, mav.MAV_PARAM_TYPE_REAL32)
+        loop = asyncio.get_running_loop()
+        for _ in range(3):
+            fut: asyncio.Future[tuple[float, int]] = loop.create_future()
+            self._params[name] = fut
+            try:
+                self._send(
+                    mav.MAVLink_param_set_message(self.sysid, 1, name.encode(), value, ptype)
+                )
+                try:
+                    async with asyncio.timeout(PARAM_TIMEOUT_S):
+                        echoed, _ = await fut
+                except TimeoutError:
+                    continue
+            finally:
+                if self._params.get(name) is fut:
+                    del self._params[name]
+            return math.isclose(echoed, value, rel_tol=1e-5, abs_tol=1e-6)
+        return False
 
     async def hold(self) -> bool:
         if self.flavour is Flavour.PX4:

@@ -180,10 +180,14 @@ class MultirotorPlant:
     def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
         """Advance ``dt`` seconds holding the velocity setpoint from ``command``."""
         sp = command.velocity()
-        self.step_velocity(dt, sp, wind, substeps)
+        self.step_velocity(dt, sp, wind, substeps, command.accel)
 
-    def step_velocity(self, dt: float, vel_sp: F64, wind: F64, substeps: int = 2) -> None:
-        """Advance ``dt`` seconds holding a local-frame velocity setpoint (N, 3).
+    def step_velocity(
+        self, dt: float, vel_sp: F64, wind: F64, substeps: int = 2, accel_ff: F64 | None = None
+    ) -> None:
+        """Advance ``dt`` seconds holding a local-frame velocity setpoint (N, 3) and an
+        optional acceleration feed-forward (N, 3) m/s², added to the velocity loop's
+        output before its acceleration limits (as an autopilot adds one).
 
         ``pos``, ``vel`` and ``accel`` are updated in place.
         """
@@ -195,6 +199,8 @@ class MultirotorPlant:
         for _ in range(substeps):
             a_cmd = np.subtract(vel_sp, vel, out=self.accel)
             a_cmd *= self._inv_tau
+            if accel_ff is not None:
+                a_cmd += accel_ff
             if inv_ti:
                 # PI: a = e/τ + ∫ e/(τ T_i) dt, the integral stepped (Euler) with the substep.
                 err = np.multiply(a_cmd, h * inv_ti, out=tmp2)

@@ -39,10 +39,20 @@ import numpy as np
 from shared.control.gains import CommandLimits, Gains
 from shared.control.saturation import clip_velocity, to_command
 from shared.control.smdo import SuperTwistingObserver
-from shared.control.types import Command, FleetState, NeighbourInputs, Reference
+from shared.control.types import (
+    Command,
+    FleetState,
+    NeighbourInputs,
+    Reference,
+    pin_denominator,
+)
 from shared.frames import F64, polar_from_velocity, wrap_angle
 
-__all__ = ["FormationController", "consensus_velocity", "desired_velocity"]
+# The longest control period, as a fraction of the nominal lag τ_v, at which the
+# acceleration goes to the autopilot as a feed-forward (50 Hz and 25 Hz laws at τ_v 0.35 s).
+FF_MAX_PERIOD = 0.25
+
+__all__ = ["FF_MAX_PERIOD", "FormationController", "consensus_velocity", "desired_accel", "desired_velocity"]
 
 
 def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
@@ -73,6 +83,49 @@ def consensus_velocity(
     sum_pos, _ = nb.offset_sums()
     e = (d + pin)[:, None] * (state.pos - ref.pos) - sum_pos
     return e, desired_velocity(state, ref, nb, k1)
+
+
+def desired_accel(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
+    """du_d/dt of :func:`desired_velocity` (N, 3) m/s², a fresh array.
+
+    Differentiating u_d = ṙ_i − k1 (x_i − r_i) + (k1 Σ a_ij (x_j − r_j) + Σ a_ij (ẋ_j − ṙ_j))
+    / (d_i + b_i) term by term, with the measured velocity standing for ẋ_i:
+
+        du_d/dt = r̈_i − k1 (ẋ_i − ṙ_i) + (k1 Σ a_ij (ẋ_j − ṙ_j) + Σ a_ij (ẍ_j − r̈_j)) / (d_i + b_i)
+
+    The neighbours' acceleration errors ẍ_j − r̈_j are not measured and taken as zero
+    (each neighbour's own law drives them to zero), and the position-channel estimate
+    ω̂_p is taken as constant over a step (its rate is bounded by L_pos). Position noise
+    never enters: differentiating −k1·x_meas through a filter of τ_f multiplied it by
+    about k1·τ_v/τ_f (≈ 15) into the command.
+    """
+    _, sum_vel = nb.offset_sums()
+    out: F64 = np.asfortranarray(sum_vel / pin_denominator(nb.weight, nb.pin)[:, None])
+    own = np.subtract(state.vel, ref.vel, order="F")
+    out -= own
+    out *= k1
+    out += ref.acc
+    return out
+
+
+def _limit_rate(a: F64, lim_xy: float, lim_z: float) -> np.ndarray | None:
+    """Scale each row's horizontal part to norm ≤ ``lim_xy`` and clamp its vertical part to
+    ±``lim_z``, in place; the mask of the rows changed, or None when none was (or both
+    limits are infinite)."""
+    if math.isinf(lim_xy) and math.isinf(lim_z):
+        return None
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    h2 = ax * ax + ay * ay
+    over_xy = h2 > lim_xy * lim_xy
+    over = over_xy | (np.abs(az) > lim_z)
+    if not np.count_nonzero(over):
+        return None
+    if np.count_nonzero(over_xy):
+        k = np.where(over_xy, lim_xy / np.sqrt(np.maximum(h2, 1e-300)), 1.0)
+        ax *= k
+        ay *= k
+    np.clip(az, -lim_z, lim_z, out=az)
+    return over
 
 
 @dataclass
@@ -258,11 +311,20 @@ class FormationController:
         return h[0]
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
-        """One control period: measurements in, (v_c, γ_c, χ_c) out."""
+        """One control period: measurements in, (v_c, γ_c, χ_c) out (with the acceleration
+        feed-forward attached when ``Gains.feedforward``)."""
         if not self._started:
             self.reset(state)
         g = self.g
         kc = self._constants(dt)
+        # The analytic dū/dt and the feed-forward are the continuous-time law's, valid for
+        # a period short against the autopilot's lag τ_v. At a period near it (a 5 Hz law)
+        # the held feed-forward overshoots what the autopilot's loop would have tapered,
+        # and the analytic derivative's velocity feedback, −k1·dt·V per period on top of
+        # step 2's, leaves the discrete loop little margin: a slow law keeps the filter's
+        # derivative and folds the acceleration into the setpoint.
+        fast = dt <= FF_MAX_PERIOD * g.tau_v
+        ff = g.feedforward and g.vehicle_model != "seed" and fast
         # Column-major (F-order) working arrays: every per-axis operation below then
         # runs over contiguous memory (a no-op when the caller's arrays already are).
         vel = np.asfortranarray(state.own_vel, dtype=np.float64)
@@ -284,18 +346,34 @@ class FormationController:
         u_d = desired_velocity(state, ref, nb, g.k1)
         if est is not None:
             u_d -= est[:, :3]
+        unclipped = u_d.copy(order="F")
         clip_velocity(u_d, self.lim, out=u_d)
-        # DSC filter ū ← ū + a (u_d − ū), exact for a first-order lag of constant τ_f;
-        # its derivative (u_d − ū)/τ_f after the update is rate·(u_d − ū) before it.
-        diff = u_d
-        diff -= self.u_bar
+        clipped_u = u_d.copy(order="F")
+        # dū/dt, analytically where u_d is not clipped (desired_accel: it differentiates
+        # the measured position through the measured velocity, never the noisy position
+        # itself); where it is, the filter's own derivative (a clipped u_d is not smooth).
+        du = desired_accel(state, ref, nb, g.k1) if fast else None
+        # DSC filter ū ← ū + a (u_d − ū), exact for a first-order lag of constant τ_f,
+        # its step limited to what the autopilot's acceleration limits allow.
+        step = u_d
+        step -= self.u_bar
+        step *= kc.a
+        limited = _limit_rate(step, g.accel_xy * dt, g.accel_z * dt)
         u_bar = self.u_bar
-        u_bar += kc.a * diff
-        # Step 2: S2 = V − ū;  V_c = V + T·diag(τ)·Tᵀ·(−k2 S2 + dū/dt − ω̂_V)
+        u_bar += step
+        if du is None:
+            # the filter's derivative (u_d − ū)/τ_f after the update, rate·(u_d − ū) before
+            du = np.multiply(step, kc.rate / kc.a, order="F")
+        else:
+            filt = np.any(unclipped != clipped_u, axis=1)
+            if limited is not None:
+                filt |= limited
+            if np.count_nonzero(filt):
+                du[filt] = step[filt] * (1.0 / dt)
+        # Step 2: S2 = V − ū;  the acceleration the law asks, a = −k2 S2 + dū/dt − ω̂_V.
         corr = u_bar - vel
         corr *= g.k2
-        diff *= kc.rate
-        corr += diff
+        acc = du
         if est is not None:
             # ω̂_V through its own first-order lag τ_w (exact discretisation): the
             # observer's ~2 Hz loop sees a sample or two of measurement delay as phase
@@ -304,12 +382,21 @@ class FormationController:
             if kc.b < 1.0:
                 w = self._w
                 w += kc.b * (est[:, 3:] - w)
-            corr -= w
+            acc -= w
         lags = _TrackLags.of(vel, g)
-        vel_c = lags.apply(corr)
+        if ff:
+            # The autopilot adds ``acc`` itself: the setpoint carries the feedback alone,
+            # V + T·diag(τ)·Tᵀ·k2 (ū − V), which is ū when k2 = 1/τ.
+            _limit_rate(acc, min(g.accel_xy, self.lim.max_accel), g.accel_z)
+            vel_c = lags.apply(corr)
+        else:
+            corr += acc
+            vel_c = lags.apply(corr)
         vel_c += vel
         clip_velocity(vel_c, self.lim, out=vel_c)
         cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, g.hover_speed, lags.speed_xy)
+        if ff:
+            cmd = cmd.with_targets(accel=np.array(acc, dtype=np.float64))
         model_cmd = cmd if kc.delay == 0 else self._delayed(cmd, kc.delay)
         self.vel_cmd = cmd.velocity()
         self.chi_cmd = cmd.chi
@@ -324,6 +411,11 @@ class FormationController:
         """Nominal dV/dt of the measured velocity ``vel`` under ``cmd`` (the observer's f)."""
         cart = lags.apply(cmd.velocity() - vel, inverse=True)
         if self.g.vehicle_model != "seed":
+            if cmd.accel is not None:
+                cart += cmd.accel
+            # The autopilot limits its target's acceleration: a response held at the
+            # limit is the model's, not a disturbance for the observer to cancel.
+            _limit_rate(cart, self.g.accel_xy, self.g.accel_z)
             return cart
         # The paper's lags act on (v, γ, χ); map their rates through ∂V/∂(v, γ, χ).
         g = self.g

@@ -48,6 +48,20 @@ class Gains:
     # (first-order response of the velocity vector, as an autopilot's velocity
     # loop) or "seed" (the paper's lags on speed, flight-path angle and course).
     vehicle_model: Literal["multirotor", "seed"] = "multirotor"
+    # How the command drives the autopilot. True: a velocity setpoint with the law's
+    # acceleration as feed-forward (SET_POSITION_TARGET_LOCAL_NED velocity + acceleration,
+    # which ArduCopter GUIDED and PX4 OFFBOARD both add to their own loop's output), so the
+    # setpoint itself stays smooth; False: the acceleration is folded into the velocity
+    # setpoint through the nominal lag, V_c = V + τ·a (the paper's form, for an autopilot
+    # that takes no feed-forward).
+    feedforward: bool = True
+    # m/s², the autopilot's own acceleration limits on its velocity target (ArduCopter
+    # WPNAV_ACCEL / WPNAV_ACCEL_Z, PX4 MPC_ACC_HOR / MPC_ACC_UP_MAX): the observer's model
+    # saturates where the autopilot does (a limited response is no disturbance), and the
+    # filtered virtual control ū is rate-limited to them (the law never plans faster than
+    # the autopilot can follow). inf: no such limit.
+    accel_xy: float = math.inf
+    accel_z: float = math.inf
 
     @staticmethod
     def for_vehicle(model: Literal["multirotor", "seed"]) -> Gains:

@@ -112,13 +112,15 @@ class Command:
     first use and kept. Immutable: the arrays it hands out are read-only.
     """
 
-    __slots__ = ("_chi", "_gamma", "_speed", "_velocity")
+    __slots__ = ("_accel", "_chi", "_gamma", "_position", "_speed", "_velocity")
 
     def __init__(self, speed: F64, gamma: F64, chi: F64) -> None:
         self._speed: F64 | None = speed
         self._gamma: F64 | None = gamma
         self._chi: F64 = chi
         self._velocity: F64 | None = None
+        self._accel: F64 | None = None
+        self._position: F64 | None = None
 
     @classmethod
     def from_velocity(cls, vel: F64, chi: F64) -> Command:
@@ -132,7 +134,38 @@ class Command:
         c._chi = chi
         vel.flags.writeable = False
         c._velocity = vel
+        c._accel = c._position = None
         return c
+
+    def with_targets(self, accel: F64 | None = None, position: F64 | None = None) -> Command:
+        """This command with an acceleration feed-forward (N, 3) m/s² and/or a position
+        target (N, 3) m, both local frame, set (the arrays are taken over, read-only).
+
+        An autopilot given the acceleration adds it to what its own velocity loop
+        asks (SET_POSITION_TARGET_LOCAL_NED velocity + acceleration), so it need not
+        lag a changing setpoint; a position target hands the loop closure over to the
+        autopilot's position controller (the ``position`` baseline).
+        """
+        c = Command.__new__(Command)
+        c._speed, c._gamma, c._chi, c._velocity = self._speed, self._gamma, self._chi, self._velocity
+        c._accel, c._position = self._accel, self._position
+        if accel is not None:
+            accel.flags.writeable = False
+            c._accel = accel
+        if position is not None:
+            position.flags.writeable = False
+            c._position = position
+        return c
+
+    @property
+    def accel(self) -> F64 | None:
+        """Acceleration feed-forward (N, 3) m/s², local frame; None: the setpoint alone."""
+        return self._accel
+
+    @property
+    def position(self) -> F64 | None:
+        """Position target (N, 3) m, local frame; None: a velocity command."""
+        return self._position
 
     @property
     def speed(self) -> F64:

@@ -372,7 +372,7 @@ class FormationController:
                 du[filt] = step[filt] * (1.0 / dt)
         # Step 2: S2 = V − ū;  the acceleration the law asks, a = −k2 S2 + dū/dt − ω̂_V.
         corr = u_bar - vel
-        corr *= g.k2
+        corr *= g.k2 if g.k2 > 0.0 else 1.0 / g.tau_v  # k2 = 0: the autopilot's own 1/τ
         acc = du
         if est is not None:
             # ω̂_V through its own first-order lag τ_w (exact discretisation): the
@@ -386,13 +386,18 @@ class FormationController:
         lags = _TrackLags.of(vel, g)
         if ff:
             # The autopilot adds ``acc`` itself: the setpoint carries the feedback alone,
-            # V + T·diag(τ)·Tᵀ·k2 (ū − V), which is ū when k2 = 1/τ.
+            # V + T·diag(τ)·Tᵀ·k2 (ū − V), which is ū when k2 = 1/τ; with k2 = 0 it is ū
+            # itself, the autopilot's own velocity loop closing step 2 (see Gains.k2).
             _limit_rate(acc, min(g.accel_xy, self.lim.max_accel), g.accel_z)
-            vel_c = lags.apply(corr)
+            if g.k2 <= 0.0:
+                vel_c = u_bar.copy(order="F")
+            else:
+                vel_c = lags.apply(corr)
+                vel_c += vel
         else:
             corr += acc
             vel_c = lags.apply(corr)
-        vel_c += vel
+            vel_c += vel
         clip_velocity(vel_c, self.lim, out=vel_c)
         cmd = to_command(vel_c, self.chi_cmd, dt, self.lim, g.hover_speed, lags.speed_xy)
         if ff:

@@ -22,7 +22,11 @@ class Gains:
     """
 
     k1: float = 2.5  # 1/s, step 1: formation/pinning error → desired velocity
-    k2: float = 6.0  # 1/s, step 2: velocity error → command
+    # 1/s, step 2: velocity error → command. 0 (with ``feedforward``): the setpoint is ū
+    # itself and the autopilot's own velocity loop closes step 2 at its own rate — for an
+    # autopilot whose loop acts on an internal target, not on the measured velocity, so
+    # that feedback through the measured V would fight it (ArduCopter's shaped target).
+    k2: float = 6.0
     tau_f: float = 0.05  # s, DSC first-order filter (its own constant, not τ_v)
     tau_v: float = 0.35  # s, nominal speed lag (along the velocity)
     tau_gamma: float = 0.30  # s, nominal flight-path-angle lag (vertical cross-track)

@@ -3,7 +3,12 @@
 The same controller objects the agent runs (``shared.control``) close the loop
 around a vectorised plant (``sim.plant``) with a zero-order hold at the control
 rate and a finer RK4 inner step. Between plant and controller sit the sensor
-and link model (:mod:`sim.sensors`); the disturbance the plant feels is the
+and link model (:mod:`sim.sensors`) and, unless the sensor is perfect, the position
+estimator the agent runs (:mod:`shared.control.estimator`: velocity propagation, each
+fix fused at its own sample time): every controller and every neighbour sum is fed
+its estimate, never the raw fix, so that controllers are compared on the same
+information; the controller's delay model (``Gains.delay_s``) is given the latency of
+the velocity it sees. The disturbance the plant feels is the
 wind field (:mod:`sim.wind`: steady + shear, Dryden turbulence, 1-cosine gusts,
 …) plus neighbour downwash (:mod:`sim.downwash`) as one air velocity (N, 3).
 Actuator time constants are spread across the fleet (``tau_spread``).
@@ -36,16 +41,17 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from shared.admission.kinematics import keyframe_times
+from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.control.types import Reference
+from shared.control.types import FleetState, Reference
 from shared.frames import polar_from_velocity, velocity_from_polar
 from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
@@ -100,7 +106,7 @@ class RehearsalConfig:
     record_hz: float = 10.0
     max_record_values: int = 30_000_000
     tau_spread: float = 0.0  # actuator time constants uniform in [1-s, 1+s]× nominal
-    sensor: str = "none"  # none | rtk | gps (sim.sensors)
+    sensor: str = "none"  # a preset (none, ekf, rtk, rtk-10hz, gps) or a spec (sim.sensors)
     latency_s: float | None = None  # overrides the sensor preset's latency
     downwash: bool = True
     record: bool = True
@@ -267,8 +273,8 @@ class _StepStats:
     """Per-step fleet maxima (speed, climb, descent, altitude, acceleration) and the
     command's total variation, buffered for ``rows`` steps and reduced per batch."""
 
-    def __init__(self, n: int, rows: int, dt: float, homes: np.ndarray) -> None:
-        self.dt, self.rows = dt, rows
+    def __init__(self, n: int, rows: int, dt: float, homes: np.ndarray, lim: CommandLimits) -> None:
+        self.dt, self.rows, self.lim = dt, rows, lim
         self.vel = _fleet_rows(rows + 1, n)  # row 0: the step before the batch
         self.z = np.zeros((rows + 1, n))
         self.pos = _fleet_rows(rows, n)
@@ -276,6 +282,10 @@ class _StepStats:
         self.home_tree = cKDTree(np.ascontiguousarray(homes[:, :2]))
         self.alt_min = math.inf  # lowest altitude away from every home
         self.cmd = _fleet_rows(rows + 1, n)
+        self.cmd_scored = np.zeros(rows + 1, dtype=bool)  # the row's step inside the window
+        self.ref_vel = _fleet_rows(rows + 1, n)  # the plan's velocity at each command row
+        self.cmd_ticks = self.ticks_at_limit = 0  # drone-steps scored, at a speed limit
+        self.cmd_steps = self.accel_over = 0  # command steps scored, over max_accel·dt
         self.j = self.jc = 0  # rows filled (state, command) after row 0
         self.have_prev = self.have_prev_cmd = False
         self.max_speed_xy = self.max_up = self.max_down = self.max_acc = 0.0
@@ -290,11 +300,14 @@ class _StepStats:
         self.vel[self.j] = vel
         self.z[self.j] = pos[:, 2]
 
-    def add_cmd(self, vc: np.ndarray) -> None:
+    def add_cmd(self, vc: np.ndarray, scored: bool, ref_vel: np.ndarray) -> None:
         if self.jc == self.rows:
             self._flush_cmd()
         self.jc += 1
         self.cmd[self.jc] = vc
+        self.cmd_scored[self.jc] = scored
+        if scored:
+            self.ref_vel[self.jc] = ref_vel
 
     def flush(self) -> None:
         j = self.j
@@ -328,9 +341,33 @@ class _StepStats:
             s = 0 if self.have_prev_cmd else 1
             if j > s:
                 dc = self.cmd[s + 1 : j + 1] - self.cmd[s:j]
-                self.cmd_tv += float(np.sqrt(np.einsum("bnj,bnj->bn", dc, dc)).sum())
-            self.cmd[0] = self.cmd[j]
+                step = np.sqrt(np.einsum("bnj,bnj->bn", dc, dc))
+                self.cmd_tv += float(step.sum())
+                scored = self.cmd_scored[s + 1 : j + 1]
+                if scored.any():
+                    over = step[scored] > self.lim.max_accel * self.dt + 1e-9
+                    self.accel_over += int(np.count_nonzero(over))
+                    self.cmd_steps += over.size
+            scored = self.cmd_scored[1 : j + 1]
+            if scored.any():
+                at = self._at_limit(self.cmd[1 : j + 1][scored])
+                # a plan that itself asks for the limit (admission's finding) is no sign of
+                # a loop saturating: only ticks whose plan is inside the limits count
+                at &= ~self._at_limit(self.ref_vel[1 : j + 1][scored])
+                self.ticks_at_limit += int(np.count_nonzero(at))
+                self.cmd_ticks += at.size
+            self.cmd[0], self.cmd_scored[0] = self.cmd[j], self.cmd_scored[j]
             self.have_prev_cmd, self.jc = True, 0
+
+    def _at_limit(self, c: np.ndarray) -> np.ndarray:
+        """(rows, N) mask of the velocities ``c`` (rows, N, 3) at or past a speed limit:
+        for a command, the horizontal, climb or descent clip active (to 1 ppm)."""
+        lim, tol = self.lim, 1.0 - 1e-6
+        vx, vy, vz = c[..., 0], c[..., 1], c[..., 2]
+        at: np.ndarray = vx * vx + vy * vy >= (tol * lim.max_speed_xy) ** 2
+        at |= vz >= tol * lim.max_speed_up
+        at |= vz <= -tol * lim.max_speed_down
+        return at
 
 
 class _Laps:
@@ -380,14 +417,20 @@ def rehearse(
         rng.uniform(1.0 - cfg.tau_spread, 1.0 + cfg.tau_spread, n) if cfg.tau_spread > 0 else None
     )
     plant = make_plant(cfg.plant, cs.homes, spread)
+    dt = 1.0 / cfg.rate
+    sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
+    est = _estimator(sensors, n, dt)
+    if est is not None:
+        # The controller sees the estimate: a position current at the loop time, and the
+        # velocity as late as its samples plus half their hold (where held past a step).
+        held = sensors.vel_period_s if sensors.vel_period_s > dt else 0.0
+        gains = replace(gains, delay_s=sensors.vel_latency_s + 0.5 * held)
     ctrl = make_controller(cfg.controller, n, gains, limits)
     lo, hi, z_max = _footprint(cs)
     # Turbulence is modelled up to two lattice layers above the highest planned drone.
     wind = parse_wind(
         cfg.wind, n, cfg.seed, bounds=(lo, hi), top=z_max + 16.0, heading_deg=cs.axes.heading_deg
     )
-    dt = 1.0 / cfg.rate
-    sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     wash = DownwashModel(max_speed=show.limits.max_speed_xy) if cfg.downwash else None
     drag = plant.params.drag if isinstance(plant, MultirotorPlant) else 0.0
     integ = plant.integ if isinstance(plant, MultirotorPlant) else None
@@ -423,7 +466,9 @@ def rehearse(
     edges = graph.edges
     blocks = _Blocks(cs, dt, steps)
     rows = _block(n)
-    stats = _StepStats(n, rows, dt, cs.homes)
+    stats = _StepStats(n, rows, dt, cs.homes, limits)
+    floor_sq = est_sq = 0.0  # Σ |fix − truth|², Σ |estimate − truth|² in the window
+    floor_n = est_n = 0
     errors = _ErrorRows(n, rows, edges)
     sep = SeparationTracker()
     tick = max(1, steps // 100)
@@ -466,12 +511,29 @@ def rehearse(
                     r, t, pos, ref.pos, ctrl.estimates[0], rec_t, rec_p, rec_r, rec_rms, rec_est, n
                 )
             break
-        meas = sensors.measure(t, st)
+        scored = t >= cfg.settle_s
+        reading = sensors.read(t, st)
+        meas = reading.state
+        if reading.fix_error is not None and scored:
+            floor_sq += float(np.einsum("ij,ij->", reading.fix_error, reading.fix_error))
+            floor_n += n
+        if est is not None:
+            if k == 0:
+                est.reset(meas.pos, meas.vel, reading.vel_t)
+            else:
+                est.propagate(meas.vel, reading.vel_t)
+            est.fuse(meas.pos, reading.fix_t)
+            pos_e, vel_e = est.predict(t)
+            meas = FleetState(pos_e, vel_e, meas.on_ground, meas.air_vel)
+            if scored:
+                de = pos_e - pos
+                est_sq += float(np.einsum("ij,ij->", de, de))
+                est_n += n
         nb = graph.fleet_inputs(meas.pos, meas.vel, ref.pos, ref.vel)
         cmd = ctrl.step(meas, ref, nb, dt)
         vc = cmd.velocity()
         lap("control")
-        stats.add_cmd(vc)
+        stats.add_cmd(vc, scored, ref.vel)
         wind.velocity(t, pos, out=w)
         if wash is not None:
             wash.add_to(w, t, pos, flying)
@@ -524,6 +586,10 @@ def rehearse(
         "wind": wind.spec,
         "sensor": cfg.sensor,
         "latency_s": round(sensors.latency_s, 6),  # applied: whole control steps
+        # the measurement error itself, each fix against the truth at its sample time
+        "sensor_floor_m": 0.0 if est is None else _rms(floor_sq, floor_n),
+        # what the controllers are fed: the truth itself with a perfect sensor
+        "estimate_error_m": 0.0 if est is None else _rms(est_sq, est_n),
         "downwash": cfg.downwash,
         "tau_spread": cfg.tau_spread,
         "seed": cfg.seed,
@@ -549,6 +615,8 @@ def rehearse(
         "max_altitude_m": round_up(alt_max, 3),
         "min_altitude_m": _round(stats.alt_min, 3),
         "command_tv_mps": round(cmd_tv / n, 3),
+        "ticks_at_limit": _share(stats.ticks_at_limit, stats.cmd_ticks),
+        "accel_over": _share(stats.accel_over, stats.cmd_steps),
         "wall_s": round(wall, 3),
         "realtime_factor": round(show.duration / wall, 2) if wall > 0 else None,
     }
@@ -566,6 +634,39 @@ def rehearse(
         observer_channel=channel,
         airborne=rec_up[:r],
     )
+
+
+def _estimator(sensors: SensorModel, n: int, dt: float) -> Estimator | None:
+    """The estimator for ``sensors``' figures; None for a perfect sensor (the truth is
+    passed on as it is, so a calm rehearsal's figures are the law's own).
+
+    No velocity-bias state: the simulated velocity is unbiased, and a bias estimate
+    would only carry fix noise into the velocity."""
+    if sensors.perfect:
+        return None
+    spec = sensors.spec
+    w, v = spec.white_axes, spec.vel_axes
+    params = EstimatorParams(
+        dt=dt,
+        fix_period=sensors.fix_period_s,
+        fix_sigma=(float(w[0]), float(w[1]), float(w[2])),
+        vel_sigma=(float(v[0]), float(v[1]), float(v[2])),
+        vel_period=sensors.vel_period_s,
+        max_latency_s=max(0.0, sensors.latency_s - sensors.vel_latency_s)
+        + sensors.fix_period_s
+        + dt,
+    )
+    return Estimator(n, params)
+
+
+def _rms(sum_sq: float, count: int) -> float | None:
+    """√(sum_sq / count) (m) to 0.1 mm; None without a sample."""
+    return round(math.sqrt(sum_sq / count), 4) if count else None
+
+
+def _share(k: int, total: int) -> float:
+    """k / total to 1e-5 (0 without a sample)."""
+    return round(k / total, 5) if total else 0.0
 
 
 def _record(

@@ -8,12 +8,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+import sim.plant
 from shared.control.factory import CONTROLLERS
 from shared.errors import ConfigError
 from shared.show.evaluate import compile_show
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
 from sim.report import format_comparison, format_report
-from sim.sensors import SENSORS, sensor_spec
+from sim.sensors import SENSORS, SPEC_KEYS, sensor_spec
 from sim.show_files import check_output_file, import_path, write_output
 from sim.verdict import judge
 from sim.wind import check_seed, parse_wind
@@ -36,14 +39,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--fast", action="store_true", help="fast vectorised mode (the default)")
     p.add_argument("--controller", default="smdo-dsc", choices=CONTROLLERS)
     p.add_argument("--compare", action="store_true", help="run every controller, same wind")
-    p.add_argument("--plant", default="multirotor", choices=("multirotor", "seed"))
+    p.add_argument("--plant", default="multirotor", choices=plant_names())
     p.add_argument(
         "--wind",
         default="none",
         help="none|light|moderate|severe or a spec, e.g. steady=6@270,shear,turb=moderate,gust=3",
     )
-    p.add_argument("--sensor", default="none", choices=tuple(SENSORS), help="sensor model")
-    p.add_argument("--latency", type=float, default=None, help="telemetry latency, s")
+    p.add_argument(
+        "--sensor",
+        default="none",
+        help=f"sensor model: {'|'.join(SENSORS)}, or a spec of key=value items, a preset "
+        f"first if wanted ({', '.join(SPEC_KEYS)}), e.g. rate=10,lat=0.08,sigma_xy=0.016",
+    )
+    p.add_argument("--latency", type=float, default=None, help="fix latency, s")
     p.add_argument(
         "--spread", type=float, default=0.3, help="actuator time-constant spread (0.3 = ±30 %%)"
     )
@@ -62,6 +70,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_wire_args(p)
     # --- end full-stack rehearsal ---
     p.set_defaults(func=run)
+
+
+_PLANT_KINDS = ("multirotor", "seed", "arducopter", "px4")
+"""Plant names the rehearsal offers where :func:`sim.plant.make_plant` builds them."""
+
+
+def plant_names() -> tuple[str, ...]:
+    """The ``--plant`` choices: ``sim.plant.PLANTS`` where the module lists them, else
+    the known kinds :func:`sim.plant.make_plant` accepts (it refuses an unknown name)."""
+    listed = getattr(sim.plant, "PLANTS", None)
+    if listed:
+        return tuple(listed)
+    names = []
+    for kind in _PLANT_KINDS:
+        try:
+            sim.plant.make_plant(kind, np.zeros((1, 3)))
+        except ValueError:
+            continue
+        names.append(kind)
+    return tuple(names)
 
 
 def _config(args: argparse.Namespace, controller: str) -> RehearsalConfig:

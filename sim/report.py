@@ -27,6 +27,14 @@ def _separation(r: dict[str, Any]) -> str:
     )
 
 
+def _cm(x: float | None) -> str:
+    return "n/a" if x is None else f"{x * 100:.2f} cm"
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{x * 100:.2f} %"
+
+
 def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"Skyform rehearsal — {r['show']}",
@@ -43,6 +51,11 @@ def format_report(r: dict[str, Any]) -> str:
         f"geofence breaches {r['geofence_breaches']}, altitude breaches {r['altitude_breaches']}",
         f"  disturbances     sensor {r['sensor']}, downwash {'on' if r['downwash'] else 'off'}, "
         f"actuator spread ±{r['tau_spread'] * 100:.0f} %",
+        f"  sensor           floor {_cm(r.get('sensor_floor_m'))} (fix − truth), estimate "
+        f"{_cm(r.get('estimate_error_m'))} (estimate − truth), latency "
+        f"{r.get('latency_s', 0.0) * 1000:.0f} ms",
+        f"  command          {_pct(r.get('ticks_at_limit'))} of ticks at a speed limit, "
+        f"{_pct(r.get('accel_over'))} of steps over max_accel·dt",
         f"  wall time        {r['wall_s']:.2f} s ({r['realtime_factor']}× real time)",
     ]
     if "verdict" in r:

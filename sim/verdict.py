@@ -6,7 +6,8 @@ planned one), no geofence or altitude breach, the lowest altitude flown more tha
 the home tolerance (1 m) from every home (``min_altitude_m``) not below
 ``limits.min_altitude``, speeds and acceleration used
 within the limits (with ``tolerance``, default 10 %, for transients the
-autopilot rides through). Exit status 0 on pass, 1 on fail.
+autopilot rides through), and a command at a speed limit on no more than
+:data:`MAX_TICKS_AT_LIMIT` of the control ticks. Exit status 0 on pass, 1 on fail.
 """
 
 from __future__ import annotations
@@ -15,7 +16,14 @@ from typing import Any
 
 from shared.show.model import Limits
 
-__all__ = ["judge"]
+__all__ = ["MAX_TICKS_AT_LIMIT", "judge"]
+
+MAX_TICKS_AT_LIMIT = 0.02
+"""Share of control ticks a run may command at a speed limit. A show is planned well
+inside its limits, so a command held at one is the loop saturating, not the plan: the
+law then no longer sets the response (the clip and the autopilot's own limits do), and a
+loop that cycles between its limits (bang-bang) tracks metres off what it reports in a
+rehearsal that does not model those limits."""
 
 
 def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> dict[str, Any]:
@@ -70,4 +78,15 @@ def judge(report: dict[str, Any], limits: Limits, tolerance: float = 0.10) -> di
         f.append(
             f"note: acceleration {acc:.2f} m/s² above the {limits.max_accel:.2f} planning limit"
         )
+    at_limit = report.get("ticks_at_limit")
+    if at_limit is not None and at_limit > MAX_TICKS_AT_LIMIT:
+        ok = False
+        f.append(
+            f"command at a speed limit on {at_limit * 100:.1f} % of ticks > "
+            f"{MAX_TICKS_AT_LIMIT * 100:.0f} %: the loop saturates (cycles at its limits) "
+            "instead of following a plan that is inside them"
+        )
+    over = report.get("accel_over")
+    if over:
+        f.append(f"note: {over * 100:.2f} % of command steps change by more than max_accel·dt")
     return {"pass": ok, "judged_on": report["controller"], "findings": f}

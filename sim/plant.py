@@ -70,6 +70,9 @@ class MultirotorParams:
     accel_max_xy: float = 6.0
     accel_max_z: float = 4.0
     drag: float = 0.25
+    # 1/s, the autopilot's position loop on a position target (PSC_POSXY_P / MPC_XY_P 1):
+    # v_sp + kp_pos·(p_target − p) is what its velocity loop then follows.
+    kp_pos: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -180,7 +183,18 @@ class MultirotorPlant:
     def step(self, dt: float, command: Command, wind: F64, substeps: int = 2) -> None:
         """Advance ``dt`` seconds holding the velocity setpoint from ``command``."""
         sp = command.velocity()
-        self.step_velocity(dt, sp, wind, substeps, command.accel)
+        target = command.position
+        if target is None:
+            self.step_velocity(dt, sp, wind, substeps, command.accel)
+            return
+        # A position target: the autopilot's position loop runs at its own (fast) rate,
+        # so it is closed on every substep, not held over the control period.
+        h = dt / substeps
+        for _ in range(substeps):
+            vel_sp = target - self.pos
+            vel_sp *= self.params.kp_pos
+            vel_sp += sp
+            self.step_velocity(h, vel_sp, wind, 1, command.accel)
 
     def step_velocity(
         self, dt: float, vel_sp: F64, wind: F64, substeps: int = 2, accel_ff: F64 | None = None

@@ -66,13 +66,14 @@ def test_compare_in_wind_orders_controllers_and_draws(tmp_path: Path) -> None:
     )  # fmt: skip
     doc = json.loads(out.read_text())
     rows = {r["controller"]: r for r in doc["runs"]}
-    assert list(rows) == ["smdo-dsc", "dsc", "pd", "seed"]
+    assert list(rows) == ["smdo-dsc", "dsc", "pd", "position", "seed"]
     keys = set(rows["smdo-dsc"])
     assert all(set(r) == keys for r in rows.values())
     rms = {k: r["tracking_error_m"]["rms"] for k, r in rows.items()}
     assert rms["smdo-dsc"] < 0.05
     assert rms["smdo-dsc"] * 1.3 < rms["dsc"] < rms["pd"]
     assert rms["smdo-dsc"] * 2 < rms["pd"]
+    assert rms["smdo-dsc"] * 2 < rms["position"]  # the plan streamed to the autopilot
     assert doc["verdict"]["judged_on"] == "smdo-dsc"
     assert code == (0 if doc["verdict"]["pass"] else 1)
     assert rows["smdo-dsc"]["observer_error_mps2"] is not None

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from shared.control.baselines import PDController
+from shared.control.baselines import PDController, PositionController
 from shared.control.dsc import FormationController
 from shared.control.gains import CommandLimits, Gains
 from shared.control.seed_law import SeedController
@@ -13,7 +13,7 @@ from shared.frames import F64
 
 __all__ = ["CONTROLLERS", "Controller", "make_controller"]
 
-CONTROLLERS = ("smdo-dsc", "dsc", "pd", "seed")
+CONTROLLERS = ("smdo-dsc", "dsc", "pd", "position", "seed")
 
 
 class Controller(Protocol):
@@ -32,13 +32,16 @@ class Controller(Protocol):
 
 
 def make_controller(name: str, n: int, gains: Gains, limits: CommandLimits) -> Controller:
-    """``smdo-dsc`` (default), ``dsc`` (no observer), ``pd`` or the literal ``seed`` law."""
+    """``smdo-dsc`` (default), ``dsc`` (no observer), ``pd``, ``position`` (the plan streamed
+    to the autopilot's position controller) or the literal ``seed`` law."""
     if name == "smdo-dsc":
         return FormationController(n, gains, limits, use_observer=True)
     if name == "dsc":
         return FormationController(n, gains, limits, use_observer=False)
     if name == "pd":
         return PDController(n, gains, limits)
+    if name == "position":
+        return PositionController(n, gains, limits)
     if name == "seed":
         return SeedController(n, gains, limits)
     raise ValueError(f"unknown controller {name!r}: expected one of {', '.join(CONTROLLERS)}")

@@ -518,12 +518,7 @@ def rehearse(
             floor_sq += float(np.einsum("ij,ij->", reading.fix_error, reading.fix_error))
             floor_n += n
         if est is not None:
-            if k == 0:
-                est.reset(meas.pos, meas.vel, reading.vel_t)
-            else:
-                est.propagate(meas.vel, reading.vel_t)
-            est.fuse(meas.pos, reading.fix_t)
-            pos_e, vel_e = est.predict(t)
+            pos_e, vel_e = est.update(meas.vel, reading.vel_t, meas.pos, reading.fix_t, t)
             meas = FleetState(pos_e, vel_e, meas.on_ground, meas.air_vel)
             if scored:
                 de = pos_e - pos

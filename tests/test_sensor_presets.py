@@ -210,12 +210,7 @@ def _noise_gain(controller: str, use_estimator: bool, sigma: float = 0.01) -> fl
         r = sensors.read(t, plant.state())
         meas = r.state
         if use_estimator:
-            if k == 0:
-                est.reset(meas.pos, meas.vel, r.vel_t)
-            else:
-                est.propagate(meas.vel, r.vel_t)
-            est.fuse(meas.pos, r.fix_t)
-            pos, vel = est.predict(t)
+            pos, vel = est.update(meas.vel, r.vel_t, meas.pos, r.fix_t, t)
             meas = type(meas)(pos, vel, meas.on_ground, meas.air_vel)
         cmd = ctrl.step(meas, ref, graph.inputs(meas, ref), dt)
         cmds.append(np.array(cmd.velocity()))

@@ -173,7 +173,7 @@ class Estimator:
     Per control period: :meth:`propagate` with the latest velocity sample and its sample
     time, then :meth:`fuse` with the latest fix and its sample time (held samples are
     skipped); :attr:`estimate` is then the (position, velocity) at the velocity's time,
-    :meth:`predict` the same carried to the loop time.
+    :meth:`predict` the same carried to the loop time. :meth:`update` does the four.
     """
 
     def __init__(self, n: int, params: EstimatorParams) -> None:
@@ -279,6 +279,20 @@ class Estimator:
         self._a += dx + db * ts[:, None]
         self._b -= db
         return new
+
+    def update(
+        self, vel: F64, t_vel: float, pos_fix: F64, t_fix: float | F64, t: float
+    ) -> tuple[F64, F64]:
+        """One control period: the latest velocity sample (N, 3) m/s of time ``t_vel`` s and
+        the latest fix (N, 3) m of time(s) ``t_fix`` in, the (position, velocity) estimate
+        at the loop time ``t`` s out. The first call (no :meth:`reset` yet) starts from
+        that fix and velocity."""
+        if math.isnan(self._t):
+            self.reset(pos_fix, vel, t_vel)
+        else:
+            self.propagate(vel, t_vel)
+        self.fuse(pos_fix, t_fix)
+        return self.predict(t)
 
     def _store(self) -> None:
         """Append the current estimate to the ring buffer as y = x̂ − A − B·t."""

@@ -210,3 +210,17 @@ def test_bad_params_are_refused() -> None:
         _params(dt=0.0)
     with pytest.raises(ValueError, match="non-negative"):
         _params(bias_rate=-1.0)
+
+
+def test_update_is_reset_propagate_fuse_predict() -> None:
+    a, b = Estimator(1, _params()), Estimator(1, _params())
+    v = np.array([[1.0, 0.5, 0.0]])
+    fix = np.array([[0.02, 0.0, 0.0]])
+    a.update(v, 0.0, np.zeros((1, 3)), 0.0, 0.0)
+    b.reset(np.zeros((1, 3)), v, 0.0)
+    pa = a.update(v, 0.02, fix, 0.02, 0.04)
+    b.propagate(v, 0.02)
+    b.fuse(fix, 0.02)
+    pb = b.predict(0.04)
+    np.testing.assert_array_equal(pa[0], pb[0])
+    np.testing.assert_array_equal(pa[1], pb[1])

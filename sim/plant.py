@@ -345,13 +345,26 @@ class SeedPlant:
         self._ground = landed
 
 
-def make_plant(kind: str, pos0: F64, tau_scale: F64 | None = None) -> MultirotorPlant | SeedPlant:
-    """Build a plant by name: ``multirotor`` (default) or ``seed``."""
+def make_plant(
+    kind: str, pos0: F64, tau_scale: F64 | None = None, params: dict[str, float] | None = None
+) -> Plant:
+    """Build a plant by name: ``multirotor`` (default), ``seed``, or an autopilot's guided
+    response, ``arducopter`` or ``px4`` (:class:`sim.autopilot_model.AutopilotPlant`: target
+    shaping within the autopilot's acceleration and jerk limits, its position and velocity
+    loops), whose ``params`` are the autopilot's own parameter names and values (ArduPilot's
+    cm/s, cm/s² as the autopilot reports them; None: its stock set). ``tau_scale`` applies to
+    ``multirotor`` and ``seed``."""
     if kind == "multirotor":
         return MultirotorPlant(pos0, tau_scale=tau_scale)
     if kind == "seed":
         return SeedPlant(pos0, tau_scale=tau_scale)
-    raise ValueError(f"unknown plant {kind!r}: expected 'multirotor' or 'seed'")
+    if kind in ("arducopter", "px4"):
+        from sim.autopilot_model import AutopilotParams, AutopilotPlant
+
+        return AutopilotPlant(pos0, AutopilotParams.from_params(params or {}, kind))
+    raise ValueError(
+        f"unknown plant {kind!r}: expected 'multirotor', 'seed', 'arducopter' or 'px4'"
+    )
 
 
 def polar_state(state: FleetState) -> tuple[F64, F64, F64]:

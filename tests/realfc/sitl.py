@@ -30,6 +30,15 @@ API
     about 40 s after boot on this build).
 ``read_params(master, names, timeout=2.0) -> dict[str, float]`` / ``set_param(master, name, value)``
     PARAM_REQUEST_READ / PARAM_SET with the echo checked (names not on the build are left out).
+``guided_takeoff(master, alt, timeout=60.0) -> float``
+    GUIDED, arm (retried while pre-arm checks still fail), MAV_CMD_NAV_TAKEOFF to ``alt`` m and
+    wait until the vehicle holds it; the seconds it took.
+``fly_setpoints(master, vel, acc=None, rate_hz=50.0) -> dict``
+    Stream SET_POSITION_TARGET_LOCAL_NED velocity (+ acceleration where ``acc`` is given) at
+    ``rate_hz``: ``vel``/``acc`` (K, 3) m/s, m/s², local frame x north, y east, z up (turned to
+    NED at the wire). Returns the record: ``cmd_wall`` (K,) s (monotonic clock), ``lpn_wall``,
+    ``lpn_boot`` (M,) s (arrival time; autopilot time_boot_ms), ``lpn_pos``/``lpn_vel`` (M, 3)
+    local frame, as numpy arrays.
 ``arducopter_sitl`` (pytest fixture)
     Skips with the reason when the binary is absent; yields a started ``Sitl`` on a free instance
     among 6–9 in a temporary run directory and kills its process group in the finalizer, pass or
@@ -59,7 +68,9 @@ __all__ = [
     "arducopter_binary",
     "arducopter_sitl",
     "connect",
+    "fly_setpoints",
     "free_instance",
+    "guided_takeoff",
     "instance_is_free",
     "read_params",
     "request_stream",
@@ -219,7 +230,9 @@ def start_sitl(
             argv += ["--defaults", str(parm)]
         # Whole-second start time, as start-sitl.sh does: the SITL's UTC is start time + uptime.
         argv += [f"-I{inst}", "--home", home, "--sim-address", "127.0.0.1", "--serial0", "tcp:0"]
-        argv += ["--start-time", str(int(time.time()) + 1), *extra_args]
+        if "--start-time" not in extra_args:
+            argv += ["--start-time", str(int(time.time()) + 1)]
+        argv += list(extra_args)
         inst_dir = run / f"I{inst}"
         inst_dir.mkdir(exist_ok=True)
         with open(inst_dir / "sitl.out", "wb") as out:
@@ -344,6 +357,112 @@ def set_param(master: Any, name: str, value: float, timeout: float = 3.0) -> Non
                     return
                 break
     raise RuntimeError(f"the autopilot did not take {name} = {value}")
+
+
+def _heartbeat(master: Any) -> None:
+    mavlink = _mavutil().mavlink
+    master.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+
+def _lpn(master: Any, timeout: float) -> Any:
+    return master.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=timeout)
+
+
+def guided_takeoff(master: Any, alt: float, timeout: float = 60.0) -> float:
+    """GUIDED, arm and take off to ``alt`` m above home; the seconds it took (see the module
+    docstring). TimeoutError when the vehicle does not get there within ``timeout`` s."""
+    mavlink = _mavutil().mavlink
+    t0 = time.monotonic()
+    deadline = t0 + timeout
+    sys_id, comp = master.target_system, master.target_component
+    guided = 4  # ArduCopter's GUIDED custom mode
+    armed = False
+    next_try = 0.0
+    while not armed:
+        if time.monotonic() > deadline:
+            raise TimeoutError("the autopilot would not switch to GUIDED and arm")
+        if time.monotonic() >= next_try:
+            _heartbeat(master)
+            master.mav.command_long_send(
+                sys_id, comp, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, guided, 0, 0, 0, 0, 0
+            )
+            master.mav.command_long_send(
+                sys_id, comp, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+            next_try = time.monotonic() + 1.0
+        hb = master.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3)
+        if hb is not None and hb.get_srcSystem() == sys_id and hb.type != mavlink.MAV_TYPE_GCS:
+            armed = bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            armed = armed and hb.custom_mode == guided
+    # The takeoff must follow the arming closely: ArduCopter disarms an idle vehicle after a while.
+    master.mav.command_long_send(
+        sys_id, comp, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, float(alt)
+    )
+    next_beat = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        if time.monotonic() >= next_beat:
+            _heartbeat(master)
+            next_beat += 1.0
+        m = _lpn(master, 0.5)
+        if m is not None and -m.z > alt - 0.3 and abs(m.vz) < 0.1:
+            return time.monotonic() - t0
+    raise TimeoutError(f"the vehicle did not reach {alt} m within {timeout:.0f} s")
+
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits: ignore position (1|2|4), acceleration
+# (64|128|256), yaw (1024), yaw rate (2048). Yaw and its rate ignored: ArduCopter holds its yaw.
+_MASK_VEL = 1 | 2 | 4 | 64 | 128 | 256 | 1024 | 2048
+_MASK_VEL_ACC = 1 | 2 | 4 | 1024 | 2048
+
+
+def fly_setpoints(master: Any, vel: Any, acc: Any = None, rate_hz: float = 50.0) -> dict[str, Any]:
+    """Stream velocity (+ acceleration) setpoints and record the response (module docstring)."""
+    import numpy as np
+
+    mavlink = _mavutil().mavlink
+    vel = np.asarray(vel, dtype=float).reshape(-1, 3)
+    acc_arr = None if acc is None else np.asarray(acc, dtype=float).reshape(-1, 3)
+    k_total = vel.shape[0]
+    cmd_wall = np.empty(k_total)
+    lpn_wall: list[float] = []
+    lpn_boot: list[float] = []
+    lpn_pos: list[tuple[float, float, float]] = []
+    lpn_vel: list[tuple[float, float, float]] = []
+    period = 1.0 / rate_hz
+    t_start = time.monotonic() + period
+    next_beat = 0.0
+    for k in range(k_total):
+        t_k = t_start + k * period
+        while True:
+            m = master.recv_match(type="LOCAL_POSITION_NED", blocking=False)
+            if m is not None:
+                lpn_wall.append(time.monotonic())
+                lpn_boot.append(m.time_boot_ms * 1e-3)
+                lpn_pos.append((m.x, m.y, -m.z))  # NED → x north, y east, z up
+                lpn_vel.append((m.vx, m.vy, -m.vz))
+                continue
+            now = time.monotonic()
+            if now >= t_k:
+                break
+            time.sleep(min(0.002, t_k - now))
+        v = vel[k]
+        a = (0.0, 0.0, 0.0) if acc_arr is None else acc_arr[k]
+        mask = _MASK_VEL if acc_arr is None else _MASK_VEL_ACC
+        master.mav.set_position_target_local_ned_send(
+            0, master.target_system, master.target_component, mavlink.MAV_FRAME_LOCAL_NED,
+            mask, 0, 0, 0, v[0], v[1], -v[2], a[0], a[1], -a[2], 0, 0,
+        )  # fmt: skip
+        cmd_wall[k] = time.monotonic()
+        if cmd_wall[k] >= next_beat:
+            _heartbeat(master)
+            next_beat = cmd_wall[k] + 1.0
+    return {
+        "cmd_wall": cmd_wall,
+        "lpn_wall": np.asarray(lpn_wall),
+        "lpn_boot": np.asarray(lpn_boot),
+        "lpn_pos": np.asarray(lpn_pos).reshape(-1, 3),
+        "lpn_vel": np.asarray(lpn_vel).reshape(-1, 3),
+    }
 
 
 @pytest.fixture

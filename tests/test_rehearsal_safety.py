@@ -114,6 +114,7 @@ def _dip(low: float, min_altitude: float) -> Show:
         [{"t": 0, "offsets": [[0, 0, 0], [0, 3, 0]]}],
         min_separation=1.5,
         min_altitude=min_altitude,
+        max_speed_down=4.0,  # the dive to 2 m plans 3.5 m/s: a plan inside its limits
     )
 
 

@@ -335,6 +335,12 @@ def analyse(
                 row[f"t{round(frac * 100)}_model_s"] = _rise(tu[on], mv[on, ax], spec.amp, frac)
             row["peak_meas"] = float(np.max(mu[on] / spec.amp)) * spec.amp
             row["peak_model"] = float(np.max(mv[on, ax] / spec.amp)) * spec.amp
+        if spec.kind == "ramp":
+            # Lag behind the ramp (s): velocity shortfall over the slope, in the ramp's 2nd half.
+            slope = float(cv[ks + 1, ax] - cv[ks, ax]) * doc["rate_hz"]
+            late = (tu >= 3.0) & (tu < 6.0)
+            row["ramp_lag_meas_s"] = float(np.mean(cu[late] - mu[late]) / slope)
+            row["ramp_lag_model_s"] = float(np.mean(cu[late] - mv[late, ax]) / slope)
         if spec.kind == "sine":
             win = (tu >= 1.0 / spec.freq * 0.5) & (tu < spec.duration - 2.0)
             a_m, p_m = _sine_fit(tu[win], mu[win], spec.freq)
@@ -363,8 +369,9 @@ def report(doc: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     lines = [
         head,
         "| profile | RMS err % | delay meas / model s | t63 meas / model s | t90 meas / model s "
-        "| gain meas / model | phase meas / model deg |",
-        "|---|---|---|---|---|---|---|",
+        "| gain meas / model | phase meas / model deg | ramp lag meas / model s "
+        "| RMS err vs position-derived % |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -373,7 +380,9 @@ def report(doc: dict[str, Any], rows: list[dict[str, Any]]) -> str:
             f"{_fmt(r.get('t63_model_s'))} "
             f"| {_fmt(r.get('t90_meas_s'))} / {_fmt(r.get('t90_model_s'))} "
             f"| {_fmt(r.get('gain_meas'))} / {_fmt(r.get('gain_model'))} "
-            f"| {_fmt(r.get('phase_meas_deg'), '.0f')} / {_fmt(r.get('phase_model_deg'), '.0f')} |"
+            f"| {_fmt(r.get('phase_meas_deg'), '.0f')} / {_fmt(r.get('phase_model_deg'), '.0f')} "
+            f"| {_fmt(r.get('ramp_lag_meas_s'))} / {_fmt(r.get('ramp_lag_model_s'))} "
+            f"| {r['rms_pos_pct']:.1f} |"
         )
     worst = max(r["rms_pct"] for r in rows)
     lines.append(f"worst RMS error {worst:.1f} % of the measured RMS velocity")

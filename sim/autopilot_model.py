@@ -175,7 +175,7 @@ class AutopilotParams:
                 accz_p=get("PSC_ACCZ_P", d.accz_p),
                 accz_i=get("PSC_ACCZ_I", d.accz_i),
                 hover_throttle=get("MOT_THST_HOVER", d.hover_throttle),
-                tilt_max=math.radians(get("ANGLE_MAX", math.degrees(d.tilt_max) * 100, cm)),
+                tilt_max=math.radians(get("ANGLE_MAX", math.degrees(d.tilt_max), cm)),
                 hold_position=not opts & _GUID_NO_POS_XY,
             )
         if flavour == "px4":

@@ -121,6 +121,8 @@ def test_from_params_converts_ardupilot_units() -> None:
     assert p.vel_p_xy == 3.0
     assert p.hold_position
     assert not AutopilotParams.from_params({"GUID_OPTIONS": 16}).hold_position
+    # Names the autopilot did not report keep the stock values, in SI.
+    assert AutopilotParams.from_params({}) == STOCK
     px4 = AutopilotParams.from_params({"MPC_TILTMAX_AIR": 30.0, "MPC_XY_VEL_P_ACC": 2.0}, "px4")
     assert px4.tilt_max == pytest.approx(math.radians(30.0))
     assert px4.vel_p_xy == 2.0

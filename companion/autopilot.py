@@ -235,8 +235,9 @@ class Telemetry:
         sample's U, and B is local time B + (local − boot) from the quickest recent
         round trip, so the offset is (B + boot offset) − U, ± half that round trip plus
         time_boot_ms's 1 ms. A TIMESYNC answer on another clock than time_boot_ms
-        (inconsistent with the arrival bound by more than a second, or above it) is
-        not trusted and the arrival estimate is used."""
+        (more than a second below the latest sample's arrival offset, or above it) is
+        not trusted and the arrival estimate is used. (Against the latest arrival, not the
+        window's least: a clock step at a GNSS lock leaves the window stale for 8 s.)"""
         if self.fc_unix is None or self.fc_unix <= 0:
             return None
         arrival = min(self.offsets) if self.offsets else self.fc_unix_at - self.fc_unix
@@ -245,7 +246,8 @@ class Telemetry:
             rtt, boot_off = min(self.syncs)
             unc = 0.5 * rtt + 0.001
             off = self.fc_boot + boot_off - self.fc_unix
-            if arrival - 1.0 <= off <= arrival + unc + 0.002:
+            latest = self.fc_unix_at - self.fc_unix  # ≥ the true offset, by its delay
+            if latest - 1.0 <= off <= latest + unc + 0.002:
                 return ClockEstimate(off, unc, "timesync")
         return ClockEstimate(arrival, spread, "arrival")
 

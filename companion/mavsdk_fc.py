@@ -3,11 +3,25 @@
 MAVSDK 4 binds the C++ library directly (no ``mavsdk_server``). The agent talks to
 the vehicle as a companion computer with the vehicle's own system id and component
 191, like the pymavlink back end. Telemetry comes from subscriptions (position and
-velocity NED, armed, flight mode, landed state, battery, health, UNIX time, home);
-commands from the Action and Offboard plugins. Offboard velocity setpoints are
-set before ``offboard.start()`` (MAVSDK refuses otherwise) and MAVSDK repeats the
-last one at 20 Hz; leaving offboard is ``offboard.stop()`` (hold) or a mode change
-(land / RTL), after which MAVSDK stops streaming.
+velocity NED, armed, flight mode, landed state, battery, health, home); what the
+Telemetry plugin does not carry (HEARTBEAT for the link watch, EKF_STATUS_REPORT /
+ESTIMATOR_STATUS and GPS_RAW_INT for the readiness wait, SYSTEM_TIME with its boot
+time and TIMESYNC for the clock, PARAM_VALUE) from the MavlinkDirect plugin. The
+streams are asked for (SET_MESSAGE_INTERVAL through the Telemetry plugin's set_rate_*
+and MavlinkDirect; REQUEST_DATA_STREAM on an ArduPilot that refuses) as soon as the
+autopilot's heartbeat is heard, before anything is waited on: ArduPilot streams
+nothing on a port until asked, and a link counted as up only once a position came
+never came up. Commands from the Action and Offboard plugins.
+
+Setpoints: velocity through Offboard's set_velocity_ned, position + velocity +
+acceleration through set_position_velocity_acceleration_ned. Offboard has no velocity
++ acceleration setpoint, so those go out as raw SET_POSITION_TARGET_LOCAL_NED through
+MavlinkDirect (~45 µs each); once the first setpoint went that way every later one
+does, and offboard/GUIDED is entered with a raw DO_SET_MODE, so that Offboard's own
+20 Hz repeat of its last setpoint never interleaves. Offboard setpoints are set before
+``offboard.start()`` (MAVSDK refuses otherwise) and MAVSDK repeats the last one at 20
+Hz; leaving offboard is ``offboard.stop()`` (hold) or a mode change (land / RTL),
+after which MAVSDK stops streaming.
 
 MAVSDK owns the link, so this back end writes no ``.tlog`` and takes serial links in
 MAVSDK's own spelling (``serial:///dev/ttyAMA0:921600``).
@@ -17,6 +31,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import time
@@ -24,14 +39,38 @@ from collections.abc import AsyncIterator, Callable
 from types import TracebackType
 from typing import Any
 
-from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, FcUrl, Flavour, Telemetry
+from companion.autopilot import (
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    FcUrl,
+    Flavour,
+    Telemetry,
+)
 
 __all__ = ["LINK_TIMEOUT_S", "MavsdkAutopilot", "mode_name"]
 
 log = logging.getLogger("skyform.agent")
 
-LINK_TIMEOUT_S = 1.5  # no position update for this long: the link is lost
+LINK_TIMEOUT_S = 1.5  # no heartbeat / position update for this long: the link is lost
 POSITION_RATE_HZ = 50.0
+TIMESYNC_PERIOD_S = 1.0
+PARAM_TIMEOUT_S = 0.7  # one PARAM_REQUEST_READ / PARAM_SET round, then asked again
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_DO_SET_MODE = 176
+MAV_TYPE_GCS = 6
+# Streams asked for through MavlinkDirect (the Telemetry plugin has no set_rate for
+# them): message id → Hz, and per flavour the estimator's health (the other flavour
+# does not know it: a refusal there is no reason for the fallback).
+DIRECT_STREAMS_HZ = {0: 2.0, 1: 2.0}  # HEARTBEAT (link watch), SYS_STATUS (health)
+FLAVOUR_STREAMS_HZ = {Flavour.ARDUPILOT: {193: 2.0}, Flavour.PX4: {230: 1.0}}
+# Raw SET_POSITION_TARGET_LOCAL_NED type masks (see companion.pymavlink_fc).
+VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
+VEL_ACC_TYPE_MASK = 0x7 | 0x800
+POS_VEL_ACC_TYPE_MASK = 0x800
+# Raw mode changes (DO_SET_MODE base CUSTOM_MODE_ENABLED, custom …): offboard/GUIDED,
+# and the hold (PX4 AUTO.LOITER, ArduCopter BRAKE) — as the pymavlink back end.
+_OFFBOARD_MODE = {Flavour.PX4: (1.0, 6.0, 0.0), Flavour.ARDUPILOT: (1.0, 4.0, 0.0)}
+_HOLD_MODE = {Flavour.PX4: (1.0, 4.0, 3.0), Flavour.ARDUPILOT: (1.0, 17.0, 0.0)}
 # mavsdk.plugins.telemetry.FlightMode values → the flavour-neutral names of Telemetry.mode
 # (MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED, RATTITUDE: a pilot's stick modes, "manual")
 _MODES = {7: "guided", 3: "hold", 6: "land", 5: "rtl", 2: "takeoff"} | dict.fromkeys(
@@ -59,6 +98,9 @@ async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
         await writer.wait_closed()
 
 
+_ZERO = (0.0, 0.0, 0.0)
+
+
 class MavsdkAutopilot:
     """Async context manager; ``run()`` must be running for anything to happen."""
 
@@ -84,10 +126,18 @@ class MavsdkAutopilot:
         self._tel: Any = None
         self._act: Any = None
         self._off: Any = None
+        self._md: Any = None  # MavlinkDirectAsync
+        self._msg: Any = None  # the MavlinkMessage class
         self._sp: Any = None  # the VelocityNedYaw class
+        self._pos: Any = None  # PositionNedYaw
+        self._acc: Any = None  # AccelerationNed
         self._connected = asyncio.Event()
-        self._setpoint_set = False
+        self._setpoint_set = False  # Offboard holds a setpoint (and repeats it)
+        self._raw = False  # setpoints go out raw through MavlinkDirect (see the module doc)
         self._offboard = False  # we started offboard and have not left it
+        self._params: dict[str, asyncio.Future[float]] = {}
+        self._param_types: dict[str, int] = {}
+        self._sync_sent: dict[int, float] = {}  # TIMESYNC ts1 [ns] → local UTC sent [s]
         self.sent = 0
 
     # ---- lifecycle ---------------------------------------------------------------------
@@ -113,7 +163,7 @@ class MavsdkAutopilot:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        for plugin in (self._off, self._act, self._tel):
+        for plugin in (self._md, self._off, self._act, self._tel):
             destroy = getattr(plugin, "destroy", None)
             if destroy is not None:
                 with contextlib.suppress(Exception):
@@ -124,8 +174,15 @@ class MavsdkAutopilot:
 
     async def run(self) -> None:
         from mavsdk.asyncio.plugins.action import ActionAsync
-        from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.offboard import (
+            AccelerationNed,
+            OffboardAsync,
+            PositionNedYaw,
+            VelocityNedYaw,
+        )
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
         system = None
         while system is None:
@@ -136,8 +193,10 @@ class MavsdkAutopilot:
         self._tel = TelemetryAsync(system)
         self._act = ActionAsync(system)
         self._off = OffboardAsync(system)
-        self._sp = VelocityNedYaw
-        tel = self._tel
+        self._md = MavlinkDirectAsync(system)
+        self._msg = MavlinkMessage
+        self._sp, self._pos, self._acc = VelocityNedYaw, PositionNedYaw, AccelerationNed
+        tel, md = self._tel, self._md
         async with asyncio.TaskGroup() as tg:
             subs: list[tuple[str, AsyncIterator[Any], Callable[[Any], None]]] = [
                 ("pv", tel.subscribe_position_velocity_ned(), self._on_pv),
@@ -146,12 +205,19 @@ class MavsdkAutopilot:
                 ("landed", tel.subscribe_landed_state(), self._on_landed),
                 ("battery", tel.subscribe_battery(), self._on_battery),
                 ("health", tel.subscribe_health(), self._on_health),
-                ("time", tel.subscribe_unix_epoch_time(), self._on_time),
                 ("home", tel.subscribe_home(), self._on_home),
             ]
             for name, gen, fn in subs:
                 tg.create_task(self._pump(gen, fn), name=f"fc-{name}")
+            for name in (
+                "HEARTBEAT", "SYSTEM_TIME", "TIMESYNC", "EKF_STATUS_REPORT",
+                "ESTIMATOR_STATUS", "GPS_RAW_INT", "PARAM_VALUE",
+            ):  # fmt: skip
+                tg.create_task(
+                    self._pump(md.subscribe_message(name), self._on_direct), name=f"fc-{name}"
+                )
             tg.create_task(self._watch_loop(), name="fc-watch")
+            tg.create_task(self._timesync_loop(), name="fc-timesync")
 
     @staticmethod
     async def _pump(gen: AsyncIterator[Any], fn: Callable[[Any], None]) -> None:
@@ -159,10 +225,11 @@ class MavsdkAutopilot:
             fn(item)
 
     async def _watch_loop(self) -> None:
-        """Handshake (stream rates) when the autopilot appears, again after each loss."""
+        """Handshake (stream rates) as soon as the autopilot's heartbeat is heard, again
+        each time it returns after a silence."""
         was_ok = False
         while True:
-            ok = self.link_ok()
+            ok = self.heartbeat_ok()
             if ok and not was_ok:
                 await self._handshake()
                 self.handshakes += 1
@@ -174,22 +241,93 @@ class MavsdkAutopilot:
 
     async def _handshake(self) -> None:
         tel = self._tel
+        refused = False
         for setter, hz in (
-            (tel.set_rate_position_velocity_ned, POSITION_RATE_HZ),
+            (tel.set_rate_position_velocity_ned, POSITION_RATE_HZ),  # LOCAL_POSITION_NED
+            (tel.set_rate_position, 1.0),  # GLOBAL_POSITION_INT
             (tel.set_rate_battery, 1.0),
-            (tel.set_rate_landed_state, 2.0),
-            (tel.set_rate_unix_epoch_time, 1.0),
+            (tel.set_rate_landed_state, 2.0),  # EXTENDED_SYS_STATE
+            (tel.set_rate_unix_epoch_time, 1.0),  # SYSTEM_TIME
+            (tel.set_rate_gps_info, 1.0),  # GPS_RAW_INT
         ):
             try:
                 await setter(hz)
             except Exception as exc:  # a refused rate is not fatal: defaults still stream
                 log.info("MAVSDK stream rate refused: %s", exc)
+                refused = True
+        extra = FLAVOUR_STREAMS_HZ.get(self.flavour, {}) if self.flavour is not None else {}
+        for msg_id, hz in (DIRECT_STREAMS_HZ | extra).items():
+            res = await self._command(MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
+            refused |= msg_id not in extra and res != 0
+        if refused and self.flavour is Flavour.ARDUPILOT:
+            for stream, hz in ((6, 50), (0, 4)):  # MAV_DATA_STREAM_POSITION, _ALL
+                self._direct(
+                    "REQUEST_DATA_STREAM",
+                    {"target_system": self.sysid, "target_component": 1, "req_stream_id": stream,
+                     "req_message_rate": hz, "start_stop": 1},
+                )  # fmt: skip
+
+    async def _timesync_loop(self) -> None:
+        """A TIMESYNC request every second while the autopilot is heard (ts1: the local
+        UTC in ns, echoed by the answer; see Telemetry.record_timesync). MAVSDK's own
+        timesync answers carry its ts1, not ours, and are not taken."""
+        while True:
+            if self.heartbeat_ok() and self._md is not None:
+                now = self._wall()
+                ts1 = int(now * 1e9)
+                self._sync_sent[ts1] = now
+                while len(self._sync_sent) > 8:
+                    del self._sync_sent[next(iter(self._sync_sent))]
+                self._direct(
+                    "TIMESYNC",
+                    {"tc1": 0, "ts1": ts1, "target_system": self.sysid, "target_component": 1},
+                )
+            await asyncio.sleep(TIMESYNC_PERIOD_S)
+
+    def _direct(self, name: str, fields: dict[str, Any]) -> bool:
+        """Send one message through MavlinkDirect (a synchronous C call that queues it,
+        no network wait); False when it was refused."""
+        if self._md is None:
+            return False
+        msg = self._msg(
+            name, self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, self.sysid, 1, json.dumps(fields)
+        )
+        try:
+            self._md._plugin.send_message(msg)
+        except Exception as exc:  # never let a send raise into the caller
+            log.debug("MAVSDK direct %s refused: %s", name, exc)
+            return False
+        return True
+
+    async def _command(self, cmd: int, *params: float) -> int:
+        """COMMAND_LONG through MavlinkDirect (resent by MAVSDK until acknowledged):
+        MAV_RESULT, or -1 when unanswered or refused locally."""
+        p = [*params, *([0.0] * (7 - len(params)))]
+        fields = {"target_system": self.sysid, "target_component": 1, "command": cmd,
+                  "confirmation": 0} | {f"param{i + 1}": v for i, v in enumerate(p)}  # fmt: skip
+        msg = self._msg(
+            "COMMAND_LONG", self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, self.sysid, 1,
+            json.dumps(fields),
+        )  # fmt: skip
+        try:
+            async with asyncio.timeout(5.0):
+                ack = await self._md.send_command(msg)
+            return int(json.loads(ack.fields_json or "{}").get("result", -1))
+        except Exception as exc:  # MavlinkDirectError, TimeoutError, a bad JSON answer
+            log.debug("MAVSDK command %d: %s", cmd, exc)
+            return -1
 
     async def wait_connected(self) -> None:
+        """Until the autopilot's heartbeat is heard and its streams were asked for."""
         await self._connected.wait()
 
+    def heartbeat_ok(self) -> bool:
+        """The autopilot's HEARTBEAT heard within LINK_TIMEOUT_S (with or without data)."""
+        return self._mono() - self.telemetry.heartbeat_time < LINK_TIMEOUT_S
+
     def link_ok(self) -> bool:
-        return self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
+        """Heartbeat and position both fresh: what flying on this link needs."""
+        return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
     # ---- telemetry callbacks -----------------------------------------------------------
 
@@ -197,7 +335,6 @@ class MavsdkAutopilot:
         t = self.telemetry
         p, v = pv.position, pv.velocity
         now = self._mono()
-        t.heard(now, LINK_TIMEOUT_S)  # after a silence: the old reports are forgotten
         # MAVSDK gives no sample time: the arrival time stands in (stamp None).
         t.record_position(
             (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), now
@@ -222,9 +359,43 @@ class MavsdkAutopilot:
     def _on_health(self, h: Any) -> None:
         self.telemetry.gps_ok = bool(h.is_global_position_ok and h.is_local_position_ok)
 
-    def _on_time(self, usec: int) -> None:
-        if usec > 0:
-            self.telemetry.record_fc_time(usec * 1e-6, self._wall())
+    def _on_direct(self, m: Any) -> None:
+        """A message from MavlinkDirect (fields as JSON): the autopilot's own (its system
+        id, component 1) HEARTBEAT, SYSTEM_TIME, TIMESYNC, EKF_STATUS_REPORT,
+        ESTIMATOR_STATUS, GPS_RAW_INT, PARAM_VALUE."""
+        if m.system_id != self.sysid or m.component_id != 1:
+            return
+        try:
+            f = json.loads(m.fields_json)
+        except ValueError:
+            return
+        t = self.telemetry
+        name = m.message_name
+        if name == "HEARTBEAT":
+            if f.get("type") in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
+                return
+            t.heard(self._mono(), LINK_TIMEOUT_S)  # after a silence: old reports forgotten
+        elif name == "SYSTEM_TIME":
+            usec = int(f.get("time_unix_usec", 0))
+            if usec > 0:
+                t.record_fc_time(usec * 1e-6, self._wall(), int(f["time_boot_ms"]) * 1e-3)
+        elif name == "TIMESYNC":
+            tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
+            sent = self._sync_sent.pop(ts1, None) if tc1 else None
+            if sent is not None:
+                t.record_timesync(sent, tc1 * 1e-9, self._wall())
+        elif name == "EKF_STATUS_REPORT":
+            t.ekf_flags = int(f["flags"])
+        elif name == "ESTIMATOR_STATUS":
+            t.estimator_flags = int(f["flags"])
+        elif name == "GPS_RAW_INT":
+            t.gps_fix = int(f["fix_type"])
+        elif name == "PARAM_VALUE":
+            pid = str(f.get("param_id", "")).rstrip("\x00")
+            self._param_types[pid] = int(f.get("param_type", 9))
+            fut = self._params.get(pid)
+            if fut is not None and not fut.done():
+                fut.set_result(float(f["param_value"]))
 
     def _on_home(self, home: Any) -> None:
         if math.isfinite(home.absolute_altitude_m):
@@ -259,9 +430,15 @@ class MavsdkAutopilot:
         return await self._try(lambda: self._act.takeoff(), "takeoff")
 
     async def start_offboard(self) -> bool:
-        """PX4 OFFBOARD / ArduPilot GUIDED; a setpoint is always set first."""
+        """PX4 OFFBOARD / ArduPilot GUIDED; a setpoint is always set first (raw
+        setpoints: a raw DO_SET_MODE, see the module docstring)."""
         if self._off is None:
             return False
+        if self._raw:
+            mode = _OFFBOARD_MODE.get(self.flavour or Flavour.PX4, _OFFBOARD_MODE[Flavour.PX4])
+            ok = await self._command(MAV_CMD_DO_SET_MODE, *mode) == 0
+            self._offboard = ok
+            return ok
         if not self._setpoint_set:
             self.send_velocity((0.0, 0.0, 0.0), 0.0)
         ok = await self._try(lambda: self._off.start(), "offboard start")
@@ -269,7 +446,11 @@ class MavsdkAutopilot:
         return ok
 
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
+        """A velocity setpoint, NED [m/s], yaw [rad]."""
         if self._off is None:
+            return
+        if self._raw:
+            self._raw_setpoint(VELOCITY_TYPE_MASK, _ZERO, vel_ned, _ZERO, yaw)
             return
         sp = self._sp(float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]), math.degrees(yaw))
         try:
@@ -280,7 +461,120 @@ class MavsdkAutopilot:
         self._setpoint_set = True
         self.sent += 1
 
+    def send_setpoint(
+        self,
+        vel_ned: tuple[float, float, float],
+        yaw: float,
+        accel_ned: tuple[float, float, float] | None = None,
+        pos_ned: tuple[float, float, float] | None = None,
+    ) -> None:
+        """A setpoint in the autopilot's LOCAL_NED frame: velocity [m/s] with the
+        acceleration feed-forward [m/s²] where given, and the position [m] (with
+        velocity and acceleration, zero acceleration when none is given) where given.
+        Velocity + acceleration has no Offboard call: raw (see the module docstring),
+        unless Offboard already streams, when the acceleration is dropped."""
+        if self._off is None:
+            return
+        if pos_ned is not None:
+            if self._raw:
+                self._raw_setpoint(POS_VEL_ACC_TYPE_MASK, pos_ned, vel_ned, accel_ned or _ZERO, yaw)
+                return
+            a = accel_ned or _ZERO
+            deg = math.degrees(yaw)
+            try:  # synchronous C calls, no network wait
+                self._off._plugin.set_position_velocity_acceleration_ned(
+                    self._pos(float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]), deg),
+                    self._sp(float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]), deg),
+                    self._acc(float(a[0]), float(a[1]), float(a[2])),
+                )
+            except Exception as exc:  # never let a setpoint raise into the control loop
+                log.debug("MAVSDK setpoint refused: %s", exc)
+                return
+            self._setpoint_set = True
+            self.sent += 1
+            return
+        if accel_ned is not None and (self._raw or not self._setpoint_set):
+            self._raw = True
+            self._raw_setpoint(VEL_ACC_TYPE_MASK, _ZERO, vel_ned, accel_ned, yaw)
+            return
+        self.send_velocity(vel_ned, yaw)
+
+    def _raw_setpoint(
+        self,
+        mask: int,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        acc: tuple[float, float, float],
+        yaw: float,
+    ) -> None:
+        fields = {
+            "time_boot_ms": int(self._mono() * 1000) & 0xFFFFFFFF,
+            "target_system": self.sysid, "target_component": 1, "coordinate_frame": 1,
+            "type_mask": mask, "x": pos[0], "y": pos[1], "z": pos[2],
+            "vx": vel[0], "vy": vel[1], "vz": vel[2], "afx": acc[0], "afy": acc[1],
+            "afz": acc[2], "yaw": yaw, "yaw_rate": 0.0,
+        }  # fmt: skip
+        if self._direct("SET_POSITION_TARGET_LOCAL_NED", fields):
+            self.sent += 1
+
+    # ---- parameters --------------------------------------------------------------------
+
+    async def read_params(self, names: list[str]) -> dict[str, float]:
+        """PARAM_REQUEST_READ for each name through MavlinkDirect, asked together and
+        again for the missing ones (2 rounds of PARAM_TIMEOUT_S): the values [the
+        parameter's own units] of those the autopilot answered."""
+        loop = asyncio.get_running_loop()
+        got: dict[str, float] = {}
+        for _ in range(2):
+            missing = [n for n in names if n not in got]
+            if not missing or self._md is None:
+                break
+            futs = {n: loop.create_future() for n in missing}
+            self._params.update(futs)
+            try:
+                for n in missing:
+                    self._direct(
+                        "PARAM_REQUEST_READ",
+                        {"target_system": self.sysid, "target_component": 1, "param_id": n,
+                         "param_index": -1},
+                    )  # fmt: skip
+                await asyncio.wait(futs.values(), timeout=PARAM_TIMEOUT_S)
+            finally:
+                for n, f in futs.items():
+                    if self._params.get(n) is f:
+                        del self._params[n]
+            got |= {n: f.result() for n, f in futs.items() if f.done()}
+        return got
+
+    async def set_param(self, name: str, value: float) -> bool:
+        """PARAM_SET, resent until the autopilot's PARAM_VALUE echoes ``value`` (3 tries);
+        True when it did."""
+        loop = asyncio.get_running_loop()
+        for _ in range(3):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._params[name] = fut
+            try:
+                self._direct(
+                    "PARAM_SET",
+                    {"target_system": self.sysid, "target_component": 1, "param_id": name,
+                     "param_value": value, "param_type": self._param_types.get(name, 9)},
+                )  # fmt: skip
+                try:
+                    async with asyncio.timeout(PARAM_TIMEOUT_S):
+                        echoed = await fut
+                except TimeoutError:
+                    continue
+            finally:
+                if self._params.get(name) is fut:
+                    del self._params[name]
+            return math.isclose(echoed, value, rel_tol=1e-5, abs_tol=1e-6)
+        return False
+
     async def hold(self) -> bool:
+        if self._raw:
+            self._offboard = False
+            mode = _HOLD_MODE.get(self.flavour or Flavour.PX4, _HOLD_MODE[Flavour.PX4])
+            return await self._command(MAV_CMD_DO_SET_MODE, *mode) == 0
         if self._offboard:
             self._offboard = False
             if await self._try(lambda: self._off.stop(), "offboard stop"):

@@ -335,6 +335,9 @@ class MavsdkAutopilot:
         t = self.telemetry
         p, v = pv.position, pv.velocity
         now = self._mono()
+        # The position stream is life too (with the heartbeat): after a silence of both
+        # the old reports are forgotten.
+        t.heard(now, LINK_TIMEOUT_S)
         # MAVSDK gives no sample time: the arrival time stands in (stamp None).
         t.record_position(
             (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), now

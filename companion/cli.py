@@ -17,6 +17,7 @@ from companion.autopilot import parse_fc_url
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
+from shared.control.factory import CONTROLLERS
 from shared.errors import ConfigError, ShowError
 from shared.show.load import parse_show
 
@@ -72,6 +73,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--start-at", help="UTC ISO-8601 or +SECONDS (standalone)")
     p.add_argument("--key", default="", help="neighbour key (hex); default derived from the show")
     p.add_argument("--rate", type=float, default=50.0, help="control rate [Hz]")
+    p.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        default="smdo-dsc",
+        help="formation law (position: the plan streamed to the autopilot's position control)",
+    )
     p.add_argument("--log-dir", type=Path, default=None)
     p.add_argument("--gcs-lost", choices=("continue", "hold", "land"), default="continue")
     p.add_argument(
@@ -151,7 +158,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         max_clock_offset_s=args.max_clock_offset, clock_source=args.clock,
         home_tolerance_m=args.home_tolerance, late_start_s=args.late_start,
         exit_when_landed=args.mqtt is None, connect_timeout_s=args.ready_timeout,
-        autopilot_limits="set" if args.set_limits else "check",
+        autopilot_limits="set" if args.set_limits else "check", controller=args.controller,
     )  # fmt: skip
     if args.mqtt:
         try:

@@ -48,6 +48,8 @@ INSTANCES = range(0, 6)  # this file's share of the real SITL instances
 START_IN_S = 75.0  # EKF convergence (~40 s) + arm + take-off, with a margin
 ENV = {**os.environ, "MAVLINK20": "1"}
 SHARED_BINARY = Path("/work/shared/ardupilot/arducopter")
+# The law flown (a manual comparison: SKYFORM_REALFC_CONTROLLER=position flies the baseline).
+CONTROLLER = os.environ.get("SKYFORM_REALFC_CONTROLLER", "smdo-dsc")
 
 
 def _binary_reason() -> str | None:
@@ -238,6 +240,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
                 "--show", str(SHOW), "--slot", str(SLOT),
                 "--start-at", _iso(start_utc),
                 "--bind", "127.0.0.1:0", "--log-dir", str(logs), "--set-limits",
+                "--controller", CONTROLLER,
             ]  # fmt: skip
             agent = await asyncio.create_subprocess_exec(
                 *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV
@@ -258,8 +261,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
             agent.terminate()
             await asyncio.wait_for(agent.wait(), 10)
         sitl.stop()
-    cmd = " ".join(args[2:])
-    print(f"\n[{api}] command: skyform {cmd}")
+    print(f"\n[{api}] command: skyform {' '.join(args[3:])}")
     assert "Traceback" not in text_out, text_out[-4000:]
     assert agent.returncode == 0, text_out[-4000:]
     steps = ("-> preflight", "-> armed", "-> takeoff", "-> show", "-> landing", "-> landed")

@@ -48,6 +48,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shared.admission.kinematics import keyframe_times
+from shared.control.design import autopilot_gains
 from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
@@ -56,6 +57,7 @@ from shared.frames import polar_from_velocity, velocity_from_polar
 from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
+from sim.autopilot_model import AutopilotPlant
 from sim.downwash import DownwashModel
 from sim.metrics import (
     ErrorStats,
@@ -420,11 +422,24 @@ def rehearse(
     dt = 1.0 / cfg.rate
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     est = _estimator(sensors, n, dt)
+    delay_s = 0.0
     if est is not None:
         # The controller sees the estimate: a position current at the loop time, and the
         # velocity as late as its samples plus half their hold (where held past a step).
         held = sensors.vel_period_s if sensors.vel_period_s > dt else 0.0
-        gains = replace(gains, delay_s=sensors.vel_latency_s + 0.5 * held)
+        delay_s = sensors.vel_latency_s + 0.5 * held
+    if isinstance(plant, AutopilotPlant):
+        # The law designed for the autopilot flown (shared.control.design), as the agent
+        # designs it from the parameters it reads; the show's overrides still win.
+        designed = autopilot_gains(
+            plant.params,
+            delay_s=delay_s,
+            control_period_s=dt,
+            vel_noise_mps=sensors.spec.vel_white if est is not None else 0.0,
+        )
+        gains = designed.with_overrides(show.controller)
+    elif est is not None:
+        gains = replace(gains, delay_s=delay_s)
     ctrl = make_controller(cfg.controller, n, gains, limits)
     lo, hi, z_max = _footprint(cs)
     # Turbulence is modelled up to two lattice layers above the highest planned drone.

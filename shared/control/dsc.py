@@ -52,7 +52,13 @@ from shared.frames import F64, polar_from_velocity, wrap_angle
 # acceleration goes to the autopilot as a feed-forward (50 Hz and 25 Hz laws at τ_v 0.35 s).
 FF_MAX_PERIOD = 0.25
 
-__all__ = ["FF_MAX_PERIOD", "FormationController", "consensus_velocity", "desired_accel", "desired_velocity"]
+__all__ = [
+    "FF_MAX_PERIOD",
+    "FormationController",
+    "consensus_velocity",
+    "desired_accel",
+    "desired_velocity",
+]
 
 
 def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
@@ -268,6 +274,8 @@ class FormationController:
         # delayed measurement answers (the observer's model input).
         self._hist: deque[Command] = deque([Command.hold(n)], maxlen=1)
         self._w = np.zeros((n, 3), order="F")  # filtered ω̂_V entering step 2
+        # the observer model's acceleration, where it is jerk-limited (Gains.jerk_*)
+        self._a_model = np.zeros((n, 3), order="F")
         self._started = False
 
     @property
@@ -288,6 +296,7 @@ class FormationController:
         hold = Command.from_velocity(self.u_bar.copy(), self.chi_cmd.copy())
         self._hist = deque([hold], maxlen=1)
         self._w = np.zeros((self.n, 3), order="F")
+        self._a_model = np.zeros((self.n, 3), order="F")
         self._started = True
 
     def _constants(self, dt: float) -> _StepConstants:
@@ -342,6 +351,7 @@ class FormationController:
                 # Sitting on the ground is not a disturbance: start afresh at lift-off.
                 np.copyto(est, 0.0, where=frozen)
                 np.copyto(self._w, 0.0, where=frozen)
+                np.copyto(self._a_model, 0.0, where=frozen)
         # Step 1: the desired velocity, less the position-channel disturbance, clipped.
         u_d = desired_velocity(state, ref, nb, g.k1)
         if est is not None:
@@ -408,19 +418,28 @@ class FormationController:
         if self.use_observer:
             f = np.empty((self.n, 6), order="F")
             f[:, :3] = vel
-            f[:, 3:] = self._model_rate(vel, model_cmd, lags)
+            f[:, 3:] = self._model_rate(vel, model_cmd, lags, dt)
             self.obs.predict(f, dt)
         return cmd
 
-    def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags) -> F64:
-        """Nominal dV/dt of the measured velocity ``vel`` under ``cmd`` (the observer's f)."""
+    def _model_rate(self, vel: F64, cmd: Command, lags: _TrackLags, dt: float) -> F64:
+        """Nominal dV/dt of the measured velocity ``vel`` under ``cmd`` (the observer's f)
+        over the next ``dt`` s."""
         cart = lags.apply(cmd.velocity() - vel, inverse=True)
         if self.g.vehicle_model != "seed":
             if cmd.accel is not None:
                 cart += cmd.accel
-            # The autopilot limits its target's acceleration: a response held at the
-            # limit is the model's, not a disturbance for the observer to cancel.
-            _limit_rate(cart, self.g.accel_xy, self.g.accel_z)
+            # The autopilot limits its target's acceleration, and that acceleration's
+            # rate: a response held at either limit is the model's, not a disturbance
+            # for the observer to cancel.
+            g = self.g
+            _limit_rate(cart, g.accel_xy, g.accel_z)
+            if not (math.isinf(g.jerk_xy) and math.isinf(g.jerk_z)):
+                a = self._a_model
+                cart -= a
+                _limit_rate(cart, g.jerk_xy * dt, g.jerk_z * dt)
+                a += cart
+                return a.copy(order="F")
             return cart
         # The paper's lags act on (v, γ, χ); map their rates through ∂V/∂(v, γ, χ).
         g = self.g

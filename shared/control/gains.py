@@ -25,7 +25,8 @@ class Gains:
     # 1/s, step 2: velocity error → command. 0 (with ``feedforward``): the setpoint is ū
     # itself and the autopilot's own velocity loop closes step 2 at its own rate — for an
     # autopilot whose loop acts on an internal target, not on the measured velocity, so
-    # that feedback through the measured V would fight it (ArduCopter's shaped target).
+    # that feedback through the measured V would fight it (ArduCopter's shaped target),
+    # and whose measured velocity is noisy: V never enters the setpoint.
     k2: float = 6.0
     tau_f: float = 0.05  # s, DSC first-order filter (its own constant, not τ_v)
     tau_v: float = 0.35  # s, nominal speed lag (along the velocity)
@@ -66,6 +67,13 @@ class Gains:
     # the autopilot can follow). inf: no such limit.
     accel_xy: float = math.inf
     accel_z: float = math.inf
+    # m/s³, the autopilot's jerk limits on that target's acceleration (ArduCopter
+    # PSC_JERK_XY / PSC_JERK_Z): the observer's model moves its acceleration no faster,
+    # so that the autopilot's slow response to a changed feed-forward is not read as a
+    # disturbance either (that loop, observer → feed-forward → jerk-limited response →
+    # observer, rings once the estimate is noisy). inf: no such limit.
+    jerk_xy: float = math.inf
+    jerk_z: float = math.inf
 
     @staticmethod
     def for_vehicle(model: Literal["multirotor", "seed"]) -> Gains:

@@ -147,8 +147,8 @@ class Command:
         autopilot's position controller (the ``position`` baseline).
         """
         c = Command.__new__(Command)
-        c._speed, c._gamma, c._chi, c._velocity = self._speed, self._gamma, self._chi, self._velocity
-        c._accel, c._position = self._accel, self._position
+        c._speed, c._gamma, c._chi = self._speed, self._gamma, self._chi
+        c._velocity, c._accel, c._position = self._velocity, self._accel, self._position
         if accel is not None:
             accel.flags.writeable = False
             c._accel = accel

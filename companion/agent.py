@@ -948,11 +948,18 @@ class Agent:
         if self._limits_problem:
             return self._limits_problem
         if not t.gps_ok:
-            return "no position fix"
+            fix = f", GPS_RAW_INT fix type {t.gps_fix}" if t.gps_fix is not None else ""
+            return f"no position fix (SYS_STATUS: GNSS not healthy{fix})"
         if t.battery is not None and t.battery < self.cfg.low_battery + 0.1:
             return f"battery {t.battery:.0%} too low to start"
-        if t.pos_ned is None or math.hypot(t.pos_ned[0], t.pos_ned[1]) > self.cfg.home_tolerance_m:
-            return "not at the planned home"
+        if t.pos_ned is None:
+            return "not at the planned home (no local position)"
+        moved = math.hypot(t.pos_ned[0], t.pos_ned[1])
+        if moved > self.cfg.home_tolerance_m:
+            return (
+                f"not at the planned home: {moved:.1f} m from where the autopilot's local"
+                f" position starts (at most {self.cfg.home_tolerance_m:g} m)"
+            )
         off_home = self._distance_from_home()
         if off_home is not None and off_home > self.cfg.home_tolerance_m:
             assert self.show is not None

@@ -70,6 +70,9 @@ class LoopStats:
         }
 
 
+_N_EST = 6  # w_px … w_vz
+
+
 class ControlLog:
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -86,7 +89,10 @@ class ControlLog:
             return
         vals = [*pos, *vel]
         nums = ",".join(f"{v:.3f}" for v in vals)
-        e = ",".join(f"{v:.4f}" for v in est)
+        # Six estimate columns whatever the law (a baseline without an observer has
+        # none: empty columns, not a row shorter than its header).
+        cells = [f"{v:.4f}" for v in est[:_N_EST]]
+        e = ",".join(cells + [""] * (_N_EST - len(cells)))
         c = ",".join(f"{v:.3f}" for v in cmd)
         off = "" if clock_offset is None else f"{clock_offset * 1e3:.2f}"
         try:

@@ -8,6 +8,7 @@ import json
 import math
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -312,3 +313,21 @@ async def test_accel_and_position_go_out_in_the_autopilots_ned() -> None:
     st = agent.own_state()
     assert st is not None
     assert st[0] == pytest.approx(pos[0])
+
+
+def test_a_law_without_estimates_logs_full_rows(tmp_path: Path) -> None:
+    """The position baseline has no observer: its control-log rows keep the header's
+    columns (empty estimates), so a CSV reader reads them."""
+    import csv
+
+    from companion.control_log import ControlLog
+
+    log = ControlLog(tmp_path / "c.csv")
+    z = np.zeros(3)
+    log.row(1.0, "show", z, z, 0, np.zeros(0), np.array([1.0, 2.0, 3.0]), 0.001, 0.19)
+    log.close()
+    with (tmp_path / "c.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["w_px"] == ""
+    assert row["cmd_vz"] == "3.000"
+    assert row["clock_offset_ms"] == "190.00"

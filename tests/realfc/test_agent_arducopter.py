@@ -39,7 +39,12 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from tests.realfc import sitl as realfc
 
-pytestmark = [pytest.mark.timeout(240), pytest.mark.xdist_group("realfc")]
+pytestmark = [
+    pytest.mark.network,
+    pytest.mark.slow,
+    pytest.mark.timeout(240),
+    pytest.mark.xdist_group("realfc"),
+]
 
 REPO = Path(__file__).resolve().parents[2]
 SHOW = REPO / "tests" / "wire" / "short-5.json"

@@ -46,7 +46,12 @@ def register(subparsers: Any) -> None:
     homes.add_argument("--show", type=Path, help="homes from a show's t = 0 positions")
     p.add_argument("--wind", default=None, help="wind spec (see skyform rehearse --help)")
     p.add_argument("--seed", type=int, default=0, help="seed of the wind realisation")
-    p.add_argument("--plant", choices=["multirotor", "seed"], default="multirotor")
+    p.add_argument(
+        "--plant",
+        choices=["multirotor", "seed", "autopilot"],
+        default="multirotor",
+        help="autopilot: the identified guided response of --autopilot's flavour",
+    )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated s per wall s")
     p.add_argument("--rate-scale", type=float, default=1.0, help="scale every stream rate")
     p.add_argument("--gcs-out", metavar="HOST:PORT", help="also push the GCS link there")

@@ -28,6 +28,7 @@ import numpy as np
 from shared.control.types import Command
 from shared.frames import F64, polar_from_velocity
 from shared.geodesy import GeoOrigin, local_to_geodetic
+from sim.autopilot_model import AutopilotParams, AutopilotPlant
 from sim.plant import MultirotorPlant, SeedPlant
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
@@ -117,11 +118,18 @@ class SimFleet:
         self.config = config
         homes = config.homes if config.homes is not None else grid_homes(config.n, 3.0)
         self.homes = np.asarray(homes, dtype=np.float64).reshape(config.n, 3)
-        self.plant: MultirotorPlant | SeedPlant = (
-            SeedPlant(self.homes.copy())
-            if config.plant == "seed"
-            else MultirotorPlant(self.homes.copy())
-        )
+        self.plant: MultirotorPlant | SeedPlant | AutopilotPlant
+        if config.plant == "seed":
+            self.plant = SeedPlant(self.homes.copy())
+        elif config.plant == "autopilot":
+            # The identified guided response of the flavour flown, from the parameters the
+            # vehicles start with (their names as the real autopilot's; absent: stock).
+            kind = "px4" if config.flavour is Flavour.PX4 else "arducopter"
+            self.plant = AutopilotPlant(
+                self.homes.copy(), AutopilotParams.from_params(config.params, kind)
+            )
+        else:
+            self.plant = MultirotorPlant(self.homes.copy())
         self.wind = wind if wind is not None else load_wind(config.wind, config.n, config.seed)
         self.dt = 1.0 / config.tick_hz
         # Telemetry sub-ticks per tick, so that a stream can be sent at MAX_STREAM_HZ (the
@@ -140,6 +148,7 @@ class SimFleet:
         self.epoch = epoch  # UTC at sim time 0 (see utc())
         vcfg = VehicleConfig(
             flavour=config.flavour,
+            feedforward=isinstance(self.plant, AutopilotPlant),
             gps_delay_s=config.gps_delay_s,
             rate_scale=config.rate_scale,
             max_stream_hz=self.max_stream_hz,
@@ -158,6 +167,7 @@ class SimFleet:
             v.retune()
         self.links: list[list[MavlinkEndpoint]] = []
         self._sp = np.zeros((config.n, 3))
+        self._ff = np.zeros((config.n, 3))  # acceleration feed-forward, AutopilotPlant only
         self._prev_vel = np.zeros((config.n, 3))
         self._prev_time = 0.0
         self._task: asyncio.Task[None] | None = None
@@ -176,10 +186,10 @@ class SimFleet:
 
     def positions(self) -> F64:
         """True local positions (N, 3): x north, y east, z up [m]."""
-        return np.array(self.plant.pos, dtype=np.float64, copy=True)
+        return np.array(self.plant.state(copy=False).pos, dtype=np.float64, copy=True)
 
     def velocities(self) -> F64:
-        return np.array(self.plant.vel, dtype=np.float64, copy=True)
+        return np.array(self.plant.state(copy=False).vel, dtype=np.float64, copy=True)
 
     # ---- lifecycle ---------------------------------------------------------------------------
 
@@ -322,10 +332,13 @@ class SimFleet:
         h = self.sub_dt
         plant = self.plant
         if self._sub == 0:  # the wind is sampled once per tick, as the tick used to
-            self._wind = self.wind.velocity(self.sim_time, plant.pos)
+            self._wind = self.wind.velocity(self.sim_time, plant.state(copy=False).pos)
         ps = self._plant_substeps
         if isinstance(plant, MultirotorPlant):
             plant.step_velocity(h, self._sp, self._wind, ps)
+        elif isinstance(plant, AutopilotPlant):
+            cmd = Command.from_velocity(self._sp.copy(), np.zeros(len(self.vehicles)))
+            plant.step(h, cmd.with_targets(accel=self._ff.copy()), self._wind, ps)
         else:
             speed, gamma, chi = polar_from_velocity(self._sp)
             plant.step(h, Command(speed, gamma, chi), self._wind, ps)
@@ -338,8 +351,10 @@ class SimFleet:
             self.stats.ticks += 1
             kins = self._update_kinematics()
             sp = self._sp
+            ff = self._ff
             for i, v in enumerate(self.vehicles):
                 sp[i] = v.control(now, self.dt, kins[i])
+                ff[i] = v.accel_ff
         if not self.links:
             return
         # Between ticks only streams faster than the tick are due (the others keep the
@@ -363,8 +378,8 @@ class SimFleet:
 
     def _update_kinematics(self) -> list[Kinematics]:
         plant = self.plant
-        pos = plant.pos
-        vel = plant.vel
+        st = plant.state(copy=False)
+        pos, vel = st.pos, st.vel
         if isinstance(plant, MultirotorPlant):
             acc = plant.accel
         else:  # since the last update: a sub-tick, or a tick when no link needs sub-ticks

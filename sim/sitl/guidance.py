@@ -58,9 +58,18 @@ def goto(pos: Vec3, target: Vec3, xy_max: float, lim: Limits) -> Vec3:
     )
 
 
-def track(pos: Vec3, sp: Setpoint, xy_vel_max: float, xy_pos_max: float, lim: Limits) -> Vec3:
+def track(
+    pos: Vec3,
+    sp: Setpoint,
+    xy_vel_max: float,
+    xy_pos_max: float,
+    lim: Limits,
+    acc_lead: float = ACC_LEAD,
+) -> Vec3:
     """GUIDED / OFFBOARD: velocity feed-forward + position correction + acceleration lead.
 
+    ``acc_lead`` [s] folds the acceleration into the velocity through the velocity loop's
+    lag; 0 where the plant takes the acceleration as a feed-forward of its own.
     A NaN component (PX4: that axis masked out) adds nothing on that axis."""
     vx = vy = vz = 0.0
     if sp.vel is not None:
@@ -76,9 +85,9 @@ def track(pos: Vec3, sp: Setpoint, xy_vel_max: float, xy_pos_max: float, lim: Li
             vz += KP_POS * (c - pos[2])
     if sp.acc is not None:
         a, b, c = sp.acc
-        vx += ACC_LEAD * a if a == a else 0.0
-        vy += ACC_LEAD * b if b == b else 0.0
-        vz += ACC_LEAD * c if c == c else 0.0
+        vx += acc_lead * a if a == a else 0.0
+        vy += acc_lead * b if b == b else 0.0
+        vz += acc_lead * c if c == c else 0.0
     return limit((vx, vy, vz), xy_vel_max if sp.pos is None else xy_pos_max, lim)
 
 

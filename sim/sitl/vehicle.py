@@ -114,6 +114,12 @@ class VehicleConfig:
     max_stream_hz: float = tm.MAX_STREAM_HZ  # the fastest stream [Hz]: the fleet's sub-tick rate
     unix_epoch: float = 1.7e9  # UTC at boot [s] (SYSTEM_TIME, GPS_RAW_INT); the fleet sets it
     cells: int = 4
+    # The plant takes a GUIDED setpoint's acceleration as a feed-forward of its own
+    # (the autopilot model): handed over as ``accel_ff``, not folded into the velocity.
+    feedforward: bool = False
+
+
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
 def _finite(v: float) -> bool:
@@ -159,6 +165,7 @@ class Vehicle:
             for _ in range(self.n_links)
         ]
         self._sp = Setpoint()
+        self.accel_ff: Vec3 = _ZERO  # the plant's acceleration feed-forward [m/s²], local
         self._sp_time = -math.inf
         self._sp_streamed = False  # setpoints arrived since GUIDED was entered
         self._target: Vec3 = self.home  # hold / land / takeoff point, local frame
@@ -596,6 +603,7 @@ class Vehicle:
         """Advance the autopilot by ``dt`` at ``now`` and give the plant's velocity setpoint."""
         self._kin = kin
         self._now = now
+        self.accel_ff = _ZERO
         self.battery.step(dt, self.armed, kin.on_ground, kin.vel, kin.accel)
         if not self.armed:
             self._flying = not kin.on_ground
@@ -684,7 +692,17 @@ class Vehicle:
                 return gd.goto(pos, self._target, t.cruise, lim)
             return gd.climb(pos, self._target, self._takeoff_alt, t.takeoff_speed, t.cruise, lim)
         if self.mode is Mode.GUIDED:
-            return gd.track(pos, self._sp, t.xy_vel_max, max(t.cruise, t.xy_vel_max), lim)
+            xy_pos_max = max(t.cruise, t.xy_vel_max)
+            if not self.config.feedforward:
+                return gd.track(pos, self._sp, t.xy_vel_max, xy_pos_max, lim)
+            acc = self._sp.acc
+            if acc is not None:
+                self.accel_ff = (
+                    acc[0] if acc[0] == acc[0] else 0.0,  # NaN (a masked PX4 axis): none
+                    acc[1] if acc[1] == acc[1] else 0.0,
+                    acc[2] if acc[2] == acc[2] else 0.0,
+                )
+            return gd.track(pos, self._sp, t.xy_vel_max, xy_pos_max, lim, acc_lead=0.0)
         if self.mode is Mode.LAND:
             return gd.descend(pos, self._target, self._sink(pos), t.cruise, lim)
         if self.mode is Mode.RTL:

@@ -385,12 +385,10 @@ class AutopilotModel:
         a_t[:, :2] = _sqrt_controller_xy(ev[:, :2], p.jerk_xy / p.accel_xy, p.jerk_xy, h)
         _limit_xy(a_t[:, :2], p.accel_xy)
         kz_up, kz_dn = p.jerk_z / p.accel_up, p.jerk_z / p.accel_down
-        up = ev[:, 2] > 0
-        a_t[:, 2] = np.where(
-            up,
-            _sqrt_controller(ev[:, 2], kz_up, p.jerk_z, h),
-            _sqrt_controller(ev[:, 2], kz_dn, p.jerk_z, h),
-        )
+        a_t[:, 2] = _sqrt_controller(ev[:, 2], kz_up, p.jerk_z, h)
+        if kz_dn != kz_up:  # the gain follows the sign of the error
+            down = _sqrt_controller(ev[:, 2], kz_dn, p.jerk_z, h)
+            a_t[:, 2] = np.where(ev[:, 2] > 0, a_t[:, 2], down)
         np.clip(a_t[:, 2], -p.accel_down, p.accel_up, out=a_t[:, 2])
         if aff is not None:
             a_t += aff

@@ -677,6 +677,8 @@ class Agent:
         if problem:
             show.start_utc = None
             self.life.fire(Event.PREFLIGHT_FAILED, now(), problem)
+            if self._restore and not self.cfg.exit_when_landed:  # (standalone: at the end)
+                self._spawn(self._restore_params(), "restore-params")
             self.stats.failsafes.append(f"preflight: {problem}")
             await self.ground.ack(command_id, False, f"pre-flight failed: {problem}")
             self._start_refused(f"pre-flight failed: {problem}")

@@ -601,7 +601,8 @@ def rehearse(
         # what the controllers are fed: the truth itself with a perfect sensor
         "estimate_error_m": 0.0 if est is None else _rms(est_sq, est_n),
         "downwash": cfg.downwash,
-        "tau_spread": cfg.tau_spread,
+        # the autopilot model flies its identified response, not a spread of lags: None
+        "tau_spread": None if isinstance(plant, AutopilotPlant) else cfg.tau_spread,
         "seed": cfg.seed,
         "rate_hz": cfg.rate,
         "tracking_error_m": track.summary(),

@@ -35,6 +35,12 @@ def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{x * 100:.2f} %"
 
 
+def _spread(s: float | None) -> str:
+    if s is None:  # the autopilot model: one identified response, no spread of lags
+        return "actuator spread n/a (the autopilot's identified response)"
+    return f"actuator spread ±{s * 100:.0f} %"
+
+
 def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"Skyform rehearsal — {r['show']}",
@@ -50,7 +56,7 @@ def format_report(r: dict[str, Any]) -> str:
         f"  max acceleration {r['max_accel_mps2']:.2f} m/s²; "
         f"geofence breaches {r['geofence_breaches']}, altitude breaches {r['altitude_breaches']}",
         f"  disturbances     sensor {r['sensor']}, downwash {'on' if r['downwash'] else 'off'}, "
-        f"actuator spread ±{r['tau_spread'] * 100:.0f} %",
+        f"{_spread(r.get('tau_spread'))}",
         f"  sensor           floor {_cm(r.get('sensor_floor_m'))} (fix − truth), estimate "
         f"{_cm(r.get('estimate_error_m'))} (estimate − truth), latency "
         f"{r.get('latency_s', 0.0) * 1000:.0f} ms",

@@ -44,7 +44,7 @@ EKF_VEL_NOISE = 0.02
 
 class GuidedLimits(Protocol):
     """What the design reads of an autopilot's parameter set (SI), e.g.
-    :class:`sim.autopilot_model.AutopilotParams`."""
+    :class:`shared.control.autopilot.AutopilotParams`."""
 
     @property
     def accel_xy(self) -> float: ...

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from shared.control.design import AutopilotResponse, autopilot_gains, phase_margin, step1_gain
-from sim.autopilot_model import AutopilotParams
+from shared.control.autopilot import AutopilotParams
 
 
 def test_the_margin_of_a_pure_integrator_is_ninety_degrees() -> None:

@@ -55,6 +55,9 @@ ENV = {**os.environ, "MAVLINK20": "1"}
 SHARED_BINARY = Path("/work/shared/ardupilot/arducopter")
 # The law flown (a manual comparison: SKYFORM_REALFC_CONTROLLER=position flies the baseline).
 CONTROLLER = os.environ.get("SKYFORM_REALFC_CONTROLLER", "smdo-dsc")
+# Above this the agent's reference is the plan itself: its airborne floor (1.5 m) joins
+# the plan within v²/(2·3 m/s²) of it, at most 1.5 m, and short-5 crosses 2.5 m at < 2 m/s.
+FLOOR_M = 2.5
 
 
 def _binary_reason() -> str | None:
@@ -162,7 +165,12 @@ def _figures(
     t = log["t"][show]
     pos = np.stack([log["x"][show], log["y"][show], log["z"][show]], axis=1)
     ref = cs.sample(np.clip(t, 0.0, cs.duration)).pos[:, SLOT - 1]
-    err = np.linalg.norm(pos - ref, axis=1)[t >= 2.0]
+    scored = t >= 2.0
+    err = np.linalg.norm(pos - ref, axis=1)[scored]
+    # Where the plan is above FLOOR_M the reference the agent flies is the plan itself;
+    # below, it is held up at the floor (the drone takes off and lands on its own).
+    high = ref[scored, 2] >= FLOOR_M
+    err_high = err[high] if high.any() else err
     lim = cs.show.limits
     cmd = np.stack([log["cmd_vx"][show], log["cmd_vy"][show], log["cmd_vz"][show]], axis=1)
     at_xy = np.hypot(cmd[:, 0], cmd[:, 1]) >= 0.98 * lim.max_speed_xy
@@ -172,6 +180,7 @@ def _figures(
     at_acc = steps / dts >= 0.98 * lim.max_accel
     out = {
         "rms": float(np.sqrt(np.mean(err**2))),
+        "rms_high": float(np.sqrt(np.mean(err_high**2))),
         "p95": float(np.percentile(err, 95)),
         "max": float(err.max()),
         "at_speed_limit": float(np.mean(at_xy | at_z)),
@@ -296,7 +305,9 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     off_pad = float(np.hypot(log["x"][-1] - home[0], log["y"][-1] - home[1]))
     print(
         f"[{api}] boot to armed {ready_at - t_boot:.1f} s; {clock.split('skyform.agent ')[-1]}\n"
-        f"[{api}] tracking rms {fig['rms']:.3f} m, p95 {fig['p95']:.3f} m, max {fig['max']:.3f} m;"
+        f"[{api}] {CONTROLLER}: tracking rms {fig['rms']:.3f} m, p95 {fig['p95']:.3f} m,"
+        f" max {fig['max']:.3f} m (rms {fig['rms_high']:.3f} m where the plan is above"
+        f" {FLOOR_M:g} m);"
         f" ticks at a speed limit {fig['at_speed_limit']:.1%},"
         f" command steps at the accel limit {fig['at_accel_limit']:.1%};"
         f" SIMSTATE vs agent (horizontal) rms {fig['truth_rms']:.3f} m,"

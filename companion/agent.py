@@ -38,6 +38,7 @@ from companion.lifecycle import Event, Lifecycle, Phase
 from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
+from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import Command, FleetState, Reference
@@ -70,6 +71,12 @@ _FLYING_SHOW = _FLYING | StateFlags.IN_SHOW
 # A start further ahead than this [s] is refused (the GCS's start, ``--start-at``).
 MAX_START_AHEAD_S = 86400.0
 REJECTED_LOG_S = 10.0  # at most one "neighbour packets rejected" line per this [s]
+# The rest of the parameter set the law can be designed from (shared.control.design),
+# read with the limits.
+DESIGN_PARAMS: dict[Flavour | None, tuple[str, ...]] = {
+    Flavour.ARDUPILOT: ARDUCOPTER_PARAM_NAMES,
+    Flavour.PX4: PX4_PARAM_NAMES,
+}
 LINK_SILENCE_S = 1.5  # no heartbeat / position for this long [s]: not heard / not arriving
 # EKF_STATUS_REPORT / ESTIMATOR_STATUS flags a guided start needs set, and those it
 # needs clear (ESTIMATOR_STATUS_FLAGS, shared by ArduPilot and PX4).
@@ -256,7 +263,10 @@ class Agent:
         self._bound: tuple[str, int] | None = None
         # The autopilot's guided/offboard limits read at pre-flight, SI (m/s, m/s², m/s³)
         # by kind ("speed_xy", "speed_up", "speed_down", "accel_xy", "accel_up",
-        # "accel_down", "jerk_xy", "jerk_z"); the raw parameters in autopilot_params.
+        # "accel_down", "jerk_xy", "jerk_z"); in autopilot_params the raw parameters as
+        # the autopilot reports them (its own units: what
+        # shared.control.autopilot.AutopilotParams.from_params reads, the loop gains too),
+        # as they are after any --set-limits change.
         self.autopilot_limits: dict[str, float] = {}
         self.autopilot_params: dict[str, float] = {}
         self._limits_problem = ""
@@ -557,7 +567,11 @@ class Agent:
             if self.cfg.clock_source == "fc"
             else "not bounded"
         )
-        log.info("%s: clock offset (system − autopilot) %s, %s", when, value, held)
+        lat = self.fc.telemetry.position_latency()
+        late = (
+            "" if lat is None else f"; position samples arrive {lat * 1000:.1f} ms after their time"
+        )
+        log.info("%s: clock offset (system − autopilot) %s, %s%s", when, value, held, late)
 
     def show_time(self) -> float | None:
         if self.show is None or self.show.start_utc is None:
@@ -847,14 +861,17 @@ class Agent:
         table = LIMIT_PARAMS.get(self.fc.flavour) if self.fc.flavour is not None else None
         if read is None or table is None or self.show is None or not self.fc.link_ok():
             return
+        names = list(dict.fromkeys([*table, *DESIGN_PARAMS.get(self.fc.flavour, ())]))
         try:
             async with asyncio.timeout(10.0):
-                got: dict[str, float] = await read(list(table))
+                got: dict[str, float] = await read(names)
         except TimeoutError:
             got = {}
         self.autopilot_params = dict(got)
         self.autopilot_limits = {}
         for name, value in got.items():
+            if name not in table:
+                continue
             kind, scale = table[name]
             for k in ("accel_up", "accel_down") if kind == "accel_z" else (kind,):
                 self.autopilot_limits[k] = value * scale
@@ -864,6 +881,8 @@ class Agent:
         needs = self.show_needs()
         refuse: list[str] = []
         for name, value in got.items():
+            if name not in table:
+                continue
             kind, scale = table[name]
             kinds = ("accel_up", "accel_down") if kind == "accel_z" else (kind,)
             if kinds[0] not in needs:

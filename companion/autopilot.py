@@ -137,6 +137,10 @@ class Telemetry:
     # TIMESYNC round trips: (rtt [s], local UTC − autopilot boot time [s]) per sample.
     syncs: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))
     fc_boot: float | None = None  # SYSTEM_TIME.time_boot_ms [s] of the fc_unix sample
+    boot_offset: float | None = None  # local UTC − autopilot boot time [s], quickest sync
+    # How late position samples arrive [s]: local arrival − (their time_boot_ms placed on
+    # the local clock by TIMESYNC), the last 50.
+    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=50))
 
     def record_position(
         self,
@@ -228,6 +232,20 @@ class Telemetry:
         rtt = got_local - sent_local
         if 0.0 <= rtt < 1.0:
             self.syncs.append((rtt, 0.5 * (sent_local + got_local) - fc_time))
+            self.boot_offset = min(self.syncs)[1]
+
+    def record_latency(self, stamp: float, arrived_local: float) -> None:
+        """A position sample of autopilot boot time ``stamp`` [s] arrived at local UTC
+        ``arrived_local`` [s]: its latency, once TIMESYNC placed the boot clock."""
+        if self.boot_offset is not None:
+            self.latencies.append(arrived_local - (stamp + self.boot_offset))
+
+    def position_latency(self) -> float | None:
+        """Median latency of the recent position samples [s] (sample time to arrival,
+        the autopilot's estimate age excluded); None before TIMESYNC or samples."""
+        if not self.latencies:
+            return None
+        return float(sorted(self.latencies)[len(self.latencies) // 2])
 
     def clock_estimate(self) -> ClockEstimate | None:
         """Local UTC minus the autopilot's UTC (see :class:`ClockEstimate`); None before

@@ -446,7 +446,8 @@ class PymavlinkAutopilot:
             # link timeout, so no silence told it). Its old reports are not its state.
             log.warning("autopilot restarted (boot time %.1f s → %.1f s)", t.pos_stamp, stamp)
             t.new_session()
-        t.record_position((x, y, z), (vx, vy, vz), self._mono(), stamp)
+        if t.record_position((x, y, z), (vx, vy, vz), self._mono(), stamp):
+            t.record_latency(stamp, self._wall())
 
     # ---- send --------------------------------------------------------------------------
 

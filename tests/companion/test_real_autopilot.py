@@ -331,3 +331,24 @@ def test_a_law_without_estimates_logs_full_rows(tmp_path: Path) -> None:
     assert row["w_px"] == ""
     assert row["cmd_vz"] == "3.000"
     assert row["clock_offset_ms"] == "190.00"
+
+
+def test_position_latency_from_the_boot_clock() -> None:
+    t = Telemetry()
+    assert t.position_latency() is None
+    boot0 = 1.8e9 - 30.0
+    t.record_timesync(boot0 + 10.0, 10.0005, boot0 + 10.001)  # boot clock placed, ± 0.5 ms
+    for k in range(5):
+        t.record_latency(20.0 + k * 0.02, boot0 + 20.0 + k * 0.02 + 0.012)
+    lat = t.position_latency()
+    assert lat is not None
+    assert lat == pytest.approx(0.012, abs=1e-6)
+
+
+async def test_the_law_design_parameters_are_read_with_the_limits() -> None:
+    fake = ParamAutopilot(STOCK | {"PSC_VELXY_P": 2.0, "ANGLE_MAX": 3000.0})
+    agent, _ = await _agent(fake)
+    await agent.check_limits()
+    assert agent.autopilot_params["PSC_VELXY_P"] == 2.0
+    assert agent.autopilot_params["ANGLE_MAX"] == 3000.0
+    assert "PSC_VELXY_P" not in agent.autopilot_limits

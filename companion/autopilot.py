@@ -134,8 +134,10 @@ class Telemetry:
     ekf_flags: int | None = None
     estimator_flags: int | None = None
     gps_fix: int | None = None
-    # TIMESYNC round trips: (rtt [s], local UTC − autopilot boot time [s]) per sample.
-    syncs: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=16))
+    # TIMESYNC round trips: (rtt [s], local UTC − autopilot boot time [s]), the last 5
+    # (one a second): a boot clock that runs off the local one (a loaded SITL's simulated
+    # time; a crystal's ppm are nothing over seconds) is followed within seconds.
+    syncs: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=5))
     fc_boot: float | None = None  # SYSTEM_TIME.time_boot_ms [s] of the fc_unix sample
     boot_offset: float | None = None  # local UTC − autopilot boot time [s], quickest sync
     # How late position samples arrive [s]: local arrival − (their time_boot_ms placed on

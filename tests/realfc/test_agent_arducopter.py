@@ -289,7 +289,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     restored = re.findall(r"autopilot limit restored after the show: (\w+) ", text_out)
     assert sorted(raised) == sorted(restored), text_out[-4000:]
 
-    ready_at = next((m for m, s in lines if "-> armed" in s), math.nan)
+    ready_at = next((m for m, s in lines if "autopilot ready after" in s), math.nan)
     clock = next((s for _, s in lines if "pre-flight: clock offset" in s), "")
     log = _control_log(logs / f"agent-{1}.control.csv")
     fig = _figures(log, cs, start_utc, truth.samples)
@@ -304,7 +304,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     home = cs.homes[SLOT - 1]
     off_pad = float(np.hypot(log["x"][-1] - home[0], log["y"][-1] - home[1]))
     print(
-        f"[{api}] boot to armed {ready_at - t_boot:.1f} s; {clock.split('skyform.agent ')[-1]}\n"
+        f"[{api}] boot to ready {ready_at - t_boot:.1f} s; {clock.split('skyform.agent ')[-1]}\n"
         f"[{api}] {CONTROLLER}: tracking rms {fig['rms']:.3f} m, p95 {fig['p95']:.3f} m,"
         f" max {fig['max']:.3f} m (rms {fig['rms_high']:.3f} m where the plan is above"
         f" {FLOOR_M:g} m);"

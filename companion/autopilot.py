@@ -244,10 +244,12 @@ class Telemetry:
 
     def position_latency(self) -> float | None:
         """Median latency of the recent position samples [s] (sample time to arrival,
-        the autopilot's estimate age excluded); None before TIMESYNC or samples."""
+        the autopilot's estimate age excluded), at least 0: over loopback it is below
+        TIMESYNC's own uncertainty (a few ms), and read −3..−1 ms on ArduCopter's SITL;
+        None before TIMESYNC or samples."""
         if not self.latencies:
             return None
-        return float(sorted(self.latencies)[len(self.latencies) // 2])
+        return max(0.0, float(sorted(self.latencies)[len(self.latencies) // 2]))
 
     def clock_estimate(self) -> ClockEstimate | None:
         """Local UTC minus the autopilot's UTC (see :class:`ClockEstimate`); None before

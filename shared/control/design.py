@@ -38,6 +38,12 @@ from shared.control.gains import Gains
 __all__ = ["AutopilotResponse", "GuidedLimits", "autopilot_gains", "phase_margin", "step1_gain"]
 
 K1_MAX = 2.5  # 1/s, the step-1 gain the rehearsal tunes on an ideal velocity loop
+# m/s³, the velocity-channel observer's disturbance-rate bound through an autopilot: its
+# own velocity PID and position target reject the fast part of a gust; at 3 m/s³ and
+# above the observer → feed-forward → jerk-limited response loop fell, on grid-100 with
+# rtk fixes (velocity held at 20 Hz, 40 ms late) in 6 m/s wind, into a 10 m limit cycle
+# at the acceleration limits for a few drones (at 2: 4.8 cm RMS, none).
+L_VEL_AUTOPILOT = 2.0
 # m/s, white velocity noise per axis of an autopilot's EKF output (the ``ekf`` sensor preset)
 EKF_VEL_NOISE = 0.02
 
@@ -167,4 +173,5 @@ def autopilot_gains(
         jerk_z=r.jerk_z,
         delay_s=delay_s,
         boundary=max(g.boundary, 4.0 * vel_noise_mps),
+        L_vel=min(g.L_vel, L_VEL_AUTOPILOT),
     )

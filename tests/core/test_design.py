@@ -36,6 +36,7 @@ def test_arducopter_stock_parameters_give_its_shaping_lag_and_limits() -> None:
     assert g.tau_v == pytest.approx(0.5)
     assert g.delay_s == 0.04
     assert g.boundary == pytest.approx(0.12)  # four σ of the velocity noise
+    assert g.L_vel == 2.0  # the observer takes the slow part only
 
 
 def test_px4_has_no_shaping_its_lag_is_its_velocity_loop() -> None:

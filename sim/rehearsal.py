@@ -48,6 +48,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shared.admission.kinematics import keyframe_times
+from shared.control.autopilot import LIMIT_PARAMS, raised_for_show
 from shared.control.design import autopilot_gains
 from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import make_controller
@@ -418,7 +419,22 @@ def rehearse(
     spread = (
         rng.uniform(1.0 - cfg.tau_spread, 1.0 + cfg.tau_spread, n) if cfg.tau_spread > 0 else None
     )
-    plant = make_plant(cfg.plant, cs.homes, spread)
+    raised: dict[str, float] = {}
+    if cfg.plant in LIMIT_PARAMS:
+        # The autopilot at stock values, with the limits below the show's raised to them
+        # as `skyform agent --set-limits` raises them before the show (without it the
+        # agent refuses such a show): a stock ArduCopter climbs at 1 m/s² where shows ask
+        # 2.4, and lags a metre behind.
+        lim = show.limits
+        raised = raised_for_show(
+            {},
+            cfg.plant,
+            max_speed_xy=lim.max_speed_xy,
+            max_speed_up=lim.max_speed_up,
+            max_speed_down=lim.max_speed_down,
+            max_accel=lim.max_accel,
+        )
+    plant = make_plant(cfg.plant, cs.homes, spread, params=raised or None)
     dt = 1.0 / cfg.rate
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     est = _estimator(sensors, n, dt)
@@ -603,6 +619,8 @@ def rehearse(
         "downwash": cfg.downwash,
         # the autopilot model flies its identified response, not a spread of lags: None
         "tau_spread": None if isinstance(plant, AutopilotPlant) else cfg.tau_spread,
+        # the autopilot model's limit parameters raised for the show (its own units)
+        "autopilot_params": {k: _round(v, 3) for k, v in raised.items()},
         "seed": cfg.seed,
         "rate_hz": cfg.rate,
         "tracking_error_m": track.summary(),

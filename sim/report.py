@@ -35,6 +35,15 @@ def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{x * 100:.2f} %"
 
 
+def _autopilot(r: dict[str, Any]) -> list[str]:
+    """The line naming the autopilot limits the rehearsal raised, where it raised any."""
+    raised = r.get("autopilot_params") or {}
+    if not raised:
+        return []
+    said = ", ".join(f"{k} {v:g}" for k, v in sorted(raised.items()))
+    return [f"  autopilot        raised to the show's limits (skyform agent --set-limits): {said}"]
+
+
 def _spread(s: float | None) -> str:
     if s is None:  # the autopilot model: one identified response, no spread of lags
         return "actuator spread n/a (the autopilot's identified response)"
@@ -57,6 +66,7 @@ def format_report(r: dict[str, Any]) -> str:
         f"geofence breaches {r['geofence_breaches']}, altitude breaches {r['altitude_breaches']}",
         f"  disturbances     sensor {r['sensor']}, downwash {'on' if r['downwash'] else 'off'}, "
         f"{_spread(r.get('tau_spread'))}",
+        *_autopilot(r),
         f"  sensor           floor {_cm(r.get('sensor_floor_m'))} (fix − truth), estimate "
         f"{_cm(r.get('estimate_error_m'))} (estimate − truth), latency "
         f"{r.get('latency_s', 0.0) * 1000:.0f} ms",

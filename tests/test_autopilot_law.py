@@ -48,3 +48,14 @@ def test_rtk_in_wind_through_arducopter_stays_near_the_sensor_floor() -> None:
     assert rms < 1.5 * floor
     assert rep["separation_violations"] == 0
     assert rep["accel_over"] < 0.01
+
+
+def test_the_rehearsal_raises_the_autopilots_limits_to_the_shows() -> None:
+    """As `skyform agent --set-limits` does: a stock ArduCopter climbs at 1 m/s² where this
+    plan asks 2.3, and at stock values the fleet trailed its plan by 97 cm."""
+    show = parse_show(Path("tests/wire/short-5.json").read_text())
+    rep = rehearse(show, RehearsalConfig(plant="arducopter", record=False)).report
+    assert rep["autopilot_params"]["WPNAV_ACCEL_Z"] == 400.0  # cm/s², the show's 4 m/s²
+    assert "PSC_JERK_XY" not in rep["autopilot_params"]  # a show states no jerk limit
+    assert rep["tracking_error_m"]["rms"] < 0.05  # 2.9 cm measured
+    assert rep["tau_spread"] is None  # the model flies one identified response

@@ -157,3 +157,77 @@ class AutopilotParams:
                 hold_position=False,
             )
         raise ValueError(f"unknown autopilot flavour {flavour!r}: expected 'arducopter' or 'px4'")
+
+
+# The guided/offboard limits a show needs, per flavour: parameter → (what it bounds, its
+# scale to SI). Kinds: "speed_xy", "speed_up", "speed_down" [m/s], "accel_xy",
+# "accel_up", "accel_down" [m/s²] (an "accel_z" bounds both), "jerk_xy", "jerk_z" [m/s³].
+LIMIT_PARAMS: dict[str, dict[str, tuple[str, float]]] = {
+    "arducopter": {
+        "WPNAV_SPEED": ("speed_xy", 0.01),
+        "WPNAV_SPEED_UP": ("speed_up", 0.01),
+        "WPNAV_SPEED_DN": ("speed_down", 0.01),
+        "WPNAV_ACCEL": ("accel_xy", 0.01),
+        "WPNAV_ACCEL_Z": ("accel_z", 0.01),
+        "PSC_JERK_XY": ("jerk_xy", 1.0),
+        "PSC_JERK_Z": ("jerk_z", 1.0),
+    },
+    "px4": {
+        "MPC_XY_VEL_MAX": ("speed_xy", 1.0),
+        "MPC_Z_VEL_MAX_UP": ("speed_up", 1.0),
+        "MPC_Z_VEL_MAX_DN": ("speed_down", 1.0),
+        "MPC_ACC_HOR": ("accel_xy", 1.0),
+        "MPC_ACC_UP_MAX": ("accel_up", 1.0),
+        "MPC_ACC_DOWN_MAX": ("accel_down", 1.0),
+        "MPC_JERK_AUTO": ("jerk_xy", 1.0),
+        "MPC_JERK_MAX": ("jerk_z", 1.0),
+    },
+}
+
+_STOCK = {
+    "arducopter": {
+        "WPNAV_SPEED": 1000.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0,
+        "WPNAV_ACCEL": 250.0, "WPNAV_ACCEL_Z": 100.0, "PSC_JERK_XY": 5.0, "PSC_JERK_Z": 5.0,
+    },
+    "px4": {
+        "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
+        "MPC_ACC_HOR": 3.0, "MPC_ACC_UP_MAX": 4.0, "MPC_ACC_DOWN_MAX": 3.0,
+        "MPC_JERK_AUTO": 4.0, "MPC_JERK_MAX": 8.0,
+    },
+}  # fmt: skip
+
+
+def show_limit(kind: str, max_speed_xy: float, max_speed_up: float, max_speed_down: float,
+               max_accel: float) -> float | None:  # fmt: skip
+    """The show's limit [SI] for a limit kind of :data:`LIMIT_PARAMS` (None: jerk, which a
+    show does not state)."""
+    return {
+        "speed_xy": max_speed_xy,
+        "speed_up": max_speed_up,
+        "speed_down": max_speed_down,
+        "accel_xy": max_accel,
+        "accel_up": max_accel,
+        "accel_down": max_accel,
+        "accel_z": max_accel,
+    }.get(kind)
+
+
+def raised_for_show(
+    params: Mapping[str, float],
+    flavour: str,
+    *,
+    max_speed_xy: float,
+    max_speed_up: float,
+    max_speed_down: float,
+    max_accel: float,
+) -> dict[str, float]:
+    """The limit parameters (the autopilot's own units) that fall below the show's limits,
+    each raised to the show's: what ``skyform agent --set-limits`` sets before a show.
+    ``params`` are the autopilot's values (absent: its stock ones)."""
+    out: dict[str, float] = {}
+    for name, (kind, scale) in LIMIT_PARAMS[flavour].items():
+        need = show_limit(kind, max_speed_xy, max_speed_up, max_speed_down, max_accel)
+        have = float(params.get(name, _STOCK[flavour][name]))
+        if need is not None and have * scale < need - 1e-9:
+            out[name] = need / scale
+    return out

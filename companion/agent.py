@@ -38,7 +38,8 @@ from companion.lifecycle import Event, Lifecycle, Phase
 from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
-from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES
+from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES, AutopilotParams
+from shared.control.design import autopilot_gains
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import Command, FleetState, Reference
@@ -121,6 +122,11 @@ class AgentConfig:
     # estimator using GNSS, a position, battery, UTC) before the pre-flight names what is
     # missing [s]: ArduCopter's EKF takes ~40 s after boot to use GNSS.
     connect_timeout_s: float = 120.0
+    # Design the law for the autopilot flown (shared.control.design) from the parameters
+    # read at pre-flight: its shaping lag and limits, its own loop closing step 2. On by
+    # default on the command line; the wire rehearsal's SITL flies a first-order velocity
+    # loop, which the default gains are tuned for.
+    design_law: bool = False
     # The autopilot's guided/offboard limits against the show's (see Agent.check_limits):
     # "warn" logs a gap, "check" also refuses a show whose plan needs more than the
     # autopilot allows, "set" raises every limit below the show's to it (restored after).
@@ -699,6 +705,7 @@ class Agent:
             return
         self.life.fire(Event.PREFLIGHT_OK, now(), "checks passed")
         self._log_clock("pre-flight")
+        self._design_law()
         armed = await self.fc.arm()
         if not still(Phase.PREFLIGHT):
             if armed:
@@ -823,6 +830,30 @@ class Agent:
         return "clock: no SYSTEM_TIME yet"
 
     # ---- the autopilot's limits --------------------------------------------------------
+
+    def _design_law(self) -> None:
+        """Rebuild this drone's law for the autopilot flown (``design_law``): gains from
+        the parameter set read at pre-flight and the measured position latency
+        (shared.control.design). An autopilot that answered no parameter is flown at its
+        flavour's stock values; the show's own gain overrides still win."""
+        show = self.show
+        kind = {Flavour.ARDUPILOT: "arducopter", Flavour.PX4: "px4"}.get(self.fc.flavour)  # type: ignore[arg-type]
+        if not self.cfg.design_law or show is None or kind is None:
+            return
+        if self.cfg.controller not in ("smdo-dsc", "dsc"):
+            return  # the baselines have no gains to design
+        params = AutopilotParams.from_params(self.autopilot_params, kind)
+        latency = self.fc.telemetry.position_latency() or 0.0
+        gains = autopilot_gains(
+            params, delay_s=latency, control_period_s=1.0 / self.cfg.rate
+        ).with_overrides(show.cs.show.controller)
+        show.controller = make_controller(self.cfg.controller, 1, gains, show.limits)
+        log.info(
+            "law designed for %s: k1 %.2f /s, lag %.2f s (z %.2f), accel %.2f/%.2f m/s², "
+            "jerk %.1f/%.1f m/s³, latency %.0f ms",
+            kind, gains.k1, gains.tau_v, gains.tau_gamma, gains.accel_xy, gains.accel_z,
+            gains.jerk_xy, gains.jerk_z, latency * 1000,
+        )  # fmt: skip
 
     def show_needs(self) -> dict[str, tuple[float, float]]:
         """Per limit kind (see ``autopilot_limits``): (what this slot's plan itself

@@ -79,6 +79,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default="smdo-dsc",
         help="formation law (position: the plan streamed to the autopilot's position control)",
     )
+    p.add_argument(
+        "--gains",
+        choices=("autopilot", "ideal"),
+        default="autopilot",
+        help="autopilot: the law designed from the autopilot's parameters read at pre-flight; "
+        "ideal: the gains tuned on a first-order velocity loop",
+    )
     p.add_argument("--log-dir", type=Path, default=None)
     p.add_argument("--gcs-lost", choices=("continue", "hold", "land"), default="continue")
     p.add_argument(
@@ -159,6 +166,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         home_tolerance_m=args.home_tolerance, late_start_s=args.late_start,
         exit_when_landed=args.mqtt is None, connect_timeout_s=args.ready_timeout,
         autopilot_limits="set" if args.set_limits else "check", controller=args.controller,
+        design_law=args.gains == "autopilot",
     )  # fmt: skip
     if args.mqtt:
         try:

@@ -72,6 +72,8 @@ class GuidedLimits(Protocol):
     def tau_z(self) -> float: ...
     @property
     def shape_setpoint(self) -> bool: ...
+    @property
+    def accz_i(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,12 @@ class AutopilotResponse:
         else:
             lag_xy, lag_z = 1.0 / p.vel_p_xy, 1.0 / p.vel_p_z
             jerk_xy = jerk_z = math.inf
+        # ArduCopter's throttle closes its own acceleration loop (PSC_ACCZ_P/I): about
+        # half a vertical demand arrives at once, the rest through the integrator, over
+        # ~1/PSC_ACCZ_I (identified: 0.57 at once, the rest over ~0.9 s at I = 1).
+        residual_z = p.tau_z + (0.5 / p.accz_i if p.accz_i > 0 else 0.0)
         return AutopilotResponse(
-            lag_xy, lag_z, p.accel_xy, accel_z, jerk_xy, jerk_z, p.tau_xy, p.tau_z
+            lag_xy, lag_z, p.accel_xy, accel_z, jerk_xy, jerk_z, p.tau_xy, residual_z
         )
 
 

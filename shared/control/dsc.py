@@ -398,7 +398,9 @@ class FormationController:
             # The autopilot adds ``acc`` itself: the setpoint carries the feedback alone,
             # V + T·diag(τ)·Tᵀ·k2 (ū − V), which is ū when k2 = 1/τ; with k2 = 0 it is ū
             # itself, the autopilot's own velocity loop closing step 2 (see Gains.k2).
-            _limit_rate(acc, min(g.accel_xy, self.lim.max_accel), g.accel_z)
+            _limit_rate(
+                acc, min(g.accel_xy, self.lim.max_accel), min(g.accel_z, self.lim.max_accel)
+            )
             if g.k2 <= 0.0:
                 vel_c = u_bar.copy(order="F")
             else:

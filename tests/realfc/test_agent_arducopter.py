@@ -47,7 +47,7 @@ pytestmark = [
 ]
 
 REPO = Path(__file__).resolve().parents[2]
-SHOW = REPO / "tests" / "wire" / "short-5.json"
+SHOW = Path(os.environ.get("SKYFORM_REALFC_SHOW", REPO / "tests" / "wire" / "short-5.json"))
 SLOT = 1
 INSTANCES = range(0, 6)  # this file's share of the real SITL instances
 START_IN_S = 75.0  # EKF convergence (~40 s) + arm + take-off, with a margin
@@ -237,7 +237,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     if reason is not None:
         print(f"skipped: {reason}")
         pytest.skip(reason)
-    text = SHOW.read_text()
+    text = await asyncio.to_thread(SHOW.read_text)
     cs = compile_show(parse_show(text))
     lat, lon, alt = _pad(cs, SLOT)
     sitl = _start_on_the_second(tmp_path / "sitl", f"{lat:.8f},{lon:.8f},{alt:.2f},0")

@@ -352,3 +352,25 @@ async def test_the_law_design_parameters_are_read_with_the_limits() -> None:
     assert agent.autopilot_params["PSC_VELXY_P"] == 2.0
     assert agent.autopilot_params["ANGLE_MAX"] == 3000.0
     assert "PSC_VELXY_P" not in agent.autopilot_limits
+
+
+async def test_the_law_is_designed_from_the_parameters_read() -> None:
+    """After the pre-flight (limits raised for the show), the law is rebuilt for the
+    autopilot: its shaping lag (A/J) and limits, its own loop closing step 2, k1 for the
+    phase margin; ``design_law`` off keeps the gains tuned on a first-order loop."""
+    fake = ParamAutopilot(STOCK | {"PSC_ACCZ_I": 1.0})
+    agent, _ = await _agent(fake, autopilot_limits="set", design_law=True)
+    await agent.check_limits()
+    agent._design_law()
+    assert agent.show is not None
+    g = agent.show.controller.g  # type: ignore[attr-defined]
+    assert g.k2 == 0.0
+    assert g.feedforward
+    assert g.accel_xy == pytest.approx(4.0)  # WPNAV_ACCEL raised to the show's 4 m/s²
+    assert g.tau_v == pytest.approx(0.8)  # 4 m/s² over PSC_JERK_XY 5 m/s³
+    assert g.k1 == pytest.approx(1.23, abs=0.01)
+    plain, _ = await _agent(ParamAutopilot(STOCK), autopilot_limits="set")
+    await plain.check_limits()
+    plain._design_law()
+    assert plain.show is not None
+    assert plain.show.controller.g.k2 == 6.0  # type: ignore[attr-defined]

@@ -268,7 +268,8 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
                 async for raw in agent.stdout:
                     lines.append((time.monotonic(), raw.decode(errors="replace").rstrip()))
 
-            await asyncio.wait_for(asyncio.gather(read(), agent.wait()), 200)
+            # boot, EKF (~40 s), take-off and landing around the show itself
+            await asyncio.wait_for(asyncio.gather(read(), agent.wait()), 150 + cs.duration)
             text_out = "\n".join(s for _, s in lines)
     finally:
         if agent is not None and agent.returncode is None:

@@ -8,10 +8,12 @@ the slot, a start time and ``--set-limits`` (stock ArduCopter's guided limits ar
 show's). The agent must connect, wait for the autopilot's position, pass its pre-flight,
 arm, take off, fly, land on its pad and disarm, exit 0, and restore the limits it set.
 
-Printed, not asserted (the control law is being redesigned; thresholds come later): the
-time from boot to ready, the clock offset and its uncertainty, tracking RMS against the
-plan (from the agent's control log), the share of ticks at a command limit, and how well
-the agent's position agrees with the simulator's truth (SIMSTATE, read on SERIAL1).
+Asserted with margins, and printed: tracking RMS against the plan where it is above the
+take-off floor (from the agent's control log), the share of ticks at a speed limit, the
+touchdown on the pad. Printed only: the time from boot to ready, the clock offset and its
+uncertainty, and how well the agent's position agrees with the simulator's truth (SIMSTATE,
+read on SERIAL1). ``SKYFORM_REALFC_SHOW`` and ``SKYFORM_REALFC_CONTROLLER`` fly another show
+or the ``position`` baseline.
 """
 
 from __future__ import annotations
@@ -319,3 +321,11 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     )
     for s in (s for _, s in lines if "waiting for the autopilot" in s or "ready after" in s):
         print(f"[{api}] {s}")
+    assert off_pad < 0.5  # landed on its pad (2-3 cm measured)
+    if CONTROLLER == "smdo-dsc":
+        # The law designed for the autopilot read at pre-flight: short-5 9.8 cm where the
+        # plan is above the take-off floor (the default show's slot 1: 2.9 cm), no tick
+        # at a speed limit; the gains tuned on a first-order loop cycled at 13 m here.
+        assert "law designed for arducopter" in text_out, text_out[-4000:]
+        assert fig["rms_high"] < 0.2
+        assert fig["at_speed_limit"] < 0.02

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from shared.control.design import AutopilotResponse, autopilot_gains, phase_margin, step1_gain
 from shared.control.autopilot import AutopilotParams
+from shared.control.design import AutopilotResponse, autopilot_gains, phase_margin, step1_gain
 
 
 def test_the_margin_of_a_pure_integrator_is_ninety_degrees() -> None:

@@ -12,8 +12,8 @@ Asserted with margins, and printed: tracking RMS against the plan where it is ab
 take-off floor (from the agent's control log), the share of ticks at a speed limit, the
 touchdown on the pad. Printed only: the time from boot to ready, the clock offset and its
 uncertainty, and how well the agent's position agrees with the simulator's truth (SIMSTATE,
-read on SERIAL1). ``SKYFORM_REALFC_SHOW`` and ``SKYFORM_REALFC_CONTROLLER`` fly another show
-or the ``position`` baseline.
+read on SERIAL1). ``SKYFORM_REALFC_SHOW``, ``SKYFORM_REALFC_CONTROLLER`` and
+``SKYFORM_REALFC_GAINS`` fly another show, the ``position`` baseline, or the ``ideal`` gains.
 """
 
 from __future__ import annotations
@@ -57,6 +57,8 @@ ENV = {**os.environ, "MAVLINK20": "1"}
 SHARED_BINARY = Path("/work/shared/ardupilot/arducopter")
 # The law flown (a manual comparison: SKYFORM_REALFC_CONTROLLER=position flies the baseline).
 CONTROLLER = os.environ.get("SKYFORM_REALFC_CONTROLLER", "smdo-dsc")
+# "ideal": the gains tuned on a first-order velocity loop, to measure what the design buys
+GAINS = os.environ.get("SKYFORM_REALFC_GAINS", "autopilot")
 # Above this the agent's reference is the plan itself: its airborne floor (1.5 m) joins
 # the plan within v²/(2·3 m/s²) of it, at most 1.5 m, and short-5 crosses 2.5 m at < 2 m/s.
 FLOOR_M = 2.5
@@ -256,7 +258,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
                 "--show", str(SHOW), "--slot", str(SLOT),
                 "--start-at", _iso(start_utc),
                 "--bind", "127.0.0.1:0", "--log-dir", str(logs), "--set-limits",
-                "--controller", CONTROLLER,
+                "--controller", CONTROLLER, "--gains", GAINS,
             ]  # fmt: skip
             agent = await asyncio.create_subprocess_exec(
                 *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV
@@ -322,7 +324,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
     for s in (s for _, s in lines if "waiting for the autopilot" in s or "ready after" in s):
         print(f"[{api}] {s}")
     assert off_pad < 0.5  # landed on its pad (2-3 cm measured)
-    if CONTROLLER == "smdo-dsc":
+    if CONTROLLER == "smdo-dsc" and GAINS == "autopilot":
         # The law designed for the autopilot read at pre-flight: short-5 9.8 cm where the
         # plan is above the take-off floor (the default show's slot 1: 2.9 cm), no tick
         # at a speed limit; the gains tuned on a first-order loop cycled at 13 m here.

@@ -31,6 +31,10 @@ def _cm(x: float | None) -> str:
     return "n/a" if x is None else f"{x * 100:.2f} cm"
 
 
+def _ms(x: float | None) -> str:
+    return "n/a" if x is None else f"{x * 1000:.0f} ms"
+
+
 def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{x * 100:.2f} %"
 
@@ -69,7 +73,7 @@ def format_report(r: dict[str, Any]) -> str:
         *_autopilot(r),
         f"  sensor           floor {_cm(r.get('sensor_floor_m'))} (fix − truth), estimate "
         f"{_cm(r.get('estimate_error_m'))} (estimate − truth), latency "
-        f"{r.get('latency_s', 0.0) * 1000:.0f} ms",
+        f"{_ms(r.get('latency_s'))}",
         f"  command          {_pct(r.get('ticks_at_limit'))} of ticks at a speed limit, "
         f"{_pct(r.get('accel_over'))} of steps over max_accel·dt",
         f"  wall time        {r['wall_s']:.2f} s ({r['realtime_factor']}× real time)",

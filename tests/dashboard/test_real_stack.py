@@ -119,6 +119,9 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
                     str(peers),
                     "--log-dir",
                     str(tmp_path / "logs"),
+                    # The SITL's PX4 sinks at 1.5 m/s (MPC_Z_VEL_MAX_DN), short-5 at 1.9: as
+                    # an operator would, let the agent raise its limits for the show.
+                    "--set-limits",
                     stdout=asyncio.subprocess.DEVNULL,
                     stderr=asyncio.subprocess.DEVNULL,
                     env=ENV,

@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from shared.control.autopilot import LIMIT_PARAMS as SHARED_LIMIT_PARAMS
 from shared.errors import ConfigError
 from shared.geodesy import GeoOrigin, local_to_geodetic
 
@@ -54,29 +55,10 @@ class Flavour(enum.StrEnum):
 GNSS_CLOCK_LAG_S: dict[Flavour | None, float] = {Flavour.ARDUPILOT: 0.25, Flavour.PX4: 0.0}
 
 # The guided/offboard limits the pre-flight reads, per flavour: parameter → (what it
-# bounds, its scale to SI). Kinds: "speed_xy", "speed_up", "speed_down" [m/s],
-# "accel_xy", "accel_up", "accel_down" [m/s²] (an "accel_z" bounds both), "jerk_xy",
-# "jerk_z" [m/s³]. ArduCopter keeps speeds in cm/s and accelerations in cm/s².
+# bounds, its scale to SI), shared.control.autopilot.LIMIT_PARAMS by this link's flavour.
 LIMIT_PARAMS: dict[Flavour, dict[str, tuple[str, float]]] = {
-    Flavour.ARDUPILOT: {
-        "WPNAV_SPEED": ("speed_xy", 0.01),
-        "WPNAV_SPEED_UP": ("speed_up", 0.01),
-        "WPNAV_SPEED_DN": ("speed_down", 0.01),
-        "WPNAV_ACCEL": ("accel_xy", 0.01),
-        "WPNAV_ACCEL_Z": ("accel_z", 0.01),
-        "PSC_JERK_XY": ("jerk_xy", 1.0),
-        "PSC_JERK_Z": ("jerk_z", 1.0),
-    },
-    Flavour.PX4: {
-        "MPC_XY_VEL_MAX": ("speed_xy", 1.0),
-        "MPC_Z_VEL_MAX_UP": ("speed_up", 1.0),
-        "MPC_Z_VEL_MAX_DN": ("speed_down", 1.0),
-        "MPC_ACC_HOR": ("accel_xy", 1.0),
-        "MPC_ACC_UP_MAX": ("accel_up", 1.0),
-        "MPC_ACC_DOWN_MAX": ("accel_down", 1.0),
-        "MPC_JERK_AUTO": ("jerk_xy", 1.0),
-        "MPC_JERK_MAX": ("jerk_z", 1.0),
-    },
+    Flavour.ARDUPILOT: SHARED_LIMIT_PARAMS["arducopter"],
+    Flavour.PX4: SHARED_LIMIT_PARAMS["px4"],
 }
 
 

@@ -122,6 +122,10 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
                     # The SITL's PX4 sinks at 1.5 m/s (MPC_Z_VEL_MAX_DN), short-5 at 1.9: as
                     # an operator would, let the agent raise its limits for the show.
                     "--set-limits",
+                    # skyform sim's vehicles fly a first-order velocity loop, which the
+                    # ideal-loop gains are tuned for (the designed ones suit a real autopilot)
+                    "--gains",
+                    "ideal",
                     stdout=asyncio.subprocess.DEVNULL,
                     stderr=asyncio.subprocess.DEVNULL,
                     env=ENV,

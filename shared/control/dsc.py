@@ -20,6 +20,12 @@ Departures from the paper, and why (see README, "Control core"):
   (v_c, γ_c, χ_c) at the end.
 * Commands are saturated (speed, climb, descent, turn rate) and the filter
   state is fed the saturated u_d, so nothing winds up.
+* Step 1's derivative dū/dt is analytic (:func:`desired_accel`, the measured velocity
+  standing for ẋ), the filter's only where u_d is clipped or rate-limited; and the law's
+  acceleration −k2 S2 + dū/dt − ω̂_V goes to the autopilot as a feed-forward
+  (``Gains.feedforward``; ``k2 = 0`` leaves step 2 to the autopilot's own loop), the
+  observer's model saturating and jerk-limiting as the autopilot does. Gains for a real
+  autopilot come from :mod:`shared.control.design` (docs/control.md).
 * Measurement delay: ω̂_V enters step 2 through a first-order lag τ_w (four
   control periods), the observer is linear inside its boundary layer (smdo.py),
   and its model rate can use the command issued ``delay_s`` ago
@@ -102,8 +108,8 @@ def desired_accel(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: fl
     The neighbours' acceleration errors ẍ_j − r̈_j are not measured and taken as zero
     (each neighbour's own law drives them to zero), and the position-channel estimate
     ω̂_p is taken as constant over a step (its rate is bounded by L_pos). Position noise
-    never enters: differentiating −k1·x_meas through a filter of τ_f multiplied it by
-    about k1·τ_v/τ_f (≈ 15) into the command.
+    never enters: differentiating −k1·x_meas through the filter of τ_f multiplied it by
+    about k1·τ_v/τ_f ≈ 17 into the command (26 measured, tests/core/test_noise_gain.py).
     """
     _, sum_vel = nb.offset_sums()
     out: F64 = np.asfortranarray(sum_vel / pin_denominator(nb.weight, nb.pin)[:, None])

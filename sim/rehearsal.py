@@ -3,8 +3,8 @@
 The same controller objects the agent runs (``shared.control``) close the loop
 around a vectorised plant (``sim.plant``) with a zero-order hold at the control
 rate and a finer RK4 inner step. Between plant and controller sit the sensor
-and link model (:mod:`sim.sensors`) and, unless the sensor is perfect, the position
-estimator the agent runs (:mod:`shared.control.estimator`: velocity propagation, each
+and link model (:mod:`sim.sensors`) and, unless the sensor is perfect, a position
+estimator (:mod:`shared.control.estimator`: velocity propagation, each
 fix fused at its own sample time): every controller and every neighbour sum is fed
 its estimate, never the raw fix, so that controllers are compared on the same
 information; the controller's delay model (``Gains.delay_s``) is given the latency of

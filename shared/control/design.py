@@ -172,6 +172,10 @@ def autopilot_gains(
         feedforward=True,
         tau_v=r.lag_xy,
         tau_chi=r.lag_xy,
+        # The vertical lag is taken as the horizontal one, not its own A/J (0.2 s stock):
+        # ArduCopter's throttle loop adds a lag of its own (residual_z), and with 0.2 s
+        # the observer's model ran ahead of the vertical response (default show through
+        # the model, 6 m/s wind: 14.7 cm against 6.6 cm).
         tau_gamma=r.lag_xy,
         accel_xy=r.accel_xy,
         accel_z=r.accel_z,

@@ -1437,11 +1437,10 @@ class Agent:
             px, py, pz = float(pos[0, 0]) - h[0], float(pos[0, 1]) - h[1], float(pos[0, 2]) - h[2]
             if math.isfinite(px) and math.isfinite(py) and math.isfinite(pz):
                 p_ned = axes.to_ned((px, py, pz))
-        send = getattr(self.fc, "send_setpoint", None)
-        if send is None or (a_ned is None and p_ned is None):
+        if a_ned is None and p_ned is None:
             self.fc.send_velocity(vel, 0.0)
             return
-        send(vel, 0.0, a_ned, p_ned)
+        self.fc.send_setpoint(vel, 0.0, a_ned, p_ned)
 
     # ---- status ------------------------------------------------------------------------
 

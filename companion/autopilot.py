@@ -354,6 +354,14 @@ class Autopilot(Protocol):
 
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None: ...
 
+    def send_setpoint(
+        self,
+        vel_ned: tuple[float, float, float],
+        yaw: float,
+        accel_ned: tuple[float, float, float] | None = None,
+        pos_ned: tuple[float, float, float] | None = None,
+    ) -> None: ...
+
     async def hold(self) -> bool: ...
 
     async def land(self) -> bool: ...

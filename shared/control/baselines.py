@@ -23,8 +23,9 @@ from shared.frames import F64, polar_from_velocity
 __all__ = ["PDController", "PositionController"]
 
 
-class PDController:
-    """V_sp = ṙ_i + kp (r_i − x_i), clipped to the limits."""
+class _PlanFollower:
+    """A baseline without observer: it follows each drone's own plan, course held by
+    :func:`to_command` from the last command's."""
 
     def __init__(self, n: int, gains: Gains, limits: CommandLimits) -> None:
         self.n = n
@@ -38,6 +39,10 @@ class PDController:
 
     def reset(self, state: FleetState) -> None:
         self.chi_cmd = polar_from_velocity(state.own_vel)[2]
+
+
+class PDController(_PlanFollower):
+    """V_sp = ṙ_i + kp (r_i − x_i), clipped to the limits."""
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         vel_c = ref.pos - state.pos
@@ -54,21 +59,8 @@ class PDController:
         return cmd
 
 
-class PositionController:
+class PositionController(_PlanFollower):
     """Position target r_i, velocity ṙ_i and acceleration r̈_i of the plan, as they are."""
-
-    def __init__(self, n: int, gains: Gains, limits: CommandLimits) -> None:
-        self.n = n
-        self.g = gains
-        self.lim = limits
-        self.chi_cmd = np.zeros(n)
-
-    @property
-    def estimates(self) -> F64:
-        return np.zeros((self.n, 0))
-
-    def reset(self, state: FleetState) -> None:
-        self.chi_cmd = polar_from_velocity(state.own_vel)[2]
 
     def step(self, state: FleetState, ref: Reference, nb: NeighbourInputs, dt: float) -> Command:
         vel_c = clip_velocity(ref.vel, self.lim)

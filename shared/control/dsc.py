@@ -364,7 +364,7 @@ class FormationController:
             u_d -= est[:, :3]
         unclipped = u_d.copy(order="F")
         clip_velocity(u_d, self.lim, out=u_d)
-        clipped_u = u_d.copy(order="F")
+        clipped = np.any(unclipped != u_d, axis=1)
         # dū/dt, analytically where u_d is not clipped (desired_accel: it differentiates
         # the measured position through the measured velocity, never the noisy position
         # itself); where it is, the filter's own derivative (a clipped u_d is not smooth).
@@ -381,7 +381,7 @@ class FormationController:
             # the filter's derivative (u_d − ū)/τ_f after the update, rate·(u_d − ū) before
             du = np.multiply(step, kc.rate / kc.a, order="F")
         else:
-            filt = np.any(unclipped != clipped_u, axis=1)
+            filt = clipped
             if limited is not None:
                 filt |= limited
             if np.count_nonzero(filt):

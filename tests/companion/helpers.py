@@ -149,6 +149,15 @@ class FakeAutopilot:
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
         self.setpoints.append(vel_ned)
 
+    def send_setpoint(
+        self,
+        vel_ned: tuple[float, float, float],
+        yaw: float,
+        accel_ned: tuple[float, float, float] | None = None,
+        pos_ned: tuple[float, float, float] | None = None,
+    ) -> None:
+        self.setpoints.append(vel_ned)
+
     async def hold(self) -> bool:
         return await self._call("hold")
 

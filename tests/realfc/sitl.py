@@ -82,6 +82,7 @@ __all__ = [
 ]
 
 REPO = Path(__file__).resolve().parents[2]
+WORKSPACE_BINARY = Path("/work/shared/ardupilot/arducopter")
 DEFAULT_BINARY = REPO.parent / "shared" / "ardupilot" / "arducopter"
 # shows/default.json's origin (slot 1's pad): lat, lon, alt AMSL (m), heading (deg).
 DEFAULT_HOME = "47.39767751,8.54555032,488.00,0"
@@ -90,9 +91,11 @@ DEFAULT_HOME = "47.39767751,8.54555032,488.00,0"
 def arducopter_binary() -> Path | None:
     """The ArduCopter SITL binary, or None when it is absent or not executable."""
     env = os.environ.get("SKYFORM_ARDUCOPTER")
-    path = Path(env) if env else DEFAULT_BINARY
-    if path.is_file() and os.access(path, os.X_OK):
-        return path
+    # Beside the checkout, or where this workplace keeps it for a clone made elsewhere
+    # (CI clones the repository outside the workspace).
+    for path in [Path(env)] if env else [DEFAULT_BINARY, WORKSPACE_BINARY]:
+        if path.is_file() and os.access(path, os.X_OK):
+            return path
     return None
 
 

@@ -176,6 +176,35 @@ def _morph_clearance(a: F64, b: F64) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", closest, closest).min(initial=math.inf)))
 
 
+def _widen(grid: F64, ring: F64, arrow: F64) -> tuple[F64, F64]:
+    """``ring`` and ``arrow`` (N, 3) reassigned, two slots swapped at a time, while a
+    swap widens the closest approach of the loop grid → ring → arrow → grid.
+
+    The squared-distance matching minimises travel, not near passes: on the 10-drone
+    demo two drones passed 1.03 m apart against a 1.0 m limit, a margin no flown show
+    keeps (each drone's RTK fix wanders ~2 cm, its tracking a few cm more); the swaps
+    give 1.78 m. O(N²) clearance evaluations per pass, for the demo's up-to-20 drones.
+    """
+
+    def worst(r: F64, a: F64) -> float:
+        return min(_morph_clearance(grid, r), _morph_clearance(r, a), _morph_clearance(a, grid))
+
+    best = worst(ring, arrow)
+    pairs = list(zip(*np.triu_indices(len(grid), 1), strict=True))
+    improved = True
+    while improved:
+        improved = False
+        for which in (0, 1):
+            for i, j in pairs:
+                r, a = ring.copy(), arrow.copy()
+                shape = r if which == 0 else a
+                shape[[i, j]] = shape[[j, i]]
+                w = worst(r, a)
+                if w > best + 1e-9:
+                    ring, arrow, best, improved = r, a, w, True
+    return ring, arrow
+
+
 def _colors_hsv(n: int, hue0: float, spread: float, v: float = 1.0) -> list[list[int]]:
     h = (hue0 + spread * np.arange(n) / max(n, 1)) % 1.0
     i = np.floor(h * 6).astype(int) % 6
@@ -239,6 +268,7 @@ def _demo(n: int) -> dict[str, Any]:
     if n <= _DEMO_LINE_MAX:
         ring = _match(grid, _ring(n, max(4.0, 1.2 * spacing * n / (2 * math.pi))))
         arrow = _match(ring, _arrow(n, spacing, _DEMO_LINE_MAX))
+        ring, arrow = _widen(grid, ring, arrow)
         # Each drone home to its own spot where that way crosses nobody (2, 3, 5, 6, 9, 10,
         # 11, 14, 19 drones: the example show's 10 among them); else the matched way home,
         # as beyond 20 (at 4 drones two of them met head-on, from 12 the chevron's ends

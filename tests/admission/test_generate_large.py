@@ -14,6 +14,7 @@ from scipy.optimize import linear_sum_assignment
 import sim.generate as generate_mod
 from shared.admission import admit
 from shared.show import parse_show
+from shared.show.evaluate import compile_show
 from sim.generate import (
     _SLAB,
     KINDS,
@@ -102,3 +103,17 @@ def test_morph_clearance_is_the_sampled_minimum() -> None:
     d[:, np.arange(9), np.arange(9)] = np.inf
     assert _morph_clearance(a, b) == pytest.approx(float(d.min()), abs=1e-3)
     assert _morph_clearance(a, a) == pytest.approx(float(d[0].min()))
+
+
+@pytest.mark.parametrize("n", [4, 10, 12])
+def test_line_demo_keeps_a_flying_margin_over_its_separation(n: int) -> None:
+    """The demo's slots are assigned for clearance, not travel alone: the example show's
+    squared-distance matching passed two drones 1.03 m apart under its 1.0 m limit, which
+    RTK-grade fixes alone (2 cm wander per drone) break in flight."""
+    show = parse_show(generate("demo", n))
+    cs = compile_show(show)
+    ts = np.arange(0.0, cs.duration, 0.05)
+    pos = cs.sample(ts).pos
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    assert float(d.min()) >= 1.3 * show.limits.min_separation

@@ -849,9 +849,10 @@ class Agent:
         ).with_overrides(show.cs.show.controller)
         show.controller = make_controller(self.cfg.controller, 1, gains, show.limits)
         log.info(
-            "law designed for %s: k1 %.2f /s, lag %.2f s (z %.2f), accel %.2f/%.2f m/s², "
-            "jerk %.1f/%.1f m/s³, latency %.0f ms",
-            kind, gains.k1, gains.tau_v, gains.tau_gamma, gains.accel_xy, gains.accel_z,
+            "law designed for %s: k1 %.2f /s (z %.2f), lag %.2f s (z %.2f), "
+            "accel %.2f/%.2f m/s², jerk %.1f/%.1f m/s³, latency %.0f ms",
+            kind, gains.k1, gains.k1 if gains.k1_z is None else gains.k1_z, gains.tau_v,
+            gains.tau_gamma, gains.accel_xy, gains.accel_z,
             gains.jerk_xy, gains.jerk_z, latency * 1000,
         )  # fmt: skip
 

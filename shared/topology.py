@@ -121,7 +121,7 @@ class FleetNeighbourInputs(NeighbourInputs):
         f: F64 = m @ (vel - ref_vel)
         return e, f
 
-    def consensus_term(self, k1: float) -> F64:
+    def consensus_term(self, k1: float | F64) -> F64:
         pos, vel, ref_pos, ref_vel = self.__dict__["_src"]
         q = pos - ref_pos
         q *= k1

@@ -449,7 +449,7 @@ def rehearse(
         # designs it from the parameters it reads; the show's overrides still win.
         designed = autopilot_gains(
             plant.params,
-            delay_s=delay_s,
+            delay_s=0.0,  # the estimate's position is current at the loop time
             control_period_s=dt,
             vel_noise_mps=sensors.spec.vel_white if est is not None else 0.0,
         )

@@ -10,13 +10,18 @@ the setpoint plus the feed-forward directly (docs/autopilot-response.md).
 Design of step 1 (position error → ū, gain k1). With the feed-forward, the autopilot's
 velocity follows ū up to a residual first-order lag τ_r — the airframe's attitude and
 thrust response, plus half a control period of zero-order hold — and a measurement delay T
-(telemetry latency). The loop from the position error to the position is then
+(the latency of the position the law is given: the telemetry's, or none where an
+estimator carries the position to the loop time with the measured velocity; its
+extrapolation, x̂ = x(t−T) + ẋ(t−T)·T, has the phase atan(ωT) − ωT, under 0.1° at
+crossover for T = 65 ms). The loop from the position error to the position is then
 
     L(s) = k1 · e^{−sT} / (s (τ_r s + 1)),
 
 whose phase margin at the crossover ω_c (|L(jω_c)| = 1) is
 ``90° − atan(ω_c τ_r) − ω_c T``. :func:`step1_gain` picks the largest k1 (capped at the
-rehearsal-tuned 2.5 1/s) whose margin is at least the one asked (60° by default). The
+rehearsal-tuned 2.5 1/s) whose margin is at least the one asked (60° by default), per
+axis: horizontally τ_r is the attitude response, vertically the throttle loop's
+(``Gains.k1_z``; ArduCopter's is about five times slower). The
 lag the setpoint itself meets in the autopilot, A/J, does not enter: the feed-forward
 carries it, and the velocity-channel observer's model holds it (``Gains.tau_v`` /
 ``tau_gamma`` are that lag, ``accel_xy`` / ``accel_z`` the limits at which the model
@@ -35,7 +40,14 @@ from typing import Protocol
 
 from shared.control.gains import Gains
 
-__all__ = ["AutopilotResponse", "GuidedLimits", "autopilot_gains", "phase_margin", "step1_gain"]
+__all__ = [
+    "FF_NOISE_MAX",
+    "AutopilotResponse",
+    "GuidedLimits",
+    "autopilot_gains",
+    "phase_margin",
+    "step1_gain",
+]
 
 K1_MAX = 2.5  # 1/s, the step-1 gain the rehearsal tunes on an ideal velocity loop
 # m/s³, the velocity-channel observer's disturbance-rate bound through an autopilot: its
@@ -44,6 +56,12 @@ K1_MAX = 2.5  # 1/s, the step-1 gain the rehearsal tunes on an ideal velocity lo
 # rtk fixes (velocity held at 20 Hz, 40 ms late) in 6 m/s wind, into a 10 m limit cycle
 # at the acceleration limits for a few drones (at 2: 4.8 cm RMS, none).
 L_VEL_AUTOPILOT = 2.0
+# m/s², the white acceleration k1·σ_v that step 1's analytic derivative, −k1·(V − ṙ),
+# may put into the feed-forward from the measured velocity's noise σ_v: k1 is capped at
+# this over σ_v. Through the jerk-limited autopilot the law held the sensor's floor with
+# gps velocities (10 cm/s) up to k1 2.0 and diverged above (2.25: 3.5 m RMS, 2.5: 4.5 m;
+# default show, 6 m/s wind); 0.15 keeps a third of that margin.
+FF_NOISE_MAX = 0.15
 # m/s, white velocity noise per axis of an autopilot's EKF output (the ``ekf`` sensor preset)
 EKF_VEL_NOISE = 0.02
 
@@ -152,22 +170,29 @@ def autopilot_gains(
 ) -> Gains:
     """Gains for the law flying through ``autopilot``'s guided velocity control.
 
-    ``delay_s``: the measurement's latency (s; the observer's delay model too);
+    ``delay_s``: the latency (s) of the position the law is given, the step-1 loop's
+    delay: the telemetry's where the law takes the autopilot's position as it comes, 0
+    where an estimator carries it to the loop time (:mod:`shared.control.estimator`);
     ``control_period_s``: the law's period (half of it is hold delay); ``vel_noise_mps``:
     the measured velocity's white noise σ per axis (m/s): the observer's boundary layer is
     at least four of it, so that noise alone stays inside the layer, where the correction
     is linear (a super-twisting step driven by noise beyond the layer rang the observer →
-    feed-forward → jerk-limited autopilot loop: 9 cm RMS, 0.7 m peaks, with 3 cm/s noise);
+    feed-forward → jerk-limited autopilot loop: 9 cm RMS, 0.7 m peaks, with 3 cm/s noise),
+    and k1 at most :data:`FF_NOISE_MAX` over it;
     ``base``: the gains the rest is taken from (default :class:`Gains`).
     """
     g = base or Gains()
     r = AutopilotResponse.of(autopilot)
     hold = 0.5 * control_period_s
-    residual = max(r.residual_xy, r.residual_z) + hold
-    k1 = step1_gain(residual, delay_s, margin_deg)
+    k1 = step1_gain(r.residual_xy + hold, delay_s, margin_deg)
+    k1_z = step1_gain(r.residual_z + hold, delay_s, margin_deg)
+    if vel_noise_mps > 0.0:
+        k1 = min(k1, FF_NOISE_MAX / vel_noise_mps)
+        k1_z = min(k1_z, FF_NOISE_MAX / vel_noise_mps)
     return replace(
         g,
         k1=k1,
+        k1_z=k1_z,
         k2=0.0,
         feedforward=True,
         tau_v=r.lag_xy,
@@ -181,7 +206,12 @@ def autopilot_gains(
         accel_z=r.accel_z,
         jerk_xy=r.jerk_xy,
         jerk_z=r.jerk_z,
-        delay_s=delay_s,
+        # No delay model in the velocity-channel observer: through the autopilot's shaped
+        # response (jerk-limited, its own loop closing step 2) the command the delayed
+        # velocity answers is no better a model input than the current one, and with it
+        # the law tracked worse (default show through the model, 6 m/s wind, fixes and
+        # velocity 40 ms late at 20 Hz: 3.6 cm with a 65 ms model delay, 2.7 cm without).
+        delay_s=0.0,
         boundary=max(g.boundary, 4.0 * vel_noise_mps),
         L_vel=min(g.L_vel, L_VEL_AUTOPILOT),
     )

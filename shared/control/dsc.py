@@ -67,7 +67,9 @@ __all__ = [
 ]
 
 
-def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
+def desired_velocity(
+    state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float | F64
+) -> F64:
     """Step 1 without observer: the desired velocity (N, 3), a fresh array.
 
     ``u_d = [Σ a_ij (ẋ_j + ṗ_i − ṗ_j) + b_i ṙ_i − k1 e_i] / (d_i + b_i)`` with the
@@ -85,7 +87,7 @@ def desired_velocity(state: FleetState, ref: Reference, nb: NeighbourInputs, k1:
 
 
 def consensus_velocity(
-    state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float
+    state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float | F64
 ) -> tuple[F64, F64]:
     """Step 1 without observer: (formation error e_i, desired velocity) both (N, 3)."""
     w = nb.weight
@@ -97,7 +99,7 @@ def consensus_velocity(
     return e, desired_velocity(state, ref, nb, k1)
 
 
-def desired_accel(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float) -> F64:
+def desired_accel(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: float | F64) -> F64:
     """du_d/dt of :func:`desired_velocity` (N, 3) m/s², a fresh array.
 
     Differentiating u_d = ṙ_i − k1 (x_i − r_i) + (k1 Σ a_ij (x_j − r_j) + Σ a_ij (ẋ_j − ṙ_j))
@@ -359,7 +361,7 @@ class FormationController:
                 np.copyto(self._w, 0.0, where=frozen)
                 np.copyto(self._a_model, 0.0, where=frozen)
         # Step 1: the desired velocity, less the position-channel disturbance, clipped.
-        u_d = desired_velocity(state, ref, nb, g.k1)
+        u_d = desired_velocity(state, ref, nb, g.k1_axes)
         if est is not None:
             u_d -= est[:, :3]
         unclipped = u_d.copy(order="F")
@@ -368,7 +370,7 @@ class FormationController:
         # dū/dt, analytically where u_d is not clipped (desired_accel: it differentiates
         # the measured position through the measured velocity, never the noisy position
         # itself); where it is, the filter's own derivative (a clipped u_d is not smooth).
-        du = desired_accel(state, ref, nb, g.k1) if fast else None
+        du = desired_accel(state, ref, nb, g.k1_axes) if fast else None
         # DSC filter ū ← ū + a (u_d − ū), exact for a first-order lag of constant τ_f,
         # its step limited to what the autopilot's acceleration limits allow.
         step = u_d

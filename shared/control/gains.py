@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
+import numpy as np
+
+from shared.frames import F64
 from shared.show.model import ControllerOverrides, Limits
 
 __all__ = ["CommandLimits", "Gains", "ObserverFn"]
@@ -22,6 +25,10 @@ class Gains:
     """
 
     k1: float = 2.5  # 1/s, step 1: formation/pinning error → desired velocity
+    # 1/s, step 1's vertical gain (None: k1): an autopilot's climb loop can lag its
+    # horizontal one several times over (ArduCopter's throttle PID), and the margin of
+    # each axis is its own (shared.control.design).
+    k1_z: float | None = None
     # 1/s, step 2: velocity error → command. 0 (with ``feedforward``): the setpoint is ū
     # itself and the autopilot's own velocity loop closes step 2 at its own rate — for an
     # autopilot whose loop acts on an internal target, not on the measured velocity, so
@@ -88,6 +95,13 @@ class Gains:
             g = Gains(vehicle_model="seed", L_pos=4.0)
             return replace(g, k2=1.0 / g.tau_v)
         return Gains()
+
+    @property
+    def k1_axes(self) -> float | F64:
+        """Step 1's gain per axis (1/s): k1, or (k1, k1, k1_z) where the vertical differs."""
+        if self.k1_z is None or self.k1_z == self.k1:
+            return self.k1
+        return np.array([self.k1, self.k1, self.k1_z])
 
     @property
     def lambda_pos(self) -> tuple[float, float]:

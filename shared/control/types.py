@@ -82,7 +82,7 @@ class NeighbourInputs:
         f: F64 = np.einsum("nk,nkj->nj", self.weight, self.vel - self.ref_vel)
         return e, f
 
-    def consensus_term(self, k1: float) -> F64:
+    def consensus_term(self, k1: float | F64) -> F64:
         """(k1 Σ_k a_ik (x_k − r_k) + Σ_k a_ik (ẋ_k − ṙ_k)) / (d_i + b_i), (N, 3), a fresh array.
 
         d_i = Σ_k a_ik; a drone with neither a live neighbour nor a pin counts b_i = 1

@@ -43,7 +43,8 @@ def test_arducopter_stock_parameters_give_its_shaping_lag_and_limits() -> None:
     assert g.delay_s == 0.0  # no observer delay model through the shaped response
     # per axis: the attitude loop (0.1 s) leaves the cap, the throttle loop (0.53 s) not
     assert g.k1 == 2.5
-    assert g.k1_z is not None and g.k1_z < 1.2
+    assert g.k1_z is not None
+    assert g.k1_z < 1.2
     assert phase_margin(g.k1_z, r.residual_z + 0.01, 0.04) == pytest.approx(60.0, abs=0.01)
     assert g.boundary == pytest.approx(0.12)  # four σ of the velocity noise
     assert g.L_vel == 2.0  # the observer takes the slow part only
@@ -65,4 +66,5 @@ def test_a_noisy_velocity_caps_step1s_gain() -> None:
     noisy = autopilot_gains(p, vel_noise_mps=0.10)
     assert quiet.k1 == 2.5
     assert noisy.k1 == pytest.approx(FF_NOISE_MAX / 0.10)
-    assert noisy.k1_z is not None and noisy.k1_z <= noisy.k1
+    assert noisy.k1_z is not None
+    assert noisy.k1_z <= noisy.k1

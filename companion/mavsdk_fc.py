@@ -31,11 +31,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import logging
 import math
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from types import TracebackType
 from typing import Any
 
@@ -54,6 +55,9 @@ log = logging.getLogger("skyform.agent")
 LINK_TIMEOUT_S = 1.5  # no heartbeat / position update for this long: the link is lost
 POSITION_RATE_HZ = 50.0
 TIMESYNC_PERIOD_S = 1.0
+# s, the longest a MAVSDK call blocking a worker thread is awaited (MAVSDK answers an
+# unacknowledged command itself after its retries, ~1.5 s); teardown waits as long for it
+BLOCKING_CALL_S = 10.0
 PARAM_TIMEOUT_S = 0.7  # one PARAM_REQUEST_READ / PARAM_SET round, then asked again
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_SET_MODE = 176
@@ -138,6 +142,9 @@ class MavsdkAutopilot:
         self._params: dict[str, asyncio.Future[float]] = {}
         self._param_types: dict[str, int] = {}
         self._sync_sent: dict[int, float] = {}  # TIMESYNC ts1 [ns] → local UTC sent [s]
+        # MAVSDK calls that block a worker thread until the autopilot answers: the plugins
+        # must outlive them (destroyed under a thread still inside one, teardown hung).
+        self._blocking: set[asyncio.Future[Any]] = set()
         self.sent = 0
 
     # ---- lifecycle ---------------------------------------------------------------------
@@ -163,6 +170,9 @@ class MavsdkAutopilot:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        if self._blocking:
+            # bounded: MAVSDK gives up on an unanswered command after its own retries
+            await asyncio.wait(self._blocking, timeout=BLOCKING_CALL_S)
         for plugin in (self._md, self._off, self._act, self._tel):
             destroy = getattr(plugin, "destroy", None)
             if destroy is not None:
@@ -219,6 +229,16 @@ class MavsdkAutopilot:
             tg.create_task(self._watch_loop(), name="fc-watch")
             tg.create_task(self._timesync_loop(), name="fc-timesync")
 
+    async def _call(self, call: Callable[[], Awaitable[Any]]) -> Any:
+        """Await a MAVSDK call that runs in a worker thread, within BLOCKING_CALL_S
+        (TimeoutError past it); cancelling the caller leaves the call to finish on its own,
+        and teardown waits for it."""
+        fut = asyncio.ensure_future(call())
+        self._blocking.add(fut)
+        fut.add_done_callback(self._blocking.discard)
+        async with asyncio.timeout(BLOCKING_CALL_S):
+            return await asyncio.shield(fut)
+
     @staticmethod
     async def _pump(gen: AsyncIterator[Any], fn: Callable[[Any], None]) -> None:
         async for item in gen:
@@ -251,7 +271,7 @@ class MavsdkAutopilot:
             (tel.set_rate_gps_info, 1.0),  # GPS_RAW_INT
         ):
             try:
-                await setter(hz)
+                await self._call(functools.partial(setter, hz))
             except Exception as exc:  # a refused rate is not fatal: defaults still stream
                 log.info("MAVSDK stream rate refused: %s", exc)
                 refused = True
@@ -418,9 +438,9 @@ class MavsdkAutopilot:
         if self._system is None:
             return False
         try:
-            await call()
-        except MavsdkError as exc:
-            log.warning("MAVSDK %s failed: %s", what, exc)
+            await self._call(call)
+        except (MavsdkError, TimeoutError) as exc:
+            log.warning("MAVSDK %s failed: %s", what, exc or "no answer")
             return False
         return True
 

@@ -29,7 +29,8 @@ class HeartbeatOnly(asyncio.DatagramProtocol):
     """ArduCopter before it streams: HEARTBEAT at 2 Hz, COMMAND_ACK (ACCEPTED) to every
     COMMAND_LONG, nothing else. Records the SET_MESSAGE_INTERVAL message ids asked for."""
 
-    def __init__(self) -> None:
+    def __init__(self, acks: bool = True) -> None:
+        self.acks = acks
         self.codec = mav.MAVLink(None, srcSystem=1, srcComponent=1)
         self.codec.robust_parsing = True
         self.peer: tuple[str, int] | None = None
@@ -49,8 +50,8 @@ class HeartbeatOnly(asyncio.DatagramProtocol):
                 self.intervals[int(m.param1)] = float(m.param2)
                 if self.first_request_at is None:
                     self.first_request_at = time.monotonic()
-            ack = mav.MAVLink_command_ack_message(m.command, mav.MAV_RESULT_ACCEPTED)
-            self.send(ack)
+            if self.acks:
+                self.send(mav.MAVLink_command_ack_message(m.command, mav.MAV_RESULT_ACCEPTED))
 
     def send(self, msg: Any) -> None:
         if self.transport is not None and self.peer is not None:
@@ -107,5 +108,33 @@ async def test_streams_are_asked_for_on_the_heartbeat_before_any_data(api: str) 
         assert fc.telemetry.pos_ned is None  # type: ignore[attr-defined]  # no data came
         assert fake.intervals[mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == pytest.approx(2e4)
         assert fake.intervals[193] > 0
+    finally:
+        transport.close()
+
+
+async def test_mavsdk_teardown_waits_for_a_call_the_autopilot_never_answers() -> None:
+    """A stream-rate request blocks one of MAVSDK's worker threads until the autopilot
+    answers or MAVSDK gives up; the agent cancelled meanwhile must not destroy the
+    plugins under that thread (teardown then hung until the test's timeout)."""
+    from companion.mavsdk_fc import BLOCKING_CALL_S, MavsdkAutopilot
+
+    port = _free_port()
+    loop = asyncio.get_running_loop()
+    transport, fake = await loop.create_datagram_endpoint(
+        lambda: HeartbeatOnly(acks=False), local_addr=("127.0.0.1", port)
+    )
+    fc = MavsdkAutopilot(parse_fc_url(f"udpout://127.0.0.1:{port}"), 1)
+    try:
+        async with asyncio.timeout(BLOCKING_CALL_S + 20.0):
+            async with fc:
+                beat = asyncio.create_task(fake.beat())
+                run = asyncio.create_task(fc.run())
+                while not fc._blocking:  # noqa: ASYNC110  # the first rate request is out
+                    await asyncio.sleep(0.02)
+                run.cancel()
+                beat.cancel()
+                await asyncio.gather(run, beat, return_exceptions=True)
+                assert fc._blocking  # still in MAVSDK's thread, unanswered
+            assert not fc._blocking  # teardown waited for it before destroying
     finally:
         transport.close()

@@ -368,7 +368,8 @@ async def test_the_law_is_designed_from_the_parameters_read() -> None:
     assert g.feedforward
     assert g.accel_xy == pytest.approx(4.0)  # WPNAV_ACCEL raised to the show's 4 m/s²
     assert g.tau_v == pytest.approx(0.8)  # 4 m/s² over PSC_JERK_XY 5 m/s³
-    assert g.k1 == pytest.approx(1.23, abs=0.01)
+    assert g.k1 == pytest.approx(2.5)  # the horizontal loop leaves the cap
+    assert g.k1_z == pytest.approx(1.23, abs=0.01)  # the throttle loop: its own margin
     plain, _ = await _agent(ParamAutopilot(STOCK), autopilot_limits="set")
     await plain.check_limits()
     plain._design_law()

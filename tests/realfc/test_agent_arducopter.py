@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import json
 import math
 import os
 import re
+import socket
 import sys
 import threading
 import time
@@ -93,7 +95,7 @@ def _pad(cs: Any, slot: int) -> tuple[float, float, float]:
     return float(lat), float(lon), float(alt)
 
 
-def _start_on_the_second(run_dir: Path, home: str) -> realfc.Sitl:
+def _start_on_the_second(run_dir: Path, home: str, *extra: str) -> realfc.Sitl:
     """The SITL started on a whole second, told that second as its UTC (as
     ``start-sitl.sh`` does; its clock is --start-time + time since it started, so a start
     mid-second sets it up to a second wrong, which the agent rightly refuses). The later
@@ -101,7 +103,7 @@ def _start_on_the_second(run_dir: Path, home: str) -> realfc.Sitl:
     time.sleep(1.0 - time.time() % 1.0)
     sec = round(time.time())
     return realfc.start_sitl(
-        run_dir, candidates=INSTANCES, home=home, extra_args=("--start-time", str(sec))
+        run_dir, candidates=INSTANCES, home=home, extra_args=(*extra, "--start-time", str(sec))
     )
 
 
@@ -154,7 +156,7 @@ def _control_log(path: Path) -> dict[str, np.ndarray]:
     with path.open() as f:
         rows = list(csv.DictReader(f))
     out: dict[str, np.ndarray] = {"phase": np.array([r["phase"] for r in rows])}
-    for k in ("t", "x", "y", "z", "cmd_vx", "cmd_vy", "cmd_vz"):
+    for k in ("t", "x", "y", "z", "nbrs", "cmd_vx", "cmd_vy", "cmd_vz"):
         out[k] = np.array([float(r[k]) for r in rows])
     return out
 
@@ -331,3 +333,110 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
         assert "law designed for arducopter" in text_out, text_out[-4000:]
         assert fig["rms_high"] < 0.2
         assert fig["at_speed_limit"] < 0.02
+
+
+def _free_udp_ports(k: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(k)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+async def test_three_agents_fly_three_real_arducopters_together(tmp_path: Path) -> None:
+    """Slots 1–3 of short-5, each agent on its own ArduCopter (instances with their own
+    pads and MAVLink system ids), exchanging state over the neighbour link: every agent
+    hears its neighbours, lands on its pad, and no pair comes under the show's separation
+    (from the control logs, on a common time base: the show clock)."""
+    reason = _binary_reason()
+    if reason is not None:
+        print(f"skipped: {reason}")
+        pytest.skip(reason)
+    slots = (1, 2, 3)
+    text = await asyncio.to_thread(SHOW.read_text)
+    cs = compile_show(parse_show(text))
+    ports = _free_udp_ports(len(slots))
+    peers = {"peers": [{"slot": s, "sysid": s, "host": "127.0.0.1", "port": p}
+                       for s, p in zip(slots, ports, strict=True)]}  # fmt: skip
+    peer_file = tmp_path / "peers.json"
+    await asyncio.to_thread(peer_file.write_text, json.dumps(peers))
+    sitls: list[realfc.Sitl] = []
+    agents: list[asyncio.subprocess.Process] = []
+    outs: dict[int, list[str]] = {s: [] for s in slots}
+    logs = tmp_path / "logs"
+    try:
+        for s in slots:
+            lat, lon, alt = _pad(cs, s)
+            home = f"{lat:.8f},{lon:.8f},{alt:.2f},0"
+            sitls.append(_start_on_the_second(tmp_path / f"sitl{s}", home, "--sysid", str(s)))
+        start_utc = time.time() + START_IN_S
+        for s, sitl in zip(slots, sitls, strict=True):
+            args = [
+                sys.executable, "-m", "sim.cli", "agent", "--sysid", str(s),
+                "--fc", f"tcp://127.0.0.1:{sitl.port}", "--show", str(SHOW), "--slot", str(s),
+                "--start-at", _iso(start_utc), "--peers", str(peer_file),
+                "--bind", f"127.0.0.1:{ports[s - 1]}", "--log-dir", str(logs), "--set-limits",
+            ]  # fmt: skip
+            agents.append(
+                await asyncio.create_subprocess_exec(
+                    *args,
+                    stdout=asyncio.subprocess.PIPE,
+                    stderr=asyncio.subprocess.STDOUT,
+                    env=ENV,
+                )
+            )
+
+        async def read(s: int, proc: asyncio.subprocess.Process) -> None:
+            assert proc.stdout is not None
+            async for raw in proc.stdout:
+                outs[s].append(raw.decode(errors="replace").rstrip())
+            await proc.wait()
+
+        await asyncio.wait_for(
+            asyncio.gather(*(read(s, p) for s, p in zip(slots, agents, strict=True))),
+            150 + cs.duration,
+        )
+    finally:
+        for p in agents:
+            if p.returncode is None:
+                p.terminate()
+                await asyncio.wait_for(p.wait(), 10)
+        for sitl in sitls:
+            sitl.stop()
+    tracks: dict[int, dict[str, np.ndarray]] = {}
+    for s, p in zip(slots, agents, strict=True):
+        out = "\n".join(outs[s])
+        assert "Traceback" not in out, out[-3000:]
+        assert p.returncode == 0, out[-3000:]
+        assert "landed and disarmed" in out, out[-3000:]
+        tracks[s] = _control_log(logs / f"agent-{s}.control.csv")
+        nbrs = tracks[s]["nbrs"]
+        show_rows = tracks[s]["phase"] == "show"
+        # (nearly) every show tick hears both others
+        assert np.mean(nbrs[show_rows] == len(slots) - 1) > 0.95, f"slot {s}: {nbrs[show_rows]}"
+        home = cs.homes[s - 1]
+        assert float(np.hypot(tracks[s]["x"][-1] - home[0], tracks[s]["y"][-1] - home[1])) < 0.5
+    # Separation on the show clock, where all three are in the show.
+    t0 = max(float(tr["t"][tr["phase"] == "show"].min()) for tr in tracks.values())
+    t1 = min(float(tr["t"][tr["phase"] == "show"].max()) for tr in tracks.values())
+    ts = np.arange(t0, t1, 0.05)
+    pos = {
+        s: np.stack([np.interp(ts, tr["t"], tr[k]) for k in ("x", "y", "z")], axis=1)
+        for s, tr in tracks.items()
+    }
+    worst = min(
+        float(np.linalg.norm(pos[a] - pos[b], axis=1).min())
+        for i, a in enumerate(slots)
+        for b in slots[i + 1 :]
+    )
+    planned = cs.sample(ts).pos[:, [s - 1 for s in slots]]
+    plan_worst = min(
+        float(np.linalg.norm(planned[:, i] - planned[:, j], axis=1).min())
+        for i in range(3)
+        for j in range(i + 1, 3)
+    )
+    print(f"\n[three] min separation flown {worst:.2f} m (planned {plan_worst:.2f} m)")
+    assert worst >= cs.show.limits.min_separation

@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Coroutine, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -39,7 +39,8 @@ from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
 from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES, AutopilotParams
-from shared.control.design import autopilot_gains
+from shared.control.design import EKF_VEL_NOISE, autopilot_gains
+from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import Command, FleetState, Reference
@@ -47,6 +48,7 @@ from shared.errors import ConfigError, SkyformError
 from shared.fleet_protocol import START_CANCELLED
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.neighbour_packet import StateFlags
+from shared.sensors import parse_sensor, velocity_delay_s
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
 from shared.topology import build_graph
@@ -143,6 +145,11 @@ class AgentConfig:
     # status 1 when its start is refused (nobody else would tell the operator).
     exit_when_landed: bool = True
     controller: str = "smdo-dsc"
+    # What the autopilot's position telemetry is (shared.sensors: a preset or a spec
+    # string). "none": taken as it comes, the law stepped on each sample at its sample
+    # time; otherwise an estimator (shared.control.estimator, the rehearsal's) fuses each
+    # sample at its own time and carries it to the loop time, the law stepped every tick.
+    sensor: str = "none"
     reference_block: int = 50  # ticks of show reference sampled at once (0: exact each tick)
     # Where in the control period this agent ticks (0..1): ticks sit on a grid of the
     # monotonic clock at (k + phase) · period, so agents sharing a CPU that are given
@@ -281,6 +288,11 @@ class Agent:
         self._seen_seq = 0  # the last position sample the controller used
         self._seen_stamp: float | None = None
         self._seen_time = 0.0
+        self._sensor = parse_sensor(config.sensor)
+        self._est_params = EstimatorParams.for_sensor(self._sensor, 1.0 / config.rate)
+        self._est: Estimator | None = None  # made afresh for each flight (see _estimate)
+        self._est_seq = 0  # the last position sample the estimator fused
+        self._est_raw: tuple[object, object] = (None, None)  # and its (NED pos, vel)
 
     # ---- construction ------------------------------------------------------------------
 
@@ -504,6 +516,8 @@ class Agent:
         table = NeighbourTable(slots, np.asarray(w[keep], dtype=np.float64), float(graph.pin[row]))
         limits = CommandLimits.from_show(show.limits)
         gains = Gains().with_overrides(show.controller)
+        if self._est_params is not None:  # the rehearsal's delay model, as it sets it
+            gains = replace(gains, delay_s=velocity_delay_s(self._sensor, 1.0 / self.cfg.rate))
         home = np.array(cs.homes[row], dtype=np.float64)
         home[2] = 0.0
         # Only this drone and its neighbours are evaluated each tick: row 0 is ours,
@@ -521,6 +535,7 @@ class Agent:
         if self.nlink is not None:
             self.nlink.close()
         self.nlink = nl
+        self._est = None
         peers = self.cfg.peers
         if peers == "auto":
             peers = auto_peers(slots, cmd.slot, self.cfg.sysid)
@@ -611,6 +626,34 @@ class Agent:
         h = self.show.home_t
         pos = np.array((h[0] + x, h[1] + y, h[2] + z))
         return pos, np.array(axes.from_ned(t.vel_ned), dtype=np.float64)
+
+    def _estimate(
+        self, st: tuple[np.ndarray, np.ndarray], now: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Own (position, velocity) (3,) carried to ``now`` (monotonic s) by the estimator,
+        each new sample ``st`` fused at its own time: its arrival less its own latency
+        (its time_boot_ms placed by TIMESYNC), else less the median latency (0 before
+        one is known). A sample repeated unchanged (a fix held between two, re-sent at
+        the stream's rate) is no new measurement."""
+        assert self._est_params is not None
+        tel = self.fc.telemetry
+        est = self._est
+        age = tel.sample_age()
+        if age is None:
+            age = tel.position_latency() or 0.0
+        t_s = tel.pos_time - age
+        pos, vel = st[0].reshape(1, 3), st[1].reshape(1, 3)
+        raw = (tel.pos_ned, tel.vel_ned)
+        if est is None:
+            est = self._est = Estimator(1, self._est_params)
+            est.reset(pos, vel, t_s)
+        elif (tel.pos_seq != self._est_seq or not tel.pos_seq) and raw != self._est_raw:
+            t_s = max(t_s, est.t)  # a latency estimate that moved is no step back in time
+            est.propagate(vel, t_s)
+            est.fuse(pos, t_s)
+        self._est_seq, self._est_raw = tel.pos_seq, raw
+        p, v = est.predict(max(now, est.t))
+        return p[0], v[0]
 
     def _reference(self, ts: float) -> Reference:
         assert self.show is not None
@@ -844,8 +887,12 @@ class Agent:
             return  # the baselines have no gains to design
         params = AutopilotParams.from_params(self.autopilot_params, kind)
         latency = self.fc.telemetry.position_latency() or 0.0
+        noise = EKF_VEL_NOISE
+        if self._est_params is not None:
+            # the estimate is current at the loop time; its velocity as noisy as the spec's
+            latency, noise = 0.0, self._sensor.vel_white
         gains = autopilot_gains(
-            params, delay_s=latency, control_period_s=1.0 / self.cfg.rate
+            params, delay_s=latency, control_period_s=1.0 / self.cfg.rate, vel_noise_mps=noise
         ).with_overrides(show.cs.show.controller)
         show.controller = make_controller(self.cfg.controller, 1, gains, show.limits)
         log.info(
@@ -1144,6 +1191,7 @@ class Agent:
             if tel.landed is None:
                 why = "disarmed, low and still (no landed state from the autopilot)"
             self.life.fire(Event.TOUCHDOWN, now, why)
+            self._est = None  # the next flight starts its estimate afresh
             if self._restore and not self.cfg.exit_when_landed:
                 self._spawn(self._restore_params(), "restore-params")
             if self.cfg.exit_when_landed:
@@ -1224,11 +1272,13 @@ class Agent:
             self._land_asked = now
             self._spawn(self.fc.land(), "land")
             return
-        if tel.pos_seq and tel.pos_seq == self._seen_seq:
+        if self._est_params is None and tel.pos_seq and tel.pos_seq == self._seen_seq:
             return  # nothing new measured: checks and control wait for the next sample
         st = self.own_state()
         if st is None:
             return
+        if self._est_params is not None:
+            st = self._estimate(st, now)
         await self._failsafes(st, ts, now)
         if self.life.phase not in (Phase.TAKEOFF, Phase.SHOW):
             return
@@ -1360,14 +1410,15 @@ class Agent:
         show = self.show
         assert show is not None
         assert self.nlink is not None
-        dt_s = self._sample_dt(dt)
-        if dt_s is None:
-            return  # nothing new measured: the last setpoint stands
-        dt = dt_s
         tel = self.fc.telemetry
-        if tel.pos_seq:
-            # Compare the sample with the plan at the time it was taken.
-            ts -= min(max(now - tel.pos_time, 0.0), 0.2)
+        if self._est is None:
+            dt_s = self._sample_dt(dt)
+            if dt_s is None:
+                return  # nothing new measured: the last setpoint stands
+            dt = dt_s
+            if tel.pos_seq:
+                # Compare the sample with the plan at the time it was taken.
+                ts -= min(max(now - tel.pos_time, 0.0), 0.2)
         pos, vel = st
         ref = self._reference(ts)
         row = 0  # the reference holds this drone's row first (see _load)

@@ -224,6 +224,14 @@ class Telemetry:
         if self.boot_offset is not None:
             self.latencies.append(arrived_local - (stamp + self.boot_offset))
 
+    def sample_age(self) -> float | None:
+        """How old the latest position sample was when it arrived [s]: its own latency
+        (≥ 0; a sample re-sent unchanged keeps its sample time, so it ages), None before
+        TIMESYNC placed the boot clock or for a sample without its time."""
+        if self.boot_offset is None or self.pos_stamp is None or not self.latencies:
+            return None
+        return max(0.0, self.latencies[-1])
+
     def position_latency(self) -> float | None:
         """Median latency of the recent position samples [s] (sample time to arrival,
         the autopilot's estimate age excluded), at least 0: over loopback it is below

@@ -80,6 +80,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="formation law (position: the plan streamed to the autopilot's position control)",
     )
     p.add_argument(
+        "--sensor",
+        default="none",
+        help="what the autopilot's position telemetry is: a preset (none, ekf, rtk, rtk-10hz,"
+        " gps) or a spec (rtk,lat=0.06); other than none, an estimator fuses each sample at"
+        " its own time and carries it to the loop time",
+    )
+    p.add_argument(
         "--gains",
         choices=("autopilot", "ideal"),
         default="autopilot",
@@ -166,6 +173,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         home_tolerance_m=args.home_tolerance, late_start_s=args.late_start,
         exit_when_landed=args.mqtt is None, connect_timeout_s=args.ready_timeout,
         autopilot_limits="set" if args.set_limits else "check", controller=args.controller,
+        sensor=args.sensor,
         design_law=args.gains == "autopilot",
     )  # fmt: skip
     if args.mqtt:

@@ -55,6 +55,7 @@ from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
 from shared.control.types import FleetState, Reference
 from shared.frames import polar_from_velocity, velocity_from_polar
+from shared.sensors import velocity_delay_s
 from shared.show.evaluate import CompiledShow, ShowSample, compile_show
 from shared.show.model import Show
 from shared.topology import build_graph
@@ -438,12 +439,9 @@ def rehearse(
     dt = 1.0 / cfg.rate
     sensors = SensorModel(sensor_spec(cfg.sensor, cfg.latency_s), n, dt, rng)
     est = _estimator(sensors, n, dt)
-    delay_s = 0.0
-    if est is not None:
-        # The controller sees the estimate: a position current at the loop time, and the
-        # velocity as late as its samples plus half their hold (where held past a step).
-        held = sensors.vel_period_s if sensors.vel_period_s > dt else 0.0
-        delay_s = sensors.vel_latency_s + 0.5 * held
+    # The controller sees the estimate: a position current at the loop time, and the
+    # velocity as late as its samples plus half their hold (where held past a step).
+    delay_s = velocity_delay_s(sensors.spec, dt) if est is not None else 0.0
     if isinstance(plant, AutopilotPlant):
         # The law designed for the autopilot flown (shared.control.design), as the agent
         # designs it from the parameters it reads; the show's overrides still win.
@@ -666,26 +664,13 @@ def rehearse(
 
 
 def _estimator(sensors: SensorModel, n: int, dt: float) -> Estimator | None:
-    """The estimator for ``sensors``' figures; None for a perfect sensor (the truth is
-    passed on as it is, so a calm rehearsal's figures are the law's own).
-
-    No velocity-bias state: the simulated velocity is unbiased, and a bias estimate
-    would only carry fix noise into the velocity."""
+    """The estimator for ``sensors``' figures (:meth:`EstimatorParams.for_sensor`, as the
+    agent builds its own); None for a perfect sensor (the truth is passed on as it is,
+    so a calm rehearsal's figures are the law's own)."""
     if sensors.perfect:
         return None
-    spec = sensors.spec
-    w, v = spec.white_axes, spec.vel_axes
-    params = EstimatorParams(
-        dt=dt,
-        fix_period=sensors.fix_period_s,
-        fix_sigma=(float(w[0]), float(w[1]), float(w[2])),
-        vel_sigma=(float(v[0]), float(v[1]), float(v[2])),
-        vel_period=sensors.vel_period_s,
-        max_latency_s=max(0.0, sensors.latency_s - sensors.vel_latency_s)
-        + sensors.fix_period_s
-        + dt,
-    )
-    return Estimator(n, params)
+    params = EstimatorParams.for_sensor(sensors.spec, dt)
+    return None if params is None else Estimator(n, params)
 
 
 def _rms(sum_sq: float, count: int) -> float | None:

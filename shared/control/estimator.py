@@ -69,6 +69,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.frames import F64
+from shared.sensors import SensorSpec
 
 __all__ = ["Estimator", "EstimatorParams", "steady_state_gain"]
 
@@ -154,6 +155,27 @@ class EstimatorParams:
             raise ValueError("noise figures must be non-negative")
         if not 0.0 <= self.max_latency_s < math.inf:
             raise ValueError("max_latency_s must be finite and non-negative")
+
+    @staticmethod
+    def for_sensor(spec: SensorSpec, dt: float) -> EstimatorParams | None:
+        """The figures of ``spec`` (:mod:`shared.sensors`) for a loop of period ``dt`` s;
+        None for a perfect sensor (no estimator: the measurement is the truth).
+
+        No velocity-bias state: a bias estimate would only carry fix noise into the
+        velocity where the velocity (an autopilot's EKF output) has no bias to speak of."""
+        if spec == SensorSpec():
+            return None
+        fix_period = max(dt, 1.0 / spec.rate_hz) if spec.rate_hz > 0 else dt
+        vel_period = max(dt, 1.0 / spec.vel_rate) if spec.vel_rate > 0 else dt
+        w, v = spec.white_axes, spec.vel_axes
+        return EstimatorParams(
+            dt=dt,
+            fix_period=fix_period,
+            fix_sigma=(float(w[0]), float(w[1]), float(w[2])),
+            vel_sigma=(float(v[0]), float(v[1]), float(v[2])),
+            vel_period=vel_period,
+            max_latency_s=max(0.0, spec.latency_s - spec.vel_latency) + fix_period + 2 * dt,
+        )
 
     def gains(self) -> tuple[F64, F64]:
         """(K_x, K_b), each (3,): the per-fix gains of the position and the velocity bias."""

@@ -17,7 +17,7 @@ from companion.udp import resolve_ipv4
 from shared.errors import ConfigError
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
-from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, grid_homes
+from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_sensor, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
 from sim.sitl.params import default_params, param_ranges
@@ -57,6 +57,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gcs-out", metavar="HOST:PORT", help="also push the GCS link there")
     p.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key (64 hex digits)")
     p.add_argument("--gps-delay", type=float, default=0.0, help="seconds without a GPS fix")
+    p.add_argument(
+        "--sensor",
+        default="none",
+        help="what LOCAL_POSITION_NED reports: the truth (none) or it through a sensor preset"
+        " (ekf, rtk) or spec (rtk,lat=0.06), as skyform rehearse --sensor",
+    )
     p.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="override a parameter"
     )
@@ -177,6 +183,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
     origin = parse_origin(args.origin) if args.origin else show_origin
     if origin is None:
         origin = parse_origin(DEFAULT_ORIGIN)
+    check_telemetry_sensor(args.sensor)
     return FleetConfig(
         n=n,
         flavour=Flavour(args.autopilot),
@@ -193,6 +200,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         signing_key=_key(args.signing_key),
         gps_delay_s=float(args.gps_delay),
         params=params,
+        sensor=args.sensor,
     )
 
 

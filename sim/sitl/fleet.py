@@ -25,11 +25,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shared.control.types import Command
+from shared.control.types import Command, FleetState
+from shared.errors import ConfigError
 from shared.frames import F64, polar_from_velocity
 from shared.geodesy import GeoOrigin, local_to_geodetic
+from shared.sensors import SensorSpec, parse_sensor
 from sim.autopilot_model import AutopilotParams, AutopilotPlant
 from sim.plant import MultirotorPlant, SeedPlant
+from sim.sensors import SensorModel
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
@@ -98,6 +101,10 @@ class FleetConfig:
     gcs_link: bool = True
     params: dict[str, float] = field(default_factory=dict)  # overrides for every vehicle
     unix_epoch: float | None = None  # UTC [s] at sim time 0 (SYSTEM_TIME, GPS); None: now
+    # What the vehicles' LOCAL_POSITION_NED reports (shared.sensors: a preset or spec, the
+    # fast rehearsal's model applied to the truth; "none": the truth). The autopilots fly
+    # on the truth, as the rehearsal's plant does: the sensor is the companion's view.
+    sensor: str = "none"
 
 
 @dataclass
@@ -155,6 +162,7 @@ class SimFleet:
             unix_epoch=epoch,
         )
         n_links = 2 if config.gcs_link else 1
+        self.sensor = _telemetry_sensor(config, self.sub_dt)
         self.vehicles = [
             Vehicle(i + 1, tuple(self.homes[i].tolist()), config.origin, vcfg, 0.0, n_links)
             for i in range(config.n)
@@ -345,6 +353,8 @@ class SimFleet:
         self.sim_time += h
         self._sub += 1
         now = self.sim_time
+        if self.sensor is not None:
+            self._measure(now)
         tick = self._sub == self.substeps
         if tick:  # the tick's end: the autopilots run on its state
             self._sub = 0
@@ -376,6 +386,17 @@ class SimFleet:
                 for m in msgs:
                     ep.send(m)
 
+    def _measure(self, now: float) -> None:
+        """The sensor's reading of the truth at ``now``, handed to each vehicle's position
+        telemetry (local frame, sample time in sim s)."""
+        assert self.sensor is not None
+        plant = self.plant
+        st = plant.state(copy=False)
+        r = self.sensor.read(now, FleetState(st.pos, st.vel, plant.on_ground))
+        pos, vel = r.state.pos.tolist(), r.state.vel.tolist()
+        for i, v in enumerate(self.vehicles):
+            v.measured = (tuple(pos[i]), tuple(vel[i]), r.fix_t)
+
     def _update_kinematics(self) -> list[Kinematics]:
         plant = self.plant
         st = plant.state(copy=False)
@@ -405,3 +426,31 @@ class SimFleet:
         for v, kin in zip(self.vehicles, kins, strict=True):
             v.observe(kin)
         return kins
+
+
+def check_telemetry_sensor(text: str) -> SensorSpec:
+    """The sensor ``text`` (:func:`shared.sensors.parse_sensor`) if the SITL can report
+    through it, else a ConfigError saying why.
+
+    One LOCAL_POSITION_NED carries a position and a velocity under one sample time, so a
+    spec whose fixes and velocity differ in rate or latency (``rtk-10hz``, ``gps``: the
+    autopilot's own velocity beside a slower receiver's fix) cannot be sent as one."""
+    spec = parse_sensor(text)
+    if spec.vel_rate != spec.rate_hz or spec.vel_latency != spec.latency_s:
+        raise ConfigError(
+            f"sensor {text!r} cannot be the SITL's position telemetry",
+            where="--sensor",
+            why="LOCAL_POSITION_NED carries its fix and velocity under one sample time: "
+            "they need one rate and one latency (none, ekf, rtk, or a spec without vel_rate"
+            " / vel_lat)",
+        )
+    return spec
+
+
+def _telemetry_sensor(config: FleetConfig, dt: float) -> SensorModel | None:
+    """The sensor model of ``config.sensor`` stepped every ``dt`` s, or None for the truth."""
+    spec = check_telemetry_sensor(config.sensor)
+    if spec == SensorSpec():
+        return None
+    rng = np.random.default_rng([config.seed, 0x5E5])
+    return SensorModel(spec, config.n, dt, rng)

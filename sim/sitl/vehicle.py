@@ -175,6 +175,10 @@ class Vehicle:
         self._armed_at = 0.0
         self._flying = False
         self._kin = Kinematics(self.home, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0)
+        # What the position telemetry reports where a sensor model is applied (the fleet
+        # sets it): (position, velocity) local frame [m, m/s] and their sample time [s];
+        # None: the truth, sampled as sent.
+        self.measured: tuple[Vec3, Vec3, float] | None = None
         self._now = self.boot_time
         self.home_geo = (self.origin.lat, self.origin.lon, self.origin.alt)
         self._speed_limit: float | None = None
@@ -740,6 +744,18 @@ class Vehicle:
 
     # ---- telemetry ---------------------------------------------------------------------
 
+    def _position(self, now: float) -> tuple[int, Vec3, Vec3]:
+        """(time_boot_ms, NED position from home [m], NED velocity [m/s]) of the position
+        telemetry at ``now``: the sensor's reading and its sample time where one is
+        applied, else the truth."""
+        hx, hy, hz = self.home
+        if self.measured is not None:
+            (px, py, pz), (vx, vy, vz), t = self.measured
+        else:
+            kin = self._kin
+            (px, py, pz), (vx, vy, vz), t = kin.pos, kin.vel, now
+        return self._boot_ms(t), (px - hx, py - hy, -(pz - hz)), (vx, vy, -vz)
+
     def snapshot(self) -> tm.VehicleSnapshot:
         kin = self._kin
         now = self._now
@@ -828,14 +844,8 @@ class Vehicle:
         self._now = now
         if all(mid == tm.LOCAL_POSITION_NED for due in dues for mid in due):
             # Most ticks send only the position stream: no full snapshot for it.
-            kin, (hx, hy, hz) = self._kin, self.home
-            px, py, pz = kin.pos
-            vx, vy, vz = kin.vel
-            lpn = tm.local_position(
-                self._boot_ms(now),
-                (px - hx, py - hy, -(pz - hz)),
-                (vx, vy, -vz),
-            )
+            ms, ned, vel_ned = self._position(now)
+            lpn = tm.local_position(ms, ned, vel_ned)
             return [[lpn] * len(due) for due in dues]
         snap = self.snapshot()
         built: dict[int, tm.WireMessage] = {}
@@ -844,7 +854,9 @@ class Vehicle:
             msgs = []
             for mid in due:
                 m = built.get(mid)
-                if m is None:
+                if m is None and mid == tm.LOCAL_POSITION_NED:
+                    m = built[mid] = tm.local_position(*self._position(now))
+                elif m is None:
                     m = built[mid] = tm.BUILDERS[mid](snap)
                 msgs.append(m)
             out.append(msgs)

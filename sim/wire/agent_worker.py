@@ -131,6 +131,7 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
         rate=rate,
         phase=float(a.get("phase", 0.0)),
         max_clock_offset_s=float(c.get("max_clock_offset_s", 0.05)),
+        sensor=str(c.get("sensor", "none")),
         exit_when_landed=False,
         log_dir=Path(c["log_dir"]) if c.get("log_dir") else None,
     )

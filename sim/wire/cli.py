@@ -14,6 +14,7 @@ from shared.errors import ConfigError, SkyformError
 from shared.importers import Imported
 from shared.show.model import Limits
 from sim.show_files import write_output
+from sim.sitl.fleet import check_telemetry_sensor
 from sim.wire.config import WireConfig
 from sim.wire.faults import (
     check_fault_times,
@@ -102,7 +103,6 @@ _FAST_ONLY = (
     ("compare", False, "--compare", "the four controllers are compared in the fast rehearsal"),
     ("controller", "smdo-dsc", "--controller", "the agents fly smdo-dsc"),
     ("plant", "multirotor", "--plant", "the SITL's vehicles are multirotors"),
-    ("sensor", "none", "--sensor", "the SITL reports its true states"),
     ("latency", None, "--latency", "the SITL reports its true states"),
     ("spread", 0.3, "--spread", "the SITL's vehicles have no actuator spread"),
     ("no_downwash", False, "--no-downwash", "the SITL has no downwash"),
@@ -140,9 +140,11 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
         ("mqtt://", "mqtts://")
     ):
         raise ConfigError("bad broker", where="--mqtt", why="embedded, process or mqtt://HOST:PORT")
+    check_telemetry_sensor(args.sensor)
     return WireConfig(
         wind=args.wind,
         seed=args.seed,
+        sensor=args.sensor,
         mqtt=args.mqtt,
         api=args.api,
         loss=args.loss,

@@ -95,7 +95,7 @@ def collect(
         "controller": "smdo-dsc",
         "plant": "multirotor",
         "wind": cfg.wind,
-        "sensor": "none",
+        "sensor": cfg.sensor,
         "downwash": False,
         "tau_spread": 0.0,
         "seed": cfg.seed,
@@ -383,6 +383,7 @@ def _compare_fast(
         RehearsalConfig(
             wind=run.cfg.wind,
             seed=run.cfg.seed,
+            sensor=run.cfg.sensor,
             rate=run.cfg.rate,
             tau_spread=0.0,
             downwash=False,

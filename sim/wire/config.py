@@ -53,6 +53,9 @@ class WireConfig:
 
     wind: str = "none"
     seed: int = 0
+    # the SITL's position telemetry through this sensor (shared.sensors), and the agents
+    # told so: each runs the estimator on it, as the fast rehearsal's controllers do
+    sensor: str = "none"
     mqtt: str = "embedded"
     api: str = "pymavlink"
     loss: float = 0.0

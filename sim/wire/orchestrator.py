@@ -163,6 +163,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
                     "flavour": cfg.flavour,
                     "wind": cfg.wind,
                     "seed": cfg.seed,
+                    "sensor": cfg.sensor,
                     "bounds": footprint(run.cs),
                     "speedup": cfg.speedup,
                     "params": {**show_params(run.show, cfg.flavour), **cfg.sitl_params},
@@ -186,6 +187,7 @@ async def _fly(run: _Run) -> dict[str, Any]:
                         "rate": cfg.rate,
                         "loss": cfg.loss,
                         "seed": cfg.seed,
+                        "sensor": cfg.sensor,
                         "api": cfg.api,
                         "log_dir": str(cfg.log_dir) if cfg.log_dir is not None else None,
                         "agents": [

@@ -101,6 +101,7 @@ async def main() -> None:
         speedup=float(c.get("speedup", 1.0)),
         tick_hz=float(c.get("tick_hz", 25.0)),
         seed=int(c.get("seed", 0)),
+        sensor=str(c.get("sensor", "none")),
         gcs_link=False,
         params={k: float(v) for k, v in c.get("params", {}).items()},
         unix_epoch=None,  # anchored when the tick loop starts (SimFleet.utc)

@@ -273,7 +273,8 @@ WIRE_BAD_INPUT = [
     (["--compare"], "--compare is a fast-rehearsal option at --compare"),
     (["--controller", "pd"], "--controller is a fast-rehearsal option"),
     (["--plant", "seed"], "--plant is a fast-rehearsal option"),
-    (["--sensor", "gps"], "--sensor is a fast-rehearsal option"),
+    (["--sensor", "gps"], "sensor 'gps' cannot be the SITL's position telemetry at --sensor"),
+    (["--sensor", "rtk,wat=1"], "unknown sensor key 'wat' at --sensor item 2"),
     (["--latency", "0.1"], "--latency is a fast-rehearsal option"),
 ]
 

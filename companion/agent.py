@@ -517,9 +517,9 @@ class Agent:
             fence=fence_polygon(show),
         )  # fmt: skip
         nl = NeighbourLink(table, cmd.neighbour_key, cmd.show_id, self.mono)
-        nl.adopt(self._probe)  # hand the bound socket over
-        if self.nlink is not None:
-            self.nlink.close()
+        # Hand the bound socket over (its port is the one the peers know): from the
+        # probe on the first load, from the last show's link on every load after.
+        nl.adopt(self.nlink if self.nlink is not None else self._probe)
         self.nlink = nl
         peers = self.cfg.peers
         if peers == "auto":

@@ -84,6 +84,24 @@ async def test_a_start_binds_the_neighbour_link_to_its_run(rig: Rig) -> None:
     assert agent.show.table.rejected == {"another run": 1}
 
 
+async def test_a_second_load_keeps_the_neighbour_socket(rig: Rig) -> None:
+    """Loaded again (the GCS re-sends the show), the agent still hears its neighbours on
+    the port they know, over a real loopback socket: what feeds the control log's nbrs."""
+    agent, _, _ = rig
+    port = agent.neighbour_port
+    agent._load(LoadShow("load-2", SHOW, 1, KEY, show_id_of(SHOW)))
+    assert agent.neighbour_port == port
+    assert agent.nlink is not None
+    assert agent.show is not None
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for k in range(1, 6):
+            s.sendto(_packet(agent, 2, k, 0.04 * k, 0.0), ("127.0.0.1", port))
+        async with asyncio.timeout(5.0):
+            while agent.nlink.accepted < 5:  # noqa: ASYNC110
+                await asyncio.sleep(0.01)
+    assert 2 in agent.show.table.entries
+
+
 async def test_the_status_reports_link_quality_and_refused_packets(
     rig: Rig, caplog: pytest.LogCaptureFixture
 ) -> None:

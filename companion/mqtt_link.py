@@ -70,6 +70,11 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
+def _text(x: object, most: int) -> str | None:
+    """A non-empty string cut to ``most`` characters (what the protocol takes), else None."""
+    return x[:most] if isinstance(x, str) and x else None
+
+
 class MqttLink(CommandQueue):
     """``async with MqttLink(sysid, host, port) as link: async for cmd in link.commands(): …``"""
 
@@ -132,6 +137,7 @@ class MqttLink(CommandQueue):
             clock_offset_ms=_finite(offset),
             link_quality=_finite(extra.get("link_quality")),
             preflight_ok=bool(preflight),
+            preflight=_text(extra.get("preflight"), 300),
             led=status.led,
             geo=status.geo,
             assign_id=self._assign_id,

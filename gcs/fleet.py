@@ -206,7 +206,8 @@ class FleetRegistry:
             ):
                 out[s] = "has not loaded its current assignment (still flies an earlier one)"
             elif not t.preflight_ok:
-                out[s] = "pre-flight checks not passed"
+                why = t.preflight or "checks not passed"  # agents that do not say which
+                out[s] = f"pre-flight: {why}"
             elif t.clock_offset_ms is None or abs(t.clock_offset_ms) > clock_bound_ms:
                 out[s] = f"clock offset {t.clock_offset_ms} ms beyond ±{clock_bound_ms} ms"
             elif t.state not in READY_STATES:

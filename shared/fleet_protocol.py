@@ -192,6 +192,12 @@ class Telemetry(_Msg):
     clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
     link_quality: float | None = Field(None, description="0..1")
     preflight_ok: bool = False
+    preflight: str | None = Field(
+        None,
+        max_length=300,
+        description="which pre-flight check fails and why, while preflight_ok is false "
+        "(absent from agents that do not report it)",
+    )
     led: tuple[RGB8, RGB8, RGB8] | None = Field(
         None,
         description="live LED colour (r, g, b): what the vehicle reports, else what the agent "

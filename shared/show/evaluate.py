@@ -167,7 +167,7 @@ class CompiledShow:
                 # Nor does the structure turn: a rigid translation with the leader. The
                 # sample is read-only broadcast views where nothing varies per drone.
                 chi, gamma = np.atleast_1d(ld.chi), np.atleast_1d(ld.gamma)
-                if np.ndim(ld.chi) and (np.ptp(chi) or np.ptp(gamma)):
+                if np.ndim(ld.chi) and (not chi.size or np.ptp(chi) or np.ptp(gamma)):
                     off = body_to_local(T, pb)  # angles stepping between keyframes
                 else:
                     off0 = body_to_local(T[(0,) * (T.ndim - 2)], pb)  # one T for all t

@@ -257,8 +257,11 @@ def judge_wire(report: dict[str, Any], limits: Limits) -> dict[str, Any]:
             "findings": [f"not landed: {who} not down and disarmed at the end", *v["findings"]],
         }
     if not report.get("flown", True):
-        why = "start refused by the GCS" if report.get("start_refused") else "never started"
-        v = {**v, "pass": False, "findings": [f"not flown ({why})", *v["findings"]]}
+        refused = report.get("start_refused")
+        why = "start refused by the GCS" if refused else "never started"
+        not_ready = refused.get("not_ready") if isinstance(refused, dict) else None
+        each = [f"vehicle {s}: {r}" for s, r in (not_ready or {}).items()]
+        v = {**v, "pass": False, "findings": [f"not flown ({why})", *each, *v["findings"]]}
     if report.get("interrupted"):
         v = {**v, "pass": False, "findings": ["interrupted", *v["findings"]]}
     return v

@@ -190,7 +190,7 @@ def collect(
         "per_drone_ms_per_s": {k: round(v / flight_s / n * 1e3, 3) for k, v in split.items()},
     }
     run.results["wire"] = _flown(run, tr)
-    if cfg.compare_fast:
+    if cfg.compare_fast and start is not None:  # not flown: nothing to compare
         report["fast_comparison"] = _compare_fast(run, tr, dead, report, end_s)
     report["faults"] = _fault_effects(run, tr, report, end_s)
     report["events"] = [

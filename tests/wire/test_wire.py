@@ -342,3 +342,25 @@ def test_make_rehearse_fast_is_still_there(tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert "Skyform rehearsal —" in proc.stdout
         assert "(--wire)" not in proc.stdout
+
+
+def test_a_start_refused_for_a_clock_offset_is_a_not_flown_verdict(tmp_path: Path) -> None:
+    """Agent 2's clock 80 ms off (the limit is 50 ms): the GCS refuses the start naming
+    that check, and the report is a verdict and a JSON file, exit 1, not a traceback."""
+    out = tmp_path / "r.json"
+    env = dict(os.environ, MAVLINK20="1")
+    argv = ["rehearse", str(SHOW), "--wire", "--clock-offset", "2=80", "--json", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "sim.cli", *argv],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=100, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    r = json.loads(out.read_text())
+    assert r["flown"] is False
+    assert "fast_comparison" not in r
+    findings = r["verdict"]["findings"]
+    assert findings[0] == "not flown (start refused by the GCS)"
+    assert findings[1].startswith("vehicle 2: pre-flight: clock not synced: offset 8"), findings
+    assert findings[1].endswith(" ms > 50 ms"), findings
+    assert list(r["start_refused"]["not_ready"]) == ["2"]

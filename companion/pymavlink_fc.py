@@ -39,7 +39,7 @@ from companion.autopilot import (
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
 from companion.udp import UdpSocket, resolve_ipv4
-from shared.mavlink_frame import parse_datagram
+from shared.mavlink_frame import frames_fit, parse_datagram
 
 __all__ = [
     "FLAVOUR_STREAMS_HZ",
@@ -351,6 +351,9 @@ class PymavlinkAutopilot:
                 if self._tlog is not None:
                     self._tlog.write(data, self._wall())
                 self._position(*lp)
+                return
+            if not frames_fit(data):  # not whole frames: refused before pymavlink
+                self.bad += 1
                 return
         try:
             msgs = (

@@ -25,7 +25,15 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-__all__ = ["STX_V2", "crc16", "decode_exact", "frame_v2", "parse_datagram"]
+__all__ = [
+    "MAX_FRAME_LEN",
+    "STX_V2",
+    "crc16",
+    "decode_exact",
+    "frame_v2",
+    "frames_fit",
+    "parse_datagram",
+]
 
 _mcrf4xx: Callable[[bytes, int], int] | None
 try:
@@ -36,6 +44,10 @@ except ImportError:  # pragma: no cover - fastcrc is in constraints.txt
     _mcrf4xx = None
 
 STX_V2 = 0xFD
+STX_V1 = 0xFE
+MAX_FRAME_LEN = 280
+"""The longest MAVLink frame [bytes]: MAVLink 2, 255 bytes of payload, signed."""
+_SIGNED = 0x01  # MAVLink 2 incompat_flags: a 13-byte signature follows the CRC
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _EXTRA = [bytes((i,)) for i in range(256)]
@@ -88,6 +100,29 @@ def decode_exact(data: bytes, cls: Any) -> tuple[int, int, tuple[Any, ...]] | No
     if plen < body.size:
         payload += bytes(body.size - plen)
     return data[5], data[6], body.unpack(payload)
+
+
+def frames_fit(data: bytes) -> bool:
+    """Whether ``data`` is whole MAVLink frames back to back, by their headers alone:
+    each starts with a start byte and is as long as its header says (MAVLink 1: 8 bytes
+    + payload; MAVLink 2: 12 + payload, + 13 when signed), so none exceeds
+    :data:`MAX_FRAME_LEN`. A datagram holds whole frames; anything else (a 65 KB
+    datagram of noise, a frame cut short, bytes between frames) is refused here, at a
+    cost of one step per frame, before pymavlink's parser spends ~0.2 µs a byte on it."""
+    n, i = len(data), 0
+    if n == 0:
+        return False
+    while i < n:
+        if n - i < 3:
+            return False
+        stx, plen = data[i], data[i + 1]
+        if stx == STX_V2:
+            i += 12 + plen + (13 if data[i + 2] & _SIGNED else 0)
+        elif stx == STX_V1:
+            i += 8 + plen
+        else:
+            return False
+    return i == n
 
 
 def parse_datagram(codec: Any, data: bytes) -> list[Any]:

@@ -4,6 +4,12 @@ A :class:`MavlinkEndpoint` binds a local port, learns its peers from who sends t
 it ("answer the sender", as PX4 SITL does) and optionally pushes to a fixed peer
 (``--gcs-out``). Each endpoint has its own pymavlink codec, so sequence numbers
 are per link like a real autopilot's channels. Optional MAVLink 2 signing.
+
+What reaches pymavlink is bounded: a datagram that is not whole MAVLink frames by their
+headers is refused unparsed (:func:`~shared.mavlink_frame.frames_fit`), datagrams from
+senders not among the peers are rate-limited together (``UNKNOWN_RATE_HZ``), and a new
+sender takes a place in the full peer table only from a peer silent ``PEER_IDLE_S``: a
+flood from spoofed source ports neither fills a core nor pushes a client out.
 """
 
 from __future__ import annotations
@@ -15,13 +21,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.udp import Addr, UdpSocket
-from shared.mavlink_frame import parse_datagram
+from shared.mavlink_frame import frames_fit, parse_datagram
+from shared.rate_limit import TokenBucket
 from sim.sitl.inbound import decode_setpoint_frame
 from sim.sitl.telemetry import WireMessage
 
 __all__ = ["Addr", "MavlinkEndpoint", "open_endpoint"]
 
 MAX_PEERS = 8
+PEER_IDLE_S = 5.0  # a peer silent this long [s] gives its place to a new sender
+UNKNOWN_RATE_HZ = 50.0  # datagrams a second from senders not among the peers, all together
 _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count from here
 
 
@@ -47,6 +56,8 @@ class MavlinkEndpoint:
         self.received = 0
         self.sent = 0
         self.rejected = 0
+        self.throttled = 0  # datagrams from unknown senders over UNKNOWN_RATE_HZ
+        self._unknown = TokenBucket(UNKNOWN_RATE_HZ, UNKNOWN_RATE_HZ)
         self._signed = signing_key is not None  # unsigned frames must reach pymavlink's check
         if signing_key is not None:
             sg = self.codec.signing
@@ -61,14 +72,21 @@ class MavlinkEndpoint:
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
+        addr = (addr[0], addr[1])
+        now = time.monotonic()
+        if addr not in self._peers and addr != self._push and not self._unknown.take(now):
+            self.throttled += 1
+            return
         if not self._signed:
             sp = decode_setpoint_frame(data)  # the setpoint stream, without pymavlink
             if sp is not None:
                 self.received += 1
-                addr = (addr[0], addr[1])
-                self._remember(addr)
+                self._remember(addr, now)
                 self._on_message(sp, addr)
                 return
+        if not frames_fit(data):
+            self.rejected += 1
+            return
         try:
             msgs = parse_datagram(self.codec, data)
         except mav.MAVError:
@@ -76,13 +94,12 @@ class MavlinkEndpoint:
             return
         if not msgs:
             return
-        addr = (addr[0], addr[1])
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.rejected += 1
                 continue
             self.received += 1
-            self._remember(addr)
+            self._remember(addr, now)
             self._on_message(m, addr)
 
     def error_received(self, exc: Exception) -> None:
@@ -91,11 +108,14 @@ class MavlinkEndpoint:
 
     # sending -----------------------------------------------------------------------------------
 
-    def _remember(self, addr: Addr) -> None:
+    def _remember(self, addr: Addr, now: float) -> None:
         peers = self._peers
         if addr not in peers and len(peers) >= MAX_PEERS:
-            del peers[min(peers, key=peers.__getitem__)]
-        peers[addr] = time.monotonic()
+            oldest = min(peers, key=peers.__getitem__)
+            if now - peers[oldest] < PEER_IDLE_S:
+                return  # answered, but not sent telemetry: every place is in use
+            del peers[oldest]
+        peers[addr] = now
 
     @property
     def peers(self) -> list[Addr]:

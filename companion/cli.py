@@ -18,8 +18,11 @@ from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
 from shared.control.factory import CONTROLLERS
+from shared.credentials import VehicleCredentials, parse_vehicle
 from shared.errors import ConfigError, ShowError
 from shared.show.load import parse_show
+
+log = logging.getLogger("skyform.agent")
 
 __all__ = ["parse_start", "register", "run"]
 
@@ -66,6 +69,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="MAVLink client: pymavlink (default; writes the .tlog) or MAVSDK-Python 4",
     )  # fmt: skip
     p.add_argument("--mqtt", help="GCS broker URL (mqtt://HOST:PORT); without it: standalone")
+    p.add_argument(
+        "--credentials",
+        type=Path,
+        help="this vehicle's vehicle-N.json from `skyform gcs provision`: its broker login, and "
+        "the key every command must be sealed with",
+    )
     p.add_argument("--bind", default=None, help="neighbour UDP HOST:PORT (default per --peers)")
     p.add_argument("--peers", default="auto", help="peer table JSON file, or 'auto'")
     p.add_argument("--show", help="show file (standalone)")
@@ -178,15 +187,24 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
                 "an agent connects to the GCS's broker", where="--mqtt", why="give mqtt://HOST:PORT"
             )
         broker = parse_mqtt(args.mqtt)
+        user, password, key = broker.username, broker.password, None
+        if args.credentials is not None:
+            cred = _credentials(args.credentials, args.sysid)
+            user, password, key = cred.username, cred.password, cred.key_bytes
+        else:
+            log.warning("no --credentials: commands are taken unsealed from anyone on the broker")
         link: GroundLink = MqttLink(
             args.sysid,
             broker.host,
             broker.port,
-            username=broker.username,
-            password=broker.password,
+            username=user,
+            password=password,
             tls=broker.tls,
+            key=key,
         )
         return cfg, link
+    if args.credentials is not None:
+        raise ConfigError("--credentials without --mqtt", where=str(args.credentials))
     if not args.show or args.slot is None:
         raise ConfigError(
             "standalone needs --show and --slot", where="skyform agent", why="or --mqtt"
@@ -271,3 +289,28 @@ async def _run(agent: Agent) -> int:
 def _fc_error(url: str, exc: BaseException) -> ConfigError:
     why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
     return ConfigError("cannot open the flight-controller link", where=url, why=why)
+
+
+def _credentials(path: Path, sysid: int) -> VehicleCredentials:
+    """The provisioned credentials at ``path``, for vehicle ``sysid`` and readable by no one
+    else."""
+    try:
+        text = path.read_text(encoding="utf-8")
+        mode = path.stat().st_mode
+    except (OSError, UnicodeDecodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+        raise ConfigError("cannot read the credentials", where=str(path), why=why or "") from None
+    if mode & 0o077:
+        raise ConfigError(
+            "credentials readable by others",
+            where=str(path),
+            why=f"mode {mode & 0o777:o}; chmod 600",
+        )
+    cred = parse_vehicle(text, str(path))
+    if cred.sysid != sysid:
+        raise ConfigError(
+            "credentials of another vehicle",
+            where=str(path),
+            why=f"vehicle {cred.sysid}, not --sysid {sysid}",
+        )
+    return cred

@@ -42,6 +42,7 @@ from companion.ground_link import (
     Rtl,
     StartAt,
 )
+from shared.command_auth import Opener, SealError, unwrap_key
 from shared.fleet_protocol import (
     QOS,
     Ack,
@@ -51,6 +52,8 @@ from shared.fleet_protocol import (
     ShowBlob,
     Telemetry,
     Topics,
+    show_blob_parts,
+    show_digest,
 )
 
 __all__ = ["MqttLink", "show_number"]
@@ -90,8 +93,15 @@ class MqttLink(CommandQueue):
         now: Callable[[], float] = time.time,
         send_timeout_s: float = 2.0,
         clock_bound_s: float = 2.0,
+        key: bytes | None = None,
     ) -> None:
         self.sysid = sysid
+        self._opener = Opener(key, clock_bound_s) if key is not None else None
+        """with a provisioned key: every command and assignment must carry the GCS's
+        seal for this vehicle (shared.command_auth), and a show must match the digest
+        its sealed assignment names"""
+        self.refused: dict[str, int] = {}
+        """sealed messages refused, by reason"""
         self.host, self.port = host, port
         self._auth = (username, password)
         self._tls = tls
@@ -241,6 +251,13 @@ class MqttLink(CommandQueue):
     async def _on_message(self, client: aiomqtt.Client, topic: str, payload: object) -> None:
         if not isinstance(payload, bytes | bytearray):
             return
+        if self._opener is not None and payload and topic.endswith(("/cmd", "/assign")):
+            try:
+                payload = self._opener.open(topic, bytes(payload), self._now())
+            except SealError as exc:
+                self.refused[exc.reason] = self.refused.get(exc.reason, 0) + 1
+                log.warning("agent %d: refused a message on %s: %s", self.sysid, topic, exc)
+                return
         try:
             if topic == Topics.gcs_presence:
                 # an empty payload clears the retained flag: no GCS is there to say online
@@ -250,9 +267,28 @@ class MqttLink(CommandQueue):
             elif topic.endswith("/assign"):
                 await self._on_assign(client, payload)
             elif topic == self._show_topic and payload:
+                if self._opener is not None and not self._digest_ok(bytes(payload)):
+                    return
                 await self._on_show(ShowBlob.model_validate_json(payload))
         except ValueError as exc:  # pydantic's ValidationError is one
             log.warning("agent %d: bad message on %s: %s", self.sysid, topic, exc)
+
+    def _digest_ok(self, payload: bytes) -> bool:
+        """Whether the show in ``payload`` hashes to the digest it claims (the SHA-256 of
+        the bytes the GCS hashed): a load then takes it only when that digest is the one
+        its sealed assignment names."""
+        parts = show_blob_parts(payload)
+        if parts is None or show_digest(parts[2]) != parts[1]:
+            self.refused["show digest"] = self.refused.get("show digest", 0) + 1
+            log.warning("agent %d: refused a show whose digest is not the assigned one", self.sysid)
+            return False
+        return True
+
+    def _neighbour_key(self, a: Assignment) -> bytes:
+        key = bytes.fromhex(a.neighbour_key)
+        if a.key_wrapped and self._opener is not None:
+            return unwrap_key(self._opener.key, a.id, key)
+        return key
 
     async def _repeat(self, ack_id: str) -> bool:
         """Answer a repeat of an id already handled; True if it was one."""
@@ -303,6 +339,9 @@ class MqttLink(CommandQueue):
         a = Assignment.model_validate_json(payload)
         if a.sysid != self.sysid or await self._repeat(a.id):
             return
+        if a.key_wrapped and self._opener is None:
+            await self.ack(a.id, False, "neighbour key wrapped: run the agent with --credentials")
+            return
         if self._loaded == (a.show_id, a.sha256, a.slot, a.neighbour_key):
             self._assignment = a
             self._seen.add(a.id)  # or the retained show that follows queued a second load
@@ -333,7 +372,7 @@ class MqttLink(CommandQueue):
                 command_id=a.id,
                 show_json=json.dumps(blob.show),
                 slot=a.slot,
-                neighbour_key=bytes.fromhex(a.neighbour_key),
+                neighbour_key=self._neighbour_key(a),
                 show_id=show_number(a.show_id),
             )
         )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import logging
 import math
 import warnings
 from collections.abc import AsyncIterator
@@ -25,8 +26,11 @@ from gcs.mqtt import FleetLink
 from gcs.service import Conflict, GcsService, NotFound, Rejected
 from gcs.settings import Settings
 from gcs.store import Store
+from shared.command_auth import Sealer
 
 __all__ = ["create_app"]
+
+log = logging.getLogger("skyform.gcs")
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -37,13 +41,27 @@ def create_app(settings: Settings) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with contextlib.AsyncExitStack() as stack:
             if settings.mqtt.embedded:
+                users = settings.fleet.password_hashes() if settings.fleet else None
                 await stack.enter_async_context(
-                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port)
+                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port, users)
                 )
             store = Store(settings.db)
             stack.callback(store.close)
             registry = FleetRegistry(now=_now, stale_s=settings.stale_s)
-            link = FleetLink(settings.mqtt, registry, AckTracker(), settings.client_id)
+            fleet = settings.fleet
+            if fleet is None:
+                log.warning(
+                    "no provisioned fleet (--fleet): the fleet link is open, commands unsealed"
+                )
+            link = FleetLink(
+                settings.mqtt,
+                registry,
+                AckTracker(),
+                settings.client_id,
+                sealer=Sealer(fleet.keys()) if fleet is not None else None,
+                now=_now,
+                valid_s={"cmd": settings.seal_valid_s, "assign": settings.assign_valid_s},
+            )
             svc = GcsService(settings, store, registry, link)
             await svc.restore()
             app.state.gcs = svc

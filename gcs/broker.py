@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -79,11 +79,18 @@ class _Broker(Broker):  # type: ignore[misc]  # amqtt ships no type information
 
 
 class EmbeddedBroker:
-    """``async with EmbeddedBroker(port=0) as b: ... b.port`` (0 picks a free port)."""
+    """``async with EmbeddedBroker(port=0) as b: ... b.port`` (0 picks a free port).
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 1884) -> None:
+    With ``users`` (username → ``$7$`` password hash, from a provisioned fleet) it takes
+    only those logins and holds each to the fleet's topic rules (``gcs.broker_auth``);
+    without, any client may connect and do anything (a bench or a test, no fleet)."""
+
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 1884, users: Mapping[str, str] | None = None
+    ) -> None:
         self.host = host
         self.port = port or free_port(host)
+        self.users = dict(users) if users is not None else None
         self._broker: Broker | None = None
 
     async def start(self) -> None:
@@ -94,12 +101,18 @@ class EmbeddedBroker:
                 why="another broker (a system Mosquitto holds 1883) or program uses it; "
                 "pick another with --mqtt-port",
             )
+        plugins: dict[str, Any] = {
+            "amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": True}
+        }
+        if self.users is not None:
+            plugins = {
+                "gcs.broker_auth.FleetLoginPlugin": {"users": self.users},
+                "gcs.broker_auth.FleetTopicPlugin": {"enabled": True},
+            }
         self._broker = _Broker(
             {
                 "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}"}},
-                "plugins": {
-                    "amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": True}
-                },
+                "plugins": plugins,
             }
         )
         await asyncio.wait_for(self._broker.start(), 10)

@@ -6,6 +6,7 @@ import argparse
 import secrets
 import sqlite3
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,29 @@ def register(subparsers: Any) -> None:
     tok.add_argument("--token-file", type=Path, help="file holding the bearer token")
     p.add_argument("--open-reads", action="store_true", help="serve GET routes without the token")
     p.add_argument("--cors", action="append", default=[], metavar="ORIGIN", help="allow ORIGIN")
+    p.add_argument(
+        "--fleet",
+        type=Path,
+        help="provisioned credentials (the folder `skyform gcs provision` wrote): the broker "
+        "takes only their logins, and commands are sealed for each vehicle",
+    )
     p.set_defaults(func=run)
+    actions = p.add_subparsers(dest="gcs_action", metavar="ACTION")
+    prov = actions.add_parser(
+        "provision",
+        help="write a fleet's broker logins and keys",
+        description="Write gcs.json (for --fleet), vehicle-N.json (for each agent's "
+        "--credentials) and a Mosquitto password file, ACL and configuration; files 0600.",
+    )
+    prov.add_argument("--vehicles", type=int, required=True, help="vehicles 1..N")
+    prov.add_argument("--out", type=Path, required=True, help="a new folder")
+    prov.set_defaults(func=_provision)
+
+
+def _provision(args: argparse.Namespace) -> int:
+    from gcs.provision import run as provision
+
+    return provision(args)
 
 
 def settings_from_args(args: argparse.Namespace) -> Any:
@@ -87,8 +110,16 @@ def settings_from_args(args: argparse.Namespace) -> Any:
     if not token:
         token = secrets.token_urlsafe(24)
         print(f"skyform gcs: bearer token {token}", file=sys.stderr)
+    fleet = None
+    if args.fleet is not None:
+        from gcs.provision import load_fleet
+
+        fleet = load_fleet(args.fleet)
+        if mqtt.username is None:  # the provisioned GCS login
+            mqtt = replace(mqtt, username=fleet.gcs.username, password=fleet.gcs.password)
     return Settings(
         db=args.db,
+        fleet=fleet,
         mqtt=mqtt,
         token=token,
         open_reads=args.open_reads,

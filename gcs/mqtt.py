@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import functools
 import logging
+import time
 from collections.abc import Callable, Container, Mapping
 
 import aiomqtt
@@ -22,6 +23,7 @@ from gcs.acks import AckTracker, Delivery
 from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
 from gcs.telemetry_in import TelemetryIn
+from shared.command_auth import Sealer
 from shared.fleet_protocol import QOS, Ack, Presence, Topics, parse_vehicle_topic
 
 __all__ = ["FleetLink", "Outgoing"]
@@ -44,8 +46,16 @@ class FleetLink:
         tracker: AckTracker,
         client_id: str = "skyform-gcs",
         connect_timeout_s: float = 5.0,
+        sealer: Sealer | None = None,
+        now: Callable[[], float] = time.time,
+        valid_s: Mapping[str, float] | None = None,
     ) -> None:
         self.url = url
+        self.sealer = sealer
+        """seals each vehicle's commands and assignments (shared.command_auth); None: sent
+        as they are"""
+        self._now = now
+        self._valid_s = dict(valid_s or {"cmd": 30.0, "assign": 86400.0})
         self.registry = registry
         self.tracker = tracker
         self.client_id = client_id
@@ -118,7 +128,7 @@ class FleetLink:
         )
         await client.publish(Topics.gcs_presence, Presence(online=True).encode(), 1, retain=True)
         for topic, payload in list(self._retained.items()):
-            await client.publish(topic, payload, 1, retain=True)
+            await client.publish(topic, self._sealed(topic, payload), 1, retain=True)
         try:  # "connected" means telemetry flows too (best effort: commands need not wait)
             await asyncio.wait_for(self.telemetry_in.subscribed.wait(), self.connect_timeout_s)
         except TimeoutError:
@@ -126,6 +136,18 @@ class FleetLink:
         self._client = client
         self.connects += 1
         self.connected.set()
+
+    def _sealed(self, topic: str, payload: bytes) -> bytes:
+        """``payload`` sealed for its vehicle when it is one's command or assignment (an
+        empty one clears a retained message: nothing to seal)."""
+        parsed = parse_vehicle_topic(topic)
+        if self.sealer is None or parsed is None or not payload or parsed[1] not in self._valid_s:
+            return payload
+        sysid, kind = parsed
+        if sysid not in self.sealer.keys:
+            log.warning("vehicle %d is not provisioned: its %s goes out unsealed", sysid, kind)
+            return payload
+        return self.sealer.seal(sysid, topic, payload, self._now(), self._valid_s[kind])
 
     @staticmethod
     async def _say_offline(client: aiomqtt.Client) -> None:
@@ -174,7 +196,7 @@ class FleetLink:
                 if still_wanted is not None and not still_wanted():
                     return
                 try:
-                    await client.publish(topic, payload, qos, retain=retain)
+                    await client.publish(topic, self._sealed(topic, payload), qos, retain=retain)
                     return
                 except aiomqtt.MqttError:
                     await asyncio.sleep(0.1)

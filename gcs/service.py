@@ -18,12 +18,14 @@ from gcs.fleet import FleetRegistry, VehicleView
 from gcs.mqtt import FleetLink, Outgoing
 from gcs.settings import Settings
 from gcs.store import FleetPlan, ShowRecord, Store
+from shared.command_auth import wrap_key
 from shared.fleet_protocol import (
     START_CANCELLED,
     Assignment,
     Command,
     CommandKind,
     Topics,
+    encode_show_blob,
     new_ack_id,
     show_digest,
 )
@@ -107,13 +109,7 @@ class Uploaded:
     admitted: Admitted
 
 
-def _blob(show_id: str, sha: str, canonical: bytes) -> bytes:
-    # ShowBlob, built by hand so a large show is not decoded and re-encoded.
-    return b'{"v":1,"show_id":"%s","sha256":"%s","show":%s}' % (
-        show_id.encode(),
-        sha.encode(),
-        canonical,
-    )
+_blob = encode_show_blob
 
 
 class GcsService:
@@ -203,14 +199,22 @@ class GcsService:
         assert plan.neighbour_key is not None
         out: dict[int, Outgoing] = {}
         self._assign_ids = {}
+        fleet = self.settings.fleet
+        keys = fleet.keys() if fleet is not None else {}
         for slot, sysid in plan.assignment.items():
+            aid = _assign_ack_id(plan.neighbour_key, slot, sysid)
+            nk, wrapped = plan.neighbour_key, False
+            if sysid in keys:  # never in clear on a retained topic: wrapped for its vehicle
+                nk = wrap_key(keys[sysid], aid, bytes.fromhex(nk)).hex()
+                wrapped = True
             a = Assignment(
-                id=_assign_ack_id(plan.neighbour_key, slot, sysid),
+                id=aid,
                 sysid=sysid,
                 show_id=plan.show_id,
                 sha256=rec.sha256,
                 slot=slot,
-                neighbour_key=plan.neighbour_key,
+                neighbour_key=nk,
+                key_wrapped=wrapped,
             )
             out[sysid] = (Topics.vehicle(sysid, "assign"), a.encode(), a.id, True)
             self._assign_ids[sysid] = a.id

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from shared.broker_url import BrokerUrl, parse_mqtt
+from shared.credentials import FleetSecrets
 
 __all__ = ["BrokerUrl", "Settings", "parse_mqtt"]
 
@@ -33,3 +34,11 @@ class Settings:
     """An agent silent for this long is not ready."""
     telemetry_hz: float = 4.0
     client_id: str = "skyform-gcs"
+    fleet: FleetSecrets | None = None
+    """Provisioned logins and keys: the embedded broker takes only these logins and holds
+    them to the fleet's topic rules, and every command and assignment is sealed for its
+    vehicle. None: an open broker and unsealed messages (a bench, a test)."""
+    seal_valid_s: float = 30.0
+    """How long a sealed command stays valid (its delivery re-seals each re-send)."""
+    assign_valid_s: float = 86400.0
+    """How long a sealed assignment stays valid (retained: re-sealed on each GCS connect)."""

@@ -43,6 +43,7 @@ with an external broker a crashed GCS leaves the broker running.
 from __future__ import annotations
 
 import hashlib
+import re
 import secrets
 from typing import Annotated, Any, Literal
 
@@ -66,8 +67,10 @@ __all__ = [
     "ShowBlob",
     "Telemetry",
     "Topics",
+    "encode_show_blob",
     "new_ack_id",
     "parse_vehicle_topic",
+    "show_blob_parts",
     "show_digest",
 ]
 
@@ -149,6 +152,11 @@ class Assignment(_Msg):
     sha256: HEX64
     slot: Annotated[int, Field(ge=1)]
     neighbour_key: HEX64 = Field(description="hex, 32 bytes: signs agent-to-agent packets")
+    key_wrapped: bool = Field(
+        False,
+        description="neighbour_key is wrapped with the vehicle's provisioned key "
+        "(shared.command_auth.wrap_key), not in clear",
+    )
 
 
 class Command(_Msg):
@@ -289,3 +297,25 @@ def new_ack_id(kind: str, token: str | None = None) -> str:
 
 def show_digest(canonical_json: bytes) -> str:
     return hashlib.sha256(canonical_json).hexdigest()
+
+
+_BLOB_HEAD = re.compile(rb'\{"v":1,"show_id":"([^"\\]{1,200})","sha256":"([0-9a-f]{64})","show":')
+
+
+def encode_show_blob(show_id: str, sha: str, canonical: bytes) -> bytes:
+    """A :class:`ShowBlob` built by hand, so a large show is not decoded and re-encoded."""
+    return b'{"v":1,"show_id":"%s","sha256":"%s","show":%s}' % (
+        show_id.encode(),
+        sha.encode(),
+        canonical,
+    )
+
+
+def show_blob_parts(payload: bytes) -> tuple[str, str, bytes] | None:
+    """(show id, claimed digest, the canonical show bytes) of a blob as
+    :func:`encode_show_blob` writes it; None for anything else. The digest of those
+    bytes is what an assignment names."""
+    m = _BLOB_HEAD.match(payload)
+    if m is None or not payload.endswith(b"}"):
+        return None
+    return m.group(1).decode(), m.group(2).decode(), payload[m.end() : -1]

@@ -118,8 +118,14 @@ class WireAgent(Agent):
 def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLink]:
     sysid = int(a["sysid"])
     host, port = c["mqtt"]
+    key = a.get("key")
     link = TimedMqttLink(
-        sysid, host, int(port), username=c.get("username"), password=c.get("password")
+        sysid,
+        host,
+        int(port),
+        username=a.get("username", c.get("username")),
+        password=a.get("password", c.get("password")),
+        key=bytes.fromhex(key) if key else None,
     )
     off = float(a.get("clock_offset_ms", 0.0)) / 1000.0
     rate = float(c.get("rate", 50.0))

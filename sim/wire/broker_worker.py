@@ -1,6 +1,7 @@
 """The broker in a process of its own (the benchmark's CPU split; the CLI embeds it in the GCS).
 
-in ``{"config": {"port": P}}`` → out ``{"port": {"port": P, "cpu_s": s}}``;
+in ``{"config": {"port": P, "users": {name: hash}}}`` (``users`` optional: the fleet's
+logins) → out ``{"port": {"port": P, "cpu_s": s}}``;
 in ``{"stop": true}`` → ``{"stopped": {"cpu_s"}}``.
 """
 
@@ -19,7 +20,7 @@ async def main() -> None:
     logging.getLogger("amqtt").setLevel(logging.ERROR)
     inbox = lines()
     c = (await anext(inbox))["config"]
-    async with EmbeddedBroker("127.0.0.1", int(c.get("port", 0))) as broker:
+    async with EmbeddedBroker("127.0.0.1", int(c.get("port", 0)), c.get("users")) as broker:
         emit({"port": {"port": broker.port, "cpu_s": time.process_time()}})
         async for msg in inbox:
             if "stop" in msg:

@@ -14,16 +14,23 @@ from typing import Any
 import httpx
 
 from gcs import BrokerUrl, Settings, create_app
+from shared.credentials import FleetSecrets
 
 __all__ = ["GcsHost"]
 
 
 class GcsHost:
-    def __init__(self, db: Path, broker: BrokerUrl, n: int = 0) -> None:
+    def __init__(
+        self, db: Path, broker: BrokerUrl, n: int = 0, fleet: FleetSecrets | None = None
+    ) -> None:
         self.token = secrets.token_hex(16)
         # Acks from a large fleet's agents, many per process, take longer than 5 s.
         self.settings = Settings(
-            db=db, mqtt=broker, token=self.token, ack_timeout_s=max(5.0, 5.0 + n / 10.0)
+            db=db,
+            mqtt=broker,
+            token=self.token,
+            ack_timeout_s=max(5.0, 5.0 + n / 10.0),
+            fleet=fleet,
         )
         self.client: httpx.AsyncClient | None = None
         self._life: AbstractAsyncContextManager[Any] | None = None

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import secrets
 import tempfile
 import time
 from collections.abc import AsyncIterator
@@ -19,6 +20,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs import BrokerUrl, free_port, parse_mqtt
+from shared.credentials import (
+    FleetSecrets,
+    VehicleCredentials,
+    parse_fleet,
+    parse_vehicle,
+    provision,
+)
 from shared.errors import SkyformError
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
@@ -111,16 +119,27 @@ async def run_wire(
                 results.update(run.results)
 
 
+def _ephemeral_fleet(n: int) -> tuple[FleetSecrets, dict[int, VehicleCredentials]]:
+    """Credentials for this run only (never written): the rehearsal's broker takes only
+    these logins and every agent takes only commands sealed with its own key, as a
+    provisioned fleet does."""
+    files = provision(n, secrets.token_bytes)
+    fleet = parse_fleet(files["gcs.json"], "the rehearsal's credentials")
+    creds = {s: parse_vehicle(files[f"vehicle-{s}.json"], f"vehicle {s}") for s in range(1, n + 1)}
+    return fleet, creds
+
+
 @contextlib.asynccontextmanager
-async def _broker(run: _Run) -> AsyncIterator[tuple[BrokerUrl, Child | None]]:
+async def _broker(run: _Run, fleet: FleetSecrets) -> AsyncIterator[tuple[BrokerUrl, Child | None]]:
     spec = run.cfg.mqtt
+    login = {"username": fleet.gcs.username, "password": fleet.gcs.password}
     if spec == "embedded":
-        yield BrokerUrl(port=free_port(), embedded=True), None
+        yield BrokerUrl(port=free_port(), embedded=True, **login), None
     elif spec == "process":
         async with Child("sim.wire.broker_worker", "broker") as child:
-            await child.send({"config": {"port": 0}})
+            await child.send({"config": {"port": 0, "users": fleet.password_hashes()}})
             up = await child.expect("port", 20)
-            yield BrokerUrl(port=int(up["port"]), embedded=False), child
+            yield BrokerUrl(port=int(up["port"]), embedded=False, **login), child
             await child.send({"stop": True})
             cpu = float((await child.expect("stopped", 10))["cpu_s"])
             child.cpu_s = cpu - float(up["cpu_s"])
@@ -139,8 +158,10 @@ async def _fly(run: _Run) -> dict[str, Any]:
     n_workers = min(cfg.workers or default_workers(n), n)
     groups = [list(range(1 + w, n + 1, n_workers)) for w in range(n_workers)]
     async with contextlib.AsyncExitStack() as stack:
-        url, broker_child = await stack.enter_async_context(_broker(run))
-        gcs = GcsHost(run.work / "gcs.sqlite", url, n)
+        fleet, creds = _ephemeral_fleet(n)
+        url, broker_child = await stack.enter_async_context(_broker(run, fleet))
+        ours = cfg.mqtt in ("embedded", "process")  # else the URL's login, for every agent
+        gcs = GcsHost(run.work / "gcs.sqlite", url, n, fleet=fleet)
         run.say(f"GCS up (broker {cfg.mqtt} on port {url.port})")
         sitl = await stack.enter_async_context(Child("sim.wire.sitl_worker", "sitl"))
         workers = [
@@ -193,6 +214,12 @@ async def _fly(run: _Run) -> dict[str, Any]:
                                 "sysid": s,
                                 "port": ports[s - 1],
                                 "clock_offset_ms": offsets.get(s, 0),
+                                "key": creds[s].key,
+                                **(
+                                    {"username": creds[s].username, "password": creds[s].password}
+                                    if ours
+                                    else {}
+                                ),
                                 "phase": _phase(i, len(group), wi, n_workers),
                             }
                             for i, s in enumerate(group)

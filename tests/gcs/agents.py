@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from companion.ground_link import AgentStatus, GroundCommand, Hold, Land, LoadShow, Rtl, StartAt
 from companion.mqtt_link import MqttLink
+from shared.credentials import VehicleCredentials
 from shared.fleet_protocol import START_CANCELLED
 
 
@@ -29,14 +30,19 @@ class SimAgent:
     start_phase: str = "armed"
     """the phase a start puts it in ("preflight": waiting on the ground to arm, where a
     hold, land, rtl or abort calls the start off, as the real agent's does)"""
+    creds: VehicleCredentials | None = None
+    """provisioned credentials: the broker login, and the key commands are sealed with"""
     refuse_loads: str | None = None
     """when set, every load is refused with this detail and changes nothing (as a real
     agent in the air refuses one)"""
 
     async def run(self, port: int, hz: float = 20.0) -> None:
+        c = self.creds
         async with MqttLink(
-            self.sysid, "127.0.0.1", port, clock_bound_s=self.clock_bound_s
-        ) as link:
+            self.sysid, "127.0.0.1", port, clock_bound_s=self.clock_bound_s,
+            username=c.username if c else None, password=c.password if c else None,
+            key=c.key_bytes if c else None,
+        ) as link:  # fmt: skip
             self.link = link
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._publish(link, hz))

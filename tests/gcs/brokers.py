@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import getpass
 import shutil
 import socket
 import time
@@ -29,21 +30,36 @@ def _wait_port(port: int, up: bool, timeout: float = 5.0) -> None:
 
 
 class Mosquitto:
-    """A private Mosquitto (no persistence): start(), stop(), restart() on the same port."""
+    """A private Mosquitto (no persistence): start(), stop(), restart() on the same port.
 
-    def __init__(self, workdir: Path) -> None:
+    With ``fleet_dir`` (what ``skyform gcs provision`` wrote) it runs the provisioned
+    ``mosquitto/mosquitto.conf`` as written, in that folder, on a port of its own."""
+
+    def __init__(self, workdir: Path, fleet_dir: Path | None = None) -> None:
         assert MOSQUITTO is not None
         self.port = free_port()
-        self.conf = workdir / "mosquitto.conf"
-        self.conf.write_text(
-            f"listener {self.port} 127.0.0.1\nallow_anonymous true\nmax_queued_messages 100000\n"
-        )
+        self.cwd: Path | None = None
+        if fleet_dir is None:
+            self.conf = workdir / "mosquitto.conf"
+            self.conf.write_text(
+                f"listener {self.port} 127.0.0.1\nallow_anonymous true\n"
+                "max_queued_messages 100000\n"
+            )
+        else:
+            self.cwd = fleet_dir / "mosquitto"
+            text = (self.cwd / "mosquitto.conf").read_text()
+            assert "\nlistener 1883\n" in text
+            self.conf = workdir / "mosquitto-fleet.conf"
+            # its port, and run as the user who owns the files (0600), as the comment says
+            text = text.replace("\nlistener 1883\n", f"\nlistener {self.port} 127.0.0.1\n")
+            text = text.replace("\nuser mosquitto\n", f"\nuser {getpass.getuser()}\n")
+            self.conf.write_text(text)
         self.proc: asyncio.subprocess.Process | None = None
 
     async def start(self) -> None:
         assert MOSQUITTO is not None
         self.proc = await asyncio.create_subprocess_exec(
-            MOSQUITTO, "-c", str(self.conf), stdout=DEVNULL, stderr=DEVNULL
+            MOSQUITTO, "-c", str(self.conf), stdout=DEVNULL, stderr=DEVNULL, cwd=self.cwd
         )
         await asyncio.to_thread(_wait_port, self.port, True)
 
@@ -60,8 +76,9 @@ class Mosquitto:
 
 
 class Embedded:
-    def __init__(self) -> None:
-        self.broker = EmbeddedBroker(port=0)
+    def __init__(self, users: dict[str, str] | None = None) -> None:
+        self.users = users
+        self.broker = EmbeddedBroker(port=0, users=users)
         self.port = self.broker.port
 
     async def start(self) -> None:
@@ -72,5 +89,5 @@ class Embedded:
 
     async def restart(self) -> None:
         await self.stop()
-        self.broker = EmbeddedBroker(port=self.port)
+        self.broker = EmbeddedBroker(port=self.port, users=self.users)
         await self.start()

@@ -10,13 +10,13 @@ from fastapi import APIRouter, Depends, Path, Response, WebSocket, WebSocketDisc
 from gcs.api_shows import Svc
 from gcs.auth import WS_PROTOCOL, require_read, require_write, token_ok, ws_authorization
 from gcs.fleet import FleetRegistry, VehicleView
-from gcs.schemas import DeliveryOut
+from gcs.schemas import DeliveryOut, error_responses
 from gcs.service import GcsService, NotFound
 from shared.fleet_protocol import CommandKind
 
 __all__ = ["refresh_fleet_json", "router"]
 
-router = APIRouter(tags=["fleet"])
+router = APIRouter(tags=["fleet"], responses=error_responses(401))
 SysIdPath = Annotated[int, Path(ge=1, le=65535)]
 
 
@@ -27,7 +27,14 @@ async def get_fleet(svc: Svc) -> Response:
     return Response(svc.registry.fleet_json(), media_type="application/json")
 
 
-@router.get("/fleet/{sysid}", response_model=VehicleView, dependencies=[Depends(require_read)])
+# ``{sysid:int}``: a path that is not a number (GET /fleet/land) is not this route, so a
+# GET of a command's path is 405, not a 422 about a system id.
+@router.get(
+    "/fleet/{sysid:int}",
+    response_model=VehicleView,
+    dependencies=[Depends(require_read)],
+    responses=error_responses(404),
+)
 async def get_vehicle(sysid: SysIdPath, svc: Svc) -> VehicleView:
     v = svc.registry.get(sysid)
     if v is None:
@@ -47,9 +54,10 @@ def _command_routes(kind: CommandKind) -> None:
         return DeliveryOut.of(await svc.command(kind))
 
     @router.post(
-        f"/fleet/{{sysid}}/{kind}",
+        f"/fleet/{{sysid:int}}/{kind}",
         response_model=DeliveryOut,
         dependencies=[Depends(require_write)],
+        responses=error_responses(404),
         name=f"vehicle_{kind}",
         summary=f"{kind} one vehicle",
     )

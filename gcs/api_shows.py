@@ -23,11 +23,12 @@ from gcs.schemas import (
     ShowOut,
     StartRequest,
     StartResult,
+    error_responses,
 )
 from gcs.service import GcsService, NotFound, Rejected
 from gcs.store import ShowRecord
 
-router = APIRouter(prefix="/shows", tags=["shows"])
+router = APIRouter(prefix="/shows", tags=["shows"], responses=error_responses(401))
 
 _UPLOAD_DOC: dict[str, Any] = {
     "requestBody": {
@@ -136,7 +137,7 @@ async def _multipart_file(request: Request, body: bytes, cap: int) -> tuple[byte
     response_model=ShowOut,
     dependencies=[Depends(require_write)],
     openapi_extra=_UPLOAD_DOC,
-    responses={413: {"description": "over the size cap"}, 422: {"description": "findings"}},
+    responses={413: {"description": "over the size cap"}, **error_responses(408, 422)},
 )
 async def upload_show(request: Request, svc: Svc, filename: str = "upload.json") -> ShowOut:
     cap = svc.settings.max_upload_bytes
@@ -155,13 +156,18 @@ async def list_shows(svc: Svc) -> list[ShowOut]:
     return [_out(r, plan.show_id) for r in recs]
 
 
-@router.get("/{show_id}", response_model=ShowOut, dependencies=[Depends(require_read)])
+@router.get(
+    "/{show_id}",
+    response_model=ShowOut,
+    dependencies=[Depends(require_read)],
+    responses=error_responses(404),
+)
 async def get_show(show_id: str, svc: Svc) -> ShowOut:
     plan = await svc.plan()
     return _out(await svc.get(show_id), plan.show_id)
 
 
-@router.get("/{show_id}/file", dependencies=[Depends(require_read)])
+@router.get("/{show_id}/file", dependencies=[Depends(require_read)], responses=error_responses(404))
 async def get_show_file(show_id: str, svc: Svc) -> Response:
     rec = await svc.get(show_id)
     data = await asyncio.to_thread(svc.store.show_bytes, show_id, "original")
@@ -188,7 +194,12 @@ def content_disposition(name: str) -> str:
     return header
 
 
-@router.get("/{show_id}/preview", response_model=Preview, dependencies=[Depends(require_read)])
+@router.get(
+    "/{show_id}/preview",
+    response_model=Preview,
+    dependencies=[Depends(require_read)],
+    responses=error_responses(404),
+)
 async def preview_show(
     show_id: str, svc: Svc, frames: Annotated[int, Query(ge=2, le=500)] = 50
 ) -> Preview:
@@ -204,13 +215,23 @@ async def preview_show(
     return await asyncio.to_thread(sample)
 
 
-@router.delete("/{show_id}", status_code=204, dependencies=[Depends(require_write)])
+@router.delete(
+    "/{show_id}",
+    status_code=204,
+    dependencies=[Depends(require_write)],
+    responses=error_responses(404, 409),
+)
 async def delete_show(show_id: str, svc: Svc) -> Response:
     await svc.delete(show_id)
     return Response(status_code=204)
 
 
-@router.post("/{show_id}/load", response_model=LoadResult, dependencies=[Depends(require_write)])
+@router.post(
+    "/{show_id}/load",
+    response_model=LoadResult,
+    dependencies=[Depends(require_write)],
+    responses=error_responses(404, 409, 422),
+)
 async def load_show(show_id: str, svc: Svc, body: LoadRequest | None = None) -> LoadResult:
     plan, delivery = await svc.load(show_id, body.assignment if body else None)
     return LoadResult(
@@ -220,7 +241,12 @@ async def load_show(show_id: str, svc: Svc, body: LoadRequest | None = None) -> 
     )
 
 
-@router.post("/{show_id}/start", response_model=StartResult, dependencies=[Depends(require_write)])
+@router.post(
+    "/{show_id}/start",
+    response_model=StartResult,
+    dependencies=[Depends(require_write)],
+    responses=error_responses(404, 409, 422),
+)
 async def start_show(show_id: str, body: StartRequest, svc: Svc) -> StartResult:
     at = body.at.timestamp() if body.at is not None else svc.now() + float(body.in_s or 0)
     _, delivery = await svc.start(show_id, at)

@@ -13,9 +13,12 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from gcs import api_fleet, api_shows
 from gcs.acks import AckTracker
@@ -31,6 +34,8 @@ from shared.command_auth import Sealer
 __all__ = ["create_app"]
 
 log = logging.getLogger("skyform.gcs")
+
+_METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -110,6 +115,30 @@ def create_app(settings: Settings) -> FastAPI:
         # FastAPI's own handler echoes each bad input back; a body with 1e400 or NaN
         # (Python's JSON reader takes both) made that echo unencodable: a 500
         return JSONResponse({"detail": _finite(jsonable_encoder(exc.errors()))}, 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+        # FastAPI answers a JSON body its reader gives up on (nested 50 000 deep: a
+        # RecursionError) with a bare 400; it is a malformed body like any other
+        if exc.status_code == 400 and exc.__cause__ is not None:
+            why = (
+                "nested too deep to read"
+                if isinstance(exc.__cause__, RecursionError)
+                else f"unreadable ({type(exc.__cause__).__name__})"
+            )
+            err = {"type": "json_invalid", "loc": ["body"], "msg": f"JSON body {why}"}
+            return JSONResponse({"detail": [err]}, 422)
+        if exc.status_code == 405:
+            # Starlette names the methods of the first route on the path only (OPTIONS
+            # /shows said "Allow: GET" though POST is there too): every route on it
+            routes = request.app.router.routes
+            allow = ", ".join(
+                m
+                for m in _METHODS
+                if any(r.matches({**request.scope, "method": m})[0] is Match.FULL for r in routes)
+            )
+            return JSONResponse({"detail": exc.detail}, 405, headers={"Allow": allow})
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(Rejected)
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:

@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from gcs.admission import admit, finding
 from gcs.api_shows import read_capped
 from gcs.auth import require_read, require_write
+from gcs.schemas import error_responses
 from gcs.service import GcsService, Rejected
 from shared.show import compile_show
 
@@ -26,7 +27,7 @@ __all__ = ["STATIC_DIR", "mount_dashboard"]
 
 STATIC_DIR = Path(__file__).with_name("static")
 
-router = APIRouter(tags=["dashboard"])
+router = APIRouter(tags=["dashboard"], responses=error_responses(401))
 
 
 @router.get("/dashboard/plan", dependencies=[Depends(require_read)])
@@ -42,7 +43,11 @@ async def dashboard_plan(request: Request) -> dict[str, Any]:
     }
 
 
-@router.get("/dashboard/shows/{show_id}/axes", dependencies=[Depends(require_read)])
+@router.get(
+    "/dashboard/shows/{show_id}/axes",
+    dependencies=[Depends(require_read)],
+    responses=error_responses(404),
+)
 async def dashboard_axes(show_id: str, request: Request) -> dict[str, Any]:
     """The show frame's heading (its x axis, degrees clockwise from true north; y is 90°
     clockwise from x), so the page can draw show-frame positions north-up, east-right."""

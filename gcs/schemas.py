@@ -6,7 +6,7 @@ import time
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
 from gcs.acks import Delivery
 
@@ -63,7 +63,11 @@ class DeliveryOut(BaseModel):
 class LoadRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     assignment: dict[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1, le=65535)]] | None = (
-        Field(None, description="slot → sysid; omitted: automatic minimum-distance assignment")
+        Field(
+            None,
+            description="slot → sysid; omitted: automatic minimum-distance assignment",
+            json_schema_extra={"propertyNames": {"pattern": "^[1-9][0-9]*$"}},
+        )
     )
 
 
@@ -79,13 +83,23 @@ locks the GCS out of every other show until its far-off end."""
 
 
 class StartRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    at: datetime | None = Field(
-        None, description="UTC start time (ISO 8601 with offset), at most 24 h ahead"
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={  # exactly one of the two, as _one checks
+            "oneOf": [
+                {"required": ["at"], "not": {"required": ["in_s"]}},
+                {"required": ["in_s"], "not": {"required": ["at"]}},
+            ]
+        },
     )
-    in_s: Annotated[float, Field(gt=0, le=MAX_START_LEAD_S, allow_inf_nan=False)] | None = Field(
-        None, description="start in s"
+    # absent, never null: the schema says so (WithJsonSchema), _one checks it
+    at: Annotated[datetime | None, WithJsonSchema({"type": "string", "format": "date-time"})] = (
+        Field(None, description="UTC start time (ISO 8601 with offset), at most 24 h ahead")
     )
+    in_s: Annotated[
+        Annotated[float, Field(gt=0, le=MAX_START_LEAD_S, allow_inf_nan=False)] | None,
+        WithJsonSchema({"type": "number", "exclusiveMinimum": 0, "maximum": MAX_START_LEAD_S}),
+    ] = Field(None, description="start in s")
 
     @model_validator(mode="after")
     def _one(self) -> StartRequest:
@@ -116,3 +130,21 @@ class Preview(BaseModel):
         "origin heading, y to its right, z up)"
     )
     colors: list[list[list[int]]] = Field(description="[frame][drone] = [r, g, b]")
+
+
+class ErrorOut(BaseModel):
+    """The body of a 404 (``"not found: …"``) or 409 (``{"message": …, …}``)."""
+
+    detail: Any
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """The error replies a route documents in the OpenAPI schema."""
+    why = {
+        401: "missing or wrong bearer token",
+        408: "the body stopped arriving",
+        404: "no such show or vehicle",
+        409: "the fleet's state does not allow it now (the detail says why)",
+        422: "the request or the show breaks a rule (each finding, or the schema's errors)",
+    }
+    return {c: {"model": ErrorOut, "description": why[c]} for c in codes}

@@ -49,8 +49,10 @@ def _out_of_frame(err: Any) -> bool:
     """Whether ``err`` is a coordinate beyond ±MAX_COORDINATE_M (pydantic's ge/le error)."""
     ctx = err.get("ctx") or {}
     bound = ctx.get("le", ctx.get("ge"))
+    # a coordinate is a float bounded by floats; a count with the same number as its
+    # limit (drones ≤ 100 000) is no coordinate
     return err["type"] in {"less_than_equal", "greater_than_equal"} and (
-        isinstance(bound, int | float) and abs(bound) == MAX_COORDINATE_M
+        isinstance(bound, float) and abs(bound) == MAX_COORDINATE_M
     )
 
 

@@ -327,3 +327,37 @@ async def test_telemetry_out_of_range_is_not_served_nor_assigned(
         assert r.status_code == 409, r.text
         msg = r.json()["detail"]["message"]
         assert msg == "3 slots but only 1 vehicles report a position", msg
+
+
+async def test_wrong_methods_deep_bodies_and_huge_counts_are_clear(
+    any_broker: Any, make_gcs: Callable[..., Any]
+) -> None:
+    """GET /fleet/land was a 422 about a system id, a body nested 50 000 deep a bare 400,
+    and ``drones`` over its limit was reported as an out-of-range coordinate."""
+    deep = "[" * 50_000 + "]" * 50_000
+    huge = show()
+    huge["drones"] = 10**30
+    async with make_gcs(any_broker.port) as client:
+        for kind in ("hold", "land", "rtl", "abort"):
+            r = await client.get(f"/fleet/{kind}")
+            assert r.status_code == 405, r.text
+            assert r.headers["allow"] == "POST"
+        assert (await client.get("/fleet/abc")).status_code == 404
+        r = await client.options("/shows")  # Allow names every method on the path
+        assert (r.status_code, r.headers["allow"]) == (405, "GET, POST")
+        for path in ("/shows/x/start", "/shows/x/load"):
+            r = await client.post(path, content=deep, headers={"content-type": "application/json"})
+            assert r.status_code == 422, r.text
+            assert r.json()["detail"][0]["msg"] == "JSON body nested too deep to read"
+        r = await client.post("/shows", content=json.dumps(huge))
+        assert r.status_code == 422, r.text
+        (f,) = r.json()["detail"]["findings"]
+        assert f["field"] == "drones"
+        assert "less than or equal to 100000" in f["message"]
+        assert "coordinate" not in f["message"]
+        spec = (await client.get("/openapi.json")).json()["paths"]
+        assert {"401", "404", "409", "422"} <= set(
+            spec["/api/v1/shows/{show_id}/start"]["post"]["responses"]
+        )
+        assert {"404", "409"} <= set(spec["/api/v1/shows/{show_id}"]["delete"]["responses"])
+        assert "404" in spec["/api/v1/fleet/{sysid}/land"]["post"]["responses"]

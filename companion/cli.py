@@ -200,6 +200,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
             username=user,
             password=password,
             tls=broker.tls,
+            ca_file=broker.ca_file,
             key=key,
         )
         return cfg, link

@@ -90,6 +90,7 @@ class MqttLink(CommandQueue):
         username: str | None = None,
         password: str | None = None,
         tls: bool = False,
+        ca_file: str | None = None,
         now: Callable[[], float] = time.time,
         send_timeout_s: float = 2.0,
         clock_bound_s: float = 2.0,
@@ -105,6 +106,7 @@ class MqttLink(CommandQueue):
         self.host, self.port = host, port
         self._auth = (username, password)
         self._tls = tls
+        self._ca_file = ca_file
         self._now = now
         self._send_timeout = send_timeout_s
         self.clock_bound_s = clock_bound_s
@@ -212,7 +214,7 @@ class MqttLink(CommandQueue):
                         1,
                         True,
                     ),
-                    tls_params=aiomqtt.TLSParameters() if self._tls else None,
+                    tls_params=aiomqtt.TLSParameters(ca_certs=self._ca_file) if self._tls else None,
                 ) as client:
                     await client.subscribe(
                         [

@@ -82,7 +82,7 @@ class FleetLink:
             keepalive=10,
             timeout=self.connect_timeout_s,
             will=aiomqtt.Will(Topics.gcs_presence, Presence(online=False).encode(), 1, True),
-            tls_params=aiomqtt.TLSParameters() if u.tls else None,
+            tls_params=aiomqtt.TLSParameters(ca_certs=u.ca_file) if u.tls else None,
             max_queued_incoming_messages=200_000,
         )
 

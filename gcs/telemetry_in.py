@@ -267,7 +267,10 @@ class TelemetryIn(asyncio.BufferedProtocol):
         self._suback = loop.create_future()
         async with asyncio.timeout(self.connect_timeout_s):
             await loop.create_connection(
-                lambda: self, u.host, u.port, ssl=ssl.create_default_context() if u.tls else None
+                lambda: self,
+                u.host,
+                u.port,
+                ssl=ssl.create_default_context(cafile=u.ca_file) if u.tls else None,
             )
             assert self._transport is not None
             self._transport.write(

@@ -7,7 +7,7 @@ One parser for the GCS (which may start the embedded broker) and the agents
 from __future__ import annotations
 
 from dataclasses import dataclass
-from urllib.parse import unquote, urlsplit
+from urllib.parse import parse_qs, unquote, urlsplit
 
 from shared.errors import ConfigError
 
@@ -24,10 +24,14 @@ class BrokerUrl:
     password: str | None = None
     tls: bool = False
     embedded: bool = True
+    ca_file: str | None = None
+    """with TLS: the CA certificate file the broker's certificate is checked against
+    (``?ca=PATH``; None: the system's CAs)"""
 
 
 def parse_mqtt(spec: str, embedded_port: int = 1884) -> BrokerUrl:
-    """``embedded`` or ``mqtt://user:pass@host:port`` (``mqtts://`` for TLS)."""
+    """``embedded`` or ``mqtt://user:pass@host:port`` (``mqtts://`` for TLS, with
+    ``?ca=PATH`` for a CA of the fleet's own)."""
     if spec == "embedded":
         return BrokerUrl(port=embedded_port, embedded=True)
     parts = urlsplit(spec)
@@ -39,7 +43,17 @@ def parse_mqtt(spec: str, embedded_port: int = 1884) -> BrokerUrl:
         port = parts.port or (8883 if parts.scheme == "mqtts" else 1883)
     except ValueError:
         raise ConfigError(f"bad port in {spec!r}", where="--mqtt", why="1..65535") from None
+    query = parse_qs(parts.query, keep_blank_values=True)
+    unknown = sorted(set(query) - {"ca"})
+    if unknown or len(query.get("ca", [])) > 1:
+        raise ConfigError(
+            f"bad query in {spec!r}", where="--mqtt", why="only ?ca=PATH (the broker's CA), once"
+        )
+    ca = query["ca"][0] if "ca" in query else None
+    if ca is not None and (parts.scheme != "mqtts" or not ca):
+        raise ConfigError(f"bad ?ca= in {spec!r}", where="--mqtt", why="a CA file, with mqtts://")
     return BrokerUrl(
+        ca_file=ca,
         host=parts.hostname,
         port=port,
         username=unquote(parts.username) if parts.username else None,

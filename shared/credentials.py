@@ -116,7 +116,8 @@ allow_anonymous false
 password_file passwd
 acl_file acl
 listener 1883
-# For TLS (then the GCS and agents use mqtts://HOST:8883):
+# For TLS, in place of the listener above (then the GCS and the agents connect to
+# mqtts://HOST:8883?ca=PATH, PATH the CA certificate that signed server.crt):
 # listener 8883
 # certfile server.crt
 # keyfile server.key

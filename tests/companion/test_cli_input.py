@@ -173,3 +173,11 @@ def test_late_start_reaches_the_agent() -> None:
     assert cfg.late_start_s == 2.0
     cfg, _ = build(build_parser().parse_args([*base, "--late-start", "0.5"]))
     assert cfg.late_start_s == 0.5
+
+
+def test_a_broker_url_names_its_ca_with_tls_only() -> None:
+    assert parse_mqtt("mqtts://h:8883?ca=/etc/skyform/ca.crt").ca_file == "/etc/skyform/ca.crt"
+    assert parse_mqtt("mqtts://h:8883").ca_file is None
+    for bad in ("mqtt://h?ca=/x", "mqtts://h?ca=", "mqtts://h?cert=/x", "mqtts://h?ca=/a&ca=/b"):
+        with pytest.raises(ConfigError, match="--mqtt"):
+            parse_mqtt(bad)

@@ -35,7 +35,9 @@ class Mosquitto:
     With ``fleet_dir`` (what ``skyform gcs provision`` wrote) it runs the provisioned
     ``mosquitto/mosquitto.conf`` as written, in that folder, on a port of its own."""
 
-    def __init__(self, workdir: Path, fleet_dir: Path | None = None) -> None:
+    def __init__(
+        self, workdir: Path, fleet_dir: Path | None = None, tls: tuple[Path, Path] | None = None
+    ) -> None:
         assert MOSQUITTO is not None
         self.port = free_port()
         self.cwd: Path | None = None
@@ -51,7 +53,10 @@ class Mosquitto:
             assert "\nlistener 1883\n" in text
             self.conf = workdir / "mosquitto-fleet.conf"
             # its port, and run as the user who owns the files (0600), as the comment says
-            text = text.replace("\nlistener 1883\n", f"\nlistener {self.port} 127.0.0.1\n")
+            listener = f"\nlistener {self.port} 127.0.0.1\n"
+            if tls is not None:  # the configuration's TLS lines, with these files
+                listener += f"certfile {tls[0]}\nkeyfile {tls[1]}\n"
+            text = text.replace("\nlistener 1883\n", listener)
             text = text.replace("\nuser mosquitto\n", f"\nuser {getpass.getuser()}\n")
             self.conf.write_text(text)
         self.proc: asyncio.subprocess.Process | None = None

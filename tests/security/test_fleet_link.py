@@ -5,7 +5,10 @@ and an agent that takes only commands sealed for it, even from a broker administ
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
+import shutil
+import subprocess
 import time
 from collections.abc import AsyncIterator
 from pathlib import Path
@@ -17,7 +20,7 @@ import pytest
 from companion.ground_link import Hold, Land, LoadShow, Rtl, StartAt
 from companion.mqtt_link import MqttLink
 from gcs.provision import load_fleet, write_fleet
-from shared.broker_url import BrokerUrl
+from shared.broker_url import BrokerUrl, parse_mqtt
 from shared.command_auth import Sealer, seal
 from shared.credentials import FleetSecrets, VehicleCredentials, parse_vehicle
 from shared.fleet_protocol import Command, Topics
@@ -197,3 +200,60 @@ async def test_a_provisioned_gcs_seals_what_it_sends_and_wraps_the_neighbour_key
         a = json.loads(env["body"])
         assert a["key_wrapped"] is True
         assert bytes.fromhex(a["neighbour_key"]) != key
+
+
+def _certificates(d: Path) -> tuple[Path, Path, Path]:
+    """A CA and a server certificate for 127.0.0.1 it signed (openssl): ca, cert, key."""
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    run = functools.partial(subprocess.run, cwd=d, check=True, capture_output=True, timeout=30)
+    run(["openssl", "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.crt", "-days", "1",
+         "-subj", "/CN=skyform test CA"])  # fmt: skip
+    run(["openssl", "req", *ec, "-keyout", "server.key", "-out", "server.csr",
+         "-subj", "/CN=127.0.0.1"])  # fmt: skip
+    (d / "san.ext").write_text("subjectAltName=IP:127.0.0.1\n")
+    run(["openssl", "x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
+         "-CAcreateserial", "-out", "server.crt", "-days", "1", "-extfile", "san.ext"])  # fmt: skip
+    return d / "ca.crt", d / "server.crt", d / "server.key"
+
+
+@pytest.mark.skipif(MOSQUITTO is None or shutil.which("openssl") is None, reason="no mosquitto")
+async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
+    """Mosquitto's provisioned configuration with its TLS lines: the agent's link and the
+    GCS's login over mqtts:// with the fleet's CA; a plain MQTT client gets nowhere."""
+    d = tmp_path / "fleet"
+    write_fleet(1, d)
+    secrets = load_fleet(d)
+    cred = parse_vehicle((d / "vehicle-1.json").read_text(), "v")
+    ca, cert, key = _certificates(tmp_path)
+    b = Mosquitto(tmp_path, fleet_dir=d, tls=(cert, key))
+    await b.start()
+    try:
+        url = parse_mqtt(f"mqtts://127.0.0.1:{b.port}?ca={ca}")
+        assert (url.tls, url.ca_file) == (True, str(ca))
+        plain = aiomqtt.Client(
+            "127.0.0.1", b.port, identifier="plain", username=cred.username,
+            password=cred.password, timeout=2,
+        )  # fmt: skip
+        with pytest.raises(aiomqtt.MqttError):
+            async with plain:
+                pass
+        link = MqttLink(
+            1, url.host, url.port, username=cred.username, password=cred.password,
+            tls=True, ca_file=url.ca_file, key=cred.key_bytes,
+        )  # fmt: skip
+        adm = aiomqtt.Client(
+            url.host, url.port, identifier="gcs-tls", username=secrets.gcs.username,
+            password=secrets.gcs.password, tls_params=aiomqtt.TLSParameters(ca_certs=str(ca)),
+        )  # fmt: skip
+        topic = Topics.vehicle(1, "cmd")
+        async with link, adm:
+            async with asyncio.timeout(10):
+                while link._client is None:  # noqa: ASYNC110
+                    await asyncio.sleep(0.02)
+            payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
+            await adm.publish(topic, payload, qos=1)
+            async with asyncio.timeout(10):
+                cmd = await anext(link.commands())
+        assert isinstance(cmd, Hold)
+    finally:
+        await b.stop()

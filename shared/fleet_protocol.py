@@ -35,6 +35,11 @@ bound with ``ok=false, detail="expired"`` and does not run it. Both fields were
 added to protocol v1 as optional: a command without them (an older GCS) never
 expires, and an older agent ignores them.
 
+With a provisioned fleet every ``cmd`` and ``assign`` payload travels sealed for its
+vehicle (``shared.command_auth``: the message inside an envelope with a sequence, an
+expiry and an HMAC), an assignment's neighbour key wrapped for that vehicle; the broker's
+logins and topic rules are ``shared.fleet_auth``'s.
+
 The GCS's own presence (``gcs/presence``, retained, last will offline) is what an
 agent's ground link calls "connected": the broker being up is not enough, since
 with an external broker a crashed GCS leaves the broker running.

@@ -22,6 +22,7 @@ salt and hash), so one password file serves both brokers.
 from __future__ import annotations
 
 import base64
+import functools
 import hashlib
 import hmac
 from collections.abc import Mapping
@@ -65,18 +66,19 @@ def sysid_of_user(user: str) -> int | None:
     return sysid if 1 <= sysid <= 255 else None
 
 
-def rules(user: str | None) -> list[tuple[Access, str]]:
+@functools.lru_cache(maxsize=1024)
+def rules(user: str | None) -> tuple[tuple[Access, str], ...]:
     """The topic filters ``user`` may read (subscribe, receive) and write (publish)."""
     if user == GCS_USER:
-        return [("readwrite", f"{PREFIX}/#")]
+        return (("readwrite", f"{PREFIX}/#"),)
     sysid = sysid_of_user(user) if user is not None else None
     if sysid is None:
-        return []
+        return ()
     me = f"{PREFIX}/vehicle/{sysid}"
     out: list[tuple[Access, str]] = [("write", f"{me}/{k}") for k in _VEHICLE_WRITES]
     out += [("read", f"{me}/{k}") for k in _VEHICLE_READS]
     out += [("read", f"{PREFIX}/show/+"), ("read", f"{PREFIX}/gcs/presence")]
-    return out
+    return tuple(out)
 
 
 def _covers(allowed: str, wanted: str) -> bool:

@@ -129,8 +129,8 @@ def create_app(settings: Settings) -> FastAPI:
             err = {"type": "json_invalid", "loc": ["body"], "msg": f"JSON body {why}"}
             return JSONResponse({"detail": [err]}, 422)
         if exc.status_code == 405:
-            # Starlette names the methods of the first route on the path only (OPTIONS
-            # /shows said "Allow: GET" though POST is there too): every route on it
+            # Starlette names the methods of the first route on the path only (for
+            # OPTIONS /shows "GET", though POST is there too): every route's on it
             routes = request.app.router.routes
             allow = ", ".join(
                 m

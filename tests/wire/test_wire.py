@@ -361,6 +361,7 @@ def test_a_start_refused_for_a_clock_offset_is_a_not_flown_verdict(tmp_path: Pat
     assert "fast_comparison" not in r
     findings = r["verdict"]["findings"]
     assert findings[0] == "not flown (start refused by the GCS)"
-    assert findings[1].startswith("vehicle 2: pre-flight: clock not synced: offset 8"), findings
-    assert findings[1].endswith(" ms > 50 ms"), findings
+    # the offset as measured: 80 ms and the link's lag, with TIMESYNC's uncertainty if it had one
+    assert findings[1].startswith("vehicle 2: pre-flight: clock not synced: offset "), findings
+    assert findings[1].endswith(" > 50 ms"), findings
     assert list(r["start_refused"]["not_ready"]) == ["2"]

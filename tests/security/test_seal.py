@@ -194,3 +194,23 @@ def test_the_agent_refuses_credentials_it_should_not_use(
     err = capsys.readouterr().err
     assert "bad credentials file at " in err
     assert "Traceback" not in err
+
+
+def test_skyform_gcs_fleet_takes_the_provisioned_login(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gcs.cli import settings_from_args
+    from gcs.provision import write_fleet
+    from sim.cli import build_parser, main
+
+    write_fleet(2, tmp_path / "f")
+    args = build_parser().parse_args(["gcs", "--token", "t" * 12, "--fleet", str(tmp_path / "f")])
+    s = settings_from_args(args)
+    assert s.fleet is not None
+    assert (s.mqtt.embedded, s.mqtt.username) == (True, "gcs")
+    assert s.mqtt.password == s.fleet.gcs.password
+    assert sorted(s.fleet.vehicles) == [1, 2]
+    assert main(["gcs", "--fleet", str(tmp_path / "nothing")]) == 2
+    assert "cannot read the fleet's credentials at " in capsys.readouterr().err
+    assert main(["gcs", "provision", "--vehicles", "0", "--out", str(tmp_path / "g")]) == 2
+    assert "0 vehicles at --vehicles (1..255)" in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import logging
 import math
 import warnings
 from collections.abc import AsyncIterator
@@ -12,9 +13,12 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from gcs import api_fleet, api_shows
 from gcs.acks import AckTracker
@@ -25,8 +29,13 @@ from gcs.mqtt import FleetLink
 from gcs.service import Conflict, GcsService, NotFound, Rejected
 from gcs.settings import Settings
 from gcs.store import Store
+from shared.command_auth import Sealer
 
 __all__ = ["create_app"]
+
+log = logging.getLogger("skyform.gcs")
+
+_METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -37,13 +46,27 @@ def create_app(settings: Settings) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with contextlib.AsyncExitStack() as stack:
             if settings.mqtt.embedded:
+                users = settings.fleet.password_hashes() if settings.fleet else None
                 await stack.enter_async_context(
-                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port)
+                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port, users)
                 )
             store = Store(settings.db)
             stack.callback(store.close)
             registry = FleetRegistry(now=_now, stale_s=settings.stale_s)
-            link = FleetLink(settings.mqtt, registry, AckTracker(), settings.client_id)
+            fleet = settings.fleet
+            if fleet is None:
+                log.warning(
+                    "no provisioned fleet (--fleet): the fleet link is open, commands unsealed"
+                )
+            link = FleetLink(
+                settings.mqtt,
+                registry,
+                AckTracker(),
+                settings.client_id,
+                sealer=Sealer(fleet.keys()) if fleet is not None else None,
+                now=_now,
+                valid_s={"cmd": settings.seal_valid_s, "assign": settings.assign_valid_s},
+            )
             svc = GcsService(settings, store, registry, link)
             await svc.restore()
             app.state.gcs = svc
@@ -92,6 +115,30 @@ def create_app(settings: Settings) -> FastAPI:
         # FastAPI's own handler echoes each bad input back; a body with 1e400 or NaN
         # (Python's JSON reader takes both) made that echo unencodable: a 500
         return JSONResponse({"detail": _finite(jsonable_encoder(exc.errors()))}, 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+        # FastAPI answers a JSON body its reader gives up on (nested 50 000 deep: a
+        # RecursionError) with a bare 400; it is a malformed body like any other
+        if exc.status_code == 400 and exc.__cause__ is not None:
+            why = (
+                "nested too deep to read"
+                if isinstance(exc.__cause__, RecursionError)
+                else f"unreadable ({type(exc.__cause__).__name__})"
+            )
+            err = {"type": "json_invalid", "loc": ["body"], "msg": f"JSON body {why}"}
+            return JSONResponse({"detail": [err]}, 422)
+        if exc.status_code == 405:
+            # Starlette names the methods of the first route on the path only (for
+            # OPTIONS /shows "GET", though POST is there too): every route's on it
+            routes = request.app.router.routes
+            allow = ", ".join(
+                m
+                for m in _METHODS
+                if any(r.matches({**request.scope, "method": m})[0] is Match.FULL for r in routes)
+            )
+            return JSONResponse({"detail": exc.detail}, 405, headers={"Allow": allow})
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(Rejected)
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:

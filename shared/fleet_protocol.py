@@ -35,6 +35,11 @@ bound with ``ok=false, detail="expired"`` and does not run it. Both fields were
 added to protocol v1 as optional: a command without them (an older GCS) never
 expires, and an older agent ignores them.
 
+With a provisioned fleet every ``cmd`` and ``assign`` payload travels sealed for its
+vehicle (``shared.command_auth``: the message inside an envelope with a sequence, an
+expiry and an HMAC), an assignment's neighbour key wrapped for that vehicle; the broker's
+logins and topic rules are ``shared.fleet_auth``'s.
+
 The GCS's own presence (``gcs/presence``, retained, last will offline) is what an
 agent's ground link calls "connected": the broker being up is not enough, since
 with an external broker a crashed GCS leaves the broker running.
@@ -43,6 +48,7 @@ with an external broker a crashed GCS leaves the broker running.
 from __future__ import annotations
 
 import hashlib
+import re
 import secrets
 from typing import Annotated, Any, Literal
 
@@ -66,8 +72,10 @@ __all__ = [
     "ShowBlob",
     "Telemetry",
     "Topics",
+    "encode_show_blob",
     "new_ack_id",
     "parse_vehicle_topic",
+    "show_blob_parts",
     "show_digest",
 ]
 
@@ -149,6 +157,11 @@ class Assignment(_Msg):
     sha256: HEX64
     slot: Annotated[int, Field(ge=1)]
     neighbour_key: HEX64 = Field(description="hex, 32 bytes: signs agent-to-agent packets")
+    key_wrapped: bool = Field(
+        False,
+        description="neighbour_key is wrapped with the vehicle's provisioned key "
+        "(shared.command_auth.wrap_key), not in clear",
+    )
 
 
 class Command(_Msg):
@@ -192,6 +205,12 @@ class Telemetry(_Msg):
     clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
     link_quality: float | None = Field(None, description="0..1")
     preflight_ok: bool = False
+    preflight: str | None = Field(
+        None,
+        max_length=300,
+        description="which pre-flight check fails and why, while preflight_ok is false "
+        "(absent from agents that do not report it)",
+    )
     led: tuple[RGB8, RGB8, RGB8] | None = Field(
         None,
         description="live LED colour (r, g, b): what the vehicle reports, else what the agent "
@@ -283,3 +302,25 @@ def new_ack_id(kind: str, token: str | None = None) -> str:
 
 def show_digest(canonical_json: bytes) -> str:
     return hashlib.sha256(canonical_json).hexdigest()
+
+
+_BLOB_HEAD = re.compile(rb'\{"v":1,"show_id":"([^"\\]{1,200})","sha256":"([0-9a-f]{64})","show":')
+
+
+def encode_show_blob(show_id: str, sha: str, canonical: bytes) -> bytes:
+    """A :class:`ShowBlob` built by hand, so a large show is not decoded and re-encoded."""
+    return b'{"v":1,"show_id":"%s","sha256":"%s","show":%s}' % (
+        show_id.encode(),
+        sha.encode(),
+        canonical,
+    )
+
+
+def show_blob_parts(payload: bytes) -> tuple[str, str, bytes] | None:
+    """(show id, claimed digest, the canonical show bytes) of a blob as
+    :func:`encode_show_blob` writes it; None for anything else. The digest of those
+    bytes is what an assignment names."""
+    m = _BLOB_HEAD.match(payload)
+    if m is None or not payload.endswith(b"}"):
+        return None
+    return m.group(1).decode(), m.group(2).decode(), payload[m.end() : -1]

@@ -34,6 +34,7 @@ async def test_the_sitl_reports_its_position_through_the_sensor_with_its_sample_
         lags.append(fleet.sim_time - t)
         ms, ned, _ = v._position(fleet.sim_time)
         assert ms == round((t - v.boot_time) * 1000)  # stamped when sampled, not when sent
+        assert ned == pytest.approx((px - hx, py - hy, -(pz - hz)))  # the reading, in NED
     e = np.asarray(errs)
     rms = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
     # rtk: 1 cm white + 1.5 cm wandering bias per axis, 1.5x vertically: ≈ 3.4 cm in all

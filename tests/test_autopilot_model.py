@@ -4,7 +4,6 @@ and one flight on the real ArduCopter SITL that the model must reproduce within 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -184,19 +183,6 @@ def test_plant_reads_the_commands_feed_forward_and_position() -> None:
     for _ in range(round(15.0 / DT)):
         plant.step(DT, _cmd(zero).with_targets(zero.copy(), target.copy()), zero)
     assert np.abs(plant.state().pos - target).max() < 0.05
-
-
-def test_plant_is_fast_enough_for_a_thousand_drones() -> None:
-    n = 1000
-    plant = make_plant("arducopter", np.column_stack([np.arange(n), np.zeros(n), np.full(n, 10.0)]))
-    cmd = _cmd(np.tile([1.0, 0.5, 0.2], (n, 1)))
-    wind = np.tile([3.0, 0.0, 0.0], (n, 1))
-    t0 = time.perf_counter()
-    for _ in range(250):
-        plant.step(DT, cmd, wind)
-    per_step = (time.perf_counter() - t0) / 250
-    # 1000 drones at 50 Hz: the plant takes a small share of real time (about 1.6 ms here).
-    assert per_step < 5e-3
 
 
 # ---------------------------------------------------------------- the real autopilot

@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Coroutine, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -39,7 +39,7 @@ from companion.lights import LightCue
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer, auto_peers
 from companion.safety import fence_polygon, predicted_breach
 from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES, AutopilotParams
-from shared.control.design import EKF_VEL_NOISE, autopilot_gains
+from shared.control.design import EKF_VEL_NOISE, autopilot_gains, noisy_velocity_gains
 from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import Controller, make_controller
 from shared.control.gains import CommandLimits, Gains
@@ -48,7 +48,7 @@ from shared.errors import ConfigError, SkyformError
 from shared.fleet_protocol import START_CANCELLED
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.neighbour_packet import StateFlags
-from shared.sensors import parse_sensor, velocity_delay_s
+from shared.sensors import parse_sensor
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.load import parse_show
 from shared.topology import build_graph
@@ -516,8 +516,8 @@ class Agent:
         table = NeighbourTable(slots, np.asarray(w[keep], dtype=np.float64), float(graph.pin[row]))
         limits = CommandLimits.from_show(show.limits)
         gains = Gains().with_overrides(show.controller)
-        if self._est_params is not None:  # the rehearsal's delay model, as it sets it
-            gains = replace(gains, delay_s=velocity_delay_s(self._sensor, 1.0 / self.cfg.rate))
+        if self._est_params is not None:  # a noisy measured velocity, as the rehearsal's
+            gains = noisy_velocity_gains(gains, self._sensor.vel_white)
         home = np.array(cs.homes[row], dtype=np.float64)
         home[2] = 0.0
         # Only this drone and its neighbours are evaluated each tick: row 0 is ours,

@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from shared.admission.kinematics import keyframe_times
 from shared.control.autopilot import LIMIT_PARAMS, raised_for_show
-from shared.control.design import autopilot_gains
+from shared.control.design import autopilot_gains, noisy_velocity_gains
 from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import make_controller
 from shared.control.gains import CommandLimits, Gains
@@ -452,6 +452,8 @@ def rehearse(
             vel_noise_mps=sensors.spec.vel_white if est is not None else 0.0,
         )
         gains = designed.with_overrides(show.controller)
+    elif est is not None and isinstance(plant, MultirotorPlant):
+        gains = noisy_velocity_gains(gains, sensors.spec.vel_white)
     elif est is not None:
         gains = replace(gains, delay_s=delay_s)
     ctrl = make_controller(cfg.controller, n, gains, limits)

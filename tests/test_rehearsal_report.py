@@ -146,3 +146,17 @@ def test_report_states_the_latency_applied() -> None:
     # 50 ms at 10 Hz: half a step, rounded up to one (round() made it none)
     rep = rehearse(show, RehearsalConfig(sensor="rtk", latency_s=0.05, rate=10, record=False))
     assert rep.report["latency_s"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("plant", ["multirotor", "arducopter"])
+def test_noisy_rtk_velocities_keep_the_commands_within_the_acceleration_limit(plant: str) -> None:
+    """A velocity measured with 3 cm/s of noise (rtk): step 2's own feedback put it into
+    every setpoint, 23 % of the multirotor's command steps over max_accel·dt; the law
+    leaves step 2 to the vehicle's loop and stays within it, tracking to a few cm."""
+    show = load_show(Path(__file__).resolve().parents[1] / "tests" / "wire" / "short-5.json")
+    rep = rehearse(
+        show, RehearsalConfig(plant=plant, sensor="rtk", wind="steady=6@270,turb=moderate")
+    ).report
+    assert rep["accel_over"] < 0.01
+    assert rep["ticks_at_limit"] < 0.02
+    assert rep["tracking_error_m"]["rms"] < 0.12

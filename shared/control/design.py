@@ -45,6 +45,7 @@ __all__ = [
     "AutopilotResponse",
     "GuidedLimits",
     "autopilot_gains",
+    "noisy_velocity_gains",
     "phase_margin",
     "step1_gain",
 ]
@@ -214,4 +215,22 @@ def autopilot_gains(
         delay_s=0.0,
         boundary=max(g.boundary, 4.0 * vel_noise_mps),
         L_vel=min(g.L_vel, L_VEL_AUTOPILOT),
+    )
+
+
+def noisy_velocity_gains(g: Gains, vel_noise_mps: float) -> Gains:
+    """``g`` for a velocity measured with white noise σ ``vel_noise_mps`` (m/s per axis):
+    step 2 left to the vehicle's own velocity loop (``k2 = 0``, the acceleration as a
+    feed-forward), no observer delay model, the boundary layer at least four σ.
+
+    Step 2's feedback k2·(ū − V) through the nominal lag puts k2·τ·σ_v of white velocity
+    into every setpoint: with 3 cm/s (rtk) 23 % of the multirotor's command steps changed
+    by more than max_accel·dt (default show, 6 m/s wind); handed to the vehicle's loop,
+    none did, at 4.0 cm against 3.7 cm tracking."""
+    return replace(
+        g,
+        k2=0.0,
+        feedforward=True,
+        delay_s=0.0,
+        boundary=max(g.boundary, 4.0 * vel_noise_mps),
     )

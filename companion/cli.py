@@ -75,6 +75,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="this vehicle's vehicle-N.json from `skyform gcs provision`: its broker login, and "
         "the key every command must be sealed with",
     )
+    p.add_argument(
+        "--insecure-fleet-link",
+        action="store_true",
+        help="with --mqtt and no --credentials: take unsealed commands from anyone on the"
+        " broker; for a bench only",
+    )
     p.add_argument("--bind", default=None, help="neighbour UDP HOST:PORT (default per --peers)")
     p.add_argument("--peers", default="auto", help="peer table JSON file, or 'auto'")
     p.add_argument("--show", help="show file (standalone)")
@@ -199,6 +205,13 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
         if args.credentials is not None:
             cred = _credentials(args.credentials, args.sysid)
             user, password, key = cred.username, cred.password, cred.key_bytes
+        elif not args.insecure_fleet_link:
+            raise ConfigError(
+                "no credentials for the fleet link",
+                where="--mqtt",
+                why="without them anyone on the broker can command this drone: --credentials"
+                " vehicle-N.json from `skyform gcs provision`; --insecure-fleet-link for a bench",
+            )
         else:
             log.warning("no --credentials: commands are taken unsealed from anyone on the broker")
         link: GroundLink = MqttLink(

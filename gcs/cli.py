@@ -43,6 +43,12 @@ def register(subparsers: Any) -> None:
         help="provisioned credentials (the folder `skyform gcs provision` wrote): the broker "
         "takes only their logins, and commands are sealed for each vehicle",
     )
+    p.add_argument(
+        "--insecure-fleet-link",
+        action="store_true",
+        help="run the fleet link without --fleet: the broker takes anyone, commands go"
+        " unsealed (anyone on the network can command the fleet); for a bench only",
+    )
     p.set_defaults(func=run)
     actions = p.add_subparsers(dest="gcs_action", metavar="ACTION")
     prov = actions.add_parser(
@@ -111,6 +117,14 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         token = secrets.token_urlsafe(24)
         print(f"skyform gcs: bearer token {token}", file=sys.stderr)
     fleet = None
+    if args.fleet is None and not args.insecure_fleet_link:
+        raise ConfigError(
+            "no provisioned fleet",
+            where="--fleet",
+            why="without it anyone on the network can command the fleet: `skyform gcs provision"
+            " --vehicles N --out DIR`, then --fleet DIR (each agent --credentials"
+            " DIR/vehicle-K.json); --insecure-fleet-link for a bench",
+        )
     if args.fleet is not None:
         from gcs.provision import load_fleet
 

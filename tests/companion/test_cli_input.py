@@ -168,7 +168,7 @@ def test_late_start_reaches_the_agent() -> None:
     from sim.cli import build_parser
 
     base = ["agent", "--sysid", "1", "--fc", "udpout://127.0.0.1:9", "--bind", "127.0.0.1:0"]
-    base += ["--mqtt", "mqtt://127.0.0.1:1883"]  # under a GCS: no show needed to build
+    base += ["--mqtt", "mqtt://127.0.0.1:1883", "--insecure-fleet-link"]  # no show needed
     cfg, _ = build(build_parser().parse_args(base))
     assert cfg.late_start_s == 2.0
     cfg, _ = build(build_parser().parse_args([*base, "--late-start", "0.5"]))
@@ -181,3 +181,15 @@ def test_a_broker_url_names_its_ca_with_tls_only() -> None:
     for bad in ("mqtt://h?ca=/x", "mqtts://h?ca=", "mqtts://h?cert=/x", "mqtts://h?ca=/a&ca=/b"):
         with pytest.raises(ConfigError, match="--mqtt"):
             parse_mqtt(bad)
+
+
+def test_an_agent_refuses_an_unauthenticated_fleet_link_unless_told(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Under a GCS without --credentials anyone on the broker could command the drone."""
+    argv = ["agent", "--sysid", "1", "--fc", "udpout://127.0.0.1:9", "--mqtt", "mqtt://h:1883"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "no credentials for the fleet link at --mqtt" in err
+    assert "skyform gcs provision" in err
+    assert "Traceback" not in err

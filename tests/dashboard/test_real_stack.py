@@ -113,6 +113,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
                     f"udpout://127.0.0.1:{base + i}",
                     "--mqtt",
                     f"mqtt://127.0.0.1:{mqtt_port}",
+                    "--insecure-fleet-link",  # the in-process GCS here runs no --fleet
                     "--bind",
                     f"127.0.0.1:{ports[i]}",
                     "--peers",

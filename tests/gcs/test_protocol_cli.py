@@ -63,7 +63,7 @@ def test_parse_mqtt() -> None:
 def _args(*argv: str) -> argparse.Namespace:
     p = argparse.ArgumentParser()
     register(p.add_subparsers())
-    return p.parse_args(["gcs", *argv])
+    return p.parse_args(["gcs", "--insecure-fleet-link", *argv])
 
 
 def test_cli_settings(tmp_path: pytest.TempPathFactory) -> None:
@@ -105,7 +105,8 @@ def test_one_port_for_http_and_the_embedded_broker_is_refused_before_binding(
         s.bind(("127.0.0.1", 0))
         port = str(s.getsockname()[1])
     db = tmp_path / "gcs.sqlite"
-    argv = ["gcs", "--port", port, "--mqtt-port", port, "--db", str(db), "--mqtt", "embedded"]
+    argv = ["gcs", "--insecure-fleet-link", "--port", port, "--mqtt-port", port, "--db", str(db)]
+    argv += ["--mqtt", "embedded"]
     assert main([*argv, "--token", "abcdefgh1"]) == 2
     err = capsys.readouterr().err
     assert err.splitlines() == [
@@ -142,8 +143,27 @@ def test_cli_refuses_what_it_cannot_serve_before_serving(
             (["--db", str(tmp_path / "no" / "dir" / "x.sqlite")], "cannot open the GCS database"),
         ]
         for argv, expected in cases:
-            assert main(["gcs", "--token", "abcdefgh1", *argv]) == 2, argv
+            assert main(["gcs", "--token", "abcdefgh1", "--insecure-fleet-link", *argv]) == 2
             err = capsys.readouterr().err
             assert expected in err
             assert "Traceback" not in err
     assert not_a_db.read_bytes() == before  # refused, and left as it was
+
+
+def test_the_gcs_refuses_an_open_fleet_link_unless_told(
+    tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without provisioned credentials the broker takes anyone and commands go unsealed:
+    anyone on the field network could command the fleet. The GCS says so and how to
+    provision, before opening anything, unless the operator opts in for a bench."""
+    from sim.cli import main
+
+    db = tmp_path / "gcs.sqlite"
+    assert main(["gcs", "--token", "abcdefgh1", "--db", str(db)]) == 2
+    err = capsys.readouterr().err
+    assert "no provisioned fleet at --fleet" in err
+    assert "skyform gcs provision" in err
+    assert "Traceback" not in err
+    assert not db.exists()
+    s = settings_from_args(_args("--token", "abcdefgh1"))  # --insecure-fleet-link
+    assert s.fleet is None

@@ -27,6 +27,7 @@ from tests.companion.helpers import (
     agent_tasks,
     short_show,
 )
+from tests.timing import slow
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -96,7 +97,7 @@ async def test_a_second_load_keeps_the_neighbour_socket(rig: Rig) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for k in range(1, 6):
             s.sendto(_packet(agent, 2, k, 0.04 * k, 0.0), ("127.0.0.1", port))
-        async with asyncio.timeout(5.0):
+        async with asyncio.timeout(slow(5.0)):
             while agent.nlink.accepted < 5:  # noqa: ASYNC110
                 await asyncio.sleep(0.01)
     assert 2 in agent.show.table.entries

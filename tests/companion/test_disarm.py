@@ -15,6 +15,7 @@ from companion.pymavlink_fc import PymavlinkAutopilot
 from sim.sitl import SimFleet
 from sim.sitl.inbound import CommandIn
 from tests.companion.helpers import fleet_config, make_agent, short_show
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 
@@ -22,7 +23,7 @@ FORCED_DISARM = (0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # MAV_CMD_COMPONENT_ARM
 
 
 async def _until(cond: Callable[[], bool], limit_s: float = 15.0) -> None:
-    async with asyncio.timeout(limit_s):
+    async with asyncio.timeout(slow(limit_s)):
         while not cond():  # noqa: ASYNC110  # poll the agent's state
             await asyncio.sleep(0.02)
 
@@ -44,7 +45,7 @@ async def test_a_kill_switch_mid_show_ends_a_standalone_agent() -> None:
             assert not vehicle.armed
             seen["t"] = time.monotonic()
 
-        async with asyncio.timeout(30), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(30)), asyncio.TaskGroup() as tg:
             tg.create_task(kill())
             r = tg.create_task(agent.run())
         code = r.result()
@@ -74,7 +75,7 @@ async def test_an_autopilot_without_a_landed_state_still_ends_the_run(
     show = short_show(4.0)
     async with SimFleet(fleet_config(show)) as fleet:
         agent, _ = make_agent(fleet.api_ports[0], 1, show, 3.0)
-        async with asyncio.timeout(30):
+        async with asyncio.timeout(slow(30)):
             code = await agent.run()
         assert not fleet.vehicles[0].armed
     assert agent.fc.telemetry.landed is None

@@ -16,6 +16,7 @@ from shared.errors import ConfigError
 from sim.sitl import Flavour, SimFleet
 from sim.sitl.fleet import check_telemetry_sensor
 from tests.companion.helpers import fleet_config, make_agent, short_show
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 
@@ -58,7 +59,7 @@ async def test_the_agent_steps_its_law_every_tick_on_the_estimate(tmp_path: Path
     show = short_show(5.0)
     async with SimFleet(fleet_config(show, Flavour.PX4, sensor="rtk")) as fleet:
         agent, _ = make_agent(fleet.api_ports[0], 1, show, 3.0, log_dir=tmp_path, sensor="rtk")
-        async with asyncio.timeout(30):
+        async with asyncio.timeout(slow(30)):
             code = await agent.run()
     assert code == 0, agent.stats.failsafes
     assert str(agent.life.history[-1].new) == "landed"

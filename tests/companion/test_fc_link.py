@@ -20,6 +20,7 @@ import pytest
 from companion.lifecycle import Event, Phase
 from sim.sitl import FleetConfig, SimFleet
 from tests.companion.helpers import fleet_config, make_agent, short_show
+from tests.timing import slow
 
 # MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
 LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}
@@ -38,7 +39,7 @@ def restore(ep: Any) -> None:
 
 
 async def _until(cond: Any, limit_s: float = 10.0) -> None:
-    async with asyncio.timeout(limit_s):
+    async with asyncio.timeout(slow(limit_s)):
         while not cond():  # noqa: ASYNC110  # poll the agent's state
             await asyncio.sleep(0.02)
 
@@ -72,7 +73,7 @@ async def test_fc_link_cut_and_restored(api: str, caplog: pytest.LogCaptureFixtu
             await _until(lambda: str(vehicle.mode.value) == "guided", 5.0)
             seen["back_s"] = time.monotonic() - t_back
 
-        async with asyncio.timeout(35), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(35)), asyncio.TaskGroup() as tg:
             tg.create_task(cut_mid_show())
             r = tg.create_task(agent.run())
         assert r.result() == 0, agent.stats.failsafes
@@ -104,7 +105,7 @@ async def test_sitl_clock_offset_refuses_the_start() -> None:
     cfg = FleetConfig(**{**base.__dict__, "unix_epoch": time.time() - 0.5})
     async with SimFleet(cfg) as fleet:
         agent, link = make_agent(fleet.api_ports[0], 1, show, 3.0, max_clock_offset_s=0.05)
-        async with asyncio.timeout(15), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(15)), asyncio.TaskGroup() as tg:
             r = tg.create_task(agent.run())
             await _until(lambda: any(t.event is Event.PREFLIGHT_FAILED for t in agent.life.history))
             off = agent.clock_offset()

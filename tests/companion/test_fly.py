@@ -15,6 +15,7 @@ from companion.lifecycle import Phase
 from shared.show import compile_show, parse_show
 from sim.sitl import Flavour, SimFleet
 from tests.companion.helpers import SHOW_RGB, fleet_config, make_agent, short_show
+from tests.timing import slow
 
 # MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
 LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}
@@ -52,7 +53,7 @@ async def test_one_agent_flies_and_lands(
     show = short_show(5.0)
     async with SimFleet(fleet_config(show, flavour, wind=WIND)) as fleet:
         agent, _link = make_agent(fleet.api_ports[0], 1, show, LEAD_S[api], api, log_dir=tmp_path)
-        async with asyncio.timeout(30):
+        async with asyncio.timeout(slow(30)):
             code = await agent.run()
         phases = [str(t.new) for t in agent.life.history]
         assert phases[-1] == "landed", phases
@@ -98,7 +99,7 @@ async def test_a_show_frame_turned_from_north_is_flown_turned(heading: float) ->
                     seen.append((fleet.positions()[0], st[0]))
                 await asyncio.sleep(0.1)
 
-        async with asyncio.timeout(30), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(30)), asyncio.TaskGroup() as tg:
             tg.create_task(watch())
             r = tg.create_task(agent.run())
         assert r.result() == 0
@@ -137,7 +138,7 @@ async def test_three_agents_keep_formation_and_survive_a_dead_neighbour() -> Non
                 await asyncio.sleep(0.1)
             return spreads
 
-        async with asyncio.timeout(35), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(35)), asyncio.TaskGroup() as tg:
             tg.create_task(kill_third())
             w = tg.create_task(watch())
             r = tg.create_task(run_agents(agents))
@@ -212,7 +213,7 @@ async def test_status_carries_the_autopilots_geodetic_fix(api: str) -> None:
         agent, _ = make_agent(fleet.api_ports[1], 2, show, 30.0, api)
         task = asyncio.create_task(agent.run())
         try:
-            async with asyncio.timeout(15):
+            async with asyncio.timeout(slow(15)):
                 while agent.status().geo is None:  # noqa: ASYNC110
                     await asyncio.sleep(0.1)
         finally:

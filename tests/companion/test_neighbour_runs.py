@@ -8,6 +8,7 @@ import numpy as np
 
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer
 from shared.neighbour_packet import NeighbourPacket, encode
+from tests.timing import slow
 
 KEY = b"skyform:showtext"  # the standalone default: the same every run of the show
 SID = 1234
@@ -116,7 +117,7 @@ async def test_sent_packets_carry_the_run_start() -> None:
         other.bind_run(START + 30.0)
         for k in range(10):
             sender.send_state(1, 0.02 * k, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), 6)
-        async with asyncio.timeout(5.0):
+        async with asyncio.timeout(slow(5.0)):
             while same.accepted + sum(other.table.rejected.values()) < 20:  # noqa: ASYNC110
                 await asyncio.sleep(0.01)
         assert same.accepted == 10

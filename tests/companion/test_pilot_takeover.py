@@ -21,12 +21,13 @@ from companion.lifecycle import Phase
 from sim.sitl import Flavour, SimFleet
 from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, make_agent, short_show
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
 
 async def _until(cond: Callable[[], bool], limit_s: float = 15.0) -> None:
-    async with asyncio.timeout(limit_s):
+    async with asyncio.timeout(slow(limit_s)):
         while not cond():  # noqa: ASYNC110  # poll the agent's state
             await asyncio.sleep(0.02)
 
@@ -77,7 +78,7 @@ async def test_a_pilot_mode_mid_show_is_left_to_the_pilot(
             assert agent.stats.setpoints == n  # not one setpoint after the takeover
             _gcs_set_mode(port, flavour, Mode.LAND)  # the pilot lands it
 
-        async with asyncio.timeout(45), asyncio.TaskGroup() as tg:
+        async with asyncio.timeout(slow(45)), asyncio.TaskGroup() as tg:
             tg.create_task(pilot())
             r = tg.create_task(agent.run())
         code = r.result()

@@ -13,6 +13,7 @@ from companion.autopilot import Flavour, parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
 from sim.sitl import SimFleet
 from tests.companion.helpers import fleet_config, short_show
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(30)]
 
@@ -47,7 +48,7 @@ async def test_serial_link_through_a_pty() -> None:
             fc = PymavlinkAutopilot(parse_fc_url(f"serial:{device}:921600"), 1)
             async with fc, asyncio.TaskGroup() as tg:
                 task = tg.create_task(fc.run())
-                async with asyncio.timeout(8):
+                async with asyncio.timeout(slow(8)):
                     await fc.wait_connected()
                     while fc.telemetry.battery is None or not fc.telemetry.gps_ok:  # noqa: ASYNC110
                         await asyncio.sleep(0.05)

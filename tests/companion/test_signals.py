@@ -22,6 +22,7 @@ from pymavlink import mavutil
 from sim.sitl import SimFleet
 from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, short_show
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 
@@ -63,14 +64,14 @@ async def test_a_signal_in_the_air_lands_the_vehicle_and_keeps_the_logs(
         vehicle = fleet.vehicles[0]
         agent = await _agent(fleet.api_ports[0], show, logs, "+8")
         try:
-            async with asyncio.timeout(40):
+            async with asyncio.timeout(slow(40)):
                 while not (vehicle.mode is Mode.GUIDED and vehicle.armed):  # noqa: ASYNC110
                     await asyncio.sleep(0.05)
             await asyncio.sleep(1.5)  # under offboard control, in the air
             assert vehicle.armed
             assert fleet.positions()[0, 2] > 1.0
             agent.send_signal(sig)
-            out, _ = await asyncio.wait_for(agent.communicate(), 10)
+            out, _ = await asyncio.wait_for(agent.communicate(), slow(10))
             assert vehicle.mode is Mode.LAND, vehicle.mode  # landing, not left hovering
         finally:
             if agent.returncode is None:
@@ -98,12 +99,12 @@ async def test_a_signal_on_the_ground_commands_nothing(tmp_path: Path) -> None:
         agent = await _agent(fleet.api_ports[0], show, logs, "+600")
         try:
             assert agent.stdout is not None
-            async with asyncio.timeout(30):
+            async with asyncio.timeout(slow(30)):
                 while b"-> preflight" not in await agent.stdout.readline():
                     pass
             await asyncio.sleep(2.0)  # connected, handshake done
             agent.send_signal(signal.SIGTERM)
-            out, _ = await asyncio.wait_for(agent.communicate(), 10)
+            out, _ = await asyncio.wait_for(agent.communicate(), slow(10))
         finally:
             if agent.returncode is None:
                 agent.kill()

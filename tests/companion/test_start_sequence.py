@@ -24,6 +24,7 @@ from tests.companion.helpers import (
     agent_tasks,
     short_show,
 )
+from tests.timing import slow
 
 SHOW = short_show(8.0)
 Rig = tuple[Agent, FakeAutopilot, Clocks, GcsLink]
@@ -227,7 +228,7 @@ async def test_a_one_shot_agent_whose_start_is_refused_ends_with_the_reason() ->
         fake.telemetry.battery = 0.15
         link.push(StartAt("start-1", clocks.wall + 10.0))
         task = asyncio.create_task(agent._commands())
-        async with asyncio.timeout(5):
+        async with asyncio.timeout(slow(5)):
             await agent._done.wait()
         task.cancel()
         why = "pre-flight failed at loaded (battery 15% too low to start)"
@@ -296,7 +297,7 @@ async def test_a_late_start_is_refused_on_receipt(inputs_in: bool) -> None:
         assert agent.cfg.late_start_s == 2.0
         link.push(StartAt("start-1", clocks.wall - 5.0))
         task = asyncio.create_task(agent._commands())
-        async with asyncio.timeout(5):
+        async with asyncio.timeout(slow(5)):
             await agent._done.wait()
         task.cancel()
         why = f"start too late ({late_why(agent, 5.0)})"

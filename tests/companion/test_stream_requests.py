@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.autopilot import Flavour, parse_fc_url
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -94,7 +95,7 @@ async def test_streams_are_asked_for_on_the_heartbeat_before_any_data(api: str) 
             beat = tg.create_task(fake.beat())
             run = tg.create_task(fc.run())  # type: ignore[attr-defined]
             try:
-                async with asyncio.timeout(20.0):
+                async with asyncio.timeout(slow(20.0)):
                     await fc.wait_connected()  # type: ignore[attr-defined]
                     while mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED not in fake.intervals:  # noqa: ASYNC110
                         await asyncio.sleep(0.05)
@@ -125,7 +126,7 @@ async def test_mavsdk_teardown_waits_for_a_call_the_autopilot_never_answers() ->
     )
     fc = MavsdkAutopilot(parse_fc_url(f"udpout://127.0.0.1:{port}"), 1)
     try:
-        async with asyncio.timeout(BLOCKING_CALL_S + 20.0):
+        async with asyncio.timeout(slow(BLOCKING_CALL_S + 20.0)):
             async with fc:
                 beat = asyncio.create_task(fake.beat())
                 run = asyncio.create_task(fc.run())

@@ -26,6 +26,7 @@ from gcs.broker import free_port
 from gcs.settings import BrokerUrl, Settings
 from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
 from tests.gcs.conftest import AUTH, TOKEN
+from tests.timing import slow
 
 CHROMIUM = Path(os.environ.get("SKYFORM_CHROMIUM", "/usr/bin/chromium"))
 CHROMIUM_ARGS = [
@@ -89,7 +90,7 @@ async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
     task = asyncio.create_task(server.serve())
     base = f"http://127.0.0.1:{http_port}"
     try:
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
                 await asyncio.sleep(0.02)
             await app.state.gcs.link.connected.wait()
@@ -97,14 +98,14 @@ async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
             yield LiveGcs(base, broker.port, app, c, server)
     finally:
         server.should_exit = True
-        await asyncio.wait_for(task, 15)
+        await asyncio.wait_for(task, slow(15))
         await broker.stop()
 
 
 async def wait_online(gcs: LiveGcs, n: int, timeout_s: float = 10.0) -> None:
     """Until ``n`` vehicles are online at the GCS (the automatic assignment needs every
     vehicle seen)."""
-    async with asyncio.timeout(timeout_s):
+    async with asyncio.timeout(slow(timeout_s)):
         while sum(v["online"] for v in (await gcs.http.get("/fleet")).json()) < n:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from subprocess import DEVNULL
 
 from gcs.broker import EmbeddedBroker, free_port
+from tests.timing import slow
 
 MOSQUITTO = shutil.which("mosquitto") or (
     "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
@@ -71,7 +72,7 @@ class Mosquitto:
     async def stop(self) -> None:
         if self.proc is not None:
             self.proc.terminate()
-            await asyncio.wait_for(self.proc.wait(), 5)
+            await asyncio.wait_for(self.proc.wait(), slow(5))
             self.proc = None
             await asyncio.to_thread(_wait_port, self.port, False)
 

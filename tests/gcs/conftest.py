@@ -15,6 +15,7 @@ import pytest
 from gcs.app import create_app
 from gcs.settings import BrokerUrl, Settings
 from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
+from tests.timing import slow
 
 TOKEN = "test-token-123456"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -74,7 +75,7 @@ async def gcs_client(settings: Settings) -> AsyncIterator[httpx.AsyncClient]:
         async with httpx.AsyncClient(
             transport=transport, base_url="http://gcs/api/v1", headers=AUTH, timeout=20
         ) as client:
-            await asyncio.wait_for(app.state.gcs.link.connected.wait(), 10)
+            await asyncio.wait_for(app.state.gcs.link.connected.wait(), slow(10))
             yield client
 
 

@@ -13,6 +13,7 @@ import pytest
 
 from shared.fleet_protocol import Command, Topics
 from tests.gcs.agents import SimAgent, running_agents
+from tests.timing import slow
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -53,7 +54,7 @@ async def test_malformed_ground_messages_are_ignored(any_broker: Any) -> None:
     ):
         await gcs.subscribe(Topics.vehicle(7, "telemetry"))
         await gcs.subscribe(Topics.vehicle(7, "ack"))
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             async for msg in gcs.messages:
                 if str(msg.topic).endswith("/telemetry"):
                     tel = json.loads(bytes(msg.payload))  # type: ignore[arg-type]
@@ -64,7 +65,7 @@ async def test_malformed_ground_messages_are_ignored(any_broker: Any) -> None:
         for payload in BAD_ASSIGNMENTS:
             await gcs.publish(Topics.vehicle(7, "assign"), payload, qos=1)
         await gcs.publish(Topics.vehicle(7, "cmd"), Command(id="ok", kind="hold").encode(), qos=1)
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             async for msg in gcs.messages:
                 if str(msg.topic).endswith("/ack"):
                     ack = json.loads(bytes(msg.payload))  # type: ignore[arg-type]
@@ -76,7 +77,7 @@ async def test_malformed_ground_messages_are_ignored(any_broker: Any) -> None:
 
 async def _acks(gcs: aiomqtt.Client, want: int) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
-    async with asyncio.timeout(10):
+    async with asyncio.timeout(slow(10)):
         async for msg in gcs.messages:
             if str(msg.topic).endswith("/ack"):
                 out.append(json.loads(bytes(msg.payload)))  # type: ignore[arg-type]

@@ -12,6 +12,7 @@ import httpx
 import pytest
 
 from sim.generate import generate
+from tests.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -242,7 +243,7 @@ async def test_stalled_upload_is_refused_not_held(
         await stall.wait()  # never set: the rest never comes
 
     async with make_gcs(any_broker.port, upload_idle_s=0.5) as client:
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             r = await client.post("/shows", content=body())
         assert r.status_code == 408, r.text
         assert "stalled" in r.json()["detail"]

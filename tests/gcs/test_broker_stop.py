@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from gcs.broker import EmbeddedBroker
+from tests.timing import slow
 
 
 class _HangingBroker:
@@ -39,7 +40,7 @@ async def test_stop_returns_when_shutdown_hangs_and_swallows_cancellation(
     fake = _HangingBroker(swallow)
     b._broker = fake  # type: ignore[assignment]
     t = time.perf_counter()
-    await asyncio.wait_for(b.stop(timeout_s=0.5), 5)
+    await asyncio.wait_for(b.stop(timeout_s=0.5), slow(5))
     assert time.perf_counter() - t < 2.0
     assert fake.finished
     assert fake.cancels == swallow + 1
@@ -73,6 +74,6 @@ async def test_the_port_is_free_once_stop_returns_even_when_shutdown_hangs() -> 
 
     assert b._broker is not None
     b._broker._cleanup_session = hang  # type: ignore[method-assign]
-    await asyncio.wait_for(b.stop(timeout_s=0.3), 5)
+    await asyncio.wait_for(b.stop(timeout_s=0.3), slow(5))
     assert bind_error("127.0.0.1", b.port) is None
     writer.close()

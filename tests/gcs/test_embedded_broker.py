@@ -10,6 +10,7 @@ import aiomqtt
 import pytest
 
 from gcs.broker import EmbeddedBroker
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -20,7 +21,7 @@ async def _retained(port: int, ident: str, wait_s: float = 1.0) -> list[str]:
     got: list[str] = []
     async with aiomqtt.Client("127.0.0.1", port, identifier=ident, clean_session=False) as c:
         try:
-            async with asyncio.timeout(wait_s):
+            async with asyncio.timeout(slow(wait_s)):
                 async for m in c.messages:
                     got.append(f"{m.topic}={bytes(m.payload).decode()}")  # type: ignore[arg-type]
         except TimeoutError:
@@ -31,7 +32,7 @@ async def _retained(port: int, ident: str, wait_s: float = 1.0) -> list[str]:
 async def _subscribe_once(port: int, ident: str, topic: str) -> None:
     async with aiomqtt.Client("127.0.0.1", port, identifier=ident, clean_session=False) as c:
         await c.subscribe(topic, qos=1)
-        async with asyncio.timeout(5):
+        async with asyncio.timeout(slow(5)):
             async for _ in c.messages:  # its retained message: subscribed and served
                 break
 
@@ -69,7 +70,7 @@ async def test_sessions_reconnecting_together_each_get_their_retained_messages()
                 "127.0.0.1", b.port, identifier=f"ag-{v}", clean_session=False
             ) as c:
                 await c.subscribe(f"t/v/{v}/b", qos=1)
-                async with asyncio.timeout(10):
+                async with asyncio.timeout(slow(10)):
                     async for m in c.messages:
                         got.add(bytes(m.payload).decode())  # type: ignore[arg-type]
                         if got >= {f"a{v}", f"b{v}"}:

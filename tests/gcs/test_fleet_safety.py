@@ -25,6 +25,7 @@ from shared.fleet_protocol import Presence, Topics
 from sim.generate import generate
 from tests.gcs.agents import SimAgent, running_agents
 from tests.gcs.test_flow import small_show, wait_fleet
+from tests.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -215,7 +216,7 @@ async def test_stops_are_ordered_by_arrival_not_by_when_they_are_ready(
 
 async def registry_says(svc: Any, agents: list[SimAgent], state: str) -> None:
     """Wait until the GCS's live table (not the cached GET /fleet body) has ``state``."""
-    async with asyncio.timeout(10):
+    async with asyncio.timeout(slow(10)):
         while any(svc.registry.get(a.sysid).state != state for a in agents):  # noqa: ASYNC110
             await asyncio.sleep(0.02)
 
@@ -378,7 +379,7 @@ async def test_commands_queued_while_offline_do_not_fire_on_reconnect(
         back = SimAgent(31, (0.0, 0.0, 0.0), clock_bound_s=0.0)
         acks: dict[str, list[dict[str, Any]]] = {"land": [], "abort": [], "load": []}
         async with running_agents([back], any_broker.port):
-            async with asyncio.timeout(10):
+            async with asyncio.timeout(slow(10)):
                 async for msg in watcher.messages:
                     ack = json.loads(bytes(msg.payload))
                     acks[ack["id"].split("-")[0]].append(ack)
@@ -446,7 +447,7 @@ class _CrashingGcs:
 
 
 async def wait_connected(agent: SimAgent, state: bool) -> None:
-    async with asyncio.timeout(10):
+    async with asyncio.timeout(slow(10)):
         while not (agent.link is not None and agent.link.connected is state):  # noqa: ASYNC110
             await asyncio.sleep(0.02)
 
@@ -459,7 +460,7 @@ async def test_agent_link_is_connected_only_while_the_gcs_is_online(
     agent = SimAgent(41, (0.0, 0.0, 0.0))
     received: list[GroundCommand] = agent.received
     async with running_agents([agent], any_broker.port):
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             while agent.link is None or agent.link._client is None:  # noqa: ASYNC110
                 await asyncio.sleep(0.02)
         assert not agent.link.connected  # on the broker, no GCS heard from yet

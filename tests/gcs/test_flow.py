@@ -15,6 +15,7 @@ from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.show import compile_show, parse_show
 from sim.generate import generate
 from tests.gcs.agents import SimAgent, running_agents
+from tests.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -35,7 +36,7 @@ def agents_at_homes(data: bytes, first_sysid: int = 11) -> list[SimAgent]:
 
 
 async def wait_fleet(client: Any, n: int, pred: Callable[[dict[str, Any]], bool]) -> None:
-    async with asyncio.timeout(10):
+    async with asyncio.timeout(slow(10)):
         while True:
             fleet = (await client.get("/fleet")).json()
             if len([v for v in fleet if pred(v)]) >= n:
@@ -184,7 +185,7 @@ async def test_a_load_every_vehicle_refuses_leaves_the_plan_as_it_was(
             await sub.subscribe(Topics.show("+"), qos=1)
             await sub.subscribe(Topics.vehicle(agents[0].sysid, "assign"), qos=1)
             with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(1.5):
+                async with asyncio.timeout(slow(1.5)):
                     async for msg in sub.messages:
                         retained[str(msg.topic)] = bytes(msg.payload)  # type: ignore[arg-type]
         assert set(retained) == {Topics.show(first), Topics.vehicle(agents[0].sysid, "assign")}

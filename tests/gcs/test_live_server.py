@@ -19,6 +19,7 @@ from gcs.broker import free_port
 from gcs.settings import BrokerUrl, Settings
 from tests.gcs.agents import SimAgent, running_agents
 from tests.gcs.conftest import AUTH, TOKEN
+from tests.timing import slow
 
 # The waits below are bounded one by one (30 s start-up: the GCS's start-up collection
 # walks the whole heap of a long pytest process; 30 s shutdown), so a stall fails with
@@ -36,7 +37,7 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
     )
     task = asyncio.create_task(server.serve())
     try:
-        async with asyncio.timeout(30):
+        async with asyncio.timeout(slow(30)):
             while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
                 await asyncio.sleep(0.02)
         agent = SimAgent(5, (1.0, 2.0, 0.0))
@@ -57,7 +58,7 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
                 assert ws.subprotocol == "skyform.v1"
                 assert json.loads(await ws.recv()) is not None
             async with websockets.connect(url, additional_headers=AUTH) as ws:
-                async with asyncio.timeout(10):
+                async with asyncio.timeout(slow(10)):
                     while True:
                         fleet = json.loads(await ws.recv())
                         if fleet and fleet[0]["pos"] == [1.0, 2.0, 0.0]:

@@ -17,6 +17,7 @@ from gcs.settings import BrokerUrl
 from tests.gcs.agents import running_agents
 from tests.gcs.conftest import gcs_client, settings_for
 from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
+from tests.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -69,7 +70,7 @@ async def test_broker_restart(broker: Any, make_gcs: Callable[..., Any]) -> None
         gcs = client._transport.app.state.gcs
         before = gcs.link.connects
         await broker.restart()
-        async with asyncio.timeout(15):
+        async with asyncio.timeout(slow(15)):
             while gcs.link.connects == before or not all(  # noqa: ASYNC110
                 a.link and a.link.connected for a in agents
             ):

@@ -24,6 +24,7 @@ from gcs.telemetry_in import (
     parse_frames,
 )
 from shared.fleet_protocol import Telemetry, Topics
+from tests.timing import slow
 
 
 def publish(topic: str, payload: bytes, qos: int = 0, pid: bytes = b"\x00\x07") -> bytes:
@@ -210,7 +211,7 @@ async def test_live_against_broker(broker: Any) -> None:
     t = TelemetryIn(BrokerUrl(host="127.0.0.1", port=broker.port), reg, "tel-test", keepalive=2)
     task = asyncio.create_task(t.run())
     try:
-        await asyncio.wait_for(t.subscribed.wait(), 10)
+        await asyncio.wait_for(t.subscribed.wait(), slow(10))
         async with aiomqtt.Client("127.0.0.1", broker.port) as c:
             for s in range(1, 51):
                 await c.publish(Topics.vehicle(s, "telemetry"), tel(s), 0)

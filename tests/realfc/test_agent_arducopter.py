@@ -42,6 +42,7 @@ from shared.show.load import parse_show
 os.environ.setdefault("MAVLINK20", "1")
 
 from tests.realfc import sitl as realfc
+from tests.timing import slow
 
 pytestmark = [
     pytest.mark.network,
@@ -275,12 +276,12 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
                     lines.append((time.monotonic(), raw.decode(errors="replace").rstrip()))
 
             # boot, EKF (~40 s), take-off and landing around the show itself
-            await asyncio.wait_for(asyncio.gather(read(), agent.wait()), 150 + cs.duration)
+            await asyncio.wait_for(asyncio.gather(read(), agent.wait()), slow(150 + cs.duration))
             text_out = "\n".join(s for _, s in lines)
     finally:
         if agent is not None and agent.returncode is None:
             agent.terminate()
-            await asyncio.wait_for(agent.wait(), 10)
+            await asyncio.wait_for(agent.wait(), slow(10))
         sitl.stop()
     print(f"\n[{api}] command: skyform {' '.join(args[3:])}")
     assert "Traceback" not in text_out, text_out[-4000:]
@@ -403,7 +404,7 @@ async def test_three_agents_fly_three_real_arducopters_together(tmp_path: Path) 
         for p in agents:
             if p.returncode is None:
                 p.terminate()
-                await asyncio.wait_for(p.wait(), 10)
+                await asyncio.wait_for(p.wait(), slow(10))
         for sitl in sitls:
             sitl.stop()
     tracks: dict[int, dict[str, np.ndarray]] = {}

@@ -28,6 +28,7 @@ from tests.gcs.agents import running_agents
 from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
 from tests.gcs.conftest import gcs_client, settings_for
 from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -65,7 +66,7 @@ def _client(port: int, ident: str, user: str | None = None, pw: str | None = Non
 async def _until(c: aiomqtt.Client, marker: str) -> list[str]:
     """What ``c`` receives up to and including the payload ``marker``."""
     got: list[str] = []
-    async with asyncio.timeout(10):
+    async with asyncio.timeout(slow(10)):
         async for m in c.messages:
             got.append(f"{m.topic}={bytes(m.payload).decode()}")  # type: ignore[arg-type]
             if bytes(m.payload) == marker.encode():  # type: ignore[arg-type]
@@ -127,7 +128,7 @@ async def test_the_agent_takes_only_commands_sealed_for_it(fleet: Fleet) -> None
         key=creds[1].key_bytes,
     )  # fmt: skip
     async with link, _client(b.port, "admin", secrets.gcs.username, secrets.gcs.password) as adm:
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             while link._client is None:  # noqa: ASYNC110
                 await asyncio.sleep(0.02)
         land = gcs.seal(1, topic, _cmd("land", 1), time.time(), 30.0)
@@ -143,7 +144,7 @@ async def test_the_agent_takes_only_commands_sealed_for_it(fleet: Fleet) -> None
         ):
             await adm.publish(topic, payload, qos=1)
         got = []
-        async with asyncio.timeout(10):
+        async with asyncio.timeout(slow(10)):
             async for cmd in link.commands():
                 got.append(cmd)
                 if isinstance(cmd, Rtl):
@@ -189,7 +190,7 @@ async def test_a_provisioned_gcs_seals_what_it_sends_and_wraps_the_neighbour_key
         async with sniff:
             await sniff.subscribe(Topics.all_vehicles("assign"), qos=1)
             held = []
-            async with asyncio.timeout(10):
+            async with asyncio.timeout(slow(10)):
                 async for m in sniff.messages:
                     held.append(json.loads(bytes(m.payload)))  # type: ignore[arg-type]
                     if len(held) == N:
@@ -247,12 +248,12 @@ async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
         )  # fmt: skip
         topic = Topics.vehicle(1, "cmd")
         async with link, adm:
-            async with asyncio.timeout(10):
+            async with asyncio.timeout(slow(10)):
                 while link._client is None:  # noqa: ASYNC110
                     await asyncio.sleep(0.02)
             payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
             await adm.publish(topic, payload, qos=1)
-            async with asyncio.timeout(10):
+            async with asyncio.timeout(slow(10)):
                 cmd = await anext(link.commands())
         assert isinstance(cmd, Hold)
     finally:

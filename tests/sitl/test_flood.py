@@ -16,6 +16,7 @@ from shared.rate_limit import TokenBucket
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.sitl.link import MAX_PEERS
 from tests.sitl.helpers import Client
+from tests.timing import slow
 
 FLOOD_HZ = 300  # 65 KB datagrams a second: ~4 cores' worth of pymavlink parsing
 WINDOW_S = 3.0  # each phase's span [s]
@@ -144,7 +145,7 @@ async def test_the_agents_udp_link_refuses_a_large_datagram_unparsed() -> None:
         async with PymavlinkAutopilot(parse_fc_url(f"udpout://127.0.0.1:{port}"), 1) as ap:
             here = ("127.0.0.1", ap.local_port)
             t0 = time.process_time()
-            async with asyncio.timeout(5.0):
+            async with asyncio.timeout(slow(5.0)):
                 for k in range(1, 11):  # one at a time: a socket buffer holds only ~3
                     fc.sendto(junk, here)
                     while ap.bad < k:  # noqa: ASYNC110

@@ -1,0 +1,22 @@
+"""Suite-wide: every test's timeout scaled by SKYFORM_TEST_SLOWDOWN (tests/timing.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.timing import SLOWDOWN
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if SLOWDOWN != 1.0 and getattr(config.option, "timeout", None):
+        config.option.timeout = float(config.option.timeout) * SLOWDOWN
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    if SLOWDOWN == 1.0:
+        return
+    for item in items:
+        mark = item.get_closest_marker("timeout")
+        if mark is not None and mark.args:
+            # prepended: the closest marker is the scaled one
+            item.add_marker(pytest.mark.timeout(float(mark.args[0]) * SLOWDOWN), append=False)

@@ -40,6 +40,7 @@ from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
 from companion.udp import UdpSocket, resolve_ipv4
 from shared.mavlink_frame import frames_fit, parse_datagram
+from shared.rate_limit import TokenBucket
 
 __all__ = [
     "FLAVOUR_STREAMS_HZ",
@@ -86,6 +87,9 @@ VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800  # velocity only
 VEL_ACC_TYPE_MASK = 0x7 | 0x800  # velocity + acceleration feed-forward
 POS_VEL_ACC_TYPE_MASK = 0x800  # position + velocity + acceleration
 TIMESYNC_PERIOD_S = 1.0
+# datagrams a second from senders other than the autopilot's address (UDP), parsed at the
+# most: a flood from elsewhere on the network costs a bounded share of the loop
+STRANGER_RATE_HZ = 50.0
 PARAM_TIMEOUT_S = 0.7  # one PARAM_REQUEST_READ / PARAM_SET round, then asked again
 LED_VALUE_NAME = "LED_RGB"  # NAMED_VALUE_INT the vehicle reports its LED colour in, 0xRRGGBB
 # "manual": a mode the pilot flies on the sticks, which neither the agent nor an
@@ -166,6 +170,7 @@ class PymavlinkAutopilot:
         self.sent = 0
         self.received = 0
         self.bad = 0
+        self.strangers = TokenBucket(STRANGER_RATE_HZ, STRANGER_RATE_HZ)
 
     # ---- lifecycle ---------------------------------------------------------------------
 
@@ -343,6 +348,12 @@ class PymavlinkAutopilot:
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         if self._transport is not None:  # UDP: a datagram holds whole frames
+            if (
+                self._peer is not None
+                and addr != self._peer
+                and not self.strangers.take(self._mono())
+            ):
+                return  # from elsewhere, past its share (counted in strangers.refused)
             lp = decode_local_position(data, self.sysid)
             if lp is not None:  # the control loop's input, framed by hand (mavframe.py)
                 if self.url.scheme == "udpin":

@@ -156,3 +156,38 @@ async def test_the_agents_udp_link_refuses_a_large_datagram_unparsed() -> None:
                     await asyncio.sleep(0.01)
     assert ap.bad == 10
     assert cpu_s < 0.08, cpu_s  # parsed, the ten took ~0.15 s of CPU
+
+
+async def test_the_agents_udp_link_parses_a_strangers_flood_at_a_bounded_rate() -> None:
+    """Well-formed frames from an address that is not the autopilot's (anyone on the
+    network) are parsed at STRANGER_RATE_HZ at the most; the autopilot's own, beside
+    them, are all taken."""
+    from companion.autopilot import parse_fc_url
+    from companion.pymavlink_fc import STRANGER_RATE_HZ, PymavlinkAutopilot
+
+    codec = mav.MAVLink(None, 1, 1)
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as fc,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger,
+    ):
+        fc.bind(("127.0.0.1", 0))
+        port = fc.getsockname()[1]
+        async with PymavlinkAutopilot(parse_fc_url(f"udpout://127.0.0.1:{port}"), 1) as ap:
+            here = ("127.0.0.1", ap.local_port)
+            t0 = time.monotonic()
+            for k in range(2000):
+                stranger.sendto(_hb(codec), here)
+                if k % 100 == 0:
+                    fc.sendto(_hb(codec), here)  # the autopilot's, 20 of them
+                    await asyncio.sleep(0.001)
+            seen, still = -1, 0
+            async with asyncio.timeout(slow(5.0)):
+                while still < 5:  # until nothing more arrives (a buffer may drop some)
+                    now_seen = ap.received + ap.strangers.refused
+                    still = still + 1 if now_seen == seen else 0
+                    seen = now_seen
+                    await asyncio.sleep(0.05)
+            span = time.monotonic() - t0
+    taken = ap.received - 20
+    assert seen > 1000  # the flood did arrive
+    assert taken <= STRANGER_RATE_HZ * (1.0 + span) + 1, (taken, span)

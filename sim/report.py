@@ -55,6 +55,8 @@ def _spread(s: float | None) -> str:
 
 
 def format_report(r: dict[str, Any]) -> str:
+    if r.get("flown") is False:
+        return _not_flown(r)
     lines = [
         f"Skyform rehearsal — {r['show']}",
         f"  drones {r['drones']}, {r['duration_s']:.1f} s, controller {r['controller']}, "
@@ -84,6 +86,23 @@ def format_report(r: dict[str, Any]) -> str:
             f"  verdict          {'PASS' if v['pass'] else 'FAIL'} (judged on {v['judged_on']})"
         )
         lines.extend(f"    - {f}" for f in v.get("findings", []))
+    return "\n".join(lines)
+
+
+def _not_flown(r: dict[str, Any]) -> str:
+    """A run that never took off: no flight figures (they would all read 0), the verdict
+    and its reasons."""
+    lines = [
+        f"Skyform rehearsal — {r['show']}",
+        f"  drones {r['drones']}, {r['duration_s']:.1f} s, controller {r['controller']}, "
+        f"plant {r['plant']}, wind {r['wind']}, seed {r['seed']}",
+        "  flight           none: the show was not flown",
+        f"  wall time        {r['wall_s']:.2f} s",
+    ]
+    if "verdict" in r:
+        v = r["verdict"]
+        lines.append(f"  verdict          {'PASS' if v['pass'] else 'FAIL'}")
+        lines.extend(f"    - {f}" for f in v.get("findings", []) if "not judged" not in f)
     return "\n".join(lines)
 
 

@@ -366,3 +366,6 @@ def test_a_start_refused_for_a_clock_offset_is_a_not_flown_verdict(tmp_path: Pat
     assert findings[1].startswith("vehicle 2: pre-flight: clock not synced: offset "), findings
     assert findings[1].endswith(" > 50 ms"), findings
     assert list(r["start_refused"]["not_ready"]) == ["2"]
+    # the text report gives no flight figures for a flight that did not happen
+    assert "the show was not flown" in proc.stdout
+    assert "tracking error" not in proc.stdout

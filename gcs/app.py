@@ -48,7 +48,9 @@ def create_app(settings: Settings) -> FastAPI:
             if settings.mqtt.embedded:
                 users = settings.fleet.password_hashes() if settings.fleet else None
                 await stack.enter_async_context(
-                    EmbeddedBroker(settings.mqtt.host, settings.mqtt.port, users)
+                    EmbeddedBroker(
+                        settings.mqtt.host, settings.mqtt.port, users, settings.broker_listen
+                    )
                 )
             store = Store(settings.db)
             stack.callback(store.close)

@@ -86,14 +86,27 @@ class EmbeddedBroker:
     without, any client may connect and do anything (a bench or a test, no fleet)."""
 
     def __init__(
-        self, host: str = "127.0.0.1", port: int = 1884, users: Mapping[str, str] | None = None
+        self,
+        host: str = "127.0.0.1",
+        port: int = 1884,
+        users: Mapping[str, str] | None = None,
+        listen: tuple[str, int, str | None, str | None] | None = None,
     ) -> None:
         self.host = host
         self.port = port or free_port(host)
         self.users = dict(users) if users is not None else None
+        # a second listener for the field network, (host, port, certfile, keyfile): TLS
+        # where the files are given; the first stays on ``host`` for the GCS's own client
+        self.listen = listen
         self._broker: Broker | None = None
 
     async def start(self) -> None:
+        if self.listen is not None and _port_taken(self.listen[0], self.listen[1]):
+            raise ConfigError(
+                f"port {self.listen[1]} is taken",
+                where="--mqtt-port",
+                why="another broker or program uses it on that interface; pick another",
+            )
         if _port_taken(self.host, self.port):
             raise ConfigError(
                 f"port {self.port} is taken",
@@ -109,12 +122,14 @@ class EmbeddedBroker:
                 "gcs.broker_auth.FleetLoginPlugin": {"users": self.users},
                 "gcs.broker_auth.FleetTopicPlugin": {"enabled": True},
             }
-        self._broker = _Broker(
-            {
-                "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}"}},
-                "plugins": plugins,
-            }
-        )
+        listeners: dict[str, Any] = {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}"}}
+        if self.listen is not None:
+            lhost, lport, cert, key = self.listen
+            field: dict[str, Any] = {"type": "tcp", "bind": f"{lhost}:{lport}"}
+            if cert is not None and key is not None:
+                field |= {"ssl": True, "certfile": cert, "keyfile": key}
+            listeners["field"] = field
+        self._broker = _Broker({"listeners": listeners, "plugins": plugins})
         await asyncio.wait_for(self._broker.start(), 10)
 
     async def stop(self, timeout_s: float = 5.0) -> None:

@@ -32,6 +32,18 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--mqtt-port", type=int, default=1884, help="embedded broker port (1883 is often taken)"
     )
+    p.add_argument(
+        "--mqtt-host",
+        default="127.0.0.1",
+        help="where the embedded broker listens (0.0.0.0 or the field interface's address for"
+        " agents on other machines; the GCS itself connects over loopback)",
+    )
+    p.add_argument(
+        "--mqtt-tls",
+        metavar="CERT:KEY",
+        help="the embedded broker's listener speaks TLS with this certificate and key (PEM;"
+        " agents connect with mqtts://HOST:PORT?ca=CA)",
+    )
     tok = p.add_mutually_exclusive_group()
     tok.add_argument("--token", help="bearer token (default: a random one, printed)")
     tok.add_argument("--token-file", type=Path, help="file holding the bearer token")
@@ -84,6 +96,13 @@ def settings_from_args(args: argparse.Namespace) -> Any:
             where="--port and --mqtt-port",
             why="the HTTP server and the embedded broker each need a port of their own",
         )
+    listen = _broker_listen(args, mqtt.embedded)
+    if listen is not None:
+        # the field listener takes --mqtt-host:--mqtt-port; the GCS talks to its own broker
+        # on a loopback port of its own
+        from gcs.broker import free_port
+
+        mqtt = replace(mqtt, host="127.0.0.1", port=free_port("127.0.0.1"))
     if args.token_file is not None:
         try:
             token = args.token_file.read_text(encoding="utf-8").strip()
@@ -135,10 +154,44 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         db=args.db,
         fleet=fleet,
         mqtt=mqtt,
+        broker_listen=listen,
         token=token,
         open_reads=args.open_reads,
         cors_origins=tuple(args.cors),
     )
+
+
+def _broker_listen(
+    args: argparse.Namespace, embedded: bool
+) -> tuple[str, int, str | None, str | None] | None:
+    """The embedded broker's field listener from --mqtt-host / --mqtt-tls, or None where
+    it listens on loopback alone, in the clear."""
+    host = getattr(args, "mqtt_host", "127.0.0.1")
+    tls = getattr(args, "mqtt_tls", None)
+    if not embedded:
+        for flag, given in (("--mqtt-host", host != "127.0.0.1"), ("--mqtt-tls", tls)):
+            if given:
+                raise ConfigError(
+                    f"{flag} is for the embedded broker",
+                    where=flag,
+                    why=f"the broker at --mqtt {args.mqtt} listens where it is configured",
+                )
+        return None
+    if host == "127.0.0.1" and tls is None:
+        return None
+    cert = key = None
+    if tls is not None:
+        cert, sep, key = tls.partition(":")
+        if not sep or not cert or not key:
+            raise ConfigError("bad --mqtt-tls", where=tls, why="CERT:KEY, two PEM files")
+        for path in (cert, key):
+            try:
+                Path(path).read_bytes()
+            except OSError as exc:
+                raise ConfigError(
+                    "cannot read a TLS file", where=f"--mqtt-tls {path}", why=exc.strerror or ""
+                ) from None
+    return host, args.mqtt_port, cert, key
 
 
 def _check_db(path: Path) -> None:
@@ -174,6 +227,13 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     _check_db(settings.db)
     _check_listen(args.host, args.port)
+    listen = settings.broker_listen
+    if listen is not None and _port_taken(listen[0], listen[1]):
+        raise ConfigError(
+            f"port {listen[1]} is taken on {listen[0]}",
+            where="--mqtt-port",
+            why="pick another port for the embedded broker",
+        )
     if settings.mqtt.embedded and _port_taken(settings.mqtt.host, settings.mqtt.port):
         raise ConfigError(
             f"port {settings.mqtt.port} is taken",

@@ -34,6 +34,9 @@ class Settings:
     """An agent silent for this long is not ready."""
     telemetry_hz: float = 4.0
     client_id: str = "skyform-gcs"
+    broker_listen: tuple[str, int, str | None, str | None] | None = None
+    """The embedded broker's field listener: (host, port, certfile, keyfile), TLS where the
+    files are given; the GCS itself connects to ``mqtt`` (loopback). None: ``mqtt`` only."""
     fleet: FleetSecrets | None = None
     """Provisioned logins and keys: the embedded broker takes only these logins and holds
     them to the fleet's topic rules, and every command and assignment is sealed for its

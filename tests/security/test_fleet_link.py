@@ -4,6 +4,7 @@ and an agent that takes only commands sealed for it, even from a broker administ
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import functools
 import json
@@ -23,6 +24,7 @@ from gcs.provision import load_fleet, write_fleet
 from shared.broker_url import BrokerUrl, parse_mqtt
 from shared.command_auth import Sealer, seal
 from shared.credentials import FleetSecrets, VehicleCredentials, parse_vehicle
+from shared.errors import ConfigError
 from shared.fleet_protocol import Command, Topics
 from tests.gcs.agents import running_agents
 from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
@@ -258,3 +260,71 @@ async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
         assert isinstance(cmd, Hold)
     finally:
         await b.stop()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="no openssl to make certificates")
+async def test_the_embedded_broker_serves_the_fleet_over_tls(tmp_path: Path) -> None:
+    """``skyform gcs --mqtt-host H --mqtt-tls CERT:KEY --fleet DIR``: the embedded broker's
+    field listener speaks TLS (an agent reads its commands over mqtts:// with the fleet's
+    CA, a plain client gets nowhere) while the GCS reaches it over a loopback port."""
+    from gcs.broker import EmbeddedBroker, free_port
+    from gcs.cli import register, settings_from_args
+
+    d = tmp_path / "fleet"
+    write_fleet(1, d)
+    secrets = load_fleet(d)
+    cred = parse_vehicle((d / "vehicle-1.json").read_text(), "v")
+    ca, cert, key = _certificates(tmp_path)
+    port = free_port("127.0.0.1")
+    p = argparse.ArgumentParser()
+    register(p.add_subparsers())
+    args = p.parse_args(
+        ["gcs", "--fleet", str(d), "--token", "t" * 12, "--mqtt-host", "127.0.0.1",
+         "--mqtt-port", str(port), "--mqtt-tls", f"{cert}:{key}"]
+    )  # fmt: skip
+    s = settings_from_args(args)
+    assert s.broker_listen == ("127.0.0.1", port, str(cert), str(key))
+    assert s.mqtt.port != port  # the GCS's own loopback listener
+    async with EmbeddedBroker(s.mqtt.host, s.mqtt.port, secrets.password_hashes(), s.broker_listen):
+        plain = aiomqtt.Client(
+            "127.0.0.1", port, identifier="plain", username=cred.username,
+            password=cred.password, timeout=2,
+        )  # fmt: skip
+        with pytest.raises(aiomqtt.MqttError):
+            async with plain:
+                pass
+        link = MqttLink(
+            1, "127.0.0.1", port, username=cred.username, password=cred.password,
+            tls=True, ca_file=str(ca), key=cred.key_bytes,
+        )  # fmt: skip
+        gcs = aiomqtt.Client(
+            s.mqtt.host, s.mqtt.port, identifier="gcs", username=secrets.gcs.username,
+            password=secrets.gcs.password,
+        )  # fmt: skip
+        topic = Topics.vehicle(1, "cmd")
+        async with link, gcs:
+            async with asyncio.timeout(slow(10)):
+                while link._client is None:  # noqa: ASYNC110
+                    await asyncio.sleep(0.02)
+            payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
+            await gcs.publish(topic, payload, qos=1)
+            async with asyncio.timeout(slow(10)):
+                cmd = await anext(link.commands())
+        assert isinstance(cmd, Hold)
+
+
+def test_tls_options_are_for_the_embedded_broker_and_need_readable_files(tmp_path: Path) -> None:
+    from gcs.cli import register, settings_from_args
+
+    p = argparse.ArgumentParser()
+    register(p.add_subparsers())
+    base = ["gcs", "--insecure-fleet-link", "--token", "t" * 12]
+    cases = [
+        (["--mqtt", "mqtt://h:1883", "--mqtt-tls", "a:b"], "--mqtt-tls is for the embedded broker"),
+        (["--mqtt-tls", "only-one"], "bad --mqtt-tls"),
+        (["--mqtt-tls", f"{tmp_path}/no.crt:{tmp_path}/no.key"], "cannot read a TLS file"),
+    ]
+    for extra, expected in cases:
+        with pytest.raises(ConfigError) as e:
+            settings_from_args(p.parse_args([*base, *extra]))
+        assert expected in str(e.value), extra

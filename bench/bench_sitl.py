@@ -111,7 +111,9 @@ def _gcs(ports: list[int], seconds: float, conn: Connection, agent: bool = False
 
 
 async def realtime(n: int, seconds: float, links: int, agent: bool = False) -> dict[str, float]:
-    cfg = FleetConfig(n=n, base_port=0, gcs_base_port=0, gcs_link=links == 2 and not agent)
+    cfg = FleetConfig(
+        ideal=True, n=n, base_port=0, gcs_base_port=0, gcs_link=links == 2 and not agent
+    )
     async with SimFleet(cfg) as fleet:
         ports = fleet.api_ports + (fleet.gcs_ports if links == 2 and not agent else [])
         parent, child = mp.Pipe()

@@ -21,6 +21,7 @@ from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
 from sim.sitl.params import default_params, param_ranges
+from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S
 from sim.wind import check_seed
 
 __all__ = ["build_config", "register", "run"]
@@ -49,8 +50,24 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--plant",
         choices=["multirotor", "seed", "autopilot"],
-        default="multirotor",
-        help="autopilot: the identified guided response of --autopilot's flavour",
+        default=None,
+        help="autopilot (the default): the identified guided response of --autopilot's "
+        "flavour; multirotor (the default with --ideal): a first-order velocity loop",
+    )
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="vehicles ready for a show at once: GUIDED / AUTO.LOITER at boot, streams "
+        "without a request, a position at once, UTC exactly, instant take-off (the default "
+        "is the real autopilot's behaviour: see README, SITL)",
+    )
+    p.add_argument(
+        "--ekf-time",
+        type=float,
+        default=DEFAULT_EKF_CONVERGE_S,
+        metavar="S",
+        help=f"seconds from boot until the EKF has a position (default {DEFAULT_EKF_CONVERGE_S:g}; "
+        "the real ArduCopter takes about 40; ignored with --ideal)",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated s per wall s")
     p.add_argument("--rate-scale", type=float, default=1.0, help="scale every stream rate")
@@ -171,6 +188,8 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         raise ConfigError(f"bad rate scale {args.rate_scale}", where="--rate-scale", why="0.01..10")
     if not math.isfinite(args.gps_delay) or args.gps_delay < 0:
         raise ConfigError(f"bad GPS delay {args.gps_delay}", where="--gps-delay", why=">= 0 s")
+    if not math.isfinite(args.ekf_time) or not 0 <= args.ekf_time <= 600:
+        raise ConfigError(f"bad EKF time {args.ekf_time}", where="--ekf-time", why="0..600 s")
     params = _params(args.param)
     _check_params(params, Flavour(args.autopilot))
     homes, show_origin = _homes(args, n)
@@ -193,6 +212,8 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         signing_key=_key(args.signing_key),
         gps_delay_s=float(args.gps_delay),
         params=params,
+        ideal=bool(args.ideal),
+        ekf_converge_s=float(args.ekf_time),
     )
 
 
@@ -212,6 +233,12 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
                 f"GCS udp {config.host}:{fleet.gcs_ports[0]}..{fleet.gcs_ports[-1]}{push}",
                 flush=True,
             )
+            how = (
+                "ideal (ready at once)"
+                if config.ideal
+                else f"as the real autopilot (a position {config.ekf_converge_s:g} s after boot)"
+            )
+            print(f"skyform sim: {how}, plant {config.plant_kind}", flush=True)
             if duration is None:
                 await fleet.wait()
             else:

@@ -33,6 +33,7 @@ from sim.plant import MultirotorPlant, SeedPlant
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
+from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S, realistic
 from sim.sitl.telemetry import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
 from sim.wind import parse_wind
@@ -86,7 +87,8 @@ class FleetConfig:
     host: str = "127.0.0.1"
     origin: GeoOrigin = DEFAULT_ORIGIN
     homes: F64 | None = None  # (N, 3) local; default a 3 m grid
-    plant: str = "multirotor"
+    # None: "autopilot" (the flavour's identified guided response), "multirotor" when ideal
+    plant: str | None = None
     speedup: float = 1.0
     tick_hz: float = 25.0  # the autopilots' rate [Hz]; telemetry sub-ticks make ≥ 50 Hz
     rate_scale: float = 1.0
@@ -98,6 +100,17 @@ class FleetConfig:
     gcs_link: bool = True
     params: dict[str, float] = field(default_factory=dict)  # overrides for every vehicle
     unix_epoch: float | None = None  # UTC [s] at sim time 0 (SYSTEM_TIME, GPS); None: now
+    # The vehicles behave as the real autopilots of their flavour (sim.sitl.realism); ideal:
+    # ready for a show at once (boot mode, streams, position, exact clock, instant take-off).
+    ideal: bool = False
+    ekf_converge_s: float = DEFAULT_EKF_CONVERGE_S  # boot to a position, unless ideal [s]
+
+    @property
+    def plant_kind(self) -> str:
+        """The plant flown: ``plant``, or the default for ``ideal``."""
+        if self.plant is not None:
+            return self.plant
+        return "multirotor" if self.ideal else "autopilot"
 
 
 @dataclass
@@ -119,9 +132,10 @@ class SimFleet:
         homes = config.homes if config.homes is not None else grid_homes(config.n, 3.0)
         self.homes = np.asarray(homes, dtype=np.float64).reshape(config.n, 3)
         self.plant: MultirotorPlant | SeedPlant | AutopilotPlant
-        if config.plant == "seed":
+        kind = config.plant_kind
+        if kind == "seed":
             self.plant = SeedPlant(self.homes.copy())
-        elif config.plant == "autopilot":
+        elif kind == "autopilot":
             # The identified guided response of the flavour flown, from the parameters the
             # vehicles start with (their names as the real autopilot's; absent: stock).
             kind = "px4" if config.flavour is Flavour.PX4 else "arducopter"
@@ -154,6 +168,8 @@ class SimFleet:
             max_stream_hz=self.max_stream_hz,
             unix_epoch=epoch,
         )
+        if not config.ideal:
+            vcfg = realistic(vcfg, config.ekf_converge_s)
         n_links = 2 if config.gcs_link else 1
         self.vehicles = [
             Vehicle(i + 1, tuple(self.homes[i].tolist()), config.origin, vcfg, 0.0, n_links)

@@ -37,6 +37,8 @@ LOCAL_POSITION_NED = 32
 GLOBAL_POSITION_INT = 33
 GPS_GLOBAL_ORIGIN = 49
 VFR_HUD = 74
+EKF_STATUS_REPORT = 193
+ESTIMATOR_STATUS = 230
 BATTERY_STATUS = 147
 AUTOPILOT_VERSION = 148
 HOME_POSITION = 242
@@ -57,8 +59,32 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     HOME_POSITION: 0.5,
     NAMED_VALUE_INT: 1.0,
 }
-STREAMABLE = frozenset((*DEFAULT_RATES_HZ, VFR_HUD))
+STREAMABLE = frozenset((*DEFAULT_RATES_HZ, VFR_HUD, EKF_STATUS_REPORT, ESTIMATOR_STATUS))
 REQUESTABLE = STREAMABLE | {AUTOPILOT_VERSION, GPS_GLOBAL_ORIGIN}
+# The estimator's report is one flavour's own: ArduPilot EKF_STATUS_REPORT, PX4
+# ESTIMATOR_STATUS (each answers a request for the other's UNSUPPORTED).
+ARDUPILOT_ONLY = frozenset((EKF_STATUS_REPORT,))
+PX4_ONLY = frozenset((ESTIMATOR_STATUS,))
+# Messages that carry the estimate's position: none before the estimator converges.
+POSITION_MESSAGES = frozenset((LOCAL_POSITION_NED, GLOBAL_POSITION_INT, HOME_POSITION))
+
+# ESTIMATOR_STATUS_FLAGS (EKF_STATUS_REPORT.flags too), as ArduCopter reports them (measured):
+# attitude, horizontal and vertical velocity, vertical position and constant-position mode
+# while its EKF waits for GNSS; then attitude, velocities, relative and absolute horizontal
+# and vertical position and the predicted horizontal positions.
+EKF_WAITING_GNSS = 0xA7
+EKF_CONVERGED = 0x33F
+
+# REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) as ArduCopter fills them with the messages
+# this SITL sends (measured on ArduCopter; the SITL's LED report rides with EXTRA3).
+DATA_STREAMS: dict[int, tuple[int, ...]] = {
+    2: (SYS_STATUS, GPS_RAW_INT, EXTENDED_SYS_STATE),  # EXTENDED_STATUS
+    6: (GLOBAL_POSITION_INT, LOCAL_POSITION_NED),  # POSITION
+    10: (ATTITUDE,),  # EXTRA1
+    11: (VFR_HUD,),  # EXTRA2
+    12: (SYSTEM_TIME, EKF_STATUS_REPORT, BATTERY_STATUS, NAMED_VALUE_INT),  # EXTRA3
+}
+DATA_STREAMS[0] = tuple(m for group in DATA_STREAMS.values() for m in group)  # ALL
 
 # SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR).
 _SENSORS = (
@@ -141,6 +167,7 @@ class VehicleSnapshot:
     home_alt: float
     led_rgb: int
     sensors_enabled: int = SENSORS_PRESENT
+    ekf_flags: int = EKF_CONVERGED
 
 
 def _e7(deg: float) -> int:
@@ -248,6 +275,23 @@ def home_position(s: VehicleSnapshot) -> WireMessage:
 def gps_global_origin(s: VehicleSnapshot) -> WireMessage:
     m: WireMessage = mav.MAVLink_gps_global_origin_message(
         _e7(s.home_lat), _e7(s.home_lon), int(s.home_alt * 1000), s.time_unix_usec
+    )
+    return m
+
+
+def ekf_status_report(s: VehicleSnapshot) -> WireMessage:
+    """ArduPilot's EKF_STATUS_REPORT: the flags, and small variances once converged."""
+    var = 0.05 if s.ekf_flags == EKF_CONVERGED else 1.0
+    m: WireMessage = mav.MAVLink_ekf_status_report_message(s.ekf_flags, var, var, var, var, 0.0)
+    return m
+
+
+def estimator_status(s: VehicleSnapshot) -> WireMessage:
+    """PX4's ESTIMATOR_STATUS: the same flags, test ratios well inside their gates."""
+    ratio = 0.1 if s.ekf_flags == EKF_CONVERGED else 1.0
+    acc = 0.3 if s.ekf_flags == EKF_CONVERGED else 50.0
+    m: WireMessage = mav.MAVLink_estimator_status_message(
+        s.time_boot_ms * 1000, s.ekf_flags, ratio, ratio, ratio, ratio, 0.0, 0.0, acc, acc
     )
     return m
 
@@ -381,6 +425,8 @@ BUILDERS = {
     HOME_POSITION: home_position,
     GPS_GLOBAL_ORIGIN: gps_global_origin,
     NAMED_VALUE_INT: led_value,
+    EKF_STATUS_REPORT: ekf_status_report,
+    ESTIMATOR_STATUS: estimator_status,
 }
 
 
@@ -440,6 +486,18 @@ class StreamSchedule:
             self._interval[msg_id] = self._cap(interval_us * 1e-6)
         self._next.pop(msg_id, None)
         self._soonest = self._soonest_fast = -math.inf
+        return True
+
+    def request_stream(self, stream_id: int, rate_hz: float, start: bool) -> bool:
+        """REQUEST_DATA_STREAM as ArduPilot takes it: every message of the group
+        (``DATA_STREAMS``) at ``rate_hz``; a stop or a rate of 0 turns the group off.
+        False for a group this SITL has no message of."""
+        group = DATA_STREAMS.get(stream_id)
+        if group is None:
+            return False
+        on = start and rate_hz > 0
+        for mid in group:
+            self.set_interval(mid, 1e6 / rate_hz if on else -1.0)
         return True
 
     def due(self, now: float, faster_than: float = 0.0) -> list[int]:

@@ -74,6 +74,10 @@ STANDBY, ACTIVE, CRITICAL = 3, 4, 5
 MISSION_ACCEPTED, MISSION_UNSUPPORTED = 0, 3
 
 G = 9.80665
+# Modes that fly on the estimate's position: refused (and no arming in them) without one.
+_NEEDS_POSITION = frozenset(
+    (Mode.GUIDED, Mode.HOLD, Mode.BRAKE, Mode.RTL, Mode.POSCTL, Mode.TAKEOFF, Mode.MISSION)
+)
 # The commands that ask for one message (the legacy ones stand for REQUEST_MESSAGE of it).
 _REQUESTS = {
     CMD_REQUEST_MESSAGE: -1,
@@ -117,6 +121,16 @@ class VehicleConfig:
     # The plant takes a GUIDED setpoint's acceleration as a feed-forward of its own
     # (the autopilot model): handed over as ``accel_ff``, not folded into the velocity.
     feedforward: bool = False
+    # How far the vehicle behaves as the real autopilot does (sim.sitl.realism.realistic
+    # sets these); the defaults are the ideal vehicle: ready for a show at once.
+    boot_mode: Mode | None = None  # None: GUIDED (ArduPilot) / AUTO.LOITER (PX4)
+    hold_when_positioned: bool = False  # PX4: the boot mode becomes Hold with a position
+    streams_on_request: bool = False  # nothing but HEARTBEAT until a client asks
+    ekf_converge_s: float = 0.0  # no position for this long after boot [s]
+    gnss_clock: bool = False  # SYSTEM_TIME from the GNSS: 0 before a fix, then lagging
+    gnss_time_lag_s: float = 0.0  # how far SYSTEM_TIME lags UTC [s]
+    takeoff_delay_s: float = 0.0  # on the ground this long after arming / a takeoff [s]
+    land_disarm_s: float | None = None  # ArduPilot: touchdown to disarm [s] (None: 1 s)
 
 
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -149,15 +163,19 @@ class Vehicle:
         )
         self.tuning = Tuning.from_params(self.config.flavour, self.params)
         px4 = self.config.flavour is Flavour.PX4
-        self.mode = Mode.HOLD if px4 else Mode.GUIDED
+        boot = self.config.boot_mode
+        self.mode = boot if boot is not None else Mode.HOLD if px4 else Mode.GUIDED
+        self._boot_mode_held = self.config.hold_when_positioned  # no mode change yet
         self.armed = False
         self.led_rgb = 0
         self.battery = Battery(pack_capacity(self.tuning.capacity_mah), self.config.cells)
         self.yaw = 0.0
         self.yaw_rate = 0.0
         self.failsafe = ""
+        rates = {tm.HEARTBEAT: 1.0} if self.config.streams_on_request else None
         self.schedules = [
             tm.StreamSchedule(
+                rates,
                 rate_scale=self.config.rate_scale,
                 phase=self._phase(),
                 max_hz=self.config.max_stream_hz,
@@ -173,6 +191,7 @@ class Vehicle:
         self._rtl_phase = 0
         self._landed_since: float | None = None
         self._armed_at = 0.0
+        self._lift_at = -math.inf  # the motors can lift the vehicle from this time on
         self._flying = False
         self._kin = Kinematics(self.home, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0)
         self._now = self.boot_time
@@ -205,6 +224,10 @@ class Vehicle:
 
     def gps_ok(self, now: float) -> bool:
         return now - self.boot_time >= self.config.gps_delay_s
+
+    def positioned(self, now: float) -> bool:
+        """Whether the estimator has converged (a position to report and to fly on)."""
+        return now - self.boot_time >= self.config.ekf_converge_s
 
     def landed_state(self) -> int:
         if not self._flying:
@@ -266,6 +289,7 @@ class Vehicle:
                 )
                 return [Reply(nak, link)]
             case RequestStreamIn():
+                self.schedules[link].request_stream(msg.stream_id, msg.rate_hz, msg.start)
                 return []
             case GcsHeartbeat():
                 return []
@@ -344,12 +368,17 @@ class Vehicle:
             mid = _i(p[0]) if cmd == CMD_REQUEST_MESSAGE else _REQUESTS[cmd]
             one = self.build(mid)
             result = ACCEPTED if one is not None else UNSUPPORTED
+            if mid in tm.POSITION_MESSAGES and not self.positioned(now):
+                result, one = ACCEPTED, None  # no position yet: nothing to send
             out.append(self._ack(cmd, result, c, link))
             if one is not None:
                 out.append(Reply(one, link))
             return out
         elif cmd == CMD_SET_MESSAGE_INTERVAL:
-            ok = self.schedules[link].set_interval(_i(p[0]), p[1] if _finite(p[1]) else 0.0)
+            mid = _i(p[0])
+            ok = self.offers(mid) and self.schedules[link].set_interval(
+                mid, p[1] if _finite(p[1]) else 0.0
+            )
             result = ACCEPTED if ok else UNSUPPORTED
         elif cmd == CMD_GET_MESSAGE_INTERVAL:
             # MESSAGE_INTERVAL on this link, as both autopilots answer: the interval in µs,
@@ -376,12 +405,15 @@ class Vehicle:
                     return DENIED
                 if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
                     return DENIED
+                if self.mode in _NEEDS_POSITION and not self.positioned(now):
+                    return DENIED  # ArduCopter "Need Position Estimate", PX4 likewise
                 stale = now - self._sp_time > self.tuning.setpoint_timeout
                 if self.flavour is Flavour.PX4 and self.mode is Mode.GUIDED and stale:
                     return DENIED
             self.armed = True
             self.failsafe = ""  # a failsafe belongs to the flight it happened in
             self._armed_at = now
+            self._lift_at = now + self.config.takeoff_delay_s
             self._landed_since = None
             self._target = self._kin.pos
             return ACCEPTED
@@ -440,6 +472,8 @@ class Vehicle:
         x, y, _ = self._kin.pos
         self._target = (x, y, target)
         self._takeoff_alt = target
+        if not self._flying:
+            self._lift_at = max(self._lift_at, now + self.config.takeoff_delay_s)
         if self.flavour is Flavour.PX4:
             self.mode = Mode.TAKEOFF  # an operator's mode change: it ends a failsafe
             self.failsafe = ""
@@ -462,6 +496,8 @@ class Vehicle:
             return ACCEPTED
         if mode is Mode.MISSION:
             return DENIED  # no mission loaded
+        if mode in _NEEDS_POSITION and not self.positioned(now):
+            return DENIED  # both autopilots refuse a position mode without a position
         px4 = self.flavour is Flavour.PX4
         if mode is Mode.GUIDED and px4 and now - self._sp_time > self.tuning.setpoint_timeout:
             return DENIED  # PX4: OFFBOARD needs a setpoint stream first
@@ -472,6 +508,7 @@ class Vehicle:
 
     def _enter(self, mode: Mode, now: float) -> None:
         self.mode = mode
+        self._boot_mode_held = False
         if mode is not Mode.TAKEOFF:
             self._takeoff_alt = 0.0
         x, y, z = self._kin.pos
@@ -605,10 +642,14 @@ class Vehicle:
         self._now = now
         self.accel_ff = _ZERO
         self.battery.step(dt, self.armed, kin.on_ground, kin.vel, kin.accel)
+        if self._boot_mode_held and self.positioned(now):
+            self._enter(Mode.HOLD, now)  # PX4 with no RC: Hold once it has a position
         if not self.armed:
             self._flying = not kin.on_ground
             return (0.0, 0.0, -G if self._flying else 0.0)
-        if kin.on_ground and self._takeoff_alt <= 0.0 and not self._wants_up():
+        if kin.on_ground and (
+            (self._takeoff_alt <= 0.0 and not self._wants_up()) or now < self._lift_at
+        ):
             return self._on_ground(now)
         self._flying = True
         self._landed_since = None
@@ -630,7 +671,10 @@ class Vehicle:
             self._flying = False
             self._landed_since = now
         t = self.tuning
-        if (self._landed_since is not None and now - self._landed_since >= t.disarm_after_land) or (
+        after_land = t.disarm_after_land
+        if self.config.land_disarm_s is not None and self.flavour is Flavour.ARDUPILOT:
+            after_land = self.config.land_disarm_s
+        if (self._landed_since is not None and now - self._landed_since >= after_land) or (
             self._landed_since is None
             and t.disarm_preflight > 0
             and now - self._armed_at >= t.disarm_preflight
@@ -761,7 +805,7 @@ class Vehicle:
         lat, lon, alt = (kin.lat, kin.lon, kin.alt_amsl) if gps else (0.0, 0.0, 0.0)
         return tm.VehicleSnapshot(
             time_boot_ms=self._boot_ms(now),
-            time_unix_usec=int((self.unix_epoch + now) * 1e6),
+            time_unix_usec=self._utc_usec(now),
             custom_mode=self.codec.custom_mode(self.mode),
             base_mode=self.codec.base_mode(self.mode, self.armed),
             system_status=status,
@@ -789,10 +833,28 @@ class Vehicle:
             home_lon=self.home_geo[1],
             home_alt=self.home_geo[2],
             led_rgb=self.led_rgb,
+            ekf_flags=tm.EKF_CONVERGED if self.positioned(now) else tm.EKF_WAITING_GNSS,
         )
+
+    def _utc_usec(self, now: float) -> int:
+        """UTC [µs] as the vehicle reports it (SYSTEM_TIME): exact, or from the GNSS
+        (``gnss_clock``): 0 before a fix, then ``gnss_time_lag_s`` behind."""
+        cfg = self.config
+        if not cfg.gnss_clock:
+            return int((self.unix_epoch + now) * 1e6)
+        if not self.gps_ok(now):
+            return 0
+        return int((self.unix_epoch + now - cfg.gnss_time_lag_s) * 1e6)
+
+    def offers(self, msg_id: int) -> bool:
+        """Whether this flavour has ``msg_id`` (the other's estimator report: no)."""
+        other = tm.PX4_ONLY if self.flavour is Flavour.ARDUPILOT else tm.ARDUPILOT_ONLY
+        return msg_id not in other
 
     def build(self, msg_id: int, snap: tm.VehicleSnapshot | None = None) -> tm.WireMessage | None:
         """One message by id (REQUEST_MESSAGE), or None when this vehicle cannot send it."""
+        if not self.offers(msg_id):
+            return None
         s = snap or self.snapshot()
         if msg_id == tm.AUTOPILOT_VERSION:
             return tm.autopilot_version(s, self.sysid, self.flavour is Flavour.PX4)
@@ -826,6 +888,10 @@ class Vehicle:
         if not any(dues):
             return [[] for _ in dues]
         self._now = now
+        if not self.positioned(now):
+            dues = [[m for m in due if m not in tm.POSITION_MESSAGES] for due in dues]
+            if not any(dues):
+                return [[] for _ in dues]
         if all(mid == tm.LOCAL_POSITION_NED for due in dues for mid in due):
             # Most ticks send only the position stream: no full snapshot for it.
             kin, (hx, hy, hz) = self._kin, self.home

@@ -80,9 +80,10 @@ def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4, **kw: object) -
     o = cs.show.origin  # placed where the show is, as `skyform sim --show`
     if o is not None and "origin" not in kw:
         kw["origin"] = GeoOrigin(o.lat, o.lon, o.alt_amsl)
+    kw.setdefault("ideal", True)  # ready at once: the realistic SITL has its own tests
     return FleetConfig(
-        n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes, gcs_link=False,
-        params=dict(FAST_PARAMS[flavour]), **kw,  # type: ignore[arg-type]
+        n=cs.n, flavour=flavour, base_port=0, gcs_base_port=0, homes=homes,
+        gcs_link=False, params=dict(FAST_PARAMS[flavour]), **kw,  # type: ignore[arg-type]
     )  # fmt: skip
 
 

@@ -49,7 +49,7 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
         agent = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "sim.cli", "agent", "--sysid", "1",
             "--fc", f"udpout://127.0.0.1:{base}", "--show", str(show), "--slot", "1",
-            "--start-at", "+8", "--bind", "127.0.0.1:0", "--log-dir", str(logs),
+            "--start-at", "+12", "--bind", "127.0.0.1:0", "--log-dir", str(logs),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV,
         )  # fmt: skip
         out, _ = await asyncio.wait_for(agent.communicate(), 80)

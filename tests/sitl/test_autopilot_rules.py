@@ -44,7 +44,13 @@ def fly(make_client: MakeClient) -> Callable[..., Any]:
     @contextlib.asynccontextmanager
     async def make(flavour: Flavour, **params: float) -> AsyncIterator[tuple[SimFleet, Client]]:
         cfg = FleetConfig(
-            n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=4.0, params=params
+            ideal=True,
+            n=1,
+            flavour=flavour,
+            base_port=0,
+            gcs_base_port=0,
+            speedup=4.0,
+            params=params,
         )
         async with SimFleet(cfg) as fleet:
             c = make_client(fleet.api_ports[0])

@@ -66,7 +66,7 @@ async def test_cli_process_serves_its_ports() -> None:
         base = s.getsockname()[1]
     base = min(base, 65000)
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "-n", "2", "--autopilot", "ardupilot",
+        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", "2", "--autopilot", "ardupilot",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
         env={**os.environ, "MAVLINK20": "1"},

@@ -11,7 +11,7 @@ from sim.sitl import FleetConfig, SimFleet
 
 
 async def test_the_clock_starts_with_the_tick_loop() -> None:
-    fleet = SimFleet(FleetConfig(n=3, base_port=0, gcs_base_port=0, gcs_link=False))
+    fleet = SimFleet(FleetConfig(ideal=True, n=3, base_port=0, gcs_base_port=0, gcs_link=False))
     await asyncio.sleep(0.3)  # a large fleet binds for this long before the loop runs
     async with fleet:
         while fleet.stats.ticks < 5:  # noqa: ASYNC110
@@ -23,7 +23,9 @@ async def test_the_clock_starts_with_the_tick_loop() -> None:
 
 
 async def test_a_pinned_epoch_is_kept() -> None:
-    cfg = FleetConfig(n=1, base_port=0, gcs_base_port=0, gcs_link=False, unix_epoch=1.7e9)
+    cfg = FleetConfig(
+        ideal=True, n=1, base_port=0, gcs_base_port=0, gcs_link=False, unix_epoch=1.7e9
+    )
     async with SimFleet(cfg) as fleet:
         while fleet.stats.ticks < 2:  # noqa: ASYNC110
             await asyncio.sleep(0.01)
@@ -34,7 +36,9 @@ async def test_late_ticks_do_not_delay_the_vehicles_clock() -> None:
     """A busy machine delays ticks (here: the loop blocked for 4 ticks, under the
     5-tick drop threshold); SYSTEM_TIME stays on UTC through it (each tick re-anchors
     the vehicles' clock to the wall clock, so a late tick is not stamped late)."""
-    async with SimFleet(FleetConfig(n=2, base_port=0, gcs_base_port=0, gcs_link=False)) as fleet:
+    async with SimFleet(
+        FleetConfig(ideal=True, n=2, base_port=0, gcs_base_port=0, gcs_link=False)
+    ) as fleet:
         while fleet.stats.ticks < 3:  # noqa: ASYNC110
             await asyncio.sleep(0.01)
         time.sleep(4 * fleet.dt)  # noqa: ASYNC251  # deliberately stall the event loop

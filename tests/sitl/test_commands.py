@@ -23,14 +23,18 @@ NAN = math.nan
 
 @pytest.fixture
 async def px4() -> AsyncIterator[SimFleet]:
-    cfg = FleetConfig(n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0)
+    cfg = FleetConfig(
+        ideal=True, n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0
+    )
     async with SimFleet(cfg) as fleet:
         yield fleet
 
 
 @pytest.fixture
 async def apm() -> AsyncIterator[SimFleet]:
-    cfg = FleetConfig(n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0, speedup=4.0)
+    cfg = FleetConfig(
+        ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0, speedup=4.0
+    )
     async with SimFleet(cfg) as fleet:
         yield fleet
 
@@ -74,7 +78,7 @@ async def test_heartbeat_identity_ardupilot_and_gcs_link(apm: SimFleet, connect:
 
 
 async def test_arm_denied_without_gps_then_accepted_idempotent(connect: Connect) -> None:
-    cfg = FleetConfig(n=1, base_port=0, gcs_base_port=0, speedup=4.0, gps_delay_s=2.0)
+    cfg = FleetConfig(ideal=True, n=1, base_port=0, gcs_base_port=0, speedup=4.0, gps_delay_s=2.0)
     async with SimFleet(cfg) as fleet:
         c = await connect(fleet)
         st = await c.recv("SYS_STATUS")
@@ -231,7 +235,7 @@ async def test_ftp_is_nakked(apm: SimFleet, connect: Connect) -> None:
 
 async def test_signing_rejects_unsigned(make_client: MakeClient) -> None:
     key = bytes(range(32))
-    cfg = FleetConfig(n=1, base_port=0, gcs_base_port=0, speedup=4.0, signing_key=key)
+    cfg = FleetConfig(ideal=True, n=1, base_port=0, gcs_base_port=0, speedup=4.0, signing_key=key)
     async with SimFleet(cfg) as fleet:
         plain = make_client(fleet.api_ports[0])
         plain.hello()
@@ -242,7 +246,7 @@ async def test_signing_rejects_unsigned(make_client: MakeClient) -> None:
 
 
 async def test_many_vehicles_answer_only_for_themselves(make_client: MakeClient) -> None:
-    cfg = FleetConfig(n=3, base_port=0, gcs_base_port=0, speedup=4.0)
+    cfg = FleetConfig(ideal=True, n=3, base_port=0, gcs_base_port=0, speedup=4.0)
     async with SimFleet(cfg) as fleet:
         assert len(set(fleet.api_ports + fleet.gcs_ports)) == 6
         clients = [make_client(p) for p in fleet.api_ports]
@@ -277,7 +281,7 @@ async def test_gcs_out_pushes_without_being_asked() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
         gcs.bind(("127.0.0.1", 0))
         gcs.setblocking(False)
-        cfg = FleetConfig(n=2, base_port=0, gcs_base_port=0, gcs_out=gcs.getsockname())
+        cfg = FleetConfig(ideal=True, n=2, base_port=0, gcs_base_port=0, gcs_out=gcs.getsockname())
         async with SimFleet(cfg) as fleet:
             rx = mav.MAVLink(None, 255, 190)
             seen: set[int] = set()

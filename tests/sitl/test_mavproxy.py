@@ -21,7 +21,7 @@ MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed in this environment")
 async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
     assert MAVPROXY is not None
-    cfg = FleetConfig(n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
+    cfg = FleetConfig(ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
     async with SimFleet(cfg) as fleet:
         proc = await asyncio.create_subprocess_exec(
             sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{fleet.gcs_ports[0]}",

@@ -24,7 +24,9 @@ SPEEDUP = 2.0
 
 @pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
 async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
-    cfg = FleetConfig(n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    cfg = FleetConfig(
+        ideal=True, n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=SPEEDUP
+    )
     async with SimFleet(cfg) as fleet:
         conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(conf) as sdk:
@@ -71,7 +73,9 @@ async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
 
 
 async def test_mavsdk_two_vehicles_each_answers_for_itself() -> None:
-    cfg = FleetConfig(n=2, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    cfg = FleetConfig(
+        ideal=True, n=2, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=SPEEDUP
+    )
     async with SimFleet(cfg) as fleet:
         conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(conf) as sdk:

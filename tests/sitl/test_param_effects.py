@@ -108,7 +108,9 @@ async def _param_set(c: Client, name: str, value: float) -> None:
 @pytest.mark.network
 @pytest.mark.timeout(60)
 async def test_px4_refuses_out_of_range_param_sets(make_client: MakeClient) -> None:
-    cfg = FleetConfig(n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0)
+    cfg = FleetConfig(
+        ideal=True, n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0
+    )
     async with SimFleet(cfg) as f:
         v = f.vehicles[0]
         c = make_client(f.api_ports[0])
@@ -134,7 +136,7 @@ async def test_px4_refuses_out_of_range_param_sets(make_client: MakeClient) -> N
 @pytest.mark.network
 @pytest.mark.timeout(60)
 async def test_ardupilot_ignores_out_of_range_param_sets(make_client: MakeClient) -> None:
-    cfg = FleetConfig(n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
+    cfg = FleetConfig(ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
     async with SimFleet(cfg) as f:
         c = make_client(f.api_ports[0])
         c.hello()

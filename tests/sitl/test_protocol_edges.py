@@ -40,7 +40,7 @@ REL_ALT_INT = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
 
 def config(flavour: Flavour) -> FleetConfig:
-    return FleetConfig(n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=4.0)
+    return FleetConfig(ideal=True, n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=4.0)
 
 
 def int_bits(i: int) -> float:

@@ -33,7 +33,13 @@ SET_MODE = mav.MAV_CMD_DO_SET_MODE
 
 def config(flavour: Flavour, gps_delay_s: float = 0.0) -> FleetConfig:
     return FleetConfig(
-        n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=4.0, gps_delay_s=gps_delay_s
+        ideal=True,
+        n=1,
+        flavour=flavour,
+        base_port=0,
+        gcs_base_port=0,
+        speedup=4.0,
+        gps_delay_s=gps_delay_s,
     )
 
 

@@ -26,7 +26,7 @@ NAN = math.nan
 
 
 def _config(flavour: Flavour) -> FleetConfig:
-    return FleetConfig(n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=2.0)
+    return FleetConfig(ideal=True, n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=2.0)
 
 
 async def _connect(fleet: SimFleet) -> Client:
@@ -121,7 +121,7 @@ def test_the_schedule_sends_what_it_reports() -> None:
 
 def test_the_fleet_streams_at_50_hz_whatever_its_tick() -> None:
     for tick_hz, substeps in ((25.0, 2), (50.0, 1), (10.0, 5), (100.0, 1)):
-        f = SimFleet(FleetConfig(n=1, base_port=0, gcs_base_port=0, tick_hz=tick_hz))
+        f = SimFleet(FleetConfig(ideal=True, n=1, base_port=0, gcs_base_port=0, tick_hz=tick_hz))
         assert f.substeps == substeps
         assert f.max_stream_hz == max(MAX_STREAM_HZ, tick_hz)
         assert f.vehicles[0].schedules[0].set_interval(LOCAL_POSITION_NED, 1.0)

@@ -21,7 +21,9 @@ POS_VEL = 0xDC0
 
 
 def fleet(flavour: Flavour = Flavour.PX4, n: int = 1, **kw: object) -> SimFleet:
-    return SimFleet(FleetConfig(n=n, flavour=flavour, base_port=0, gcs_base_port=0, **kw))  # type: ignore[arg-type]
+    return SimFleet(
+        FleetConfig(ideal=True, n=n, flavour=flavour, base_port=0, gcs_base_port=0, **kw)
+    )  # type: ignore[arg-type]
 
 
 def cmd(command: int, *p: float, target: int = 1) -> CommandIn:

@@ -190,7 +190,8 @@ def collect(
         "per_drone_ms_per_s": {k: round(v / flight_s / n * 1e3, 3) for k, v in split.items()},
     }
     run.results["wire"] = _flown(run, tr)
-    if cfg.compare_fast:
+    flown = bool(np.any((tr.t >= 0) & (tr.t <= run.cs.duration)))
+    if cfg.compare_fast and flown:  # a start refused flew nothing to compare
         report["fast_comparison"] = _compare_fast(run, tr, dead, report, end_s)
     report["faults"] = _fault_effects(run, tr, report, end_s)
     report["events"] = [

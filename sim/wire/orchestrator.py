@@ -319,7 +319,9 @@ async def _wait_online(run: _Run, gcs: GcsHost) -> None:
 
 
 async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str) -> None:
-    """Until GET /fleet shows every vehicle loaded with a clock offset (or the timeout)."""
+    """Until GET /fleet shows every vehicle loaded, past its pre-flight (the autopilot's
+    position included: its EKF converges a few seconds after boot) and with a clock offset
+    (or the timeout)."""
     loop = asyncio.get_running_loop()
     t0 = loop.time()
     end = t0 + ready_timeout_s(run.n)
@@ -328,7 +330,10 @@ async def _wait_ready(run: _Run, gcs: GcsHost, show_id: str) -> None:
         ok = [
             v
             for v in fleet
-            if v["show_id"] == show_id and v["clock_offset_ms"] is not None and v["online"]
+            if v["show_id"] == show_id
+            and v["clock_offset_ms"] is not None
+            and v["online"]
+            and v.get("preflight_ok", True)
         ]
         if len(ok) >= run.n:
             run.say(f"every vehicle ready after {loop.time() - t0:.1f} s")

@@ -98,6 +98,9 @@ async def main() -> None:
         base_port=0,
         gcs_base_port=0,
         homes=homes,
+        # The real autopilot's start-up (boot mode, streams on request, EKF convergence,
+        # GNSS clock, spool-up) on the fast rehearsal's plant, so the two compare.
+        plant="multirotor",
         speedup=float(c.get("speedup", 1.0)),
         tick_hz=float(c.get("tick_hz", 25.0)),
         seed=int(c.get("seed", 0)),

@@ -10,10 +10,11 @@ import signal
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from companion.agent import MAX_START_AHEAD_S, Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
+from companion.config_file import Option, load_config
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
@@ -21,7 +22,7 @@ from shared.control.factory import CONTROLLERS
 from shared.errors import ConfigError, ShowError
 from shared.show.load import parse_show
 
-__all__ = ["parse_start", "register", "run"]
+__all__ = ["apply_config", "parse_start", "register", "run"]
 
 
 def parse_start(spec: str, now: float) -> float:
@@ -55,10 +56,18 @@ def _bind(spec: str) -> tuple[str, int]:
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("agent", help="run the companion agent of one drone")
-    p.add_argument("--sysid", type=int, required=True, help="MAVLink system id (1..255)")
+    p = subparsers.add_parser(
+        "agent",
+        help="run the companion agent of one drone",
+        description="Every option can also be set in a TOML file (--config; see docs/companion.md)"
+        ": the command line overrides it. --sysid and --fc are required, in one or the other.",
+    )
     p.add_argument(
-        "--fc", required=True, help="udpin://, udpout://, tcp://HOST:PORT or serial:DEV:BAUD"
+        "--config", type=Path, default=None, metavar="FILE", help="options from a TOML file"
+    )
+    p.add_argument("--sysid", type=int, default=None, help="MAVLink system id (1..255)")
+    p.add_argument(
+        "--fc", default=None, help="udpin://, udpout://, tcp://HOST:PORT or serial:DEV:BAUD"
     )
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto")
     p.add_argument(
@@ -120,7 +129,39 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default=2.0,
         help="[s] how far into the show the drone may still leave the ground (0..60)",
     )
-    p.set_defaults(func=run)
+    # An option's default is applied after --config (``apply_config``): argparse leaves out
+    # what the command line did not give, so the file can fill it in.
+    defaults: dict[str, Any] = {}
+    options: dict[str, Option] = {}
+    for a in p._actions:
+        if a.dest in ("help", "config"):
+            continue
+        defaults[a.dest] = a.default
+        a.default = argparse.SUPPRESS
+        kind: type = bool if a.nargs == 0 else (a.type if isinstance(a.type, type) else str)
+        choices = tuple(str(c) for c in a.choices) if a.choices is not None else None
+        options[a.dest] = Option(a.dest, kind, choices)
+    p.set_defaults(func=run, agent_defaults=defaults, agent_options=options)
+
+
+def apply_config(args: argparse.Namespace) -> argparse.Namespace:
+    """Fill in what the command line left out: from ``--config FILE`` where it sets it,
+    else the option's default. ConfigError for a bad file, or with --sysid or --fc in
+    neither."""
+    given = vars(args)
+    defaults: dict[str, Any] = given.get("agent_defaults", {})
+    options: dict[str, Option] = given.get("agent_options", {})
+    path = given.get("config")
+    from_file = load_config(path, options) if path is not None else {}
+    for dest, default in defaults.items():
+        if dest not in given:
+            setattr(args, dest, from_file.get(dest, default))
+    for dest in ("sysid", "fc"):
+        if getattr(args, dest, None) is None:
+            flag = "--" + dest
+            where = f"{flag} or {dest!r} in --config" if path is None else f"{flag} or {path}"
+            raise ConfigError(f"{flag} is required", where=where, why="no default")
+    return args
 
 
 def _check_log_dir(path: Path) -> None:
@@ -140,6 +181,7 @@ def _check_log_dir(path: Path) -> None:
 def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
     from companion.neighbours import AUTO_BASE_PORT
 
+    args = apply_config(args)
     fc = parse_fc_url(args.fc)
     if not 1 <= args.sysid <= 255:
         raise ConfigError("bad --sysid", where=str(args.sysid), why="1..255")

@@ -22,7 +22,14 @@ from typing import Literal
 
 import numpy as np
 
-from companion.autopilot import GNSS_CLOCK_LAG_S, LIMIT_PARAMS, Autopilot, FcUrl, Flavour
+from companion.autopilot import (
+    APPLIED_LIMITS,
+    GNSS_CLOCK_LAG_S,
+    LIMIT_PARAMS,
+    Autopilot,
+    FcUrl,
+    Flavour,
+)
 from companion.control_log import ControlLog, LoopStats
 from companion.ground_link import (
     Abort,
@@ -910,6 +917,8 @@ class Agent:
         if missing:
             log.info("autopilot limits not reported (not checked): %s", ", ".join(missing))
         needs = self.show_needs()
+        flavour = self.fc.flavour
+        applied = APPLIED_LIMITS[flavour] if flavour is not None else frozenset()
         refuse: list[str] = []
         for name, value in got.items():
             if name not in table:
@@ -918,6 +927,8 @@ class Agent:
             kinds = ("accel_up", "accel_down") if kind == "accel_z" else (kind,)
             if kinds[0] not in needs:
                 continue  # jerk: read and exposed, the show states no jerk limit
+            if kind not in applied:
+                continue  # not applied to guided / offboard setpoints (PX4 MPC_ACC_*)
             plan = max(needs[k][0] for k in kinds)
             limit = max(needs[k][1] for k in kinds)
             have = value * scale
@@ -940,7 +951,10 @@ class Agent:
                     continue
                 refuse.append(f"{said}; setting it to {new:g} was refused")
             elif plan > have and self.cfg.autopilot_limits == "check":
-                refuse.append(said)
+                refuse.append(
+                    f"{said}; set {name} to at least {plan / scale:.3g} on the autopilot"
+                    " or run with --set-limits (raised for the flight, restored after)"
+                )
             else:
                 log.warning("autopilot limit below the show's (commands clipped): %s", said)
         if refuse:

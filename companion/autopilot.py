@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from shared.control.autopilot import APPLIED_IN_GUIDED as SHARED_APPLIED
 from shared.control.autopilot import LIMIT_PARAMS as SHARED_LIMIT_PARAMS
 from shared.errors import ConfigError
 from shared.geodesy import GeoOrigin, local_to_geodetic
@@ -24,6 +25,7 @@ from shared.geodesy import GeoOrigin, local_to_geodetic
 Geo = tuple[float, float, float]
 
 __all__ = [
+    "APPLIED_LIMITS",
     "GNSS_CLOCK_LAG_S",
     "LIMIT_PARAMS",
     "Autopilot",
@@ -59,6 +61,12 @@ GNSS_CLOCK_LAG_S: dict[Flavour | None, float] = {Flavour.ARDUPILOT: 0.25, Flavou
 LIMIT_PARAMS: dict[Flavour, dict[str, tuple[str, float]]] = {
     Flavour.ARDUPILOT: SHARED_LIMIT_PARAMS["arducopter"],
     Flavour.PX4: SHARED_LIMIT_PARAMS["px4"],
+}
+# Of those, the kinds the flavour applies to a guided / offboard setpoint (the others are
+# read for the law's design, never refused nor raised): shared.control.autopilot.
+APPLIED_LIMITS: dict[Flavour, frozenset[str]] = {
+    Flavour.ARDUPILOT: SHARED_APPLIED["arducopter"],
+    Flavour.PX4: SHARED_APPLIED["px4"],
 }
 
 

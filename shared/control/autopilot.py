@@ -184,6 +184,18 @@ LIMIT_PARAMS: dict[str, dict[str, tuple[str, float]]] = {
     },
 }
 
+# The limit kinds each flavour applies to a guided/offboard velocity setpoint. ArduCopter
+# shapes it with all of them (WPNAV_*, PSC_JERK_*: docs/autopilot-response.md). PX4 hands an
+# OFFBOARD setpoint to its position controller, which limits the velocity (MPC_XY_VEL_MAX,
+# MPC_Z_VEL_MAX_UP / _DN); MPC_ACC_* and MPC_JERK_* bound the trajectory generator of its
+# auto and manual modes only (PX4's parameter reference; PX4-Autopilot issue 19101).
+APPLIED_IN_GUIDED: dict[str, frozenset[str]] = {
+    "arducopter": frozenset(
+        ("speed_xy", "speed_up", "speed_down", "accel_xy", "accel_z", "jerk_xy", "jerk_z")
+    ),
+    "px4": frozenset(("speed_xy", "speed_up", "speed_down")),
+}
+
 _STOCK = {
     "arducopter": {
         "WPNAV_SPEED": 1000.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0,
@@ -226,6 +238,8 @@ def raised_for_show(
     ``params`` are the autopilot's values (absent: its stock ones)."""
     out: dict[str, float] = {}
     for name, (kind, scale) in LIMIT_PARAMS[flavour].items():
+        if kind not in APPLIED_IN_GUIDED[flavour]:
+            continue  # the autopilot does not apply it to a guided setpoint: left alone
         need = show_limit(kind, max_speed_xy, max_speed_up, max_speed_down, max_accel)
         have = float(params.get(name, _STOCK[flavour][name]))
         if need is not None and have * scale < need - 1e-9:

@@ -54,6 +54,9 @@ _APM: tuple[tuple[str, float], ...] = (
     ("SYSID_THISMAV", 1.0),
     ("FENCE_ENABLE", 0.0),
     ("ARMING_CHECK", 1.0),  # bitmask, 1 = all checks (ArduCopter's default)
+    ("FS_GCS_ENABLE", 0.0),  # GCS failsafe: 0 off, 1 RTL, 5 land (others: RTL or land)
+    ("FS_GCS_TIMEOUT", 5.0),
+    ("MAV_GCS_SYSID", 255.0),  # the GCS whose heartbeats count (SYSID_MYGCS before 4.7)
     ("SIM_SP_LAND_T", 10.0),
 )
 
@@ -113,6 +116,9 @@ _APM_RANGES: dict[str, ParamRange] = {
     "SYSID_THISMAV": ParamRange(1, 255, integer=True),
     "FENCE_ENABLE": ParamRange(0, 1, integer=True),
     "ARMING_CHECK": _INT,
+    "FS_GCS_ENABLE": ParamRange(0, 7, integer=True),
+    "FS_GCS_TIMEOUT": ParamRange(2.0, 120.0),
+    "MAV_GCS_SYSID": ParamRange(1, 255, integer=True),
     "SIM_SP_LAND_T": ParamRange(0.0),
 }
 
@@ -198,6 +204,9 @@ class Tuning:
     setpoint_loss_action: int = OBL_POSCTL  # PX4 COM_OBL_RC_ACT (ArduCopter: BRAKE, then land)
     arming_checks: bool = True  # ArduPilot ARMING_CHECK != 0 (PX4: always)
     fence_enabled: bool = False  # ArduPilot FENCE_ENABLE
+    gcs_failsafe: int = 0  # ArduPilot FS_GCS_ENABLE
+    gcs_timeout: float = 5.0  # ArduPilot FS_GCS_TIMEOUT [s]
+    gcs_sysid: int = -1  # ArduPilot MAV_GCS_SYSID (-1: none, PX4)
 
     @staticmethod
     def from_params(flavour: Flavour, p: ParamStore) -> Tuning:
@@ -237,4 +246,7 @@ class Tuning:
             capacity_mah=p.get("BATT_CAPACITY"),
             arming_checks=p.get("ARMING_CHECK") != 0,
             fence_enabled=p.get("FENCE_ENABLE") != 0,
+            gcs_failsafe=int(p.get("FS_GCS_ENABLE")),
+            gcs_timeout=p.get("FS_GCS_TIMEOUT"),
+            gcs_sysid=int(p.get("MAV_GCS_SYSID")),
         )

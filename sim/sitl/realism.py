@@ -16,7 +16,9 @@ parameters; ``tests/realfc``):
   rehearsals do not wait 40 s);
 - SYSTEM_TIME from its GNSS, 0 before a fix, then 181–214 ms behind UTC (modelled 190 ms);
 - NAV_TAKEOFF sent right after the arming ack: off the ground 3.7 s later, at 1.4 m 5.4 s
-  later; NAV_LAND from 1.5 m: touchdown 3.3 s later, disarmed 3.2 s after touchdown.
+  later; NAV_LAND from 1.5 m: touchdown 3.3 s later, disarmed 3.2 s after touchdown;
+- velocity setpoints that stop: after GUID_TIMEOUT it stops and hovers, still in GUIDED (the
+  ideal vehicle brakes, then lands after SIM_SP_LAND_T).
 
 PX4 (its documentation and source, not a binary flown here):
 
@@ -72,6 +74,7 @@ def realistic(
             gnss_time_lag_s=APM_GNSS_TIME_LAG_S,
             takeoff_delay_s=APM_TAKEOFF_DELAY_S,
             land_disarm_s=APM_LAND_DISARM_S,
+            guided_timeout_stops=True,
         )
     return dataclasses.replace(
         config,

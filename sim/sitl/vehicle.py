@@ -131,6 +131,7 @@ class VehicleConfig:
     gnss_time_lag_s: float = 0.0  # how far SYSTEM_TIME lags UTC [s]
     takeoff_delay_s: float = 0.0  # on the ground this long after arming / a takeoff [s]
     land_disarm_s: float | None = None  # ArduPilot: touchdown to disarm [s] (None: 1 s)
+    guided_timeout_stops: bool = False  # ArduPilot: GUID_TIMEOUT stops in GUIDED (no BRAKE)
 
 
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -192,6 +193,7 @@ class Vehicle:
         self._landed_since: float | None = None
         self._armed_at = 0.0
         self._lift_at = -math.inf  # the motors can lift the vehicle from this time on
+        self._gcs_seen: float | None = None  # last heartbeat from MAV_GCS_SYSID (ArduPilot)
         self._flying = False
         self._kin = Kinematics(self.home, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0)
         self._now = self.boot_time
@@ -292,6 +294,8 @@ class Vehicle:
                 self.schedules[link].request_stream(msg.stream_id, msg.rate_hz, msg.start)
                 return []
             case GcsHeartbeat():
+                if msg.src_system == self.tuning.gcs_sysid:
+                    self._gcs_seen = now
                 return []
         return []
 
@@ -688,8 +692,16 @@ class Vehicle:
             self.failsafe = "battery"
             self._enter(Mode.LAND, now)
             return
+        if self._gcs_lost(now):
+            return
         if self.mode is Mode.GUIDED and self._sp_streamed:
             if now - self._sp_time > t.setpoint_timeout:
+                if self.flavour is Flavour.ARDUPILOT and self.config.guided_timeout_stops:
+                    # ArduCopter (mode_guided.cpp): past GUID_TIMEOUT a velocity target is
+                    # zeroed and the vehicle stops, still in GUIDED; no failsafe is raised.
+                    self._sp = Setpoint(pos=self._kin.pos)
+                    self._sp_streamed = False
+                    return
                 self.failsafe = "setpoint timeout"
                 self._setpoint_lost(now)
         elif (
@@ -698,6 +710,24 @@ class Vehicle:
             and now - self._sp_time > t.setpoint_timeout + t.setpoint_land_after
         ):
             self._enter(Mode.LAND, now)
+
+    def _gcs_lost(self, now: float) -> bool:
+        """ArduCopter's GCS failsafe: armed and flying, with FS_GCS_ENABLE set, no heartbeat
+        from system MAV_GCS_SYSID for FS_GCS_TIMEOUT once one was heard. 1 (RTL) and 3, 6
+        (their RTL forms) return; the others land. True when it acted."""
+        t = self.tuning
+        if (
+            self.flavour is not Flavour.ARDUPILOT
+            or not t.gcs_failsafe
+            or self._gcs_seen is None
+            or now - self._gcs_seen <= t.gcs_timeout
+            or self.failsafe == "gcs"
+            or self.mode in (Mode.LAND, Mode.RTL)
+        ):
+            return False
+        self.failsafe = "gcs"
+        self._enter(Mode.RTL if t.gcs_failsafe in (1, 3, 6) else Mode.LAND, now)
+        return True
 
     def _setpoint_lost(self, now: float) -> None:
         """Setpoint-loss failsafe. ArduCopter: BRAKE (then LAND after SIM_SP_LAND_T).

@@ -50,7 +50,8 @@ async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
             await proc.stdin.drain()
             await eventually(lambda: fleet.vehicles[0].mode is Mode.HOLD, 5, "mode change")
             await eventually(lambda: "LOITER" in text(), 5, "MAVProxy shows LOITER")
-            await eventually(lambda: "Received 16 parameters" in text(), 10, "param download")
+            count = len(fleet.vehicles[0].params)
+            await eventually(lambda: f"Received {count} parameters" in text(), 10, "param download")
             # Arming with ARMING_CHECK = 1 (all checks, ArduCopter's default) known: no
             # "Arming checks disabled" (MAVProxy's arm module says it when it finds neither
             # ARMING_CHECK nor ARMING_SKIPCHK, or a mask with checks off).

@@ -4,7 +4,8 @@ One test per difference from the ideal vehicle (``FleetConfig(ideal=True)``, ``s
 --ideal``), each checked against the ideal one where that tells them apart: the boot mode,
 no streams until asked (ArduPilot), a position only after the EKF converges, SYSTEM_TIME
 from the GNSS with its lag, and the take-off and landing times of the real ArduCopter
-(sim.sitl.realism). Over loopback UDP with real MAVLink bytes. Times are read from the
+(sim.sitl.realism), and its failsafes when a companion's setpoints, then the companion,
+stop. Over loopback UDP with real MAVLink bytes. Times are read from the
 vehicle's own stamps (time_boot_ms, simulated seconds), so they hold whatever the machine's
 load; the SITL runs ``SPEEDUP`` times faster than real time and every wall-clock wait is
 the simulated span over it.
@@ -12,6 +13,7 @@ the simulated span over it.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from collections.abc import AsyncIterator
 from typing import Any
@@ -184,3 +186,75 @@ async def test_takeoff_and_landing_take_the_real_arducopters_time() -> None:
     assert lift < 0.5, lift
     assert climb < 2.5, climb
     assert disarm < 1.5, disarm
+
+
+class _Watch:
+    """The vehicle's mode, armed state and last LOCAL_POSITION_NED as a client sees them."""
+
+    def __init__(self, c: Client, fleet: SimFleet) -> None:
+        self.c, self.fleet, self.mode, self.armed, self.lpn = c, fleet, -1, False, None
+
+    async def run(self, sim_s: float, *, beat: bool, until: Any = None) -> float | None:
+        """Receive for ``sim_s`` simulated seconds (its stamps), a heartbeat every 0.1 s of
+        wall time if ``beat``; the simulated time at which ``until()`` first held."""
+        c = self.c
+        t0 = self.fleet.sim_time  # the vehicle's clock (its stamps count from its boot, 0)
+        for _ in range(int(_wall(sim_s) / 0.05)):
+            if beat:
+                c.hello()
+            c.pump()
+            for m in c.inbox:
+                if m.get_type() == "LOCAL_POSITION_NED":
+                    self.lpn = m
+                elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                    self.mode, self.armed = int(m.custom_mode), bool(m.base_mode & 128)
+            c.inbox.clear()
+            if self.lpn is not None:
+                now = self.lpn.time_boot_ms / 1e3
+                if until is not None and until():
+                    return now
+                if now - t0 >= sim_s:
+                    return None
+            await asyncio.sleep(0.05)
+        return None
+
+
+async def test_setpoints_stop_then_the_companion_is_gone() -> None:
+    """As the real ArduCopter (tests/realfc/test_failsafes_arducopter.py): setpoints that stop
+    leave it hovering in GUIDED after GUID_TIMEOUT; with MAV_GCS_SYSID = the companion's id
+    and FS_GCS_ENABLE 5, the companion's heartbeats stopping land it FS_GCS_TIMEOUT later."""
+    async with _vehicle(Flavour.ARDUPILOT, ekf_converge_s=0.5) as (fleet, gcs):
+        gcs.close()
+        c = Client(fleet.api_ports[0], sysid=1)  # the agent's system id: the vehicle's
+        try:
+            await _companion_flight(c, fleet)
+        finally:
+            c.close()
+
+
+async def _companion_flight(c: Client, fleet: SimFleet) -> None:
+    c.hello()
+    w = _Watch(c, fleet)
+    for name, value in (("MAV_GCS_SYSID", 1.0), ("FS_GCS_ENABLE", 5.0)):
+        c.send(c.mav.param_set_encode(1, 1, name.encode(), value, 9))
+        await c.recv("PARAM_VALUE", _wall(1.0), lambda m, n=name: m.param_id == n)
+    await _stream(c, LOCAL_POSITION_NED, 25.0)
+    await _stream(c, 0, 10.0)
+    assert await c.command(DO_SET_MODE, 1, APM_GUIDED, within=_wall(1.0)) == ACCEPTED
+    assert await c.command(ARM, 1, within=_wall(1.0)) == ACCEPTED
+    assert await c.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0, within=_wall(1.0)) == ACCEPTED
+    assert await w.run(12.0, beat=True, until=lambda: -w.lpn.z > 2.9) is not None
+    for _ in range(int(_wall(2.0) / 0.05)):  # 1 m/s north, then the stream stops
+        c.hello()
+        c.send(c.mav.set_position_target_local_ned_encode(
+            0, 1, 1, 1, 0xDC7, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+        await asyncio.sleep(0.05)
+    await w.run(6.0, beat=True)  # GUID_TIMEOUT 3 s, then stopped
+    assert w.mode == APM_GUIDED
+    assert abs(w.lpn.vx) < 0.1
+    assert abs(-w.lpn.z - 3.0) < 0.3
+    t0 = fleet.sim_time
+    t_land = await w.run(10.0, beat=False, until=lambda: w.mode == 9)
+    assert t_land is not None
+    assert 4.5 < t_land - t0 < 6.0  # FS_GCS_TIMEOUT 5 s
+    assert await w.run(20.0, beat=False, until=lambda: not w.armed) is not None

@@ -28,6 +28,8 @@ pytestmark = pytest.mark.timeout(60)
         (["--base-port", "14540", "--gcs-base-port", "14541", "-n", "3"], "overlap"),
         (["--base-port", "65535", "-n", "2"], "--base-port"),
         (["--speedup", "0"], "--speedup"),
+        (["--ekf-time", "-1"], "--ekf-time"),
+        (["--ekf-time", "nan"], "--ekf-time"),
         (["--home-grid", "-1"], "--home-grid"),
         (["--gcs-out", "nowhere"], "--gcs-out"),
         (["--gcs-out", "nohost.invalid:14550"], "at --gcs-out ("),

@@ -162,6 +162,53 @@ def _params(specs: list[str]) -> dict[str, float]:
     return out
 
 
+_KIND_WORDS = {
+    "speed_xy": "flies at {v:.2f} m/s horizontally",
+    "speed_up": "climbs at {v:.2f} m/s",
+    "speed_down": "descends at {v:.2f} m/s",
+}
+
+
+def limit_notes(args: argparse.Namespace) -> list[str]:
+    """With ``--show``: one note per guided speed limit of the vehicles' parameters (their
+    flavour's defaults and ``--param``) below what the show's plan flies. An agent refuses
+    such a show unless the vehicle allows it or the agent runs with ``--set-limits``; the
+    note names the ``--param`` that allows it, as an operator sets it on a real autopilot."""
+    if args.show is None:
+        return []
+    import numpy as np
+
+    from shared.control.autopilot import APPLIED_IN_GUIDED, LIMIT_PARAMS
+    from shared.show import compile_show
+    from sim.show_files import load_show
+
+    flavour = Flavour(args.autopilot)
+    kind = "px4" if flavour is Flavour.PX4 else "arducopter"
+    params = default_params(flavour, 1) | _params(args.param)
+    cs = compile_show(load_show(args.show))
+    s = cs.sample(np.arange(0.0, cs.duration, 0.1))
+    v = s.vel
+    plan = {
+        "speed_xy": float(np.hypot(v[..., 0], v[..., 1]).max(initial=0.0)),
+        "speed_up": float(v[..., 2].max(initial=0.0)),
+        "speed_down": float(-v[..., 2].min(initial=0.0)),
+    }
+    notes = []
+    for name, (what, scale) in LIMIT_PARAMS[kind].items():
+        if what not in plan or what not in APPLIED_IN_GUIDED[kind] or name not in params:
+            continue
+        have, need = params[name] * scale, plan[what]
+        if need > have + 1e-9:
+            step = 1.0 if scale < 1.0 else 0.01  # whole cm/s (ArduPilot), cm/s in m/s (PX4)
+            allow = round(math.ceil(need / scale / step - 1e-9) * step, 2)
+            notes.append(
+                f"the show {_KIND_WORDS[what].format(v=need)}, above {name} {params[name]:g}: "
+                f"an agent refuses it unless the vehicle allows it (--param {name}={allow:g}, "
+                "as an operator sets it on the autopilot) or the agent runs with --set-limits"
+            )
+    return notes
+
+
 def build_config(args: argparse.Namespace) -> FleetConfig:
     """Validate the command line into a :class:`FleetConfig` (ConfigError on bad input)."""
     n = int(args.vehicles)
@@ -255,6 +302,8 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = build_config(args)
+    for note in limit_notes(args):
+        print(f"skyform sim: note: {note}", file=sys.stderr, flush=True)
     if args.duration is not None and (not math.isfinite(args.duration) or args.duration <= 0):
         raise ConfigError(f"bad duration {args.duration}", where="--duration", why="must be > 0 s")
     asyncio.run(_serve(config, args.duration))

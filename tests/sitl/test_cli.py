@@ -116,3 +116,26 @@ def test_gcs_out_host_is_resolved_once_at_start_up() -> None:
     """The name becomes the address ``sendto`` gets (no lookup per datagram)."""
     args = build_parser().parse_args(["sim", "--gcs-out", "localhost:14550"])
     assert build_config(args).gcs_out == ("127.0.0.1", 14550)
+
+
+SHORT5 = Path(__file__).resolve().parents[1] / "wire" / "short-5.json"
+
+
+def test_a_show_faster_than_the_vehicles_limits_is_noted() -> None:
+    """``skyform sim --show``: stock PX4 descends at most MPC_Z_VEL_MAX_DN 1.5 m/s and the
+    show at 1.88: the note names the parameter and the --param that allows it; none once the
+    vehicle allows it, nor for ArduPilot's flavour at its defaults here."""
+    from sim.sitl.cli import limit_notes
+
+    def notes(*argv: str) -> list[str]:
+        base = ["sim", "-n", "5", "--show", str(SHORT5)]
+        return limit_notes(build_parser().parse_args([*base, *argv]))
+
+    (note,) = notes("--autopilot", "px4")
+    assert "descends at 1.88 m/s, above MPC_Z_VEL_MAX_DN 1.5" in note
+    assert "--param MPC_Z_VEL_MAX_DN=1.88" in note
+    assert "--set-limits" in note
+    assert notes("--autopilot", "px4", "--param", "MPC_Z_VEL_MAX_DN=1.9") == []
+    (note,) = notes("--autopilot", "ardupilot")
+    assert "WPNAV_SPEED_DN 150" in note
+    assert "--param WPNAV_SPEED_DN=188" in note

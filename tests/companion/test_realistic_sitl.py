@@ -21,9 +21,9 @@ pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
 EKF_S = 3.0  # boot to a position
 # Start the show this long after boot: the EKF, arming, ArduCopter's 3.7 s to leave the
-# ground and the climb to the 1.5 m floor, with a margin (MAVSDK learns the state from
-# 1 Hz heartbeats: a second more).
-LEAD_S = {"pymavlink": 13.0, "mavsdk": 14.0}
+# ground and the climb to the 1.5 m floor, with a margin for a loaded machine (MAVSDK
+# learns the state from 1 Hz heartbeats: two seconds more).
+LEAD_S = {"pymavlink": 15.0, "mavsdk": 17.0}
 
 
 @pytest.mark.parametrize(

@@ -264,7 +264,7 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
     )
 
 
-async def _serve(config: FleetConfig, duration: float | None) -> None:
+async def _serve(config: FleetConfig, duration: float | None, notes: list[str]) -> None:
     fleet = SimFleet(config)
     try:
         async with fleet:
@@ -286,6 +286,8 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
                 else f"as the real autopilot (a position {config.ekf_converge_s:g} s after boot)"
             )
             print(f"skyform sim: {how}, plant {config.plant_kind}", flush=True)
+            for note in notes:  # after the banner (its first line says where to connect)
+                print(f"skyform sim: note: {note}", file=sys.stderr, flush=True)
             if duration is None:
                 await fleet.wait()
             else:
@@ -302,10 +304,9 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = build_config(args)
-    for note in limit_notes(args):
-        print(f"skyform sim: note: {note}", file=sys.stderr, flush=True)
+    notes = limit_notes(args)
     if args.duration is not None and (not math.isfinite(args.duration) or args.duration <= 0):
         raise ConfigError(f"bad duration {args.duration}", where="--duration", why="must be > 0 s")
-    asyncio.run(_serve(config, args.duration))
+    asyncio.run(_serve(config, args.duration, notes))
     print("skyform sim: stopped", file=sys.stderr)
     return 0

@@ -21,6 +21,7 @@ from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
 from sim.sitl.params import default_params, param_ranges
+from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S
 from sim.wind import check_seed
 
 __all__ = ["build_config", "register", "run"]
@@ -49,8 +50,24 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--plant",
         choices=["multirotor", "seed", "autopilot"],
-        default="multirotor",
-        help="autopilot: the identified guided response of --autopilot's flavour",
+        default=None,
+        help="autopilot (the default): the identified guided response of --autopilot's "
+        "flavour; multirotor (the default with --ideal): a first-order velocity loop",
+    )
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="vehicles ready for a show at once: GUIDED / AUTO.LOITER at boot, streams "
+        "without a request, a position at once, UTC exactly, instant take-off (the default "
+        "is the real autopilot's behaviour: see README, SITL)",
+    )
+    p.add_argument(
+        "--ekf-time",
+        type=float,
+        default=DEFAULT_EKF_CONVERGE_S,
+        metavar="S",
+        help=f"seconds from boot until the EKF has a position (default {DEFAULT_EKF_CONVERGE_S:g}; "
+        "the real ArduCopter takes about 40; ignored with --ideal)",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated s per wall s")
     p.add_argument("--rate-scale", type=float, default=1.0, help="scale every stream rate")
@@ -151,6 +168,53 @@ def _params(specs: list[str]) -> dict[str, float]:
     return out
 
 
+_KIND_WORDS = {
+    "speed_xy": "flies at {v:.2f} m/s horizontally",
+    "speed_up": "climbs at {v:.2f} m/s",
+    "speed_down": "descends at {v:.2f} m/s",
+}
+
+
+def limit_notes(args: argparse.Namespace) -> list[str]:
+    """With ``--show``: one note per guided speed limit of the vehicles' parameters (their
+    flavour's defaults and ``--param``) below what the show's plan flies. An agent refuses
+    such a show unless the vehicle allows it or the agent runs with ``--set-limits``; the
+    note names the ``--param`` that allows it, as an operator sets it on a real autopilot."""
+    if args.show is None:
+        return []
+    import numpy as np
+
+    from shared.control.autopilot import APPLIED_IN_GUIDED, LIMIT_PARAMS
+    from shared.show import compile_show
+    from sim.show_files import load_show
+
+    flavour = Flavour(args.autopilot)
+    kind = "px4" if flavour is Flavour.PX4 else "arducopter"
+    params = default_params(flavour, 1) | _params(args.param)
+    cs = compile_show(load_show(args.show))
+    s = cs.sample(np.arange(0.0, cs.duration, 0.1))
+    v = s.vel
+    plan = {
+        "speed_xy": float(np.hypot(v[..., 0], v[..., 1]).max(initial=0.0)),
+        "speed_up": float(v[..., 2].max(initial=0.0)),
+        "speed_down": float(-v[..., 2].min(initial=0.0)),
+    }
+    notes = []
+    for name, (what, scale) in LIMIT_PARAMS[kind].items():
+        if what not in plan or what not in APPLIED_IN_GUIDED[kind] or name not in params:
+            continue
+        have, need = params[name] * scale, plan[what]
+        if need > have + 1e-9:
+            step = 1.0 if scale < 1.0 else 0.01  # whole cm/s (ArduPilot), cm/s in m/s (PX4)
+            allow = round(math.ceil(need / scale / step - 1e-9) * step, 2)
+            notes.append(
+                f"the show {_KIND_WORDS[what].format(v=need)}, above {name} {params[name]:g}: "
+                f"an agent refuses it unless the vehicle allows it (--param {name}={allow:g}, "
+                "as an operator sets it on the autopilot) or the agent runs with --set-limits"
+            )
+    return notes
+
+
 def build_config(args: argparse.Namespace) -> FleetConfig:
     """Validate the command line into a :class:`FleetConfig` (ConfigError on bad input)."""
     n = int(args.vehicles)
@@ -177,6 +241,8 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         raise ConfigError(f"bad rate scale {args.rate_scale}", where="--rate-scale", why="0.01..10")
     if not math.isfinite(args.gps_delay) or args.gps_delay < 0:
         raise ConfigError(f"bad GPS delay {args.gps_delay}", where="--gps-delay", why=">= 0 s")
+    if not math.isfinite(args.ekf_time) or not 0 <= args.ekf_time <= 600:
+        raise ConfigError(f"bad EKF time {args.ekf_time}", where="--ekf-time", why="0..600 s")
     params = _params(args.param)
     _check_params(params, Flavour(args.autopilot))
     homes, show_origin = _homes(args, n)
@@ -201,10 +267,12 @@ def build_config(args: argparse.Namespace) -> FleetConfig:
         gps_delay_s=float(args.gps_delay),
         params=params,
         sensor=args.sensor,
+        ideal=bool(args.ideal),
+        ekf_converge_s=float(args.ekf_time),
     )
 
 
-async def _serve(config: FleetConfig, duration: float | None) -> None:
+async def _serve(config: FleetConfig, duration: float | None, notes: list[str]) -> None:
     fleet = SimFleet(config)
     try:
         async with fleet:
@@ -220,6 +288,14 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
                 f"GCS udp {config.host}:{fleet.gcs_ports[0]}..{fleet.gcs_ports[-1]}{push}",
                 flush=True,
             )
+            how = (
+                "ideal (ready at once)"
+                if config.ideal
+                else f"as the real autopilot (a position {config.ekf_converge_s:g} s after boot)"
+            )
+            print(f"skyform sim: {how}, plant {config.plant_kind}", flush=True)
+            for note in notes:  # after the banner (its first line says where to connect)
+                print(f"skyform sim: note: {note}", file=sys.stderr, flush=True)
             if duration is None:
                 await fleet.wait()
             else:
@@ -236,8 +312,9 @@ async def _serve(config: FleetConfig, duration: float | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = build_config(args)
+    notes = limit_notes(args)
     if args.duration is not None and (not math.isfinite(args.duration) or args.duration <= 0):
         raise ConfigError(f"bad duration {args.duration}", where="--duration", why="must be > 0 s")
-    asyncio.run(_serve(config, args.duration))
+    asyncio.run(_serve(config, args.duration, notes))
     print("skyform sim: stopped", file=sys.stderr)
     return 0

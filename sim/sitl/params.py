@@ -25,6 +25,9 @@ _PX4: tuple[tuple[str, float], ...] = (
     ("MPC_LAND_SPEED", 0.7),
     ("MPC_XY_CRUISE", 5.0),
     ("MPC_TKO_SPEED", 1.5),
+    ("MPC_ACC_HOR", 3.0),  # the auto modes' limits (not applied to OFFBOARD setpoints)
+    ("MPC_ACC_UP_MAX", 4.0),
+    ("MPC_ACC_DOWN_MAX", 3.0),
     ("RTL_RETURN_ALT", 30.0),
     ("COM_OF_LOSS_T", 1.0),
     ("COM_OBL_RC_ACT", 0.0),
@@ -51,6 +54,9 @@ _APM: tuple[tuple[str, float], ...] = (
     ("SYSID_THISMAV", 1.0),
     ("FENCE_ENABLE", 0.0),
     ("ARMING_CHECK", 1.0),  # bitmask, 1 = all checks (ArduCopter's default)
+    ("FS_GCS_ENABLE", 0.0),  # GCS failsafe: 0 off, 1 RTL, 5 land (others: RTL or land)
+    ("FS_GCS_TIMEOUT", 5.0),
+    ("MAV_GCS_SYSID", 255.0),  # the GCS whose heartbeats count (SYSID_MYGCS before 4.7)
     ("SIM_SP_LAND_T", 10.0),
 )
 
@@ -85,6 +91,9 @@ _PX4_RANGES: dict[str, ParamRange] = {
     "MPC_LAND_SPEED": ParamRange(0.6),
     "MPC_XY_CRUISE": ParamRange(3.0, 20.0),
     "MPC_TKO_SPEED": ParamRange(1.0, 5.0),
+    "MPC_ACC_HOR": ParamRange(2.0, 15.0),
+    "MPC_ACC_UP_MAX": ParamRange(2.0, 15.0),
+    "MPC_ACC_DOWN_MAX": ParamRange(2.0, 15.0),
     "RTL_RETURN_ALT": ParamRange(0.0, 150.0),
     "COM_OF_LOSS_T": ParamRange(0.0, 60.0),
     "COM_OBL_RC_ACT": ParamRange(0, 7, integer=True),
@@ -107,6 +116,9 @@ _APM_RANGES: dict[str, ParamRange] = {
     "SYSID_THISMAV": ParamRange(1, 255, integer=True),
     "FENCE_ENABLE": ParamRange(0, 1, integer=True),
     "ARMING_CHECK": _INT,
+    "FS_GCS_ENABLE": ParamRange(0, 7, integer=True),
+    "FS_GCS_TIMEOUT": ParamRange(2.0, 120.0),
+    "MAV_GCS_SYSID": ParamRange(1, 255, integer=True),
     "SIM_SP_LAND_T": ParamRange(0.0),
 }
 
@@ -192,6 +204,9 @@ class Tuning:
     setpoint_loss_action: int = OBL_POSCTL  # PX4 COM_OBL_RC_ACT (ArduCopter: BRAKE, then land)
     arming_checks: bool = True  # ArduPilot ARMING_CHECK != 0 (PX4: always)
     fence_enabled: bool = False  # ArduPilot FENCE_ENABLE
+    gcs_failsafe: int = 0  # ArduPilot FS_GCS_ENABLE
+    gcs_timeout: float = 5.0  # ArduPilot FS_GCS_TIMEOUT [s]
+    gcs_sysid: int = -1  # ArduPilot MAV_GCS_SYSID (-1: none, PX4)
 
     @staticmethod
     def from_params(flavour: Flavour, p: ParamStore) -> Tuning:
@@ -231,4 +246,7 @@ class Tuning:
             capacity_mah=p.get("BATT_CAPACITY"),
             arming_checks=p.get("ARMING_CHECK") != 0,
             fence_enabled=p.get("FENCE_ENABLE") != 0,
+            gcs_failsafe=int(p.get("FS_GCS_ENABLE")),
+            gcs_timeout=p.get("FS_GCS_TIMEOUT"),
+            gcs_sysid=int(p.get("MAV_GCS_SYSID")),
         )

@@ -18,6 +18,7 @@ import pytest
 from pymavlink import mavutil
 
 from tests.companion.helpers import short_show
+from tests.timing import slow
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -45,21 +46,21 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
     agent = None
     try:
         assert sim.stdout is not None
-        assert b"1 px4 vehicle(s)" in await asyncio.wait_for(sim.stdout.readline(), 15)
+        assert b"1 px4 vehicle(s)" in await asyncio.wait_for(sim.stdout.readline(), slow(15))
         agent = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "sim.cli", "agent", "--sysid", "1",
             "--fc", f"udpout://127.0.0.1:{base}", "--show", str(show), "--slot", "1",
-            "--start-at", "+8", "--bind", "127.0.0.1:0", "--log-dir", str(logs),
+            "--start-at", "+12", "--bind", "127.0.0.1:0", "--log-dir", str(logs),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV,
         )  # fmt: skip
-        out, _ = await asyncio.wait_for(agent.communicate(), 80)
+        out, _ = await asyncio.wait_for(agent.communicate(), slow(80))
         text = out.decode(errors="replace")
         assert agent.returncode == 0, text[-3000:]
     finally:
         for p in (agent, sim):
             if p is not None and p.returncode is None:
                 p.terminate()
-                await asyncio.wait_for(p.wait(), 10)
+                await asyncio.wait_for(p.wait(), slow(10))
     assert "Traceback" not in text
     # The lifecycle, each transition logged, in order.
     steps = ("-> preflight", "-> armed", "-> takeoff", "-> show", "-> landing", "-> landed")

@@ -24,6 +24,7 @@ import pytest
 from sim.sitl import Flavour
 from tests.companion.helpers import FAST_PARAMS
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, wait_stats
+from tests.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
@@ -69,7 +70,7 @@ async def _stop(p: asyncio.subprocess.Process, grace_s: float) -> None:
     if p.returncode is None:
         p.terminate()
         try:
-            await asyncio.wait_for(p.wait(), grace_s)
+            await asyncio.wait_for(p.wait(), slow(grace_s))
         except TimeoutError:
             p.kill()
             await p.wait()
@@ -83,7 +84,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
     base = min(base, 65000)
     params = [a for k, v in FAST_PARAMS[Flavour.PX4].items() for a in ("--param", f"{k}={v}")]
     sim = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "-n", str(N), "--autopilot", "px4",
+        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", str(N), "--autopilot", "px4",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--show", str(show),
         *params, "--duration", "110",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV,
@@ -91,7 +92,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
     agents: list[asyncio.subprocess.Process] = []
     try:
         assert sim.stdout is not None
-        line = await asyncio.wait_for(sim.stdout.readline(), 20)
+        line = await asyncio.wait_for(sim.stdout.readline(), slow(20))
         assert f"{N} px4 vehicle(s)".encode() in line, line
         ports = _free_udp_ports(N)
         peers = tmp_path / "peers.json"
@@ -142,7 +143,7 @@ async def _fleet_until(gcs: Any, ok: str, cond: Any, timeout_s: float) -> list[d
     """GET /fleet until ``cond(fleet)`` holds (``ok`` names the wait in the failure)."""
     fleet: list[dict[str, Any]] = []
     try:
-        async with asyncio.timeout(timeout_s):
+        async with asyncio.timeout(slow(timeout_s)):
             while not cond(fleet := (await gcs.http.get("/fleet")).json()):  # noqa: ASYNC110
                 await asyncio.sleep(0.25)
     except TimeoutError:

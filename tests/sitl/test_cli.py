@@ -14,6 +14,7 @@ import pytest
 from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
 from tests.sitl.helpers import Client
+from tests.timing import slow
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -28,6 +29,8 @@ pytestmark = pytest.mark.timeout(60)
         (["--base-port", "14540", "--gcs-base-port", "14541", "-n", "3"], "overlap"),
         (["--base-port", "65535", "-n", "2"], "--base-port"),
         (["--speedup", "0"], "--speedup"),
+        (["--ekf-time", "-1"], "--ekf-time"),
+        (["--ekf-time", "nan"], "--ekf-time"),
         (["--home-grid", "-1"], "--home-grid"),
         (["--gcs-out", "nowhere"], "--gcs-out"),
         (["--gcs-out", "nohost.invalid:14550"], "at --gcs-out ("),
@@ -66,14 +69,14 @@ async def test_cli_process_serves_its_ports() -> None:
         base = s.getsockname()[1]
     base = min(base, 65000)
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "-n", "2", "--autopilot", "ardupilot",
+        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", "2", "--autopilot", "ardupilot",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
         env={**os.environ, "MAVLINK20": "1"},
     )  # fmt: skip
     try:
         assert proc.stdout is not None
-        banner = await asyncio.wait_for(proc.stdout.readline(), 15)
+        banner = await asyncio.wait_for(proc.stdout.readline(), slow(15))
         assert b"2 ardupilot vehicle(s)" in banner
         for port, sysid in ((base + 1, 2), (base + 11, 2), (base, 1)):
             c = Client(port)
@@ -86,7 +89,7 @@ async def test_cli_process_serves_its_ports() -> None:
                 c.close()
     finally:
         proc.terminate()
-        await asyncio.wait_for(proc.wait(), 10)
+        await asyncio.wait_for(proc.wait(), slow(10))
 
 
 SHOW = Path(__file__).resolve().parents[2] / "shows" / "default.json"
@@ -114,3 +117,26 @@ def test_gcs_out_host_is_resolved_once_at_start_up() -> None:
     """The name becomes the address ``sendto`` gets (no lookup per datagram)."""
     args = build_parser().parse_args(["sim", "--gcs-out", "localhost:14550"])
     assert build_config(args).gcs_out == ("127.0.0.1", 14550)
+
+
+SHORT5 = Path(__file__).resolve().parents[1] / "wire" / "short-5.json"
+
+
+def test_a_show_faster_than_the_vehicles_limits_is_noted() -> None:
+    """``skyform sim --show``: stock PX4 descends at most MPC_Z_VEL_MAX_DN 1.5 m/s and the
+    show at 1.88: the note names the parameter and the --param that allows it; none once the
+    vehicle allows it, nor for ArduPilot's flavour at its defaults here."""
+    from sim.sitl.cli import limit_notes
+
+    def notes(*argv: str) -> list[str]:
+        base = ["sim", "-n", "5", "--show", str(SHORT5)]
+        return limit_notes(build_parser().parse_args([*base, *argv]))
+
+    (note,) = notes("--autopilot", "px4")
+    assert "descends at 1.88 m/s, above MPC_Z_VEL_MAX_DN 1.5" in note
+    assert "--param MPC_Z_VEL_MAX_DN=1.88" in note
+    assert "--set-limits" in note
+    assert notes("--autopilot", "px4", "--param", "MPC_Z_VEL_MAX_DN=1.9") == []
+    (note,) = notes("--autopilot", "ardupilot")
+    assert "WPNAV_SPEED_DN 150" in note
+    assert "--param WPNAV_SPEED_DN=188" in note

@@ -101,7 +101,9 @@ async def test_a_client_keeps_its_telemetry_through_a_datagram_flood() -> None:
     """65 KB datagrams cost 13-16 ms of pymavlink parsing each: about 70 a second filled
     a core and the telemetry stopped; 16 spoofed source ports pushed the client out of
     the 8-place peer table. Measured against the same client's rate just before."""
-    cfg = FleetConfig(n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, gcs_link=False)
+    cfg = FleetConfig(
+        n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, gcs_link=False, ideal=True
+    )
     async with SimFleet(cfg) as fleet:
         port = fleet.api_ports[0]
         c = Client(port)

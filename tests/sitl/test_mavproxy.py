@@ -12,6 +12,7 @@ import pytest
 
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
 from tests.sitl.helpers import eventually
+from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -21,7 +22,7 @@ MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed in this environment")
 async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
     assert MAVPROXY is not None
-    cfg = FleetConfig(n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
+    cfg = FleetConfig(ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
     async with SimFleet(cfg) as fleet:
         proc = await asyncio.create_subprocess_exec(
             sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{fleet.gcs_ports[0]}",
@@ -50,7 +51,8 @@ async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
             await proc.stdin.drain()
             await eventually(lambda: fleet.vehicles[0].mode is Mode.HOLD, 5, "mode change")
             await eventually(lambda: "LOITER" in text(), 5, "MAVProxy shows LOITER")
-            await eventually(lambda: "Received 16 parameters" in text(), 10, "param download")
+            count = len(fleet.vehicles[0].params)
+            await eventually(lambda: f"Received {count} parameters" in text(), 10, "param download")
             # Arming with ARMING_CHECK = 1 (all checks, ArduCopter's default) known: no
             # "Arming checks disabled" (MAVProxy's arm module says it when it finds neither
             # ARMING_CHECK nor ARMING_SKIPCHK, or a mask with checks off).
@@ -62,7 +64,7 @@ async def test_mavproxy_connects_changes_mode_and_arms(tmp_path: Path) -> None:
             if proc.returncode is None:
                 proc.terminate()
             try:
-                await asyncio.wait_for(proc.wait(), 5)
+                await asyncio.wait_for(proc.wait(), slow(5))
             except TimeoutError:
                 proc.kill()
                 await proc.wait()

@@ -17,6 +17,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
+from tests.timing import slow  # noqa: E402
+
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 
 SPEEDUP = 2.0
@@ -24,7 +26,9 @@ SPEEDUP = 2.0
 
 @pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
 async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
-    cfg = FleetConfig(n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    cfg = FleetConfig(
+        ideal=True, n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=SPEEDUP
+    )
     async with SimFleet(cfg) as fleet:
         conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(conf) as sdk:
@@ -34,7 +38,7 @@ async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
             telemetry = TelemetryAsync(system)
             action = ActionAsync(system)
             offboard = OffboardAsync(system)
-            async with asyncio.timeout(10):
+            async with asyncio.timeout(slow(10)):
                 async for health in telemetry.subscribe_health():
                     if health.is_global_position_ok and health.is_home_position_ok:
                         break
@@ -64,14 +68,16 @@ async def test_mavsdk_arm_takeoff_offboard_land(flavour: Flavour) -> None:
             await action.land()
             await eventually(lambda: not fleet.vehicles[0].armed, 30, "land and disarm")
             assert fleet.positions()[0, 2] == pytest.approx(0.0, abs=1e-6)
-            async with asyncio.timeout(5):
+            async with asyncio.timeout(slow(5)):
                 async for armed in telemetry.subscribe_armed():
                     if not armed:
                         break
 
 
 async def test_mavsdk_two_vehicles_each_answers_for_itself() -> None:
-    cfg = FleetConfig(n=2, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=SPEEDUP)
+    cfg = FleetConfig(
+        ideal=True, n=2, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=SPEEDUP
+    )
     async with SimFleet(cfg) as fleet:
         conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(conf) as sdk:
@@ -97,7 +103,7 @@ async def test_mavsdk_two_vehicles_each_answers_for_itself() -> None:
             # Its reported position is the true one, through the geodesy around the origin.
             telemetry = TelemetryAsync(by_id[2])
             stream = telemetry.subscribe_position()
-            pos = await asyncio.wait_for(anext(stream), 5)
+            pos = await asyncio.wait_for(anext(stream), slow(5))
             await stream.aclose()
             truth = fleet.positions()[1]
             lat, lon, _ = local_to_geodetic(cfg.origin, truth)

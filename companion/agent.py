@@ -1532,7 +1532,10 @@ class Agent:
             loop_jitter_p99_ms=self.loop_stats.p99_ms(),
             led=tel.led_rgb if tel.led_rgb is not None else self._led_sent(),
             geo=tel.geodetic(),
-            extra=self._preflight_report() | self._link_report() | self._ready_report(),
+            extra=self._preflight_report()
+            | self._link_report()
+            | self._ready_report()
+            | {"clock_lag_allowed_ms": self._clock_lag_allowed() * 1000.0},
         )
 
     def _preflight_report(self) -> dict[str, object]:

@@ -147,6 +147,7 @@ class MqttLink(CommandQueue):
             pos=status.pos if status.pos and all(map(math.isfinite, status.pos)) else None,
             battery=_finite(status.battery),
             clock_offset_ms=_finite(offset),
+            clock_lag_allowed_ms=_finite(extra.get("clock_lag_allowed_ms")),
             link_quality=_finite(extra.get("link_quality")),
             preflight_ok=bool(preflight),
             preflight=_text(extra.get("preflight"), 300),

@@ -208,8 +208,22 @@ class FleetRegistry:
             elif not t.preflight_ok:
                 why = t.preflight or "checks not passed"  # agents that do not say which
                 out[s] = f"pre-flight: {why}"
-            elif t.clock_offset_ms is None or abs(t.clock_offset_ms) > clock_bound_ms:
-                out[s] = f"clock offset {t.clock_offset_ms} ms beyond ±{clock_bound_ms} ms"
+            elif (clock := _clock_beyond(t, clock_bound_ms)) is not None:
+                out[s] = clock
             elif t.state not in READY_STATES:
                 out[s] = f"state {t.state!r}, not one of {sorted(READY_STATES)}"
         return out
+
+
+def _clock_beyond(t: Telemetry, bound_ms: float) -> str | None:
+    """Why the agent's clock offset fails the start's bound, or None. The reference may
+    lag by what the agent allows for its autopilot (ArduPilot's GNSS time, which lags
+    UTC by ~190 ms): the bound is -bound_ms .. bound_ms + that."""
+    off = t.clock_offset_ms
+    lag = t.clock_lag_allowed_ms or 0.0
+    if off is None:
+        return "clock offset unknown"
+    if off > bound_ms + lag or off < -bound_ms:
+        allowed = f" (+{lag:g} ms of its autopilot's GNSS-time lag)" if lag else ""
+        return f"clock offset {off:.0f} ms beyond ±{bound_ms:g} ms{allowed}"
+    return None

@@ -203,6 +203,13 @@ class Telemetry(_Msg):
     )
     battery: float | None = Field(None, description="state of charge 0..1")
     clock_offset_ms: float | None = Field(None, description="agent clock minus reference (ms)")
+    clock_lag_allowed_ms: float | None = Field(
+        None,
+        ge=0.0,
+        le=1000.0,
+        description="how far the reference (the autopilot's UTC) may lag the agent's clock "
+        "beyond the bound, as the agent allows it (ArduPilot's GNSS time: 250 ms); absent: 0",
+    )
     link_quality: float | None = Field(None, description="0..1")
     preflight_ok: bool = False
     preflight: str | None = Field(

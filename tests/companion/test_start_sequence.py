@@ -152,7 +152,12 @@ async def test_a_start_in_the_past_or_too_far_ahead_is_refused(
 
 async def test_the_status_carries_the_real_preflight_result(rig: Rig) -> None:
     agent, fake, _, _ = rig
-    assert agent.status().extra == {"preflight_ok": True, "preflight": "", "neighbour_rejected": {}}
+    assert agent.status().extra == {
+        "preflight_ok": True,
+        "preflight": "",
+        "neighbour_rejected": {},
+        "clock_lag_allowed_ms": 0.0,  # the fake autopilot has no GNSS-time lag
+    }
     fake.telemetry.battery = 0.15
     extra = agent.status().extra
     assert extra["preflight_ok"] is False

@@ -35,8 +35,10 @@ def agents_at_homes(data: bytes, first_sysid: int = 11) -> list[SimAgent]:
     ]
 
 
-async def wait_fleet(client: Any, n: int, pred: Callable[[dict[str, Any]], bool]) -> None:
-    async with asyncio.timeout(slow(10)):
+async def wait_fleet(
+    client: Any, n: int, pred: Callable[[dict[str, Any]], bool], timeout_s: float = 10.0
+) -> None:
+    async with asyncio.timeout(slow(timeout_s)):
         while True:
             fleet = (await client.get("/fleet")).json()
             if len([v for v in fleet if pred(v)]) >= n:

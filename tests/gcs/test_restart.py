@@ -105,7 +105,9 @@ async def test_embedded_gcs_restart_is_no_new_load(tmp_path: Path) -> None:
         async with gcs_client(settings) as client:
             gcs = client._transport.app.state.gcs
             assert gcs._assign_ids == ids
-            await wait_fleet(client, N, lambda v: v["online"])
+            # the old broker's shutdown may hang its 5 s while agents are connected, and
+            # their reconnect backoff has grown to 5 s by then
+            await wait_fleet(client, N, lambda v: v["online"], timeout_s=30.0)
             await asyncio.sleep(1.0)  # the re-published retained messages reach the agents
             assert all(a.kinds().count("LoadShow") == 1 for a in agents), [
                 a.kinds() for a in agents

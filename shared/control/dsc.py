@@ -265,6 +265,7 @@ class FormationController:
         self.g = gains
         self.lim = limits
         self.use_observer = use_observer
+        self._k1 = gains.k1_axes  # per axis where the vertical differs (built once)
         l1p, l2p = gains.lambda_pos
         l1v, l2v = gains.lambda_vel
         self.obs = SuperTwistingObserver(
@@ -361,7 +362,7 @@ class FormationController:
                 np.copyto(self._w, 0.0, where=frozen)
                 np.copyto(self._a_model, 0.0, where=frozen)
         # Step 1: the desired velocity, less the position-channel disturbance, clipped.
-        u_d = desired_velocity(state, ref, nb, g.k1_axes)
+        u_d = desired_velocity(state, ref, nb, self._k1)
         if est is not None:
             u_d -= est[:, :3]
         unclipped = u_d.copy(order="F")
@@ -370,7 +371,7 @@ class FormationController:
         # dū/dt, analytically where u_d is not clipped (desired_accel: it differentiates
         # the measured position through the measured velocity, never the noisy position
         # itself); where it is, the filter's own derivative (a clipped u_d is not smooth).
-        du = desired_accel(state, ref, nb, g.k1_axes) if fast else None
+        du = desired_accel(state, ref, nb, self._k1) if fast else None
         # DSC filter ū ← ū + a (u_d − ū), exact for a first-order lag of constant τ_f,
         # its step limited to what the autopilot's acceleration limits allow.
         step = u_d

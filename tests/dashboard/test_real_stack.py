@@ -13,7 +13,6 @@ import asyncio
 import contextlib
 import json
 import os
-import socket
 import sys
 from collections.abc import AsyncIterator
 from pathlib import Path
@@ -24,6 +23,7 @@ import pytest
 from sim.sitl import Flavour
 from tests.companion.helpers import FAST_PARAMS
 from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, wait_stats
+from tests.ports import free_udp_ports
 from tests.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
@@ -54,17 +54,6 @@ def three_drone_show() -> str:
     return json.dumps(d)
 
 
-def _free_udp_ports(n: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-
-
 async def _stop(p: asyncio.subprocess.Process, grace_s: float) -> None:
     """SIGTERM (an agent in the air lands first), then SIGKILL after ``grace_s``."""
     if p.returncode is None:
@@ -80,7 +69,7 @@ async def _stop(p: asyncio.subprocess.Process, grace_s: float) -> None:
 async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncIterator[None]:
     """``skyform sim -n 3 --show`` and one ``skyform agent --mqtt`` per vehicle (slot i
     flies sysid i: the peer table says so and the test loads with that assignment)."""
-    base = _free_udp_ports(1)[0]
+    base = free_udp_ports(1)[0]
     base = min(base, 65000)
     params = [a for k, v in FAST_PARAMS[Flavour.PX4].items() for a in ("--param", f"{k}={v}")]
     sim = await asyncio.create_subprocess_exec(
@@ -94,7 +83,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
         assert sim.stdout is not None
         line = await asyncio.wait_for(sim.stdout.readline(), slow(20))
         assert f"{N} px4 vehicle(s)".encode() in line, line
-        ports = _free_udp_ports(N)
+        ports = free_udp_ports(N)
         peers = tmp_path / "peers.json"
         rows = [
             {"slot": i + 1, "sysid": i + 1, "host": "127.0.0.1", "port": p}

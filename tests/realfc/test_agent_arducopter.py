@@ -24,7 +24,6 @@ import json
 import math
 import os
 import re
-import socket
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from shared.show.load import parse_show
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from tests.ports import free_udp_ports
 from tests.realfc import sitl as realfc
 from tests.timing import slow
 
@@ -336,17 +336,6 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
         assert fig["at_speed_limit"] < 0.02
 
 
-def _free_udp_ports(k: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(k)]
-    try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-
-
 async def test_three_agents_fly_three_real_arducopters_together(tmp_path: Path) -> None:
     """Slots 1–3 of short-5, each agent on its own ArduCopter (instances with their own
     pads and MAVLink system ids), exchanging state over the neighbour link: every agent
@@ -359,7 +348,7 @@ async def test_three_agents_fly_three_real_arducopters_together(tmp_path: Path) 
     slots = (1, 2, 3)
     text = await asyncio.to_thread(SHOW.read_text)
     cs = compile_show(parse_show(text))
-    ports = _free_udp_ports(len(slots))
+    ports = free_udp_ports(len(slots))
     peers = {"peers": [{"slot": s, "sysid": s, "host": "127.0.0.1", "port": p}
                        for s, p in zip(slots, ports, strict=True)]}  # fmt: skip
     peer_file = tmp_path / "peers.json"

@@ -219,6 +219,35 @@ def _certificates(d: Path) -> tuple[Path, Path, Path]:
     return d / "ca.crt", d / "server.crt", d / "server.key"
 
 
+async def _hold_arrives_over_tls(
+    port: int, ca: Path, cred: VehicleCredentials, secrets: FleetSecrets, gcs: aiomqtt.Client
+) -> None:
+    """On the TLS listener at ``port``: a plain client with the vehicle's login gets
+    nowhere; the vehicle's link (mqtts, the fleet's CA) receives the sealed hold the
+    GCS's client ``gcs`` publishes."""
+    plain = aiomqtt.Client(
+        "127.0.0.1", port, identifier="plain", username=cred.username,
+        password=cred.password, timeout=2,
+    )  # fmt: skip
+    with pytest.raises(aiomqtt.MqttError):
+        async with plain:
+            pass
+    link = MqttLink(
+        1, "127.0.0.1", port, username=cred.username, password=cred.password,
+        tls=True, ca_file=str(ca), key=cred.key_bytes,
+    )  # fmt: skip
+    topic = Topics.vehicle(1, "cmd")
+    async with link, gcs:
+        async with asyncio.timeout(slow(10)):
+            while link._client is None:  # noqa: ASYNC110
+                await asyncio.sleep(0.02)
+        payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
+        await gcs.publish(topic, payload, qos=1)
+        async with asyncio.timeout(slow(10)):
+            cmd = await anext(link.commands())
+    assert isinstance(cmd, Hold)
+
+
 @pytest.mark.skipif(MOSQUITTO is None or shutil.which("openssl") is None, reason="no mosquitto")
 async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
     """Mosquitto's provisioned configuration with its TLS lines: the agent's link and the
@@ -233,31 +262,11 @@ async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
     try:
         url = parse_mqtt(f"mqtts://127.0.0.1:{b.port}?ca={ca}")
         assert (url.tls, url.ca_file) == (True, str(ca))
-        plain = aiomqtt.Client(
-            "127.0.0.1", b.port, identifier="plain", username=cred.username,
-            password=cred.password, timeout=2,
-        )  # fmt: skip
-        with pytest.raises(aiomqtt.MqttError):
-            async with plain:
-                pass
-        link = MqttLink(
-            1, url.host, url.port, username=cred.username, password=cred.password,
-            tls=True, ca_file=url.ca_file, key=cred.key_bytes,
-        )  # fmt: skip
         adm = aiomqtt.Client(
             url.host, url.port, identifier="gcs-tls", username=secrets.gcs.username,
             password=secrets.gcs.password, tls_params=aiomqtt.TLSParameters(ca_certs=str(ca)),
         )  # fmt: skip
-        topic = Topics.vehicle(1, "cmd")
-        async with link, adm:
-            async with asyncio.timeout(slow(10)):
-                while link._client is None:  # noqa: ASYNC110
-                    await asyncio.sleep(0.02)
-            payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
-            await adm.publish(topic, payload, qos=1)
-            async with asyncio.timeout(slow(10)):
-                cmd = await anext(link.commands())
-        assert isinstance(cmd, Hold)
+        await _hold_arrives_over_tls(b.port, ca, cred, secrets, adm)
     finally:
         await b.stop()
 
@@ -286,31 +295,11 @@ async def test_the_embedded_broker_serves_the_fleet_over_tls(tmp_path: Path) -> 
     assert s.broker_listen == ("127.0.0.1", port, str(cert), str(key))
     assert s.mqtt.port != port  # the GCS's own loopback listener
     async with EmbeddedBroker(s.mqtt.host, s.mqtt.port, secrets.password_hashes(), s.broker_listen):
-        plain = aiomqtt.Client(
-            "127.0.0.1", port, identifier="plain", username=cred.username,
-            password=cred.password, timeout=2,
-        )  # fmt: skip
-        with pytest.raises(aiomqtt.MqttError):
-            async with plain:
-                pass
-        link = MqttLink(
-            1, "127.0.0.1", port, username=cred.username, password=cred.password,
-            tls=True, ca_file=str(ca), key=cred.key_bytes,
-        )  # fmt: skip
         gcs = aiomqtt.Client(
             s.mqtt.host, s.mqtt.port, identifier="gcs", username=secrets.gcs.username,
             password=secrets.gcs.password,
         )  # fmt: skip
-        topic = Topics.vehicle(1, "cmd")
-        async with link, gcs:
-            async with asyncio.timeout(slow(10)):
-                while link._client is None:  # noqa: ASYNC110
-                    await asyncio.sleep(0.02)
-            payload = Sealer(secrets.keys()).seal(1, topic, _cmd("hold", 1), time.time(), 30.0)
-            await gcs.publish(topic, payload, qos=1)
-            async with asyncio.timeout(slow(10)):
-                cmd = await anext(link.commands())
-        assert isinstance(cmd, Hold)
+        await _hold_arrives_over_tls(port, ca, cred, secrets, gcs)
 
 
 def test_tls_options_are_for_the_embedded_broker_and_need_readable_files(tmp_path: Path) -> None:

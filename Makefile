@@ -7,7 +7,6 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.skyform-installed
 SHOW   ?= shows/default.json
 REHEARSE_ARGS ?=
-export MAVLINK20 := 1
 
 .PHONY: rehearse rehearse-wire rehearse-fast test lint typecheck unit bench clean setup
 

@@ -31,16 +31,14 @@ import socket
 import time
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
 from companion.ground_link import LoadShow, StandaloneLink
 from companion.lifecycle import Phase
 from companion.neighbours import Peer
+from shared.mavlink_dialect import mav
 from shared.neighbour_packet import NeighbourPacket, encode
 
 KEY = b"bench-key" * 4

@@ -23,7 +23,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TARGET_FPS = 30.0

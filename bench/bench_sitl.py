@@ -19,17 +19,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
-import os
 import socket
 import time
 from multiprocessing.connection import Connection
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from shared.geodesy import GeoOrigin
+from shared.mavlink_dialect import mav
 from sim.sitl import FleetConfig, SimFleet
 from sim.sitl.telemetry import BUILDERS, DEFAULT_RATES_HZ
 from sim.sitl.vehicle import Vehicle

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-os.environ.setdefault("MAVLINK20", "1")
 
 from shared.show.load import parse_show
 from sim.wire import WireConfig, run_wire

@@ -9,12 +9,7 @@ frame, a bad CRC) is left to pymavlink. Sans-io: bytes in, fields out.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
+from shared.mavlink_dialect import mav
 from shared.mavlink_frame import decode_exact, frame_v2
 
 __all__ = ["LocalPosition", "decode_local_position", "pack_setpoint"]

@@ -24,10 +24,6 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from companion.autopilot import (
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_TYPE_ONBOARD_CONTROLLER,
@@ -39,6 +35,7 @@ from companion.autopilot import (
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.tlog import TlogWriter
 from companion.udp import UdpSocket, resolve_ipv4
+from shared.mavlink_dialect import mav
 from shared.mavlink_frame import frames_fit, parse_datagram
 from shared.rate_limit import TokenBucket
 
@@ -191,7 +188,7 @@ class PymavlinkAutopilot:
     def _open_serial(self) -> None:
         """``serial:DEV:BAUD`` through pymavlink's serial support (pyserial underneath);
         the event loop watches the port's descriptor, writes never block the loop."""
-        from pymavlink import mavutil
+        from shared.mavlink_dialect import mavutil
 
         try:
             self._serial = mavutil.mavserial(

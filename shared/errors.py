@@ -7,7 +7,7 @@ the GCS and the agent can report it without a traceback.
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "ShowError", "SkyformError", "TopologyError"]
+__all__ = ["ConfigError", "Refusal", "ShowError", "SkyformError", "TopologyError"]
 
 
 class SkyformError(Exception):
@@ -55,3 +55,10 @@ class TopologyError(SkyformError):
 
 class ConfigError(SkyformError):
     """A command-line option or spec string is malformed."""
+
+
+class Refusal(SkyformError):
+    """A well-formed request refused at run time by the state of the world: a start the GCS
+    will not give, a clock too far off, an autopilot that is not ready, a port in use.
+    Retrying later, or after fixing the named condition, can succeed; rewriting the
+    command line cannot (that is a :class:`ConfigError`)."""

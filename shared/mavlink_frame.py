@@ -16,14 +16,11 @@ through here.
 
 from __future__ import annotations
 
-import os
 import struct
 from collections.abc import Callable
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
+from shared.mavlink_dialect import mav
 
 __all__ = [
     "MAX_FRAME_LEN",

@@ -9,13 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from collections.abc import Sequence
 
 from shared.errors import SkyformError
-
-os.environ.setdefault("MAVLINK20", "1")
 
 # (command, module providing register(subparsers)) in help order.
 COMMANDS: tuple[tuple[str, str], ...] = (

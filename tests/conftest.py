@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+import shared.mavlink_dialect  # noqa: F401  (MAVLink 2 for the tests and every subprocess)
 from tests.timing import SLOWDOWN
 
 

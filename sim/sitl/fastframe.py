@@ -15,10 +15,7 @@ message with a good CRC, else None: the caller lets pymavlink parse it), are
 from __future__ import annotations
 
 import inspect
-import os
 from typing import Any, ClassVar
-
-os.environ.setdefault("MAVLINK20", "1")
 
 from shared.mavlink_frame import decode_exact, frame_v2
 

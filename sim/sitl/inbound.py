@@ -11,8 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
+from shared.mavlink_dialect import mav
 from sim.sitl.fastframe import decode_exact
 
 __all__ = [

@@ -12,8 +12,7 @@ import struct
 from dataclasses import dataclass
 from typing import Protocol
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
+from shared.mavlink_dialect import mav
 from sim.sitl.fastframe import FastMessage
 
 __all__ = [

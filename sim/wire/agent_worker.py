@@ -19,8 +19,6 @@ from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
 import numpy as np
 
 from companion.agent import Agent, AgentConfig

@@ -38,7 +38,7 @@ class Child:
         self._err_reader: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> Child:
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable,
             "-m",

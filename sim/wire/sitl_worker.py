@@ -11,11 +11,8 @@ armed (T, N)) and out
 from __future__ import annotations
 
 import asyncio
-import os
 import time
 from typing import Any
-
-os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 

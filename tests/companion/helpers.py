@@ -6,12 +6,8 @@ import asyncio
 import contextlib
 import json
 import math
-import os
 import time
 from collections.abc import AsyncIterator
-
-os.environ.setdefault("MAVLINK20", "1")
-
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import socket
 from collections.abc import AsyncIterator
 from types import SimpleNamespace
@@ -28,8 +27,6 @@ from tests.companion.helpers import (
     short_show,
 )
 from tests.timing import slow
-
-os.environ.setdefault("MAVLINK20", "1")
 
 SHOW = short_show(8.0)
 DT = 0.02
@@ -163,7 +160,7 @@ async def test_link_recovery_names_the_handshake_that_restored_it(
 
 
 def _vehicle_frames() -> tuple[bytes, bytes, bytes]:
-    from pymavlink.dialects.v20 import ardupilotmega as mav
+    from shared.mavlink_dialect import mav
 
     v = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     armed = mav.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3).pack(v)
@@ -192,9 +189,8 @@ def test_an_autopilot_heard_again_after_a_silence_is_not_taken_as_in_the_air() -
 
 def test_an_autopilot_whose_boot_clock_went_back_restarted() -> None:
     """Restarted within the link timeout: the position's boot time tells."""
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
     from companion.pymavlink_fc import PymavlinkAutopilot
+    from shared.mavlink_dialect import mav
 
     fc = PymavlinkAutopilot(parse_fc_url("tcp://127.0.0.1:9"), 1, monotonic=lambda: 10.0)
     v = mav.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -15,14 +15,14 @@ import sys
 from pathlib import Path
 
 import pytest
-from pymavlink import mavutil
 
+from shared.mavlink_dialect import mavutil
 from tests.companion.helpers import short_show
 from tests.timing import slow
 
 pytestmark = pytest.mark.timeout(120)
 
-ENV = {**os.environ, "MAVLINK20": "1"}
+ENV = dict(os.environ)
 
 
 def _free_udp_base() -> int:

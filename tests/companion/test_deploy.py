@@ -54,7 +54,6 @@ def test_the_unit_restarts_it_and_logs_to_the_journal() -> None:
     assert svc["RestartPreventExitStatus"] == "2"  # bad options: a restart cannot help
     assert "143" in svc["SuccessExitStatus"].split()  # SIGTERM: landed, logs flushed
     assert svc["StandardError"] == "journal"
-    assert svc["Environment"] == "MAVLINK20=1"
     assert "dialout" in svc["SupplementaryGroups"]
 
 

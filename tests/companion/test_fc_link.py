@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import os
 import time
 from typing import Any
 
@@ -122,11 +121,9 @@ async def test_sitl_clock_offset_refuses_the_start() -> None:
 async def test_a_dropped_tcp_link_is_dialled_again() -> None:
     """An autopilot (or a telemetry router) that closes the TCP link: the link goes down
     and is dialled again; the agent's autopilot task must not end on it."""
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
     from companion.autopilot import parse_fc_url
     from companion.pymavlink_fc import PymavlinkAutopilot
+    from shared.mavlink_dialect import mav
 
     vehicle = mav.MAVLink(None, srcSystem=7, srcComponent=1)
     hb = mav.MAVLink_heartbeat_message(2, 12, 129, 0, 4, 3).pack(vehicle)

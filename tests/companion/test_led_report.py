@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from companion.autopilot import parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
+from shared.mavlink_dialect import mav
 from tests.companion import test_failsafes
 from tests.companion.helpers import SHOW_RGB
 from tests.companion.test_failsafes import Rig, tick

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
 
 from companion.autopilot import parse_fc_url
 from companion.control_log import ControlLog

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import math
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
 
 from hypothesis import given
 from hypothesis import strategies as st
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.mavframe import decode_local_position, pack_setpoint
 from companion.pymavlink_fc import VELOCITY_TYPE_MASK
+from shared.mavlink_dialect import mav
 
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 vel = st.tuples(f32, f32, f32)

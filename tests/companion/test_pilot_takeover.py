@@ -8,16 +8,13 @@ NAV_LAND, switching the vehicle out of the pilot's POSCTL / LOITER into LAND.
 from __future__ import annotations
 
 import asyncio
-import os
 import socket
 from collections.abc import Callable
 
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from companion.lifecycle import Phase
+from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, SimFleet
 from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, make_agent, short_show

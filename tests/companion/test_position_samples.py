@@ -4,14 +4,10 @@ dropped at the autopilot edge, on real MAVLink bytes, before any observer sees t
 from __future__ import annotations
 
 import math
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.autopilot import Telemetry, parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
+from shared.mavlink_dialect import mav
 
 
 def _lpn(x: float, vz: float, boot_ms: int) -> bytes:

@@ -6,16 +6,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import Flavour, Telemetry, parse_fc_url
@@ -23,6 +18,7 @@ from companion.ground_link import LoadShow
 from companion.mavframe import pack_setpoint
 from companion.pymavlink_fc import POS_VEL_ACC_TYPE_MASK, VEL_ACC_TYPE_MASK, VELOCITY_TYPE_MASK
 from shared.control.types import Command
+from shared.mavlink_dialect import mav
 from tests.companion.helpers import KEY, FakeAutopilot, GcsLink
 
 SHOW = json.dumps(

@@ -17,8 +17,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from pymavlink import mavutil
 
+from shared.mavlink_dialect import mavutil
 from sim.sitl import SimFleet
 from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, short_show
@@ -26,7 +26,7 @@ from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 
-ENV = {**os.environ, "MAVLINK20": "1"}
+ENV = dict(os.environ)
 
 
 async def _agent(port: int, show: Path, logs: Path, start: str) -> asyncio.subprocess.Process:

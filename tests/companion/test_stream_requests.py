@@ -9,18 +9,14 @@ and acknowledges every command, the way ArduCopter answers before its EKF has a 
 from __future__ import annotations
 
 import asyncio
-import os
 import socket
 import time
 from typing import Any
 
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from companion.autopilot import Flavour, parse_fc_url
+from shared.mavlink_dialect import mav
 from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]

@@ -71,7 +71,7 @@ def test_schema_to_a_full_disk_is_a_clean_error() -> None:
 
 def test_console_script_runs_make_rehearse_equivalent(tmp_path: Path) -> None:
     """`make rehearse` runs `skyform rehearse shows/default.json`; run the same entry point."""
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     show = tmp_path / "s.json"
     show.write_text(json.dumps(hover_show(duration=16.0)))
     p = subprocess.run(

@@ -41,7 +41,7 @@ pytestmark = [
 ]
 
 N = 3
-ENV = {**os.environ, "MAVLINK20": "1"}
+ENV = dict(os.environ)
 SHORT_5 = Path(__file__).resolve().parents[1] / "wire" / "short-5.json"
 
 

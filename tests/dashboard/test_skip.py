@@ -24,7 +24,7 @@ def test_browser_tests_skip_without_chromium(tmp_path: Path, target: str) -> Non
         if target == "folder"
         else [str(HERE / "test_live_led.py")]
     )
-    env = {**os.environ, "SKYFORM_CHROMIUM": str(tmp_path / "no-chromium"), "MAVLINK20": "1"}
+    env = {**os.environ, "SKYFORM_CHROMIUM": str(tmp_path / "no-chromium")}
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", *args]
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=100)
     out = r.stdout + r.stderr

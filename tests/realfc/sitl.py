@@ -43,8 +43,6 @@ API
     Skips with the reason when the binary is absent; yields a started ``Sitl`` on a free instance
     among 6–9 in a temporary run directory and kills its process group in the finalizer, pass or
     fail. Use it from a test module with ``from tests.realfc.sitl import arducopter_sitl``.
-
-pymavlink must see ``MAVLINK20=1`` before it is first imported; :func:`connect` sets it when unset.
 """
 
 from __future__ import annotations
@@ -258,8 +256,7 @@ def start_sitl(
 
 
 def _mavutil() -> Any:
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
+    from shared.mavlink_dialect import mavutil
 
     return mavutil
 

@@ -37,9 +37,6 @@ import pytest
 from shared.geodesy import GeoOrigin, geodetic_to_local, local_to_geodetic
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
-
-os.environ.setdefault("MAVLINK20", "1")
-
 from tests.ports import free_udp_ports
 from tests.realfc import sitl as realfc
 from tests.timing import slow
@@ -56,7 +53,7 @@ SHOW = Path(os.environ.get("SKYFORM_REALFC_SHOW", REPO / "tests" / "wire" / "sho
 SLOT = 1
 INSTANCES = range(0, 6)  # this file's share of the real SITL instances
 START_IN_S = 75.0  # EKF convergence (~40 s) + arm + take-off, with a margin
-ENV = {**os.environ, "MAVLINK20": "1"}
+ENV = dict(os.environ)
 SHARED_BINARY = Path("/work/shared/ardupilot/arducopter")
 # The law flown (a manual comparison: SKYFORM_REALFC_CONTROLLER=position flies the baseline).
 CONTROLLER = os.environ.get("SKYFORM_REALFC_CONTROLLER", "smdo-dsc")
@@ -127,7 +124,7 @@ class SimStateWatch:
         self._thread.join(5.0)
 
     def _run(self) -> None:
-        from pymavlink import mavutil
+        from shared.mavlink_dialect import mavutil
 
         m = None
         deadline = time.monotonic() + 30.0

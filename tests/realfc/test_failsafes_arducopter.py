@@ -16,14 +16,11 @@ Waits are the autopilot's own timeouts, read from it, plus margins for a loaded 
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from typing import Any
 
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
 
 from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, MAV_TYPE_ONBOARD_CONTROLLER
 from tests.realfc import sitl as realfc
@@ -48,7 +45,7 @@ class Companion:
     autopilot's mode changes and the latest position while it sends what it is told to."""
 
     def __init__(self, sitl: Sitl) -> None:
-        from pymavlink import mavutil
+        from shared.mavlink_dialect import mavutil
 
         self.mav = mavutil.mavlink
         self.m: Any = mavutil.mavlink_connection(

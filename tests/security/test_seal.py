@@ -143,7 +143,7 @@ def test_provisioned_files_hold_each_vehicle_its_own_only() -> None:
 
 def test_skyform_gcs_provision_writes_0600_files(tmp_path: Path) -> None:
     out = tmp_path / "fleet"
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     cmd = [
         sys.executable,
         "-m",

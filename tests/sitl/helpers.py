@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-import os
 import socket
 import time
 from collections.abc import Callable
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
+from shared.mavlink_dialect import mav
 
 
 async def eventually(pred: Callable[[], bool], within: float, what: str = "condition") -> None:

@@ -11,8 +11,8 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
 from tests.sitl.helpers import Client, eventually
 

@@ -72,7 +72,7 @@ async def test_cli_process_serves_its_ports() -> None:
         sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", "2", "--autopilot", "ardupilot",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
-        env={**os.environ, "MAVLINK20": "1"},
+        env=dict(os.environ),
     )  # fmt: skip
     try:
         assert proc.stdout is not None

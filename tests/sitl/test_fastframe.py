@@ -3,15 +3,11 @@ agrees with pymavlink's parse."""
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
 from hypothesis import given
 from hypothesis import strategies as st
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from shared.geodesy import GeoOrigin
+from shared.mavlink_dialect import mav
 from sim.sitl import telemetry as tm
 from sim.sitl.fastframe import FastMessage, decode_exact
 from sim.sitl.inbound import SetpointIn, decode, decode_setpoint_frame

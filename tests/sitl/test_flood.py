@@ -9,8 +9,8 @@ import threading
 import time
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from shared.mavlink_dialect import mav
 from shared.mavlink_frame import MAX_FRAME_LEN, frames_fit
 from shared.rate_limit import TokenBucket
 from sim.sitl import Flavour, FleetConfig, SimFleet

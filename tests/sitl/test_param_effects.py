@@ -18,8 +18,8 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
 from tests.sitl.helpers import Client
 from tests.sitl.test_vehicle import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp

@@ -16,8 +16,8 @@ import math
 from collections.abc import Callable
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
 from tests.sitl.helpers import Client, eventually
 

@@ -74,7 +74,7 @@ def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:
     """The README's command: ``make rehearse SHOW=… REHEARSE_ARGS=…`` (--wire by default)."""
     out = tmp_path / "r.json"
     before = _wire_processes()
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     png = tmp_path / "flown.png"
     args = f"--lead 6 --json {out} --plot {png}"
     proc = subprocess.run(
@@ -165,7 +165,7 @@ def test_ctrl_c_lands_everyone_and_leaves_nothing(tmp_path: Path) -> None:
     every child gone, every port it had free again; exit 130, and the verdict is no
     pass (it was 'verdict PASS' over the few seconds flown)."""
     before = _wire_processes()
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     rep = tmp_path / "r.json"
     cmd = [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--lead", "4"]
     cmd += ["--json", str(rep)]
@@ -318,7 +318,7 @@ def test_a_dying_worker_is_one_line_not_a_traceback(
 
 
 def test_bad_wire_option_is_one_line_exit_2() -> None:
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     proc = subprocess.run(
         [sys.executable, "-m", "sim.cli", "rehearse", str(SHOW), "--wire", "--kill-agent", "x"],
         cwd=ROOT,
@@ -334,7 +334,7 @@ def test_bad_wire_option_is_one_line_exit_2() -> None:
 
 
 def test_make_rehearse_fast_is_still_there(tmp_path: Path) -> None:
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     for target, args in (("rehearse-fast", ""), ("rehearse", "--fast")):
         proc = subprocess.run(
             ["make", "-s", target, f"SHOW={SHOW}", f"REHEARSE_ARGS={args}"],
@@ -349,7 +349,7 @@ def test_a_start_refused_for_a_clock_offset_is_a_not_flown_verdict(tmp_path: Pat
     """Agent 2's clock 80 ms off (the limit is 50 ms): the GCS refuses the start naming
     that check, and the report is a verdict and a JSON file, exit 1, not a traceback."""
     out = tmp_path / "r.json"
-    env = dict(os.environ, MAVLINK20="1")
+    env = dict(os.environ)
     argv = ["rehearse", str(SHOW), "--wire", "--clock-offset", "2=80", "--json", str(out)]
     proc = subprocess.run(
         [sys.executable, "-m", "sim.cli", *argv],

@@ -26,7 +26,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sitl.helpers import Client, eventually
+from tests.sim.sitl.helpers import Client, eventually
 
 MakeClient = Callable[..., Client]
 

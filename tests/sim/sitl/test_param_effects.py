@@ -21,8 +21,8 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sitl.helpers import Client
-from tests.sitl.test_vehicle import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
+from tests.sim.sitl.helpers import Client
+from tests.sim.sitl.test_vehicle import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
 
 MakeClient = Callable[..., Client]
 

@@ -13,7 +13,7 @@ import pytest
 
 from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
-from tests.sitl.helpers import Client
+from tests.sim.sitl.helpers import Client
 from tests.timing import slow
 
 pytestmark = pytest.mark.timeout(60)
@@ -92,7 +92,7 @@ async def test_cli_process_serves_its_ports() -> None:
         await asyncio.wait_for(proc.wait(), slow(10))
 
 
-SHOW = Path(__file__).resolve().parents[2] / "shows" / "default.json"
+SHOW = Path(__file__).resolve().parents[3] / "shows" / "default.json"
 
 
 @pytest.mark.skipif(not SHOW.exists(), reason="no example show")
@@ -119,7 +119,7 @@ def test_gcs_out_host_is_resolved_once_at_start_up() -> None:
     assert build_config(args).gcs_out == ("127.0.0.1", 14550)
 
 
-SHORT5 = Path(__file__).resolve().parents[1] / "wire" / "short-5.json"
+SHORT5 = Path(__file__).resolve().parents[2] / "wire" / "short-5.json"
 
 
 def test_a_show_faster_than_the_vehicles_limits_is_noted() -> None:

@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from tests.sitl.helpers import Client
+from tests.sim.sitl.helpers import Client
 
 
 @pytest.fixture

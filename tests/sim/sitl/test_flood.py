@@ -15,7 +15,7 @@ from shared.mavlink_frame import MAX_FRAME_LEN, frames_fit
 from shared.rate_limit import TokenBucket
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.sitl.link import MAX_PEERS
-from tests.sitl.helpers import Client
+from tests.sim.sitl.helpers import Client
 from tests.timing import slow
 
 FLOOD_HZ = 300  # 65 KB datagrams a second: ~4 cores' worth of pymavlink parsing

@@ -18,7 +18,7 @@ import pytest
 
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.sitl.telemetry import LOCAL_POSITION_NED, MAX_STREAM_HZ, StreamSchedule
-from tests.sitl.helpers import Client
+from tests.sim.sitl.helpers import Client
 
 ACCEPTED = 0
 SET_INTERVAL, GET_INTERVAL, ARM, TAKEOFF = 511, 510, 400, 22

@@ -9,7 +9,7 @@ import pytest
 
 from shared.geodesy import local_to_geodetic
 from sim.sitl import Flavour, FleetConfig, SimFleet
-from tests.sitl.helpers import eventually
+from tests.sim.sitl.helpers import eventually
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sitl.helpers import eventually
+from tests.sim.sitl.helpers import eventually
 from tests.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]

@@ -27,7 +27,8 @@ from typing import Any
 from shared.geodesy import GeoOrigin
 from shared.mavlink_dialect import mav
 from sim.sitl import FleetConfig, SimFleet
-from sim.sitl.telemetry import BUILDERS, DEFAULT_RATES_HZ
+from sim.sitl.streams import DEFAULT_RATES_HZ
+from sim.sitl.telemetry import BUILDERS
 from sim.sitl.vehicle import Vehicle
 
 

@@ -37,7 +37,7 @@ from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
 from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S, realistic
-from sim.sitl.telemetry import MAX_STREAM_HZ
+from sim.sitl.streams import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
 from sim.wind import parse_wind
 

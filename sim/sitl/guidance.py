@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.sitl.setpoints import Setpoint, Vec3
+from shared.frames import Vec3
+from sim.sitl.setpoints import Setpoint
 
 __all__ = ["KP_POS", "Limits", "climb", "descend", "goto", "limit", "tilt", "track", "yaw_rate"]
 

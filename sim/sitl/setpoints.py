@@ -35,13 +35,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared.frames import Vec3
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl.inbound import SetpointIn
 from sim.sitl.modes import Flavour
 
-__all__ = ["Setpoint", "Vec3", "alt_to_amsl", "interpret"]
-
-Vec3 = tuple[float, float, float]
+__all__ = ["Setpoint", "alt_to_amsl", "interpret"]
 
 IGNORE_POS = 0x7
 IGNORE_VEL = 0x38

@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 
 from sim.sitl import Flavour, FleetConfig, SimFleet
-from sim.sitl.telemetry import LOCAL_POSITION_NED, MAX_STREAM_HZ, StreamSchedule
+from sim.sitl.streams import MAX_STREAM_HZ, StreamSchedule
+from sim.sitl.telemetry import LOCAL_POSITION_NED
 from tests.sim.sitl.helpers import Client
 
 ACCEPTED = 0

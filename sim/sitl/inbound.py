@@ -8,6 +8,7 @@ Everything else decodes to ``None`` and is ignored (as an autopilot ignores it).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -167,128 +168,114 @@ def _f(v: Any) -> float:
     return float(v)
 
 
+_To = tuple[int, int, int, int]
+"""The header of a targeted message: source system, component; target system, component."""
+
+
+def _params(p: tuple[Any, ...]) -> tuple[float, float, float, float, float, float, float]:
+    a, b, c, d, e, f, g = (float(x) for x in p)
+    return a, b, c, d, e, f, g
+
+
+def _command_long(m: Any, to: _To) -> CommandIn:
+    p = _params((m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7))
+    return CommandIn(*to, int(m.command), p, int(m.confirmation), False, 0)
+
+
+def _command_int(m: Any, to: _To) -> CommandIn:
+    p = _params((m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z))
+    return CommandIn(*to, int(m.command), p, 0, True, int(m.frame))
+
+
+def _setpoint(m: Any, to: _To) -> SetpointIn:
+    g = m.get_type().endswith("GLOBAL_INT")
+    return SetpointIn(
+        *to, g, int(m.coordinate_frame), int(m.type_mask),
+        _f(m.lat_int if g else m.x), _f(m.lon_int if g else m.y), _f(m.alt if g else m.z),
+        _f(m.vx), _f(m.vy), _f(m.vz), _f(m.afx), _f(m.afy), _f(m.afz),
+        _f(m.yaw), _f(m.yaw_rate),
+    )  # fmt: skip
+
+
+def _param_list(m: Any, to: _To) -> ParamIn:
+    return ParamIn(*to, "list", "", -1, math.nan)
+
+
+def _param_read(m: Any, to: _To) -> ParamIn:
+    return ParamIn(*to, "read", _name(m.param_id), int(m.param_index), math.nan)
+
+
+def _param_set(m: Any, to: _To) -> ParamIn:
+    return ParamIn(*to, "set", _name(m.param_id), -1, _f(m.param_value), int(m.param_type))
+
+
+_MISSION_KINDS = {
+    "MISSION_REQUEST_LIST": "list",
+    "MISSION_COUNT": "count",
+    "MISSION_CLEAR_ALL": "clear",
+    "MISSION_REQUEST_INT": "request",
+    "MISSION_REQUEST": "request",
+    "MISSION_ACK": "ack",
+}
+
+
+def _mission(m: Any, to: _To) -> MissionIn:
+    count = int(getattr(m, "count", 0))
+    mtype = int(getattr(m, "mission_type", 0))
+    return MissionIn(*to, _MISSION_KINDS[m.get_type()], mtype, count)
+
+
+def _ping(m: Any, to: _To) -> PingIn:
+    return PingIn(*to, int(m.time_usec), int(m.seq))
+
+
+def _led_control(m: Any, to: _To) -> LedControlIn:
+    n = max(0, min(int(m.custom_len), 24))
+    return LedControlIn(*to, int(m.instance), int(m.pattern), bytes(m.custom_bytes[:n]))
+
+
+def _ftp(m: Any, to: _To) -> FtpIn | None:
+    pl = bytes(m.payload)
+    if len(pl) < 4:
+        return None
+    return FtpIn(*to, pl[0] | pl[1] << 8, pl[2], pl[3])
+
+
+def _request_stream(m: Any, to: _To) -> RequestStreamIn:
+    return RequestStreamIn(*to, int(m.req_stream_id), int(m.req_message_rate), bool(m.start_stop))
+
+
+_TARGETED: dict[str, Callable[[Any, _To], Inbound | None]] = {
+    "COMMAND_LONG": _command_long,
+    "COMMAND_INT": _command_int,
+    "SET_POSITION_TARGET_LOCAL_NED": _setpoint,
+    "SET_POSITION_TARGET_GLOBAL_INT": _setpoint,
+    "PARAM_REQUEST_LIST": _param_list,
+    "PARAM_REQUEST_READ": _param_read,
+    "PARAM_SET": _param_set,
+    **dict.fromkeys(_MISSION_KINDS, _mission),
+    "PING": _ping,
+    "LED_CONTROL": _led_control,
+    "FILE_TRANSFER_PROTOCOL": _ftp,
+    "REQUEST_DATA_STREAM": _request_stream,
+}
+"""Decoders of the messages that name a target system and component, by type."""
+
+
 def decode(m: Any) -> Inbound | None:
     """A pymavlink message → typed inbound message, or None when the vehicle ignores it."""
     t = m.get_type()
     s, c = int(m.get_srcSystem()), int(m.get_srcComponent())
     if t == "HEARTBEAT":
         return GcsHeartbeat(s, c, 0, 0, int(m.type))
-    if t == "COMMAND_LONG":
-        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        params = tuple(_f(x) for x in p)
-        return CommandIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            int(m.command),
-            params,  # type: ignore[arg-type]
-            int(m.confirmation),
-            False,
-            0,
-        )
-    if t == "COMMAND_INT":
-        p = (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z)
-        params = tuple(_f(x) for x in p)
-        return CommandIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            int(m.command),
-            params,  # type: ignore[arg-type]
-            0,
-            True,
-            int(m.frame),
-        )
-    if t == "SET_MODE":
+    if t == "SET_MODE":  # no target component
         return SetModeIn(s, c, m.target_system, 0, int(m.base_mode), int(m.custom_mode))
-    if t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-        g = t.endswith("GLOBAL_INT")
-        return SetpointIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            g,
-            int(m.coordinate_frame),
-            int(m.type_mask),
-            _f(m.lat_int if g else m.x),
-            _f(m.lon_int if g else m.y),
-            _f(m.alt if g else m.z),
-            _f(m.vx),
-            _f(m.vy),
-            _f(m.vz),
-            _f(m.afx),
-            _f(m.afy),
-            _f(m.afz),
-            _f(m.yaw),
-            _f(m.yaw_rate),
-        )
-    if t == "PARAM_REQUEST_LIST":
-        return ParamIn(s, c, m.target_system, m.target_component, "list", "", -1, math.nan)
-    if t == "PARAM_REQUEST_READ":
-        return ParamIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            "read",
-            _name(m.param_id),
-            int(m.param_index),
-            math.nan,
-        )
-    if t == "PARAM_SET":
-        return ParamIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            "set",
-            _name(m.param_id),
-            -1,
-            _f(m.param_value),
-            int(m.param_type),
-        )
-    mission = {
-        "MISSION_REQUEST_LIST": "list",
-        "MISSION_COUNT": "count",
-        "MISSION_CLEAR_ALL": "clear",
-        "MISSION_REQUEST_INT": "request",
-        "MISSION_REQUEST": "request",
-        "MISSION_ACK": "ack",
-    }.get(t)
-    if mission is not None:
-        count = int(getattr(m, "count", 0))
-        mtype = int(getattr(m, "mission_type", 0))
-        return MissionIn(s, c, m.target_system, m.target_component, mission, mtype, count)
-    if t == "TIMESYNC":
+    if t == "TIMESYNC":  # for everyone
         return TimesyncIn(s, c, 0, 0, int(m.tc1), int(m.ts1))
-    if t == "PING":
-        return PingIn(s, c, m.target_system, m.target_component, int(m.time_usec), int(m.seq))
-    if t == "LED_CONTROL":
-        n = max(0, min(int(m.custom_len), 24))
-        custom = bytes(m.custom_bytes[:n])
-        return LedControlIn(
-            s, c, m.target_system, m.target_component, int(m.instance), int(m.pattern), custom
-        )
-    if t == "FILE_TRANSFER_PROTOCOL":
-        pl = bytes(m.payload)
-        if len(pl) < 4:
-            return None
-        seq = pl[0] | pl[1] << 8
-        return FtpIn(s, c, m.target_system, m.target_component, seq, pl[2], pl[3])
-    if t == "REQUEST_DATA_STREAM":
-        return RequestStreamIn(
-            s,
-            c,
-            m.target_system,
-            m.target_component,
-            int(m.req_stream_id),
-            int(m.req_message_rate),
-            bool(m.start_stop),
-        )
-    return None
+    targeted = _TARGETED.get(t)
+    if targeted is None:
+        return None
+    return targeted(m, (s, c, m.target_system, m.target_component))
 
 
 _SP_LOCAL = mav.MAVLink_set_position_target_local_ned_message

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from companion.udp import resolve_ipv4
-from shared.errors import ConfigError
+from shared.errors import ConfigError, Refusal
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_sensor, grid_homes
@@ -303,7 +303,7 @@ async def _serve(config: FleetConfig, duration: float | None, notes: list[str]) 
                     await asyncio.wait_for(fleet.wait(), duration)
     except OSError as exc:  # only binding raises OSError here; the tick loop's errors are grouped
         why = "in use" if exc.errno == errno.EADDRINUSE else exc.strerror or str(exc)
-        raise ConfigError(
+        raise Refusal(
             "cannot bind the vehicle ports",
             where=f"{config.host}:{config.base_port}/{config.gcs_base_port}",
             why=why,

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shared.errors import Refusal
 from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
 from tests.sim.sitl.helpers import Client
@@ -61,6 +62,19 @@ def test_busy_port_is_a_clean_error(capsys: pytest.CaptureFixture[str]) -> None:
                      "--duration", "0.2"])  # fmt: skip
     assert code == 2
     assert "in use" in capsys.readouterr().err
+
+
+def test_busy_port_is_a_refusal() -> None:
+    """The command line is well formed; the world refuses it (the port is taken)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        args = build_parser().parse_args(
+            ["sim", "--base-port", str(port), "--gcs-base-port", str(port + 100),
+             "--duration", "0.2"]
+        )  # fmt: skip
+        with pytest.raises(Refusal, match="cannot bind"):
+            args.func(args)
 
 
 async def test_cli_process_serves_its_ports() -> None:

@@ -1,4 +1,4 @@
-"""Small helpers for the SITL tests: polling with a deadline, a pymavlink client."""
+"""Small helpers for the SITL tests: polling with a deadline, one-vehicle fleets, a client."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from collections.abc import Callable
 from typing import Any
 
 from shared.mavlink_dialect import mav
+from sim.sitl import Flavour, FleetConfig
 
 
 async def eventually(pred: Callable[[], bool], within: float, what: str = "condition") -> None:
@@ -18,6 +19,13 @@ async def eventually(pred: Callable[[], bool], within: float, what: str = "condi
             return
         await asyncio.sleep(0.02)
     raise AssertionError(f"{what} did not happen within {within} s")
+
+
+def one_vehicle(flavour: Flavour = Flavour.PX4, **fields: Any) -> FleetConfig:
+    """One ideal vehicle of ``flavour`` on free ports at 4x real time, the SITL tests' usual
+    fleet; ``fields`` are other :class:`FleetConfig` fields (or override these)."""
+    usual: dict[str, Any] = {"ideal": True, "n": 1, "base_port": 0, "gcs_base_port": 0}
+    return FleetConfig(**(usual | {"flavour": flavour, "speedup": 4.0} | fields))
 
 
 class Client:

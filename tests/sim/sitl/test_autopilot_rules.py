@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 
 from shared.mavlink_dialect import mav
-from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually
+from sim.sitl import Flavour, Mode, SimFleet
+from tests.sim.sitl.helpers import Client, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
 
@@ -43,16 +43,7 @@ def fly(make_client: MakeClient) -> Callable[..., Any]:
 
     @contextlib.asynccontextmanager
     async def make(flavour: Flavour, **params: float) -> AsyncIterator[tuple[SimFleet, Client]]:
-        cfg = FleetConfig(
-            ideal=True,
-            n=1,
-            flavour=flavour,
-            base_port=0,
-            gcs_base_port=0,
-            speedup=4.0,
-            params=params,
-        )
-        async with SimFleet(cfg) as fleet:
+        async with SimFleet(one_vehicle(flavour, params=params)) as fleet:
             c = make_client(fleet.api_ports[0])
             c.hello()
             await c.recv("HEARTBEAT")

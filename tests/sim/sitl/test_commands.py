@@ -10,7 +10,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually
+from tests.sim.sitl.helpers import Client, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
 Connect = Callable[..., Awaitable[Client]]
@@ -23,19 +23,13 @@ NAN = math.nan
 
 @pytest.fixture
 async def px4() -> AsyncIterator[SimFleet]:
-    cfg = FleetConfig(
-        ideal=True, n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0
-    )
-    async with SimFleet(cfg) as fleet:
+    async with SimFleet(one_vehicle(Flavour.PX4)) as fleet:
         yield fleet
 
 
 @pytest.fixture
 async def apm() -> AsyncIterator[SimFleet]:
-    cfg = FleetConfig(
-        ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0, speedup=4.0
-    )
-    async with SimFleet(cfg) as fleet:
+    async with SimFleet(one_vehicle(Flavour.ARDUPILOT)) as fleet:
         yield fleet
 
 
@@ -78,7 +72,7 @@ async def test_heartbeat_identity_ardupilot_and_gcs_link(apm: SimFleet, connect:
 
 
 async def test_arm_denied_without_gps_then_accepted_idempotent(connect: Connect) -> None:
-    cfg = FleetConfig(ideal=True, n=1, base_port=0, gcs_base_port=0, speedup=4.0, gps_delay_s=2.0)
+    cfg = one_vehicle(gps_delay_s=2.0)
     async with SimFleet(cfg) as fleet:
         c = await connect(fleet)
         st = await c.recv("SYS_STATUS")
@@ -235,7 +229,7 @@ async def test_ftp_is_nakked(apm: SimFleet, connect: Connect) -> None:
 
 async def test_signing_rejects_unsigned(make_client: MakeClient) -> None:
     key = bytes(range(32))
-    cfg = FleetConfig(ideal=True, n=1, base_port=0, gcs_base_port=0, speedup=4.0, signing_key=key)
+    cfg = one_vehicle(signing_key=key)
     async with SimFleet(cfg) as fleet:
         plain = make_client(fleet.api_ports[0])
         plain.hello()
@@ -246,7 +240,7 @@ async def test_signing_rejects_unsigned(make_client: MakeClient) -> None:
 
 
 async def test_many_vehicles_answer_only_for_themselves(make_client: MakeClient) -> None:
-    cfg = FleetConfig(ideal=True, n=3, base_port=0, gcs_base_port=0, speedup=4.0)
+    cfg = one_vehicle(n=3)
     async with SimFleet(cfg) as fleet:
         assert len(set(fleet.api_ports + fleet.gcs_ports)) == 6
         clients = [make_client(p) for p in fleet.api_ports]

@@ -21,7 +21,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client
+from tests.sim.sitl.helpers import Client, one_vehicle
 from tests.sim.sitl.test_vehicle import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
 
 MakeClient = Callable[..., Client]
@@ -108,9 +108,7 @@ async def _param_set(c: Client, name: str, value: float) -> None:
 @pytest.mark.network
 @pytest.mark.timeout(60)
 async def test_px4_refuses_out_of_range_param_sets(make_client: MakeClient) -> None:
-    cfg = FleetConfig(
-        ideal=True, n=1, flavour=Flavour.PX4, base_port=0, gcs_base_port=0, speedup=4.0
-    )
+    cfg = one_vehicle(Flavour.PX4)
     async with SimFleet(cfg) as f:
         v = f.vehicles[0]
         c = make_client(f.api_ports[0])

@@ -26,7 +26,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually
+from tests.sim.sitl.helpers import Client, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
 
@@ -40,7 +40,7 @@ REL_ALT_INT = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
 
 def config(flavour: Flavour) -> FleetConfig:
-    return FleetConfig(ideal=True, n=1, flavour=flavour, base_port=0, gcs_base_port=0, speedup=4.0)
+    return one_vehicle(flavour)
 
 
 def int_bits(i: int) -> float:

@@ -19,7 +19,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually
+from tests.sim.sitl.helpers import Client, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
 
@@ -32,15 +32,7 @@ SET_MODE = mav.MAV_CMD_DO_SET_MODE
 
 
 def config(flavour: Flavour, gps_delay_s: float = 0.0) -> FleetConfig:
-    return FleetConfig(
-        ideal=True,
-        n=1,
-        flavour=flavour,
-        base_port=0,
-        gcs_base_port=0,
-        speedup=4.0,
-        gps_delay_s=gps_delay_s,
-    )
+    return one_vehicle(flavour, gps_delay_s=gps_delay_s)
 
 
 async def test_px4_refusals_are_temporarily_rejected(make_client: MakeClient) -> None:

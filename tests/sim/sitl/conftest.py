@@ -6,7 +6,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from tests.sim.sitl.helpers import Client
+from sim.sitl import SimFleet
+from tests.sim.sitl.helpers import Client, Connect
 
 
 @pytest.fixture
@@ -21,3 +22,17 @@ def make_client() -> Iterator[Callable[..., Client]]:
     yield make
     for c in made:
         c.close()
+
+
+@pytest.fixture
+def connect(make_client: Callable[..., Client]) -> Connect:
+    """``await connect(fleet, link=0)``: a client on vehicle 1's API (0) or GCS (1) port that
+    has said hello and heard a HEARTBEAT."""
+
+    async def go(fleet: SimFleet, link: int = 0) -> Client:
+        c = make_client(fleet.api_ports[0] if link == 0 else fleet.gcs_ports[0])
+        c.hello()
+        await c.recv("HEARTBEAT")
+        return c
+
+    return go

@@ -5,11 +5,14 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig
+
+Connect = Callable[..., Awaitable["Client"]]
+"""The ``connect`` fixture: ``await connect(fleet, link=0)``, a client that heard a HEARTBEAT."""
 
 
 async def eventually(pred: Callable[[], bool], within: float, what: str = "condition") -> None:

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Callable
 
 import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually, one_vehicle
+from tests.sim.sitl.helpers import Client, Connect, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
-Connect = Callable[..., Awaitable[Client]]
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -35,17 +34,6 @@ async def apm() -> AsyncIterator[SimFleet]:
 
 def mode_of(fleet: SimFleet, i: int = 0) -> Mode:
     return fleet.vehicles[i].mode
-
-
-@pytest.fixture
-def connect(make_client: MakeClient) -> Callable[..., Awaitable[Client]]:
-    async def go(fleet: SimFleet, link: int = 0) -> Client:
-        c = make_client(fleet.api_ports[0] if link == 0 else fleet.gcs_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
-        return c
-
-    return go
 
 
 async def test_heartbeat_identity_px4(px4: SimFleet, connect: Connect) -> None:

@@ -14,17 +14,14 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, one_vehicle
+from tests.sim.sitl.helpers import Client, Connect, one_vehicle
 from tests.sim.sitl.test_vehicle import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
-
-MakeClient = Callable[..., Client]
 
 NAN = math.nan
 ACCEPTED, DENIED, FAILED = 0, 2, 4
@@ -107,13 +104,11 @@ async def _param_set(c: Client, name: str, value: float) -> None:
 
 @pytest.mark.network
 @pytest.mark.timeout(60)
-async def test_px4_refuses_out_of_range_param_sets(make_client: MakeClient) -> None:
+async def test_px4_refuses_out_of_range_param_sets(connect: Connect) -> None:
     cfg = one_vehicle(Flavour.PX4)
     async with SimFleet(cfg) as f:
         v = f.vehicles[0]
-        c = make_client(f.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(f)
         for name, bad in (("MIS_TAKEOFF_ALT", -5.0), ("COM_OF_LOSS_T", -5.0),
                           ("COM_OBL_RC_ACT", 9.0), ("COM_OBL_RC_ACT", 3.5)):  # fmt: skip
             await _param_set(c, name, bad)
@@ -133,12 +128,10 @@ async def test_px4_refuses_out_of_range_param_sets(make_client: MakeClient) -> N
 
 @pytest.mark.network
 @pytest.mark.timeout(60)
-async def test_ardupilot_ignores_out_of_range_param_sets(make_client: MakeClient) -> None:
+async def test_ardupilot_ignores_out_of_range_param_sets(connect: Connect) -> None:
     cfg = FleetConfig(ideal=True, n=1, flavour=Flavour.ARDUPILOT, base_port=0, gcs_base_port=0)
     async with SimFleet(cfg) as f:
-        c = make_client(f.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(f)
         await _param_set(c, "PILOT_TKOFF_ALT", -500.0)
         await c.none("PARAM_VALUE", 0.3, lambda m: m.param_id == "PILOT_TKOFF_ALT")
         await _param_set(c, "FENCE_ENABLE", 1.0)

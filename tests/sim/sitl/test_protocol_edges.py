@@ -26,7 +26,7 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually, one_vehicle
+from tests.sim.sitl.helpers import Client, Connect, eventually, one_vehicle
 
 MakeClient = Callable[..., Client]
 
@@ -55,11 +55,9 @@ async def read_param(c: Client, name: str) -> float:
     return float(pv.param_value)
 
 
-async def test_px4_refuses_a_param_set_of_the_wrong_type(make_client: MakeClient) -> None:
+async def test_px4_refuses_a_param_set_of_the_wrong_type(connect: Connect) -> None:
     async with SimFleet(config(Flavour.PX4)) as fleet:
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         c.inbox.clear()
         c.send(mav.MAVLink_param_set_message(1, 1, b"COM_DISARM_PRFLT", int_bits(5), INT32))
         st = await c.recv("STATUSTEXT")
@@ -75,12 +73,10 @@ async def test_px4_refuses_a_param_set_of_the_wrong_type(make_client: MakeClient
 
 
 async def test_ardupilot_takes_a_param_set_as_a_float_whatever_its_type(
-    make_client: MakeClient,
+    connect: Connect,
 ) -> None:
     async with SimFleet(config(Flavour.ARDUPILOT)) as fleet:
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         c.inbox.clear()
         c.send(mav.MAVLink_param_set_message(1, 1, b"DISARM_DELAY", 5.0, INT32))
         pv = await c.recv("PARAM_VALUE", where=lambda m: m.param_id == "DISARM_DELAY")
@@ -114,11 +110,9 @@ def protocol_version(frame: bytes) -> tuple[int, int, int]:
 
 
 @pytest.mark.parametrize("how", ["REQUEST_MESSAGE", "REQUEST_PROTOCOL_VERSION"])
-async def test_px4_sends_protocol_version(make_client: MakeClient, how: str) -> None:
+async def test_px4_sends_protocol_version(connect: Connect, how: str) -> None:
     async with SimFleet(config(Flavour.PX4)) as fleet:
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         c.inbox.clear()
         if how == "REQUEST_MESSAGE":
             c.send(mav.MAVLink_command_long_message(1, 1, 512, 0, 300, 0, 0, 0, 0, 0, 0))
@@ -131,11 +125,9 @@ async def test_px4_sends_protocol_version(make_client: MakeClient, how: str) -> 
         assert ack.result == ACCEPTED
 
 
-async def test_ardupilot_has_no_protocol_version(make_client: MakeClient) -> None:
+async def test_ardupilot_has_no_protocol_version(connect: Connect) -> None:
     async with SimFleet(config(Flavour.ARDUPILOT)) as fleet:
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         assert await c.command(512, 300) == UNSUPPORTED
         assert await c.command(519, 1) == UNSUPPORTED
 
@@ -189,14 +181,12 @@ async def test_ardupilot_denies_a_reposition_out_of_range(make_client: MakeClien
 
 @pytest.mark.parametrize("flavour", [Flavour.PX4, Flavour.ARDUPILOT])
 async def test_get_message_interval_answers_message_interval(
-    flavour: Flavour, make_client: MakeClient
+    flavour: Flavour, connect: Connect
 ) -> None:
     """MAV_CMD_GET_MESSAGE_INTERVAL (510) was UNSUPPORTED; both autopilots answer with
     MESSAGE_INTERVAL: the stream's interval in µs, -1 when it is off, 0 when not available."""
     async with SimFleet(config(flavour)) as fleet:
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
 
         async def interval(msg_id: int) -> int:
             c.inbox.clear()

@@ -13,15 +13,12 @@ checks with param2 = 2989 as well as 21196. MAVSDK tells these apart
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually, one_vehicle
-
-MakeClient = Callable[..., Client]
+from tests.sim.sitl.helpers import Connect, eventually, one_vehicle
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -35,12 +32,10 @@ def config(flavour: Flavour, gps_delay_s: float = 0.0) -> FleetConfig:
     return one_vehicle(flavour, gps_delay_s=gps_delay_s)
 
 
-async def test_px4_refusals_are_temporarily_rejected(make_client: MakeClient) -> None:
+async def test_px4_refusals_are_temporarily_rejected(connect: Connect) -> None:
     async with SimFleet(config(Flavour.PX4, gps_delay_s=2.0)) as fleet:
         v = fleet.vehicles[0]
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         assert await c.command(ARM, 1) == TEMPORARILY_REJECTED  # no GPS fix yet
         assert await c.command(SET_MODE, 1, 6, 0) == TEMPORARILY_REJECTED  # OFFBOARD, no stream
         assert await c.command(SET_MODE, 1, 4, 4) == TEMPORARILY_REJECTED  # MISSION, none
@@ -60,12 +55,10 @@ async def test_px4_refusals_are_temporarily_rejected(make_client: MakeClient) ->
         assert v.armed
 
 
-async def test_ardupilot_refusals_fail(make_client: MakeClient) -> None:
+async def test_ardupilot_refusals_fail(connect: Connect) -> None:
     async with SimFleet(config(Flavour.ARDUPILOT, gps_delay_s=2.0)) as fleet:
         v = fleet.vehicles[0]
-        c = make_client(fleet.api_ports[0])
-        c.hello()
-        await c.recv("HEARTBEAT")
+        c = await connect(fleet)
         assert await c.command(ARM, 1) == FAILED  # no GPS fix
         assert await c.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 2.5) == FAILED  # disarmed
         assert await c.command(SET_MODE, 1, 3) == FAILED  # AUTO: no mission

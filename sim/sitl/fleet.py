@@ -355,7 +355,7 @@ class SimFleet:
         """One sub-tick (``sub_dt`` s): plant → (at the tick's end) autopilots → telemetry."""
         h = self.sub_dt
         plant = self.plant
-        if self._sub == 0:  # the wind is sampled once per tick, as the tick used to
+        if self._sub == 0:  # the wind is sampled once per tick, not per sub-tick
             self._wind = self.wind.velocity(self.sim_time, plant.state(copy=False).pos)
         ps = self._plant_substeps
         if isinstance(plant, MultirotorPlant):

@@ -1,8 +1,8 @@
 """The pack's capacity is the autopilot's parameter (PX4 BAT1_CAPACITY, ArduPilot
 BATT_CAPACITY, mAh), so a small pack rehearses the low-battery failsafe.
 
-``skyform sim --param BAT1_CAPACITY=150`` used to fly the 5000 mAh default whatever the
-parameter said (96 % left after a flight). The fleet is stepped by hand (no sockets).
+``skyform sim --param BAT1_CAPACITY=150`` flies a 150 mAh pack, not the 5000 mAh default
+(which would leave 96 % after the same flight). The fleet is stepped by hand (no sockets).
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ pytestmark = pytest.mark.timeout(60)
         (["--signing-key", "abc"], "--signing-key"),
         (["--param", "RTL_ALT"], "--param"),
         (["--wind", "gale=9"], "--wind"),
-        (["--wind", ""], "--wind"),  # was taken as calm
+        (["--wind", ""], "--wind"),  # empty is malformed, not calm
         (["--show", "/nonexistent/show.json"], "show"),
     ],
 )

@@ -1,10 +1,9 @@
 """Streams are sent at the rate SET_MESSAGE_INTERVAL acked, up to the SITL's 50 Hz maximum.
 
-The fleet's tick (25 Hz) used to cap every stream: LOCAL_POSITION_NED asked for at 50 Hz
-(the companion agent's control rate) was ACCEPTED and came at 25 Hz. Telemetry sub-ticks
-now send each sample from the plant's true state at its own time; a faster request is
-accepted and capped, as ArduPilot caps it, and GET_MESSAGE_INTERVAL reports the interval
-actually delivered.
+The fleet's tick (25 Hz) does not cap a stream: LOCAL_POSITION_NED asked for at 50 Hz
+(the companion agent's control rate) comes at 50 Hz. Telemetry sub-ticks send each sample
+from the plant's true state at its own time; a faster request is accepted and capped, as
+ArduPilot caps it, and GET_MESSAGE_INTERVAL reports the interval actually delivered.
 """
 
 from __future__ import annotations

@@ -8,11 +8,18 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
+from hypothesis import HealthCheck, settings
+
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig
 
 Connect = Callable[..., Awaitable["Client"]]
 """The ``connect`` fixture: ``await connect(fleet, link=0)``, a client that heard a HEARTBEAT."""
+
+
+UNDER_LOAD = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+"""Hypothesis settings for a busy machine: no per-example deadline, no "generation too slow"
+check (both measure wall time, which a loaded CPU stretches; neither is what is tested)."""
 
 
 async def eventually(pred: Callable[[], bool], within: float, what: str = "condition") -> None:

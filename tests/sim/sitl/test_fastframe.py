@@ -12,6 +12,7 @@ from sim.sitl import telemetry as tm
 from sim.sitl.fastframe import FastMessage, decode_exact
 from sim.sitl.inbound import SetpointIn, decode, decode_setpoint_frame
 from sim.sitl.vehicle import Kinematics, Vehicle
+from tests.sim.sitl.helpers import UNDER_LOAD
 
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 
@@ -56,6 +57,7 @@ def test_signed_link_falls_back_to_pymavlink() -> None:
     assert m.get_type() == "LOCAL_POSITION_NED"
 
 
+@UNDER_LOAD
 @given(
     seq=st.integers(0, 255),
     ms=st.integers(0, 2**32 - 1),
@@ -71,6 +73,7 @@ def test_local_position_bytes(
     assert tm.local_position(ms, p, v).pack(codec) == ref
 
 
+@UNDER_LOAD
 @given(
     frame=st.sampled_from([1, 7, 8, 9]),
     mask=st.integers(0, 0xFFFF),

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from shared.errors import ConfigError
 from shared.geodesy import GeoOrigin, geodetic_to_local, local_to_geodetic, parse_origin
+from tests.sim.sitl.helpers import UNDER_LOAD
 
 
 def test_known_answers() -> None:
@@ -23,6 +24,7 @@ def test_known_answers() -> None:
     assert float(lon60) == pytest.approx(11.0, abs=0.01)
 
 
+@UNDER_LOAD
 @given(
     lat=st.floats(-80, 80),
     lon=st.floats(-179, 179),

@@ -16,6 +16,7 @@ from shared.geodesy import GeoOrigin, local_to_geodetic
 from sim.sitl import Flavour
 from sim.sitl.inbound import SetpointIn
 from sim.sitl.setpoints import Setpoint, interpret
+from tests.sim.sitl.helpers import UNDER_LOAD
 
 NAN = math.nan
 PX4, APM = Flavour.PX4, Flavour.ARDUPILOT
@@ -190,7 +191,7 @@ def test_px4_global_position_is_all_or_nothing_and_velocity_per_axis() -> None:
 # ---- never raises, nothing infinite ------------------------------------------------------
 
 
-@settings(max_examples=400, deadline=None)
+@settings(UNDER_LOAD, max_examples=400)
 @given(
     is_global=st.booleans(),
     frame=st.integers(0, 21),

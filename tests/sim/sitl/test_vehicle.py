@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from shared.geodesy import local_to_geodetic
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet, Vehicle
 from sim.sitl.inbound import CommandIn, LedControlIn, SetpointIn
+from tests.sim.sitl.helpers import UNDER_LOAD
 
 NAN = math.nan
 VEL_YAW = 0x9C7  # velocity + yaw, as MAVSDK sends
@@ -183,7 +184,7 @@ def test_commands_for_other_systems_are_ignored() -> None:
     assert not f.vehicles[0].armed
 
 
-@settings(max_examples=150, deadline=None)
+@settings(UNDER_LOAD, max_examples=150)
 @given(
     command=st.sampled_from([16, 17, 20, 21, 22, 176, 178, 192, 400, 410, 511, 512, 520, 999]),
     params=st.lists(

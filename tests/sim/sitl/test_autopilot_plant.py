@@ -15,7 +15,7 @@ import pytest
 from sim.autopilot_model import AutopilotPlant
 from sim.plant import MultirotorPlant
 from sim.sitl import Flavour, SimFleet
-from tests.sim.sitl.test_vehicle import cmd, fleet, run, send, sp
+from tests.sim.sitl.stepped import cmd, fleet, run, send, sp
 
 NAN = math.nan
 VEL = 0xDC7  # velocity only (ArduPilot: position, velocity, acceleration all-or-nothing)

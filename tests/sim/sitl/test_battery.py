@@ -15,7 +15,7 @@ from sim.cli import build_parser
 from sim.sitl import Flavour, Mode, SimFleet
 from sim.sitl.cli import build_config
 from sim.sitl.inbound import ParamIn
-from tests.sim.sitl.test_vehicle import airborne, cmd, fleet, run, send
+from tests.sim.sitl.stepped import airborne, cmd, fleet, run, send
 
 ACCEPTED, TEMPORARILY_REJECTED, FAILED = 0, 1, 4
 CRITICAL = 5  # MAV_STATE_CRITICAL

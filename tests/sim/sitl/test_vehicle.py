@@ -11,64 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared.geodesy import local_to_geodetic
-from sim.sitl import Flavour, FleetConfig, Mode, SimFleet, Vehicle
-from sim.sitl.inbound import CommandIn, LedControlIn, SetpointIn
+from sim.sitl import Flavour, Mode, Vehicle
+from sim.sitl.inbound import CommandIn, LedControlIn
 from tests.sim.sitl.helpers import UNDER_LOAD
+from tests.sim.sitl.stepped import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
 
 NAN = math.nan
-VEL_YAW = 0x9C7  # velocity + yaw, as MAVSDK sends
 POS_ONLY = 0xDF8
 POS_VEL = 0xDC0
 
 
-def fleet(flavour: Flavour = Flavour.PX4, n: int = 1, **kw: object) -> SimFleet:
-    return SimFleet(
-        FleetConfig(ideal=True, n=n, flavour=flavour, base_port=0, gcs_base_port=0, **kw)
-    )  # type: ignore[arg-type]
-
-
-def cmd(command: int, *p: float, target: int = 1) -> CommandIn:
-    params = (*p, *([0.0] * (7 - len(p))))
-    return CommandIn(255, 190, target, 1, command, params, 0, False, 0)  # type: ignore[arg-type]
-
-
-def sp(
-    frame: int, mask: int, x: float = 0, y: float = 0, z: float = 0,
-    vx: float = 0, vy: float = 0, vz: float = 0, yaw: float = 0, is_global: bool = False,
-) -> SetpointIn:  # fmt: skip
-    return SetpointIn(255, 190, 1, 1, is_global, frame, mask, x, y, z, vx, vy, vz, 0, 0, 0, yaw, 0)
-
-
-def send(f: SimFleet, msg: object, i: int = 0) -> int | None:
-    """Hand a message to vehicle i; the COMMAND_ACK result when there is one."""
-    replies = f.vehicles[i].handle(msg, 0, f.sim_time)  # type: ignore[arg-type]
-    for r in replies:
-        if r.message.get_type() == "COMMAND_ACK":
-            return int(r.message.result)  # type: ignore[attr-defined]
-    return None
-
-
 def mode(v: Vehicle) -> Mode:
     return v.mode
-
-
-def run(f: SimFleet, seconds: float) -> None:
-    for _ in range(round(seconds / f.dt)):
-        f.step()
-
-
-def airborne(f: SimFleet, alt: float = 2.5) -> Vehicle:
-    v = f.vehicles[0]
-    assert send(f, cmd(400, 1)) == 0
-    assert send(f, cmd(22, 0, 0, 0, NAN, NAN, NAN, NAN)) == 0
-    run(f, 4.0)
-    assert f.positions()[0, 2] == pytest.approx(alt, abs=0.15)
-    return v
-
-
-def offboard(f: SimFleet) -> None:
-    send(f, sp(1, VEL_YAW))
-    assert send(f, cmd(176, 1, 6, 0)) == 0 if f.vehicles[0].flavour is Flavour.PX4 else True
 
 
 def test_setpoint_timeout_holds_then_lands() -> None:

@@ -2,12 +2,12 @@
 
 Two implementations sit behind :class:`Autopilot`: ``companion.pymavlink_fc``
 (default, asyncio transport + pymavlink codec) and ``companion.mavsdk_fc``
-(MAVSDK-Python 4.x). Everything is NED at this edge; the agent converts.
+(MAVSDK-Python 4.x); what differs between ArduPilot and PX4 is
+``companion.autopilot_flavours``. Everything is NED at this edge; the agent converts.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import re
 from collections import deque
@@ -17,8 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
-from shared.control.autopilot import APPLIED_IN_GUIDED as SHARED_APPLIED
-from shared.control.autopilot import LIMIT_PARAMS as SHARED_LIMIT_PARAMS
+from companion.autopilot_flavours import AutopilotFlavour, flavour_of
+from shared.autopilot_modes import Flavour, flavour_from_heartbeat
 from shared.errors import ConfigError
 from shared.geodesy import GeoOrigin, local_to_geodetic
 
@@ -29,44 +29,36 @@ __all__ = [
     "GNSS_CLOCK_LAG_S",
     "LIMIT_PARAMS",
     "Autopilot",
+    "AutopilotFlavour",
     "ClockEstimate",
     "FcUrl",
     "Flavour",
     "Telemetry",
     "flavour_from_heartbeat",
+    "flavour_of",
     "parse_fc_url",
 ]
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
-
-class Flavour(enum.StrEnum):
-    ARDUPILOT = "ardupilot"
-    PX4 = "px4"
-
-
 # How late an autopilot's UTC (SYSTEM_TIME) may run behind true UTC because it is set
-# from its GNSS receiver without compensating the fix's latency [s]. ArduPilot copies
-# the GNSS time into its clock when a fix is processed: 181-214 ms behind on ArduCopter's
-# own SITL (its simulated receiver alone lags 100 ms), and a u-blox at 5-10 Hz is in the
-# same range. The agent accepts (system − autopilot) in
+# from its GNSS receiver without compensating the fix's latency [s], per flavour
+# (AutopilotFlavour.clock_lag_s). The agent accepts (system − autopilot) in
 # [−max_clock_offset, max_clock_offset + this]; PX4 compensates, so it gets none.
-GNSS_CLOCK_LAG_S: dict[Flavour | None, float] = {Flavour.ARDUPILOT: 0.25, Flavour.PX4: 0.0}
+GNSS_CLOCK_LAG_S: dict[Flavour | None, float] = {
+    f: flavour_of(f).clock_lag_s for f in (Flavour.ARDUPILOT, Flavour.PX4)
+}
 
 # The guided/offboard limits the pre-flight reads, per flavour: parameter → (what it
 # bounds, its scale to SI), shared.control.autopilot.LIMIT_PARAMS by this link's flavour.
 LIMIT_PARAMS: dict[Flavour, dict[str, tuple[str, float]]] = {
-    Flavour.ARDUPILOT: SHARED_LIMIT_PARAMS["arducopter"],
-    Flavour.PX4: SHARED_LIMIT_PARAMS["px4"],
+    f: flavour_of(f).limit_params for f in (Flavour.ARDUPILOT, Flavour.PX4)
 }
 # Of those, the kinds the flavour applies to a guided / offboard setpoint (the others are
 # read for the law's design, never refused nor raised): shared.control.autopilot.
 APPLIED_LIMITS: dict[Flavour, frozenset[str]] = {
-    Flavour.ARDUPILOT: SHARED_APPLIED["arducopter"],
-    Flavour.PX4: SHARED_APPLIED["px4"],
+    f: flavour_of(f).applied_limits for f in (Flavour.ARDUPILOT, Flavour.PX4)
 }
 
 
@@ -82,15 +74,6 @@ class ClockEstimate:
     offset: float
     uncertainty: float
     source: str
-
-
-def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
-    """HEARTBEAT.autopilot (MAV_AUTOPILOT) → flavour; None for anything else."""
-    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return Flavour.ARDUPILOT
-    if autopilot == MAV_AUTOPILOT_PX4:
-        return Flavour.PX4
-    return None
 
 
 @dataclass

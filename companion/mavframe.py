@@ -12,7 +12,21 @@ from __future__ import annotations
 from shared.mavlink_dialect import mav
 from shared.mavlink_frame import decode_exact, frame_v2
 
-__all__ = ["LocalPosition", "decode_local_position", "pack_setpoint"]
+__all__ = [
+    "POS_VEL_ACC_TYPE_MASK",
+    "VELOCITY_TYPE_MASK",
+    "VEL_ACC_TYPE_MASK",
+    "LocalPosition",
+    "decode_local_position",
+    "pack_setpoint",
+]
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits set = fields ignored: position 0x7,
+# velocity 0x38, acceleration 0x1C0, yaw 0x400, yaw rate 0x800. Yaw always used (see
+# README, yaw policy), yaw rate never. Both back ends send these.
+VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800  # velocity only
+VEL_ACC_TYPE_MASK = 0x7 | 0x800  # velocity + acceleration feed-forward
+POS_VEL_ACC_TYPE_MASK = 0x800  # position + velocity + acceleration
 
 _LPN = mav.MAVLink_local_position_ned_message
 _SP = mav.MAVLink_set_position_target_local_ned_message

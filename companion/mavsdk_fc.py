@@ -37,56 +37,30 @@ import logging
 import math
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
-from types import TracebackType
 from typing import Any
 
-from companion.autopilot import (
-    MAV_COMP_ID_ONBOARD_COMPUTER,
-    MAV_TYPE_ONBOARD_CONTROLLER,
-    FcUrl,
-    Flavour,
-    Telemetry,
-)
+from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, FcUrl, Flavour, Telemetry
+from companion.autopilot_flavours import AutopilotFlavour, flavour_from_mavsdk, flavour_of
+from companion.fc_requests import ParamClient, TimesyncRequests
+from companion.mavframe import POS_VEL_ACC_TYPE_MASK, VEL_ACC_TYPE_MASK, VELOCITY_TYPE_MASK
+from companion.mavsdk_feed import LINK_TIMEOUT_S, MavsdkFeed, mode_name
+from shared.aio import AsyncResource
+from shared.autopilot_modes import Mode
 
 __all__ = ["LINK_TIMEOUT_S", "MavsdkAutopilot", "mode_name"]
 
 log = logging.getLogger("skyform.agent")
 
-LINK_TIMEOUT_S = 1.5  # no heartbeat / position update for this long: the link is lost
 POSITION_RATE_HZ = 50.0
 TIMESYNC_PERIOD_S = 1.0
 # s, the longest a MAVSDK call blocking a worker thread is awaited (MAVSDK answers an
 # unacknowledged command itself after its retries, ~1.5 s); teardown waits as long for it
 BLOCKING_CALL_S = 10.0
-PARAM_TIMEOUT_S = 0.7  # one PARAM_REQUEST_READ / PARAM_SET round, then asked again
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_DO_SET_MODE = 176
-MAV_TYPE_GCS = 6
 # Streams asked for through MavlinkDirect (the Telemetry plugin has no set_rate for
-# them): message id → Hz, and per flavour the estimator's health (the other flavour
-# does not know it: a refusal there is no reason for the fallback).
+# them): message id → Hz, and the flavour's estimator streams (AutopilotFlavour).
 DIRECT_STREAMS_HZ = {0: 2.0, 1: 2.0}  # HEARTBEAT (link watch), SYS_STATUS (health)
-FLAVOUR_STREAMS_HZ = {Flavour.ARDUPILOT: {193: 2.0}, Flavour.PX4: {230: 1.0}}
-# Raw SET_POSITION_TARGET_LOCAL_NED type masks (see companion.pymavlink_fc).
-VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800
-VEL_ACC_TYPE_MASK = 0x7 | 0x800
-POS_VEL_ACC_TYPE_MASK = 0x800
-# Raw mode changes (DO_SET_MODE base CUSTOM_MODE_ENABLED, custom …): offboard/GUIDED,
-# and the hold (PX4 AUTO.LOITER, ArduCopter BRAKE) — as the pymavlink back end.
-_OFFBOARD_MODE = {Flavour.PX4: (1.0, 6.0, 0.0), Flavour.ARDUPILOT: (1.0, 4.0, 0.0)}
-_HOLD_MODE = {Flavour.PX4: (1.0, 4.0, 3.0), Flavour.ARDUPILOT: (1.0, 17.0, 0.0)}
-# mavsdk.plugins.telemetry.FlightMode values → the flavour-neutral names of Telemetry.mode
-# (MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED, RATTITUDE: a pilot's stick modes, "manual")
-_MODES = {7: "guided", 3: "hold", 6: "land", 5: "rtl", 2: "takeoff"} | dict.fromkeys(
-    range(9, 15), "manual"
-)
-_LANDED = {1: True, 2: False, 3: False, 4: False}  # LandedState; 0 (unknown) → None
-
-
-def mode_name(flight_mode: int) -> str:
-    """MAVSDK ``FlightMode`` → "guided" / "hold" / "land" / "rtl" / "takeoff" / "manual" /
-    "other"."""
-    return _MODES.get(int(flight_mode), "other")
 
 
 async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
@@ -105,8 +79,9 @@ async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
 _ZERO = (0.0, 0.0, 0.0)
 
 
-class MavsdkAutopilot:
-    """Async context manager; ``run()`` must be running for anything to happen."""
+class MavsdkAutopilot(MavsdkFeed, AsyncResource):
+    """Async context manager; ``run()`` must be running for anything to happen. What it
+    does with the telemetry MAVSDK hands it: :class:`~companion.mavsdk_feed.MavsdkFeed`."""
 
     def __init__(
         self,
@@ -139,9 +114,8 @@ class MavsdkAutopilot:
         self._setpoint_set = False  # Offboard holds a setpoint (and repeats it)
         self._raw = False  # setpoints go out raw through MavlinkDirect (see the module doc)
         self._offboard = False  # we started offboard and have not left it
-        self._params: dict[str, asyncio.Future[float]] = {}
-        self._param_types: dict[str, int] = {}
-        self._sync_sent: dict[int, float] = {}  # TIMESYNC ts1 [ns] → local UTC sent [s]
+        self._params = ParamClient(self._request_param, self._send_param)
+        self._syncs = TimesyncRequests()
         # MAVSDK calls that block a worker thread until the autopilot answers: the plugins
         # must outlive them (destroyed under a thread still inside one, teardown hung).
         self._blocking: set[asyncio.Future[Any]] = set()
@@ -149,7 +123,12 @@ class MavsdkAutopilot:
 
     # ---- lifecycle ---------------------------------------------------------------------
 
-    async def __aenter__(self) -> MavsdkAutopilot:
+    @property
+    def profile(self) -> AutopilotFlavour:
+        """What this link's flavour does differently (:mod:`companion.autopilot_flavours`)."""
+        return flavour_of(self.flavour)
+
+    async def aopen(self) -> None:
         from mavsdk.asyncio import Configuration, Mavsdk
 
         if self.url.scheme == "tcp":
@@ -162,14 +141,8 @@ class MavsdkAutopilot:
             self._sdk.destroy()
             self._sdk = None
             raise ConnectionError(f"{self.url}: MAVSDK could not open the link ({exc})") from exc
-        return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def aclose(self) -> None:
         if self._blocking:
             # bounded: MAVSDK gives up on an unanswered command after its own retries
             await asyncio.wait(self._blocking, timeout=BLOCKING_CALL_S)
@@ -199,7 +172,7 @@ class MavsdkAutopilot:
             system = await self._sdk.first_autopilot(timeout_s=1.0)
         self._system = system
         kind = int(await system.autopilot_type())
-        self.flavour = {1: Flavour.PX4, 2: Flavour.ARDUPILOT}.get(kind, self.expect)
+        self.flavour = flavour_from_mavsdk(kind) or self.expect
         self._tel = TelemetryAsync(system)
         self._act = ActionAsync(system)
         self._off = OffboardAsync(system)
@@ -275,12 +248,12 @@ class MavsdkAutopilot:
             except Exception as exc:  # a refused rate is not fatal: defaults still stream
                 log.info("MAVSDK stream rate refused: %s", exc)
                 refused = True
-        extra = FLAVOUR_STREAMS_HZ.get(self.flavour, {}) if self.flavour is not None else {}
+        extra = self.profile.estimator_streams
         for msg_id, hz in (DIRECT_STREAMS_HZ | extra).items():
             res = await self._command(MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
             refused |= msg_id not in extra and res != 0
-        if refused and self.flavour is Flavour.ARDUPILOT:
-            for stream, hz in ((6, 50), (0, 4)):  # MAV_DATA_STREAM_POSITION, _ALL
+        if refused:
+            for stream, hz in self.profile.fallback_streams:
                 self._direct(
                     "REQUEST_DATA_STREAM",
                     {"target_system": self.sysid, "target_component": 1, "req_stream_id": stream,
@@ -293,11 +266,7 @@ class MavsdkAutopilot:
         timesync answers carry its ts1, not ours, and are not taken."""
         while True:
             if self.heartbeat_ok() and self._md is not None:
-                now = self._wall()
-                ts1 = int(now * 1e9)
-                self._sync_sent[ts1] = now
-                while len(self._sync_sent) > 8:
-                    del self._sync_sent[next(iter(self._sync_sent))]
+                ts1 = self._syncs.request(self._wall())
                 self._direct(
                     "TIMESYNC",
                     {"tc1": 0, "ts1": ts1, "target_system": self.sysid, "target_component": 1},
@@ -349,87 +318,6 @@ class MavsdkAutopilot:
         """Heartbeat and position both fresh: what flying on this link needs."""
         return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
-    # ---- telemetry callbacks -----------------------------------------------------------
-
-    def _on_pv(self, pv: Any) -> None:
-        t = self.telemetry
-        p, v = pv.position, pv.velocity
-        now = self._mono()
-        # The position stream is life too (with the heartbeat): after a silence of both
-        # the old reports are forgotten.
-        t.heard(now, LINK_TIMEOUT_S)
-        # MAVSDK gives no sample time: the arrival time stands in (stamp None).
-        t.record_position(
-            (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), now
-        )
-
-    def _on_armed(self, armed: bool) -> None:
-        self.telemetry.armed = bool(armed)
-
-    def _on_mode(self, mode: Any) -> None:
-        self.telemetry.mode = mode_name(mode)
-        if self.telemetry.mode != "guided":
-            self._offboard = False
-
-    def _on_landed(self, state: Any) -> None:
-        self.telemetry.landed = _LANDED.get(int(state))
-
-    def _on_battery(self, b: Any) -> None:
-        r = b.remaining_percent
-        if math.isfinite(r) and r >= 0:
-            self.telemetry.battery = r / 100.0
-
-    def _on_health(self, h: Any) -> None:
-        self.telemetry.gps_ok = bool(h.is_global_position_ok and h.is_local_position_ok)
-
-    def _on_direct(self, m: Any) -> None:
-        """A message from MavlinkDirect (fields as JSON): the autopilot's own (its system
-        id, component 1) HEARTBEAT, SYSTEM_TIME, TIMESYNC, EKF_STATUS_REPORT,
-        ESTIMATOR_STATUS, GPS_RAW_INT, PARAM_VALUE."""
-        if m.system_id != self.sysid or m.component_id != 1:
-            return
-        try:
-            f = json.loads(m.fields_json)
-        except ValueError:
-            return
-        t = self.telemetry
-        name = m.message_name
-        if name == "HEARTBEAT":
-            if f.get("type") in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
-                return
-            t.heard(self._mono(), LINK_TIMEOUT_S)  # after a silence: old reports forgotten
-        elif name == "SYSTEM_TIME":
-            usec = int(f.get("time_unix_usec", 0))
-            if usec > 0:
-                t.record_fc_time(usec * 1e-6, self._wall(), int(f["time_boot_ms"]) * 1e-3)
-        elif name == "TIMESYNC":
-            tc1, ts1 = int(f.get("tc1", 0)), int(f.get("ts1", 0))
-            sent = self._sync_sent.pop(ts1, None) if tc1 else None
-            if sent is not None:
-                t.record_timesync(sent, tc1 * 1e-9, self._wall())
-        elif name == "EKF_STATUS_REPORT":
-            t.ekf_flags = int(f["flags"])
-        elif name == "ESTIMATOR_STATUS":
-            t.estimator_flags = int(f["flags"])
-        elif name == "GPS_RAW_INT":
-            t.gps_fix = int(f["fix_type"])
-        elif name == "PARAM_VALUE":
-            pid = str(f.get("param_id", "")).rstrip("\x00")
-            self._param_types[pid] = int(f.get("param_type", 9))
-            fut = self._params.get(pid)
-            if fut is not None and not fut.done():
-                fut.set_result(float(f["param_value"]))
-
-    def _on_home(self, home: Any) -> None:
-        if math.isfinite(home.absolute_altitude_m):
-            self.telemetry.home_amsl = float(home.absolute_altitude_m)
-            self.telemetry.record_geo(
-                float(home.latitude_deg),
-                float(home.longitude_deg),
-                float(home.absolute_altitude_m),
-                home=True,
-            )
-
     # ---- commands ----------------------------------------------------------------------
 
     async def _try(self, call: Callable[[], Any], what: str) -> bool:
@@ -452,14 +340,22 @@ class MavsdkAutopilot:
             return False
         return await self._try(lambda: self._act.takeoff(), "takeoff")
 
+    @property
+    def _raw_profile(self) -> AutopilotFlavour:
+        """The flavour raw mode changes are asked in (PX4's numbers when none is known)."""
+        return flavour_of(self.flavour or Flavour.PX4)
+
+    async def _set_mode(self, mode: Mode) -> bool:
+        """A raw DO_SET_MODE for ``mode`` (see the module docstring); True when accepted."""
+        return await self._command(MAV_CMD_DO_SET_MODE, *self._raw_profile.mode_request(mode)) == 0
+
     async def start_offboard(self) -> bool:
         """PX4 OFFBOARD / ArduPilot GUIDED; a setpoint is always set first (raw
         setpoints: a raw DO_SET_MODE, see the module docstring)."""
         if self._off is None:
             return False
         if self._raw:
-            mode = _OFFBOARD_MODE.get(self.flavour or Flavour.PX4, _OFFBOARD_MODE[Flavour.PX4])
-            ok = await self._command(MAV_CMD_DO_SET_MODE, *mode) == 0
+            ok = await self._set_mode(self._raw_profile.guided_mode)
             self._offboard = ok
             return ok
         if not self._setpoint_set:
@@ -542,62 +438,36 @@ class MavsdkAutopilot:
 
     # ---- parameters --------------------------------------------------------------------
 
+    def _request_param(self, name: str) -> None:
+        self._direct(
+            "PARAM_REQUEST_READ",
+            {"target_system": self.sysid, "target_component": 1, "param_id": name,
+             "param_index": -1},
+        )  # fmt: skip
+
+    def _send_param(self, name: str, value: float, param_type: int) -> None:
+        self._direct(
+            "PARAM_SET",
+            {"target_system": self.sysid, "target_component": 1, "param_id": name,
+             "param_value": value, "param_type": param_type},
+        )  # fmt: skip
+
     async def read_params(self, names: list[str]) -> dict[str, float]:
-        """PARAM_REQUEST_READ for each name through MavlinkDirect, asked together and
-        again for the missing ones (2 rounds of PARAM_TIMEOUT_S): the values [the
-        parameter's own units] of those the autopilot answered."""
-        loop = asyncio.get_running_loop()
-        got: dict[str, float] = {}
-        for _ in range(2):
-            missing = [n for n in names if n not in got]
-            if not missing or self._md is None:
-                break
-            futs = {n: loop.create_future() for n in missing}
-            self._params.update(futs)
-            try:
-                for n in missing:
-                    self._direct(
-                        "PARAM_REQUEST_READ",
-                        {"target_system": self.sysid, "target_component": 1, "param_id": n,
-                         "param_index": -1},
-                    )  # fmt: skip
-                await asyncio.wait(futs.values(), timeout=PARAM_TIMEOUT_S)
-            finally:
-                for n, f in futs.items():
-                    if self._params.get(n) is f:
-                        del self._params[n]
-            got |= {n: f.result() for n, f in futs.items() if f.done()}
-        return got
+        """The values [the parameter's own units] of those of ``names`` the autopilot
+        answered, through MavlinkDirect (:meth:`~companion.fc_requests.ParamClient.read`)."""
+        if self._md is None:
+            return {}
+        return await self._params.read(names)
 
     async def set_param(self, name: str, value: float) -> bool:
-        """PARAM_SET, resent until the autopilot's PARAM_VALUE echoes ``value`` (3 tries);
-        True when it did."""
-        loop = asyncio.get_running_loop()
-        for _ in range(3):
-            fut: asyncio.Future[float] = loop.create_future()
-            self._params[name] = fut
-            try:
-                self._direct(
-                    "PARAM_SET",
-                    {"target_system": self.sysid, "target_component": 1, "param_id": name,
-                     "param_value": value, "param_type": self._param_types.get(name, 9)},
-                )  # fmt: skip
-                try:
-                    async with asyncio.timeout(PARAM_TIMEOUT_S):
-                        echoed = await fut
-                except TimeoutError:
-                    continue
-            finally:
-                if self._params.get(name) is fut:
-                    del self._params[name]
-            return math.isclose(echoed, value, rel_tol=1e-5, abs_tol=1e-6)
-        return False
+        """True when the autopilot echoed ``value``
+        (:meth:`~companion.fc_requests.ParamClient.set`)."""
+        return await self._params.set(name, value)
 
     async def hold(self) -> bool:
         if self._raw:
             self._offboard = False
-            mode = _HOLD_MODE.get(self.flavour or Flavour.PX4, _HOLD_MODE[Flavour.PX4])
-            return await self._command(MAV_CMD_DO_SET_MODE, *mode) == 0
+            return await self._set_mode(self._raw_profile.hold_mode)
         if self._offboard:
             self._offboard = False
             if await self._try(lambda: self._off.stop(), "offboard stop"):

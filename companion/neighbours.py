@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.udp import UdpSocket, resolve_ipv4
 from shared.control.types import NeighbourInputs, Reference
 from shared.errors import ConfigError
 from shared.frames import F64
@@ -30,6 +29,7 @@ from shared.neighbour_packet import (
     decode,
     encode_state,
 )
+from shared.net.udp import UdpSocket, resolve_ipv4
 
 __all__ = ["AUTO_BASE_PORT", "NeighbourLink", "NeighbourTable", "Peer", "auto_peers", "load_peers"]
 

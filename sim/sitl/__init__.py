@@ -1,7 +1,7 @@
 """The built-in SITL: simulated vehicles that speak real MAVLink 2 (``skyform sim``)."""
 
+from shared.autopilot_modes import Flavour, Mode
 from sim.sitl.fleet import FleetConfig, SimFleet, grid_homes
-from sim.sitl.modes import Flavour, Mode
 from sim.sitl.vehicle import Kinematics, Vehicle, VehicleConfig
 
 __all__ = [

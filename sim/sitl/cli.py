@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from companion.udp import resolve_ipv4
+from shared.autopilot_modes import Flavour
 from shared.errors import ConfigError
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
+from shared.net.udp import resolve_ipv4
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_sensor, grid_homes
 from sim.sitl.link import Addr
-from sim.sitl.modes import Flavour
 from sim.sitl.params import default_params, param_ranges
 from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S
 from sim.wind import check_seed

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from shared.autopilot_modes import Flavour
 from shared.control.types import Command, FleetState
 from shared.errors import ConfigError
 from shared.frames import F64, polar_from_velocity
@@ -35,7 +36,6 @@ from sim.plant import MultirotorPlant, SeedPlant
 from sim.sensors import SensorModel
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
-from sim.sitl.modes import Flavour
 from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S, realistic
 from sim.sitl.telemetry import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig

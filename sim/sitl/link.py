@@ -18,9 +18,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from companion.udp import Addr, UdpSocket
 from shared.mavlink_dialect import mav
 from shared.mavlink_frame import frames_fit, parse_datagram
+from shared.net.udp import Addr, UdpSocket
 from shared.rate_limit import TokenBucket
 from sim.sitl.inbound import decode_setpoint_frame
 from sim.sitl.telemetry import WireMessage

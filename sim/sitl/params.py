@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.sitl.modes import Flavour
+from shared.autopilot_modes import Flavour
 
 __all__ = ["ParamRange", "ParamStore", "Tuning", "default_params", "param_ranges"]
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING
 
-from sim.sitl.modes import Flavour, Mode
+from shared.autopilot_modes import Flavour, Mode
 
 if TYPE_CHECKING:
     from sim.sitl.vehicle import VehicleConfig

@@ -35,9 +35,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared.autopilot_modes import Flavour
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl.inbound import SetpointIn
-from sim.sitl.modes import Flavour
 
 __all__ = ["Setpoint", "Vec3", "alt_to_amsl", "interpret"]
 

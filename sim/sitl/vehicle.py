@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from shared.autopilot_modes import CUSTOM_MODE_ENABLED, Flavour, Mode, ModeCodec
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl import guidance as gd
 from sim.sitl import params as pm
@@ -34,7 +35,6 @@ from sim.sitl.inbound import (
     SetpointIn,
     TimesyncIn,
 )
-from sim.sitl.modes import CUSTOM_MODE_ENABLED, Flavour, Mode, ModeCodec
 from sim.sitl.params import (
     MAV_PARAM_TYPE_REAL32,
     ParamStore,

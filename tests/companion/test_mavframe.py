@@ -7,8 +7,7 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.mavframe import decode_local_position, pack_setpoint
-from companion.pymavlink_fc import VELOCITY_TYPE_MASK
+from companion.mavframe import VELOCITY_TYPE_MASK, decode_local_position, pack_setpoint
 from shared.mavlink_dialect import mav
 
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)

@@ -14,9 +14,9 @@ from collections.abc import Callable
 import pytest
 
 from companion.lifecycle import Phase
+from shared.autopilot_modes import Mode
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, SimFleet
-from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, make_agent, short_show
 from tests.timing import slow
 

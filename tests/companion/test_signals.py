@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
+from shared.autopilot_modes import Mode
 from shared.mavlink_dialect import mavutil
 from sim.sitl import SimFleet
-from sim.sitl.modes import Mode
 from tests.companion.helpers import fleet_config, short_show
 from tests.timing import slow
 

@@ -1,5 +1,10 @@
 """Flight modes: one flavour-neutral set, encoded as ArduCopter or PX4 encode them.
 
+The one table of autopilot modes: the SITL encodes its vehicle's mode with it and
+decodes mode requests; the agent's back ends decode HEARTBEAT.custom_mode into the
+role the agent reads (:meth:`ModeCodec.role`) and build their DO_SET_MODE requests
+(:meth:`ModeCodec.set_mode_params`). Pure: no I/O.
+
 ArduCopter puts its mode number in ``custom_mode`` (STABILIZE 0, ALT_HOLD 2, AUTO 3,
 GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17). PX4 packs
 ``custom_mode = main << 16 | sub << 24`` (main MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4,
@@ -12,7 +17,14 @@ import enum
 import math
 from dataclasses import dataclass
 
-__all__ = ["Flavour", "Mode", "ModeCodec", "codec_for"]
+__all__ = [
+    "CUSTOM_MODE_ENABLED",
+    "Flavour",
+    "Mode",
+    "ModeCodec",
+    "codec_for",
+    "flavour_from_heartbeat",
+]
 
 # MAV_MODE_FLAG bits.
 CUSTOM_MODE_ENABLED = 1
@@ -27,7 +39,7 @@ MAV_AUTOPILOT_PX4 = 12
 
 
 class Flavour(enum.StrEnum):
-    """Which autopilot the simulated vehicle pretends to be."""
+    """Which autopilot: the one the agent talks to, or the one the SITL pretends to be."""
 
     ARDUPILOT = "ardupilot"
     PX4 = "px4"
@@ -76,6 +88,28 @@ _PX4: dict[Mode, tuple[int, int]] = {
 _PX4_NAMES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 2): "AUTO.TAKEOFF"}
 _PX4_NAMES |= {(4, 3): "AUTO.LOITER", (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL"}
 _PX4_NAMES |= {(4, 6): "AUTO.LAND", (6, 0): "OFFBOARD"}
+
+# The modes a pilot flies on the sticks, which neither the agent nor an autopilot
+# failsafe ever selects: found in one, the autopilot was taken over by a pilot.
+# ArduCopter STABILIZE, ACRO, ALT_HOLD, LOITER, DRIFT, SPORT, FLIP, AUTOTUNE, POSHOLD,
+# FLOWHOLD, ZIGZAG, TURTLE (the agent's hold is BRAKE); PX4 main modes MANUAL, ALTCTL,
+# POSCTL (and its ORBIT), ACRO, STABILIZED, RATTITUDE.
+_APM_PILOT = frozenset((0, 1, 2, 5, 11, 13, 14, 15, 16, 22, 24, 28))
+_PX4_PILOT_MAIN = frozenset((1, 2, 3, 5, 7, 8))
+# Mode → the role the agent reads in Telemetry.mode, per flavour (the others: "other").
+# ArduCopter's LOITER (Mode.HOLD) is a pilot's mode; its BRAKE is the agent's hold.
+_APM_ROLES = {Mode.GUIDED: "guided", Mode.BRAKE: "hold", Mode.RTL: "rtl", Mode.LAND: "land"}
+_PX4_ROLES = {Mode.GUIDED: "guided", Mode.HOLD: "hold", Mode.RTL: "rtl", Mode.LAND: "land"}
+_PX4_ROLES[Mode.TAKEOFF] = "takeoff"
+
+
+def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
+    """HEARTBEAT.autopilot (MAV_AUTOPILOT) → flavour; None for anything else."""
+    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return Flavour.ARDUPILOT
+    if autopilot == MAV_AUTOPILOT_PX4:
+        return Flavour.PX4
+    return None
 
 
 @dataclass(frozen=True)
@@ -127,6 +161,28 @@ class ModeCodec:
             sub = 0
         return next((m for m, ms in _PX4.items() if ms == (main, sub)), None)
 
+    def role(self, custom_mode: int) -> str:
+        """HEARTBEAT.custom_mode → what the agent reads: "guided" / "hold" / "land" /
+        "rtl" / "takeoff" / "manual" (a pilot's stick mode) / "other"."""
+        if self.flavour is Flavour.ARDUPILOT:
+            if custom_mode in _APM_PILOT:
+                return "manual"
+            mode = self.decode_custom(custom_mode)
+            return _APM_ROLES.get(mode, "other") if mode is not None else "other"
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        if main in _PX4_PILOT_MAIN:
+            return "manual"
+        mode = self.decode_px4(main, sub)
+        return _PX4_ROLES.get(mode, "other") if mode is not None else "other"
+
+    def set_mode_params(self, mode: Mode) -> tuple[float, float, float]:
+        """MAV_CMD_DO_SET_MODE param1..3 that request ``mode``: CUSTOM_MODE_ENABLED and
+        the custom mode (ArduPilot: its number, 0), (PX4: main and sub mode)."""
+        c = self.custom_mode(mode)
+        if self.flavour is Flavour.ARDUPILOT:
+            return (float(CUSTOM_MODE_ENABLED), float(c), 0.0)
+        return (float(CUSTOM_MODE_ENABLED), float((c >> 16) & 0xFF), float((c >> 24) & 0xFF))
+
     def decode_do_set_mode(self, p1: float, p2: float, p3: float) -> Mode | None:
         """MAV_CMD_DO_SET_MODE params → mode (None: unknown or no CUSTOM_MODE_ENABLED)."""
         if not all(math.isfinite(p) and 0 <= p < 2**32 for p in (p1, p2, p3)):
@@ -139,4 +195,5 @@ class ModeCodec:
 
 
 def codec_for(flavour: Flavour | str) -> ModeCodec:
+    """The codec of ``flavour`` (a :class:`Flavour` or its value)."""
     return ModeCodec(Flavour(flavour))

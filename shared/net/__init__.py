@@ -1,0 +1,1 @@
+"""Network edges shared by the agent, the SITL and the ground station."""

@@ -142,8 +142,8 @@ class Telemetry:
     def heard(self, now: float, silence_s: float) -> bool:
         """The autopilot heard at monotonic ``now`` [s] (a HEARTBEAT, or the position
         stream where that stands in for it). After a silence of ``silence_s`` or more (the
-        link was lost: cut, or the autopilot restarted) what it said before is no longer
-        taken as its state: :meth:`new_session`. True when that happened."""
+        link was lost: cut, or the autopilot restarted) what it said before is not taken
+        as its state: :meth:`new_session`. True when that happened."""
         gap = self.heartbeat_time > -1e17 and now - self.heartbeat_time >= silence_s
         self.heartbeat_time = now
         if gap:

@@ -10,8 +10,9 @@ time and TIMESYNC for the clock, PARAM_VALUE) from the MavlinkDirect plugin. The
 streams are asked for (SET_MESSAGE_INTERVAL through the Telemetry plugin's set_rate_*
 and MavlinkDirect; REQUEST_DATA_STREAM on an ArduPilot that refuses) as soon as the
 autopilot's heartbeat is heard, before anything is waited on: ArduPilot streams
-nothing on a port until asked, and a link counted as up only once a position came
-never came up. Commands from the Action and Offboard plugins.
+nothing on a port until asked, so a link that waited for a position first would never
+come up. Commands from the Action and Offboard plugins; what differs between ArduPilot
+and PX4 from ``companion.autopilot_flavours``.
 
 Setpoints: velocity through Offboard's set_velocity_ned, position + velocity +
 acceleration through set_position_velocity_acceleration_ned. Offboard has no velocity
@@ -65,10 +66,10 @@ DIRECT_STREAMS_HZ = {0: 2.0, 1: 2.0}  # HEARTBEAT (link watch), SYS_STATUS (heal
 
 async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
     """Dial the autopilot's TCP port once and hang up: MAVSDK's ``tcpout://`` takes a
-    refused or unreachable port without an error and dials it in the background, so the
-    agent waited out its 15 s connect timeout and reported "no flight-controller link"
-    where pymavlink says at once that the link cannot be opened. OSError (refused,
-    unreachable, TimeoutError) when it cannot connect."""
+    refused or unreachable port without an error and dials it in the background, so
+    without this the agent would wait out its 15 s connect timeout to report "no
+    flight-controller link", where pymavlink says at once that the link cannot be
+    opened. OSError (refused, unreachable, TimeoutError) when it cannot connect."""
     async with asyncio.timeout(timeout_s):
         _, writer = await asyncio.open_connection(host, port)
     writer.close()
@@ -117,7 +118,7 @@ class MavsdkAutopilot(MavsdkFeed, AsyncResource):
         self._params = ParamClient(self._request_param, self._send_param)
         self._syncs = TimesyncRequests()
         # MAVSDK calls that block a worker thread until the autopilot answers: the plugins
-        # must outlive them (destroyed under a thread still inside one, teardown hung).
+        # must outlive them (destroyed under a thread still inside one, teardown hangs).
         self._blocking: set[asyncio.Future[Any]] = set()
         self.sent = 0
 

@@ -9,7 +9,9 @@ that handshake whenever the heartbeat returns after a silence. It measures the
 autopilot's clock through TIMESYNC (sent every second, answered by ArduPilot and
 PX4), reads and writes parameters, and sends setpoints with velocity, velocity +
 acceleration, or position + velocity + acceleration. Every received and sent packet
-can be written to a ``.tlog``.
+can be written to a ``.tlog``. What differs between ArduPilot and PX4 comes from
+``companion.autopilot_flavours``; what it does with what it receives is
+``companion.pymavlink_rx``.
 """
 
 from __future__ import annotations
@@ -81,8 +83,9 @@ STRANGER_RATE_HZ = 50.0
 
 
 async def resolve_udp(host: str, port: int, timeout_s: float = 5.0) -> tuple[str, int]:
-    """:func:`~shared.net.udp.resolve_ipv4` off the event loop, within ``timeout_s``: a
-    flight controller's name that did not resolve read as one that never answered.
+    """:func:`~shared.net.udp.resolve_ipv4` off the event loop, within ``timeout_s``, so
+    that a flight controller's name that does not resolve is not read as one that never
+    answers.
     OSError (gaierror, TimeoutError) when it does not resolve."""
     async with asyncio.timeout(timeout_s):
         return await asyncio.to_thread(resolve_ipv4, host, port)

@@ -22,7 +22,6 @@ from shared.control.autopilot import (
     LIMIT_PARAMS,
     PX4_PARAM_NAMES,
 )
-from shared.mavlink_dialect import mav
 
 __all__ = [
     "ARDUPILOT",
@@ -37,6 +36,12 @@ __all__ = [
 ]
 
 Params7 = tuple[float, float, float, float, float, float, float]
+
+# MAVLink ids (common.xml), as numbers: this module loads no MAVLink codec.
+MSG_EKF_STATUS_REPORT = 193
+MSG_ESTIMATOR_STATUS = 230
+MAV_DATA_STREAM_ALL = 0
+MAV_DATA_STREAM_POSITION = 6
 
 
 class AutopilotFlavour:
@@ -99,9 +104,9 @@ class ArduPilot(AutopilotFlavour):
     flavour = Flavour.ARDUPILOT
     codec = ModeCodec(Flavour.ARDUPILOT)
     arm_mode = Mode.GUIDED
-    estimator_streams: ClassVar[dict[int, float]] = {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0}
+    estimator_streams: ClassVar[dict[int, float]] = {MSG_EKF_STATUS_REPORT: 2.0}
     estimator_message = "EKF_STATUS_REPORT"
-    fallback_streams = ((mav.MAV_DATA_STREAM_POSITION, 50), (mav.MAV_DATA_STREAM_ALL, 4))
+    fallback_streams = ((MAV_DATA_STREAM_POSITION, 50), (MAV_DATA_STREAM_ALL, 4))
     # ArduPilot copies the GNSS time into its clock when a fix is processed: 181-214 ms
     # behind on ArduCopter's own SITL (its simulated receiver alone lags 100 ms), and a
     # u-blox at 5-10 Hz is in the same range.
@@ -119,7 +124,7 @@ class Px4(AutopilotFlavour):
     flavour = Flavour.PX4
     codec = ModeCodec(Flavour.PX4)
     hold_mode = Mode.HOLD
-    estimator_streams: ClassVar[dict[int, float]] = {mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0}
+    estimator_streams: ClassVar[dict[int, float]] = {MSG_ESTIMATOR_STATUS: 1.0}
     estimator_message = "ESTIMATOR_STATUS"
     params_kind = "px4"
     design_params = PX4_PARAM_NAMES

@@ -79,6 +79,8 @@ def test_streams_readiness_clock_and_limits_per_flavour() -> None:
     assert ARDUPILOT.estimator_streams == {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0}
     assert PX4.estimator_streams == {mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0}
     assert UNKNOWN.estimator_streams == {}
+    assert ARDUPILOT.estimator_message == "EKF_STATUS_REPORT"
+    assert PX4.estimator_message == "ESTIMATOR_STATUS"
     assert ARDUPILOT.fallback_streams
     assert not PX4.fallback_streams
     assert GNSS_CLOCK_LAG_S == {Flavour.ARDUPILOT: 0.25, Flavour.PX4: 0.0}

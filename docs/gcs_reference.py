@@ -20,6 +20,8 @@ def _ref(schema: dict[str, Any]) -> str:
     """The model a schema names (``list[Model]`` for an array of one), else ''."""
     if "$ref" in schema:
         return str(schema["$ref"]).rsplit("/", 1)[-1]
+    if "anyOf" in schema:
+        return " | ".join(_ref(s) or str(s.get("type", "")) for s in schema["anyOf"])
     if schema.get("type") == "array" and "$ref" in schema.get("items", {}):
         return f"list[{_ref(schema['items'])}]"
     return ""
@@ -50,7 +52,8 @@ def rest_table() -> list[str]:
             reply = op["responses"][ok].get("content", {}).get("application/json", {})
             codes = ", ".join(sorted(op["responses"]))
             reply_s = _ref(reply.get("schema", {}))
-            rows.append(f"| `{method.upper()} {path}` | {body} | {reply_s} | {codes} |")
+            cells = [f"`{method.upper()} {path}`", body, reply_s, codes]
+            rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return rows
 
 

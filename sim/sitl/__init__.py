@@ -16,8 +16,8 @@ A map, from the outside in:
   ``codes``: the pack model, the parameters, the real autopilots' quirks, MAVLink values.
 """
 
+from shared.autopilot_modes import Flavour, Mode
 from sim.sitl.fleet import FleetConfig, SimFleet, grid_homes
-from sim.sitl.modes import Flavour, Mode
 from sim.sitl.vehicle import Kinematics, Vehicle, VehicleConfig
 
 __all__ = [

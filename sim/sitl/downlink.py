@@ -8,11 +8,11 @@ times as ms since boot and UTC µs.
 
 from __future__ import annotations
 
+from shared.autopilot_modes import Flavour
 from shared.frames import Vec3
 from sim.sitl import guidance as gd
 from sim.sitl import telemetry as tm
 from sim.sitl.codes import ACTIVE, CRITICAL, STANDBY
-from sim.sitl.modes import Flavour
 from sim.sitl.state import VehicleState
 
 __all__ = ["Downlink"]

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 
+from shared.autopilot_modes import Flavour, Mode
 from shared.frames import Vec3
 from shared.geodesy import geodetic_to_local
 from sim.sitl import guidance as gd
 from sim.sitl import params as pm
 from sim.sitl.codes import ACCEPTED, DENIED, FAILED, INT32_MAX, UNSUPPORTED, param_int
 from sim.sitl.inbound import CommandIn, SetpointIn
-from sim.sitl.modes import Flavour, Mode
 from sim.sitl.setpoints import Setpoint, alt_to_amsl, interpret
 from sim.sitl.state import ZERO, Kinematics, VehicleState
 

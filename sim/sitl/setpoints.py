@@ -35,10 +35,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared.autopilot_modes import Flavour
 from shared.frames import Vec3
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from sim.sitl.inbound import SetpointIn
-from sim.sitl.modes import Flavour
 
 __all__ = ["Setpoint", "alt_to_amsl", "interpret"]
 

@@ -15,12 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from shared.autopilot_modes import Flavour, Mode, ModeCodec
 from shared.frames import Vec3
 from shared.geodesy import GeoOrigin
 from sim.sitl import telemetry as tm
 from sim.sitl.battery import Battery, pack_capacity
 from sim.sitl.codes import IN_AIR, LANDING, ON_GROUND, TAKING_OFF
-from sim.sitl.modes import Flavour, Mode, ModeCodec
 from sim.sitl.params import ParamStore, Tuning, default_params, param_ranges
 from sim.sitl.setpoints import Setpoint
 from sim.sitl.streams import MAX_STREAM_HZ, StreamSchedule

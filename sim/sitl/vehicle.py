@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+from shared.autopilot_modes import CUSTOM_MODE_ENABLED, Flavour, Mode
 from sim.sitl import telemetry as tm
 from sim.sitl.codes import (
     ACCEPTED,
@@ -68,7 +69,6 @@ from sim.sitl.inbound import (
     SetpointIn,
     TimesyncIn,
 )
-from sim.sitl.modes import CUSTOM_MODE_ENABLED, Flavour, Mode
 from sim.sitl.params import MAV_PARAM_TYPE_REAL32
 from sim.sitl.state import Kinematics, Reply, VehicleConfig
 from sim.sitl.streams import STREAMABLE

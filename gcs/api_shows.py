@@ -26,7 +26,6 @@ from gcs.schemas import (
     error_responses,
 )
 from gcs.service import GcsService, NotFound, Rejected
-from gcs.store import ShowRecord
 
 router = APIRouter(prefix="/shows", tags=["shows"], responses=error_responses(401))
 
@@ -55,22 +54,6 @@ async def service(request: Request) -> GcsService:
 
 
 Svc = Annotated[GcsService, Depends(service)]
-
-
-def _out(rec: ShowRecord, loaded: str | None) -> ShowOut:
-    return ShowOut(
-        id=rec.id,
-        name=rec.name,
-        drones=rec.drones,
-        duration=rec.duration,
-        created=rec.created,
-        filename=rec.filename,
-        sha256=rec.sha256,
-        format=rec.report.get("format", ""),
-        warnings=rec.report.get("warnings", []),
-        notes=rec.report.get("notes", []),
-        loaded=rec.id == loaded,
-    )
 
 
 async def read_capped(request: Request, cap: int, idle_s: float) -> bytes:
@@ -146,14 +129,14 @@ async def upload_show(request: Request, svc: Svc, filename: str = "upload.json")
     if ctype.startswith("multipart/form-data"):
         body, filename = await _multipart_file(request, body, cap)
     up = await svc.upload(body, filename)
-    return _out(up.record, None)
+    return ShowOut.of(up.record, None)
 
 
 @router.get("", response_model=list[ShowOut], dependencies=[Depends(require_read)])
 async def list_shows(svc: Svc) -> list[ShowOut]:
     plan = await svc.plan()
     recs = await asyncio.to_thread(svc.store.list_shows)
-    return [_out(r, plan.show_id) for r in recs]
+    return [ShowOut.of(r, plan.show_id) for r in recs]
 
 
 @router.get(
@@ -164,7 +147,7 @@ async def list_shows(svc: Svc) -> list[ShowOut]:
 )
 async def get_show(show_id: str, svc: Svc) -> ShowOut:
     plan = await svc.plan()
-    return _out(await svc.get(show_id), plan.show_id)
+    return ShowOut.of(await svc.get(show_id), plan.show_id)
 
 
 @router.get("/{show_id}/file", dependencies=[Depends(require_read)], responses=error_responses(404))

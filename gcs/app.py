@@ -146,7 +146,8 @@ def create_app(settings: Settings) -> FastAPI:
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:
         # findings are finite (shared.admission.findings), but a number this reply cannot
         # encode must give its 422, never a 500
-        body = {"message": exc.message, "findings": _finite(exc.findings)}
+        findings = [f.model_dump(mode="json") for f in exc.findings]
+        body = {"message": exc.message, "findings": _finite(findings)}
         return JSONResponse({"detail": body}, 422)
 
     @app.exception_handler(Conflict)

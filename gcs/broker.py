@@ -11,7 +11,7 @@ from typing import Any
 
 from amqtt.broker import Broker
 
-from shared.errors import ConfigError
+from shared.errors import Refusal
 
 __all__ = ["EmbeddedBroker", "free_port"]
 
@@ -102,13 +102,13 @@ class EmbeddedBroker:
 
     async def start(self) -> None:
         if self.listen is not None and _port_taken(self.listen[0], self.listen[1]):
-            raise ConfigError(
+            raise Refusal(
                 f"port {self.listen[1]} is taken",
                 where="--mqtt-port",
                 why="another broker or program uses it on that interface; pick another",
             )
         if _port_taken(self.host, self.port):
-            raise ConfigError(
+            raise Refusal(
                 f"port {self.port} is taken",
                 where="--mqtt-port",
                 why="another broker (a system Mosquitto holds 1883) or program uses it; "

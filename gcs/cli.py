@@ -10,7 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from shared.errors import ConfigError
+from shared.errors import ConfigError, Refusal
 
 __all__ = ["register", "run", "settings_from_args"]
 
@@ -213,7 +213,7 @@ def _check_listen(host: str, port: int) -> None:
 
     exc = bind_error(host, port)
     if exc is not None:
-        raise ConfigError(
+        raise Refusal(
             "cannot listen", where=f"--host {host} --port {port}", why=exc.strerror or str(exc)
         )
 
@@ -229,13 +229,13 @@ def run(args: argparse.Namespace) -> int:
     _check_listen(args.host, args.port)
     listen = settings.broker_listen
     if listen is not None and _port_taken(listen[0], listen[1]):
-        raise ConfigError(
+        raise Refusal(
             f"port {listen[1]} is taken on {listen[0]}",
             where="--mqtt-port",
             why="pick another port for the embedded broker",
         )
     if settings.mqtt.embedded and _port_taken(settings.mqtt.host, settings.mqtt.port):
-        raise ConfigError(
+        raise Refusal(
             f"port {settings.mqtt.port} is taken",
             where="--mqtt-port",
             why="pick another port for the embedded broker",

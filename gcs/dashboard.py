@@ -15,6 +15,7 @@ import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, Query, Request
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
 
 from gcs.admission import admit, finding
 from gcs.api_shows import read_capped
@@ -23,24 +24,40 @@ from gcs.schemas import error_responses
 from gcs.service import GcsService, Rejected
 from shared.show import compile_show
 
-__all__ = ["STATIC_DIR", "mount_dashboard"]
+__all__ = ["STATIC_DIR", "AxesOut", "PlanOut", "mount_dashboard"]
 
 STATIC_DIR = Path(__file__).with_name("static")
 
 router = APIRouter(tags=["dashboard"], responses=error_responses(401))
 
 
+class PlanOut(BaseModel):
+    """What the fleet is set up to fly, with the GCS clock to align timelines."""
+
+    show_id: str | None
+    start_at: float | None = Field(description="UTC seconds since the epoch, once started")
+    assignment: dict[str, int] = Field(description="slot → sysid")
+    server_time: float = Field(description="the GCS clock, UTC seconds since the epoch")
+
+
+class AxesOut(BaseModel):
+    show_id: str
+    heading_deg: float = Field(
+        description="the show frame's x axis, degrees clockwise from true north"
+    )
+
+
 @router.get("/dashboard/plan", dependencies=[Depends(require_read)])
-async def dashboard_plan(request: Request) -> dict[str, Any]:
+async def dashboard_plan(request: Request) -> PlanOut:
     """What the fleet is set up to fly, with the GCS clock (UTC seconds) to align timelines."""
     svc: GcsService = request.app.state.gcs
     plan = await svc.plan()
-    return {
-        "show_id": plan.show_id,
-        "start_at": plan.start_at,
-        "assignment": {str(k): v for k, v in sorted(plan.assignment.items())},
-        "server_time": svc.now(),
-    }
+    return PlanOut(
+        show_id=plan.show_id,
+        start_at=plan.start_at,
+        assignment={str(k): v for k, v in sorted(plan.assignment.items())},
+        server_time=svc.now(),
+    )
 
 
 @router.get(
@@ -48,12 +65,12 @@ async def dashboard_plan(request: Request) -> dict[str, Any]:
     dependencies=[Depends(require_read)],
     responses=error_responses(404),
 )
-async def dashboard_axes(show_id: str, request: Request) -> dict[str, Any]:
+async def dashboard_axes(show_id: str, request: Request) -> AxesOut:
     """The show frame's heading (its x axis, degrees clockwise from true north; y is 90°
     clockwise from x), so the page can draw show-frame positions north-up, east-right."""
     svc: GcsService = request.app.state.gcs
     cs = await svc.compiled(show_id)
-    return {"show_id": show_id, "heading_deg": cs.axes.heading_deg}
+    return AxesOut(show_id=show_id, heading_deg=cs.axes.heading_deg)
 
 
 @router.post(
@@ -89,7 +106,7 @@ async def dashboard_preview(
             "pos": np.round(cs.sample(t).pos, 2).tolist(),
             "colors": cs.colors(t).tolist(),
             "heading_deg": cs.axes.heading_deg,
-            "findings": adm.findings,
+            "findings": [f.model_dump(mode="json") for f in adm.findings],
         }
 
     try:

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from shared.credentials import FleetSecrets, parse_fleet, provision
-from shared.errors import ConfigError
+from shared.errors import ConfigError, Refusal
 
 __all__ = ["load_fleet", "write_fleet"]
 
@@ -20,7 +20,7 @@ def write_fleet(n: int, out: Path) -> list[Path]:
     files = provision(n, secrets.token_bytes)
     taken = [p for p in files if (out / p).exists()]
     if taken:
-        raise ConfigError(
+        raise Refusal(
             "credentials already there",
             where=str(out / taken[0]),
             why="provision into a new folder",
@@ -35,7 +35,7 @@ def write_fleet(n: int, out: Path) -> list[Path]:
                 f.write(text)
             written.append(path)
     except OSError as exc:
-        raise ConfigError("cannot write credentials", where=str(out), why=str(exc)) from None
+        raise Refusal("cannot write credentials", where=str(out), why=str(exc)) from None
     return written
 
 

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
 from gcs.acks import Delivery
+from gcs.store import ShowRecord
 
 __all__ = [
     "MAX_START_LEAD_S",
@@ -22,18 +23,13 @@ __all__ = [
 ]
 
 
-class ShowOut(BaseModel):
-    id: str
-    name: str
-    drones: int
-    duration: float
-    created: float
-    filename: str
-    sha256: str
-    format: str = ""
-    warnings: list[dict[str, Any]] = []
-    notes: list[str] = []
+class ShowOut(ShowRecord):
     loaded: bool = False
+
+    @classmethod
+    def of(cls, rec: ShowRecord, loaded_id: str | None) -> ShowOut:
+        """``rec`` as the API lists it: ``loaded`` when it is the fleet's loaded show."""
+        return cls(**dict(rec), loaded=rec.id == loaded_id)
 
 
 class DeliveryOut(BaseModel):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gcs.acks import Delivery
-from gcs.admission import Admitted, admit, finding
+from gcs.admission import Admitted, Finding, admit, finding
 from gcs.assign import auto_assign, check_explicit
 from gcs.fleet import FleetRegistry, VehicleView
 from gcs.mqtt import FleetLink, Outgoing
@@ -29,10 +29,9 @@ from shared.fleet_protocol import (
     new_ack_id,
     show_digest,
 )
+from shared.frames import Vec3
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.show import CompiledShow, compile_show, parse_show
-
-Vec3 = tuple[float, float, float]
 
 RECENT_S = 60.0
 """A fleet-wide command goes to the assigned vehicles and to every other vehicle heard from
@@ -68,7 +67,7 @@ def _positions_in(cs: CompiledShow, views: Iterable[VehicleView]) -> dict[int, V
 class Rejected(Exception):
     """Bad input: carries every finding (HTTP 422)."""
 
-    def __init__(self, message: str, findings: list[dict[str, Any]]) -> None:
+    def __init__(self, message: str, findings: list[Finding]) -> None:
         super().__init__(message)
         self.message = message
         self.findings = findings
@@ -151,7 +150,9 @@ class GcsService:
             created=self.now(),
             filename=filename,
             sha256=sha,
-            report={"format": adm.format, "warnings": adm.warnings, "notes": adm.notes},
+            format=adm.format,
+            warnings=adm.warnings,
+            notes=adm.notes,
         )
         await asyncio.to_thread(self.store.add_show, rec, data, canonical)
         return Uploaded(rec, adm)
@@ -456,5 +457,5 @@ def _assign_ack_id(neighbour_key: str, slot: int, sysid: int) -> str:
     return new_ack_id("load", digest[:12])
 
 
-def _problem(text: str) -> dict[str, Any]:
+def _problem(text: str) -> Finding:
     return finding("request", text, text.partition(": ")[0])

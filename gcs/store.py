@@ -15,6 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from pydantic import BaseModel, ConfigDict, Field
+
+from shared.admission import Finding
+
 __all__ = ["FleetPlan", "ShowRecord", "Store"]
 
 _SCHEMA = """
@@ -41,16 +45,25 @@ CREATE TABLE IF NOT EXISTS state (
 """
 
 
-@dataclass(frozen=True)
-class ShowRecord:
+class ShowRecord(BaseModel):
+    """A stored show's description: what ``GET /shows`` lists (with ``loaded``)."""
+
+    model_config = ConfigDict(frozen=True)
+
     id: str
     name: str
     drones: int
-    duration: float
-    created: float
+    duration: float = Field(description="s")
+    created: float = Field(description="UTC seconds since the epoch")
     filename: str
     sha256: str
-    report: dict[str, Any]
+    format: str = ""
+    warnings: list[Finding] = []
+    notes: list[str] = []
+
+    def report_json(self) -> str:
+        """The admission summary as the ``report`` column holds it."""
+        return self.model_dump_json(include={"format", "warnings", "notes"})
 
 
 @dataclass(frozen=True)
@@ -115,7 +128,7 @@ class Store:
                         rec.sha256,
                         original,
                         canonical,
-                        json.dumps(rec.report),
+                        rec.report_json(),
                     ),
                 )
             ]
@@ -125,9 +138,8 @@ class Store:
 
     @staticmethod
     def _rec(row: tuple[Any, ...]) -> ShowRecord:
-        return ShowRecord(
-            row[0], row[1], row[2], row[3], row[4], row[5], row[6], json.loads(row[7])
-        )
+        fields = ("id", "name", "drones", "duration", "created", "filename", "sha256")
+        return ShowRecord(**dict(zip(fields, row[:7], strict=True)), **json.loads(row[7]))
 
     def list_shows(self) -> list[ShowRecord]:
         return [

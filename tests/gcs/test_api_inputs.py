@@ -284,18 +284,22 @@ async def test_a_rejection_with_a_non_finite_number_is_still_a_422(tmp_path: Any
     validation handler does, instead of failing to encode them (a 500)."""
     from starlette.requests import Request
 
+    from gcs.admission import Finding
     from gcs.app import create_app
     from gcs.service import Rejected
     from tests.gcs.conftest import settings_for
 
     app = create_app(settings_for(1, tmp_path / "gcs.sqlite"))
     handler = app.exception_handlers[Rejected]
-    bad = Rejected("show rejected", [{"rule": "r", "value": float("inf"), "t": float("nan")}])
+    # built unvalidated: the model itself nulls what is not finite
+    odd = Finding.model_construct(
+        severity="error", rule="r", message="m", value=float("inf"), t=float("nan")
+    )
+    bad = Rejected("show rejected", [odd])
     resp = await handler(Request({"type": "http", "method": "POST", "headers": []}), bad)
     assert resp.status_code == 422
-    assert _strict_json(bytes(resp.body))["detail"]["findings"] == [
-        {"rule": "r", "value": "inf", "t": "nan"}
-    ]
+    (got,) = _strict_json(bytes(resp.body))["detail"]["findings"]
+    assert (got["rule"], got["value"], got["t"]) == ("r", "inf", "nan")
 
 
 async def test_telemetry_out_of_range_is_not_served_nor_assigned(

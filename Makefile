@@ -14,7 +14,7 @@ setup: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[test]'
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[agent,gcs,sim,test]'
 	@touch $(STAMP)
 
 # The full-stack rehearsal (README "Full-stack rehearsal (--wire)"): GCS + broker, SITL and

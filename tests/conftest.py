@@ -1,11 +1,11 @@
-"""Suite-wide: every test's timeout scaled by SKYFORM_TEST_SLOWDOWN (tests/timing.py)."""
+"""Suite-wide: every test's timeout scaled by SKYFORM_TEST_SLOWDOWN (tests/support/timing.py)."""
 
 from __future__ import annotations
 
 import pytest
 
 import shared.mavlink_dialect  # noqa: F401  (MAVLink 2 for the tests and every subprocess)
-from tests.timing import SLOWDOWN
+from tests.support.timing import SLOWDOWN
 
 
 def pytest_configure(config: pytest.Config) -> None:

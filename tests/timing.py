@@ -1,34 +1,5 @@
-"""One factor for every real-time wait in the tests.
+"""The test-wide slowdown factor: :mod:`tests.support.timing`."""
 
-``SKYFORM_TEST_SLOWDOWN`` (default 1) multiplies each test's timeout (pytest-timeout's,
-through ``tests/conftest.py``) and each deadline a test waits on (:func:`slow`), so the
-suite that passes on an idle machine passes on a loaded one (a busy laptop, a shared CI
-runner) with ``SKYFORM_TEST_SLOWDOWN=3``. What is asserted never scales: a wait only
-gives the system longer to get there.
-"""
+from tests.support.timing import SLOWDOWN, eventually, slow
 
-from __future__ import annotations
-
-import math
-import os
-
-__all__ = ["SLOWDOWN", "slow"]
-
-
-def _factor() -> float:
-    raw = os.environ.get("SKYFORM_TEST_SLOWDOWN", "1")
-    try:
-        f = float(raw)
-    except ValueError:
-        f = math.nan
-    if not (math.isfinite(f) and 1.0 <= f <= 100.0):
-        raise SystemExit(f"SKYFORM_TEST_SLOWDOWN={raw!r}: a number from 1 to 100")
-    return f
-
-
-SLOWDOWN = _factor()
-
-
-def slow(seconds: float) -> float:
-    """``seconds`` of real-time waiting, scaled by SKYFORM_TEST_SLOWDOWN."""
-    return seconds * SLOWDOWN
+__all__ = ["SLOWDOWN", "eventually", "slow"]

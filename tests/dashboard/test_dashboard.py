@@ -2,38 +2,27 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, pixel, stats, wait_stats
-from tests.gcs.agents import SimAgent, running_agents
-from tests.gcs.conftest import TOKEN
+from tests.support.agents import SimAgent, running_agents
+from tests.support.dashboard import OUT, live_gcs, open_dashboard, pixel, stats, wait_stats
+from tests.support.gcs import TOKEN
+from tests.support.shows import DEFAULT_HOMES, DEFAULT_SHOW, colliding_default
+from tests.support.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT = ROOT / "shows" / "default.json"
 IDLE_RGB = [120, 144, 176]
-HOMES = [(-2.5, -3.75), (-2.5, -1.25), (-2.5, 1.25), (-2.5, 3.75), (0.0, -3.75)]
-HOMES += [(0.0, -1.25), (0.0, 1.25), (0.0, 3.75), (2.5, -3.75), (2.5, -1.25)]
-
-
-def bad_show() -> bytes:
-    """The default show with drones 1 and 2 on the same spot for a while (separation error)."""
-    d = json.loads(DEFAULT.read_text())
-    for kf in d["formations"]["keyframes"][2:4]:
-        kf["offsets"][1] = list(kf["offsets"][0])
-    return json.dumps(d).encode()
 
 
 async def test_live_fleet_colours_table_upload_and_hold(browser: Browser, tmp_path: Path) -> None:
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
         page = await open_dashboard(browser, gcs)
         # the page loads clean and the fleet arrives over the telemetry socket
@@ -54,7 +43,7 @@ async def test_live_fleet_colours_table_upload_and_hold(browser: Browser, tmp_pa
         assert await page.locator("#fleet .ft-scroll .ft-row:not([hidden])").count() == 10
 
         # upload a good show (through the page), load it: drones take the show's LED colours
-        await page.set_input_files("#file", str(DEFAULT))
+        await page.set_input_files("#file", str(DEFAULT_SHOW))
         s = await wait_stats(page, "s.selected !== null && s.mode === 'preview'")
         show_id = s["selected"]
         r = await gcs.http.post(f"/shows/{show_id}/load", json={})
@@ -80,10 +69,10 @@ async def test_live_fleet_colours_table_upload_and_hold(browser: Browser, tmp_pa
 
         # a bad show: rejected, its findings listed with the drones and time they name
         bad = tmp_path / "bad-show.json"
-        bad.write_bytes(bad_show())
+        bad.write_bytes(colliding_default())
         await page.set_input_files("#file", str(bad))
         finding = page.locator("#findings .finding.error").first
-        await finding.wait_for(timeout=10_000)
+        await finding.wait_for(timeout=slow(10_000))
         text = await finding.inner_text()
         assert "separation" in text, text
         assert "drones 1, 2" in text, text
@@ -97,20 +86,21 @@ async def test_live_fleet_colours_table_upload_and_hold(browser: Browser, tmp_pa
         await page.locator("#confirm[open]").wait_for()
         assert "HOLD" in await page.locator("#confirm-text").inner_text()
         await page.click("#confirm-ok")
-        await page.locator("#log li.log-ok", has_text="hold: 10 acked").wait_for(timeout=10_000)
+        acked = page.locator("#log li.log-ok", has_text="hold: 10 acked")
+        await acked.wait_for(timeout=slow(10_000))
         assert all("Hold" in a.kinds() for a in agents)
         await wait_stats(page, "s.fleet === 10")
         await page.wait_for_function(
             "() => [...document.querySelectorAll('#fleet .ft-row:not([hidden])')]"
             ".filter(r => r.textContent.includes('hold')).length === 10",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
 
 
 async def test_preview_scrub_and_cancelled_command(browser: Browser, tmp_path: Path) -> None:
     agent = SimAgent(7, (0.0, 0.0, 0.0))
     async with live_gcs(tmp_path) as gcs, running_agents([agent], gcs.mqtt_port):
-        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
+        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT_SHOW.read_bytes())
         assert r.status_code == 201, r.text
         page = await open_dashboard(browser, gcs)
         await wait_stats(page, "s.fleet === 1")

@@ -22,7 +22,7 @@ import pytest
 
 from gcs.fleet import FleetRegistry
 from shared.fleet_protocol import Telemetry
-from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, wait_stats
+from tests.support.dashboard import OUT, live_gcs, open_dashboard, wait_stats
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser

@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import (
+from tests.support.agents import SimAgent, running_agents
+from tests.support.dashboard import (
     live_gcs,
     open_dashboard,
     pixel,
@@ -16,8 +17,7 @@ from tests.dashboard.conftest import (
     upload_and_load,
     wait_stats,
 )
-from tests.dashboard.test_dashboard import DEFAULT, HOMES
-from tests.gcs.agents import SimAgent, running_agents
+from tests.support.shows import DEFAULT_HOMES, DEFAULT_SHOW
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
@@ -29,11 +29,11 @@ OFF = [64, 68, 78]  # an unlit LED (reported 0, 0, 0), drawn dim (main.js OFF_RG
 
 
 async def test_live_led_colour_wins_over_the_plan(browser: Browser, tmp_path: Path) -> None:
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
     agents[0].led = LIVE
     agents[1].led = (0, 0, 0)
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        show_id, _ = await upload_and_load(gcs, DEFAULT, 10)
+        show_id, _ = await upload_and_load(gcs, DEFAULT_SHOW, 10)
         fleet = (await gcs.http.get("/fleet")).json()
         assert {v["sysid"]: v["led"] for v in fleet}[10] == list(LIVE)
         page = await open_dashboard(browser, gcs)

@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, stats, wait_online, wait_stats
-from tests.dashboard.test_dashboard import DEFAULT, HOMES
-from tests.gcs.agents import SimAgent, running_agents
+from tests.support.agents import SimAgent, running_agents
+from tests.support.dashboard import OUT, live_gcs, open_dashboard, stats, wait_online, wait_stats
+from tests.support.shows import DEFAULT_HOMES, DEFAULT_SHOW
+from tests.support.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser, Page
@@ -64,7 +65,7 @@ async def test_views_put_north_up_and_east_right(browser: Browser, tmp_path: Pat
         # a show whose x axis points east (heading 90°): its slot 1 home (x −2.5, y −3.75)
         # is 2.5 m west and 3.75 m north, slot 9 (2.5, −3.75) east of it, slot 4
         # (−2.5, 3.75) south of it
-        d = json.loads(DEFAULT.read_text())
+        d = json.loads(DEFAULT_SHOW.read_text())
         d["origin"]["heading_deg"] = 90.0
         r = await gcs.http.post("/shows?filename=east.json", content=json.dumps(d).encode())
         assert r.status_code == 201, r.text
@@ -85,7 +86,7 @@ async def test_views_put_north_up_and_east_right(browser: Browser, tmp_path: Pat
 async def test_gcs_gone_the_fleet_goes_silent(browser: Browser, tmp_path: Path) -> None:
     """With the GCS gone, the table kept its last snapshot as it was: every vehicle green,
     'last seen 0.2 s', for as long as the GCS stayed away."""
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES[:3])]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES[:3])]
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
         page = await open_dashboard(browser, gcs)
         s = await wait_stats(page, "s.fleet === 3 && s.socket === 'live'")
@@ -110,7 +111,7 @@ async def test_wrong_or_missing_token_is_named(browser: Browser, tmp_path: Path)
         pill = page.locator("#conn")
         await page.wait_for_function(
             "() => document.getElementById('conn').textContent === 'closed: token rejected'",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         assert await pill.get_attribute("data-state") == "bad"
         assert "token rejected" in await page.locator("#plan").inner_text()
@@ -119,7 +120,7 @@ async def test_wrong_or_missing_token_is_named(browser: Browser, tmp_path: Path)
         await page.evaluate("() => window.skyformDashboard.refresh()")
         await page.wait_for_function(
             "() => document.getElementById('conn').textContent === 'closed: token needed'",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         await page.fill("#token", gcs.page_url().split("token=")[1])
         await page.press("#token", "Enter")
@@ -135,16 +136,16 @@ async def test_load_shows_the_live_fleet_and_times_name_utc(
     """After an upload the page previews the show; a load (or a start) left it there, so
     the audience view kept showing the preview's frame instead of the fleet. The start's
     confirmation gave the local time with no zone."""
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
         page = await open_dashboard(browser, gcs, timezone_id="America/New_York")
         await wait_stats(page, "s.fleet === 10")
-        await page.set_input_files("#file", str(DEFAULT))
+        await page.set_input_files("#file", str(DEFAULT_SHOW))
         s = await wait_stats(page, "s.selected !== null && s.mode === 'preview'")
         await wait_online(gcs, 10)
         await page.click("#load")
         await page.click("#confirm-ok")
-        await page.locator("#log li.log-ok", has_text="10 acked").wait_for(timeout=10_000)
+        await page.locator("#log li.log-ok", has_text="10 acked").wait_for(timeout=slow(10_000))
         s = await wait_stats(page, f"s.mode === 'live' && s.loaded === '{s['selected']}'")
         assert s["drones"] == 10
         assert (await page.locator("#tlabel").inner_text()).startswith("live")
@@ -164,9 +165,9 @@ async def test_load_shows_the_live_fleet_and_times_name_utc(
 async def test_narrow_window_keeps_every_drone_in_view(browser: Browser, tmp_path: Path) -> None:
     """The fit framed the show in the vertical field of view only: in a view narrower than
     tall (a half-screen window) drones fell off its sides."""
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
+        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT_SHOW.read_bytes())
         show_id = r.json()["id"]
         await wait_online(gcs, 10)
         r = await gcs.http.post(f"/shows/{show_id}/load", json={})
@@ -189,9 +190,9 @@ async def test_the_live_clock_stops_at_the_show_end(browser: Browser, tmp_path: 
     the show's duration and says the show is over."""
     import time
 
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT.read_bytes())
+        r = await gcs.http.post("/shows?filename=default.json", content=DEFAULT_SHOW.read_bytes())
         show_id = r.json()["id"]
         await wait_online(gcs, 10)
         assert (await gcs.http.post(f"/shows/{show_id}/load", json={})).status_code == 200
@@ -201,7 +202,7 @@ async def test_the_live_clock_stops_at_the_show_end(browser: Browser, tmp_path: 
         label = page.locator("#tlabel")
         await page.wait_for_function(
             "() => document.querySelector('#tlabel').textContent.includes('show over')",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         assert await label.inner_text() == "live (show over) 1:59.5 / 1:59.5"
         assert gcs.errors() == []

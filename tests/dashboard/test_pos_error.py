@@ -14,9 +14,10 @@ import pytest
 
 from shared.fleet_protocol import Telemetry
 from shared.show import compile_show, parse_show
-from tests.dashboard.conftest import live_gcs, open_dashboard, upload_and_load, wait_stats
-from tests.dashboard.test_dashboard import DEFAULT, HOMES
-from tests.gcs.agents import SimAgent, running_agents
+from tests.support.agents import SimAgent, running_agents
+from tests.support.dashboard import live_gcs, open_dashboard, upload_and_load, wait_stats
+from tests.support.shows import DEFAULT_HOMES, DEFAULT_SHOW
+from tests.support.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
@@ -33,10 +34,10 @@ async def test_position_error_of_an_old_report_on_plan_is_zero(
 ) -> None:
     """``lag``: the report reaches the GCS that long after the agent sampled it (a slow
     link): compared with the plan at its receipt it read lag × speed (1.3 m here)."""
-    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(HOMES)]
-    cs = compile_show(parse_show(DEFAULT.read_text()))
+    agents = [SimAgent(10 + i, (x, y, 0.0)) for i, (x, y) in enumerate(DEFAULT_HOMES)]
+    cs = compile_show(parse_show(DEFAULT_SHOW.read_text()))
     async with live_gcs(tmp_path) as gcs, running_agents(agents, gcs.mqtt_port):
-        show_id, load = await upload_and_load(gcs, DEFAULT, 10)
+        show_id, load = await upload_and_load(gcs, DEFAULT_SHOW, 10)
         slot = {v: int(k) for k, v in load["assignment"].items()}[10]
         # vehicle 10 goes quiet (its own reports would overwrite the one fed below)
         agents[0].stopping = True
@@ -57,7 +58,7 @@ async def test_position_error_of_an_old_report_on_plan_is_zero(
         await page.wait_for_function(
             "() => window.skyformDashboard.rows()"
             f".some(r => r.sysid === 10 && r.age > {AGE} && r.posErr !== null)",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         rows = await page.evaluate("() => window.skyformDashboard.rows()")
         row = next(r for r in rows if r["sysid"] == 10)

@@ -21,10 +21,11 @@ from typing import TYPE_CHECKING, Any
 import pytest
 
 from sim.sitl import Flavour
-from tests.companion.helpers import FAST_PARAMS
-from tests.dashboard.conftest import OUT, live_gcs, open_dashboard, wait_stats
-from tests.ports import free_udp_ports
-from tests.timing import slow
+from tests.support.dashboard import OUT, live_gcs, open_dashboard, wait_stats
+from tests.support.ports import free_udp_ports
+from tests.support.shows import ring_of
+from tests.support.sitl_client import FAST_PARAMS
+from tests.support.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
@@ -42,16 +43,6 @@ pytestmark = [
 
 N = 3
 ENV = dict(os.environ)
-SHORT_5 = Path(__file__).resolve().parents[1] / "wire" / "short-5.json"
-
-
-def three_drone_show() -> str:
-    """``short-5.json`` cut to its first three drones (take-off, a loop, landing: 16 s)."""
-    d = json.loads(SHORT_5.read_text())
-    d["drones"], d["name"] = N, "dashboard test: three of the ring"
-    for kf in d["formations"]["keyframes"]:
-        kf["offsets"] = kf["offsets"][:N]
-    return json.dumps(d)
 
 
 async def _stop(p: asyncio.subprocess.Process, grace_s: float) -> None:
@@ -142,7 +133,7 @@ async def _fleet_until(gcs: Any, ok: str, cond: Any, timeout_s: float) -> list[d
 
 async def test_dashboard_on_a_flying_sitl_fleet(browser: Browser, tmp_path: Path) -> None:
     show = tmp_path / "three.json"
-    show.write_text(three_drone_show())
+    show.write_text(ring_of(N))
     async with live_gcs(tmp_path) as gcs, flying_stack(tmp_path, gcs.mqtt_port, show):
         page = await open_dashboard(browser, gcs)
         # before a load the vehicles report no position (pos is in a loaded show's frame)
@@ -177,7 +168,7 @@ async def test_dashboard_on_a_flying_sitl_fleet(browser: Browser, tmp_path: Path
         # the table follows the vehicles into the show
         await page.wait_for_function(
             f"() => window.skyformDashboard.rows().filter(r => r.state === 'show').length === {N}",
-            timeout=30_000,
+            timeout=slow(30_000),
         )
         renders = (await wait_stats(page, f"s.loaded === '{show_id}'"))["tableRenders"]
         await wait_stats(
@@ -193,10 +184,11 @@ async def test_dashboard_on_a_flying_sitl_fleet(browser: Browser, tmp_path: Path
         await page.click("[data-command=hold]")
         await page.locator("#confirm[open]").wait_for()
         await page.click("#confirm-ok")
-        await page.locator("#log li.log-ok", has_text=f"hold: {N} acked").wait_for(timeout=10_000)
+        acked = page.locator("#log li.log-ok", has_text=f"hold: {N} acked")
+        await acked.wait_for(timeout=slow(10_000))
         await _fleet_until(gcs, "hold", lambda f: [v["state"] for v in f] == ["hold"] * N, 10)
         await page.wait_for_function(
             f"() => window.skyformDashboard.rows().filter(r => r.state === 'hold').length === {N}",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         assert gcs.errors() == []

@@ -8,9 +8,10 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.dashboard.conftest import live_gcs, open_dashboard, wait_stats
-from tests.dashboard.test_dashboard import bad_show
-from tests.gcs.conftest import AUTH
+from tests.support.dashboard import live_gcs, open_dashboard, wait_stats
+from tests.support.gcs import AUTH
+from tests.support.shows import colliding_default
+from tests.support.timing import slow
 
 if TYPE_CHECKING:  # Playwright may be absent: the browser fixture then skips
     from playwright.async_api import Browser
@@ -24,16 +25,16 @@ async def test_rejected_findings_jump_to_their_drones_and_time(
 ) -> None:
     """Before, a rejected upload's findings were listed disabled (no preview to jump into)."""
     bad = tmp_path / "bad-show.json"
-    bad.write_bytes(bad_show())
+    bad.write_bytes(colliding_default())
     async with live_gcs(tmp_path) as gcs:
         page = await open_dashboard(browser, gcs)
         await page.set_input_files("#file", str(bad))
         btn = page.locator("#findings .finding.error .finding-btn", has_text="separation").first
-        await btn.wait_for(timeout=10_000)
+        await btn.wait_for(timeout=slow(10_000))
         await page.wait_for_function(
             "() => { const b = document.querySelector('#findings .finding.error .finding-btn');"
             " return b && !b.disabled; }",
-            timeout=10_000,
+            timeout=slow(10_000),
         )
         await btn.click()
         s = await wait_stats(page, "s.mode === 'preview' && s.highlight.length === 2")
@@ -57,10 +58,14 @@ async def test_preview_route_of_an_unreadable_file_is_a_422(tmp_path: Path) -> N
         assert r.status_code == 422, r.text
         assert r.json()["detail"]["findings"][0]["rule"] == "structure.unreadable"
         r = await gcs.http.post(
-            "/dashboard/preview", content=bad_show(), headers={"Authorization": "Bearer wrong"}
+            "/dashboard/preview",
+            content=colliding_default(),
+            headers={"Authorization": "Bearer wrong"},
         )
         assert r.status_code == 401
-        r = await gcs.http.post("/dashboard/preview?frames=3", content=bad_show(), headers=AUTH)
+        r = await gcs.http.post(
+            "/dashboard/preview?frames=3", content=colliding_default(), headers=AUTH
+        )
         assert r.status_code == 200, r.text
         body = r.json()
         assert body["show_id"] is None

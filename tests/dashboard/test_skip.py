@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.timing import slow
+
 pytestmark = pytest.mark.timeout(120)
 
 HERE = Path(__file__).resolve().parent
@@ -26,7 +28,7 @@ def test_browser_tests_skip_without_chromium(tmp_path: Path, target: str) -> Non
     )
     env = {**os.environ, "SKYFORM_CHROMIUM": str(tmp_path / "no-chromium")}
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", *args]
-    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=100)
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=slow(100))
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     summary = out.strip().splitlines()[-1]

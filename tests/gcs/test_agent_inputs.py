@@ -12,8 +12,8 @@ import aiomqtt
 import pytest
 
 from shared.fleet_protocol import Command, Topics
-from tests.gcs.agents import SimAgent, running_agents
-from tests.timing import slow
+from tests.support.agents import SimAgent, running_agents
+from tests.support.timing import slow
 
 pytestmark = pytest.mark.timeout(60)
 

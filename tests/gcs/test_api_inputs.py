@@ -11,24 +11,20 @@ from urllib.parse import unquote
 import httpx
 import pytest
 
-from sim.generate import generate
-from tests.timing import slow
+from tests.support.shows import grid
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.timeout(60)]
-
-
-def show(n: int = 3) -> dict[str, Any]:
-    return generate("grid", n)
 
 
 async def test_bad_uploads_rejected_and_not_stored(
     any_broker: Any, make_gcs: Callable[..., Any]
 ) -> None:
-    missing = show()
+    missing = grid(3)
     del missing["duration"]
-    wrong_count = show()
+    wrong_count = grid(3)
     wrong_count["drones"] = 5
-    neg = show()
+    neg = grid(3)
     neg["duration"] = -3
     cases: list[tuple[bytes, str]] = [
         (b"{not json", "upload.json"),
@@ -53,7 +49,7 @@ async def test_bad_uploads_rejected_and_not_stored(
         assert (await client.post("/shows", files=files)).status_code == 413
         assert (await client.get("/shows")).json() == []
         # multipart upload of a good file works
-        good = json.dumps(show()).encode()
+        good = json.dumps(grid(3)).encode()
         r = await client.post("/shows", files={"file": ("grid.json", good, "application/json")})
         assert r.status_code == 201, r.text
         assert r.json()["filename"] == "grid.json"
@@ -79,7 +75,7 @@ async def test_bad_uploads_rejected_and_not_stored(
 
 async def test_unauthorised_refused(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
     async with make_gcs(any_broker.port) as client:
-        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        sid = (await client.post("/shows", content=json.dumps(grid(3)).encode())).json()["id"]
         for headers in (
             {"Authorization": ""},
             {"Authorization": "Bearer wrong"},
@@ -123,7 +119,7 @@ async def test_show_file_with_any_upload_name(
 ) -> None:
     """The file comes back under a name outside Latin-1 (was a 500): an ASCII ``filename``
     and the whole name as RFC 5987 ``filename*``; CR/LF and quotes never reach the header."""
-    data = json.dumps(show()).encode()
+    data = json.dumps(grid(3)).encode()
     async with make_gcs(any_broker.port) as client:
         r = await client.post("/shows", files={"file": ("шоу.json", data, "application/json")})
         assert r.status_code == 201, r.text
@@ -152,7 +148,7 @@ async def test_load_racing_delete_is_one_or_the_other(
 ) -> None:
     """A load and a delete of one show at once: either the load wins (the delete is 409)
     or the delete does (the load is 404); never a 500, never a plan on a deleted show."""
-    data = json.dumps(show()).encode()
+    data = json.dumps(grid(3)).encode()
     async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
         for load_first in (True, False, True, False):
             sid = (await client.post("/shows", content=data)).json()["id"]
@@ -176,7 +172,7 @@ async def test_non_finite_numbers_in_a_body_are_422(
     422 naming the field, as for any bad value. FastAPI's own handler echoed the input
     back and could not encode it: a 500, with the traceback in the GCS's log."""
     async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
-        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        sid = (await client.post("/shows", content=json.dumps(grid(3)).encode())).json()["id"]
         cases = [
             (f"/shows/{sid}/load", b'{"assignment": {"1": 1e400, "2": 2, "3": 3}}', "1"),
             (f"/shows/{sid}/load", b'{"assignment": {"1": NaN, "2": 2, "3": 3}}', "1"),
@@ -225,7 +221,7 @@ async def test_start_of_an_unknown_show_is_404(
     async with make_gcs(any_broker.port, ack_timeout_s=0.3, retry_s=0.1) as client:
         r = await client.post("/shows/nope/start", json={"in_s": 20})
         assert r.status_code == 404, r.text
-        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        sid = (await client.post("/shows", content=json.dumps(grid(3)).encode())).json()["id"]
         r = await client.post(f"/shows/{sid}/start", json={"in_s": 20})
         assert r.status_code == 409, r.text  # known, but not loaded
         assert "not loaded" in r.text
@@ -269,7 +265,7 @@ async def test_out_of_range_and_mistyped_coordinates_are_422_naming_the_field(
     ]
     async with make_gcs(any_broker.port) as client:
         for pos, text in cases:
-            doc = show()
+            doc = grid(3)
             doc["leader"]["keyframes"][-1]["pos"] = pos
             r = await client.post("/shows", content=json.dumps(doc).encode())
             assert r.status_code == 422, (pos, r.status_code, r.text)
@@ -287,7 +283,7 @@ async def test_a_rejection_with_a_non_finite_number_is_still_a_422(tmp_path: Any
     from gcs.admission import Finding
     from gcs.app import create_app
     from gcs.service import Rejected
-    from tests.gcs.conftest import settings_for
+    from tests.support.gcs import settings_for
 
     app = create_app(settings_for(1, tmp_path / "gcs.sqlite"))
     handler = app.exception_handlers[Rejected]
@@ -318,7 +314,7 @@ async def test_telemetry_out_of_range_is_not_served_nor_assigned(
     ]
     good = Telemetry(sysid=4, t=1.0, pos=(0.0, 0.0, 0.0), battery=0.9)
     async with make_gcs(any_broker.port) as client:
-        sid = (await client.post("/shows", content=json.dumps(show()).encode())).json()["id"]
+        sid = (await client.post("/shows", content=json.dumps(grid(3)).encode())).json()["id"]
         async with aiomqtt.Client("127.0.0.1", any_broker.port) as c:
             for tel in [*bad, good]:  # one connection: the broker keeps their order
                 await c.publish(Topics.vehicle(tel.sysid, "telemetry"), tel.encode(), 1)
@@ -340,7 +336,7 @@ async def test_wrong_methods_deep_bodies_and_huge_counts_are_clear(
     """GET /fleet/land was a 422 about a system id, a body nested 50 000 deep a bare 400,
     and ``drones`` over its limit was reported as an out-of-range coordinate."""
     deep = "[" * 50_000 + "]" * 50_000
-    huge = show()
+    huge = grid(3)
     huge["drones"] = 10**30
     async with make_gcs(any_broker.port) as client:
         for kind in ("hold", "land", "rtl", "abort"):

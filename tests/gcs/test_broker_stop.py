@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from gcs.broker import EmbeddedBroker
-from tests.timing import slow
+from tests.support.timing import slow
 
 
 class _HangingBroker:

@@ -10,7 +10,7 @@ import aiomqtt
 import pytest
 
 from gcs.broker import EmbeddedBroker
-from tests.timing import slow
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 

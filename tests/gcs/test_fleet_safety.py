@@ -23,9 +23,10 @@ from gcs.mqtt import FleetLink
 from gcs.settings import BrokerUrl
 from shared.fleet_protocol import Presence, Telemetry, Topics
 from sim.generate import generate
-from tests.gcs.agents import SimAgent, running_agents
-from tests.gcs.test_flow import small_show, wait_fleet
-from tests.timing import slow
+from tests.support.agents import SimAgent, running_agents
+from tests.support.gcs import wait_fleet
+from tests.support.shows import grid_bytes
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -80,7 +81,7 @@ async def test_stop_overtakes_a_start_still_being_resent(
         make_gcs(any_broker.port, retry_s=0.5, ack_timeout_s=4.0) as client,
         running_agents(agents, any_broker.port),
     ):
-        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
         await wait_fleet(client, N, lambda v: v["online"])
         await loaded(client, agents, sid)
 
@@ -231,7 +232,7 @@ async def test_a_started_show_is_not_started_again(
     refused starts nothing: its time is not kept, and a start may be given again."""
     agents = agents_for(61)
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
-        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
         await wait_fleet(client, N, lambda v: v["online"])
         await loaded(client, agents, sid)
         svc = client._transport.app.state.gcs
@@ -281,7 +282,7 @@ async def test_a_hold_before_anybody_armed_lets_the_show_start_again(
     for a in agents:
         a.start_phase = "preflight"
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
-        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
         await wait_fleet(client, N, lambda v: v["online"])
         await loaded(client, agents, sid)
         svc = client._transport.app.state.gcs
@@ -312,7 +313,7 @@ async def test_start_needs_every_vehicle_on_its_current_assignment(
         make_gcs(any_broker.port, ack_timeout_s=1.0) as client,
         running_agents(agents, any_broker.port),
     ):
-        sid = (await client.post("/shows", content=small_show())).json()["id"]
+        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
         await wait_fleet(client, N, lambda v: v["online"])
         await loaded(client, agents, sid)
         deaf, other, third = agents[0], agents[1], agents[2]
@@ -403,8 +404,8 @@ async def test_abort_ends_the_show_and_start_times_are_bounded(
     no longer blocks it), and a start time years ahead (a typo) is refused."""
     agents = agents_for()
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
-        sid = (await client.post("/shows", content=small_show())).json()["id"]
-        other = (await client.post("/shows", content=small_show())).json()["id"]
+        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
+        other = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
         await wait_fleet(client, N, lambda v: v["online"])
         await loaded(client, agents, sid)
         r = await client.post(f"/shows/{sid}/start", json={"at": "2926-01-01T21:00:00+00:00"})

@@ -14,40 +14,18 @@ from companion.ground_link import Land, LoadShow, StartAt
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.show import compile_show, parse_show
 from sim.generate import generate
-from tests.gcs.agents import SimAgent, running_agents
-from tests.timing import slow
+from tests.support.agents import SimAgent, agents_at_homes, running_agents
+from tests.support.gcs import wait_fleet
+from tests.support.shows import grid_bytes
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
 N = 4
 
 
-def small_show() -> bytes:
-    return json.dumps(generate("grid", N)).encode()
-
-
-def agents_at_homes(data: bytes, first_sysid: int = 11) -> list[SimAgent]:
-    homes = compile_show(parse_show(data)).homes
-    # vehicles stand on the homes in reverse order: slot i is flown by sysid first+N-i
-    return [
-        SimAgent(first_sysid + k, tuple(float(c) for c in homes[N - 1 - k]))  # type: ignore[arg-type]
-        for k in range(N)
-    ]
-
-
-async def wait_fleet(
-    client: Any, n: int, pred: Callable[[dict[str, Any]], bool], timeout_s: float = 10.0
-) -> None:
-    async with asyncio.timeout(slow(timeout_s)):
-        while True:
-            fleet = (await client.get("/fleet")).json()
-            if len([v for v in fleet if pred(v)]) >= n:
-                return
-            await asyncio.sleep(0.05)
-
-
 async def test_upload_load_start_land(broker: Any, make_gcs: Callable[..., Any]) -> None:
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)
     async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
         r = await client.post("/shows", content=data, headers={"content-type": "application/json"})
@@ -116,7 +94,7 @@ async def test_idle_vehicles_are_assigned_from_their_geodetic_fixes(
 
 
 async def test_start_refused_unless_ready(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)
     agents[0].clock_offset_ms = 400.0  # beyond ±50 ms
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
@@ -134,7 +112,7 @@ async def test_start_refused_unless_ready(any_broker: Any, make_gcs: Callable[..
 
 
 async def test_load_reports_silent_vehicles(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)[:3]
     async with (
         make_gcs(any_broker.port, ack_timeout_s=1.0) as client,
@@ -160,7 +138,7 @@ async def test_a_load_every_vehicle_refuses_leaves_the_plan_as_it_was(
 
     from shared.fleet_protocol import Topics
 
-    data = small_show()
+    data = grid_bytes(N)
     doc = json.loads(data)
     doc["name"] = "another show"
     other = json.dumps(doc).encode()

@@ -14,9 +14,9 @@ from gcs.fleet import FleetRegistry
 from gcs.settings import BrokerUrl
 from gcs.telemetry_in import TelemetryIn
 from shared.fleet_protocol import Telemetry, Topics
-from tests.gcs.agents import SimAgent, running_agents
-from tests.gcs.test_flow import wait_fleet
-from tests.gcs.test_telemetry_in import FakeTransport, publish
+from tests.support.agents import SimAgent, running_agents
+from tests.support.gcs import wait_fleet
+from tests.support.mqtt_frames import FakeTransport, publish
 
 OLD = b'{"v":1,"sysid":3,"t":1.0,"state":"show","pos":[1.0,2.0,3.0],"preflight_ok":true}'
 """A telemetry payload from an agent that predates the ``led`` field."""

@@ -17,9 +17,9 @@ from websockets.typing import Subprotocol
 from gcs.app import create_app
 from gcs.broker import free_port
 from gcs.settings import BrokerUrl, Settings
-from tests.gcs.agents import SimAgent, running_agents
-from tests.gcs.conftest import AUTH, TOKEN
-from tests.timing import slow
+from tests.support.agents import SimAgent, running_agents
+from tests.support.gcs import AUTH, TOKEN
+from tests.support.timing import slow
 
 # The waits below are bounded one by one (30 s start-up: the GCS's start-up collection
 # walks the whole heap of a long pytest process; 30 s shutdown), so a stall fails with
@@ -64,17 +64,18 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
                         if fleet and fleet[0]["pos"] == [1.0, 2.0, 0.0]:
                             break
             async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{http_port}") as c:
-                r = await c.get("/api/v1/fleet/5", headers=AUTH, timeout=5)
+                r = await c.get("/api/v1/fleet/5", headers=AUTH, timeout=slow(5))
                 assert r.json()["battery"] == 0.95
-                assert (await c.get("/docs", timeout=5)).status_code == 200
+                assert (await c.get("/docs", timeout=slow(5))).status_code == 200
     finally:
         # not wait_for: it waits for a cancelled task to finish, however long that takes
         server.should_exit = True
-        done, _ = await asyncio.wait({task}, timeout=20)
+        done, _ = await asyncio.wait({task}, timeout=slow(20))
         if not done:
             server.force_exit = True  # stop waiting for connections and background tasks
-            done, _ = await asyncio.wait({task}, timeout=10)
-        assert done, f"uvicorn did not stop in 30 s; it waits in {task.get_stack(limit=3)}"
+            done, _ = await asyncio.wait({task}, timeout=slow(10))
+        stack = task.get_stack(limit=3)
+        assert done, f"uvicorn did not stop in {slow(30):g} s; it waits in {stack}"
         task.result()
 
 

@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs.app import create_app
-from tests.gcs.conftest import gcs_client, settings_for
+from tests.support.gcs import gcs_client, settings_for
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -64,7 +65,7 @@ async def test_no_5xx_anywhere(any_broker: Any, tmp_path: Path) -> None:
             fut = asyncio.run_coroutine_threadsafe(
                 client.request(method, path, content=content, params=query), loop
             )
-            r = fut.result(timeout=20)
+            r = fut.result(timeout=slow(20))
             loop_results.append((method, path, r.status_code))
             assert r.status_code < 500, (method, path, body, r.text)
 

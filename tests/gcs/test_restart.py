@@ -14,10 +14,12 @@ import pytest
 from companion.ground_link import Abort, Land
 from gcs.broker import free_port
 from gcs.settings import BrokerUrl
-from tests.gcs.agents import running_agents
-from tests.gcs.conftest import gcs_client, settings_for
-from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
-from tests.timing import slow
+from tests.support.agents import agents_at_homes, running_agents
+from tests.support.gcs import gcs_client, settings_for, wait_fleet
+from tests.support.shows import grid_bytes
+from tests.support.timing import slow
+
+N = 4
 
 pytestmark = [pytest.mark.broker, pytest.mark.network, pytest.mark.timeout(60)]
 
@@ -33,7 +35,7 @@ async def _loaded_and_started(client: Any, data: bytes) -> tuple[str, float]:
 
 
 async def test_gcs_restart_keeps_everything(any_broker: Any, make_gcs: Callable[..., Any]) -> None:
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)
     async with running_agents(agents, any_broker.port):
         async with make_gcs(any_broker.port) as client:
@@ -63,7 +65,7 @@ async def test_gcs_restart_keeps_everything(any_broker: Any, make_gcs: Callable[
 async def test_broker_restart(broker: Any, make_gcs: Callable[..., Any]) -> None:
     if not hasattr(broker, "proc"):
         pytest.skip("amqtt 0.12 shutdown hangs while clients are connected: Mosquitto only")
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)
     async with make_gcs(broker.port) as client, running_agents(agents, broker.port):
         sid, _ = await _loaded_and_started(client, data)
@@ -93,7 +95,7 @@ async def test_embedded_gcs_restart_is_no_new_load(tmp_path: Path) -> None:
     settings = replace(
         settings_for(port, tmp_path / "gcs.sqlite"), mqtt=BrokerUrl(port=port, embedded=True)
     )
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data)
     async with running_agents(agents, port):
         async with gcs_client(settings) as client:
@@ -108,7 +110,7 @@ async def test_embedded_gcs_restart_is_no_new_load(tmp_path: Path) -> None:
             # the old broker's shutdown may hang its 5 s while agents are connected, and
             # their reconnect backoff has grown to 5 s by then
             await wait_fleet(client, N, lambda v: v["online"], timeout_s=30.0)
-            await asyncio.sleep(1.0)  # the re-published retained messages reach the agents
+            await asyncio.sleep(slow(1.0))  # the re-published retained messages reach the agents
             assert all(a.kinds().count("LoadShow") == 1 for a in agents), [
                 a.kinds() for a in agents
             ]

@@ -18,32 +18,18 @@ from gcs.settings import BrokerUrl
 from gcs.telemetry_in import (
     READ_BYTES,
     TelemetryIn,
-    _frame,
-    _str,
     connect_packet,
     parse_frames,
 )
 from shared.fleet_protocol import Telemetry, Topics
-from tests.timing import slow
-
-
-def publish(topic: str, payload: bytes, qos: int = 0, pid: bytes = b"\x00\x07") -> bytes:
-    return _frame(0x30 | qos << 1, _str(topic) + (pid if qos else b"") + payload)
+from tests.support.mqtt_frames import FakeTransport, publish
+from tests.support.timing import slow
 
 
 def tel(sysid: int, **kw: Any) -> bytes:
     return Telemetry.model_validate(
         {"sysid": sysid, "t": 1.0, "pos": (1.0, 2.0, 3.0), **kw}
     ).encode()
-
-
-class FakeTransport(asyncio.Transport):
-    def __init__(self) -> None:
-        super().__init__()
-        self.written: list[bytes] = []
-
-    def write(self, data: bytes | bytearray | memoryview) -> None:
-        self.written.append(bytes(data))
 
 
 def subscriber() -> tuple[TelemetryIn, FleetRegistry, FakeTransport]:

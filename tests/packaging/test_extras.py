@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.timing import slow
+from tests.support.timing import slow
 
 ROOT = Path(__file__).resolve().parents[2]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]

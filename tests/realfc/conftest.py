@@ -1,5 +1,5 @@
-"""The real ArduCopter SITL fixture for this folder's tests (``tests/realfc/sitl.py``)."""
+"""The real ArduCopter SITL fixture for this folder's tests (``tests/support/arducopter.py``)."""
 
-from tests.realfc.sitl import arducopter_sitl
+from tests.support.arducopter import arducopter_sitl
 
 __all__ = ["arducopter_sitl"]

@@ -1,6 +1,6 @@
 """``skyform agent`` flies the real ArduCopter SITL, as an operator starts it.
 
-The real autopilot (ArduPilot's own SITL build, see ``tests/realfc/sitl.py``) is started
+The real autopilot (ArduPilot's own SITL build, see ``tests/support/arducopter.py``) is started
 on slot 1's pad of ``tests/wire/short-5.json`` (16 s, its frame turned 30° from north, so
 the axes conversion is flown too) and ``skyform agent`` right after it, long before its EKF
 uses GNSS, with nothing beyond what the README tells a user: ``--fc tcp://…``, the show,
@@ -37,9 +37,10 @@ import pytest
 from shared.geodesy import GeoOrigin, geodetic_to_local, local_to_geodetic
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
-from tests.ports import free_udp_ports
-from tests.realfc import sitl as realfc
-from tests.timing import slow
+from tests.support import arducopter as realfc
+from tests.support.ports import free_udp_ports
+from tests.support.shows import SHORT_5
+from tests.support.timing import slow
 
 pytestmark = [
     pytest.mark.network,
@@ -49,7 +50,7 @@ pytestmark = [
 ]
 
 REPO = Path(__file__).resolve().parents[2]
-SHOW = Path(os.environ.get("SKYFORM_REALFC_SHOW", REPO / "tests" / "wire" / "short-5.json"))
+SHOW = Path(os.environ.get("SKYFORM_REALFC_SHOW", SHORT_5))
 SLOT = 1
 INSTANCES = range(0, 6)  # this file's share of the real SITL instances
 START_IN_S = 75.0  # EKF convergence (~40 s) + arm + take-off, with a margin

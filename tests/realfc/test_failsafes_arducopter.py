@@ -1,10 +1,10 @@
 """The real ArduCopter's own failsafes when the companion's setpoints stop, then the companion.
 
-One boot of ArduPilot's SITL build (``tests/realfc/sitl.py``). The companion here speaks as the
-agent does on the wire: the vehicle's system id, component 191, MAV_TYPE_ONBOARD_CONTROLLER
-heartbeats at 2 Hz, velocity setpoints in GUIDED. The autopilot is set as docs/companion.md
-tells an operator: ``MAV_GCS_SYSID`` (``SYSID_MYGCS`` before ArduPilot 4.7) = the companion's
-system id, ``FS_GCS_ENABLE`` 5 (land). Then:
+One boot of ArduPilot's SITL build (``tests/support/arducopter.py``). The companion here
+speaks as the agent does on the wire: the vehicle's system id, component 191,
+MAV_TYPE_ONBOARD_CONTROLLER heartbeats at 2 Hz, velocity setpoints in GUIDED. The autopilot
+is set as docs/companion.md tells an operator: ``MAV_GCS_SYSID`` (``SYSID_MYGCS`` before
+ArduPilot 4.7) = the companion's system id, ``FS_GCS_ENABLE`` 5 (land). Then:
 
 1. the setpoint stream stops, the heartbeats go on: after ``GUID_TIMEOUT`` (3 s) ArduCopter
    stops and holds where it is, still in GUIDED (no landing, no mode change);
@@ -23,8 +23,8 @@ from typing import Any
 import pytest
 
 from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, MAV_TYPE_ONBOARD_CONTROLLER
-from tests.realfc import sitl as realfc
-from tests.realfc.sitl import Sitl
+from tests.support import arducopter as realfc
+from tests.support.arducopter import Sitl
 
 pytestmark = [
     pytest.mark.network,

@@ -26,11 +26,13 @@ from shared.command_auth import Sealer, seal
 from shared.credentials import FleetSecrets, VehicleCredentials, parse_vehicle
 from shared.errors import ConfigError
 from shared.fleet_protocol import Command, Topics
-from tests.gcs.agents import running_agents
-from tests.gcs.brokers import MOSQUITTO, Embedded, Mosquitto
-from tests.gcs.conftest import gcs_client, settings_for
-from tests.gcs.test_flow import N, agents_at_homes, small_show, wait_fleet
-from tests.timing import slow
+from tests.support.agents import agents_at_homes, running_agents
+from tests.support.brokers import MOSQUITTO, Embedded, Mosquitto
+from tests.support.gcs import gcs_client, settings_for, wait_fleet
+from tests.support.shows import grid_bytes
+from tests.support.timing import slow
+
+N = 4
 
 pytestmark = [pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 
@@ -162,7 +164,7 @@ async def test_a_provisioned_gcs_seals_what_it_sends_and_wraps_the_neighbour_key
     """Upload, load, start and land through the real GCS app and agents' links, each with
     its own login; the retained assignments on the broker carry no neighbour key in clear."""
     b, secrets, creds = fleet
-    data = small_show()
+    data = grid_bytes(N)
     agents = agents_at_homes(data, first_sysid=1)
     for a in agents:
         a.creds = creds[a.sysid]
@@ -208,7 +210,9 @@ async def test_a_provisioned_gcs_seals_what_it_sends_and_wraps_the_neighbour_key
 def _certificates(d: Path) -> tuple[Path, Path, Path]:
     """A CA and a server certificate for 127.0.0.1 it signed (openssl): ca, cert, key."""
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    run = functools.partial(subprocess.run, cwd=d, check=True, capture_output=True, timeout=30)
+    run = functools.partial(
+        subprocess.run, cwd=d, check=True, capture_output=True, timeout=slow(30)
+    )
     run(["openssl", "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.crt", "-days", "1",
          "-subj", "/CN=skyform test CA"])  # fmt: skip
     run(["openssl", "req", *ec, "-keyout", "server.key", "-out", "server.csr",

@@ -18,6 +18,7 @@ from shared.command_auth import Opener, Sealer, SealError, seal, unwrap_key, wra
 from shared.credentials import parse_fleet, parse_vehicle, provision
 from shared.errors import ConfigError
 from shared.fleet_auth import hash_password, mosquitto_acl, permitted, verify_password
+from tests.support.timing import slow
 
 KEY = bytes(range(32))
 T = "skyform/v1/vehicle/3/cmd"
@@ -155,7 +156,9 @@ def test_skyform_gcs_provision_writes_0600_files(tmp_path: Path) -> None:
         "--out",
         str(out),
     ]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        cmd, env=env, capture_output=True, text=True, timeout=slow(60), check=False
+    )
     assert proc.returncode == 0, proc.stderr
     names = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
     assert names == [
@@ -168,7 +171,9 @@ def test_skyform_gcs_provision_writes_0600_files(tmp_path: Path) -> None:
     ]
     for n in names:
         assert stat.S_IMODE((out / n).stat().st_mode) == 0o600, n
-    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
+    again = subprocess.run(
+        cmd, env=env, capture_output=True, text=True, timeout=slow(60), check=False
+    )
     assert again.returncode == 2
     assert "credentials already there" in again.stderr
     assert "Traceback" not in again.stderr

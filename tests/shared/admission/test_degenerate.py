@@ -17,10 +17,9 @@ from shared.admission.findings import Finding
 from shared.admission.tracker import Worst
 from shared.show import parse_show
 from sim.cli import main
+from tests.support.shows import DEFAULT_SHOW, hover
 
-from .builders import hover
-
-DEFAULT = json.loads(Path("shows/default.json").read_text())
+DEFAULT = json.loads(DEFAULT_SHOW.read_text())
 
 
 def _refuse_constant(name: str) -> Any:

@@ -25,7 +25,7 @@ from sim.generate import (
     generate,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 # sha256 (first 16 hex) of json.dumps(generate(kind, n), sort_keys=True). Re-pinned on
 # 2026-12-17 when these shows were made admissible: grid's way home is matched (its

@@ -19,8 +19,7 @@ from shared.importers import export_csv, import_show
 from shared.importers.lights import decode_light_program
 from shared.show import compile_show, parse_show
 from sim.cli import main
-
-from .builders import hover, light_program, skyc_bytes, skyc_show, zip_bytes
+from tests.support.shows import hover, light_program, skyc_bytes, skyc_show, zip_bytes
 
 
 def bezier_reference(points: list[Any], ts: np.ndarray) -> np.ndarray:

@@ -10,8 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shared.admission import admit_bytes
-
-from .builders import hover
+from tests.support.shows import hover
 
 
 @st.composite

@@ -11,7 +11,9 @@ from pathlib import Path
 from subprocess import DEVNULL
 
 from gcs.broker import EmbeddedBroker, free_port
-from tests.timing import slow
+from tests.support.timing import slow
+
+__all__ = ["MOSQUITTO", "Embedded", "Mosquitto", "any_broker_for"]
 
 MOSQUITTO = shutil.which("mosquitto") or (
     "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
@@ -67,14 +69,14 @@ class Mosquitto:
         self.proc = await asyncio.create_subprocess_exec(
             MOSQUITTO, "-c", str(self.conf), stdout=DEVNULL, stderr=DEVNULL, cwd=self.cwd
         )
-        await asyncio.to_thread(_wait_port, self.port, True)
+        await asyncio.to_thread(_wait_port, self.port, True, slow(5))
 
     async def stop(self) -> None:
         if self.proc is not None:
             self.proc.terminate()
             await asyncio.wait_for(self.proc.wait(), slow(5))
             self.proc = None
-            await asyncio.to_thread(_wait_port, self.port, False)
+            await asyncio.to_thread(_wait_port, self.port, False, slow(5))
 
     async def restart(self) -> None:
         await self.stop()
@@ -97,3 +99,8 @@ class Embedded:
         await self.stop()
         self.broker = EmbeddedBroker(port=self.port, users=self.users)
         await self.start()
+
+
+def any_broker_for(workdir: Path) -> Mosquitto | Embedded:
+    """Mosquitto when installed, else the embedded broker (not started)."""
+    return Mosquitto(workdir) if MOSQUITTO else Embedded()

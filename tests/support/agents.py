@@ -11,6 +11,9 @@ from companion.ground_link import AgentStatus, GroundCommand, Hold, Land, LoadSh
 from companion.mqtt_link import MqttLink
 from shared.credentials import VehicleCredentials
 from shared.fleet_protocol import START_CANCELLED
+from shared.show import compile_show, parse_show
+
+__all__ = ["SimAgent", "agents_at_homes", "running_agents"]
 
 
 @dataclass
@@ -118,3 +121,14 @@ async def running_agents(agents: list[SimAgent], port: int) -> AsyncIterator[lis
                 t.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await t
+
+
+def agents_at_homes(data: bytes, first_sysid: int = 11) -> list[SimAgent]:
+    """One agent per slot of the show ``data``, each standing on a home (m, show frame) in
+    reverse order: slot i is flown by sysid ``first_sysid + n - i``."""
+    homes = compile_show(parse_show(data)).homes
+    n = len(homes)
+    return [
+        SimAgent(first_sysid + k, tuple(float(c) for c in homes[n - 1 - k]))  # type: ignore[arg-type]
+        for k in range(n)
+    ]

@@ -10,8 +10,7 @@ import pytest
 
 from shared.admission import AdmissionConfig, admit, admit_bytes
 from shared.show import parse_show
-
-from .builders import hover
+from tests.support.shows import hover
 
 
 def rules(d: dict[str, Any], cfg: AdmissionConfig | None = None) -> dict[str, str]:

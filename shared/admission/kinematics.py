@@ -175,45 +175,27 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         # of it that the finding's "= 3.2 m/s" gives
         return f"{hr * 100:.0f} % of {name} ({limit:.3g} {unit})"
 
-    sxy = rule(
-        "kinematics.speed_xy",
-        lim.max_speed_xy,
-        "flies horizontally at",
-        "m/s",
-        "limits.max_speed_xy",
+    # (rule, field of limits, what the message says, unit): each an error at the limit and
+    # a feasibility warning at the headroom share of it, errors listed first
+    limited = [
+        ("speed_xy", "max_speed_xy", "flies horizontally at", "m/s"),
+        ("climb", "max_speed_up", "climbs at", "m/s"),
+        ("descent", "max_speed_down", "descends at", "m/s"),
+        ("accel", "max_accel", "accelerates at", "m/s²"),
+    ]
+    sxy, sup, sdn, acc = (
+        rule(f"kinematics.{k}", getattr(lim, f), what, unit, f"limits.{f}")
+        for k, f, what, unit in limited
     )
-    sup = rule("kinematics.climb", lim.max_speed_up, "climbs at", "m/s", "limits.max_speed_up")
-    sdn = rule(
-        "kinematics.descent", lim.max_speed_down, "descends at", "m/s", "limits.max_speed_down"
-    )
-    acc = rule("kinematics.accel", lim.max_accel, "accelerates at", "m/s²", "limits.max_accel")
-    hxy = warn(
-        "feasibility.speed_xy",
-        hr * lim.max_speed_xy,
-        "flies horizontally at",
-        "m/s",
-        share("limits.max_speed_xy", lim.max_speed_xy, "m/s"),
-    )
-    hup = warn(
-        "feasibility.climb",
-        hr * lim.max_speed_up,
-        "climbs at",
-        "m/s",
-        share("limits.max_speed_up", lim.max_speed_up, "m/s"),
-    )
-    hdn = warn(
-        "feasibility.descent",
-        hr * lim.max_speed_down,
-        "descends at",
-        "m/s",
-        share("limits.max_speed_down", lim.max_speed_down, "m/s"),
-    )
-    hac = warn(
-        "feasibility.accel",
-        hr * lim.max_accel,
-        "accelerates at",
-        "m/s²",
-        share("limits.max_accel", lim.max_accel, "m/s²"),
+    hxy, hup, hdn, hac = (
+        warn(
+            f"feasibility.{k}",
+            hr * getattr(lim, f),
+            what,
+            unit,
+            share(f"limits.{f}", getattr(lim, f), unit),
+        )
+        for k, f, what, unit in limited
     )
     zmax = rule(
         "kinematics.altitude_max", lim.max_altitude, "is at altitude", "m", "limits.max_altitude"

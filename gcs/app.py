@@ -152,7 +152,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.exception_handler(Conflict)
     async def _conflict(_: Request, exc: Conflict) -> JSONResponse:
-        return JSONResponse({"detail": {"message": exc.message, **exc.detail}}, 409)
+        return JSONResponse({"detail": exc.body()}, 409)
 
     @app.exception_handler(NotFound)
     async def _not_found(_: Request, exc: NotFound) -> JSONResponse:

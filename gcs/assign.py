@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from shared.frames import F64
+from shared.frames import F64, Vec3
 
 __all__ = ["MAX_DISTANCE_M", "auto_assign", "check_explicit"]
 
@@ -33,7 +33,7 @@ def _unusable(homes: F64, pos: F64) -> list[str]:
     return out
 
 
-def auto_assign(homes: F64, vehicles: dict[int, tuple[float, float, float]]) -> dict[int, int]:
+def auto_assign(homes: F64, vehicles: dict[int, Vec3]) -> dict[int, int]:
     """Slot (1..N) → sysid minimising the summed horizontal distance vehicle → home.
 
     ``homes`` (N, 3) and the vehicles' positions in the show's frame (m). Vehicles whose

@@ -9,7 +9,6 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Container, Iterable
 from dataclasses import dataclass
-from typing import Any
 
 from gcs.acks import Delivery
 from gcs.admission import Admitted, Finding, admit, finding
@@ -74,12 +73,36 @@ class Rejected(Exception):
 
 
 class Conflict(Exception):
-    """The request is valid but the fleet's state forbids it (HTTP 409)."""
+    """The request is valid but the fleet's state forbids it (HTTP 409): ``message``, and
+    what it names where there is more to say."""
 
-    def __init__(self, message: str, detail: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        message: str,
+        *,
+        refused: dict[int, str] | None = None,
+        not_ready: dict[int, str] | None = None,
+        start_at: float | None = None,
+    ) -> None:
         super().__init__(message)
         self.message = message
-        self.detail = detail or {}
+        self.refused = refused
+        """sysid → why it refused a load"""
+        self.not_ready = not_ready
+        """sysid → why it cannot start"""
+        self.start_at = start_at
+        """the start that stands (UTC seconds)"""
+
+    def body(self) -> dict[str, object]:
+        """The 409's JSON detail: the message and each field that is set."""
+        out: dict[str, object] = {"message": self.message}
+        if self.refused is not None:
+            out["refused"] = {str(k): v for k, v in sorted(self.refused.items())}
+        if self.not_ready is not None:
+            out["not_ready"] = {str(k): v for k, v in self.not_ready.items()}
+        if self.start_at is not None:
+            out["start_at"] = self.start_at
+        return out
 
 
 class NotFound(Exception):
@@ -289,7 +312,7 @@ class GcsService:
                 raise Conflict(
                     f"every vehicle refused the load; the fleet plan is unchanged "
                     f"(loaded: {old.show_id})",
-                    {"refused": {str(k): v for k, v in sorted(delivery.refused.items())}},
+                    refused=delivery.refused,
                 )
             return plan, delivery
 
@@ -330,7 +353,7 @@ class GcsService:
             # replace the one they fly and reach any vehicle that missed the first start.
             raise Conflict(
                 "the show is already started; land, rtl or abort it first",
-                {"start_at": plan.start_at},
+                start_at=plan.start_at,
             )
         if at_utc <= self.now():
             raise Rejected("start time is in the past", [_problem("at: in the past")])
@@ -342,7 +365,7 @@ class GcsService:
         if bad:
             raise Conflict(
                 f"{len(bad)} of {len(sysids)} vehicles not ready",
-                {"not_ready": {str(k): v for k, v in bad.items()}},
+                not_ready=bad,
             )
         await asyncio.to_thread(self.store.set_start, at_utc)
         if run.fleet_wide:  # a fleet-wide stop came in meanwhile (it may have cleared first)

@@ -25,6 +25,7 @@ import pytest
 from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, MAV_TYPE_ONBOARD_CONTROLLER
 from tests.support import arducopter as realfc
 from tests.support.arducopter import Sitl
+from tests.support.timing import slow
 
 pytestmark = [
     pytest.mark.network,
@@ -51,7 +52,7 @@ class Companion:
         self.m: Any = mavutil.mavlink_connection(
             sitl.url, source_system=SYSID, source_component=MAV_COMP_ID_ONBOARD_COMPUTER
         )
-        if self.m.wait_heartbeat(timeout=30) is None:
+        if self.m.wait_heartbeat(timeout=slow(30)) is None:
             raise TimeoutError("no heartbeat from the real SITL")
         self.mode = -1
         self.armed = True

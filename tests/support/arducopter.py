@@ -60,6 +60,8 @@ from typing import Any
 
 import pytest
 
+from tests.support.timing import slow
+
 __all__ = [
     "DEFAULT_HOME",
     "Sitl",
@@ -193,7 +195,7 @@ class Sitl:
 
 
 def _wait_port(sitl: Sitl, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + slow(timeout)
     while time.monotonic() < deadline:
         if not sitl.alive():
             return False
@@ -265,7 +267,7 @@ def connect(target: Sitl | str, timeout: float = 30.0) -> Any:
     """A pymavlink connection (as system 255) to a SITL or URL, after the autopilot's heartbeat."""
     mavutil = _mavutil()
     url = target.url if isinstance(target, Sitl) else target
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + slow(timeout)
     while True:
         try:
             master = mavutil.mavlink_connection(url, source_system=255, source_component=190)
@@ -306,7 +308,7 @@ def wait_local_position(master: Any, timeout: float = 90.0) -> Any:
     but a lost one is not retried by the autopilot). TimeoutError after ``timeout`` s.
     """
     mavlink = _mavutil().mavlink
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + slow(timeout)
     next_req = 0.0
     while time.monotonic() < deadline:
         if time.monotonic() >= next_req:
@@ -327,7 +329,7 @@ def read_params(master: Any, names: Iterable[str], timeout: float = 2.0) -> dict
             master.mav.param_request_read_send(
                 master.target_system, master.target_component, name.encode(), -1
             )
-            deadline = time.monotonic() + timeout / 2
+            deadline = time.monotonic() + slow(timeout) / 2
             while time.monotonic() < deadline:
                 msg = master.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
                 if msg is not None and msg.param_id == name:
@@ -349,7 +351,7 @@ def set_param(master: Any, name: str, value: float, timeout: float = 3.0) -> Non
             float(value),
             mavlink.MAV_PARAM_TYPE_REAL32,
         )
-        deadline = time.monotonic() + timeout / 3
+        deadline = time.monotonic() + slow(timeout) / 3
         while time.monotonic() < deadline:
             msg = master.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
             if msg is not None and msg.param_id == name:
@@ -373,7 +375,7 @@ def guided_takeoff(master: Any, alt: float, timeout: float = 60.0) -> float:
     docstring). TimeoutError when the vehicle does not get there within ``timeout`` s."""
     mavlink = _mavutil().mavlink
     t0 = time.monotonic()
-    deadline = t0 + timeout
+    deadline = t0 + slow(timeout)
     sys_id, comp = master.target_system, master.target_component
     guided = 4  # ArduCopter's GUIDED custom mode
     armed = False

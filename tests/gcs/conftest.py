@@ -9,39 +9,22 @@ from typing import Any
 
 import pytest
 
-from tests.support.brokers import MOSQUITTO, Embedded, Mosquitto, any_broker_for
+from tests.support.brokers import KINDS, Embedded, Mosquitto, any_broker_for, running
 from tests.support.gcs import gcs_client, settings_for
 
 
-def _params() -> list[Any]:
-    return [
-        pytest.param(
-            "mosquitto",
-            marks=pytest.mark.skipif(MOSQUITTO is None, reason="no mosquitto binary"),
-        ),
-        "amqtt",
-    ]
-
-
-@pytest.fixture(params=_params())
+@pytest.fixture(params=KINDS)
 async def broker(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator[Any]:
-    b: Mosquitto | Embedded = Mosquitto(tmp_path) if request.param == "mosquitto" else Embedded()
-    await b.start()
-    try:
+    b = Mosquitto(tmp_path) if request.param == "mosquitto" else Embedded()
+    async with running(b):
         yield b
-    finally:
-        await b.stop()
 
 
 @pytest.fixture
 async def any_broker(tmp_path: Path) -> AsyncIterator[Any]:
     """Mosquitto when installed, else the embedded broker (for tests that need just one)."""
-    b = any_broker_for(tmp_path)
-    await b.start()
-    try:
+    async with running(any_broker_for(tmp_path)) as b:
         yield b
-    finally:
-        await b.stop()
 
 
 @pytest.fixture

@@ -47,6 +47,14 @@ async def loaded(client: Any, agents: list[SimAgent], sid: str) -> None:
     await wait_fleet(client, N, lambda v: v["state"] == "loaded" and v["show_id"] == sid)
 
 
+async def uploaded_and_loaded(client: Any, agents: list[SimAgent]) -> str:
+    """Upload a grid show of N drones, wait for ``agents`` online, load it onto them: its id."""
+    sid: str = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
+    await wait_fleet(client, N, lambda v: v["online"])
+    await loaded(client, agents, sid)
+    return sid
+
+
 def drop_first_start(agent: SimAgent) -> asyncio.Event:
     """The radio loses the first copy of the next start for ``agent``; the event is set
     when it has."""
@@ -81,9 +89,7 @@ async def test_stop_overtakes_a_start_still_being_resent(
         make_gcs(any_broker.port, retry_s=0.5, ack_timeout_s=4.0) as client,
         running_agents(agents, any_broker.port),
     ):
-        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
-        await wait_fleet(client, N, lambda v: v["online"])
-        await loaded(client, agents, sid)
+        sid = await uploaded_and_loaded(client, agents)
 
         # fleet-wide abort while the start is being re-sent to the vehicle that lost it
         dropped = drop_first_start(lossy)
@@ -232,9 +238,7 @@ async def test_a_started_show_is_not_started_again(
     refused starts nothing: its time is not kept, and a start may be given again."""
     agents = agents_for(61)
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
-        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
-        await wait_fleet(client, N, lambda v: v["online"])
-        await loaded(client, agents, sid)
+        sid = await uploaded_and_loaded(client, agents)
         svc = client._transport.app.state.gcs
         r = await client.post(f"/shows/{sid}/start", json={"in_s": 60})
         assert r.json()["delivery"]["complete"], r.text
@@ -282,9 +286,7 @@ async def test_a_hold_before_anybody_armed_lets_the_show_start_again(
     for a in agents:
         a.start_phase = "preflight"
     async with make_gcs(any_broker.port) as client, running_agents(agents, any_broker.port):
-        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
-        await wait_fleet(client, N, lambda v: v["online"])
-        await loaded(client, agents, sid)
+        sid = await uploaded_and_loaded(client, agents)
         svc = client._transport.app.state.gcs
         r = await client.post(f"/shows/{sid}/start", json={"in_s": 120})
         assert r.json()["delivery"]["complete"], r.text
@@ -313,9 +315,7 @@ async def test_start_needs_every_vehicle_on_its_current_assignment(
         make_gcs(any_broker.port, ack_timeout_s=1.0) as client,
         running_agents(agents, any_broker.port),
     ):
-        sid = (await client.post("/shows", content=grid_bytes(N))).json()["id"]
-        await wait_fleet(client, N, lambda v: v["online"])
-        await loaded(client, agents, sid)
+        sid = await uploaded_and_loaded(client, agents)
         deaf, other, third = agents[0], agents[1], agents[2]
 
         async def ignore(client: Any, payload: Any) -> None:

@@ -27,7 +27,7 @@ from shared.credentials import FleetSecrets, VehicleCredentials, parse_vehicle
 from shared.errors import ConfigError
 from shared.fleet_protocol import Command, Topics
 from tests.support.agents import agents_at_homes, running_agents
-from tests.support.brokers import MOSQUITTO, Embedded, Mosquitto
+from tests.support.brokers import KINDS, MOSQUITTO, Embedded, Mosquitto, running
 from tests.support.gcs import gcs_client, settings_for, wait_fleet
 from tests.support.shows import grid_bytes
 from tests.support.timing import slow
@@ -39,12 +39,7 @@ pytestmark = [pytest.mark.network, pytest.mark.broker, pytest.mark.timeout(60)]
 Fleet = tuple[Any, FleetSecrets, dict[int, VehicleCredentials]]
 
 
-def _kinds() -> list[Any]:
-    no = pytest.mark.skipif(MOSQUITTO is None, reason="no mosquitto binary")
-    return ["amqtt", pytest.param("mosquitto", marks=no)]
-
-
-@pytest.fixture(params=_kinds())
+@pytest.fixture(params=KINDS)
 async def fleet(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator[Fleet]:
     """Two provisioned vehicles and a broker that knows them."""
     d = tmp_path / "fleet"
@@ -56,11 +51,8 @@ async def fleet(request: pytest.FixtureRequest, tmp_path: Path) -> AsyncIterator
         if request.param == "amqtt"
         else Mosquitto(tmp_path, fleet_dir=d)
     )
-    await b.start()
-    try:
+    async with running(b):
         yield b, secrets, creds
-    finally:
-        await b.stop()
 
 
 def _client(port: int, ident: str, user: str | None = None, pw: str | None = None) -> Any:
@@ -261,9 +253,7 @@ async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
     secrets = load_fleet(d)
     cred = parse_vehicle((d / "vehicle-1.json").read_text(), "v")
     ca, cert, key = _certificates(tmp_path)
-    b = Mosquitto(tmp_path, fleet_dir=d, tls=(cert, key))
-    await b.start()
-    try:
+    async with running(Mosquitto(tmp_path, fleet_dir=d, tls=(cert, key))) as b:
         url = parse_mqtt(f"mqtts://127.0.0.1:{b.port}?ca={ca}")
         assert (url.tls, url.ca_file) == (True, str(ca))
         adm = aiomqtt.Client(
@@ -271,8 +261,6 @@ async def test_the_fleet_link_over_tls(tmp_path: Path) -> None:
             password=secrets.gcs.password, tls_params=aiomqtt.TLSParameters(ca_certs=str(ca)),
         )  # fmt: skip
         await _hold_arrives_over_tls(b.port, ca, cred, secrets, adm)
-    finally:
-        await b.stop()
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="no openssl to make certificates")

@@ -3,21 +3,33 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import getpass
 import shutil
 import socket
 import time
+from collections.abc import AsyncIterator
 from pathlib import Path
 from subprocess import DEVNULL
+
+import pytest
 
 from gcs.broker import EmbeddedBroker, free_port
 from tests.support.timing import slow
 
-__all__ = ["MOSQUITTO", "Embedded", "Mosquitto", "any_broker_for"]
+__all__ = ["KINDS", "MOSQUITTO", "Embedded", "Mosquitto", "any_broker_for", "running"]
 
 MOSQUITTO = shutil.which("mosquitto") or (
     "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
 )
+
+KINDS = [
+    pytest.param(
+        "mosquitto", marks=pytest.mark.skipif(MOSQUITTO is None, reason="no mosquitto binary")
+    ),
+    "amqtt",
+]
+"""the brokers a test runs against once each (``pytest.mark.parametrize`` or fixture params)"""
 
 
 def _wait_port(port: int, up: bool, timeout: float = 5.0) -> None:
@@ -104,3 +116,13 @@ class Embedded:
 def any_broker_for(workdir: Path) -> Mosquitto | Embedded:
     """Mosquitto when installed, else the embedded broker (not started)."""
     return Mosquitto(workdir) if MOSQUITTO else Embedded()
+
+
+@contextlib.asynccontextmanager
+async def running(broker: Mosquitto | Embedded) -> AsyncIterator[Mosquitto | Embedded]:
+    """``broker`` started, and stopped at the end, pass or fail."""
+    await broker.start()
+    try:
+        yield broker
+    finally:
+        await broker.stop()

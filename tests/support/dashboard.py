@@ -23,7 +23,7 @@ import uvicorn
 from gcs.app import create_app
 from gcs.broker import free_port
 from gcs.settings import Settings
-from tests.support.brokers import any_broker_for
+from tests.support.brokers import any_broker_for, running
 from tests.support.gcs import AUTH, TOKEN, settings_for
 from tests.support.timing import slow
 
@@ -85,26 +85,27 @@ class LiveGcs:
 
 @contextlib.asynccontextmanager
 async def live_gcs(tmp_path: Path, **kw: Any) -> AsyncIterator[LiveGcs]:
-    broker = any_broker_for(tmp_path)
-    await broker.start()
-    http_port = free_port()
+    """A GCS served by uvicorn on a free TCP port, on its own broker; ``kw``: settings."""
     kw.setdefault("stale_s", Settings.stale_s)
-    settings = settings_for(broker.port, tmp_path / "gcs.sqlite", **kw)
-    app = create_app(settings)
-    server = uvicorn.Server(uvicorn.Config(app, port=http_port, log_level="warning", lifespan="on"))
-    task = asyncio.create_task(server.serve())
-    base = f"http://127.0.0.1:{http_port}"
-    try:
-        async with asyncio.timeout(slow(10)):
-            while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
-                await asyncio.sleep(0.02)
-            await app.state.gcs.link.connected.wait()
-        async with httpx.AsyncClient(base_url=f"{base}/api/v1", headers=AUTH, timeout=20) as c:
-            yield LiveGcs(base, broker.port, app, c, server)
-    finally:
-        server.should_exit = True
-        await asyncio.wait_for(task, slow(15))
-        await broker.stop()
+    async with running(any_broker_for(tmp_path)) as broker:
+        http_port = free_port()
+        settings = settings_for(broker.port, tmp_path / "gcs.sqlite", **kw)
+        app = create_app(settings)
+        config = uvicorn.Config(app, port=http_port, log_level="warning", lifespan="on")
+        server = uvicorn.Server(config)
+        task = asyncio.create_task(server.serve())
+        base = f"http://127.0.0.1:{http_port}"
+        try:
+            async with asyncio.timeout(slow(10)):
+                while not server.started:  # noqa: ASYNC110 (uvicorn exposes a flag only)
+                    await asyncio.sleep(0.02)
+                await app.state.gcs.link.connected.wait()
+            api = f"{base}/api/v1"
+            async with httpx.AsyncClient(base_url=api, headers=AUTH, timeout=slow(20)) as c:
+                yield LiveGcs(base, broker.port, app, c, server)
+        finally:
+            server.should_exit = True
+            await asyncio.wait_for(task, slow(15))
 
 
 async def wait_online(gcs: LiveGcs, n: int, timeout_s: float = 10.0) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, Query, Request
@@ -17,14 +17,14 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
-from gcs.admission import admit, finding
+from gcs.admission import Finding, admit, finding
 from gcs.api_shows import read_capped
 from gcs.auth import require_read, require_write
-from gcs.schemas import error_responses
+from gcs.schemas import Samples, error_responses
 from gcs.service import GcsService, Rejected
 from shared.show import compile_show
 
-__all__ = ["STATIC_DIR", "AxesOut", "PlanOut", "mount_dashboard"]
+__all__ = ["STATIC_DIR", "AxesOut", "PlanOut", "UploadPreview", "mount_dashboard"]
 
 STATIC_DIR = Path(__file__).with_name("static")
 
@@ -45,6 +45,16 @@ class AxesOut(BaseModel):
     heading_deg: float = Field(
         description="the show frame's x axis, degrees clockwise from true north"
     )
+
+
+class UploadPreview(Samples):
+    """The samples of a show file that is not stored, with what admission found in it."""
+
+    show_id: None = None
+    heading_deg: float = Field(
+        description="the show frame's x axis, degrees clockwise from true north"
+    )
+    findings: list[Finding]
 
 
 @router.get("/dashboard/plan", dependencies=[Depends(require_read)])
@@ -82,7 +92,7 @@ async def dashboard_preview(
     request: Request,
     filename: str = "upload.json",
     frames: Annotated[int, Query(ge=2, le=500)] = 200,
-) -> dict[str, Any]:
+) -> UploadPreview:
     """Sampled positions of a show file sent as the body (raw bytes, as ``POST /shows``
     takes them), stored nowhere: a rejected upload's, so the page can jump to the drones
     and times its findings name. The body of ``GET /shows/{id}/preview`` (``t`` [s],
@@ -97,17 +107,16 @@ async def dashboard_preview(
         raise Rejected("show cannot be previewed", adm.errors or adm.findings)
     show = adm.show
 
-    def sample() -> dict[str, Any]:
+    def sample() -> UploadPreview:
         cs = compile_show(show)
         t = np.linspace(0.0, cs.duration, frames)
-        return {
-            "show_id": None,
-            "t": t.tolist(),
-            "pos": np.round(cs.sample(t).pos, 2).tolist(),
-            "colors": cs.colors(t).tolist(),
-            "heading_deg": cs.axes.heading_deg,
-            "findings": [f.model_dump(mode="json") for f in adm.findings],
-        }
+        return UploadPreview(
+            t=t.tolist(),
+            pos=np.round(cs.sample(t).pos, 2).tolist(),
+            colors=cs.colors(t).tolist(),
+            heading_deg=cs.axes.heading_deg,
+            findings=adm.findings,
+        )
 
     try:
         return await asyncio.to_thread(sample)

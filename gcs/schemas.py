@@ -17,6 +17,7 @@ __all__ = [
     "LoadRequest",
     "LoadResult",
     "Preview",
+    "Samples",
     "ShowOut",
     "StartRequest",
     "StartResult",
@@ -118,14 +119,21 @@ class StartResult(BaseModel):
     delivery: DeliveryOut
 
 
-class Preview(BaseModel):
-    show_id: str
-    t: list[float]
+class Samples(BaseModel):
+    """A show sampled at evenly spaced times."""
+
+    t: list[float] = Field(description="s from the show's start")
     pos: list[list[list[float]]] = Field(
         description="[frame][drone] = [x, y, z] (m, the show frame: x north or along the "
         "origin heading, y to its right, z up)"
     )
     colors: list[list[list[int]]] = Field(description="[frame][drone] = [r, g, b]")
+
+
+class Preview(Samples):
+    """A stored show's samples."""
+
+    show_id: str
 
 
 class ErrorOut(BaseModel):

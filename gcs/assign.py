@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from shared.errors import Refusal
 from shared.frames import F64, Vec3
 
 __all__ = ["MAX_DISTANCE_M", "auto_assign", "check_explicit"]
@@ -38,19 +39,19 @@ def auto_assign(homes: F64, vehicles: dict[int, Vec3]) -> dict[int, int]:
 
     ``homes`` (N, 3) and the vehicles' positions in the show's frame (m). Vehicles whose
     position is not finite or farther than :data:`MAX_DISTANCE_M` from a home are left
-    out. Needs at least N vehicles with a usable position; raises ValueError naming
-    the vehicles left out, and why, otherwise.
+    out. Needs at least N vehicles with a usable position; raises
+    :class:`~shared.errors.Refusal` naming the vehicles left out, and why, otherwise.
     """
     n = homes.shape[0]
     if len(vehicles) < n:
-        raise ValueError(f"{n} slots but only {len(vehicles)} vehicles report a position")
+        raise Refusal(f"{n} slots but only {len(vehicles)} vehicles report a position")
     sysids = sorted(vehicles)
     pos = np.array([vehicles[s] for s in sysids], dtype=np.float64).reshape(-1, 3)
     why = _unusable(homes, pos)
     ok = [i for i, w in enumerate(why) if not w]
     if len(ok) < n:
         bad = "; ".join(f"sysid {sysids[i]}: {w}" for i, w in enumerate(why) if w)
-        raise ValueError(
+        raise Refusal(
             f"{n} slots but only {len(ok)} of {len(sysids)} vehicles report a usable "
             f"position ({bad})"
         )

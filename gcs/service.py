@@ -18,6 +18,7 @@ from gcs.mqtt import FleetLink, Outgoing
 from gcs.settings import Settings
 from gcs.store import FleetPlan, ShowRecord, Store
 from shared.command_auth import wrap_key
+from shared.errors import Refusal
 from shared.fleet_protocol import (
     START_CANCELLED,
     Assignment,
@@ -289,7 +290,7 @@ class GcsService:
                 vehicles = _positions_in(cs, self.registry.views())
                 try:
                     mapping = auto_assign(cs.homes, vehicles)
-                except ValueError as exc:
+                except (Refusal, ValueError) as exc:  # ValueError: scipy's solver refusing
                     raise Conflict(str(exc)) from None
             plan = FleetPlan(show_id, mapping, secrets.token_hex(32), None)
             assert plan.neighbour_key is not None

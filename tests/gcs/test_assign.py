@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from gcs.assign import auto_assign
+from shared.errors import Refusal
 
 HOMES = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
 
@@ -18,7 +19,7 @@ def test_unusable_positions_are_named_with_why() -> None:
         7: (-1e308, 1e308, 0.0),
         9: (float("inf"), 0.0, 0.0),
     }
-    with pytest.raises(ValueError, match="usable position") as ei:
+    with pytest.raises(Refusal, match="usable position") as ei:
         auto_assign(HOMES, vehicles)
     msg = str(ei.value)
     assert msg.startswith("2 slots but only 1 of 3 vehicles report a usable position (")

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
 from gcs.acks import Delivery
+from gcs.store import ShowRecord
 
 __all__ = [
     "MAX_START_LEAD_S",
@@ -16,24 +17,20 @@ __all__ = [
     "LoadRequest",
     "LoadResult",
     "Preview",
+    "Samples",
     "ShowOut",
     "StartRequest",
     "StartResult",
 ]
 
 
-class ShowOut(BaseModel):
-    id: str
-    name: str
-    drones: int
-    duration: float
-    created: float
-    filename: str
-    sha256: str
-    format: str = ""
-    warnings: list[dict[str, Any]] = []
-    notes: list[str] = []
+class ShowOut(ShowRecord):
     loaded: bool = False
+
+    @classmethod
+    def of(cls, rec: ShowRecord, loaded_id: str | None) -> ShowOut:
+        """``rec`` as the API lists it: ``loaded`` when it is the fleet's loaded show."""
+        return cls(**dict(rec), loaded=rec.id == loaded_id)
 
 
 class DeliveryOut(BaseModel):
@@ -122,14 +119,21 @@ class StartResult(BaseModel):
     delivery: DeliveryOut
 
 
-class Preview(BaseModel):
-    show_id: str
-    t: list[float]
+class Samples(BaseModel):
+    """A show sampled at evenly spaced times."""
+
+    t: list[float] = Field(description="s from the show's start")
     pos: list[list[list[float]]] = Field(
         description="[frame][drone] = [x, y, z] (m, the show frame: x north or along the "
         "origin heading, y to its right, z up)"
     )
     colors: list[list[list[int]]] = Field(description="[frame][drone] = [r, g, b]")
+
+
+class Preview(Samples):
+    """A stored show's samples."""
+
+    show_id: str
 
 
 class ErrorOut(BaseModel):

@@ -9,16 +9,16 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Container, Iterable
 from dataclasses import dataclass
-from typing import Any
 
 from gcs.acks import Delivery
-from gcs.admission import Admitted, admit, finding
+from gcs.admission import Admitted, Finding, admit, finding
 from gcs.assign import auto_assign, check_explicit
 from gcs.fleet import FleetRegistry, VehicleView
 from gcs.mqtt import FleetLink, Outgoing
 from gcs.settings import Settings
 from gcs.store import FleetPlan, ShowRecord, Store
 from shared.command_auth import wrap_key
+from shared.errors import Refusal
 from shared.fleet_protocol import (
     START_CANCELLED,
     Assignment,
@@ -29,10 +29,9 @@ from shared.fleet_protocol import (
     new_ack_id,
     show_digest,
 )
+from shared.frames import Vec3
 from shared.geodesy import GeoOrigin, geodetic_to_local
 from shared.show import CompiledShow, compile_show, parse_show
-
-Vec3 = tuple[float, float, float]
 
 RECENT_S = 60.0
 """A fleet-wide command goes to the assigned vehicles and to every other vehicle heard from
@@ -68,19 +67,43 @@ def _positions_in(cs: CompiledShow, views: Iterable[VehicleView]) -> dict[int, V
 class Rejected(Exception):
     """Bad input: carries every finding (HTTP 422)."""
 
-    def __init__(self, message: str, findings: list[dict[str, Any]]) -> None:
+    def __init__(self, message: str, findings: list[Finding]) -> None:
         super().__init__(message)
         self.message = message
         self.findings = findings
 
 
 class Conflict(Exception):
-    """The request is valid but the fleet's state forbids it (HTTP 409)."""
+    """The request is valid but the fleet's state forbids it (HTTP 409): ``message``, and
+    what it names where there is more to say."""
 
-    def __init__(self, message: str, detail: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        message: str,
+        *,
+        refused: dict[int, str] | None = None,
+        not_ready: dict[int, str] | None = None,
+        start_at: float | None = None,
+    ) -> None:
         super().__init__(message)
         self.message = message
-        self.detail = detail or {}
+        self.refused = refused
+        """sysid → why it refused a load"""
+        self.not_ready = not_ready
+        """sysid → why it cannot start"""
+        self.start_at = start_at
+        """the start that stands (UTC seconds)"""
+
+    def body(self) -> dict[str, object]:
+        """The 409's JSON detail: the message and each field that is set."""
+        out: dict[str, object] = {"message": self.message}
+        if self.refused is not None:
+            out["refused"] = {str(k): v for k, v in sorted(self.refused.items())}
+        if self.not_ready is not None:
+            out["not_ready"] = {str(k): v for k, v in self.not_ready.items()}
+        if self.start_at is not None:
+            out["start_at"] = self.start_at
+        return out
 
 
 class NotFound(Exception):
@@ -151,7 +174,9 @@ class GcsService:
             created=self.now(),
             filename=filename,
             sha256=sha,
-            report={"format": adm.format, "warnings": adm.warnings, "notes": adm.notes},
+            format=adm.format,
+            warnings=adm.warnings,
+            notes=adm.notes,
         )
         await asyncio.to_thread(self.store.add_show, rec, data, canonical)
         return Uploaded(rec, adm)
@@ -265,7 +290,7 @@ class GcsService:
                 vehicles = _positions_in(cs, self.registry.views())
                 try:
                     mapping = auto_assign(cs.homes, vehicles)
-                except ValueError as exc:
+                except (Refusal, ValueError) as exc:  # ValueError: scipy's solver refusing
                     raise Conflict(str(exc)) from None
             plan = FleetPlan(show_id, mapping, secrets.token_hex(32), None)
             assert plan.neighbour_key is not None
@@ -288,7 +313,7 @@ class GcsService:
                 raise Conflict(
                     f"every vehicle refused the load; the fleet plan is unchanged "
                     f"(loaded: {old.show_id})",
-                    {"refused": {str(k): v for k, v in sorted(delivery.refused.items())}},
+                    refused=delivery.refused,
                 )
             return plan, delivery
 
@@ -329,7 +354,7 @@ class GcsService:
             # replace the one they fly and reach any vehicle that missed the first start.
             raise Conflict(
                 "the show is already started; land, rtl or abort it first",
-                {"start_at": plan.start_at},
+                start_at=plan.start_at,
             )
         if at_utc <= self.now():
             raise Rejected("start time is in the past", [_problem("at: in the past")])
@@ -341,7 +366,7 @@ class GcsService:
         if bad:
             raise Conflict(
                 f"{len(bad)} of {len(sysids)} vehicles not ready",
-                {"not_ready": {str(k): v for k, v in bad.items()}},
+                not_ready=bad,
             )
         await asyncio.to_thread(self.store.set_start, at_utc)
         if run.fleet_wide:  # a fleet-wide stop came in meanwhile (it may have cleared first)
@@ -456,5 +481,5 @@ def _assign_ack_id(neighbour_key: str, slot: int, sysid: int) -> str:
     return new_ack_id("load", digest[:12])
 
 
-def _problem(text: str) -> dict[str, Any]:
+def _problem(text: str) -> Finding:
     return finding("request", text, text.partition(": ")[0])

@@ -146,12 +146,13 @@ def create_app(settings: Settings) -> FastAPI:
     async def _rejected(_: Request, exc: Rejected) -> JSONResponse:
         # findings are finite (shared.admission.findings), but a number this reply cannot
         # encode must give its 422, never a 500
-        body = {"message": exc.message, "findings": _finite(exc.findings)}
+        findings = [f.model_dump(mode="json") for f in exc.findings]
+        body = {"message": exc.message, "findings": _finite(findings)}
         return JSONResponse({"detail": body}, 422)
 
     @app.exception_handler(Conflict)
     async def _conflict(_: Request, exc: Conflict) -> JSONResponse:
-        return JSONResponse({"detail": {"message": exc.message, **exc.detail}}, 409)
+        return JSONResponse({"detail": exc.body()}, 409)
 
     @app.exception_handler(NotFound)
     async def _not_found(_: Request, exc: NotFound) -> JSONResponse:

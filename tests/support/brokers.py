@@ -3,19 +3,33 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import getpass
 import shutil
 import socket
 import time
+from collections.abc import AsyncIterator
 from pathlib import Path
 from subprocess import DEVNULL
 
+import pytest
+
 from gcs.broker import EmbeddedBroker, free_port
-from tests.timing import slow
+from tests.support.timing import slow
+
+__all__ = ["KINDS", "MOSQUITTO", "Embedded", "Mosquitto", "any_broker_for", "running"]
 
 MOSQUITTO = shutil.which("mosquitto") or (
     "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
 )
+
+KINDS = [
+    pytest.param(
+        "mosquitto", marks=pytest.mark.skipif(MOSQUITTO is None, reason="no mosquitto binary")
+    ),
+    "amqtt",
+]
+"""the brokers a test runs against once each (``pytest.mark.parametrize`` or fixture params)"""
 
 
 def _wait_port(port: int, up: bool, timeout: float = 5.0) -> None:
@@ -67,14 +81,14 @@ class Mosquitto:
         self.proc = await asyncio.create_subprocess_exec(
             MOSQUITTO, "-c", str(self.conf), stdout=DEVNULL, stderr=DEVNULL, cwd=self.cwd
         )
-        await asyncio.to_thread(_wait_port, self.port, True)
+        await asyncio.to_thread(_wait_port, self.port, True, slow(5))
 
     async def stop(self) -> None:
         if self.proc is not None:
             self.proc.terminate()
             await asyncio.wait_for(self.proc.wait(), slow(5))
             self.proc = None
-            await asyncio.to_thread(_wait_port, self.port, False)
+            await asyncio.to_thread(_wait_port, self.port, False, slow(5))
 
     async def restart(self) -> None:
         await self.stop()
@@ -97,3 +111,18 @@ class Embedded:
         await self.stop()
         self.broker = EmbeddedBroker(port=self.port, users=self.users)
         await self.start()
+
+
+def any_broker_for(workdir: Path) -> Mosquitto | Embedded:
+    """Mosquitto when installed, else the embedded broker (not started)."""
+    return Mosquitto(workdir) if MOSQUITTO else Embedded()
+
+
+@contextlib.asynccontextmanager
+async def running(broker: Mosquitto | Embedded) -> AsyncIterator[Mosquitto | Embedded]:
+    """``broker`` started, and stopped at the end, pass or fail."""
+    await broker.start()
+    try:
+        yield broker
+    finally:
+        await broker.stop()

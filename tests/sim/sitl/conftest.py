@@ -7,7 +7,8 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from sim.sitl import SimFleet
-from tests.sim.sitl.helpers import Client, Connect
+from tests.sim.sitl.helpers import Connect
+from tests.support.sitl_client import Client
 
 
 @pytest.fixture

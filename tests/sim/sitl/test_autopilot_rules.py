@@ -14,7 +14,9 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, eventually, one_vehicle
+from tests.sim.sitl.helpers import one_vehicle
+from tests.support.sitl_client import Client
+from tests.support.timing import eventually
 
 MakeClient = Callable[..., Client]
 

@@ -14,8 +14,8 @@ import pytest
 from shared.errors import Refusal
 from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
-from tests.sim.sitl.helpers import Client
-from tests.timing import slow
+from tests.support.sitl_client import Client
+from tests.support.timing import slow
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -10,7 +10,9 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, Connect, eventually, one_vehicle
+from tests.sim.sitl.helpers import Connect, one_vehicle
+from tests.support.sitl_client import Client
+from tests.support.timing import eventually
 
 MakeClient = Callable[..., Client]
 

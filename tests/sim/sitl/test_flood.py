@@ -15,8 +15,8 @@ from shared.mavlink_frame import MAX_FRAME_LEN, frames_fit
 from shared.rate_limit import TokenBucket
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.sitl.link import MAX_PEERS
-from tests.sim.sitl.helpers import Client
-from tests.timing import slow
+from tests.support.sitl_client import Client
+from tests.support.timing import slow
 
 FLOOD_HZ = 300  # 65 KB datagrams a second: ~4 cores' worth of pymavlink parsing
 WINDOW_S = 3.0  # each phase's span [s]

@@ -11,8 +11,7 @@ from pathlib import Path
 import pytest
 
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import eventually
-from tests.timing import slow
+from tests.support.timing import eventually, slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

@@ -9,7 +9,7 @@ import pytest
 
 from shared.geodesy import local_to_geodetic
 from sim.sitl import Flavour, FleetConfig, SimFleet
-from tests.sim.sitl.helpers import eventually
+from tests.support.timing import eventually
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -17,7 +17,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
-from tests.timing import slow  # noqa: E402
+from tests.support.timing import slow  # noqa: E402
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 

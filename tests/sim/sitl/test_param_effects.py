@@ -20,8 +20,9 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Client, Connect, one_vehicle
+from tests.sim.sitl.helpers import Connect, one_vehicle
 from tests.sim.sitl.stepped import VEL_YAW, airborne, cmd, fleet, offboard, run, send, sp
+from tests.support.sitl_client import Client
 
 NAN = math.nan
 ACCEPTED, DENIED, FAILED = 0, 2, 4

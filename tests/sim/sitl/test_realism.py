@@ -28,7 +28,7 @@ from sim.sitl.telemetry import (
     LOCAL_POSITION_NED,
     SYS_STATUS,
 )
-from tests.sim.sitl.helpers import Client
+from tests.support.sitl_client import Client
 
 SPEEDUP = 4.0
 ACCEPTED, FAILED = 0, 4

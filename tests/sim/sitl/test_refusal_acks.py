@@ -18,7 +18,8 @@ import pytest
 
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, FleetConfig, Mode, SimFleet
-from tests.sim.sitl.helpers import Connect, eventually, one_vehicle
+from tests.sim.sitl.helpers import Connect, one_vehicle
+from tests.support.timing import eventually
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

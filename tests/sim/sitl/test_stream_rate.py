@@ -18,7 +18,7 @@ import pytest
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from sim.sitl.streams import MAX_STREAM_HZ, StreamSchedule
 from sim.sitl.telemetry import LOCAL_POSITION_NED
-from tests.sim.sitl.helpers import Client
+from tests.support.sitl_client import Client
 
 ACCEPTED = 0
 SET_INTERVAL, GET_INTERVAL, ARM, TAKEOFF = 511, 510, 400, 22

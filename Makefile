@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[agent,gcs,sim,test]'
 	@touch $(STAMP)
 
-# The full-stack rehearsal (README "Full-stack rehearsal (--wire)"): GCS + broker, SITL and
+# The full-stack rehearsal (docs/rehearsal.md): GCS + broker, SITL and
 # one agent per drone, in real time (the default show takes about 2.5 minutes). Above
 # WIRE_REALTIME_MAX drones it says so and runs the fast rehearsal; REHEARSE_ARGS=--fast
 # (or `make rehearse-fast`) always runs the fast one.
@@ -44,7 +44,7 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
-# Every benchmark in turn, with the options the README quotes (about 15 minutes; figures
+# Every benchmark in turn, with the options docs/benchmarks.md quotes (about 15 minutes; figures
 # are printed, nothing is asserted). Each script's docstring gives its full options.
 bench: $(STAMP)
 	PYTHONPATH=. $(PY) bench/bench_validate.py --sizes 100,1000

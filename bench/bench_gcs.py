@@ -1,4 +1,4 @@
-"""GCS benchmark (issue 7, Speed): telemetry ingest from simulated vehicles over a real
+"""GCS benchmark: telemetry ingest from simulated vehicles over a real
 Mosquitto, GET /fleet latency with and without that load, ingest at >= 10 000 msg/s,
 upload+validate of a 1000-drone show.
 
@@ -685,7 +685,7 @@ async def main(a: argparse.Namespace) -> None:
                 f"\nupload+validate 1000-drone grid show ({len(data) / 1e6:.1f} MB): "
                 f"{up[0]:.2f} s -> {up[1]} (GCS CPU {up[3]:.2f} s)"
             )
-        print("\nissue 7 targets:")
+        print("\ntargets:")
         print(
             f"  steady {a.vehicles} x {a.hz:g} Hz: "
             f"{steady['ingested'] / a.seconds:,.0f} of {a.vehicles * a.hz:,.0f} msg/s, "

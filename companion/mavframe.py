@@ -23,7 +23,7 @@ __all__ = [
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits set = fields ignored: position 0x7,
 # velocity 0x38, acceleration 0x1C0, yaw 0x400, yaw rate 0x800. Yaw always used (see
-# README, yaw policy), yaw rate never. Both back ends send these.
+# docs/companion.md, yaw policy), yaw rate never. Both back ends send these.
 VELOCITY_TYPE_MASK = 0x7 | 0x1C0 | 0x800  # velocity only
 VEL_ACC_TYPE_MASK = 0x7 | 0x800  # velocity + acceleration feed-forward
 POS_VEL_ACC_TYPE_MASK = 0x800  # position + velocity + acceleration

@@ -1,6 +1,6 @@
 """The ground control service: REST show upload and fleet control over MQTT.
 
-Run it with ``skyform gcs`` or in-process with :func:`create_app` (see README).
+Run it with ``skyform gcs`` or in-process with :func:`create_app` (docs/gcs.md).
 Names are loaded lazily so that ``skyform validate`` does not import FastAPI.
 """
 

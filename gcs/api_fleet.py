@@ -99,7 +99,7 @@ async def refresh_fleet_json(
     ``json_max_age_s`` in slices of ``chunk`` vehicles (~0.2 ms each) with an event-loop
     turn between them, so neither a request nor the telemetry ingest waits behind a
     whole 1000-vehicle build (2 ms, several times that when a busy machine takes the
-    CPU away in the middle), and a request only returns bytes (issue 7)."""
+    CPU away in the middle), and a request only returns bytes."""
     registry.json_refresher = True
     try:
         while True:

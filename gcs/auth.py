@@ -87,7 +87,7 @@ def _check(request: Request | WebSocket) -> None:
 # The dependencies are ``async def`` although they never await: FastAPI runs a plain
 # ``def`` dependency in its thread pool: two thread hand-offs per GET /fleet, each of
 # which, on a busy machine, waits for the worker thread and then the event loop to get
-# a CPU again (issue 7: a large part of the request's tail latency under load).
+# a CPU again: a large part of a request's tail latency under load.
 async def require_write(request: Request) -> None:
     """Dependency of every mutating route."""
     _check(request)

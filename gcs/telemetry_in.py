@@ -13,7 +13,7 @@ it is bad) and folded into the :class:`~gcs.fleet.FleetRegistry` without a
 single ``await``. Reads are at most :data:`READ_BYTES` (16 KiB, ~70 messages,
 under a millisecond of work): a backlog that built up while the process was off the
 CPU is taken in slices, one per event-loop turn, so an HTTP request waits behind one
-slice, not behind a 256 KiB read (issue 7). Commands, acks, presence and events stay on aiomqtt
+slice, not behind a 256 KiB read. Commands, acks, presence and events stay on aiomqtt
 (:mod:`gcs.mqtt`), where QoS 1 and the persistent session matter.
 
 The protocol subset: CONNECT (username/password, keepalive), SUBSCRIBE,

@@ -1,6 +1,6 @@
 """The robust SMDO + DSC formation law (``smdo-dsc``; ``dsc`` is the same without observer).
 
-Departures from the paper, and why (see README, "Control core"):
+Departures from the paper, and why (docs/control.md):
 
 * Step 1 is written for the three position channels at once: the consensus
   and pinning errors give a desired *inertial velocity vector*

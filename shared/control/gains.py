@@ -49,7 +49,7 @@ class Gains:
     # estimate ω̂_V entering step 2 (0: none); 4 is 0.08 s at 50 Hz, 0.16 s at 25 Hz.
     # The observer's loop (~2 Hz) rings into a limit cycle once the measurement lags
     # by a sample or two, the more the longer a period; the filter takes its loop gain
-    # off there and passes the gusts it is for. See README "Control core".
+    # off there and passes the gusts it is for. See docs/control.md.
     tau_w_steps: float = 4.0
     # s, measurement delay the velocity-channel observer models (telemetry latency, plus
     # half the sample-and-hold period where fixes are held): its model rate uses the

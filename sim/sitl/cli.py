@@ -1,4 +1,4 @@
-"""``skyform sim``: run N simulated vehicles that speak MAVLink 2 (see README, "SITL")."""
+"""``skyform sim``: run N simulated vehicles that speak MAVLink 2 (docs/sitl.md)."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="vehicles ready for a show at once: GUIDED / AUTO.LOITER at boot, streams "
         "without a request, a position at once, UTC exactly, instant take-off (the default "
-        "is the real autopilot's behaviour: see README, SITL)",
+        "is the real autopilot's behaviour: docs/sitl.md)",
     )
     p.add_argument(
         "--ekf-time",

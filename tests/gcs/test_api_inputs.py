@@ -231,7 +231,7 @@ async def test_stalled_upload_is_refused_not_held(
     any_broker: Any, make_gcs: Callable[..., Any]
 ) -> None:
     """A body that stops arriving (the client's link dropped mid-upload) gets a 408 once
-    ``upload_idle_s`` passes with no data; it used to hold the request for ever."""
+    ``upload_idle_s`` passes with no data, instead of holding the request for ever."""
     stall = asyncio.Event()
 
     async def body() -> Any:

@@ -133,7 +133,8 @@ async def test_a_load_every_vehicle_refuses_leaves_the_plan_as_it_was(
 ) -> None:
     """Vehicles that refuse a load (a real agent in the air does) keep the show they hold: the
     GCS answers 409 and keeps that plan — stored and retained on the broker — so the loaded
-    show still starts (it used to store the refused one, whose start every vehicle refused)."""
+    show still starts (storing the refused one would leave a plan whose start every vehicle
+    refuses)."""
     import aiomqtt
 
     from shared.fleet_protocol import Topics

@@ -46,7 +46,7 @@ async def test_uvicorn_embedded_broker_and_websocket(tmp_path: Path) -> None:
             with pytest.raises(websockets.InvalidStatus):
                 async with websockets.connect(url):
                     pass
-            # never in the URL (access logs print it): ?token= no longer opens the socket
+            # never in the URL (access logs print it): ?token= does not open the socket
             with pytest.raises(websockets.InvalidStatus):
                 async with websockets.connect(f"{url}?token={TOKEN}"):
                     pass

@@ -3,7 +3,7 @@
 The real autopilot (ArduPilot's own SITL build, see ``tests/support/arducopter.py``) is started
 on slot 1's pad of ``tests/wire/short-5.json`` (16 s, its frame turned 30° from north, so
 the axes conversion is flown too) and ``skyform agent`` right after it, long before its EKF
-uses GNSS, with nothing beyond what the README tells a user: ``--fc tcp://…``, the show,
+uses GNSS, with nothing beyond what docs/companion.md tells a user: ``--fc tcp://…``, the show,
 the slot, a start time and ``--set-limits`` (stock ArduCopter's guided limits are below the
 show's). The agent must connect, wait for the autopilot's position, pass its pre-flight,
 arm, take off, fly, land on its pad and disarm, exit 0, and restore the limits it set.

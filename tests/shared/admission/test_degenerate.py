@@ -59,7 +59,7 @@ def test_a_huge_coordinate_is_a_structure_finding() -> None:
 def test_keyframes_a_hair_apart_are_rejected_quietly_with_finite_findings() -> None:
     """Speeds of 1e201 m/s and accelerations of inf: rejected, without numpy's overflow
     warnings (pytest makes them errors), and every number in the report finite or null.
-    The acceleration's NaN (0 · inf) counts as a breach: it used to hide it."""
+    The acceleration's NaN (0 · inf) counts as a breach, not as a pass."""
     show, rep = admit_bytes(json.dumps(_hair_apart()).encode(), "tiny.json")
     assert show is not None
     assert not rep.admitted

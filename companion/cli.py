@@ -14,13 +14,14 @@ from typing import Any, Literal
 
 from companion.agent import MAX_START_AHEAD_S, Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
+from companion.backends import make_autopilot
 from companion.config_file import Option, load_config
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
 from shared.control.factory import CONTROLLERS
 from shared.credentials import VehicleCredentials, parse_vehicle
-from shared.errors import ConfigError, ShowError
+from shared.errors import ConfigError, Refusal, ShowError
 from shared.show.load import parse_show
 
 log = logging.getLogger("skyform.agent")
@@ -306,7 +307,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg, link = build(args)
-    agent = Agent(cfg, link)
+    agent = Agent(cfg, link, make_autopilot(cfg))
     try:
         return asyncio.run(_run(agent))
     except OSError as exc:  # the FC link cannot be opened (serial port, TCP refused, port taken)
@@ -326,7 +327,7 @@ async def _run(agent: Agent) -> int:
     try:
         await agent.open()
     except OSError as exc:  # taken, not ours, or a host name that does not resolve
-        raise ConfigError(
+        raise Refusal(
             "cannot bind the neighbour socket",
             where=f"--bind {host}:{port}",
             why=getattr(exc, "strerror", None) or str(exc),
@@ -350,9 +351,9 @@ async def _run(agent: Agent) -> int:
     return code
 
 
-def _fc_error(url: str, exc: BaseException) -> ConfigError:
+def _fc_error(url: str, exc: BaseException) -> Refusal:
     why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
-    return ConfigError("cannot open the flight-controller link", where=url, why=why)
+    return Refusal("cannot open the flight-controller link", where=url, why=why)
 
 
 def _credentials(path: Path, sysid: int) -> VehicleCredentials:

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
-import logging
 from collections import deque
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
-__all__ = ["ControlLog", "LoopStats"]
+from companion.log_file import LogFile
 
-log = logging.getLogger("skyform.agent")
+__all__ = ["ControlLog", "LoopStats"]
 
 # clock_offset_ms: system clock minus autopilot clock (empty while unknown).
 HEADER = (
@@ -74,18 +71,20 @@ _N_EST = 6  # w_px … w_vz
 
 
 class ControlLog:
+    """One CSV row per control step, written through a :class:`LogFile` (a full disk
+    drops the log; the tick that writes it flies on)."""
+
     def __init__(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = LogFile(path, "control log")
         self.path = path
-        self._f: TextIO | None = path.open("w", buffering=256 * 1024)
-        self._f.write(HEADER)
+        self._file.write(HEADER.encode())
 
     def row(
         self, t: float, phase: str, pos: np.ndarray, vel: np.ndarray, nbrs: int,
         est: np.ndarray, cmd: np.ndarray, jitter: float, clock_offset: float | None = None,
     ) -> None:  # fmt: skip
         """One control step: show time [s], state [m, m/s], jitter and offset [s]."""
-        if self._f is None:
+        if not self._file.open:
             return
         vals = [*pos, *vel]
         nums = ",".join(f"{v:.3f}" for v in vals)
@@ -95,20 +94,8 @@ class ControlLog:
         e = ",".join(cells + [""] * (_N_EST - len(cells)))
         c = ",".join(f"{v:.3f}" for v in cmd)
         off = "" if clock_offset is None else f"{clock_offset * 1e3:.2f}"
-        try:
-            self._f.write(f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f},{off}\n")
-        except OSError as exc:
-            # A full or failing SD card: the row is written from the control tick, and
-            # raising there in flight ended the agent. Drop the log, keep flying.
-            log.error("control log %s: %s; no longer logging", self.path, exc.strerror or exc)
-            f, self._f = self._f, None
-            with contextlib.suppress(OSError):
-                f.close()
+        line = f"{t:.3f},{phase},{nums},{nbrs},{e},{c},{jitter * 1e3:.3f},{off}\n"
+        self._file.write(line.encode())
 
     def close(self) -> None:
-        if self._f is not None:
-            f, self._f = self._f, None
-            try:
-                f.close()
-            except OSError as exc:
-                log.error("control log %s: %s on close", self.path, exc.strerror or exc)
+        self._file.close()

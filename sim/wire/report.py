@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from companion.agent import AgentConfig
 from shared.show.evaluate import CompiledShow
 from shared.show.model import Show
+from shared.show.reference import AIR_FLOOR_M
 from shared.topology import build_graph
 from sim.metrics import (
     ErrorStats,
@@ -37,7 +37,6 @@ __all__ = [
 ]
 
 ACCEL_WINDOW_S = 0.2  # s, the shortest interval accelerations are measured over
-AIR_FLOOR_M = AgentConfig.air_floor_m  # m, the agent's reference floor while airborne
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,13 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
-from companion.ground_link import StandaloneLink
+from companion.backends import make_autopilot
+from companion.ground_link import StandaloneLink, StartAt
+from companion.lifecycle import Phase
 from shared.geodesy import GeoOrigin
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
@@ -22,18 +24,20 @@ KEY = b"k" * 32
 
 @contextlib.asynccontextmanager
 async def agent_tasks(agent: Agent) -> AsyncIterator[None]:
-    """A task group for what ``agent`` spawns (cancelled at the end), its sockets closed
-    after: the set-up every test that drives ``Agent._tick`` by hand needs."""
+    """The agent's task group (what it spawns, cancelled at the end), its sockets closed
+    after: the set-up every test that ticks an agent by hand needs."""
     try:
-        async with asyncio.TaskGroup() as tg:
-            agent._tg = tg
+        async with agent.task_group():
             yield
-            for t in list(agent._tasks):
-                t.cancel()
     finally:
-        agent._probe.close()
-        if agent.nlink is not None:
-            agent.nlink.close()
+        agent.close()
+
+
+async def until(cond: Callable[[], bool], timeout_s: float = 5.0) -> None:
+    """Poll ``cond`` every 10 ms (real time) until it holds; fail after ``timeout_s``."""
+    async with asyncio.timeout(timeout_s):
+        while not cond():  # noqa: ASYNC110  # a test's poll
+            await asyncio.sleep(0.01)
 
 
 SHOW_RGB = (255, 80, 0)  # every drone's LED colour in short_show
@@ -96,7 +100,7 @@ def make_agent(
         peers=None,
         **kw,  # type: ignore[arg-type]
     )
-    return Agent(cfg, link), link
+    return Agent(cfg, link, make_autopilot(cfg)), link
 
 
 class FakeAutopilot:
@@ -114,6 +118,7 @@ class FakeAutopilot:
         self.ok = True
         self.calls: list[str] = []
         self.setpoints: list[tuple[float, float, float]] = []
+        self.offboard_delay_s = 0.0
 
     async def __aenter__(self) -> FakeAutopilot:
         return self
@@ -141,7 +146,10 @@ class FakeAutopilot:
         return await self._call("takeoff")
 
     async def start_offboard(self) -> bool:
-        return await self._call("offboard")
+        self.calls.append("offboard")
+        if self.offboard_delay_s:  # the mode change waits for its ack (a lossy link)
+            await asyncio.sleep(self.offboard_delay_s)
+        return True
 
     def send_velocity(self, vel_ned: tuple[float, float, float], yaw: float) -> None:
         self.setpoints.append(vel_ned)
@@ -188,3 +196,18 @@ class Clocks:
     def advance(self, s: float) -> None:
         self.mono += s
         self.wall += s
+
+
+async def into_show(
+    agent: Agent, fake: FakeAutopilot, clocks: Clocks, start_in: float = -1.0, dt: float = 0.02
+) -> None:
+    """Start the loaded show at ``start_in`` s from now (< 0: already running) through the
+    agent's commands, fly its start sequence against ``fake`` (ready, hovering at 3 m) and
+    tick once into the show (or the take-off, before t = 0) until offboard is entered;
+    then clear what ``fake`` recorded."""
+    await agent.apply(StartAt("start", clocks.wall + start_in))
+    await until(lambda: agent.life.phase is Phase.TAKEOFF)
+    agent.tick(dt)
+    await until(lambda: "offboard" in fake.calls)
+    fake.calls.clear()
+    fake.setpoints.clear()

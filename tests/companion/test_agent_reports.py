@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import socket
 from collections.abc import AsyncIterator
 from types import SimpleNamespace
@@ -16,6 +17,7 @@ from companion.autopilot import parse_fc_url
 from companion.ground_link import LoadShow, StartAt
 from companion.lifecycle import Phase
 from companion.neighbours import Peer
+from companion.status import log_run_summary
 from shared.neighbour_packet import NeighbourPacket, encode
 from sim.cli import main
 from tests.companion.helpers import (
@@ -24,6 +26,7 @@ from tests.companion.helpers import (
     FakeAutopilot,
     GcsLink,
     agent_tasks,
+    into_show,
     short_show,
 )
 from tests.timing import slow
@@ -37,28 +40,23 @@ Rig = tuple[Agent, FakeAutopilot, Clocks]
 async def rig() -> AsyncIterator[Rig]:
     """An agent with a show loaded (slot 1 of 3), an in-memory autopilot and clocks."""
     clocks = Clocks()
-    cfg = AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None)
-    agent = Agent(cfg, GcsLink(), wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
+    cfg = AgentConfig(
+        sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None,
+        max_clock_offset_s=math.inf,
+    )  # fmt: skip
     fake = FakeAutopilot()
-    agent.fc = fake
+    agent = Agent(cfg, GcsLink(), fake, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
     await agent.open()
-    agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
-    agent.set_peers({s: Peer(s, s, "127.0.0.1", 9) for s in (1, 2, 3)})
     async with agent_tasks(agent):
+        await agent.apply(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
+        agent.set_peers({s: Peer(s, s, "127.0.0.1", 9) for s in (1, 2, 3)})
         yield agent, fake, clocks
-
-
-def _fly(agent: Agent, clocks: Clocks) -> None:
-    assert agent.show is not None
-    agent.show.start_utc = clocks.wall - 1.0
-    agent.life.phase = Phase.SHOW
-    agent._streaming_since = clocks.mono
 
 
 async def _tick(agent: Agent, clocks: Clocks, n: int = 1) -> None:
     for _ in range(n):
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
         await asyncio.sleep(0)
 
 
@@ -72,7 +70,7 @@ async def test_a_start_binds_the_neighbour_link_to_its_run(rig: Rig) -> None:
     agent, fake, clocks = rig
     fake.telemetry.record_fc_time(clocks.wall, clocks.wall)  # clock in sync
     start = clocks.wall + 120.0
-    assert await agent._apply(StartAt("start", start)) == "starting"
+    assert await agent.apply(StartAt("start", start)) == "starting"
     assert agent.nlink is not None
     assert agent.nlink.start_utc == start
     agent.nlink.on_datagram(_packet(agent, 2, 1, -110.0, start))
@@ -87,7 +85,7 @@ async def test_a_second_load_keeps_the_neighbour_socket(rig: Rig) -> None:
     the port they know, over a real loopback socket: what feeds the control log's nbrs."""
     agent, _, _ = rig
     port = agent.neighbour_port
-    agent._load(LoadShow("load-2", SHOW, 1, KEY, show_id_of(SHOW)))
+    await agent.apply(LoadShow("load-2", SHOW, 1, KEY, show_id_of(SHOW)))
     assert agent.neighbour_port == port
     assert agent.nlink is not None
     assert agent.show is not None
@@ -106,8 +104,8 @@ async def test_the_status_reports_link_quality_and_refused_packets(
     """The GCS's "link %" column (``link_quality``, 0..1) was never filled by the real
     agent, and the refused packets were counted but never reported."""
     caplog.set_level(logging.INFO, logger="skyform.agent")
-    agent, _, clocks = rig
-    _fly(agent, clocks)
+    agent, fake, clocks = rig
+    await into_show(agent, fake, clocks)
     assert agent.nlink is not None
     assert agent.show is not None
     start = agent.show.start_utc
@@ -124,17 +122,17 @@ async def test_the_status_reports_link_quality_and_refused_packets(
     extra = agent.status().extra
     assert abs(extra["link_quality"] - 0.75) < 0.02  # (1 + 0.5) / 2
     assert extra["neighbour_rejected"] == {"size": 1, "another run": 1}
-    agent._log_rejected()
+    agent.log_rejected()
     agent.nlink.on_datagram(b"\x00" * 9)
-    agent._log_rejected()  # changed, but within REJECTED_LOG_S of the last line
+    agent.log_rejected()  # changed, but within REJECTED_LOG_S of the last line
     clocks.advance(10.0)
-    agent._log_rejected()
+    agent.log_rejected()
     said = [r.getMessage() for r in caplog.records if "rejected" in r.getMessage()]
     assert said == [
         "neighbour packets rejected: 1 another run, 1 size",
         "neighbour packets rejected: 1 size",
     ]
-    agent._log_run_summary()
+    log_run_summary(agent.loop_stats, agent.show, agent.nlink)
     assert any(
         r.getMessage() == "neighbour packets: 150 accepted, rejected 1 another run, 2 size"
         for r in caplog.records
@@ -147,7 +145,7 @@ async def test_link_recovery_names_the_handshake_that_restored_it(
     """It said "(handshake 1)": logged before the re-handshake had run."""
     caplog.set_level(logging.INFO, logger="skyform.agent")
     agent, fake, clocks = rig
-    _fly(agent, clocks)
+    await into_show(agent, fake, clocks)
     await _tick(agent, clocks, 2)
     fake.ok = False
     await _tick(agent, clocks, 5)
@@ -224,7 +222,7 @@ def test_mavsdk_forgets_the_landed_state_over_a_silence() -> None:
 
 async def test_a_disarm_after_a_restart_reads_on_the_ground(rig: Rig) -> None:
     agent, fake, clocks = rig
-    _fly(agent, clocks)
+    await into_show(agent, fake, clocks)
     fake.telemetry.heard(clocks.mono, 1.5)
     await _tick(agent, clocks, 3)
     assert fake.telemetry.landed is False

@@ -11,9 +11,9 @@ import pytest
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
-from companion.ground_link import LoadShow
+from companion.ground_link import Hold, Land, LoadShow
 from companion.lifecycle import Phase
-from companion.safety import inside_polygon, predicted_breach
+from companion.safety import Fence, predicted_breach
 from shared.frames import ned_to_local
 from shared.show.load import parse_show
 from tests.companion.helpers import (
@@ -22,6 +22,7 @@ from tests.companion.helpers import (
     FakeAutopilot,
     GcsLink,
     agent_tasks,
+    into_show,
     short_show,
 )
 
@@ -35,30 +36,38 @@ def phase_of(agent: Agent) -> Phase:
 
 
 @pytest.fixture
-async def rig() -> AsyncIterator[Rig]:
-    """An agent in the show phase at show time 1 s, over its reference, nothing failing."""
+async def loaded() -> AsyncIterator[Rig]:
+    """An agent with the show loaded (slot 1), an in-memory autopilot ready on the pad's
+    reference at 3 m, hand-driven clocks; no clock bound."""
     clocks = Clocks()
     link = GcsLink()
-    cfg = AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None)
-    agent = Agent(cfg, link, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
+    cfg = AgentConfig(
+        sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None,
+        max_clock_offset_s=math.inf,
+    )  # fmt: skip
     fake = FakeAutopilot()
-    agent.fc = fake
+    agent = Agent(cfg, link, fake, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
     await agent.open()
-    agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
-    assert agent.show is not None
-    agent.show.start_utc = clocks.wall - 1.0
-    agent.life.phase = Phase.SHOW
-    agent._streaming_since = clocks.mono
-    put_on_reference(agent, fake)
     async with agent_tasks(agent):
+        await agent.apply(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
         yield agent, fake, clocks, link
+
+
+@pytest.fixture
+async def rig(loaded: Rig) -> Rig:
+    """The loaded agent started 1 s ago, in the show phase over its reference, nothing
+    failing, nothing recorded yet."""
+    agent, fake, clocks, _ = loaded
+    await into_show(agent, fake, clocks)
+    put_on_reference(agent, fake)
+    return loaded
 
 
 def put_on_reference(agent: Agent, fake: FakeAutopilot, dz: float = 0.0) -> None:
     assert agent.show is not None
     ts = agent.show_time()
     assert ts is not None
-    p = agent._reference(ts).pos[0] - agent.show.home
+    p = agent.core.reference(ts).pos[0] - agent.show.home
     p[2] += dz
     n = -ned_to_local(-p)  # local → NED is its own inverse
     fake.telemetry.pos_ned = (float(n[0]), float(n[1]), float(n[2]))
@@ -67,7 +76,7 @@ def put_on_reference(agent: Agent, fake: FakeAutopilot, dz: float = 0.0) -> None
 async def tick(agent: Agent, clocks: Clocks, n: int = 1) -> None:
     for _ in range(n):
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
         await asyncio.sleep(0)  # let spawned commands run
 
 
@@ -97,7 +106,7 @@ async def test_predicted_altitude_breach_holds_then_lands(rig: Rig) -> None:
     agent, fake, clocks, _ = rig
     top = parse_show(SHOW).limits.max_altitude
     assert agent.show is not None
-    up = top - float(agent._reference(1.0).pos[0][2]) - 0.5  # 0.5 m under the ceiling
+    up = top - float(agent.core.reference(1.0).pos[0][2]) - 0.5  # 0.5 m under the ceiling
     put_on_reference(agent, fake, dz=up)
     fake.telemetry.vel_ned = (0.0, 0.0, -1.0)  # climbing 1 m/s: over the top in 0.5 s
     await tick(agent, clocks)
@@ -135,9 +144,13 @@ def test_predicted_breach_is_pure() -> None:
     )
     assert "geofence" in predicted_breach(np.array([49.0, 0, 5]), np.array([1.0, 0, 0]), 1.5, show)
     assert "geofence" in predicted_breach(np.array([60.0, 0, 5]), z, 1.5, show)
-    sq = [(0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0)]
-    assert inside_polygon(0.5, 0.5, sq)
-    assert not inside_polygon(1.5, 0.5, sq)
+    # A non-convex (L-shaped) fence: its notch is outside.
+    ell = Fence(np.array([(0.0, 0.0), (0.0, 20.0), (10.0, 20.0), (10.0, 10.0), (20.0, 10.0),
+                          (20.0, 0.0)]), convex=False)  # fmt: skip
+    assert predicted_breach(np.array([5.0, 15.0, 5.0]), z, 1.5, show, ell) == ""
+    assert "geofence" in predicted_breach(np.array([15.0, 15.0, 5.0]), z, 1.5, show, ell)
+    assert "geofence" in predicted_breach(np.array([15.0, 5.0, 5]), np.array([0, 5.0, 0]), 1.5,
+                                          show, ell)  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -146,12 +159,9 @@ def test_predicted_breach_is_pure() -> None:
      (None, 0.05, "clock not synced: no SYSTEM_TIME from the autopilot"), (None, math.inf, "")],
 )  # fmt: skip
 async def test_clock_not_synced_refuses_to_start(
-    rig: Rig, offset: float | None, limit: float, refused: str
+    loaded: Rig, offset: float | None, limit: float, refused: str
 ) -> None:
-    agent, fake, clocks, link = rig
-    agent.life.phase = Phase.LOADED
-    assert agent.show is not None
-    agent.show.start_utc = None  # loaded, not started
+    agent, fake, clocks, link = loaded
     agent.cfg.max_clock_offset_s = limit
     agent.cfg.connect_timeout_s = 0.3  # how long it waits for SYSTEM_TIME
     fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on the ground at home
@@ -161,14 +171,14 @@ async def test_clock_not_synced_refuses_to_start(
     assert agent.preflight_problem() == refused
     if refused:
         from companion.ground_link import StartAt
-        from shared.errors import ConfigError
+        from shared.errors import Refusal
 
         if offset is not None:  # every input there: refused at once, under the command's id
-            with pytest.raises(ConfigError) as err:
-                await agent._apply(StartAt("start-7", clocks.wall + 5))
+            with pytest.raises(Refusal) as err:
+                await agent.apply(StartAt("start-7", clocks.wall + 5))
             assert err.value.why == refused
         else:  # waits for SYSTEM_TIME first, then refuses under the same id
-            await agent._apply(StartAt("start-7", clocks.wall + 5))
+            await agent.apply(StartAt("start-7", clocks.wall + 5))
             await asyncio.sleep(0.4)
             assert link.acks[-1] == ("start-7", False, f"pre-flight failed: {refused}")
         assert phase_of(agent) is Phase.LOADED  # back to loaded, never armed
@@ -223,16 +233,18 @@ async def test_lost_neighbours_continue_on_leader_pinning(rig: Rig) -> None:
     # Both neighbours are heard, then fall silent.
     from shared.neighbour_packet import NeighbourPacket, encode
 
-    ref = agent._reference(1.0)
+    ref = agent.core.reference(1.0)
+    start = agent.show.start_utc  # this run's packets (the start bound the link to it)
+    assert start is not None
     for s in (2, 3):
         p = tuple(float(x) for x in ref.pos[s - 1])
-        pkt = NeighbourPacket(s, agent.show.show_id, 1, 1.0, p, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        pkt = NeighbourPacket(s, agent.show.show_id, 1, 1.0, p, (0.0, 0.0, 0.0), start=start)  # type: ignore[arg-type]
         agent.nlink.on_datagram(encode(pkt, KEY))
     from companion.neighbours import Peer
 
     agent.set_peers({s: Peer(s, s, "127.0.0.1", 9) for s in (1, 2, 3)})
     for s in (2, 3):
-        pkt = NeighbourPacket(s, agent.show.show_id, 2, 1.01, p, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        pkt = NeighbourPacket(s, agent.show.show_id, 2, 1.01, p, (0.0, 0.0, 0.0), start=start)  # type: ignore[arg-type]
         agent.nlink.on_datagram(encode(pkt, KEY))
     assert table.alive(clocks.mono) == [True, True]
     await tick(agent, clocks, 60)  # 1.2 s of silence: both dropped
@@ -282,8 +294,8 @@ async def test_fc_link_back_with_the_autopilot_landing_lands(rig: Rig) -> None:
 
 
 def test_reference_blocks_match_the_exact_show_reference() -> None:
-    from companion.agent import ReferenceBlocks
     from shared.show.evaluate import compile_show
+    from shared.show.reference import ReferenceBlocks
 
     cs = compile_show(parse_show(SHOW))
     blocks = ReferenceBlocks(cs, DT, 50)
@@ -303,34 +315,27 @@ async def test_a_command_while_entering_offboard_is_not_undone(rig: Rig) -> None
     agent, fake, clocks, _ = rig
     from companion.ground_link import Rtl
 
-    agent._offboard_pending = True
+    fake.ok = False  # a link loss mid-show: offboard entered again on its return
+    await tick(agent, clocks)
+    fake.ok = True
     await tick(agent, clocks)  # the switch to offboard is scheduled
-    await agent._apply(Rtl("rtl-1"))
+    await agent.apply(Rtl("rtl-1"))
     await asyncio.sleep(0.4)
     assert fake.calls == ["rtl"]
     assert phase_of(agent) is Phase.RTL
 
 
-class SlowOffboard(FakeAutopilot):
-    """The mode change to offboard waits for its ack (resends on a lossy link)."""
-
-    async def start_offboard(self) -> bool:
-        self.calls.append("offboard")
-        await asyncio.sleep(0.3)
-        return True
-
-
 async def test_a_hold_while_offboard_is_in_flight_is_sent_again(rig: Rig) -> None:
-    agent, _, clocks, _ = rig
+    agent, slow, clocks, _ = rig
     from companion.ground_link import Hold
 
-    slow = SlowOffboard()
-    slow.telemetry = agent.fc.telemetry
-    agent.fc = slow
-    agent._offboard_pending = True
+    slow.offboard_delay_s = 0.3  # the mode change waits for its ack (resends on a lossy link)
+    slow.ok = False  # a link loss mid-show: offboard entered again on its return
+    await tick(agent, clocks)
+    slow.ok = True
     await tick(agent, clocks)
     await asyncio.sleep(0.35)  # offboard asked, its ack not yet in
-    await agent._apply(Hold("hold-1"))
+    await agent.apply(Hold("hold-1"))
     await asyncio.sleep(0.4)
     assert slow.calls == ["offboard", "hold", "hold"]  # the hold has the last word
     assert phase_of(agent) is Phase.HOLD
@@ -343,7 +348,7 @@ async def test_fc_link_back_on_rtl_keeps_returning(rig: Rig) -> None:
     from companion.ground_link import Rtl
 
     await tick(agent, clocks, 2)
-    await agent._apply(Rtl("rtl-1"))
+    await agent.apply(Rtl("rtl-1"))
     fake.telemetry.mode = "rtl"
     fake.ok = False
     await tick(agent, clocks, 5)
@@ -375,7 +380,7 @@ async def test_low_battery_lands_once_with_no_setpoint_after_it(rig: Rig) -> Non
     fake.telemetry.battery = 0.15
     for _ in range(3):  # no await in between: a spawned land has not run yet
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
     await asyncio.sleep(0)
     await tick(agent, clocks, 5)
     assert phase_of(agent) is Phase.LANDING
@@ -386,14 +391,13 @@ async def test_low_battery_lands_once_with_no_setpoint_after_it(rig: Rig) -> Non
 
 @pytest.mark.parametrize(("phase", "show_time"), [(Phase.SHOW, 1.0), (Phase.TAKEOFF, -2.0)])
 async def test_a_disarm_in_flight_stops_commanding_and_ends_the_run(
-    rig: Rig, phase: Phase, show_time: float
+    loaded: Rig, phase: Phase, show_time: float
 ) -> None:
     """A kill switch, a crash or the autopilot's own disarm while the agent streams
     setpoints: it went on streaming (and waited for the show's end) to a disarmed vehicle."""
-    agent, fake, clocks, _ = rig
-    assert agent.show is not None
-    agent.show.start_utc = clocks.wall - show_time
-    agent.life.phase = phase
+    agent, fake, clocks, _ = loaded
+    await into_show(agent, fake, clocks, start_in=-show_time)
+    assert phase_of(agent) is phase
     put_on_reference(agent, fake)
     await tick(agent, clocks, 3)
     n = len(fake.setpoints)
@@ -410,7 +414,7 @@ async def test_a_disarm_in_flight_stops_commanding_and_ends_the_run(
     assert agent.failsafe == why
     assert agent.status().failsafe == why
     assert agent.status().phase == "landed"
-    assert agent._done.is_set()  # a one-shot agent ends (with a failsafe: exit status 1)
+    assert agent.done()  # a one-shot agent ends (with a failsafe: exit status 1)
 
 
 @pytest.mark.parametrize(("height", "landed"), [(0.05, True), (3.0, False)])
@@ -418,7 +422,8 @@ async def test_touchdown_without_a_landed_state(rig: Rig, height: float, landed:
     """An autopilot that sends no EXTENDED_SYS_STATE (landed None): disarmed, low and
     still is a touchdown (the agent waited for one for ever); disarmed up high is not."""
     agent, fake, clocks, _ = rig
-    agent.life.phase = Phase.LANDING
+    await agent.apply(Land("land"))
+    fake.calls.clear()
     fake.telemetry.mode = "land"
     fake.telemetry.landed = None
     fake.telemetry.pos_ned = (0.0, 0.0, -height)
@@ -427,7 +432,7 @@ async def test_touchdown_without_a_landed_state(rig: Rig, height: float, landed:
     fake.telemetry.armed = False
     await tick(agent, clocks, 3)
     assert (phase_of(agent) is Phase.LANDED) is landed
-    assert agent._done.is_set() is landed
+    assert agent.done() is landed
     if landed:
         assert agent.life.history[-1].reason.startswith("disarmed, low and still")
         assert agent.failsafe == ""  # a clean landing: exit status 0
@@ -441,7 +446,9 @@ async def test_lost_gcs_land_lands_once_with_no_setpoint_after_it(rig: Rig, phas
     agent, fake, clocks, link = rig
     agent.cfg.gcs_policy = "land"
     agent.cfg.gcs_timeout_s = 1.0
-    agent.life.phase = phase
+    if phase is Phase.HOLD:
+        await agent.apply(Hold("hold"))
+        fake.calls.clear()
     link.up = False
     await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) - 3)
     assert phase_of(agent) is phase  # not before the timeout
@@ -449,7 +456,7 @@ async def test_lost_gcs_land_lands_once_with_no_setpoint_after_it(rig: Rig, phas
     for _ in range(8):  # across the timeout, no await in between: a spawned land waits
         n = len(fake.setpoints)
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
         seen.append((phase_of(agent), len(fake.setpoints) - n))
     assert seen[-1][0] is Phase.LANDING  # decided in the tick, not when a task ran
     first = next(i for i, (p, _) in enumerate(seen) if p is Phase.LANDING)
@@ -468,8 +475,8 @@ async def test_a_pilot_mode_while_landing_is_not_landed_again(rig: Rig) -> None:
     land again every 3 s (the "autopilot not landing" retry), taking the vehicle back
     from the pilot each time. Now it stands off, and still sees the touchdown."""
     agent, fake, clocks, _ = rig
-    agent.life.phase = Phase.LANDING
-    agent._land_asked = clocks.mono
+    await agent.apply(Land("land"))  # (the show's end, as the autopilot sees it)
+    fake.calls.clear()
     fake.telemetry.mode = "manual"
     await tick(agent, clocks, int(10 / DT))
     assert fake.calls == []  # no land, hold or offboard over 10 s
@@ -499,7 +506,5 @@ async def test_fc_link_back_in_a_pilot_mode_does_not_reenter_offboard(rig: Rig) 
     assert len(fake.setpoints) == n
     assert phase_of(agent) is Phase.HOLD
     # A GCS command gives the agent the vehicle back.
-    from companion.ground_link import Land
-
-    await agent._apply(Land("land-1"))
+    await agent.apply(Land("land-1"))
     assert fake.calls == ["land"]

@@ -7,10 +7,10 @@ from companion.autopilot import parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
 from shared.mavlink_dialect import mav
 from tests.companion import test_failsafes
-from tests.companion.helpers import SHOW_RGB
+from tests.companion.helpers import SHOW_RGB, into_show
 from tests.companion.test_failsafes import Rig, tick
 
-rig = test_failsafes.rig  # the fixture: an agent mid-show against an in-memory autopilot
+loaded = test_failsafes.loaded  # the fixture: a loaded agent, an in-memory autopilot
 
 
 def _bytes(sysid: int, name: bytes, value: int) -> bytes:
@@ -34,9 +34,10 @@ def test_named_value_int_led_rgb_parsed() -> None:
     assert ap.received == 3
 
 
-async def test_status_carries_the_led_colour_vehicle_report_first(rig: Rig) -> None:
-    agent, fake, clocks, _ = rig
+async def test_status_carries_the_led_colour_vehicle_report_first(loaded: Rig) -> None:
+    agent, fake, clocks, _ = loaded
     assert agent.status().led is None  # nothing commanded, nothing reported yet
+    await into_show(agent, fake, clocks)
     await tick(agent, clocks, 3)
     assert agent.status().led == SHOW_RGB  # what the agent commanded
     fake.telemetry.led_rgb = (0, 0, 0)  # the vehicle reports its LEDs off: that wins

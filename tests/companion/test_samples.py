@@ -12,14 +12,16 @@ from typing import Any
 import numpy as np
 import pytest
 
+from companion.actions import SendState
 from companion.agent import Agent
-from companion.neighbours import NeighbourTable
+from companion.neighbours import NeighbourTable, Peer
 from shared.control.types import Reference
 from shared.neighbour_packet import NeighbourPacket
+from shared.show.reference import floor_reference, join_width
 from sim.show_files import load_show
 from sim.wire.config import show_params
 from tests.companion.helpers import Clocks, FakeAutopilot
-from tests.companion.test_failsafes import DT, Rig, rig  # noqa: F401  # the fixture
+from tests.companion.test_failsafes import DT, Rig, loaded, rig  # noqa: F401  # the fixtures
 
 __all__: list[str] = []
 
@@ -55,7 +57,7 @@ async def test_a_repeated_sample_is_not_fed_again(rig: Rig) -> None:  # noqa: F8
             new_sample(fake, clocks, stamp)
             stamp += 0.04
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
     assert len(steps) == 3
     assert len(fake.setpoints) == 3  # the last setpoint stands in between
     # the first sample steps one loop period; then each integrates its own interval
@@ -67,11 +69,11 @@ async def test_the_sample_time_not_the_arrival_gap(rig: Rig) -> None:  # noqa: F
     agent, fake, clocks, _ = rig
     steps = spy_steps(agent)
     new_sample(fake, clocks, 10.0)
-    await agent._tick(DT)
+    agent.tick(DT)
     clocks.advance(0.1)  # the loop was held up: two samples 20 ms apart arrive together
     new_sample(fake, clocks, 10.02)
     new_sample(fake, clocks, 10.04)
-    await agent._tick(DT)
+    agent.tick(DT)
     assert steps[-1] == pytest.approx(0.04)
 
 
@@ -80,32 +82,23 @@ async def test_back_ends_without_counts_step_every_tick(rig: Rig) -> None:  # no
     steps = spy_steps(agent)
     for _ in range(4):
         clocks.advance(DT)
-        await agent._tick(DT)
+        agent.tick(DT)
     assert steps == pytest.approx([DT] * 4)
 
 
 async def test_the_plan_is_read_at_the_sample_time(rig: Rig) -> None:  # noqa: F811
     agent, fake, clocks, _ = rig
-    seen: list[float] = []
-    ref = agent._reference
-
-    def spy(ts: float) -> Reference:
-        seen.append(ts)
-        return ref(ts)
-
-    agent._reference = spy  # type: ignore[method-assign]
     new_sample(fake, clocks, 5.0)
     clocks.advance(0.015)  # the sample arrived 15 ms before this tick
-    await agent._tick(DT)
+    sent = [a for a in agent.core.step(agent.inputs(), DT) if isinstance(a, SendState)]
     ts = agent.show_time()
     assert ts is not None
-    assert seen[-1] == pytest.approx(ts - 0.015)
+    assert sent[-1].show_time == pytest.approx(ts - 0.015)  # the plan read at that time
 
 
 def test_neighbours_are_carried_to_the_sample_time() -> None:
     table = NeighbourTable([2], np.array([1.0]), 0.0)
-    table.bind_sysids({})
-    table._by_sysid = {2: 2}
+    table.bind_sysids({2: Peer(2, 2, "127.0.0.1", 9)})
     table.update(NeighbourPacket(2, 1, 0, 10.0, (1.0, 0.0, 5.0), (4.0, 0.0, 0.0)), now=0.0)
     z = np.zeros((2, 3))
     ref = Reference(z, z, z, z[0], z[0], z, z)
@@ -126,20 +119,21 @@ def test_the_sitl_flies_what_the_show_allows() -> None:
 
 @pytest.mark.parametrize("climb", [0.5, 1.0, 2.6])
 async def test_the_floor_joins_the_plan_with_its_climb_rate(rig: Rig, climb: float) -> None:  # noqa: F811
-    agent = rig[0]
-    floor = agent.cfg.air_floor_m
+    cfg = rig[0].cfg
+    floor = cfg.air_floor_m
     t = np.linspace(0.0, 6.0 / climb, 6001)
     p = np.zeros((t.size, 3))
     p[:, 2] = zp = climb * t  # a plan climbing through the floor
     v = np.zeros((t.size, 3))
     v[:, 2] = climb
-    r = agent._floored(Reference(p, v, p * 0, p[0], p[0], p, p * 0), floor)
+    ref = Reference(p, v, p * 0, p[0], p[0], p, p * 0)
+    r = floor_reference(ref, floor, cfg.air_floor_blend_m, cfg.air_floor_accel)
     z_ref, vz_ref = r.pos[:, 2], r.vel[:, 2]
-    w = float(agent._join_width(np.array([climb]))[0])
+    w = float(join_width(np.array([climb]), cfg.air_floor_blend_m, cfg.air_floor_accel)[0])
     assert z_ref[zp >= floor + w] == pytest.approx(zp[zp >= floor + w])  # the plan itself
     assert z_ref[zp <= floor - w] == pytest.approx(floor)  # held at the floor
     assert np.all(z_ref >= floor - 1e-12)  # never under it
     up = zp >= floor
     assert np.all((z_ref - zp)[up] <= w / 4 + 1e-9)  # at most w/4 above the plan, at the floor
     assert np.gradient(z_ref, t) == pytest.approx(vz_ref, abs=2e-2 * climb)  # C¹, no step
-    assert np.gradient(vz_ref, t).max() <= agent.cfg.air_floor_accel * 1.05  # flyable
+    assert np.gradient(vz_ref, t).max() <= cfg.air_floor_accel * 1.05  # flyable

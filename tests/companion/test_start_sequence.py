@@ -14,7 +14,7 @@ from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
 from companion.ground_link import Abort, Hold, Land, LoadShow, Rtl, StartAt
 from companion.lifecycle import Phase
-from shared.errors import ConfigError
+from shared.errors import Refusal
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from tests.companion.helpers import (
     KEY,
@@ -22,6 +22,7 @@ from tests.companion.helpers import (
     FakeAutopilot,
     GcsLink,
     agent_tasks,
+    into_show,
     short_show,
 )
 from tests.timing import slow
@@ -39,8 +40,10 @@ class SlowArm(FakeAutopilot):
         return True
 
 
-async def loaded_agent(show: str = SHOW, fake: FakeAutopilot | None = None) -> Rig:
-    clocks = Clocks()
+async def loaded_agent(
+    show: str = SHOW, fake: FakeAutopilot | None = None, clocks: Clocks | None = None
+) -> Rig:
+    clocks = clocks or Clocks()
     link = GcsLink()
     cfg = AgentConfig(
         sysid=1,
@@ -49,21 +52,22 @@ async def loaded_agent(show: str = SHOW, fake: FakeAutopilot | None = None) -> R
         max_clock_offset_s=float("inf"),
         connect_timeout_s=2.0,
     )
-    agent = Agent(cfg, link, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
     fake = fake or FakeAutopilot()
     fake.telemetry.armed = False
     fake.telemetry.landed = True
     fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on its pad
-    agent.fc = fake
+    agent = Agent(cfg, link, fake, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
     await agent.open()
-    agent._load(LoadShow("load", show, 1, KEY, show_id_of(show)))
+    await agent.apply(LoadShow("load", show, 1, KEY, show_id_of(show)))
     return agent, fake, clocks, link
 
 
 @contextlib.asynccontextmanager
-async def running(show: str = SHOW, fake: FakeAutopilot | None = None) -> AsyncIterator[Rig]:
+async def running(
+    show: str = SHOW, fake: FakeAutopilot | None = None, clocks: Clocks | None = None
+) -> AsyncIterator[Rig]:
     """The loaded agent with a task group for what it spawns; sockets closed after."""
-    agent, fake, clocks, link = await loaded_agent(show, fake)
+    agent, fake, clocks, link = await loaded_agent(show, fake, clocks)
     async with agent_tasks(agent):
         yield agent, fake, clocks, link
 
@@ -84,10 +88,10 @@ def airborne(fake: FakeAutopilot) -> None:
 async def test_a_command_before_arming_cancels_the_start(rig: Rig, command: type) -> None:
     agent, fake, clocks, _ = rig
     fake.telemetry.gps_ok = False  # the sequence waits for a fix
-    await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+    await agent.apply(StartAt("start-1", clocks.wall + 10.0))
     await asyncio.sleep(0.1)
     assert agent.life.phase is Phase.PREFLIGHT
-    assert await agent._apply(command("c-1")) == "start cancelled"
+    assert await agent.apply(command("c-1")) == "start cancelled"
     assert agent.life.phase is Phase.LOADED
     fake.telemetry.gps_ok = True  # the fix arrives: nothing may arm now
     await asyncio.sleep(0.3)
@@ -99,10 +103,10 @@ async def test_a_command_before_arming_cancels_the_start(rig: Rig, command: type
 
 async def test_an_abort_while_arming_lands_and_never_takes_off() -> None:
     async with running(fake=SlowArm()) as (agent, fake, clocks, _):
-        await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+        await agent.apply(StartAt("start-1", clocks.wall + 10.0))
         await asyncio.sleep(0.1)
         assert fake.calls == ["arm"]  # arming in progress
-        await agent._apply(Abort("c-1"))
+        await agent.apply(Abort("c-1"))
         await asyncio.sleep(0.4)
         assert fake.calls == ["arm", "land"]  # landed on the pad: disarms, no take-off
         assert agent.life.phase is Phase.LOADED
@@ -111,11 +115,11 @@ async def test_an_abort_while_arming_lands_and_never_takes_off() -> None:
 async def test_a_load_between_start_and_takeoff_is_refused(rig: Rig) -> None:
     agent, fake, clocks, _ = rig
     fake.telemetry.gps_ok = False
-    await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+    await agent.apply(StartAt("start-1", clocks.wall + 10.0))
     await asyncio.sleep(0.05)
     before = agent.show
-    with pytest.raises(ConfigError, match="cannot load a show now"):
-        await agent._apply(LoadShow("load-2", SHOW, 2, KEY, show_id_of(SHOW)))
+    with pytest.raises(Refusal, match="cannot load a show now"):
+        await agent.apply(LoadShow("load-2", SHOW, 2, KEY, show_id_of(SHOW)))
     assert agent.show is before
     assert agent.show is not None
     assert agent.show.slot == 1
@@ -123,7 +127,7 @@ async def test_a_load_between_start_and_takeoff_is_refused(rig: Rig) -> None:
 
 async def test_a_far_start_waits_on_the_ground_until_the_arming_lead(rig: Rig) -> None:
     agent, fake, clocks, _ = rig
-    await agent._apply(StartAt("start-1", clocks.wall + 100.0))
+    await agent.apply(StartAt("start-1", clocks.wall + 100.0))
     await asyncio.sleep(0.3)
     assert agent.life.phase is Phase.PREFLIGHT
     assert fake.calls == []  # 100 s ahead, arm lead 30 s: still on the ground
@@ -143,8 +147,8 @@ async def test_a_start_in_the_past_or_too_far_ahead_is_refused(
     rig: Rig, start_in: float, why: str
 ) -> None:
     agent, fake, clocks, _ = rig
-    with pytest.raises(ConfigError) as err:
-        await agent._apply(StartAt("start-1", clocks.wall + start_in))
+    with pytest.raises(Refusal) as err:
+        await agent.apply(StartAt("start-1", clocks.wall + start_in))
     assert err.value.why == why
     assert agent.life.phase is Phase.LOADED
     assert fake.calls == []
@@ -185,11 +189,11 @@ async def test_a_drone_on_the_wrong_pad_fails_preflight(north_m: float, ok: bool
 async def test_low_battery_in_hold_lands() -> None:
     async with running() as (agent, fake, clocks, _):
         airborne(fake)
-        agent.life.phase = Phase.HOLD
-        assert agent.show is not None
-        agent.show.start_utc = clocks.wall - 2.0
+        await into_show(agent, fake, clocks, start_in=-2.0)
+        await agent.apply(Hold("hold"))
+        fake.calls.clear()
         fake.telemetry.battery = 0.05
-        await agent._tick(0.02)
+        agent.tick(0.02)
         await asyncio.sleep(0)
         assert agent.life.phase is Phase.LANDING
         assert fake.calls == ["land"]
@@ -201,11 +205,12 @@ async def test_lost_gcs_in_hold_applies_the_land_policy() -> None:
         airborne(fake)
         agent.cfg.gcs_policy = "land"
         agent.cfg.gcs_timeout_s = 1.0
-        agent.life.phase = Phase.HOLD
+        await into_show(agent, fake, clocks)
+        await agent.apply(Hold("hold"))
         link.up = False
         for _ in range(60):
             clocks.advance(0.02)
-            await agent._tick(0.02)
+            agent.tick(0.02)
             await asyncio.sleep(0)
         assert agent.life.phase is Phase.LANDING
         assert fake.calls[-1] == "land"
@@ -215,13 +220,13 @@ async def test_lost_gcs_in_hold_applies_the_land_policy() -> None:
 async def test_a_land_the_autopilot_did_not_take_is_sent_again(mode: str, resent: bool) -> None:
     async with running() as (agent, fake, clocks, _):
         airborne(fake)
-        agent.life.phase = Phase.SHOW
-        await agent._land("show over")
+        await into_show(agent, fake, clocks)
+        await agent.apply(Land("land"))
         assert fake.calls == ["land"]
         fake.telemetry.mode = mode  # still flying guided: the land went nowhere
         for _ in range(int(2 * agent.cfg.land_retry_s / 0.02) + 5):
             clocks.advance(0.02)
-            await agent._tick(0.02)
+            agent.tick(0.02)
             await asyncio.sleep(0)
         assert agent.life.phase is Phase.LANDING
         assert fake.calls == (["land"] * 3 if resent else ["land"])
@@ -229,25 +234,35 @@ async def test_a_land_the_autopilot_did_not_take_is_sent_again(mode: str, resent
 
 async def test_a_one_shot_agent_whose_start_is_refused_ends_with_the_reason() -> None:
     """Standalone (no GCS to retry or to tell the operator): a refused start ends the run."""
-    async with running() as (agent, fake, clocks, link):
-        fake.telemetry.battery = 0.15
-        link.push(StartAt("start-1", clocks.wall + 10.0))
-        task = asyncio.create_task(agent._commands())
-        async with asyncio.timeout(slow(5)):
-            await agent._done.wait()
-        task.cancel()
-        why = "pre-flight failed at loaded (battery 15% too low to start)"
-        assert link.acks == [("start-1", False, why)]
-        assert agent.failsafe == f"start refused: {why}"
-        assert fake.calls == []
+    agent, fake, clocks, link = await loaded_agent()
+    fake.telemetry.battery = 0.15
+    link.push(StartAt("start-1", clocks.wall + 10.0))
+    async with asyncio.timeout(slow(5)):
+        assert await agent.run() == 1
+    why = "pre-flight failed at loaded (battery 15% too low to start)"
+    assert link.acks == [("start-1", False, why)]
+    assert agent.failsafe == f"start refused: {why}"
+    assert fake.calls == []
 
 
 async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
     """The autopilot disarms on the pad after arming (its auto-disarm, a pilot's switch):
     the start sequence waited for the take-off height until the 30 s take-off timeout."""
     async with running() as (agent, fake, clocks, _):
-        agent._armed_seen = True  # left from an earlier flight: must not count here
-        await agent._apply(StartAt("start-1", clocks.wall + 10.0))
+        # An earlier flight, landed: the autopilot was seen armed in it, which must not
+        # count in this one.
+        agent.cfg.exit_when_landed = False
+        airborne(fake)
+        await into_show(agent, fake, clocks)
+        await agent.apply(Land("land"))
+        fake.telemetry.armed, fake.telemetry.landed = False, True
+        fake.telemetry.pos_ned = (0.0, 0.0, 0.0)
+        agent.tick(0.02)
+        assert agent.life.phase is Phase.LANDED
+        agent.cfg.exit_when_landed = True
+        await agent.apply(LoadShow("load-2", SHOW, 1, KEY, show_id_of(SHOW)))
+        fake.calls.clear()
+        await agent.apply(StartAt("start-1", clocks.wall + 10.0))
         await asyncio.sleep(0.1)
         assert agent.life.phase is Phase.ARMED  # the take-off never climbs
         assert fake.calls == ["arm", "takeoff"]
@@ -255,7 +270,7 @@ async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
         async def ticks(n: int) -> None:
             for _ in range(n):
                 clocks.advance(0.02)
-                await agent._tick(0.02)
+                agent.tick(0.02)
                 await asyncio.sleep(0)
 
         await ticks(10)  # the heartbeat still says disarmed: not yet seen armed
@@ -266,9 +281,9 @@ async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
         await ticks(2)
         assert agent.life.phase is Phase.LANDED
         assert agent.failsafe == "disarmed in armed, on the ground (not commanded)"
-        assert agent._done.is_set()
+        assert agent.done()
         await asyncio.sleep(0.2)
-        assert not [t for t in agent._tasks if t.get_name() == "start"]  # sequence over
+        assert not [t for t in asyncio.all_tasks() if t.get_name() == "start"]  # sequence over
         assert fake.calls == ["arm", "takeoff"]  # no land, no offboard
 
 
@@ -297,28 +312,26 @@ async def test_a_late_start_is_refused_on_receipt(inputs_in: bool) -> None:
     message, a typo) is refused at once, acked false, and ends a one-shot agent. It was
     accepted ("starting", acked true) whenever the telemetry the pre-flight check reads
     was not in yet (no fix, no battery, no SYSTEM_TIME): the refusal hung on those."""
-    async with running() as (agent, fake, clocks, link):
-        fake.telemetry.gps_ok = inputs_in
-        assert agent.cfg.late_start_s == 2.0
-        link.push(StartAt("start-1", clocks.wall - 5.0))
-        task = asyncio.create_task(agent._commands())
-        async with asyncio.timeout(slow(5)):
-            await agent._done.wait()
-        task.cancel()
-        why = f"start too late ({late_why(agent, 5.0)})"
-        assert link.acks == [("start-1", False, why)]
-        assert agent.failsafe == f"start refused: {why}"
-        assert agent.life.phase is Phase.LOADED
-        assert agent.show is not None
-        assert agent.show.start_utc is None
-        await asyncio.sleep(0.1)
-        assert fake.calls == []
+    agent, fake, clocks, link = await loaded_agent()
+    fake.telemetry.gps_ok = inputs_in
+    assert agent.cfg.late_start_s == 2.0
+    link.push(StartAt("start-1", clocks.wall - 5.0))
+    async with asyncio.timeout(slow(5)):
+        assert await agent.run() == 1
+    why = f"start too late ({late_why(agent, 5.0)})"
+    assert link.acks == [("start-1", False, why)]
+    assert agent.failsafe == f"start refused: {why}"
+    assert agent.life.phase is Phase.LOADED
+    assert agent.show is not None
+    assert agent.show.start_utc is None
+    await asyncio.sleep(0.1)
+    assert fake.calls == []
 
 
 async def test_a_start_a_second_late_flies() -> None:
     """Within the grace: the show's first seconds are on the ground at the homes."""
     async with running() as (agent, fake, clocks, _):
-        assert await agent._apply(StartAt("start-1", clocks.wall - 1.0)) == "starting"
+        assert await agent.apply(StartAt("start-1", clocks.wall - 1.0)) == "starting"
         await asyncio.sleep(0.1)
         assert fake.calls[:2] == ["arm", "takeoff"]
         assert agent.life.phase is Phase.ARMED
@@ -328,7 +341,7 @@ async def test_a_start_the_telemetry_wait_made_late_stands_down() -> None:
     """Accepted on time, but the fix came only after the grace: no arming."""
     async with running() as (agent, fake, clocks, link):
         fake.telemetry.gps_ok = False
-        assert await agent._apply(StartAt("start-1", clocks.wall + 1.0)) == "starting"
+        assert await agent.apply(StartAt("start-1", clocks.wall + 1.0)) == "starting"
         await asyncio.sleep(0.1)
         clocks.advance(4.0)  # show time +3 s
         fake.telemetry.gps_ok = True
@@ -344,11 +357,8 @@ async def test_an_arm_that_ends_past_the_grace_lands_on_the_pad() -> None:
     would climb into a show 2.5 s in. It lands instead (disarms on the pad), never takes
     off, and the start is acked false under its own id."""
     clocks = Clocks()
-    async with running(fake=ClockedArm(clocks, 3.0)) as (agent, fake, _, link):
-        # The rig made its own clocks: drive the agent's and the autopilot's alike.
-        agent.wall = lambda: clocks.wall
-        agent.mono = lambda: clocks.mono
-        assert await agent._apply(StartAt("start-1", clocks.wall + 0.5)) == "starting"
+    async with running(fake=ClockedArm(clocks, 3.0), clocks=clocks) as (agent, fake, _, link):
+        assert await agent.apply(StartAt("start-1", clocks.wall + 0.5)) == "starting"
         await asyncio.sleep(0.2)
         assert fake.calls == ["arm", "land"]
         why = f"start too late: {late_why(agent, 2.5)}"
@@ -356,4 +366,4 @@ async def test_an_arm_that_ends_past_the_grace_lands_on_the_pad() -> None:
         assert agent.life.phase is Phase.LOADED
         assert agent.show is not None
         assert agent.show.start_utc is None
-        assert not [t for t in agent._tasks if t.get_name() == "start"]
+        assert not [t for t in asyncio.all_tasks() if t.get_name() == "start"]

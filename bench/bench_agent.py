@@ -35,6 +35,7 @@ import numpy as np
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
+from companion.backends import make_autopilot
 from companion.ground_link import LoadShow, StandaloneLink
 from companion.lifecycle import Phase
 from companion.neighbours import Peer
@@ -108,7 +109,7 @@ class Rig:
         cfg = AgentConfig(
             sysid=2, fc=parse_fc_url(f"udpout://127.0.0.1:{ports[0]}"), peers=None, rate=50.0
         )
-        self.agent = a = Agent(cfg, StandaloneLink())
+        self.agent = a = Agent(cfg, StandaloneLink(), make_autopilot(cfg))
         await a.open()
         a._load(LoadShow("load", show, 2, KEY, sid))
         a.set_peers({1: Peer(1, 1, "127.0.0.1", ports[1]), 3: Peer(3, 3, "127.0.0.1", ports[2])})
@@ -116,7 +117,6 @@ class Rig:
         assert a.show is not None
         a.show.start_utc = time.time() - 10.0
         a.life.phase = Phase.SHOW
-        a._streaming_since = a.mono()
         fc: Any = a.fc
         fc.flavour = fc.expect = None
         # What the vehicle and the neighbours would send, encoded ahead (their cost).
@@ -124,7 +124,7 @@ class Rig:
         # The agent's reference holds its own slot in row 0 and its neighbours (slots 1
         # and 3, table order) in rows 1 and 2: the drone sits on its own reference, so
         # the tick does a tracking drone's work, not a saturated one's.
-        ref = a._reference(10.0).pos
+        ref = a.core.reference(10.0).pos
         home = a.show.home
         p = ref[0] - home
         self.lpn = [
@@ -161,7 +161,7 @@ class Rig:
         a.nlink.on_datagram(self.nb[1][k])
 
     async def tick(self) -> None:
-        await self.agent._tick(0.02)
+        self.agent.tick(0.02)
 
     def close(self) -> None:
         a = self.agent

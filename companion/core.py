@@ -83,8 +83,6 @@ class AgentCore:
         self._land_asked: float | None = None  # when a land was last sent (monotonic s)
         self._armed_seen = False  # the autopilot reported armed since this flight's arm
 
-    # ---- queries -----------------------------------------------------------------------
-
     def show_time(self, show_clock: float) -> float | None:
         """Show time [s] at ``show_clock`` (UTC on the show's clock); None before a start."""
         if self.show is None or self.show.start_utc is None:
@@ -106,8 +104,6 @@ class AgentCore:
         """What stops this vehicle from starting its show now ("" when nothing does)."""
         ts = self.show_time(inp.show_clock)
         return preflight_problem(inp.fc, inp.now, self.cfg, self.show, ts, self.limits_problem)
-
-    # ---- commands ----------------------------------------------------------------------
 
     def load(self, cmd: LoadShow, now: float) -> LoadedShow:
         """Load ``cmd``'s show for its slot (refused in flight or mid-start)."""
@@ -175,8 +171,6 @@ class AgentCore:
                 raise Refusal("pre-flight failed", where=str(self.life.phase), why=problem)
         self.life.fire(Event.START, inp.now, f"start at {cmd.utc:.3f}")
         return "starting", [act.BindRun(cmd.utc), act.BeginStart(cmd.command_id)]
-
-    # ---- what the start sequence and the failsafes fire --------------------------------
 
     def flag(self, reason: str) -> None:
         """Report failsafe ``reason`` (logged and counted once while it stands)."""
@@ -248,8 +242,6 @@ class AgentCore:
             self._gcs_lost_at = None if inp.gcs_connected else (self._gcs_lost_at or now)
             trip = fs.ground_link_lost(self._gcs_lost_at, now, c.gcs_timeout_s, c.gcs_policy)
         return self._respond(trip, now) if trip is not None else []
-
-    # ---- the control tick --------------------------------------------------------------
 
     def step(self, inp: Inputs, dt: float) -> list[Action]:
         """One control tick of ``dt`` [s]: the phase's checks, then the law's setpoint."""

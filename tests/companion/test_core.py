@@ -86,6 +86,16 @@ def test_a_low_battery_lands_in_the_tick_with_no_setpoint() -> None:
     assert core.step(inputs(tel, 0.34, WALL + 0.04), 0.02) == []  # landing: nothing more
 
 
+def test_a_disarm_in_flight_ends_a_one_shot_run() -> None:
+    tel = hovering()
+    core = flying_core(tel)
+    core.step(inputs(tel, 0.3, WALL), 0.02)  # seen armed
+    tel.armed = False
+    assert core.step(inputs(tel, 0.32, WALL + 0.02), 0.02) == [act.Finish()]
+    assert core.life.phase is Phase.LANDED
+    assert core.failsafe == "disarmed in show, in the air (not commanded)"
+
+
 def test_a_hold_from_the_ground_is_a_hold_command() -> None:
     tel = hovering()
     core = flying_core(tel)

@@ -36,15 +36,14 @@ def phase_of(agent: Agent) -> Phase:
 
 
 @pytest.fixture
-async def loaded() -> AsyncIterator[Rig]:
+async def loaded(request: pytest.FixtureRequest) -> AsyncIterator[Rig]:
     """An agent with the show loaded (slot 1), an in-memory autopilot ready on the pad's
-    reference at 3 m, hand-driven clocks; no clock bound."""
+    reference at 3 m, hand-driven clocks; no clock bound. Parametrised (indirect), the
+    parameter is a dict of AgentConfig settings."""
     clocks = Clocks()
     link = GcsLink()
-    cfg = AgentConfig(
-        sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None,
-        max_clock_offset_s=math.inf,
-    )  # fmt: skip
+    kw = {"max_clock_offset_s": math.inf} | getattr(request, "param", {})
+    cfg = AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None, **kw)
     fake = FakeAutopilot()
     agent = Agent(cfg, link, fake, wall=lambda: clocks.wall, monotonic=lambda: clocks.mono)
     await agent.open()
@@ -153,17 +152,21 @@ def test_predicted_breach_is_pure() -> None:
                                           show, ell)  # fmt: skip
 
 
+def _bound(limit: float) -> dict[str, float]:
+    return {"max_clock_offset_s": limit, "connect_timeout_s": 0.3}  # (waits for SYSTEM_TIME)
+
+
 @pytest.mark.parametrize(
-    ("offset", "limit", "refused"),
-    [(0.2, 0.05, "clock not synced: offset 200 ms > 50 ms"), (0.02, 0.05, ""),
-     (None, 0.05, "clock not synced: no SYSTEM_TIME from the autopilot"), (None, math.inf, "")],
+    ("offset", "loaded", "refused"),
+    [(0.2, _bound(0.05), "clock not synced: offset 200 ms > 50 ms"), (0.02, _bound(0.05), ""),
+     (None, _bound(0.05), "clock not synced: no SYSTEM_TIME from the autopilot"),
+     (None, _bound(math.inf), "")],
+    indirect=["loaded"],
 )  # fmt: skip
 async def test_clock_not_synced_refuses_to_start(
-    loaded: Rig, offset: float | None, limit: float, refused: str
+    loaded: Rig, offset: float | None, refused: str
 ) -> None:
     agent, fake, clocks, link = loaded
-    agent.cfg.max_clock_offset_s = limit
-    agent.cfg.connect_timeout_s = 0.3  # how long it waits for SYSTEM_TIME
     fake.telemetry.pos_ned = (0.0, 0.0, 0.0)  # on the ground at home
     if offset is not None:
         fake.telemetry.fc_unix = clocks.wall - offset
@@ -185,14 +188,18 @@ async def test_clock_not_synced_refuses_to_start(
         assert "arm" not in fake.calls
 
 
+def _gcs(policy: str, timeout_s: float) -> dict[str, object]:
+    return {"gcs_policy": policy, "gcs_timeout_s": timeout_s}
+
+
 @pytest.mark.parametrize(
-    ("policy", "phase", "call"),
-    [("continue", Phase.SHOW, None), ("hold", Phase.HOLD, "hold"), ("land", Phase.LANDING, "land")],
-)
-async def test_lost_gcs_policy(rig: Rig, policy: str, phase: Phase, call: str | None) -> None:
+    ("loaded", "phase", "call"),
+    [(_gcs("continue", 2.0), Phase.SHOW, None), (_gcs("hold", 2.0), Phase.HOLD, "hold"),
+     (_gcs("land", 2.0), Phase.LANDING, "land")],
+    indirect=["loaded"],
+)  # fmt: skip
+async def test_lost_gcs_policy(rig: Rig, phase: Phase, call: str | None) -> None:
     agent, fake, clocks, link = rig
-    agent.cfg.gcs_policy = policy  # type: ignore[assignment]
-    agent.cfg.gcs_timeout_s = 2.0
     link.up = False
     await tick(agent, clocks)
     assert phase_of(agent) is Phase.SHOW  # not before the timeout
@@ -211,10 +218,9 @@ async def test_lost_gcs_policy(rig: Rig, policy: str, phase: Phase, call: str | 
         assert fake.calls[-1] == call
 
 
+@pytest.mark.parametrize("loaded", [_gcs("land", 1.0)], indirect=True)
 async def test_gcs_back_before_the_timeout_changes_nothing(rig: Rig) -> None:
     agent, _fake, clocks, link = rig
-    agent.cfg.gcs_policy = "land"
-    agent.cfg.gcs_timeout_s = 1.0
     link.up = False
     await tick(agent, clocks, int(agent.cfg.gcs_timeout_s / DT) - 10)
     link.up = True
@@ -358,12 +364,11 @@ async def test_fc_link_back_on_rtl_keeps_returning(rig: Rig) -> None:
     assert fake.calls == ["rtl"]
 
 
+@pytest.mark.parametrize("loaded", [_gcs("hold", 1.0)], indirect=True)
 async def test_lost_gcs_hold_is_sent_once(rig: Rig) -> None:
     """The hold policy holds once; it re-fired the hold (a mode command awaited in the
     control loop, a logged transition) on every tick while the GCS stayed away."""
     agent, fake, clocks, link = rig
-    agent.cfg.gcs_policy = "hold"
-    agent.cfg.gcs_timeout_s = 1.0
     link.up = False
     await tick(agent, clocks, int(3.0 / DT))
     assert phase_of(agent) is Phase.HOLD
@@ -438,14 +443,13 @@ async def test_touchdown_without_a_landed_state(rig: Rig, height: float, landed:
         assert agent.failsafe == ""  # a clean landing: exit status 0
 
 
+@pytest.mark.parametrize("loaded", [_gcs("land", 1.0)], indirect=True)
 @pytest.mark.parametrize("phase", [Phase.SHOW, Phase.HOLD])
 async def test_lost_gcs_land_lands_once_with_no_setpoint_after_it(rig: Rig, phase: Phase) -> None:
     """The land policy spawned a land, the phase changing only when it ran, on each tick
     until one did: back-to-back ticks (a late loop does not sleep) sent a NAV_LAND each,
     and the tick it was decided on still sent a show setpoint."""
     agent, fake, clocks, link = rig
-    agent.cfg.gcs_policy = "land"
-    agent.cfg.gcs_timeout_s = 1.0
     if phase is Phase.HOLD:
         await agent.apply(Hold("hold"))
         fake.calls.clear()

@@ -41,16 +41,20 @@ class SlowArm(FakeAutopilot):
 
 
 async def loaded_agent(
-    show: str = SHOW, fake: FakeAutopilot | None = None, clocks: Clocks | None = None
+    show: str = SHOW,
+    fake: FakeAutopilot | None = None,
+    clocks: Clocks | None = None,
+    **settings: object,
 ) -> Rig:
+    """The show loaded on an agent over ``fake`` (disarmed on its pad); ``settings``:
+    AgentConfig fields beyond the rig's."""
     clocks = clocks or Clocks()
     link = GcsLink()
     cfg = AgentConfig(
         sysid=1,
         fc=parse_fc_url("udpout://127.0.0.1:9"),
         peers=None,
-        max_clock_offset_s=float("inf"),
-        connect_timeout_s=2.0,
+        **({"max_clock_offset_s": float("inf"), "connect_timeout_s": 2.0} | settings),  # type: ignore[arg-type]
     )
     fake = fake or FakeAutopilot()
     fake.telemetry.armed = False
@@ -64,10 +68,13 @@ async def loaded_agent(
 
 @contextlib.asynccontextmanager
 async def running(
-    show: str = SHOW, fake: FakeAutopilot | None = None, clocks: Clocks | None = None
+    show: str = SHOW,
+    fake: FakeAutopilot | None = None,
+    clocks: Clocks | None = None,
+    **settings: object,
 ) -> AsyncIterator[Rig]:
     """The loaded agent with a task group for what it spawns; sockets closed after."""
-    agent, fake, clocks, link = await loaded_agent(show, fake, clocks)
+    agent, fake, clocks, link = await loaded_agent(show, fake, clocks, **settings)
     async with agent_tasks(agent):
         yield agent, fake, clocks, link
 
@@ -201,10 +208,8 @@ async def test_low_battery_in_hold_lands() -> None:
 
 
 async def test_lost_gcs_in_hold_applies_the_land_policy() -> None:
-    async with running() as (agent, fake, clocks, link):
+    async with running(gcs_policy="land", gcs_timeout_s=1.0) as (agent, fake, clocks, link):
         airborne(fake)
-        agent.cfg.gcs_policy = "land"
-        agent.cfg.gcs_timeout_s = 1.0
         await into_show(agent, fake, clocks)
         await agent.apply(Hold("hold"))
         link.up = False
@@ -248,10 +253,10 @@ async def test_a_one_shot_agent_whose_start_is_refused_ends_with_the_reason() ->
 async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
     """The autopilot disarms on the pad after arming (its auto-disarm, a pilot's switch):
     the start sequence waited for the take-off height until the 30 s take-off timeout."""
-    async with running() as (agent, fake, clocks, _):
+    async with running(exit_when_landed=False) as (agent, fake, clocks, _):
         # An earlier flight, landed: the autopilot was seen armed in it, which must not
-        # count in this one.
-        agent.cfg.exit_when_landed = False
+        # count in this one (an agent that flies more than one show: it ends on no
+        # landing; a one-shot agent's end on a disarm is test_core's).
         airborne(fake)
         await into_show(agent, fake, clocks)
         await agent.apply(Land("land"))
@@ -259,7 +264,6 @@ async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
         fake.telemetry.pos_ned = (0.0, 0.0, 0.0)
         agent.tick(0.02)
         assert agent.life.phase is Phase.LANDED
-        agent.cfg.exit_when_landed = True
         await agent.apply(LoadShow("load-2", SHOW, 1, KEY, show_id_of(SHOW)))
         fake.calls.clear()
         await agent.apply(StartAt("start-1", clocks.wall + 10.0))
@@ -281,7 +285,7 @@ async def test_a_disarm_before_takeoff_ends_the_start_at_once() -> None:
         await ticks(2)
         assert agent.life.phase is Phase.LANDED
         assert agent.failsafe == "disarmed in armed, on the ground (not commanded)"
-        assert agent.done()
+        assert not agent.done()  # (it flies more than one show)
         await asyncio.sleep(0.2)
         assert not [t for t in asyncio.all_tasks() if t.get_name() == "start"]  # sequence over
         assert fake.calls == ["arm", "takeoff"]  # no land, no offboard

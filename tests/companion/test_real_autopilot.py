@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.actions import setpoint_of
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import Flavour, Telemetry, parse_fc_url
 from companion.ground_link import LoadShow
 from companion.mavframe import pack_setpoint
 from companion.pymavlink_fc import POS_VEL_ACC_TYPE_MASK, VEL_ACC_TYPE_MASK, VELOCITY_TYPE_MASK
+from companion.start import wait_ready
 from shared.control.types import Command
 from shared.mavlink_dialect import mav
 from tests.companion.helpers import KEY, FakeAutopilot, GcsLink
@@ -86,9 +88,7 @@ def _close_sockets() -> Iterator[None]:
     yield
     while _OPEN:
         a = _OPEN.pop()
-        if a.nlink is not None:
-            a.nlink.close()
-        a._probe.close()
+        a.close()
 
 
 async def _agent(fake: FakeAutopilot, **kw: object) -> tuple[Agent, Clock]:
@@ -96,8 +96,7 @@ async def _agent(fake: FakeAutopilot, **kw: object) -> tuple[Agent, Clock]:
     clock = Clock()
     kw.setdefault("max_clock_offset_s", math.inf)
     cfg = AgentConfig(sysid=1, fc=parse_fc_url("udpout://127.0.0.1:9"), peers=None, **kw)  # type: ignore[arg-type]
-    agent = Agent(cfg, GcsLink(), wall=lambda: clock.wall, monotonic=lambda: clock.mono)
-    agent.fc = fake
+    agent = Agent(cfg, GcsLink(), fake, wall=lambda: clock.wall, monotonic=lambda: clock.mono)
     await agent.open()
     _OPEN.append(agent)
     agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
@@ -139,7 +138,7 @@ async def test_the_start_waits_for_the_estimate_and_says_so() -> None:
     agent, clock = await _agent(fake, connect_timeout_s=0.3)
     fake.telemetry.ekf_flags = 0xA7
     fake.telemetry.fc_unix, fake.telemetry.fc_unix_at = clock.wall, clock.wall
-    await agent._wait_ready()  # gives up at the deadline; the pre-flight names it
+    await wait_ready(agent)  # gives up at the deadline; the pre-flight names it
     assert "EKF not using GNSS yet" in agent.preflight_problem()
     assert agent.readiness == ""
 
@@ -228,7 +227,7 @@ async def test_set_limits_raises_them_for_the_show_and_restores_them() -> None:
         "WPNAV_ACCEL_Z": 400.0,
     }  # fmt: skip
     assert agent.autopilot_limits["accel_xy"] == pytest.approx(4.0)
-    await agent._restore_params()
+    await agent.restore_params()
     assert fake.params == STOCK
 
 
@@ -292,14 +291,15 @@ async def test_accel_and_position_go_out_in_the_autopilots_ned() -> None:
     acc = np.array([[0.0, 2.0, -1.0]])
     pos = np.array([[show.home_t[0] + 1.0, show.home_t[1], 3.0]])
     base = Command.from_velocity(np.array([v]), np.array([0.0]))
-    agent._send(base, show, v)
+    await agent.perform([setpoint_of(base, v, show.cs.axes, show.home_t)])
     assert fake.setpoints[-1] == pytest.approx(axes.to_ned(v))
-    agent._send(base.with_targets(accel=acc), show, v)
+    await agent.perform([setpoint_of(base.with_targets(accel=acc), v, show.cs.axes, show.home_t)])
     vel_ned, a_ned, p_ned = fake.full[-1]
     assert vel_ned == pytest.approx(axes.to_ned(v))
     assert a_ned == pytest.approx(axes.to_ned((0.0, 2.0, -1.0)))
     assert p_ned is None
-    agent._send(base.with_targets(accel=acc, position=pos), show, v)
+    cmd = base.with_targets(accel=acc, position=pos)
+    await agent.perform([setpoint_of(cmd, v, show.cs.axes, show.home_t)])
     _, _, p_ned = fake.full[-1]
     # one metre along the show's x from the pad, 3 m up: north-east of the pad, z down
     c, s = math.cos(math.radians(30.0)), math.sin(math.radians(30.0))
@@ -357,7 +357,7 @@ async def test_the_law_is_designed_from_the_parameters_read() -> None:
     fake = ParamAutopilot(STOCK | {"PSC_ACCZ_I": 1.0})
     agent, _ = await _agent(fake, autopilot_limits="set", design_law=True)
     await agent.check_limits()
-    agent._design_law()
+    agent.design_law()
     assert agent.show is not None
     g = agent.show.controller.g  # type: ignore[attr-defined]
     assert g.k2 == 0.0
@@ -368,6 +368,6 @@ async def test_the_law_is_designed_from_the_parameters_read() -> None:
     assert g.k1_z == pytest.approx(1.23, abs=0.01)  # the throttle loop: its own margin
     plain, _ = await _agent(ParamAutopilot(STOCK), autopilot_limits="set")
     await plain.check_limits()
-    plain._design_law()
+    plain.design_law()
     assert plain.show is not None
     assert plain.show.controller.g.k2 == 6.0  # type: ignore[attr-defined]

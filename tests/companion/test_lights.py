@@ -44,9 +44,9 @@ def test_rate_limited_and_clamped_to_the_show() -> None:
     cs = compile_show(parse_show(_show()))
     cue = LightCue(cs.rows([1]), min_interval_s=0.05)
     assert cue.due(-3.0, now=0.0) == (0, 0, 255)  # before t = 0: the first colour
-    cue._last = None
     assert cue.due(99.0, now=0.01) is None  # too soon after the last send
-    assert cue.due(99.0, now=0.1) == (0, 0, 255)  # after the end: the last colour
+    fresh = LightCue(cs.rows([1]), min_interval_s=0.05)
+    assert fresh.due(99.0, now=0.1) == (0, 0, 255)  # after the end: the last colour
 
 
 def _faded(interp: str, seed: int) -> dict:

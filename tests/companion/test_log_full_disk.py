@@ -19,11 +19,13 @@ pytestmark = pytest.mark.skipif(not FULL.exists(), reason="needs /dev/full")
 def test_setpoints_go_on_when_the_tlog_disk_is_full() -> None:
     # Every setpoint is written to the .tlog first: ENOSPC raised out of send_velocity
     # (into the control tick, which ended the agent in flight).
-    fc = PymavlinkAutopilot(parse_fc_url("udpout://127.0.0.1:9"), 1, tlog=TlogWriter(FULL))
+    tlog = TlogWriter(FULL)
+    fc = PymavlinkAutopilot(parse_fc_url("udpout://127.0.0.1:9"), 1, tlog=tlog)
     for _ in range(20_000):  # ~1.2 MB: far past the write buffer
         fc.send_velocity((1.0, 0.0, 0.0), 0.0)
     assert fc.sent == 20_000
-    fc._tlog.close()  # type: ignore[union-attr]
+    tlog.close()
+    tlog.close()
 
 
 def test_the_control_log_on_a_full_disk_neither_raises_nor_fails_to_close() -> None:

@@ -9,7 +9,7 @@
 2. CPU per control tick (thread CPU time, so other processes' load does not count),
    the agent's own code on real loopback sockets: telemetry
    decode (LOCAL_POSITION_NED every tick, HEARTBEAT every 25th), two neighbour packets
-   verified and decoded, ``Agent._tick`` (failsafe checks, show reference, SMDO + DSC,
+   verified and decoded, ``Agent.tick`` (failsafe checks, show reference, SMDO + DSC,
    clip, setpoint encode + send, own neighbour packet encode + send to two peers).
    Reported p50 / p99 / mean µs, the share of the control law (``controller.step``,
    shared/control) and the rest (the agent's own I/O and glue), and the ratio to the

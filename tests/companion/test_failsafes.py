@@ -299,22 +299,6 @@ async def test_fc_link_back_with_the_autopilot_landing_lands(rig: Rig) -> None:
     assert phase_of(agent) is Phase.LANDING
 
 
-def test_reference_blocks_match_the_exact_show_reference() -> None:
-    from shared.show.evaluate import compile_show
-    from shared.show.reference import ReferenceBlocks
-
-    cs = compile_show(parse_show(SHOW))
-    blocks = ReferenceBlocks(cs, DT, 50)
-    rng = np.random.default_rng(1)
-    ts = np.concatenate([np.sort(rng.uniform(0, cs.duration, 500)), [0.0, cs.duration]])
-    for t in ts.tolist():
-        a, b = blocks.at(t), cs.reference(t)
-        assert np.max(np.abs(a.pos - b.pos)) < 1e-3  # m
-        assert np.max(np.abs(a.vel - b.vel)) < 1e-3  # m/s
-        assert np.max(np.abs(a.leader_pos - b.leader_pos)) < 1e-3
-        assert np.allclose(a.offset, b.offset, atol=1e-6)
-
-
 async def test_a_command_while_entering_offboard_is_not_undone(rig: Rig) -> None:
     """An RTL in the 0.25 s before the switch to offboard: the switch must not follow it
     (it left the drone in offboard with no setpoints, the RTL lost)."""

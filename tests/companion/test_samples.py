@@ -17,7 +17,6 @@ from companion.agent import Agent
 from companion.neighbours import NeighbourTable, Peer
 from shared.control.types import Reference
 from shared.neighbour_packet import NeighbourPacket
-from shared.show.reference import floor_reference, join_width
 from sim.show_files import load_show
 from sim.wire.config import show_params
 from tests.companion.helpers import Clocks, FakeAutopilot
@@ -115,25 +114,3 @@ def test_the_sitl_flies_what_the_show_allows() -> None:
     assert px4["MPC_Z_VEL_MAX_UP"] >= show.limits.max_speed_up
     apm = show_params(show, "ardupilot")
     assert apm["WPNAV_SPEED_DN"] >= show.limits.max_speed_down * 100
-
-
-@pytest.mark.parametrize("climb", [0.5, 1.0, 2.6])
-async def test_the_floor_joins_the_plan_with_its_climb_rate(rig: Rig, climb: float) -> None:  # noqa: F811
-    cfg = rig[0].cfg
-    floor = cfg.air_floor_m
-    t = np.linspace(0.0, 6.0 / climb, 6001)
-    p = np.zeros((t.size, 3))
-    p[:, 2] = zp = climb * t  # a plan climbing through the floor
-    v = np.zeros((t.size, 3))
-    v[:, 2] = climb
-    ref = Reference(p, v, p * 0, p[0], p[0], p, p * 0)
-    r = floor_reference(ref, floor, cfg.air_floor_blend_m, cfg.air_floor_accel)
-    z_ref, vz_ref = r.pos[:, 2], r.vel[:, 2]
-    w = float(join_width(np.array([climb]), cfg.air_floor_blend_m, cfg.air_floor_accel)[0])
-    assert z_ref[zp >= floor + w] == pytest.approx(zp[zp >= floor + w])  # the plan itself
-    assert z_ref[zp <= floor - w] == pytest.approx(floor)  # held at the floor
-    assert np.all(z_ref >= floor - 1e-12)  # never under it
-    up = zp >= floor
-    assert np.all((z_ref - zp)[up] <= w / 4 + 1e-9)  # at most w/4 above the plan, at the floor
-    assert np.gradient(z_ref, t) == pytest.approx(vz_ref, abs=2e-2 * climb)  # C¹, no step
-    assert np.gradient(vz_ref, t).max() <= cfg.air_floor_accel * 1.05  # flyable

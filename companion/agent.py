@@ -1,7 +1,7 @@
 """The companion agent's runner: one drone's show, SMDO + DSC on board, safe on its own.
 
->>> fc = make_autopilot(cfg)                 # companion.backends
->>> agent = Agent(cfg, link, fc)
+>>> tlog = open_tlog(cfg)                          # companion.backends
+>>> agent = Agent(cfg, link, make_autopilot(cfg, tlog=tlog), tlog=tlog)
 >>> await agent.open()           # binds the neighbour socket (agent.neighbour_port)
 >>> await agent.run()            # until landed (standalone) or cancelled
 
@@ -36,6 +36,7 @@ from companion.preflight import FcView, Inputs, not_ready
 from companion.show_slot import LoadedShow
 from companion.start import clock_line, start_sequence
 from companion.status import RejectedLog, agent_status, log_run_summary
+from companion.tlog import TlogWriter
 from shared.errors import SkyformError
 
 __all__ = [
@@ -60,6 +61,7 @@ class Agent:
         ground: GroundLink,
         fc: Autopilot,
         *,
+        tlog: TlogWriter | None = None,
         wall: Callable[[], float] = time.time,
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -67,6 +69,7 @@ class Agent:
         self.cfg = config
         self.ground = ground
         self.fc = fc
+        self.tlog = tlog  # the autopilot link's packet log, closed at the end of the run
         self.wall = wall
         self.mono = monotonic
         self.loop_stats = LoopStats()
@@ -153,11 +156,9 @@ class Agent:
         show, core = self.show, self.core
         if show is None:
             return
-        latency = self.fc.telemetry.position_latency() or 0.0
-        noisy = core.sensor if core.est_params is not None else None
-        law = designed_controller(
-            self.cfg, show, self.fc.flavour, self.limits.params, latency, noisy
-        )
+        fc, noisy = self.fc, core.sensor if core.est_params is not None else None
+        latency = fc.telemetry.position_latency() or 0.0
+        law = designed_controller(self.cfg, show, fc.flavour, self.limits.params, latency, noisy)
         if law is not None:
             show.controller = law
 
@@ -224,9 +225,8 @@ class Agent:
             self._probe.close()
         if self._log is not None:
             self._log.close()
-        tl = getattr(self.fc, "_tlog", None)  # the back end's .tlog, made with it
-        if tl is not None:
-            tl.close()
+        if self.tlog is not None:
+            self.tlog.close()
 
     def stop(self) -> None:
         self._done.set()

@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from companion.agent import MAX_START_AHEAD_S, Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
-from companion.backends import make_autopilot
+from companion.backends import make_autopilot, open_tlog
 from companion.config_file import Option, load_config
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
@@ -307,7 +307,8 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg, link = build(args)
-    agent = Agent(cfg, link, make_autopilot(cfg))
+    tlog = open_tlog(cfg)
+    agent = Agent(cfg, link, make_autopilot(cfg, tlog=tlog), tlog=tlog)
     try:
         return asyncio.run(_run(agent))
     except OSError as exc:  # the FC link cannot be opened (serial port, TCP refused, port taken)

@@ -23,7 +23,7 @@ import numpy as np
 
 from companion.agent import Agent, AgentConfig
 from companion.autopilot import parse_fc_url
-from companion.backends import make_autopilot
+from companion.backends import make_autopilot, open_tlog
 from companion.control_log import LoopStats
 from companion.ground_link import GroundCommand, LoadShow
 from companion.mqtt_link import MqttLink
@@ -141,7 +141,8 @@ def build(c: dict[str, Any], a: dict[str, Any]) -> tuple[WireAgent, TimedMqttLin
         log_dir=Path(c["log_dir"]) if c.get("log_dir") else None,
     )
     wall = (lambda: time.time() + off) if off else time.time
-    agent = WireAgent(cfg, link, make_autopilot(cfg, wall=wall), wall=wall)
+    tlog = open_tlog(cfg)
+    agent = WireAgent(cfg, link, make_autopilot(cfg, tlog=tlog, wall=wall), tlog=tlog, wall=wall)
     agent.seq_at_peer_kill = {}
     agent.loop_stats = CountingLoopStats(1.0 / rate, lambda: agent.life.flying)
     agent.loss_p = float(c.get("loss", 0.0))

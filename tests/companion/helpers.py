@@ -11,7 +11,7 @@ from collections.abc import AsyncIterator, Callable
 
 from companion.agent import Agent, AgentConfig, show_id_of
 from companion.autopilot import parse_fc_url
-from companion.backends import make_autopilot
+from companion.backends import make_autopilot, open_tlog
 from companion.ground_link import StandaloneLink, StartAt
 from companion.lifecycle import Phase
 from shared.geodesy import GeoOrigin
@@ -100,7 +100,8 @@ def make_agent(
         peers=None,
         **kw,  # type: ignore[arg-type]
     )
-    return Agent(cfg, link, make_autopilot(cfg)), link
+    tlog = open_tlog(cfg)
+    return Agent(cfg, link, make_autopilot(cfg, tlog=tlog), tlog=tlog), link
 
 
 class FakeAutopilot:

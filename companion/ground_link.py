@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Protocol, runtime_checkable
 
+from shared.aio import AsyncResource
+
 __all__ = [
     "Abort",
     "AgentStatus",
@@ -127,9 +129,10 @@ class GroundLink(Protocol):
     ) -> None: ...
 
 
-class CommandQueue:
+class CommandQueue(AsyncResource):
     """The command side shared by every ground link: a queue the link fills and
-    ``commands()`` drains; ``None`` in the queue ends the iteration."""
+    ``commands()`` drains; ``None`` in the queue ends the iteration. ``async with`` opens
+    and closes the link (:class:`shared.aio.AsyncResource`)."""
 
     def __init__(self) -> None:
         self._queue: asyncio.Queue[GroundCommand | None] = asyncio.Queue()
@@ -183,13 +186,5 @@ class StandaloneLink(CommandQueue):
     async def ack(self, command_id: str, ok: bool, detail: str = "") -> None:
         self.acks.append((command_id, ok, detail))
 
-    async def __aenter__(self) -> StandaloneLink:
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def aclose(self) -> None:
         self.close()

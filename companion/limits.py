@@ -15,22 +15,17 @@ from typing import Literal
 import numpy as np
 
 from companion.agent_config import AgentConfig
-from companion.autopilot import APPLIED_LIMITS, LIMIT_PARAMS, Autopilot, Flavour
+from companion.autopilot import Autopilot, Flavour
+from companion.autopilot_flavours import flavour_of
 from companion.show_slot import LoadedShow
-from shared.control.autopilot import ARDUCOPTER_PARAM_NAMES, PX4_PARAM_NAMES, AutopilotParams
+from shared.control.autopilot import AutopilotParams
 from shared.control.design import EKF_VEL_NOISE, autopilot_gains
 from shared.control.factory import Controller, make_controller
 from shared.sensors import SensorSpec
 
-__all__ = ["DESIGN_PARAMS", "AutopilotLimits", "designed_controller", "show_needs"]
+__all__ = ["AutopilotLimits", "designed_controller", "show_needs"]
 
 log = logging.getLogger("skyform.agent")
-# The rest of the parameter set the law can be designed from (shared.control.design),
-# read with the limits.
-DESIGN_PARAMS: dict[Flavour | None, tuple[str, ...]] = {
-    Flavour.ARDUPILOT: ARDUCOPTER_PARAM_NAMES,
-    Flavour.PX4: PX4_PARAM_NAMES,
-}
 
 
 def show_needs(show: LoadedShow) -> dict[str, tuple[float, float]]:
@@ -81,11 +76,12 @@ class AutopilotLimits:
         to it."""
         self.problem = ""
         read = getattr(fc, "read_params", None)
-        flavour = fc.flavour
-        table = LIMIT_PARAMS.get(flavour) if flavour is not None else None
-        if read is None or table is None or show is None or not fc.link_ok():
+        fl = flavour_of(fc.flavour)
+        table = fl.limit_params
+        if read is None or not table or show is None or not fc.link_ok():
             return
-        names = list(dict.fromkeys([*table, *DESIGN_PARAMS.get(flavour, ())]))
+        # the rest of the parameter set the law is designed from, read with the limits
+        names = list(dict.fromkeys([*table, *fl.design_params]))
         try:
             async with asyncio.timeout(10.0):
                 got: dict[str, float] = await read(names)
@@ -103,7 +99,7 @@ class AutopilotLimits:
         if missing:
             log.info("autopilot limits not reported (not checked): %s", ", ".join(missing))
         needs = show_needs(show)
-        applied = APPLIED_LIMITS[flavour] if flavour is not None else frozenset()
+        applied = fl.applied_limits
         refuse: list[str] = []
         for name, value in got.items():
             if name not in table:
@@ -180,8 +176,8 @@ def designed_controller(
     (shared.control.design); None where nothing is designed. An autopilot that
     answered no parameter is flown at its flavour's stock values; the show's own gain
     overrides still win. ``sensor``: the estimator's sensor (None: no estimator)."""
-    kind = {Flavour.ARDUPILOT: "arducopter", Flavour.PX4: "px4"}.get(flavour)  # type: ignore[arg-type]
-    if not cfg.design_law or kind is None:
+    kind = flavour_of(flavour).params_kind
+    if not cfg.design_law or not kind:
         return None
     if cfg.controller not in ("smdo-dsc", "dsc"):
         return None  # the baselines have no gains to design

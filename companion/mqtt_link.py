@@ -27,7 +27,6 @@ import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from types import TracebackType
 
 import aiomqtt
 
@@ -168,16 +167,10 @@ class MqttLink(CommandQueue):
         msg = Ack(id=command_id, sysid=self.sysid, ok=ok, detail=detail)
         await self._send(Topics.vehicle(self.sysid, "ack"), msg.encode(), QOS["ack"])
 
-    async def __aenter__(self) -> MqttLink:
+    async def aopen(self) -> None:
         self._task = asyncio.create_task(self._run(), name=f"mqtt-link-{self.sysid}")
-        return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def aclose(self) -> None:
         self._queue.put_nowait(None)
         if self._task is not None:
             self._task.cancel()

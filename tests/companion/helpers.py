@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 import time
 from collections.abc import AsyncIterator, Callable
@@ -18,6 +17,9 @@ from shared.geodesy import GeoOrigin
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
 from sim.sitl import Flavour, FleetConfig
+from tests.support.clocks import Clocks
+from tests.support.sitl_client import FAST_PARAMS
+from tests.support.timing import eventually
 
 KEY = b"k" * 32
 
@@ -34,43 +36,9 @@ async def agent_tasks(agent: Agent) -> AsyncIterator[None]:
 
 
 async def until(cond: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    """Poll ``cond`` every 10 ms (real time) until it holds; fail after ``timeout_s``."""
-    async with asyncio.timeout(timeout_s):
-        while not cond():  # noqa: ASYNC110  # a test's poll
-            await asyncio.sleep(0.01)
-
-
-SHOW_RGB = (255, 80, 0)  # every drone's LED colour in short_show
-
-
-def short_show(duration: float = 8.0, drones: int = 3) -> str:
-    offsets = [[0.0, 3.0 * (i - (drones - 1) / 2), 0.0] for i in range(drones)]
-    return json.dumps(
-        {
-            "format": "skyform-show/1",
-            "name": "agent test",
-            "drones": drones,
-            "duration": duration,
-            "leader": {
-                "keyframes": [
-                    {"t": 0.0, "pos": [0, 0, 2.5]},
-                    {"t": duration * 0.8, "pos": [4, 0, 3.5]},
-                    {"t": duration, "pos": [4, 0, 3.5]},
-                ]
-            },
-            "formations": {"keyframes": [{"t": 0.0, "offsets": offsets}]},
-            "lights": {"keyframes": [{"t": 0.0, "colors": [list(SHOW_RGB)] * drones}]},
-            "geofence": {"polygon": [[-50, -50], [-50, 50], [50, 50], [50, -50]]},
-            "topology": {"kind": "complete", "pinned": "all"},
-        }
-    )
-
-
-# Faster takeoff, landing and disarm than the autopilots' defaults: shorter tests.
-FAST_PARAMS = {
-    Flavour.PX4: {"MPC_TKO_SPEED": 3.0, "MPC_LAND_SPEED": 2.0, "COM_DISARM_LAND": 0.3},
-    Flavour.ARDUPILOT: {"WPNAV_SPEED_UP": 600.0, "LAND_SPEED": 200.0},
-}
+    """Poll ``cond`` every 10 ms until it holds; fail after ``timeout_s`` (scaled by
+    SKYFORM_TEST_SLOWDOWN, :func:`tests.support.timing.eventually`)."""
+    await eventually(cond, timeout_s, every=0.01)
 
 
 def fleet_config(show_json: str, flavour: Flavour = Flavour.PX4, **kw: object) -> FleetConfig:
@@ -185,18 +153,6 @@ class GcsLink(StandaloneLink):
     @property
     def connected(self) -> bool:
         return self.up
-
-
-class Clocks:
-    """Hand-driven monotonic and wall clocks."""
-
-    def __init__(self) -> None:
-        self.mono = 1000.0
-        self.wall = 1.75e9
-
-    def advance(self, s: float) -> None:
-        self.mono += s
-        self.wall += s
 
 
 async def into_show(

@@ -20,16 +20,10 @@ from companion.neighbours import Peer
 from companion.status import log_run_summary
 from shared.neighbour_packet import NeighbourPacket, encode
 from sim.cli import main
-from tests.companion.helpers import (
-    KEY,
-    Clocks,
-    FakeAutopilot,
-    GcsLink,
-    agent_tasks,
-    into_show,
-    short_show,
-)
-from tests.timing import slow
+from tests.companion.helpers import KEY, FakeAutopilot, GcsLink, agent_tasks, into_show
+from tests.support.clocks import Clocks
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 SHOW = short_show(8.0)
 DT = 0.02

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from shared.mavlink_dialect import mavutil
-from tests.companion.helpers import short_show
-from tests.timing import slow
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -24,7 +24,8 @@ from companion.ground_link import Hold, LoadShow, StartAt
 from companion.lifecycle import Phase
 from companion.preflight import FcView, Inputs
 from shared.errors import Refusal
-from tests.companion.helpers import KEY, short_show
+from tests.companion.helpers import KEY
+from tests.support.shows import short_show
 
 SHOW = short_show(8.0)
 WALL = 1.75e9

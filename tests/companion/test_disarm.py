@@ -14,8 +14,9 @@ from companion.lifecycle import Phase
 from companion.pymavlink_fc import PymavlinkAutopilot
 from sim.sitl import SimFleet
 from sim.sitl.inbound import CommandIn
-from tests.companion.helpers import fleet_config, make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config, make_agent
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 

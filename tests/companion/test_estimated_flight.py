@@ -15,8 +15,9 @@ import pytest
 from shared.errors import ConfigError
 from sim.sitl import Flavour, SimFleet
 from sim.sitl.fleet import check_telemetry_sensor
-from tests.companion.helpers import fleet_config, make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config, make_agent
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(45)]
 

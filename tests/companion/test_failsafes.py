@@ -16,15 +16,9 @@ from companion.lifecycle import Phase
 from companion.safety import Fence, predicted_breach
 from shared.frames import ned_to_local
 from shared.show.load import parse_show
-from tests.companion.helpers import (
-    KEY,
-    Clocks,
-    FakeAutopilot,
-    GcsLink,
-    agent_tasks,
-    into_show,
-    short_show,
-)
+from tests.companion.helpers import KEY, FakeAutopilot, GcsLink, agent_tasks, into_show
+from tests.support.clocks import Clocks
+from tests.support.shows import short_show
 
 SHOW = short_show(8.0)
 DT = 0.02

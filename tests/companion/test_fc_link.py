@@ -18,8 +18,9 @@ import pytest
 
 from companion.lifecycle import Event, Phase
 from sim.sitl import FleetConfig, SimFleet
-from tests.companion.helpers import fleet_config, make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config, make_agent
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 # MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
 LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}

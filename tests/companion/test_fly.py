@@ -14,8 +14,9 @@ from companion.agent import run_agents
 from companion.lifecycle import Phase
 from shared.show import compile_show, parse_show
 from sim.sitl import Flavour, SimFleet
-from tests.companion.helpers import SHOW_RGB, fleet_config, make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config, make_agent
+from tests.support.shows import SHOW_RGB, short_show
+from tests.support.timing import slow
 
 # MAVSDK discovers the vehicle and its state (from 1 Hz heartbeats) more slowly.
 LEAD_S = {"pymavlink": 3.0, "mavsdk": 4.5}

@@ -7,8 +7,9 @@ from companion.autopilot import parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
 from shared.mavlink_dialect import mav
 from tests.companion import test_failsafes
-from tests.companion.helpers import SHOW_RGB, into_show
+from tests.companion.helpers import into_show
 from tests.companion.test_failsafes import Rig, tick
+from tests.support.shows import SHOW_RGB
 
 loaded = test_failsafes.loaded  # the fixture: a loaded agent, an in-memory autopilot
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from companion.neighbours import NeighbourLink, NeighbourTable, Peer
 from shared.neighbour_packet import NeighbourPacket, encode
-from tests.timing import slow
+from tests.support.timing import slow
 
 KEY = b"skyform:showtext"  # the standalone default: the same every run of the show
 SID = 1234

@@ -17,8 +17,9 @@ from companion.lifecycle import Phase
 from shared.autopilot_modes import Mode
 from shared.mavlink_dialect import mav
 from sim.sitl import Flavour, SimFleet
-from tests.companion.helpers import fleet_config, make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config, make_agent
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

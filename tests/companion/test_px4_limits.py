@@ -21,7 +21,7 @@ from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
 from sim.sitl import Flavour, FleetConfig, SimFleet
 from tests.companion.helpers import make_agent
-from tests.timing import slow
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

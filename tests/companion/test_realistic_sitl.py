@@ -15,8 +15,9 @@ import asyncio
 import pytest
 
 from sim.sitl import Flavour, FleetConfig, SimFleet
-from tests.companion.helpers import make_agent, short_show
-from tests.timing import slow
+from tests.companion.helpers import make_agent
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

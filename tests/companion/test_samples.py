@@ -19,8 +19,9 @@ from shared.control.types import Reference
 from shared.neighbour_packet import NeighbourPacket
 from sim.show_files import load_show
 from sim.wire.config import show_params
-from tests.companion.helpers import Clocks, FakeAutopilot
+from tests.companion.helpers import FakeAutopilot
 from tests.companion.test_failsafes import DT, Rig, loaded, rig  # noqa: F401  # the fixtures
+from tests.support.clocks import Clocks
 
 __all__: list[str] = []
 

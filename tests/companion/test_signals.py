@@ -21,8 +21,9 @@ import pytest
 from shared.autopilot_modes import Mode
 from shared.mavlink_dialect import mavutil
 from sim.sitl import SimFleet
-from tests.companion.helpers import fleet_config, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 

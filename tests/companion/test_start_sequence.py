@@ -16,16 +16,10 @@ from companion.ground_link import Abort, Hold, Land, LoadShow, Rtl, StartAt
 from companion.lifecycle import Phase
 from shared.errors import Refusal
 from shared.geodesy import GeoOrigin, local_to_geodetic
-from tests.companion.helpers import (
-    KEY,
-    Clocks,
-    FakeAutopilot,
-    GcsLink,
-    agent_tasks,
-    into_show,
-    short_show,
-)
-from tests.timing import slow
+from tests.companion.helpers import KEY, FakeAutopilot, GcsLink, agent_tasks, into_show
+from tests.support.clocks import Clocks
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 SHOW = short_show(8.0)
 Rig = tuple[Agent, FakeAutopilot, Clocks, GcsLink]

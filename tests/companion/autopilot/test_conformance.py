@@ -20,8 +20,8 @@ import pytest
 from companion.autopilot import Flavour, parse_fc_url
 from shared.autopilot_modes import Mode
 from sim.sitl import FleetConfig, SimFleet
-from tests.companion.helpers import FAST_PARAMS
-from tests.timing import slow
+from tests.support.sitl_client import FAST_PARAMS
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(90)]
 

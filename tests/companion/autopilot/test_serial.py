@@ -12,8 +12,9 @@ import pytest
 from companion.autopilot import Flavour, parse_fc_url
 from companion.pymavlink_fc import PymavlinkAutopilot
 from sim.sitl import SimFleet
-from tests.companion.helpers import fleet_config, short_show
-from tests.timing import slow
+from tests.companion.helpers import fleet_config
+from tests.support.shows import short_show
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(30)]
 

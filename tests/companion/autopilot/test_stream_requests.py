@@ -17,7 +17,7 @@ import pytest
 
 from companion.autopilot import Flavour, parse_fc_url
 from shared.mavlink_dialect import mav
-from tests.timing import slow
+from tests.support.timing import slow
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(60)]
 

@@ -670,7 +670,7 @@ async def main(a: argparse.Namespace) -> None:
         idle, steady, high = phases
         up = None
         if not a.no_upload:
-            from sim.generate import generate
+            from shared.show.generate import generate
 
             data = json.dumps(generate("grid", 1000)).encode()
             ctx = mp.get_context("fork")

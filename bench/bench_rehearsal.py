@@ -41,11 +41,11 @@ from shared.control.gains import CommandLimits, Gains
 from shared.control.types import FleetState, NeighbourInputs, Reference
 from shared.show import parse_show
 from shared.show.evaluate import compile_show
+from shared.show.generate import generate
 from shared.topology import build_graph
-from sim.generate import generate
-from sim.plant import make_plant
+from sim.physics.plant import make_plant
 from sim.rehearsal import RehearsalConfig, rehearse
-from tests.test_rehearsal_compare import _hover_show
+from tests.sim.rehearsal.test_compare import _hover_show
 
 RATE = 50.0
 PHASES = ("setup", "reference", "control", "wind", "plant", "metrics", "separation")

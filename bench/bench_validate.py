@@ -1,7 +1,7 @@
 """Admission speed: 100 / 1 000 / 5 000 drones × 10 min, k-d tree vs naive all-pairs, and
 large-show I/O (CSV export / import, native JSON with fine keyframes).
 
-Shows are ``sim.generate`` grids (launch grid → SKY → FORM → land) with their time
+Shows are ``shared.show.generate`` grids (launch grid → SKY → FORM → land) with their time
 axis scaled to 600 s (built without the generator's fit-to-limits pass, which the
 scaling replaces; at 5 000 drones the morphs then exceed the speed limits, so that
 show is rejected — every rule still runs over every sample).
@@ -27,7 +27,8 @@ from shared.admission.kinematics import iter_chunks
 from shared.admission.separation import SeparationCheck, min_separation_naive
 from shared.importers import export_csv
 from shared.show import compile_show, parse_show
-from sim.generate import _grid_show, _ground_grid
+from shared.show.generate import _grid_show
+from shared.show.shapes import ground_grid as _ground_grid
 
 T = TypeVar("T")
 

@@ -30,7 +30,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from shared.show.load import parse_show
-from sim.wire import WireConfig, run_wire
+from sim.fullstack import WireConfig, run_wire
 
 
 def ring_show(n: int, duration: float = 16.0) -> str:

@@ -18,8 +18,8 @@ the smallest arrival − time_boot offset, i.e. the least-delayed message) go to
 ``out/identify/<limits>.json``.
 
 Analysis (also of a recording, ``--replay``): each profile's command replayed through
-:class:`sim.autopilot_model.AutopilotModel` with the parameters read from the autopilot, the model
-started from the measured velocity at the profile's start. Printed per profile: the RMS of
+:class:`sim.physics.autopilot_model.AutopilotModel` with the parameters read from the autopilot,
+the model started from the measured velocity at the profile's start. Printed per profile: the RMS of
 (model − measured velocity) as a percentage of the RMS of the measured velocity (3-D, over the
 whole profile), the delay of the measured and of the modelled velocity behind the command (the
 shift maximising their cross-correlation on the excited axis), for steps the time from the
@@ -46,7 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # tests.realfc is not an installed package
     sys.path.insert(0, str(REPO))
 
-from sim.autopilot_model import ARDUCOPTER_PARAM_NAMES, AutopilotModel, AutopilotParams  # noqa: E402
+from sim.physics.autopilot_model import ARDUCOPTER_PARAM_NAMES, AutopilotModel, AutopilotParams  # noqa: E402
 from tests.realfc import sitl  # noqa: E402
 
 RATE_HZ = 50.0

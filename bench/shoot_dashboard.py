@@ -1,7 +1,7 @@
 """Screenshot the dashboard during a full-stack rehearsal (``skyform rehearse SHOW --wire``).
 
 The wire rehearsal runs its GCS in-process (REST through the ASGI app, no HTTP port), so
-this script runs the same rehearsal (``sim.wire.run_wire``) and serves that very GCS app
+this script runs the same rehearsal (``sim.fullstack.run_wire``) and serves that very GCS app
 over HTTP as well (uvicorn on 127.0.0.1, lifespan left to the rehearsal), waits until the
 show has flown ``--at`` seconds, opens the dashboard in headless Chromium (Debian's
 ``/usr/bin/chromium`` via Playwright) and saves a screenshot; the rehearsal then lands
@@ -24,12 +24,12 @@ import httpx
 import uvicorn
 from playwright.async_api import async_playwright
 
-import sim.wire.gcs_host as gcs_host
+import sim.fullstack.gcs_host as gcs_host
 from gcs.broker import free_port
 from shared.show import Show
-from sim.show_files import load_show
-from sim.wire.config import WireConfig
-from sim.wire.orchestrator import run_wire
+from shared.show.files import load_show
+from sim.fullstack.config import WireConfig
+from sim.fullstack.orchestrator import run_wire
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"

@@ -1,6 +1,6 @@
 """Sensor figures: what a position source delivers, as an operator names it.
 
-Pure data (no I/O): the rehearsal's sensor model (:mod:`sim.sensors`) and the SITL apply
+Pure data (no I/O): the rehearsal's sensor model (:mod:`sim.physics.sensors`) and the SITL apply
 them to the truth, the agent's estimator (:mod:`shared.control.estimator`) is tuned from
 them. Units SI: σ in m (position) and m/s (velocity), τ_b in s, rates in Hz, latencies in s.
 Vertical figures not given are ``vertical_factor`` (1.5) times the horizontal ones, the

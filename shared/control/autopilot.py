@@ -5,7 +5,7 @@ setpoint: acceleration and jerk limits of the target, speed limits, the position
 velocity loops' gains, the lean and thrust limits. :meth:`AutopilotParams.from_params`
 reads them as the autopilot reports them (PARAM_VALUE: ArduPilot's cm/s, cm/s² and
 centidegrees; PX4's m/s and degrees). The model that flies them is
-:mod:`sim.autopilot_model`; the law designed against them :mod:`shared.control.design`.
+:mod:`sim.physics.autopilot_model`; the law designed against them :mod:`shared.control.design`.
 Pure: no I/O.
 """
 
@@ -46,7 +46,7 @@ class AutopilotParams:
     ``vel_imax_xy`` the integral's limit; ``vel_flt_hz`` / ``vel_d_flt_hz`` the error and
     derivative low-passes (0: none); ``tilt_max`` (rad) limits the horizontal demand,
     ``thrust_up`` / ``thrust_down`` the vertical one (m/s²); ``tau_xy`` / ``tau_z`` the airframe
-    lags; ``drag`` c_d (1/s) as in :class:`sim.plant.MultirotorParams`; ``hold_position``:
+    lags; ``drag`` c_d (1/s) as in :class:`sim.physics.plant.MultirotorParams`; ``hold_position``:
     the kinematic position target is tracked in velocity mode too.
     Defaults: ArduCopter 4.7-dev's stock values on its SITL quad.
     """

@@ -7,13 +7,16 @@ from typing import Protocol
 from shared.control.baselines import PDController, PositionController
 from shared.control.dsc import FormationController
 from shared.control.gains import CommandLimits, Gains
-from shared.control.seed_law import SeedController
+from shared.control.paper_law import PaperController
 from shared.control.types import Command, FleetState, NeighbourInputs, Reference
 from shared.frames import F64
 
-__all__ = ["CONTROLLERS", "Controller", "make_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_ALIASES", "Controller", "make_controller"]
 
-CONTROLLERS = ("smdo-dsc", "dsc", "pd", "position", "seed")
+CONTROLLERS = ("smdo-dsc", "dsc", "pd", "position", "paper")
+
+CONTROLLER_ALIASES: dict[str, str] = {"seed": "paper"}
+"""Deprecated controller names still accepted, and the name each stands for."""
 
 
 class Controller(Protocol):
@@ -33,7 +36,9 @@ class Controller(Protocol):
 
 def make_controller(name: str, n: int, gains: Gains, limits: CommandLimits) -> Controller:
     """``smdo-dsc`` (default), ``dsc`` (no observer), ``pd``, ``position`` (the plan streamed
-    to the autopilot's position controller) or the literal ``seed`` law."""
+    to the autopilot's position controller) or the design paper's law taken literally
+    (``paper``); a name in :data:`CONTROLLER_ALIASES` stands for its current name."""
+    name = CONTROLLER_ALIASES.get(name, name)
     if name == "smdo-dsc":
         return FormationController(n, gains, limits, use_observer=True)
     if name == "dsc":
@@ -42,6 +47,6 @@ def make_controller(name: str, n: int, gains: Gains, limits: CommandLimits) -> C
         return PDController(n, gains, limits)
     if name == "position":
         return PositionController(n, gains, limits)
-    if name == "seed":
-        return SeedController(n, gains, limits)
+    if name == "paper":
+        return PaperController(n, gains, limits)
     raise ValueError(f"unknown controller {name!r}: expected one of {', '.join(CONTROLLERS)}")

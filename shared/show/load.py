@@ -1,6 +1,6 @@
 """Show text → validated :class:`Show`, with errors that name the field.
 
-No file I/O here: paths are read at the edge (:mod:`sim.show_files`).
+No file I/O here: paths are read at the edge (:mod:`shared.show.files`).
 """
 
 from __future__ import annotations

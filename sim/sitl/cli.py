@@ -17,12 +17,12 @@ from companion.udp import resolve_ipv4
 from shared.errors import ConfigError
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
+from sim.physics.wind import check_seed
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_sensor, grid_homes
 from sim.sitl.link import Addr
 from sim.sitl.modes import Flavour
 from sim.sitl.params import default_params, param_ranges
 from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S
-from sim.wind import check_seed
 
 __all__ = ["build_config", "register", "run"]
 
@@ -135,7 +135,7 @@ def _homes(args: argparse.Namespace, n: int) -> tuple[F64, GeoOrigin | None]:
             raise ConfigError(f"bad spacing {spacing}", where="--home-grid", why="must be > 0 m")
         return grid_homes(n, spacing), None
     from shared.show import compile_show
-    from sim.show_files import load_show
+    from shared.show.files import load_show
 
     show = load_show(args.show)
     if show.drones != n:
@@ -186,7 +186,7 @@ def limit_notes(args: argparse.Namespace) -> list[str]:
 
     from shared.control.autopilot import APPLIED_IN_GUIDED, LIMIT_PARAMS
     from shared.show import compile_show
-    from sim.show_files import load_show
+    from shared.show.files import load_show
 
     flavour = Flavour(args.autopilot)
     kind = "px4" if flavour is Flavour.PX4 else "arducopter"

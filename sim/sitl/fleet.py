@@ -30,16 +30,17 @@ from shared.errors import ConfigError
 from shared.frames import F64, polar_from_velocity
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.sensors import SensorSpec, parse_sensor
-from sim.autopilot_model import AutopilotParams, AutopilotPlant
-from sim.plant import MultirotorPlant, SeedPlant
-from sim.sensors import SensorModel
+from sim.physics.autopilot_model import AutopilotParams, AutopilotPlant
+from sim.physics.plant import MultirotorPlant
+from sim.physics.plant import PaperPlant as SeedPlant
+from sim.physics.sensors import SensorModel
+from sim.physics.wind import parse_wind
 from sim.sitl.inbound import SetpointIn, decode
 from sim.sitl.link import Addr, MavlinkEndpoint, open_endpoint
 from sim.sitl.modes import Flavour
 from sim.sitl.realism import DEFAULT_EKF_CONVERGE_S, realistic
 from sim.sitl.telemetry import MAX_STREAM_HZ
 from sim.sitl.vehicle import Kinematics, Reply, Vehicle, VehicleConfig
-from sim.wind import parse_wind
 
 __all__ = ["FleetConfig", "FleetStats", "SimFleet", "grid_homes"]
 
@@ -65,7 +66,7 @@ def grid_homes(n: int, spacing: float) -> F64:
 
 
 def load_wind(spec: str | None, n: int, seed: int) -> WindField:
-    """``sim.wind.parse_wind`` of ``spec``; zero wind without one (no ``--wind``).
+    """``sim.physics.wind.parse_wind`` of ``spec``; zero wind without one (no ``--wind``).
 
     A malformed spec, an empty one included, raises :class:`shared.errors.ConfigError`.
     """

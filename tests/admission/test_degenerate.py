@@ -16,7 +16,7 @@ from shared.admission import AdmissionConfig, admit, admit_bytes, admit_files
 from shared.admission.findings import Finding
 from shared.admission.tracker import Worst
 from shared.show import parse_show
-from sim.cli import main
+from skyform.cli import main
 
 from .builders import hover
 

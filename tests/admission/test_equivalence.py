@@ -12,7 +12,7 @@ from shared.admission.geofence import is_convex, signed_distance
 from shared.admission.kinematics import ACCEL_WINDOW, iter_chunks, keyframe_times
 from shared.admission.separation import SeparationCheck, min_separation_naive
 from shared.show import compile_show, parse_show
-from sim.generate import generate
+from shared.show.generate import generate
 
 
 def _ref_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:

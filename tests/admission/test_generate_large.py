@@ -1,4 +1,4 @@
-"""sim.generate: pinned output for the example sizes, every kind admitted by the admission
+"""shared.show.generate: pinned output for the example sizes, every kind admitted by the admission
 engine at the sizes an operator tries, and the large-N matching fast and sound."""
 
 from __future__ import annotations
@@ -11,19 +11,16 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-import sim.generate as generate_mod
+import shared.show.shapes as generate_mod
 from shared.admission import admit
 from shared.show import parse_show
 from shared.show.evaluate import compile_show
-from sim.generate import (
-    _SLAB,
-    KINDS,
-    _ground_grid,
-    _match,
-    _morph_clearance,
-    _word,
-    generate,
-)
+from shared.show.generate import KINDS, generate
+from shared.show.shapes import SLAB as _SLAB
+from shared.show.shapes import ground_grid as _ground_grid
+from shared.show.shapes import match as _match
+from shared.show.shapes import morph_clearance as _morph_clearance
+from shared.show.shapes import word as _word
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -18,7 +18,7 @@ from shared.admission import admit_bytes, admit_files
 from shared.importers import export_csv, import_show
 from shared.importers.lights import decode_light_program
 from shared.show import compile_show, parse_show
-from sim.cli import main
+from skyform.cli import main
 
 from .builders import hover, light_program, skyc_bytes, skyc_show, zip_bytes
 

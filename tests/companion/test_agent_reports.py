@@ -17,7 +17,7 @@ from companion.ground_link import LoadShow, StartAt
 from companion.lifecycle import Phase
 from companion.neighbours import Peer
 from shared.neighbour_packet import NeighbourPacket, encode
-from sim.cli import main
+from skyform.cli import main
 from tests.companion.helpers import (
     KEY,
     Clocks,

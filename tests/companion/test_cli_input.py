@@ -9,7 +9,7 @@ import pytest
 
 from shared.broker_url import parse_mqtt
 from shared.errors import ConfigError
-from sim.cli import main
+from skyform.cli import main
 
 
 @pytest.mark.parametrize("url", ["ftp://host:1", "mqtt://", "mqtt://h:99999", "embedded"])
@@ -165,7 +165,7 @@ def test_late_start_reaches_the_agent() -> None:
     """--late-start sets how far into the show a drone may still leave the ground (it was
     fixed at 2 s: a fleet on slow GPS fixes needs more, a tight show less)."""
     from companion.cli import build
-    from sim.cli import build_parser
+    from skyform.cli import build_parser
 
     base = ["agent", "--sysid", "1", "--fc", "udpout://127.0.0.1:9", "--bind", "127.0.0.1:0"]
     base += ["--mqtt", "mqtt://127.0.0.1:1883", "--insecure-fleet-link"]  # no show needed

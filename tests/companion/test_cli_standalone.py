@@ -37,7 +37,7 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     base = _free_udp_base()
     sim = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "-n", "1", "--autopilot", "px4",
+        sys.executable, "-m", "skyform.cli", "sim", "-n", "1", "--autopilot", "px4",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--show", str(show),
         "--param", "MPC_TKO_SPEED=3", "--param", "MPC_LAND_SPEED=2",
         "--param", "COM_DISARM_LAND=0.3", "--duration", "90",
@@ -48,7 +48,7 @@ async def test_standalone_agent_flies_lands_and_exits(tmp_path: Path) -> None:
         assert sim.stdout is not None
         assert b"1 px4 vehicle(s)" in await asyncio.wait_for(sim.stdout.readline(), slow(15))
         agent = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "sim.cli", "agent", "--sysid", "1",
+            sys.executable, "-m", "skyform.cli", "agent", "--sysid", "1",
             "--fc", f"udpout://127.0.0.1:{base}", "--show", str(show), "--slot", "1",
             "--start-at", "+12", "--bind", "127.0.0.1:0", "--log-dir", str(logs),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV,

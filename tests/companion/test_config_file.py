@@ -9,7 +9,7 @@ import pytest
 
 from companion.agent import AgentConfig
 from companion.cli import build
-from sim.cli import build_parser, main
+from skyform.cli import build_parser, main
 
 # under a GCS: no show needed to build
 BROKER = ["--mqtt", "mqtt://127.0.0.1:1883", "--insecure-fleet-link"]

@@ -15,7 +15,7 @@ import pytest
 from companion.cli import build
 from companion.ground_link import StandaloneLink
 from gcs.provision import write_fleet
-from sim.cli import build_parser
+from skyform.cli import build_parser
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 UNIT = DEPLOY / "skyform-agent.service"

@@ -16,8 +16,8 @@ from companion.agent import Agent
 from companion.neighbours import NeighbourTable
 from shared.control.types import Reference
 from shared.neighbour_packet import NeighbourPacket
-from sim.show_files import load_show
-from sim.wire.config import show_params
+from shared.show.files import load_show
+from sim.fullstack.config import show_params
 from tests.companion.helpers import Clocks, FakeAutopilot
 from tests.companion.test_failsafes import DT, Rig, rig  # noqa: F401  # the fixture
 

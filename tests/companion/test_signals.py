@@ -31,7 +31,7 @@ ENV = dict(os.environ)
 
 async def _agent(port: int, show: Path, logs: Path, start: str) -> asyncio.subprocess.Process:
     return await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "agent", "--sysid", "1",
+        sys.executable, "-m", "skyform.cli", "agent", "--sysid", "1",
         "--fc", f"udpout://127.0.0.1:{port}", "--show", str(show), "--slot", "1",
         "--start-at", start, "--bind", "127.0.0.1:0", "--log-dir", str(logs),
         "--max-clock-offset", "1",

@@ -73,7 +73,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
     base = min(base, 65000)
     params = [a for k, v in FAST_PARAMS[Flavour.PX4].items() for a in ("--param", f"{k}={v}")]
     sim = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", str(N), "--autopilot", "px4",
+        sys.executable, "-m", "skyform.cli", "sim", "--ideal", "-n", str(N), "--autopilot", "px4",
         "--base-port", str(base), "--gcs-base-port", str(base + 10), "--show", str(show),
         *params, "--duration", "110",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=ENV,
@@ -95,7 +95,7 @@ async def flying_stack(tmp_path: Path, mqtt_port: int, show: Path) -> AsyncItera
                 await asyncio.create_subprocess_exec(
                     sys.executable,
                     "-m",
-                    "sim.cli",
+                    "skyform.cli",
                     "agent",
                     "--sysid",
                     str(i + 1),

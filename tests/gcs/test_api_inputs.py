@@ -11,7 +11,7 @@ from urllib.parse import unquote
 import httpx
 import pytest
 
-from sim.generate import generate
+from shared.show.generate import generate
 from tests.timing import slow
 
 pytestmark = [pytest.mark.broker, pytest.mark.timeout(60)]

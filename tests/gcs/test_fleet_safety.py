@@ -22,7 +22,7 @@ from gcs.fleet import FleetRegistry
 from gcs.mqtt import FleetLink
 from gcs.settings import BrokerUrl
 from shared.fleet_protocol import Presence, Telemetry, Topics
-from sim.generate import generate
+from shared.show.generate import generate
 from tests.gcs.agents import SimAgent, running_agents
 from tests.gcs.test_flow import small_show, wait_fleet
 from tests.timing import slow

@@ -13,7 +13,7 @@ import pytest
 from companion.ground_link import Land, LoadShow, StartAt
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.show import compile_show, parse_show
-from sim.generate import generate
+from shared.show.generate import generate
 from tests.gcs.agents import SimAgent, running_agents
 from tests.timing import slow
 

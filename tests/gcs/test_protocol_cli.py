@@ -99,7 +99,7 @@ def test_one_port_for_http_and_the_embedded_broker_is_refused_before_binding(
     """Was uvicorn's Errno 98 amid amqtt's start-up noise, exit 3."""
     import socket
 
-    from sim.cli import main
+    from skyform.cli import main
 
     with socket.socket() as s:  # a port free now (nothing is meant to bind it)
         s.bind(("127.0.0.1", 0))
@@ -126,7 +126,7 @@ def test_cli_refuses_what_it_cannot_serve_before_serving(
 ) -> None:
     import socket
 
-    from sim.cli import main
+    from skyform.cli import main
 
     not_a_db = tmp_path / "notes.sqlite"
     not_a_db.write_bytes(b"an operator's notes, not a database\n" * 10)
@@ -156,7 +156,7 @@ def test_the_gcs_refuses_an_open_fleet_link_unless_told(
     """Without provisioned credentials the broker takes anyone and commands go unsealed:
     anyone on the field network could command the fleet. The GCS says so and how to
     provision, before opening anything, unless the operator opts in for a bench."""
-    from sim.cli import main
+    from skyform.cli import main
 
     db = tmp_path / "gcs.sqlite"
     assert main(["gcs", "--token", "abcdefgh1", "--db", str(db)]) == 2

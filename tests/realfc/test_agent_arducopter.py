@@ -253,7 +253,7 @@ async def test_agent_flies_the_real_arducopter(api: str, tmp_path: Path) -> None
         with SimStateWatch(sitl.port + 2) as truth:
             start_utc = time.time() + START_IN_S
             args = [
-                sys.executable, "-m", "sim.cli", "agent", "--sysid", "1",
+                sys.executable, "-m", "skyform.cli", "agent", "--sysid", "1",
                 "--fc", f"tcp://127.0.0.1:{sitl.port}", "--api", api,
                 "--show", str(SHOW), "--slot", str(SLOT),
                 "--start-at", _iso(start_utc),
@@ -362,7 +362,7 @@ async def test_three_agents_fly_three_real_arducopters_together(tmp_path: Path) 
         start_utc = time.time() + START_IN_S
         for s, sitl in zip(slots, sitls, strict=True):
             args = [
-                sys.executable, "-m", "sim.cli", "agent", "--sysid", str(s),
+                sys.executable, "-m", "skyform.cli", "agent", "--sysid", str(s),
                 "--fc", f"tcp://127.0.0.1:{sitl.port}", "--show", str(SHOW), "--slot", str(s),
                 "--start-at", _iso(start_utc), "--peers", str(peer_file),
                 "--bind", f"127.0.0.1:{ports[s - 1]}", "--log-dir", str(logs), "--set-limits",

@@ -147,7 +147,7 @@ def test_skyform_gcs_provision_writes_0600_files(tmp_path: Path) -> None:
     cmd = [
         sys.executable,
         "-m",
-        "sim.cli",
+        "skyform.cli",
         "gcs",
         "provision",
         "--vehicles",
@@ -178,7 +178,7 @@ def test_the_agent_refuses_credentials_it_should_not_use(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from gcs.provision import write_fleet
-    from sim.cli import main
+    from skyform.cli import main
 
     write_fleet(2, tmp_path / "f")
     v1 = tmp_path / "f" / "vehicle-1.json"
@@ -201,7 +201,7 @@ def test_skyform_gcs_fleet_takes_the_provisioned_login(
 ) -> None:
     from gcs.cli import settings_from_args
     from gcs.provision import write_fleet
-    from sim.cli import build_parser, main
+    from skyform.cli import build_parser, main
 
     write_fleet(2, tmp_path / "f")
     args = build_parser().parse_args(["gcs", "--token", "t" * 12, "--fleet", str(tmp_path / "f")])

@@ -12,8 +12,8 @@ from dataclasses import replace
 
 import pytest
 
-from sim.autopilot_model import AutopilotPlant
-from sim.plant import MultirotorPlant
+from sim.physics.autopilot_model import AutopilotPlant
+from sim.physics.plant import MultirotorPlant
 from sim.sitl import Flavour, SimFleet
 from tests.sitl.test_vehicle import cmd, fleet, run, send, sp
 

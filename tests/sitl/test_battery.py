@@ -11,10 +11,10 @@ import dataclasses
 
 import pytest
 
-from sim.cli import build_parser
 from sim.sitl import Flavour, Mode, SimFleet
 from sim.sitl.cli import build_config
 from sim.sitl.inbound import ParamIn
+from skyform.cli import build_parser
 from tests.sitl.test_vehicle import airborne, cmd, fleet, run, send
 
 ACCEPTED, TEMPORARILY_REJECTED, FAILED = 0, 1, 4

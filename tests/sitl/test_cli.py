@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
+from skyform.cli import build_parser, main
 from tests.sitl.helpers import Client
 from tests.timing import slow
 
@@ -69,8 +69,9 @@ async def test_cli_process_serves_its_ports() -> None:
         base = s.getsockname()[1]
     base = min(base, 65000)
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", "2", "--autopilot", "ardupilot",
-        "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
+        sys.executable, "-m", "skyform.cli", "sim", "--ideal", "-n", "2",
+        "--autopilot", "ardupilot", "--base-port", str(base), "--gcs-base-port", str(base + 10),
+        "--duration", "20",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
         env=dict(os.environ),
     )  # fmt: skip
@@ -98,7 +99,7 @@ SHOW = Path(__file__).resolve().parents[2] / "shows" / "default.json"
 @pytest.mark.skipif(not SHOW.exists(), reason="no example show")
 def test_homes_from_a_show(capsys: pytest.CaptureFixture[str]) -> None:
     from shared.show import compile_show
-    from sim.show_files import load_show
+    from shared.show.files import load_show
 
     show = load_show(SHOW)
     args = build_parser().parse_args(["sim", "-n", str(show.drones), "--show", str(SHOW)])

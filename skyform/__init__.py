@@ -1,0 +1,1 @@
+"""The ``skyform`` command line (:mod:`skyform.cli`) and the show tools' front ends."""

@@ -27,7 +27,7 @@ from shared.credentials import (
     parse_vehicle,
     provision,
 )
-from shared.errors import SkyformError
+from shared.errors import ConfigError, Refusal
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
 from sim.fullstack.collect import collect
@@ -43,8 +43,9 @@ if TYPE_CHECKING:
 __all__ = ["WireError", "run_wire"]
 
 
-class WireError(SkyformError):
-    """The full-stack rehearsal could not run (what failed, where, why)."""
+class WireError(Refusal):
+    """The stack refused the full-stack rehearsal at run time (what failed, where, why):
+    the GCS rejected the show, an agent did not acknowledge it, the start call failed."""
 
 
 class _Run:
@@ -86,24 +87,24 @@ async def run_wire(
     (the fast rehearsal of the same show and seed)."""
     cfg = cfg or WireConfig()
     if cfg.speedup != 1.0:
-        raise WireError(
+        raise ConfigError(
             "--speedup other than 1 is not supported with --wire",
             where=f"--speedup {cfg.speedup}",
             why="the agent's control loop sleeps in wall time (companion/agent.py has no "
             "injectable sleep), so a faster SITL clock would break its timing and clock checks",
         )
     if cfg.api not in ("pymavlink", "mavsdk"):
-        raise WireError("bad --api", where=cfg.api, why="pymavlink or mavsdk")
+        raise ConfigError("bad --api", where=cfg.api, why="pymavlink or mavsdk")
     if not 0.0 <= cfg.loss < 1.0:
-        raise WireError("bad --loss", where=str(cfg.loss), why="0 ≤ P < 1")
+        raise ConfigError("bad --loss", where=str(cfg.loss), why="0 ≤ P < 1")
     for k in cfg.kills:
         if k.sysid > show.drones:
-            raise WireError("bad --kill-agent", where=str(k.sysid), why=f"1..{show.drones}")
+            raise ConfigError("bad --kill-agent", where=str(k.sysid), why=f"1..{show.drones}")
     check_fault_times(cfg.kills, cfg.restart_gcs_s, float(show.duration))
     check_one_per_sysid(cfg.kills, cfg.clock_offsets_ms)
     for s, _ in cfg.clock_offsets_ms:
         if s > show.drones:
-            raise WireError("bad --clock-offset", where=str(s), why=f"1..{show.drones}")
+            raise ConfigError("bad --clock-offset", where=str(s), why=f"1..{show.drones}")
     with contextlib.ExitStack() as stack:
         if cfg.workdir is None:
             work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="skyform-wire-")))

@@ -20,8 +20,8 @@ from sim.rehearsal import AIRBORNE_Z, planned_separation
 from sim.rehearsal.metrics import (
     ErrorStats,
     SeparationTracker,
-    inside_polygon,
     min_altitude_away,
+    outside_fence,
     round_down,
     round_up,
 )
@@ -143,7 +143,7 @@ def score_track(
             continue
         last_breach = t[k]
         if fence is not None:
-            fence_breaches += int((~inside_polygon(p[air, :2], fence)).sum())
+            fence_breaches += outside_fence(p[air, :2], fence)
         alt_breaches += int((p[:, 2] > show.limits.max_altitude).sum())
     low = min_altitude_away(pos, cs.homes)  # the fast rehearsal's rule, every sample
     vxy = np.hypot(vel[..., 0], vel[..., 1]) if t.size else np.zeros(1)

@@ -46,6 +46,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from shared.admission.geofence import is_convex
 from shared.control.autopilot import LIMIT_PARAMS, raised_for_show
 from shared.control.design import autopilot_gains, noisy_velocity_gains
 from shared.control.estimator import Estimator, EstimatorParams
@@ -61,7 +62,7 @@ from sim.physics.downwash import DownwashModel
 from sim.physics.plant import PLANT_ALIASES, MultirotorPlant, make_plant
 from sim.physics.sensors import SensorModel, sensor_spec
 from sim.physics.wind import parse_wind
-from sim.rehearsal.metrics import SeparationTracker, inside_polygon, round_down, round_up
+from sim.rehearsal.metrics import SeparationTracker, outside_fence, round_down, round_up
 from sim.rehearsal.observer import observed_disturbance, observer_channel, observer_error
 from sim.rehearsal.planned import (
     AIRBORNE_Z,
@@ -264,6 +265,7 @@ def rehearse(
     sep_limit = show.limits.min_separation
     sep_violations = 0
     fence = None if show.geofence is None else np.asarray(show.geofence.polygon, dtype=np.float64)
+    convex = fence is not None and is_convex(fence)
     fence_breaches = alt_breaches = 0
     edges = graph.edges
     blocks = _Blocks(cs, dt, steps)
@@ -304,7 +306,7 @@ def rehearse(
             lap("separation")
         if k % breach_every == 0:
             if fence is not None:
-                fence_breaches += int((~inside_polygon(pos[flying, :2], fence)).sum())
+                fence_breaches += outside_fence(pos[flying, :2], fence, convex)
             alt_breaches += int(np.count_nonzero(pos[:, 2] > max_alt))
             lap("separation")
         if k == steps:

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from shared.admission.findings import AdmissionConfig
+from shared.admission.geofence import signed_distance
 from shared.admission.kinematics import _away_from_homes
 from shared.frames import F64
 from shared.geometry import closest_approach
@@ -26,9 +27,9 @@ _ADMISSION = AdmissionConfig()  # its home_tolerance: where min_altitude does no
 __all__ = [
     "ErrorStats",
     "SeparationTracker",
-    "inside_polygon",
     "min_altitude_away",
     "min_separation",
+    "outside_fence",
     "round_down",
     "round_up",
     "sweep_distances",
@@ -442,16 +443,9 @@ def min_altitude_away(
     return float(low.min())
 
 
-def inside_polygon(xy: F64, polygon: F64) -> np.ndarray:
-    """(N,) bool: which points (N, 2) lie inside a simple polygon (V, 2) (even-odd rule)."""
-    x, y = xy[:, 0], xy[:, 1]
-    inside = np.zeros(xy.shape[0], dtype=bool)
-    v = polygon.shape[0]
-    for k in range(v):  # loop over the fence's edges, not the drones
-        x1, y1 = polygon[k]
-        x2, y2 = polygon[(k + 1) % v]
-        crosses = (y1 > y) != (y2 > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-        inside ^= crosses & (x < xc)
-    return inside
+def outside_fence(xy: F64, fence: F64, convex: bool | None = None) -> int:
+    """How many points ``xy`` (N, 2) lie outside the geofence polygon ``fence`` (V, 2), both
+    in the local frame (m): :func:`shared.admission.geofence.signed_distance` below zero (a
+    point on the edge is inside). ``convex``: :func:`~shared.admission.geofence.is_convex`
+    of the fence, when the caller already has it."""
+    return int(np.count_nonzero(signed_distance(xy, fence, convex=convex) < 0.0))

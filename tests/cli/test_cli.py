@@ -127,3 +127,21 @@ def test_bad_options_are_refused_before_any_work(
     assert expected in err
     assert "Traceback" not in err
     assert not (tmp_path / "csv").exists()
+
+
+def test_seed_is_a_deprecated_name_of_the_paper_controller_and_plant(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "r.json"
+    show = tmp_path / "s.json"
+    show.write_text(json.dumps(hover_show(n=2)))
+    argv = ["rehearse", str(show), "--controller", "seed", "--plant", "seed", "--quiet"]
+    main([*argv, "--json", str(out)])
+    err = capsys.readouterr().err
+    assert out.exists(), err
+    assert "note: --controller seed is deprecated, use --controller paper" in err
+    assert "note: --plant seed is deprecated, use --plant paper" in err
+    r = json.loads(out.read_text())
+    assert (r["controller"], r["plant"]) == ("paper", "paper")
+    main(["rehearse", str(show), "--controller", "paper", "--quiet", "--json", str(out)])
+    assert "deprecated" not in capsys.readouterr().err

@@ -149,3 +149,19 @@ def test_json_to_stdout_is_json_alone_wire(
     assert r["mode"] == "wire"
     assert r["verdict"]["pass"] is True
     assert "Skyform rehearsal (--wire)" in err
+
+
+def test_a_malformed_option_is_a_config_error_before_anything_starts() -> None:
+    """Options are checked before a process is spawned; what the running stack refuses (the
+    GCS, the agents) is a Refusal."""
+    import asyncio
+
+    from shared.errors import ConfigError, Refusal
+    from shared.show.files import load_show
+    from sim.fullstack import WireConfig, WireError, run_wire
+
+    show = load_show(SHOW)
+    for cfg in (WireConfig(api="x"), WireConfig(loss=1.0), WireConfig(speedup=2.0)):
+        with pytest.raises(ConfigError):
+            asyncio.run(run_wire(show, b"", cfg))
+    assert issubclass(WireError, Refusal)

@@ -290,3 +290,35 @@ def test_separation_sweep_sees_pairs_close_only_between_the_samples() -> None:
             assert {i, j} == {5, 150}
     assert seen_between >= 1
     assert sep.full < 120  # most answers came from the candidate pairs
+
+
+def _outside_plain(xy: np.ndarray, fence: np.ndarray) -> int:
+    """Points outside ``fence`` by the even-odd rule, one point and one edge at a time."""
+    out = 0
+    for x, y in xy:
+        inside = False
+        for k in range(len(fence)):
+            (x1, y1), (x2, y2) = fence[k], fence[(k + 1) % len(fence)]
+            if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+                inside = not inside
+        out += not inside
+    return out
+
+
+@pytest.mark.parametrize(
+    "fence",
+    [
+        [[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0]],  # convex
+        [[-20.0, -20.0], [20.0, -20.0], [0.0, 0.0], [20.0, 20.0], [-20.0, 20.0]],  # a notch
+    ],
+)
+def test_fence_breaches_match_the_plain_crossing_rule(fence: list[list[float]]) -> None:
+    from shared.admission.geofence import is_convex
+    from sim.rehearsal.metrics import outside_fence
+
+    poly = np.asarray(fence)
+    xy = np.random.default_rng(4).uniform(-30.0, 30.0, (2000, 2))
+    expected = _outside_plain(xy, poly)
+    assert 0 < expected < len(xy)
+    assert outside_fence(xy, poly) == expected
+    assert outside_fence(xy, poly, is_convex(poly)) == expected

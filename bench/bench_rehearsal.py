@@ -102,7 +102,7 @@ def main() -> None:
         cfg = RehearsalConfig(wind="moderate", tau_spread=0.3)
         phases: dict[str, float] = {}
         c0, w0 = time.process_time(), time.perf_counter()
-        rep = rehearse(show, cfg, phases=phases).report
+        rep = rehearse(show, cfg, phases=phases).scored().to_json()
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
         steps = show.duration * RATE
         rates[n] = n * steps / cpu

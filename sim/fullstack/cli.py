@@ -42,6 +42,8 @@ def add_wire_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("full-stack rehearsal (--wire)")
     g.add_argument(
         "--wire",
+        "--full-stack",
+        dest="wire",
         action="store_true",
         help="fly through the whole stack: GCS + broker, SITL, one agent per vehicle",
     )

@@ -359,7 +359,7 @@ def _flown(run: FlightRecord, tr: Track) -> RehearsalResult:
     colors = cs.colors(t) if t.size else np.zeros((0, run.n, 3), dtype=np.uint8)
     nan = np.full((t.size, 3), np.nan)
     return RehearsalResult(
-        report={},
+        report=None,
         times=t,
         positions=pos,
         planned=planned,
@@ -392,7 +392,7 @@ def _compare_fast(
         ),
     )
     wall = time.perf_counter() - t0
-    fr = fast.report
+    fr = fast.scored()
     cs = run.cs
     keep = (tr.t >= 0) & (tr.t <= cs.duration)
     t = tr.t[keep]
@@ -408,11 +408,11 @@ def _compare_fast(
     delta = wire_air["rms"] - fast_air["rms"]
     return fast, {
         "fast": {
-            "tracking_error_m": fr["tracking_error_m"],
-            "formation_error_m": fr["formation_error_m"],
-            "min_separation_m": fr["min_separation_m"],
+            "tracking_error_m": fr.tracking_error_m,
+            "formation_error_m": fr.formation_error_m,
+            "min_separation_m": fr.min_separation_m,
             "wall_s": round(wall, 3),
-            "realtime_factor": fr["realtime_factor"],
+            "realtime_factor": fr.realtime_factor,
         },
         "airborne_tracking_error_m": {"wire": wire_air, "fast": fast_air},
         "airborne_formation_error_m": {"wire": report["formation_error_m"], "fast": fast_form},

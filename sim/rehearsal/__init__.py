@@ -5,11 +5,13 @@ scored (:mod:`~sim.rehearsal.metrics`), judged (:mod:`~sim.rehearsal.verdict`), 
 from sim.rehearsal.engine import RehearsalConfig, RehearsalResult, rehearse
 from sim.rehearsal.observer import observer_channel
 from sim.rehearsal.planned import AIRBORNE_Z, PlannedSeparation, planned_separation
+from sim.rehearsal.summary import RehearsalReport
 
 __all__ = [
     "AIRBORNE_Z",
     "PlannedSeparation",
     "RehearsalConfig",
+    "RehearsalReport",
     "RehearsalResult",
     "observer_channel",
     "planned_separation",

@@ -168,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
                 results.append((name, res))
     else:
         results = [(n, rehearse(show, _config(args, n), planned=planned)) for n in names]
-    rows = [r.report for _, r in results]
+    rows = [r.scored().to_json() for _, r in results]
     for row in rows:
         row["verdict"] = judge(row, show.limits)
     verdict = rows[0]["verdict"]

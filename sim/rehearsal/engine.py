@@ -42,7 +42,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -72,6 +72,7 @@ from sim.rehearsal.planned import (
     planned_separation,
 )
 from sim.rehearsal.stats import ErrorRows, Laps, StepStats
+from sim.rehearsal.summary import RehearsalReport
 
 __all__ = ["RehearsalConfig", "RehearsalResult", "rehearse"]
 
@@ -113,7 +114,8 @@ class RehearsalConfig:
 
 @dataclass
 class RehearsalResult:
-    report: dict[str, Any]
+    # the scored run; None for a recording without one (a full-stack run's flown paths)
+    report: RehearsalReport | None
     times: np.ndarray = field(repr=False)
     positions: np.ndarray = field(repr=False)  # (T, N, 3) float32, flown
     planned: np.ndarray = field(repr=False)  # (T, N, 3) float32
@@ -133,6 +135,12 @@ class RehearsalResult:
     # paper plant: the air velocity W in its kinematics) or None (no observer)
     observer_channel: str | None = None
     airborne: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
+
+    def scored(self) -> RehearsalReport:
+        """The report; a ValueError for a recording without one."""
+        if self.report is None:
+            raise ValueError("a recording without a report (a full-stack run's flown paths)")
+        return self.report
 
 
 class _Blocks:
@@ -376,52 +384,52 @@ def rehearse(
     channel = observer_channel(cfg.controller, cfg.plant)
     observed = observed_disturbance(cfg.controller, channel, rec_est[:r], rec_vel[:r])
     obs_err = observer_error(observed, rec_dist[:r], rec_up[:r])
-    report: dict[str, Any] = {
-        "show": show.name,
-        "drones": n,
-        "duration_s": float(show.duration),
-        "controller": cfg.controller,
-        "plant": cfg.plant,
-        "wind": wind.spec,
-        "sensor": cfg.sensor,
-        "latency_s": round(sensors.latency_s, 6),  # applied: whole control steps
+    report = RehearsalReport(
+        show=show.name,
+        drones=n,
+        duration_s=float(show.duration),
+        controller=cfg.controller,
+        plant=cfg.plant,
+        wind=wind.spec,
+        sensor=cfg.sensor,
+        latency_s=round(sensors.latency_s, 6),  # applied: whole control steps
         # the measurement error itself, each fix against the truth at its sample time
-        "sensor_floor_m": 0.0 if est is None else _rms(floor_sq, floor_n),
+        sensor_floor_m=0.0 if est is None else _rms(floor_sq, floor_n),
         # what the controllers are fed: the truth itself with a perfect sensor
-        "estimate_error_m": 0.0 if est is None else _rms(est_sq, est_n),
-        "downwash": cfg.downwash,
+        estimate_error_m=0.0 if est is None else _rms(est_sq, est_n),
+        downwash=cfg.downwash,
         # the autopilot model flies its identified response, not a spread of lags: None
-        "tau_spread": None if isinstance(plant, AutopilotPlant) else cfg.tau_spread,
+        tau_spread=None if isinstance(plant, AutopilotPlant) else cfg.tau_spread,
         # the autopilot model's limit parameters raised for the show (its own units)
-        "autopilot_params": {k: _round(v, 3) for k, v in raised.items()},
-        "seed": cfg.seed,
-        "rate_hz": cfg.rate,
-        "tracking_error_m": track.summary(),
-        "formation_error_m": form.summary(),
-        "observer_error_mps2": obs_err if channel == "velocity" else None,
-        "observer_error_mps": obs_err if channel == "position" else None,
-        "min_separation_m": _round(min_sep[0]),
-        "min_separation_pair": [min_sep[1] + 1, min_sep[2] + 1],
-        "min_separation_t_s": round(min_sep[3], 2),
-        "planned_min_separation_m": _round(planned.distance),
-        "separation_limit_m": sep_limit,
-        "separation_violations": sep_violations,
-        "geofence_breaches": fence_breaches,
-        "altitude_breaches": alt_breaches,
-        "window_s": [cfg.settle_s, float(show.duration)],
+        autopilot_params={k: _round(v, 3) for k, v in raised.items()},
+        seed=cfg.seed,
+        rate_hz=cfg.rate,
+        tracking_error_m=track.summary(),
+        formation_error_m=form.summary(),
+        observer_error_mps2=obs_err if channel == "velocity" else None,
+        observer_error_mps=obs_err if channel == "position" else None,
+        min_separation_m=_round(min_sep[0]),
+        min_separation_pair=[min_sep[1] + 1, min_sep[2] + 1],
+        min_separation_t_s=round(min_sep[3], 2),
+        planned_min_separation_m=_round(planned.distance),
+        separation_limit_m=sep_limit,
+        separation_violations=sep_violations,
+        geofence_breaches=fence_breaches,
+        altitude_breaches=alt_breaches,
+        window_s=[cfg.settle_s, float(show.duration)],
         # maxima rounded up and minima down: a number past its limit stays past it
-        "max_speed_xy_mps": round_up(max_speed_xy, 3),
-        "max_climb_mps": round_up(max_up, 3),
-        "max_descent_mps": round_up(max_down, 3),
-        "max_accel_mps2": round_up(max_acc, 3),
-        "max_altitude_m": round_up(alt_max, 3),
-        "min_altitude_m": _round(stats.alt_min, 3),
-        "command_tv_mps": round(cmd_tv / n, 3),
-        "ticks_at_limit": _share(stats.ticks_at_limit, stats.cmd_ticks),
-        "accel_over": _share(stats.accel_over, stats.cmd_steps),
-        "wall_s": round(wall, 3),
-        "realtime_factor": round(show.duration / wall, 2) if wall > 0 else None,
-    }
+        max_speed_xy_mps=round_up(max_speed_xy, 3),
+        max_climb_mps=round_up(max_up, 3),
+        max_descent_mps=round_up(max_down, 3),
+        max_accel_mps2=round_up(max_acc, 3),
+        max_altitude_m=round_up(alt_max, 3),
+        min_altitude_m=_round(stats.alt_min, 3),
+        command_tv_mps=round(cmd_tv / n, 3),
+        ticks_at_limit=_share(stats.ticks_at_limit, stats.cmd_ticks),
+        accel_over=_share(stats.accel_over, stats.cmd_steps),
+        wall_s=round(wall, 3),
+        realtime_factor=round(show.duration / wall, 2) if wall > 0 else None,
+    )
     return RehearsalResult(
         report=report,
         times=rec_t[:r],

@@ -20,14 +20,14 @@ from tests.show_builders import hover_show, line_show
 @pytest.mark.parametrize("n", [1, 5])
 def test_converges_on_nominal_multirotor(n: int) -> None:
     r = rehearse(parse_show(line_show(heading_deg=30.0, n=n)), RehearsalConfig(settle_s=5.0))
-    assert r.report["tracking_error_m"]["rms"] < 0.05
-    assert r.report["formation_error_m"]["max"] < 0.1
+    assert r.report.tracking_error_m["rms"] < 0.05
+    assert r.report.formation_error_m["max"] < 0.1
 
 
 def test_converges_on_seed_plant_level_flight() -> None:
     cfg = RehearsalConfig(plant="paper", settle_s=5.0)
     r = rehearse(parse_show(line_show(heading_deg=90.0, n=5)), cfg)
-    assert r.report["tracking_error_m"]["rms"] < 0.15
+    assert r.report.tracking_error_m["rms"] < 0.15
 
 
 def test_due_east_is_finite_and_tracks() -> None:
@@ -35,9 +35,9 @@ def test_due_east_is_finite_and_tracks() -> None:
     show = parse_show(line_show(heading_deg=90.0))
     r = rehearse(show, RehearsalConfig(wind="steady=3@0", settle_s=3.0))
     assert np.isfinite(r.positions).all()
-    assert r.report["tracking_error_m"]["max"] < 0.05
+    assert r.report.tracking_error_m["max"] < 0.05
     literal = rehearse(show, RehearsalConfig(controller="paper", settle_s=3.0))
-    assert literal.report["tracking_error_m"]["rms"] > 10 * r.report["tracking_error_m"]["rms"]
+    assert literal.report.tracking_error_m["rms"] > 10 * r.report.tracking_error_m["rms"]
 
 
 def test_hover_and_slow_morph_with_position_noise() -> None:
@@ -88,7 +88,7 @@ def test_smdo_dsc_beats_baselines_in_wind() -> None:
     show = parse_show(line_show(heading_deg=45.0, n=4))
     wind = "steady=5@270,sine=1@0.2"
     rms = {
-        c: rehearse(show, RehearsalConfig(controller=c, wind=wind, settle_s=5.0)).report[
+        c: rehearse(show, RehearsalConfig(controller=c, wind=wind, settle_s=5.0)).report.to_json()[
             "tracking_error_m"
         ]["rms"]
         for c in ("smdo-dsc", "dsc", "pd")
@@ -114,8 +114,8 @@ def test_disconnected_topology_is_rejected() -> None:
 def test_same_seed_same_numbers() -> None:
     show = parse_show(hover_show())
     cfg = RehearsalConfig(wind="steady=3@90,rand=0.5", seed=7)
-    a, b = rehearse(show, cfg).report, rehearse(show, cfg).report
+    a, b = rehearse(show, cfg).report.to_json(), rehearse(show, cfg).report.to_json()
     for k in ("tracking_error_m", "formation_error_m", "min_separation_m"):
         assert a[k] == b[k]
-    c = rehearse(show, RehearsalConfig(wind="steady=3@90,rand=0.5", seed=8)).report
+    c = rehearse(show, RehearsalConfig(wind="steady=3@90,rand=0.5", seed=8)).report.to_json()
     assert c["tracking_error_m"] != a["tracking_error_m"]

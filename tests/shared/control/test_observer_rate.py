@@ -20,7 +20,7 @@ def test_coarse_rates_keep_the_commands_smooth(rate: float) -> None:
     r = rehearse(
         SHOW,
         RehearsalConfig(rate=rate, wind="steady=5@270", tau_spread=0.3, record=False),
-    ).report
+    ).report.to_json()
     assert r["max_accel_mps2"] <= SHOW.limits.max_accel
     assert r["command_tv_mps"] < 200.0  # 537 at 10 Hz and 761 at 5 Hz with a fixed layer
     assert r["tracking_error_m"]["rms"] < 0.10

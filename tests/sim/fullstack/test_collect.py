@@ -94,7 +94,7 @@ def test_a_recording_without_observer_estimates_is_drawn_without_that_row(tmp_pa
     pos = np.zeros((t.size, 5, 3), dtype=np.float32)
     pos[:, :, 1] = np.arange(5) * 2.0
     flown = RehearsalResult(
-        report={},
+        report=None,
         times=t,
         positions=pos,
         planned=pos.copy(),

@@ -165,3 +165,12 @@ def test_a_malformed_option_is_a_config_error_before_anything_starts() -> None:
         with pytest.raises(ConfigError):
             asyncio.run(run_wire(show, b"", cfg))
     assert issubclass(WireError, Refusal)
+
+
+def test_full_stack_is_another_spelling_of_wire() -> None:
+    from skyform.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["rehearse", "s.json", "--full-stack"]).wire is True
+    assert parser.parse_args(["rehearse", "s.json", "--wire"]).wire is True
+    assert parser.parse_args(["rehearse", "s.json"]).wire is False

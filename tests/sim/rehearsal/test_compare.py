@@ -49,13 +49,13 @@ def _hover_show(n: int, duration: float = 12.0) -> dict[str, Any]:
 def test_same_seed_same_report() -> None:
     show = parse_show(_hover_show(30))
     cfg = RehearsalConfig(wind="moderate", sensor="rtk", tau_spread=0.3, seed=5)
-    a, b = rehearse(show, cfg).report, rehearse(show, cfg).report
+    a, b = rehearse(show, cfg).report.to_json(), rehearse(show, cfg).report.to_json()
     for r in (a, b):
         r.pop("wall_s")
         r.pop("realtime_factor")
     assert a == b
     c = rehearse(show, RehearsalConfig(wind="moderate", sensor="rtk", tau_spread=0.3, seed=6))
-    assert c.report["tracking_error_m"] != a["tracking_error_m"]
+    assert c.report.tracking_error_m != a["tracking_error_m"]
 
 
 def test_compare_in_wind_orders_controllers_and_draws(tmp_path: Path) -> None:
@@ -105,7 +105,7 @@ def test_thousand_drones_hold_a_hover_in_moderate_wind() -> None:
     """The fleet scale works (speed is bench/bench_rehearsal.py's to measure)."""
     show = parse_show(_hover_show(1000, duration=6.0))
     res = rehearse(show, RehearsalConfig(wind="moderate", tau_spread=0.3, record_hz=2.0))
-    rep = res.report
+    rep = res.report.to_json()
     assert rep["drones"] == 1000
     assert rep["separation_violations"] == 0
     assert rep["tracking_error_m"]["rms"] < 0.10
@@ -119,8 +119,8 @@ def test_default_show_loads() -> None:
 @pytest.mark.parametrize("sensor", ["rtk", "gps"])
 def test_sensor_noise_reaches_the_controller(sensor: str) -> None:
     show = parse_show(_hover_show(6, duration=8.0))
-    rep = rehearse(show, RehearsalConfig(sensor=sensor, rate=20)).report
-    clean = rehearse(show, RehearsalConfig(rate=20)).report
+    rep = rehearse(show, RehearsalConfig(sensor=sensor, rate=20)).report.to_json()
+    clean = rehearse(show, RehearsalConfig(rate=20)).report.to_json()
     assert rep["tracking_error_m"]["rms"] > clean["tracking_error_m"]["rms"]
     if sensor == "gps":
         assert rep["tracking_error_m"]["rms"] > 0.2

@@ -70,7 +70,7 @@ def test_top_view_is_north_up_east_right(tmp_path: Path, heading: float) -> None
     pos[:, 1, 0] = 10.0  # show frame: drone 2 ten metres along x
     pos[:, :, 2] = 10.0
     res = RehearsalResult(
-        report={},
+        report=None,
         times=t,
         positions=pos,
         planned=pos.copy(),

@@ -98,7 +98,7 @@ def test_observer_error_wherever_an_observer_runs(
     res = rehearse(
         show, RehearsalConfig(controller=controller, plant=plant, wind="steady=5@270", rate=10)
     )
-    rep = res.report
+    rep = res.report.to_json()
     others = {"observer_error_mps2", "observer_error_mps"} - {key}
     assert all(rep[k] is None for k in others)
     if key is None:  # dsc: the observer is off
@@ -128,7 +128,7 @@ def test_the_multirotor_observer_is_scored_against_drag_plus_the_autopilot_integ
     late = up & (np.arange(up.size) > up.size // 2)  # the integral has settled
     drag = np.linalg.norm(res.disturbance[late], axis=1)
     assert float(np.median(drag)) < 0.3  # drag + integral: near 0 once settled
-    assert res.report["observer_error_mps2"] < 0.3
+    assert res.report.observer_error_mps2 < 0.3
 
 
 @pytest.mark.parametrize(("latency", "applied"), [(0.01, 0.02), (0.03, 0.04), (0.05, 0.06)])
@@ -150,7 +150,7 @@ def test_report_states_the_latency_applied() -> None:
     show = load_show(str(DEFAULT))
     # 50 ms at 10 Hz: half a step, rounded up to one (round() made it none)
     rep = rehearse(show, RehearsalConfig(sensor="rtk", latency_s=0.05, rate=10, record=False))
-    assert rep.report["latency_s"] == pytest.approx(0.1)
+    assert rep.report.latency_s == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("plant", ["multirotor", "arducopter"])
@@ -161,7 +161,7 @@ def test_noisy_rtk_velocities_keep_the_commands_within_the_acceleration_limit(pl
     show = load_show(Path(__file__).resolve().parents[3] / "tests" / "wire" / "short-5.json")
     rep = rehearse(
         show, RehearsalConfig(plant=plant, sensor="rtk", wind="steady=6@270,turb=moderate")
-    ).report
+    ).report.to_json()
     assert rep["accel_over"] < 0.01
     assert rep["ticks_at_limit"] < 0.02
     assert rep["tracking_error_m"]["rms"] < 0.12

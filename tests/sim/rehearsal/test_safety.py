@@ -53,7 +53,7 @@ def test_a_crossing_between_samples_is_seen_flown_and_planned() -> None:
     planned = planned_separation(compile_show(show))
     assert planned.distance < 0.31
     assert abs(planned.t - 20.08) < 0.05
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert rep["min_separation_m"] < 0.35  # was 1.43 m from the 5 Hz samples
     assert rep["planned_min_separation_m"] < 0.31
     assert abs(rep["min_separation_t_s"] - 20.08) < 0.2
@@ -63,7 +63,7 @@ def test_a_crossing_between_samples_is_seen_flown_and_planned() -> None:
     assert any(f.startswith("separation 0.") for f in v["findings"])
     # the same choreography passing 3 m apart is fine
     wide = _crossing(3.0)
-    ok = rehearse(wide, RehearsalConfig(record=False)).report
+    ok = rehearse(wide, RehearsalConfig(record=False)).report.to_json()
     assert 2.7 < ok["min_separation_m"] < 3.2
     assert ok["separation_violations"] == 0
     assert judge(ok, wide.limits)["pass"] is True
@@ -79,7 +79,7 @@ def test_a_drone_hovering_next_to_a_parked_one_is_a_separation_loss() -> None:
          {"t": 20, "offsets": [[0, 0, 0], [5, 0, 0]]}],
         min_separation=1.5,
     )  # fmt: skip
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert rep["planned_min_separation_m"] is not None
     assert rep["planned_min_separation_m"] < 0.75
     assert rep["min_separation_m"] is not None
@@ -96,7 +96,7 @@ def test_drones_parked_side_by_side_on_their_pads_are_no_conflict() -> None:
          {"t": 12, "offsets": [*park, [6, 0, 5]]}, {"t": 20, "offsets": [*park, [6, 0, 0]]}],
         min_separation=1.5,
     )  # fmt: skip
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert rep["separation_violations"] == 0
     assert rep["min_separation_m"] is not None
     assert rep["min_separation_m"] > 4.5  # drone 3 from drone 2, never the parked pair
@@ -120,21 +120,21 @@ def _dip(low: float, min_altitude: float) -> Show:
 
 def test_flying_below_the_minimum_altitude_away_from_the_homes_fails() -> None:
     show = _dip(2.0, 10.0)
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert 1.8 < rep["min_altitude_m"] < 2.2
     v = judge(rep, show.limits)
     assert v["pass"] is False
     assert any("minimum altitude" in f for f in v["findings"])
     # above the floor away from the homes: take-off and landing at the homes are allowed
     high = _dip(12.0, 10.0)
-    ok = rehearse(high, RehearsalConfig(record=False)).report
+    ok = rehearse(high, RehearsalConfig(record=False)).report.to_json()
     assert 11.8 < ok["min_altitude_m"] < 12.2
     assert judge(ok, high.limits)["pass"] is True
 
 
 def test_a_report_without_the_minimum_altitude_is_still_judged() -> None:
     show = _dip(12.0, 10.0)
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     rep.pop("min_altitude_m")  # a report from elsewhere (the wire rehearsal) may lack it
     v = judge(rep, show.limits)
     assert v["pass"] is True

@@ -142,7 +142,7 @@ def test_sensor_none_feeds_the_controller_the_truth(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(rehearsal_mod, "make_plant", plant)
     monkeypatch.setattr(rehearsal_mod, "make_controller", ctrl)
     show = parse_show(hover_show(n=3, duration=16.0))
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     fed = [(t, c) for t, c in seen if c is not None]
     assert len(fed) > 100
     assert all(c is t for t, c in fed)
@@ -154,7 +154,7 @@ def test_sensor_none_on_the_grid_stays_at_its_figure() -> None:
     """grid-100 in 6 m/s wind with moderate turbulence: ≤ 1.3 cm, as before the estimator."""
     show = load_show("shows/grid-100.json")
     cfg = RehearsalConfig(wind="steady=6@270,turb=moderate", tau_spread=0.3, record=False)
-    rep = rehearse(show, cfg).report
+    rep = rehearse(show, cfg).report.to_json()
     print("grid-100 sensor none tracking rms", rep["tracking_error_m"]["rms"])
     assert rep["tracking_error_m"]["rms"] <= 0.013
     assert rep["separation_violations"] == 0
@@ -163,7 +163,7 @@ def test_sensor_none_on_the_grid_stays_at_its_figure() -> None:
 def test_the_report_gives_the_sensor_floor_and_the_estimate() -> None:
     show = load_show(DEFAULT)
     cfg = RehearsalConfig(sensor="rtk-10hz", wind="steady=5@270", tau_spread=0.3, record=False)
-    rep = rehearse(show, cfg).report
+    rep = rehearse(show, cfg).report.to_json()
     floor, est = rep["sensor_floor_m"], rep["estimate_error_m"]
     print(f"floor {floor}, estimate {est}, tracking {rep['tracking_error_m']['rms']}")
     # white 1.6 / 1.6 / 2.5 cm: √(3 · …) ≈ 3.4 cm per fix
@@ -176,7 +176,7 @@ def test_the_report_gives_the_sensor_floor_and_the_estimate() -> None:
 
 def test_the_verdict_fails_a_run_at_its_limits() -> None:
     show = load_show(DEFAULT)
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert judge(rep, show.limits)["pass"] is True
     rep["ticks_at_limit"] = MAX_TICKS_AT_LIMIT + 0.01
     v = judge(rep, show.limits)

@@ -68,7 +68,7 @@ def test_fast_a_flown_separation_just_under_the_limit_fails(
 
     monkeypatch.setattr(rehearsal_mod, "SeparationTracker", Closer)
     show = _show()
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert rep["separation_violations"] > 0
     assert rep["min_separation_m"] < 1.5
     v = judge(rep, show.limits)
@@ -82,7 +82,7 @@ def test_fast_a_minimum_altitude_just_under_the_limit_fails(
     """0.9996 m away from the homes against a 1 m minimum: the report said 1.0."""
     monkeypatch.setattr(stats_mod, "min_altitude_away", lambda *_a, **_k: 0.9996)
     show = _show(min_altitude=1.0)
-    rep = rehearse(show, RehearsalConfig(record=False)).report
+    rep = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert rep["min_altitude_m"] < 1.0
     v = judge(rep, show.limits)
     assert v["pass"] is False, v
@@ -135,7 +135,7 @@ def test_one_drone_report_says_there_is_no_pair() -> None:
     raw["drones"] = 1
     raw["formations"]["keyframes"][0]["offsets"] = [[0, 0, 0]]
     show = parse_show(raw)
-    r = rehearse(show, RehearsalConfig(record=False)).report
+    r = rehearse(show, RehearsalConfig(record=False)).report.to_json()
     assert r["min_separation_m"] is None
     r["verdict"] = judge(r, show.limits)
     assert "separation not judged: no pair of drones" in r["verdict"]["findings"]

@@ -70,7 +70,7 @@ async def one(n: int, rate: float, workers: int | None) -> dict[str, Any]:
     text = ring_show(n)
     show = parse_show(text)
     cfg = WireConfig(mqtt="process", rate=rate, lead_s=6.0 + n / 20, workers=workers)
-    return await run_wire(show, text.encode(), cfg)
+    return (await run_wire(show, text.encode(), cfg)).to_json()
 
 
 def _load() -> str:

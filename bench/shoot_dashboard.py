@@ -138,7 +138,7 @@ async def rehearse_and_shoot(show: Show, text: bytes, at_s: float, out: Path, po
     try:
         shot = await shoot(gcs, at_s, out, timeout_s=at_s + 120.0)
         print(json.dumps(shot, indent=1), flush=True)
-        report = await wire
+        report = (await wire).to_json()
     finally:
         if not wire.done():
             wire.cancel()

@@ -111,7 +111,7 @@ def desired_accel(state: FleetState, ref: Reference, nb: NeighbourInputs, k1: fl
     (each neighbour's own law drives them to zero), and the position-channel estimate
     ω̂_p is taken as constant over a step (its rate is bounded by L_pos). Position noise
     never enters: differentiating −k1·x_meas through the filter of τ_f multiplied it by
-    about k1·τ_v/τ_f ≈ 17 into the command (26 measured, tests/core/test_noise_gain.py).
+    about k1·τ_v/τ_f ≈ 17 into the command (26 measured, tests/shared/control/test_noise_gain.py).
     """
     _, sum_vel = nb.offset_sums()
     out: F64 = np.asfortranarray(sum_vel / pin_denominator(nb.weight, nb.pin)[:, None])

@@ -9,5 +9,6 @@ the wire-only figures); :mod:`sim.fullstack.cli` is the command-line face.
 
 from sim.fullstack.config import WireConfig
 from sim.fullstack.orchestrator import WireError, run_wire
+from sim.fullstack.summary import FullStackReport
 
-__all__ = ["WireConfig", "WireError", "run_wire"]
+__all__ = ["FullStackReport", "WireConfig", "WireError", "run_wire"]

@@ -1,4 +1,4 @@
-"""The ``--wire`` options of ``skyform rehearse`` and their run (from sim/rehearse_cli.py)."""
+"""The ``--wire`` options of ``skyform rehearse`` and their run (from sim/rehearsal/cli.py)."""
 
 from __future__ import annotations
 
@@ -201,7 +201,7 @@ def run_wire_cli(args: argparse.Namespace, imp: Imported) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         results: dict[str, RehearsalResult] = {}
-        report = asyncio.run(run_wire(show, text, cfg, results))
+        report = asyncio.run(run_wire(show, text, cfg, results)).to_json()
     except KeyboardInterrupt:
         print("skyform rehearse: interrupted", file=sys.stderr)
         return 130

@@ -11,6 +11,7 @@ import numpy as np
 
 from sim.fullstack.record import FlightRecord, Scored
 from sim.fullstack.report import Track, airborne_errors, path_errors, score_track, scored_mask
+from sim.fullstack.summary import FullStackReport
 
 if TYPE_CHECKING:
     from sim.rehearsal import RehearsalResult
@@ -191,6 +192,7 @@ def collect(
     }
     recordings = {"wire": _flown(run, tr)}
     flown = start is not None and bool(np.any((tr.t >= 0) & (tr.t <= run.cs.duration)))
+    report["fast_comparison"] = None
     if cfg.compare_fast and flown:  # a start refused flew nothing to compare
         fast, report["fast_comparison"] = _compare_fast(run, tr, dead, report, end_s)
         recordings["fast"] = fast
@@ -198,7 +200,7 @@ def collect(
     report["events"] = [
         {"t_s": round(e["utc"] - start, 2) if start else None, "msg": e["msg"]} for e in run.events
     ]
-    return Scored(report, recordings)
+    return Scored(FullStackReport(**report), recordings)
 
 
 def scored_until(run: FlightRecord) -> float:

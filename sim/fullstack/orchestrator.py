@@ -36,6 +36,7 @@ from sim.fullstack.faults import check_fault_times, check_one_per_sysid
 from sim.fullstack.gcs_host import GcsHost
 from sim.fullstack.procs import Child, ChildError
 from sim.fullstack.record import Scored
+from sim.fullstack.summary import FullStackReport
 
 if TYPE_CHECKING:
     from sim.rehearsal import RehearsalResult
@@ -79,8 +80,9 @@ async def run_wire(
     text: bytes,
     cfg: WireConfig | None = None,
     results: dict[str, RehearsalResult] | None = None,
-) -> dict[str, Any]:
-    """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack.
+) -> FullStackReport:
+    """Rehearse ``show`` (``text``: the file as uploaded) through the whole stack and
+    return its report.
 
     ``results``, when given, receives the recordings the plot draws: ``"wire"`` (the
     flown paths from the SITL's true states, show frame, 0..duration) and ``"fast"``

@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     from shared.show.evaluate import CompiledShow
     from shared.show.model import Show
     from sim.fullstack.config import WireConfig
+    from sim.fullstack.summary import FullStackReport
     from sim.rehearsal import RehearsalResult
 
 __all__ = ["FlightRecord", "Scored"]
@@ -41,9 +42,9 @@ class FlightRecord(Protocol):
 
 @dataclass
 class Scored:
-    """The scorer's answer: ``report`` (JSON-ready) and ``recordings``, ``"wire"`` (the
+    """The scorer's answer: the ``report`` and ``recordings``, ``"wire"`` (the
     flown paths from the SITL's true states, show frame, 0..duration) and, with the fast
     comparison, ``"fast"`` (the fast rehearsal of the same show and seed)."""
 
-    report: dict[str, Any]
+    report: FullStackReport
     recordings: dict[str, RehearsalResult] = field(default_factory=dict)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import sim.physics.plant
 from shared.control.factory import CONTROLLER_ALIASES, CONTROLLERS
 from shared.errors import ConfigError
+from shared.renamed import renamed
 from shared.show.evaluate import compile_show
 from shared.show.files import check_output_file, import_path, write_output
 from sim.physics.sensors import SENSORS, SPEC_KEYS, sensor_spec
@@ -84,20 +84,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def plant_names() -> tuple[str, ...]:
     """The ``--plant`` choices: the plants :func:`sim.physics.plant.make_plant` builds."""
     return sim.physics.plant.PLANTS
-
-
-def renamed(option: str, aliases: dict[str, str]) -> Callable[[str], str]:
-    """An argparse ``type`` for ``option`` that takes a deprecated name in ``aliases`` for the
-    name it stands for, with a one-line note on stderr."""
-
-    def convert(value: str) -> str:
-        new = aliases.get(value)
-        if new is None:
-            return value
-        print(f"note: {option} {value} is deprecated, use {option} {new}", file=sys.stderr)
-        return new
-
-    return convert
 
 
 def _config(args: argparse.Namespace, controller: str) -> RehearsalConfig:

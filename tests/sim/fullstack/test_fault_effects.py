@@ -116,7 +116,7 @@ def _collect(
         [worker],
         cpu={"main_s": 0.1, "broker_s": None, "sitl0_s": 0.0, "workers0_s": [0.0]},
         wall={"total_s": 30.0, "flight_s": 20.0},
-    ).report
+    ).report.to_json()
 
 
 def _held_from(at_s: float, row: int) -> Any:
@@ -285,3 +285,64 @@ def test_the_sitl_records_its_host_clock_beside_its_simulated_time(tmp_path: Pat
     assert d["wall"].shape == (2,)
     assert t0 <= d["wall"][0] <= d["wall"][1] <= time.time()
     assert list(d["t"]) == [0.0, 0.04]
+
+
+_KEYS = [
+    "mode",
+    "show",
+    "drones",
+    "duration_s",
+    "controller",
+    "plant",
+    "wind",
+    "sensor",
+    "downwash",
+    "tau_spread",
+    "seed",
+    "rate_hz",
+    "api",
+    "tracking_error_m",
+    "formation_error_m",
+    "min_separation_m",
+    "min_separation_pair",
+    "min_separation_t_s",
+    "planned_min_separation_m",
+    "separation_limit_m",
+    "separation_violations",
+    "geofence_breaches",
+    "altitude_breaches",
+    "window_s",
+    "max_speed_xy_mps",
+    "max_climb_mps",
+    "max_descent_mps",
+    "max_accel_mps2",
+    "max_altitude_m",
+    "min_altitude_m",
+    "observer_error_mps2",
+    "observer_error_mps",
+    "latency_s",
+    "command_tv_mps",
+    "wall_s",
+    "realtime_factor",
+    "flown",
+    "start_refused",
+    "interrupted",
+    "interrupted_at_s",
+    "landed",
+    "loop_deadline_misses",
+    "neighbour_packets",
+    "command_latency_ms",
+    "agents",
+    "faults",
+    "sitl",
+    "cpu",
+    "fast_comparison",
+    "events",
+]
+
+
+def test_the_json_report_keeps_its_keys_and_their_order(tmp_path: Path) -> None:
+    """The typed report's JSON is the one the rehearsal wrote: the same keys, in the same
+    order, and no fast comparison key without a fast comparison."""
+    assert list(_collect(tmp_path, compare_fast=True)) == _KEYS
+    assert list(_collect(tmp_path)) == [k for k in _KEYS if k != "fast_comparison"]

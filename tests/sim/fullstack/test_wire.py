@@ -68,7 +68,7 @@ def _check_flown(r: dict[str, Any]) -> None:
 
 
 async def _fly(cfg: WireConfig) -> dict[str, Any]:
-    return await run_wire(load_show(SHOW), SHOW.read_bytes(), cfg)
+    return (await run_wire(load_show(SHOW), SHOW.read_bytes(), cfg)).to_json()
 
 
 def test_make_rehearse_wire_end_to_end(tmp_path: Path) -> None:

@@ -138,9 +138,11 @@ def test_json_to_stdout_is_json_alone_wire(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import sim.fullstack.orchestrator as orch
+    from sim.fullstack import FullStackReport
 
-    async def flown(*_: Any, **__: Any) -> dict[str, Any]:
-        return _collect(tmp_path)  # a recorded track of the show, scored
+    async def flown(*_: Any, **__: Any) -> FullStackReport:
+        # a recorded track of the show, scored (its JSON has no fast comparison)
+        return FullStackReport(**{"fast_comparison": None, **_collect(tmp_path)})
 
     monkeypatch.setattr(orch, "run_wire", flown)
     assert main(["rehearse", str(SHOW), "--wire", "--json", "-"]) == 0

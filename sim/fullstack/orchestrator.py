@@ -12,27 +12,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import secrets
 import tempfile
 import time
-from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gcs import BrokerUrl, free_port, parse_mqtt
-from shared.credentials import (
-    FleetSecrets,
-    VehicleCredentials,
-    parse_fleet,
-    parse_vehicle,
-    provision,
-)
 from shared.errors import ConfigError, Refusal
 from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
 from sim.fullstack.collect import collect
 from sim.fullstack.config import WireConfig, default_workers, show_params
 from sim.fullstack.faults import check_fault_times, check_one_per_sysid
+from sim.fullstack.fleet_link import broker, ephemeral_fleet
 from sim.fullstack.gcs_host import GcsHost
 from sim.fullstack.procs import Child, ChildError
 from sim.fullstack.record import Scored
@@ -119,34 +110,6 @@ async def run_wire(
     return scored.report
 
 
-def _ephemeral_fleet(n: int) -> tuple[FleetSecrets, dict[int, VehicleCredentials]]:
-    """Credentials for this run only (never written): the rehearsal's broker takes only
-    these logins and every agent takes only commands sealed with its own key, as a
-    provisioned fleet does."""
-    files = provision(n, secrets.token_bytes)
-    fleet = parse_fleet(files["gcs.json"], "the rehearsal's credentials")
-    creds = {s: parse_vehicle(files[f"vehicle-{s}.json"], f"vehicle {s}") for s in range(1, n + 1)}
-    return fleet, creds
-
-
-@contextlib.asynccontextmanager
-async def _broker(run: _Run, fleet: FleetSecrets) -> AsyncIterator[tuple[BrokerUrl, Child | None]]:
-    spec = run.cfg.mqtt
-    login = {"username": fleet.gcs.username, "password": fleet.gcs.password}
-    if spec == "embedded":
-        yield BrokerUrl(port=free_port(), embedded=True, **login), None
-    elif spec == "process":
-        async with Child("sim.fullstack.broker_worker", "broker") as child:
-            await child.send({"config": {"port": 0, "users": fleet.password_hashes()}})
-            up = await child.expect("port", 20)
-            yield BrokerUrl(port=int(up["port"]), embedded=False, **login), child
-            await child.send({"stop": True})
-            cpu = float((await child.expect("stopped", 10))["cpu_s"])
-            child.cpu_s = cpu - float(up["cpu_s"])
-    else:
-        yield parse_mqtt(spec), None
-
-
 async def _fly(run: _Run) -> Scored:
     cfg, n = run.cfg, run.n
     wall0 = time.monotonic()
@@ -158,8 +121,8 @@ async def _fly(run: _Run) -> Scored:
     n_workers = min(cfg.workers or default_workers(n), n)
     groups = [list(range(1 + w, n + 1, n_workers)) for w in range(n_workers)]
     async with contextlib.AsyncExitStack() as stack:
-        fleet, creds = _ephemeral_fleet(n)
-        url, broker_child = await stack.enter_async_context(_broker(run, fleet))
+        fleet, creds = ephemeral_fleet(n)
+        url, broker_child = await stack.enter_async_context(broker(run.cfg.mqtt, fleet))
         ours = cfg.mqtt in ("embedded", "process")  # else the URL's login, for every agent
         gcs = GcsHost(run.work / "gcs.sqlite", url, n, fleet=fleet)
         run.say(f"GCS up (broker {cfg.mqtt} on port {url.port})")

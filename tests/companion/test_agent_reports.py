@@ -19,7 +19,7 @@ from companion.lifecycle import Phase
 from companion.neighbours import Peer
 from companion.status import log_run_summary
 from shared.neighbour_packet import NeighbourPacket, encode
-from sim.cli import main
+from skyform.cli import main
 from tests.companion.helpers import KEY, FakeAutopilot, GcsLink, agent_tasks, into_show
 from tests.support.clocks import Clocks
 from tests.support.shows import short_show

@@ -17,8 +17,8 @@ from companion.agent import Agent
 from companion.neighbours import NeighbourTable, Peer
 from shared.control.types import Reference
 from shared.neighbour_packet import NeighbourPacket
-from sim.show_files import load_show
-from sim.wire.config import show_params
+from shared.show.files import load_show
+from sim.fullstack.config import show_params
 from tests.companion.helpers import FakeAutopilot
 from tests.companion.test_failsafes import DT, Rig, loaded, rig  # noqa: F401  # the fixtures
 from tests.support.clocks import Clocks

@@ -22,7 +22,7 @@ from gcs.fleet import FleetRegistry
 from gcs.mqtt import FleetLink
 from gcs.settings import BrokerUrl
 from shared.fleet_protocol import Presence, Telemetry, Topics
-from sim.generate import generate
+from shared.show.generate import generate
 from tests.support.agents import SimAgent, running_agents
 from tests.support.gcs import wait_fleet
 from tests.support.shows import grid_bytes

@@ -16,7 +16,7 @@ from shared.admission import AdmissionConfig, admit, admit_bytes, admit_files
 from shared.admission.findings import Finding
 from shared.admission.tracker import Worst
 from shared.show import parse_show
-from sim.cli import main
+from skyform.cli import main
 from tests.support.shows import DEFAULT_SHOW, hover
 
 DEFAULT = json.loads(DEFAULT_SHOW.read_text())

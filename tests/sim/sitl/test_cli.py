@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from shared.errors import Refusal
-from sim.cli import build_parser, main
 from sim.sitl.cli import build_config
+from skyform.cli import build_parser, main
 from tests.support.sitl_client import Client
 from tests.support.timing import slow
 
@@ -83,8 +83,9 @@ async def test_cli_process_serves_its_ports() -> None:
         base = s.getsockname()[1]
     base = min(base, 65000)
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sim.cli", "sim", "--ideal", "-n", "2", "--autopilot", "ardupilot",
-        "--base-port", str(base), "--gcs-base-port", str(base + 10), "--duration", "20",
+        sys.executable, "-m", "skyform.cli", "sim", "--ideal", "-n", "2",
+        "--autopilot", "ardupilot", "--base-port", str(base), "--gcs-base-port", str(base + 10),
+        "--duration", "20",
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
         env=dict(os.environ),
     )  # fmt: skip
@@ -112,7 +113,7 @@ SHOW = Path(__file__).resolve().parents[3] / "shows" / "default.json"
 @pytest.mark.skipif(not SHOW.exists(), reason="no example show")
 def test_homes_from_a_show(capsys: pytest.CaptureFixture[str]) -> None:
     from shared.show import compile_show
-    from sim.show_files import load_show
+    from shared.show.files import load_show
 
     show = load_show(SHOW)
     args = build_parser().parse_args(["sim", "-n", str(show.drones), "--show", str(SHOW)])
@@ -133,7 +134,7 @@ def test_gcs_out_host_is_resolved_once_at_start_up() -> None:
     assert build_config(args).gcs_out == ("127.0.0.1", 14550)
 
 
-SHORT5 = Path(__file__).resolve().parents[2] / "wire" / "short-5.json"
+SHORT_5 = Path(__file__).resolve().parents[2] / "wire" / "short-5.json"
 
 
 def test_a_show_faster_than_the_vehicles_limits_is_noted() -> None:
@@ -143,7 +144,7 @@ def test_a_show_faster_than_the_vehicles_limits_is_noted() -> None:
     from sim.sitl.cli import limit_notes
 
     def notes(*argv: str) -> list[str]:
-        base = ["sim", "-n", "5", "--show", str(SHORT5)]
+        base = ["sim", "-n", "5", "--show", str(SHORT_5)]
         return limit_notes(build_parser().parse_args([*base, *argv]))
 
     (note,) = notes("--autopilot", "px4")

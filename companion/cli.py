@@ -19,14 +19,15 @@ from companion.config_file import Option, load_config
 from companion.ground_link import GroundLink, StandaloneLink
 from companion.neighbours import Peer, load_peers
 from shared.broker_url import parse_mqtt
-from shared.control.factory import CONTROLLERS
+from shared.control.factory import CONTROLLER_ALIASES, CONTROLLERS
 from shared.credentials import VehicleCredentials, parse_vehicle
 from shared.errors import ConfigError, Refusal, ShowError
+from shared.renamed import renamed
 from shared.show.load import parse_show
 
 log = logging.getLogger("skyform.agent")
 
-__all__ = ["apply_config", "parse_start", "register", "run"]
+__all__ = ["apply_config", "check_log_dir", "parse_start", "register", "run"]
 
 
 def parse_start(spec: str, now: float) -> float:
@@ -101,6 +102,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--controller",
         choices=CONTROLLERS,
+        type=renamed("--controller", CONTROLLER_ALIASES),
         default="smdo-dsc",
         help="formation law (position: the plan streamed to the autopilot's position control)",
     )
@@ -187,7 +189,7 @@ def apply_config(args: argparse.Namespace) -> argparse.Namespace:
     return args
 
 
-def _check_log_dir(path: Path) -> None:
+def check_log_dir(path: Path) -> None:
     """Create the log folder now and prove it writable: a log that cannot be opened
     must stop the agent before it flies, not in the middle of its start-up."""
     try:
@@ -223,7 +225,7 @@ def build(args: argparse.Namespace) -> tuple[AgentConfig, GroundLink]:
     if not (math.isfinite(args.ready_timeout) and 0.0 < args.ready_timeout <= 3600.0):
         raise ConfigError("bad --ready-timeout", where=str(args.ready_timeout), why="0..3600 s")
     if args.log_dir is not None:
-        _check_log_dir(args.log_dir)
+        check_log_dir(args.log_dir)
     cfg = AgentConfig(
         sysid=args.sysid, fc=fc, api=args.api, autopilot=args.autopilot, bind=bind, peers=peers,
         rate=args.rate, log_dir=args.log_dir, gcs_policy=args.gcs_lost,

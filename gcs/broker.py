@@ -13,7 +13,7 @@ from amqtt.broker import Broker
 
 from shared.errors import Refusal
 
-__all__ = ["EmbeddedBroker", "free_port"]
+__all__ = ["EmbeddedBroker", "free_port", "port_taken"]
 
 log = logging.getLogger("skyform.gcs.broker")
 
@@ -38,7 +38,7 @@ def bind_error(host: str, port: int) -> OSError | None:
     return None
 
 
-def _port_taken(host: str, port: int) -> bool:
+def port_taken(host: str, port: int) -> bool:
     return bind_error(host, port) is not None
 
 
@@ -101,13 +101,13 @@ class EmbeddedBroker:
         self._broker: Broker | None = None
 
     async def start(self) -> None:
-        if self.listen is not None and _port_taken(self.listen[0], self.listen[1]):
+        if self.listen is not None and port_taken(self.listen[0], self.listen[1]):
             raise Refusal(
                 f"port {self.listen[1]} is taken",
                 where="--mqtt-port",
                 why="another broker or program uses it on that interface; pick another",
             )
-        if _port_taken(self.host, self.port):
+        if port_taken(self.host, self.port):
             raise Refusal(
                 f"port {self.port} is taken",
                 where="--mqtt-port",

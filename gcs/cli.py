@@ -222,19 +222,19 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from gcs.app import create_app
-    from gcs.broker import _port_taken
+    from gcs.broker import port_taken
 
     settings = settings_from_args(args)
     _check_db(settings.db)
     _check_listen(args.host, args.port)
     listen = settings.broker_listen
-    if listen is not None and _port_taken(listen[0], listen[1]):
+    if listen is not None and port_taken(listen[0], listen[1]):
         raise Refusal(
             f"port {listen[1]} is taken on {listen[0]}",
             where="--mqtt-port",
             why="pick another port for the embedded broker",
         )
-    if settings.mqtt.embedded and _port_taken(settings.mqtt.host, settings.mqtt.port):
+    if settings.mqtt.embedded and port_taken(settings.mqtt.host, settings.mqtt.port):
         raise Refusal(
             f"port {settings.mqtt.port} is taken",
             where="--mqtt-port",

@@ -32,7 +32,14 @@ from shared.frames import F64
 from shared.show.evaluate import CompiledShow
 from shared.text import counted
 
-__all__ = ["ACCEL_WINDOW", "Chunk", "check_kinematics", "iter_chunks", "keyframe_times"]
+__all__ = [
+    "ACCEL_WINDOW",
+    "Chunk",
+    "away_from_homes",
+    "check_kinematics",
+    "iter_chunks",
+    "keyframe_times",
+]
 
 ACCEL_WINDOW = 0.5
 """Window (s) of the mean-acceleration estimate."""
@@ -252,7 +259,7 @@ def check_kinematics(cs: CompiledShow, cfg: AdmissionConfig) -> list[Finding]:
         zmax.update(ch.ts, z)
         zgnd.update(ch.ts, z)
         if home_tree is not None and z.min() < lim.min_altitude:
-            low = _away_from_homes(ch.pos, z, lim.min_altitude, homes_xy, home_tree, cfg)
+            low = away_from_homes(ch.pos, z, lim.min_altitude, homes_xy, home_tree, cfg)
             zmin.update(ch.ts, low)
         if fence is not None and poly is not None:
             fence.update(ch.ts, signed_distance(ch.pos[..., :2], poly, convex=convex))
@@ -302,7 +309,7 @@ def _fence_finding(w: Worst, margin: float) -> Finding | None:
     )
 
 
-def _away_from_homes(
+def away_from_homes(
     pos: F64, z: F64, floor: float, homes_xy: F64, tree: cKDTree, cfg: AdmissionConfig
 ) -> F64:
     """Altitudes (T, N) where the drone is more than home_tolerance from every home, else inf.

@@ -342,7 +342,7 @@ class FormationController:
         # step 2's, leaves the discrete loop little margin: a slow law keeps the filter's
         # derivative and folds the acceleration into the setpoint.
         fast = dt <= FF_MAX_PERIOD * g.tau_v
-        ff = g.feedforward and g.vehicle_model != "seed" and fast
+        ff = g.feedforward and g.vehicle_model != "paper" and fast
         # Column-major (F-order) working arrays: every per-axis operation below then
         # runs over contiguous memory (a no-op when the caller's arrays already are).
         vel = np.asfortranarray(state.own_vel, dtype=np.float64)
@@ -437,7 +437,7 @@ class FormationController:
         """Nominal dV/dt of the measured velocity ``vel`` under ``cmd`` (the observer's f)
         over the next ``dt`` s."""
         cart = lags.apply(cmd.velocity() - vel, inverse=True)
-        if self.g.vehicle_model != "seed":
+        if self.g.vehicle_model != "paper":
             if cmd.accel is not None:
                 cart += cmd.accel
             # The autopilot limits its target's acceleration, and that acceleration's

@@ -58,8 +58,8 @@ class Gains:
     delay_s: float = 0.0
     # Nominal actuator model of the velocity-channel observer: "multirotor"
     # (first-order response of the velocity vector, as an autopilot's velocity
-    # loop) or "seed" (the paper's lags on speed, flight-path angle and course).
-    vehicle_model: Literal["multirotor", "seed"] = "multirotor"
+    # loop) or "paper" (the paper's lags on speed, flight-path angle and course).
+    vehicle_model: Literal["multirotor", "paper"] = "multirotor"
     # How the command drives the autopilot. True: a velocity setpoint with the law's
     # acceleration as feed-forward (SET_POSITION_TARGET_LOCAL_NED velocity + acceleration,
     # which ArduCopter GUIDED and PX4 OFFBOARD both add to their own loop's output), so the
@@ -83,7 +83,7 @@ class Gains:
     jerk_z: float = math.inf
 
     @staticmethod
-    def for_vehicle(model: Literal["multirotor", "seed"]) -> Gains:
+    def for_vehicle(model: Literal["multirotor", "paper"]) -> Gains:
         """Defaults for a vehicle class.
 
         On the paper's model the wind enters the position kinematics, so the
@@ -91,8 +91,8 @@ class Gains:
         and a step-2 gain above 1/τ_v over-commands turns (the course must swing
         round before the speed can act): there k2 = 1/τ_v, pure feed-forward.
         """
-        if model == "seed":
-            g = Gains(vehicle_model="seed", L_pos=4.0)
+        if model == "paper":
+            g = Gains(vehicle_model="paper", L_pos=4.0)
             return replace(g, k2=1.0 / g.tau_v)
         return Gains()
 

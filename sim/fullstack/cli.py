@@ -135,9 +135,9 @@ def wire_config(args: argparse.Namespace, duration_s: float | None = None) -> Wi
     if duration_s is not None:
         check_fault_times(kills, args.restart_gcs, duration_s)
     if args.log_dir is not None:
-        from companion.cli import _check_log_dir
+        from companion.cli import check_log_dir
 
-        _check_log_dir(args.log_dir)
+        check_log_dir(args.log_dir)
     if args.mqtt not in ("embedded", "process") and not args.mqtt.startswith(
         ("mqtt://", "mqtts://")
     ):

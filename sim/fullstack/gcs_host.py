@@ -41,11 +41,11 @@ class GcsHost:
         if mqtt.embedded and self.starts:
             # A restart: an embedded broker that took long to stop (a loaded machine) may
             # hold its port a moment longer; wait for it rather than fail the run.
-            from gcs.broker import _port_taken
+            from gcs.broker import port_taken
 
             loop = asyncio.get_running_loop()
             end = loop.time() + port_wait_s
-            while _port_taken(mqtt.host, mqtt.port) and loop.time() < end:  # noqa: ASYNC110
+            while port_taken(mqtt.host, mqtt.port) and loop.time() < end:  # noqa: ASYNC110
                 await asyncio.sleep(0.1)  # polls a port: no event to wait on
         app = create_app(self.settings)
         life = app.router.lifespan_context(app)

@@ -191,8 +191,7 @@ def rehearse(
     cpu0 = time.process_time()
     cs: CompiledShow = compile_show(show)
     n = cs.n
-    # the paper's vehicle model is Gains' "seed" model
-    model: Literal["multirotor", "seed"] = "seed" if cfg.plant == "paper" else "multirotor"
+    model: Literal["multirotor", "paper"] = "paper" if cfg.plant == "paper" else "multirotor"
     gains = Gains.for_vehicle(model).with_overrides(show.controller)
     limits = CommandLimits.from_show(show.limits)
     graph = build_graph(show.topology, cs.homes, cs.leader(0.0).pos)

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from shared.admission.findings import AdmissionConfig
 from shared.admission.geofence import signed_distance
-from shared.admission.kinematics import _away_from_homes
+from shared.admission.kinematics import away_from_homes
 from shared.frames import F64
 from shared.geometry import closest_approach
 
@@ -439,7 +439,7 @@ def min_altitude_away(
     if float(z.min()) >= below:
         return math.inf
     hxy = np.ascontiguousarray(homes[:, :2])
-    low = _away_from_homes(pos, z, below, hxy, cKDTree(hxy) if tree is None else tree, _ADMISSION)
+    low = away_from_homes(pos, z, below, hxy, cKDTree(hxy) if tree is None else tree, _ADMISSION)
     return float(low.min())
 
 

@@ -18,6 +18,8 @@ from shared.errors import ConfigError, Refusal
 from shared.frames import F64
 from shared.geodesy import GeoOrigin, parse_origin
 from shared.net.udp import resolve_ipv4
+from shared.renamed import renamed
+from sim.physics.plant import PLANT_ALIASES
 from sim.physics.wind import check_seed
 from sim.sitl.fleet import MAX_VEHICLES, FleetConfig, SimFleet, check_telemetry_sensor, grid_homes
 from sim.sitl.link import Addr
@@ -49,7 +51,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the wind realisation")
     p.add_argument(
         "--plant",
-        choices=["multirotor", "seed", "autopilot"],
+        choices=["multirotor", "paper", "autopilot"],
+        type=renamed("--plant", PLANT_ALIASES),
         default=None,
         help="autopilot (the default): the identified guided response of --autopilot's "
         "flavour; multirotor (the default with --ideal): a first-order velocity loop",

@@ -32,8 +32,7 @@ from shared.frames import F64, polar_from_velocity
 from shared.geodesy import GeoOrigin, local_to_geodetic
 from shared.sensors import SensorSpec, parse_sensor
 from sim.physics.autopilot_model import AutopilotParams, AutopilotPlant
-from sim.physics.plant import MultirotorPlant
-from sim.physics.plant import PaperPlant as SeedPlant
+from sim.physics.plant import PLANT_ALIASES, MultirotorPlant, PaperPlant
 from sim.physics.sensors import SensorModel
 from sim.physics.wind import parse_wind
 from sim.sitl.inbound import SetpointIn, decode
@@ -117,7 +116,7 @@ class FleetConfig:
     def plant_kind(self) -> str:
         """The plant flown: ``plant``, or the default for ``ideal``."""
         if self.plant is not None:
-            return self.plant
+            return PLANT_ALIASES.get(self.plant, self.plant)
         return "multirotor" if self.ideal else "autopilot"
 
 
@@ -139,10 +138,10 @@ class SimFleet:
         self.config = config
         homes = config.homes if config.homes is not None else grid_homes(config.n, 3.0)
         self.homes = np.asarray(homes, dtype=np.float64).reshape(config.n, 3)
-        self.plant: MultirotorPlant | SeedPlant | AutopilotPlant
+        self.plant: MultirotorPlant | PaperPlant | AutopilotPlant
         kind = config.plant_kind
-        if kind == "seed":
-            self.plant = SeedPlant(self.homes.copy())
+        if kind == "paper":
+            self.plant = PaperPlant(self.homes.copy())
         elif kind == "autopilot":
             # The identified guided response of the flavour flown, from the parameters the
             # vehicles start with (their names as the real autopilot's; absent: stock).

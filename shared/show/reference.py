@@ -36,11 +36,15 @@ class ReferenceBlocks:
     h²/8 · |a| (0.2 mm at 4 m/s²). ``block`` 0 evaluates the show exactly every call.
 
     ``step_s`` is the grid step [s of show time], ``block`` the grid points per block.
+    The agent asks :meth:`at` for its tick's time; a fixed-step simulation asks
+    :meth:`at_step` for grid point k, which is the grid sample itself (no interpolation):
+    both fly the one reference, sampled once per block.
     """
 
     def __init__(self, cs: CompiledShow, step_s: float, block: int) -> None:
         self.cs, self.h, self.block = cs, step_s, block
         self.t0 = math.inf
+        self.k0 = -1  # the block's first grid point (t0 = k0 · step_s)
         # The seven reference arrays of the block side by side, one row per grid point,
         # so that a tick interpolates them all with one array expression.
         self._flat: F64 = np.zeros((0, 0))
@@ -53,7 +57,7 @@ class ReferenceBlocks:
         h = self.h
         x = (t - self.t0) / h
         if not 0.0 <= x < self.block:
-            self._refill(t)
+            self._refill(math.floor(t / h))
             x = (t - self.t0) / h
         i = min(int(x), self.block - 1)
         f = x - i
@@ -63,15 +67,28 @@ class ReferenceBlocks:
         parts = [row[a:b].reshape(shape) for a, b, shape in self._parts]
         return Reference(*parts)
 
-    def _refill(self, t: float) -> None:
+    def at_step(self, k: int) -> Reference:
+        """The reference at grid point ``k`` >= 0 (show time k · step_s, held at the show's
+        end after it), exactly as sampled: arrays (N, 3), views valid until the next call
+        that starts a new block."""
+        m = k - self.k0
+        if not 0 <= m < self._flat.shape[0] - 1:  # the last row starts the next block
+            self._refill(k)
+            m = 0
+        row = self._flat[m]
+        return Reference(*(row[a:b].reshape(shape) for a, b, shape in self._parts))
+
+    def _refill(self, k0: int) -> None:
+        """Sample grid points k0 .. k0 + block (one past the block, for interpolation)."""
         h = self.h
-        self.t0 = math.floor(t / h) * h
-        ts = np.minimum(self.t0 + np.arange(self.block + 1) * h, self.cs.duration)
+        self.k0 = k0
+        self.t0 = k0 * h
+        ts = np.minimum((k0 + np.arange(max(self.block, 1) + 1)) * h, self.cs.duration)
         sm = self.cs.sample(ts)
         arrays = (
             sm.pos, sm.vel, sm.acc, sm.leader.pos, sm.leader.vel, sm.offset, sm.offset_vel,
         )  # fmt: skip
-        rows = self.block + 1
+        rows = len(ts)
         self._flat = np.concatenate([a.reshape(rows, -1) for a in arrays], axis=1)
         self._parts = []
         start = 0

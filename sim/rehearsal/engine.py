@@ -52,10 +52,11 @@ from shared.control.design import autopilot_gains, noisy_velocity_gains
 from shared.control.estimator import Estimator, EstimatorParams
 from shared.control.factory import CONTROLLER_ALIASES, make_controller
 from shared.control.gains import CommandLimits, Gains
-from shared.control.types import FleetState, Reference
+from shared.control.types import FleetState
 from shared.sensors import velocity_delay_s
-from shared.show.evaluate import CompiledShow, ShowSample, compile_show
+from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.model import Show
+from shared.show.reference import ReferenceBlocks
 from shared.topology import build_graph
 from sim.physics.autopilot_model import AutopilotPlant
 from sim.physics.downwash import DownwashModel
@@ -141,34 +142,6 @@ class RehearsalResult:
         if self.report is None:
             raise ValueError("a recording without a report (a full-stack run's flown paths)")
         return self.report
-
-
-class _Blocks:
-    """The show sampled ahead in blocks of steps; ``at(k)`` gives step k's reference."""
-
-    def __init__(self, cs: CompiledShow, dt: float, steps: int) -> None:
-        self.cs, self.dt, self.steps = cs, dt, steps
-        self.b = block_steps(cs.n)
-        self.k0 = -1
-        self.s: ShowSample | None = None
-
-    def at(self, k: int) -> Reference:
-        s = self.s
-        if s is None or not self.k0 <= k < self.k0 + self.b:
-            self.k0 = k
-            ks = np.arange(k, min(k + self.b, self.steps + 1))
-            t = np.minimum(ks * self.dt, self.cs.duration)
-            s = self.s = self.cs.sample(t)
-        m = k - self.k0
-        return Reference(
-            pos=s.pos[m],
-            vel=s.vel[m],
-            acc=s.acc[m],
-            leader_pos=s.leader.pos[m],
-            leader_vel=s.leader.vel[m],
-            offset=s.offset[m],
-            offset_vel=s.offset_vel[m],
-        )
 
 
 def rehearse(
@@ -275,8 +248,8 @@ def rehearse(
     convex = fence is not None and is_convex(fence)
     fence_breaches = alt_breaches = 0
     edges = graph.edges
-    blocks = _Blocks(cs, dt, steps)
     rows = block_steps(n)
+    blocks = ReferenceBlocks(cs, dt, rows)
     stats = StepStats(n, rows, dt, cs.homes, limits)
     floor_sq = est_sq = 0.0  # Σ |fix − truth|², Σ |estimate − truth|² in the window
     floor_n = est_n = 0
@@ -293,7 +266,7 @@ def rehearse(
     for k in range(steps + 1):
         t = k * dt
         lap.start()
-        ref = blocks.at(k)
+        ref = blocks.at_step(k)
         lap("reference")
         st = plant.state(copy=False)  # the plant's own arrays, valid until its next step
         pos, vel = st.pos, st.vel

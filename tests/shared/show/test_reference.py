@@ -35,6 +35,24 @@ def test_reference_blocks_match_the_exact_show_reference() -> None:
         assert np.allclose(a.offset, b.offset, atol=1e-6)
 
 
+def test_grid_points_are_the_show_sampled_there_and_what_ticks_interpolate() -> None:
+    """The rehearsal's fixed steps (``at_step``) and the agent's ticks (``at``) draw on the
+    one sampled grid: grid point k is the show sampled at k · step (held at its end), and a
+    tick at that time interpolates to the same arrays."""
+    cs = compile_show(parse_show(short_show(8.0)))
+    steps = int(cs.duration / DT) + 20  # past the end: held there
+    fleet, ticks = ReferenceBlocks(cs, DT, 37), ReferenceBlocks(cs, DT, 37)
+    for k in [*range(0, steps, 7), 36, 37, 38, 74, 0]:  # block edges, and back to the start
+        t = min(k * DT, cs.duration)
+        sample = cs.sample(np.array([t]))
+        got = fleet.at_step(k)
+        np.testing.assert_array_equal(got.pos, sample.pos[0])
+        np.testing.assert_array_equal(got.vel, sample.vel[0])
+        np.testing.assert_array_equal(got.offset_vel, sample.offset_vel[0])
+        if k * DT <= cs.duration:
+            assert np.allclose(ticks.at(k * DT).pos, got.pos, atol=1e-9)
+
+
 def test_block_zero_is_the_exact_reference() -> None:
     cs = compile_show(parse_show(short_show(8.0)))
     exact = ReferenceBlocks(cs, DT, 0)

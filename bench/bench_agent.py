@@ -1,8 +1,8 @@
 """Benchmark of one companion agent's control tick (``skyform agent``).
 
-    MAVLINK20=1 .venv/bin/python bench/bench_agent.py                  # all parts
-    MAVLINK20=1 .venv/bin/python bench/bench_agent.py --ticks 20000 --seconds 20
-    MAVLINK20=1 .venv/bin/python bench/bench_agent.py --profile        # cProfile of the tick
+    .venv/bin/python bench/bench_agent.py                  # all parts
+    .venv/bin/python bench/bench_agent.py --ticks 20000 --seconds 20
+    .venv/bin/python bench/bench_agent.py --profile        # cProfile of the tick
 
 1. Floor: pymavlink µs to parse one LOCAL_POSITION_NED plus pack one
    SET_POSITION_TARGET_LOCAL_NED, the least any MAVLink agent does per tick.
@@ -127,11 +127,13 @@ class Rig:
         ref = a.core.reference(10.0).pos
         home = a.show.home
         p = ref[0] - home
+        # time_boot_ms advances 20 ms a message, as a real stream's does (a boot time that
+        # goes back reads as an autopilot reboot and drops the link)
         self.lpn = [
             mav.MAVLink_local_position_ned_message(
-                k, float(p[0]), float(p[1]), float(-p[2]), 0.1, 0.0, -0.05
+                1000 + 20 * k, float(p[0]), float(p[1]), float(-p[2]), 0.1, 0.0, -0.05
             ).pack(vc)
-            for k in range(256)
+            for k in range(60_000)
         ]
         self.hb = mav.MAVLink_heartbeat_message(2, 12, 129 | 1, 6 << 16, 4, 3).pack(vc)
         self.nb = [
@@ -144,7 +146,8 @@ class Rig:
             ]
             for s, row in ((1, 1), (3, 2))
         ]
-        fc._on_datagram(self.hb, ("127.0.0.1", ports[0]))
+        self.fc_addr = ("127.0.0.1", ports[0])  # every datagram comes from the autopilot
+        fc._on_datagram(self.hb, self.fc_addr)
         fc.handshakes = 1
         return self
 
@@ -153,9 +156,9 @@ class Rig:
         fc: Any = a.fc
         k = self.k
         self.k += 1
-        fc._on_datagram(self.lpn[k & 255], ("127.0.0.1", 0))
+        fc._on_datagram(self.lpn[k], self.fc_addr)
         if k % 25 == 0:
-            fc._on_datagram(self.hb, ("127.0.0.1", 0))
+            fc._on_datagram(self.hb, self.fc_addr)
         assert a.nlink is not None
         a.nlink.on_datagram(self.nb[0][k])
         a.nlink.on_datagram(self.nb[1][k])

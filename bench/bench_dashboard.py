@@ -1,6 +1,6 @@
 """Dashboard frame rate: 1000 drones at 5 Hz telemetry in headless Chromium (target ≥ 30 fps).
 
-    MAVLINK20=1 .venv/bin/python bench/bench_dashboard.py [--runs 3] [--seconds 3]
+    .venv/bin/python bench/bench_dashboard.py [--runs 3] [--seconds 3]
 
 Runs the measurement of ``tests/dashboard/test_fps.py`` (a real uvicorn GCS with its own
 broker, its fleet registry fed in-process at 5 Hz, the page on the real telemetry socket;

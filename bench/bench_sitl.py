@@ -1,9 +1,9 @@
 """Benchmark of the built-in SITL (``skyform sim``).
 
-    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py                 # all three parts
-    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --floor         # pymavlink floor only
-    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --n 50,100,200 --seconds 5
-    MAVLINK20=1 .venv/bin/python bench/bench_sitl.py --n 100 --agent   # as under --wire
+    .venv/bin/python bench/bench_sitl.py                 # all three parts
+    .venv/bin/python bench/bench_sitl.py --floor         # pymavlink floor only
+    .venv/bin/python bench/bench_sitl.py --n 50,100,200 --seconds 5
+    .venv/bin/python bench/bench_sitl.py --n 100 --agent   # as under --wire
 
 1. pymavlink floor: µs to pack / to parse one message of each streamed type.
 2. Real-time runs: N vehicles at real time (speedup 1, default stream rates), with a

@@ -2,7 +2,7 @@
 control deadlines, CPU per drone split into SITL / agents / GCS / broker, and the ratio
 to the fast rehearsal of the same show.
 
-    MAVLINK20=1 .venv/bin/python bench/bench_wire.py [--sizes 5,10,20,40] [--rate 50]
+    .venv/bin/python bench/bench_wire.py [--sizes 5,10,20,40] [--rate 50]
 
 Each size flies a 16 s ring show (spacing 3 m) through the whole stack, the broker in its
 own process (``mqtt="process"``) so that its CPU is measured apart from the GCS's.

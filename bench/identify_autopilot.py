@@ -1,8 +1,8 @@
 """Identify the real ArduCopter's GUIDED velocity response and check the autopilot model against it.
 
-    MAVLINK20=1 .venv/bin/python bench/identify_autopilot.py          # stock + raised, at once
-    MAVLINK20=1 .venv/bin/python bench/identify_autopilot.py --limits stock --seconds 60
-    MAVLINK20=1 .venv/bin/python bench/identify_autopilot.py --replay out/identify/stock.json
+    .venv/bin/python bench/identify_autopilot.py          # stock + raised, at once
+    .venv/bin/python bench/identify_autopilot.py --limits stock --seconds 60
+    .venv/bin/python bench/identify_autopilot.py --replay out/identify/stock.json
 
 Flying (needs ../shared/ardupilot/arducopter, or SKYFORM_ARDUCOPTER): starts the SITL on
 ``--instance`` (and the next instance for the second limit set, both flown at once), asks for

@@ -7,7 +7,7 @@ show has flown ``--at`` seconds, opens the dashboard in headless Chromium (Debia
 ``/usr/bin/chromium`` via Playwright) and saves a screenshot; the rehearsal then lands
 and ends as usual. Drones are drawn in the LED colours the agents report.
 
-    MAVLINK20=1 .venv/bin/python bench/shoot_dashboard.py [SHOW] [--at 40] [--out PNG]
+    .venv/bin/python bench/shoot_dashboard.py [SHOW] [--at 40] [--out PNG]
 """
 
 from __future__ import annotations

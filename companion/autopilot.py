@@ -8,9 +8,11 @@ Two implementations sit behind :class:`Autopilot`: ``companion.pymavlink_fc``
 
 from __future__ import annotations
 
+import asyncio
 import math
 import re
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Protocol
@@ -28,11 +30,13 @@ __all__ = [
     "APPLIED_LIMITS",
     "GNSS_CLOCK_LAG_S",
     "LIMIT_PARAMS",
+    "LINK_TIMEOUT_S",
     "Autopilot",
     "AutopilotFlavour",
     "ClockEstimate",
     "FcUrl",
     "Flavour",
+    "LinkHealth",
     "Telemetry",
     "flavour_from_heartbeat",
     "flavour_of",
@@ -316,6 +320,30 @@ def parse_fc_url(url: str) -> FcUrl:
         where=f"--fc {url}",
         why="expected udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:DEV[:BAUD]",
     )
+
+
+LINK_TIMEOUT_S = 1.5  # no heartbeat / position update for this long: the link is lost
+
+
+class LinkHealth:
+    """What a back end says of its link, from the :class:`Telemetry` it keeps: both back
+    ends inherit it, so that "the link is up" means one thing whichever flies."""
+
+    telemetry: Telemetry
+    _mono: Callable[[], float]  # the monotonic clock [s]
+    _connected: asyncio.Event  # set once the heartbeat is heard and streams asked for
+
+    async def wait_connected(self) -> None:
+        """Until the autopilot's heartbeat is heard and its streams were asked for."""
+        await self._connected.wait()
+
+    def heartbeat_ok(self) -> bool:
+        """The autopilot's HEARTBEAT heard within LINK_TIMEOUT_S (with or without data)."""
+        return self._mono() - self.telemetry.heartbeat_time < LINK_TIMEOUT_S
+
+    def link_ok(self) -> bool:
+        """Heartbeat and position both fresh: what flying on this link needs."""
+        return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
 
 class Autopilot(Protocol):

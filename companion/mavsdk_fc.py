@@ -40,11 +40,18 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
-from companion.autopilot import MAV_COMP_ID_ONBOARD_COMPUTER, FcUrl, Flavour, Telemetry
+from companion.autopilot import (
+    LINK_TIMEOUT_S,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    FcUrl,
+    Flavour,
+    LinkHealth,
+    Telemetry,
+)
 from companion.autopilot_flavours import AutopilotFlavour, flavour_from_mavsdk, flavour_of
 from companion.fc_requests import ParamClient, TimesyncRequests
 from companion.mavframe import POS_VEL_ACC_TYPE_MASK, VEL_ACC_TYPE_MASK, VELOCITY_TYPE_MASK
-from companion.mavsdk_feed import LINK_TIMEOUT_S, MavsdkFeed, mode_name
+from companion.mavsdk_feed import MavsdkFeed, mode_name
 from shared.aio import AsyncResource
 from shared.autopilot_modes import Mode
 
@@ -80,7 +87,7 @@ async def _probe_tcp(host: str, port: int, timeout_s: float = 5.0) -> None:
 _ZERO = (0.0, 0.0, 0.0)
 
 
-class MavsdkAutopilot(MavsdkFeed, AsyncResource):
+class MavsdkAutopilot(MavsdkFeed, LinkHealth, AsyncResource):
     """Async context manager; ``run()`` must be running for anything to happen. What it
     does with the telemetry MAVSDK hands it: :class:`~companion.mavsdk_feed.MavsdkFeed`."""
 
@@ -306,18 +313,6 @@ class MavsdkAutopilot(MavsdkFeed, AsyncResource):
         except Exception as exc:  # MavlinkDirectError, TimeoutError, a bad JSON answer
             log.debug("MAVSDK command %d: %s", cmd, exc)
             return -1
-
-    async def wait_connected(self) -> None:
-        """Until the autopilot's heartbeat is heard and its streams were asked for."""
-        await self._connected.wait()
-
-    def heartbeat_ok(self) -> bool:
-        """The autopilot's HEARTBEAT heard within LINK_TIMEOUT_S (with or without data)."""
-        return self._mono() - self.telemetry.heartbeat_time < LINK_TIMEOUT_S
-
-    def link_ok(self) -> bool:
-        """Heartbeat and position both fresh: what flying on this link needs."""
-        return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
     # ---- commands ----------------------------------------------------------------------
 

@@ -15,12 +15,11 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from companion.autopilot import MAV_TYPE_ONBOARD_CONTROLLER, Telemetry
+from companion.autopilot import LINK_TIMEOUT_S, MAV_TYPE_ONBOARD_CONTROLLER, Telemetry
 from companion.fc_requests import PARAM_TYPE_REAL32, ParamClient, TimesyncRequests
 
 __all__ = ["LINK_TIMEOUT_S", "MavsdkFeed", "mode_name"]
 
-LINK_TIMEOUT_S = 1.5  # no heartbeat / position update for this long: the link is lost
 MAV_TYPE_GCS = 6
 # mavsdk.plugins.telemetry.FlightMode values → the flavour-neutral names of Telemetry.mode
 # (MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED, RATTITUDE: a pilot's stick modes, "manual").

@@ -26,10 +26,12 @@ from collections.abc import Callable
 from typing import Any
 
 from companion.autopilot import (
+    LINK_TIMEOUT_S,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_TYPE_ONBOARD_CONTROLLER,
     FcUrl,
     Flavour,
+    LinkHealth,
     Telemetry,
 )
 from companion.autopilot_flavours import AutopilotFlavour, flavour_of
@@ -40,7 +42,7 @@ from companion.mavframe import (
     VELOCITY_TYPE_MASK,
     pack_setpoint,
 )
-from companion.pymavlink_rx import LINK_TIMEOUT_S, MavlinkReceiver
+from companion.pymavlink_rx import MavlinkReceiver
 from companion.tlog import TlogWriter
 from shared.aio import AsyncResource
 from shared.autopilot_modes import Mode
@@ -94,7 +96,7 @@ async def resolve_udp(host: str, port: int, timeout_s: float = 5.0) -> tuple[str
 _ZERO = (0.0, 0.0, 0.0)
 
 
-class PymavlinkAutopilot(MavlinkReceiver, AsyncResource):
+class PymavlinkAutopilot(MavlinkReceiver, LinkHealth, AsyncResource):
     """Async context manager; ``run()`` must be running for anything to happen. What it
     does with what the autopilot sends: :class:`~companion.pymavlink_rx.MavlinkReceiver`."""
 
@@ -292,18 +294,6 @@ class PymavlinkAutopilot(MavlinkReceiver, AsyncResource):
         if refused:
             for stream, hz in self.profile.fallback_streams:
                 self._send(mav.MAVLink_request_data_stream_message(self.sysid, 1, stream, hz, 1))
-
-    async def wait_connected(self) -> None:
-        """Until the autopilot's heartbeat is heard and its streams were asked for."""
-        await self._connected.wait()
-
-    def heartbeat_ok(self) -> bool:
-        """The autopilot's HEARTBEAT heard within LINK_TIMEOUT_S (with or without data)."""
-        return self._mono() - self.telemetry.heartbeat_time < LINK_TIMEOUT_S
-
-    def link_ok(self) -> bool:
-        """Heartbeat and position both fresh: what flying on this link needs."""
-        return self.heartbeat_ok() and self._mono() - self.telemetry.pos_time < LINK_TIMEOUT_S
 
     # ---- send --------------------------------------------------------------------------
 

@@ -15,7 +15,13 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from companion.autopilot import MAV_TYPE_ONBOARD_CONTROLLER, FcUrl, Flavour, Telemetry
+from companion.autopilot import (
+    LINK_TIMEOUT_S,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    FcUrl,
+    Flavour,
+    Telemetry,
+)
 from companion.autopilot_flavours import flavour_of
 from companion.fc_requests import ParamClient, TimesyncRequests
 from companion.mavframe import decode_local_position
@@ -30,7 +36,6 @@ __all__ = ["LED_VALUE_NAME", "LINK_TIMEOUT_S", "REBOOT_STEP_S", "MavlinkReceiver
 
 log = logging.getLogger("skyform.agent")
 
-LINK_TIMEOUT_S = 1.5  # no HEARTBEAT/position for this long: the link is lost
 REBOOT_STEP_S = 1.0  # a position sample's boot time this far back [s]: a restart
 LED_VALUE_NAME = "LED_RGB"  # NAMED_VALUE_INT the vehicle reports its LED colour in, 0xRRGGBB
 

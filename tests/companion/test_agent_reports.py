@@ -164,7 +164,8 @@ def _vehicle_frames() -> tuple[bytes, bytes, bytes]:
 def test_an_autopilot_heard_again_after_a_silence_is_not_taken_as_in_the_air() -> None:
     """The SITL killed mid-show and restarted: the vehicle sat disarmed on its pad, and
     the agent, on the old session's landed state, reported "disarmed in show, in the air"."""
-    from companion.pymavlink_fc import LINK_TIMEOUT_S, PymavlinkAutopilot
+    from companion.autopilot import LINK_TIMEOUT_S
+    from companion.pymavlink_fc import PymavlinkAutopilot
 
     now = [50.0]
     fc = PymavlinkAutopilot(parse_fc_url("tcp://127.0.0.1:9"), 1, monotonic=lambda: now[0])
@@ -197,7 +198,8 @@ def test_an_autopilot_whose_boot_clock_went_back_restarted() -> None:
 
 
 def test_mavsdk_forgets_the_landed_state_over_a_silence() -> None:
-    from companion.mavsdk_fc import LINK_TIMEOUT_S, MavsdkAutopilot
+    from companion.autopilot import LINK_TIMEOUT_S
+    from companion.mavsdk_fc import MavsdkAutopilot
 
     now = [5.0]
     fc = MavsdkAutopilot(parse_fc_url("udpin://0.0.0.0:14540"), 1, monotonic=lambda: now[0])

@@ -45,8 +45,8 @@ class ReferenceBlocks:
         self.cs, self.h, self.block = cs, step_s, block
         self.t0 = math.inf
         self.k0 = -1  # the block's first grid point (t0 = k0 · step_s)
-        # The seven reference arrays of the block side by side, one row per grid point,
-        # so that a tick interpolates them all with one array expression.
+        self._arrays: tuple[F64, ...] = ()  # the block's samples, (rows, N, 3) each
+        self._rows = 0
         self._flat: F64 = np.zeros((0, 0))
         self._parts: list[tuple[int, int, tuple[int, ...]]] = []
 
@@ -62,6 +62,8 @@ class ReferenceBlocks:
         i = min(int(x), self.block - 1)
         f = x - i
         g = 1.0 - f
+        if self._flat.shape[0] != self._rows:
+            self._stack()
         flat = self._flat
         row = flat[i] * g + flat[i + 1] * f
         parts = [row[a:b].reshape(shape) for a, b, shape in self._parts]
@@ -72,11 +74,10 @@ class ReferenceBlocks:
         end after it), exactly as sampled: arrays (N, 3), views valid until the next call
         that starts a new block."""
         m = k - self.k0
-        if not 0 <= m < self._flat.shape[0] - 1:  # the last row starts the next block
+        if not 0 <= m < self._rows - 1:  # the last row starts the next block
             self._refill(k)
             m = 0
-        row = self._flat[m]
-        return Reference(*(row[a:b].reshape(shape) for a, b, shape in self._parts))
+        return Reference(*(a[m] for a in self._arrays))
 
     def _refill(self, k0: int) -> None:
         """Sample grid points k0 .. k0 + block (one past the block, for interpolation)."""
@@ -85,14 +86,20 @@ class ReferenceBlocks:
         self.t0 = k0 * h
         ts = np.minimum((k0 + np.arange(max(self.block, 1) + 1)) * h, self.cs.duration)
         sm = self.cs.sample(ts)
-        arrays = (
+        self._arrays = (
             sm.pos, sm.vel, sm.acc, sm.leader.pos, sm.leader.vel, sm.offset, sm.offset_vel,
         )  # fmt: skip
-        rows = len(ts)
-        self._flat = np.concatenate([a.reshape(rows, -1) for a in arrays], axis=1)
+        self._rows = len(ts)
+        self._flat = np.zeros((0, 0))  # stacked on the first interpolation in the block
+
+    def _stack(self) -> None:
+        """The block's arrays side by side, one row per grid point (what :meth:`at`
+        interpolates with one array expression; :meth:`at_step` needs no copy)."""
+        rows = self._rows
+        self._flat = np.concatenate([a.reshape(rows, -1) for a in self._arrays], axis=1)
         self._parts = []
         start = 0
-        for a in arrays:
+        for a in self._arrays:
             size = a[0].size
             self._parts.append((start, start + size, tuple(a.shape[1:])))
             start += size

@@ -147,7 +147,7 @@ class Rig:
             for s, row in ((1, 1), (3, 2))
         ]
         self.fc_addr = ("127.0.0.1", ports[0])  # every datagram comes from the autopilot
-        fc._on_datagram(self.hb, self.fc_addr)
+        fc.on_datagram(self.hb, self.fc_addr)
         fc.handshakes = 1
         return self
 
@@ -156,9 +156,9 @@ class Rig:
         fc: Any = a.fc
         k = self.k
         self.k += 1
-        fc._on_datagram(self.lpn[k], self.fc_addr)
+        fc.on_datagram(self.lpn[k], self.fc_addr)
         if k % 25 == 0:
-            fc._on_datagram(self.hb, self.fc_addr)
+            fc.on_datagram(self.hb, self.fc_addr)
         assert a.nlink is not None
         a.nlink.on_datagram(self.nb[0][k])
         a.nlink.on_datagram(self.nb[1][k])

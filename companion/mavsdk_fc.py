@@ -190,10 +190,10 @@ class MavsdkAutopilot(MavsdkFeed, LinkHealth, AsyncResource):
         tel, md = self._tel, self._md
         async with asyncio.TaskGroup() as tg:
             subs: list[tuple[str, AsyncIterator[Any], Callable[[Any], None]]] = [
-                ("pv", tel.subscribe_position_velocity_ned(), self._on_pv),
+                ("pv", tel.subscribe_position_velocity_ned(), self.on_position_velocity),
                 ("armed", tel.subscribe_armed(), self._on_armed),
                 ("mode", tel.subscribe_flight_mode(), self._on_mode),
-                ("landed", tel.subscribe_landed_state(), self._on_landed),
+                ("landed", tel.subscribe_landed_state(), self.on_landed_state),
                 ("battery", tel.subscribe_battery(), self._on_battery),
                 ("health", tel.subscribe_health(), self._on_health),
                 ("home", tel.subscribe_home(), self._on_home),

@@ -48,7 +48,8 @@ class MavsdkFeed:
     _params: ParamClient
     _syncs: TimesyncRequests
 
-    def _on_pv(self, pv: Any) -> None:
+    def on_position_velocity(self, pv: Any) -> None:
+        """MAVSDK's PositionVelocityNed update: the local position and velocity."""
         t = self.telemetry
         p, v = pv.position, pv.velocity
         now = self._mono()
@@ -68,7 +69,8 @@ class MavsdkFeed:
         if self.telemetry.mode != "guided":
             self._offboard = False
 
-    def _on_landed(self, state: Any) -> None:
+    def on_landed_state(self, state: Any) -> None:
+        """MAVSDK's LandedState update: on the ground or in the air."""
         self.telemetry.landed = _LANDED.get(int(state))
 
     def _on_battery(self, b: Any) -> None:

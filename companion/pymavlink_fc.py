@@ -151,9 +151,9 @@ class PymavlinkAutopilot(MavlinkReceiver, LinkHealth, AsyncResource):
         u = self.url
         if u.scheme == "udpout":
             self._peer = await resolve_udp(u.host, u.port)
-            self._transport = UdpSocket.bind("0.0.0.0", 0, self._on_datagram)
+            self._transport = UdpSocket.bind("0.0.0.0", 0, self.on_datagram)
         elif u.scheme == "udpin":
-            self._transport = UdpSocket.bind(u.host, u.port, self._on_datagram)
+            self._transport = UdpSocket.bind(u.host, u.port, self.on_datagram)
         elif u.scheme == "tcp":
             async with asyncio.timeout(5.0):
                 self._reader, self._writer = await asyncio.open_connection(u.host, u.port)
@@ -185,7 +185,7 @@ class PymavlinkAutopilot(MavlinkReceiver, LinkHealth, AsyncResource):
         except OSError:
             data = b""  # the port went away (EIO on a closed pty, unplugged adapter)
         if data:
-            self._on_datagram(data, ("serial", 0))
+            self.on_datagram(data, ("serial", 0))
 
     async def aclose(self) -> None:
         if self._transport is not None:
@@ -227,7 +227,7 @@ class PymavlinkAutopilot(MavlinkReceiver, LinkHealth, AsyncResource):
                 data = b""
             if data:
                 backoff = 0.5
-                self._on_datagram(data, ("tcp", 0))
+                self.on_datagram(data, ("tcp", 0))
                 continue
             if self._writer is not None:
                 self._writer.close()

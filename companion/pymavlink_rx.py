@@ -65,7 +65,9 @@ class MavlinkReceiver:
     def _send(self, msg: Any) -> None:
         raise NotImplementedError
 
-    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+    def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Bytes from the autopilot's link (a UDP datagram from ``addr``, or what a serial
+        or TCP read returned): the telemetry they carry is taken in."""
         if self._transport is not None:  # UDP: a datagram holds whole frames
             if (
                 self._peer is not None

@@ -170,11 +170,11 @@ def test_an_autopilot_heard_again_after_a_silence_is_not_taken_as_in_the_air() -
     now = [50.0]
     fc = PymavlinkAutopilot(parse_fc_url("tcp://127.0.0.1:9"), 1, monotonic=lambda: now[0])
     armed, in_air, disarmed = _vehicle_frames()
-    fc._on_datagram(armed + in_air, ("tcp", 0))
+    fc.on_datagram(armed + in_air, ("tcp", 0))
     fc.telemetry.battery = 0.8
     assert fc.telemetry.landed is False
     now[0] += LINK_TIMEOUT_S + 0.5  # the old autopilot gone; the new one heard
-    fc._on_datagram(disarmed, ("tcp", 0))
+    fc.on_datagram(disarmed, ("tcp", 0))
     assert fc.telemetry.armed is False
     assert fc.telemetry.landed is None  # unknown until its own EXTENDED_SYS_STATE
     assert fc.telemetry.battery is None
@@ -189,10 +189,10 @@ def test_an_autopilot_whose_boot_clock_went_back_restarted() -> None:
     v = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     armed, in_air, _ = _vehicle_frames()
     pos = mav.MAVLink_local_position_ned_message(80_000, 0, 0, -5, 0, 0, 0).pack(v)
-    fc._on_datagram(armed + in_air + pos, ("tcp", 0))
+    fc.on_datagram(armed + in_air + pos, ("tcp", 0))
     assert fc.telemetry.landed is False
     rebooted = mav.MAVLink_local_position_ned_message(900, 0, 0, 0, 0, 0, 0).pack(v)
-    fc._on_datagram(rebooted, ("tcp", 0))
+    fc.on_datagram(rebooted, ("tcp", 0))
     assert fc.telemetry.landed is None
     assert fc.telemetry.pos_ned == (0.0, 0.0, 0.0)
 
@@ -206,13 +206,13 @@ def test_mavsdk_forgets_the_landed_state_over_a_silence() -> None:
     ned = SimpleNamespace(north_m=0.0, east_m=0.0, down_m=-5.0)
     vel = SimpleNamespace(north_m_s=0.0, east_m_s=0.0, down_m_s=0.0)
     pv = SimpleNamespace(position=ned, velocity=vel)
-    fc._on_pv(pv)
-    fc._on_landed(2)  # in air
+    fc.on_position_velocity(pv)
+    fc.on_landed_state(2)  # in air
     now[0] += 0.1
-    fc._on_pv(pv)
+    fc.on_position_velocity(pv)
     assert fc.telemetry.landed is False
     now[0] += LINK_TIMEOUT_S + 0.5
-    fc._on_pv(pv)
+    fc.on_position_velocity(pv)
     assert fc.telemetry.landed is None
 
 

@@ -24,13 +24,13 @@ def test_named_value_int_led_rgb_parsed() -> None:
     ap = PymavlinkAutopilot(parse_fc_url("udpin://127.0.0.1:0"), 3)
     peer = ("127.0.0.1", 14580)
     assert ap.telemetry.led_rgb is None
-    ap._on_datagram(_bytes(3, b"OTHER", 0x123456), peer)  # another value: ignored
+    ap.on_datagram(_bytes(3, b"OTHER", 0x123456), peer)  # another value: ignored
     assert ap.telemetry.led_rgb is None
-    ap._on_datagram(_bytes(4, b"LED_RGB", 0x00FF00), peer)  # another vehicle: ignored
+    ap.on_datagram(_bytes(4, b"LED_RGB", 0x00FF00), peer)  # another vehicle: ignored
     assert ap.telemetry.led_rgb is None
-    ap._on_datagram(_bytes(3, b"LED_RGB", 0xFF8001), peer)
+    ap.on_datagram(_bytes(3, b"LED_RGB", 0xFF8001), peer)
     assert ap.telemetry.led_rgb == (255, 128, 1)
-    ap._on_datagram(_bytes(3, b"LED_RGB", 0), peer)  # lights off
+    ap.on_datagram(_bytes(3, b"LED_RGB", 0), peer)  # lights off
     assert ap.telemetry.led_rgb == (0, 0, 0)
     assert ap.received == 3
 

@@ -17,15 +17,15 @@ def _lpn(x: float, vz: float, boot_ms: int) -> bytes:
 
 def test_nan_and_inf_samples_are_counted_and_dropped() -> None:
     fc = PymavlinkAutopilot(parse_fc_url("udpout://127.0.0.1:9"), 1)
-    fc._on_datagram(_lpn(1.0, 0.5, 100), ("127.0.0.1", 9))
-    fc._on_datagram(_lpn(math.nan, 0.5, 120), ("127.0.0.1", 9))
-    fc._on_datagram(_lpn(2.0, math.inf, 140), ("127.0.0.1", 9))
+    fc.on_datagram(_lpn(1.0, 0.5, 100), ("127.0.0.1", 9))
+    fc.on_datagram(_lpn(math.nan, 0.5, 120), ("127.0.0.1", 9))
+    fc.on_datagram(_lpn(2.0, math.inf, 140), ("127.0.0.1", 9))
     t = fc.telemetry
     assert t.pos_ned == (1.0, 0.0, -2.0)  # the last finite sample stands
     assert t.vel_ned == (0.0, 0.0, 0.5)
     assert (t.pos_seq, t.bad_positions) == (1, 2)
     assert t.pos_stamp == 0.1
-    fc._on_datagram(_lpn(3.0, 0.0, 160), ("127.0.0.1", 9))
+    fc.on_datagram(_lpn(3.0, 0.0, 160), ("127.0.0.1", 9))
     assert (t.pos_ned[0], t.pos_seq) == (3.0, 2)
 
 

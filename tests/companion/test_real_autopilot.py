@@ -99,7 +99,7 @@ async def _agent(fake: FakeAutopilot, **kw: object) -> tuple[Agent, Clock]:
     agent = Agent(cfg, GcsLink(), fake, wall=lambda: clock.wall, monotonic=lambda: clock.mono)
     await agent.open()
     _OPEN.append(agent)
-    agent._load(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
+    await agent.apply(LoadShow("load", SHOW, 1, KEY, show_id_of(SHOW)))
     return agent, clock
 
 

@@ -44,14 +44,12 @@ import gc
 import json
 import multiprocessing as mp
 import os
-import re
 import shutil
 import socket
 import statistics
 import sys
 import tempfile
 import time
-from bisect import bisect_left, bisect_right
 from multiprocessing.queues import Queue
 from pathlib import Path
 from subprocess import DEVNULL
@@ -59,213 +57,21 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.gcs_load import (
+    TOKEN,
+    floor_server,
+    hog,
+    poller,
+    probe,
+    publisher,
+    uploader,
+)
+from bench.gcs_report import LOOP_PROBE_S, ours, pct, report
 from gcs.app import create_app
 from gcs.broker import free_port
 from gcs.settings import BrokerUrl, Settings
-from gcs.telemetry_in import connect_packet
-from shared.fleet_protocol import Telemetry, Topics
-
-TOKEN = "bench-token-0000"
-SLICE_S = 0.02
-PROBE_S = 0.002
-LOOP_PROBE_S = 0.005
 
 
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b, n = n & 0x7F, n >> 7
-        out.append(b | (0x80 if n else 0))
-        if not n:
-            return bytes(out)
-
-
-def _wait_until(t: float) -> None:
-    while time.time() < t:
-        time.sleep(0.001)
-
-
-def publisher(
-    port: int, sysids: list[int], hz: float, seconds: float, start: float, q: Queue[Any]
-) -> None:
-    """Publish telemetry for ``sysids`` at ``hz`` each from ``start`` for ``seconds``."""
-    sock = socket.create_connection(("127.0.0.1", port))
-    sock.sendall(connect_packet(f"bench-pub-{sysids[0]}", 0, None, None))
-    assert sock.recv(4)[:1] == b"\x20"
-    topics = {s: Topics.vehicle(s, "telemetry").encode() for s in sysids}
-    heads = {s: len(t).to_bytes(2, "big") + t for s, t in topics.items()}
-    n_slices = max(1, round(1.0 / hz / SLICE_S))
-    slices = [sysids[i::n_slices] for i in range(n_slices)]
-    period = 1.0 / hz / n_slices
-    sent, k = 0, 0
-    _wait_until(start)
-    c0 = time.process_time()
-    end = start + seconds
-    while True:
-        due = start + k * period
-        if due >= end:
-            break
-        delay = due - time.time()
-        if delay > 0:
-            time.sleep(delay)
-        out = []
-        now = time.time()
-        for s in slices[k % n_slices]:
-            body = (
-                heads[s]
-                + Telemetry(
-                    sysid=s,
-                    t=now,
-                    state="idle",
-                    pos=(float(s), 0.0, 10.0),
-                    battery=0.9,
-                    link_quality=1.0,
-                    clock_offset_ms=0.0,
-                ).encode()
-            )
-            out.append(b"\x30" + _varint(len(body)) + body)
-        sock.sendall(b"".join(out))
-        sent += len(out)
-        k += 1
-    sock.sendall(b"\xe0\x00")
-    sock.close()
-    q.put(("sent", sent, time.process_time() - c0))
-
-
-def _raw_get(sock: socket.socket, request: bytes, buf: bytearray) -> tuple[int, int]:
-    """One keep-alive GET over a plain socket: (status, body length)."""
-    sock.sendall(request)
-    del buf[:]
-    while (h := buf.find(b"\r\n\r\n")) < 0:
-        chunk = sock.recv(262144)
-        if not chunk:
-            raise ConnectionError("server closed the connection")
-        buf += chunk
-    head = bytes(buf[:h])
-    m = re.search(rb"(?i)\r\ncontent-length: *(\d+)", head)
-    assert m is not None, head
-    n = int(m.group(1))
-    got = len(buf) - h - 4
-    while got < n:
-        chunk = sock.recv(262144)
-        if not chunk:
-            raise ConnectionError("server closed the connection")
-        got += len(chunk)
-    return int(head.split(b" ", 2)[1]), n
-
-
-def floor_server(lsock: socket.socket) -> None:
-    """The floor: a process that only answers GET with a canned body of the size the
-    request's ``X-Body`` header asks for (blocking socket, no parsing, no framework).
-    Exits when its one client hangs up."""
-    conn, _ = lsock.accept()
-    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    buf, bodies = bytearray(), {}
-    while True:
-        while (h := buf.find(b"\r\n\r\n")) < 0:
-            chunk = conn.recv(65536)
-            if not chunk:
-                conn.close()
-                return
-            buf += chunk
-        m = re.search(rb"(?i)\r\nx-body: *(\d+)", bytes(buf[:h]))
-        n = int(m.group(1)) if m else 0
-        del buf[: h + 4]
-        if n not in bodies:
-            bodies[n] = (
-                b"HTTP/1.1 200 OK\r\ncontent-type: application/json\r\n"
-                b"content-length: %d\r\n\r\n" % n + b" " * n
-            )
-        conn.sendall(bodies[n])
-
-
-def poller(
-    port: int, floor_port: int, seconds: float, start: float, interval: float, q: Queue[Any]
-) -> None:
-    """GET /fleet every ``interval``, taking turns: the GCS with a socket client, the GCS
-    with httpx, the floor server with the socket client; for each request
-    (wall start, seconds end to end, client CPU seconds, client, sleep overshoot)."""
-    import httpx
-
-    rows: list[tuple[float, float, float, str, float]] = []
-    request = (
-        f"GET /api/v1/fleet HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-        f"Authorization: Bearer {TOKEN}\r\nAccept: */*\r\n\r\n"
-    ).encode()
-    sock = socket.create_connection(("127.0.0.1", port))
-    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    floor = socket.create_connection(("127.0.0.1", floor_port))
-    floor.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    buf = bytearray()
-    with httpx.Client(
-        base_url=f"http://127.0.0.1:{port}/api/v1",
-        headers={"Authorization": f"Bearer {TOKEN}"},
-    ) as c:
-        _, body_len = _raw_get(sock, request, buf)  # connect and warm every client
-        c.get("/fleet")
-        floor_req = (
-            f"GET /api/v1/fleet HTTP/1.1\r\nHost: 127.0.0.1:{floor_port}\r\n"
-            f"Authorization: Bearer {TOKEN}\r\nAccept: */*\r\nX-Body: {body_len}\r\n\r\n"
-        ).encode()
-        _raw_get(floor, floor_req, buf)
-        _wait_until(start)
-        c0 = time.process_time()
-        end, k, over = start + seconds, 0, 0.0
-        while time.time() < end:
-            kind = ("socket", "httpx", "floor")[k % 3]
-            w, s, cpu = time.time(), time.perf_counter(), time.thread_time()
-            if kind == "socket":
-                status, n = _raw_get(sock, request, buf)
-            elif kind == "floor":
-                status, n = _raw_get(floor, floor_req, buf)
-            else:
-                r = c.get("/fleet")
-                status, n = r.status_code, len(r.content)
-            dt = time.perf_counter() - s
-            rows.append((w, dt, time.thread_time() - cpu, kind, over))
-            assert status == 200, status
-            if kind != "floor":
-                body_len = max(body_len, n)
-            k += 1
-            s = time.perf_counter()
-            time.sleep(interval)
-            over = time.perf_counter() - s - interval
-        n_vehicles = len(c.get("/fleet").json())
-    sock.close()
-    floor.close()
-    q.put(("lat", rows, n_vehicles, body_len, time.process_time() - c0))
-
-
-def probe(seconds: float, start: float, q: Queue[Any]) -> None:
-    """Sleep ``PROBE_S`` at a time; record how late each wake-up is (wall, seconds)."""
-    rows: list[tuple[float, float]] = []
-    _wait_until(start)
-    end = time.time() + seconds
-    while (w := time.time()) < end:
-        s = time.perf_counter()
-        time.sleep(PROBE_S)
-        rows.append((w, time.perf_counter() - s - PROBE_S))
-    q.put(("probe", rows))
-
-
-def hog(stop: Any) -> None:
-    """Busy loop until ``stop`` is set: stands in for the other work on a shared machine."""
-    x = 0
-    while not stop.is_set():
-        for _ in range(100_000):
-            x += 1
-
-
-def uploader(port: int, data: bytes, q: Queue[Any]) -> None:
-    import httpx
-
-    with httpx.Client(headers={"Authorization": f"Bearer {TOKEN}"}) as c:
-        s = time.perf_counter()
-        r = c.post(f"http://127.0.0.1:{port}/api/v1/shows", content=data, timeout=600)
-        q.put(("upload", time.perf_counter() - s, r.status_code))
-
-
-# -- what runs inside the GCS process ------------------------------------------------------
 class _Watch:
     """Wall-stamped records from inside the GCS: GC pauses, loop lag, ingest reads, requests."""
 
@@ -404,29 +210,6 @@ class _Load:
 
 
 # -- statistics ---------------------------------------------------------------------------------
-def _pct(xs: list[float], p: float) -> float:
-    """Nearest-rank percentile (p in 0..1); 0.0 for no samples."""
-    if not xs:
-        return 0.0
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, max(0, int(len(xs) * p + 0.999999) - 1))]
-
-
-def _dist(xs: list[float]) -> str:
-    ms = [x * 1e3 for x in xs]
-    return (
-        f"n={len(xs)} p50 {_pct(ms, 0.5):.1f}  p95 {_pct(ms, 0.95):.1f}  "
-        f"p99 {_pct(ms, 0.99):.1f}  max {max(ms, default=0.0):.1f} ms"
-    )
-
-
-def _window(rows: list[Any], t0: float, t1: float) -> list[Any]:
-    """Rows (sorted by wall time, their first field) that start in [t0, t1]."""
-    keys = [r[0] for r in rows]
-    return rows[bisect_left(keys, t0) : bisect_right(keys, t1)]
-
-
-# -- one phase ------------------------------------------------------------------------------------
 async def _phase(
     watch: _Watch,
     svc: Any,
@@ -495,115 +278,6 @@ async def _phase(
     lsock.close()
     out["sent"], out["pub_cpu"] = sent, pub_cpu / a.seconds
     return out
-
-
-def _explain(r: dict[str, Any], top: int) -> None:
-    """The slowest requests, taken apart by what happened while each was in flight."""
-    w = r["watch"]
-    reqs, lag, ing, gcs, prb = w["requests"], w["lag"], w["ingest"], w["gc"], r["probe"]
-    builds = w["builds"]
-    print(
-        f"    slowest {top} (client / in the GCS / during it: max loop lag, ingest, GC, "
-        "body rebuild, probe):"
-    )
-    gcs_rows = [row for row in r["rows"] if row[3] != "floor"]
-    for t, dt, cpu, kind, _ in sorted(gcs_rows, key=lambda x: -x[1])[:top]:
-        t1 = t + dt
-        srv = [d for s, d in _window(reqs, t - 0.001, t1)]
-        lag_in = [x for _, x in _window(lag, t, t1 + LOOP_PROBE_S)]
-        ing_in = _window(ing, t - 0.05, t1)
-        gc_in = [d for s, _, d in _window(gcs, t - 0.05, t1) if s + d > t]
-        prb_in = [x for _, x in _window(prb, t - PROBE_S, t1)]
-        b_in = [d for _, d in _window(builds, t - 0.01, t1)]
-        ing_ms = [x * 1e3 for _, x, _ in ing_in]
-        print(
-            f"      {dt * 1e3:5.1f} ms {kind:6s} (client CPU {cpu * 1e3:.1f}) / "
-            f"{(max(srv) * 1e3 if srv else float('nan')):5.1f} ms / "
-            f"lag {max(lag_in, default=0) * 1e3:4.1f}, ingest {len(ing_in)} reads "
-            f"{sum(ing_ms):4.1f} ms (max {max(ing_ms, default=0):.1f}), "
-            f"GC {sum(gc_in) * 1e3:.1f}, build {sum(b_in) * 1e3:.1f}, "
-            f"probe {max(prb_in, default=0) * 1e3:.1f} ms"
-        )
-
-
-def _ours(r: dict[str, Any], a: argparse.Namespace) -> float:
-    """Cores this benchmark's processes used in a phase (GCS, publishers, broker, poller,
-    hogs); the machine's busy cores minus this is the other work on the machine."""
-    ld = r["load"]
-    return float(ld["gcs"] + r["pub_cpu"] + ld["mosq"] + r["poll_cpu"] / a.seconds + ld["hogs"])
-
-
-def _report(r: dict[str, Any], a: argparse.Namespace) -> None:
-    ld, w = r["load"], r["watch"]
-    if r["hz"]:
-        offered = a.vehicles * r["hz"]
-        print(
-            f"\n[{r['name']}] {a.vehicles} vehicles x {r['hz']:g} Hz for {a.seconds:g} s "
-            f"(offered {offered:,.0f} msg/s)"
-        )
-        print(
-            f"  ingest {r['ingested'] / a.seconds:,.0f} msg/s "
-            f"({r['ingested']:,} of {r['sent']:,} published = {r['ingested'] / r['sent']:.1%})"
-        )
-    else:
-        print(f"\n[{r['name']}] {r['n_vehicles']} vehicles known, none publishing, {a.seconds:g} s")
-    per = ld["gcs"] * ld["dt"] / r["ingested"] * 1e6 if r["ingested"] else 0.0
-    print(
-        f"  GCS CPU {ld['gcs']:.0%} of one core ({per:.1f} us per message, all work "
-        f"included); publishers {r['pub_cpu']:.0%}, Mosquitto {ld['mosq']:.0%}, "
-        f"poller {r['poll_cpu'] / a.seconds:.0%}, hogs {ld['hogs']:.0%}"
-    )
-    psi = "n/a" if ld["psi"] is None else f"{ld['psi']:.0%}"
-    ours = _ours(r, a)
-    print(
-        f"  machine: load average {ld['la'][0][0]:.2f} -> {ld['la'][1][0]:.2f}, "
-        f"CPU busy {ld['busy']:.2f} of {os.cpu_count()} cores (ours ~{ours:.2f}, "
-        f"others ~{max(0.0, ld['busy'] - ours):.2f}), some task waiting for a CPU {psi} of the time"
-    )
-    lags = r["lags"]
-    if lags and r["hz"]:
-        first, last = lags[0], lags[-1]
-        print(
-            f"  lag (receive - agent t): median {statistics.median(r['all_lags']) * 1e3:.1f} ms, "
-            f"p99 {_pct(r['all_lags'], 0.99) * 1e3:.1f} ms; median first 0.5 s "
-            f"{first[1] * 1e3:.1f} ms -> last 0.5 s {last[1] * 1e3:.1f} ms "
-            f"({'no growing lag' if last[1] < max(0.1, 2 * first[1]) else 'LAG GROWS'})"
-        )
-    rows = r["rows"]
-    print(
-        f"  GET /fleet ({r['n_vehicles']} vehicles, {r['body'] / 1e3:.0f} kB, every "
-        f"{a.poll_ms:g} ms, keep-alive TCP), end to end:"
-    )
-    for kind, what in (("socket", "GCS, socket client"), ("httpx", "GCS, httpx client")):
-        print(f"    {what:18s} {_dist([dt for _, dt, _, k, _ in rows if k == kind])}")
-    print(f"    {'GCS, both':18s} {_dist([dt for _, dt, _, k, _ in rows if k != 'floor'])}")
-    floor = [dt for _, dt, _, k, _ in rows if k == "floor"]
-    print(f"    {'floor server':18s} {_dist(floor)}  (same bytes from a bare socket process)")
-    print(f"    inside the GCS (ASGI) {_dist([d for _, d in w['requests']])}")
-    lag = _dist([x for _, x in w["lag"]])
-    print(f"  GCS event-loop lag ({LOOP_PROBE_S * 1e3:g} ms sleep, how late it wakes) {lag}")
-    print(f"  poller's own sleeps woke late by {_dist([o for *_, o in rows[1:]])}")
-    ing = w["ingest"]
-    if ing:
-        print(
-            f"  telemetry socket reads: {len(ing) / a.seconds:.0f}/s, "
-            f"{statistics.mean(b for _, _, b in ing) / 1e3:.1f} kB mean, "
-            f"max {max(b for _, _, b in ing) / 1e3:.0f} kB; time per read "
-            f"{_dist([d for _, d, _ in ing])}"
-        )
-    pauses = w["gc"]
-    gens = []
-    for g in (0, 1, 2):
-        ds = [d for _, gg, d in pauses if gg == g]
-        gens.append(f"gen{g} {len(ds)} x max {max(ds, default=0) * 1e3:.1f} ms")
-    print(f"  GC in the GCS: {', '.join(gens)}; {sum(d for *_, d in pauses) * 1e3:.0f} ms in all")
-    b = w["builds"]
-    print(f"  GET /fleet body rebuilds: {len(b) / a.seconds:.1f}/s, {_dist([d for _, d in b])}")
-    print(
-        f"  scheduler probe (idle process, {PROBE_S * 1e3:g} ms sleeps), late by "
-        f"{_dist([x for _, x in r['probe']])}"
-    )
-    _explain(r, a.top)
 
 
 async def main(a: argparse.Namespace) -> None:
@@ -694,7 +368,7 @@ async def main(a: argparse.Namespace) -> None:
         )
         for kind in ("socket", "httpx", "floor"):
             p99s = [
-                _pct([dt for _, dt, _, k, _ in r["rows"] if k == kind], 0.99) * 1e3
+                pct([dt for _, dt, _, k, _ in r["rows"] if k == kind], 0.99) * 1e3
                 for r in (idle, steady)
             ]
             verdict = (
@@ -710,7 +384,7 @@ async def main(a: argparse.Namespace) -> None:
         print(
             f"    steady phase: load average {steady['load']['la'][1][0]:.2f}, CPU pressure "
             f"{'n/a' if psi is None else f'{psi:.0%}'}, others ~"
-            f"{max(0.0, steady['load']['busy'] - _ours(steady, a)):.2f} cores of other work"
+            f"{max(0.0, steady['load']['busy'] - ours(steady, a)):.2f} cores of other work"
         )
         rate = high["ingested"] / a.seconds
         hl = high["load"]
@@ -736,7 +410,7 @@ async def main(a: argparse.Namespace) -> None:
 
 
 def _report_and_keep(r: dict[str, Any], a: argparse.Namespace) -> dict[str, Any]:
-    _report(r, a)
+    report(r, a)
     return r
 
 

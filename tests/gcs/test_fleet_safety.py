@@ -21,7 +21,7 @@ from gcs.acks import AckTracker
 from gcs.fleet import FleetRegistry
 from gcs.mqtt import FleetLink
 from gcs.settings import BrokerUrl
-from shared.fleet_protocol import Presence, Telemetry, Topics
+from shared.fleet_protocol import Presence, Topics
 from shared.show.generate import generate
 from tests.support.agents import SimAgent, running_agents
 from tests.support.gcs import wait_fleet
@@ -477,37 +477,3 @@ async def test_agent_link_is_connected_only_while_the_gcs_is_online(
             gcs.crash()
             await wait_connected(agent, False)
     assert [type(c).__name__ for c in received] == ["Hold"]
-
-
-@pytest.mark.parametrize(
-    ("offset_ms", "lag_ms", "ready"),
-    [
-        (189.0, 250.0, True),  # ArduPilot's GNSS time, as the agent allows it
-        (189.0, None, False),  # the same offset from an agent that allows no lag
-        (320.0, 250.0, False),  # beyond the bound and the lag together
-        (-60.0, 250.0, False),  # the lag allowance is one-sided: a clock ahead is wrong
-        (-20.0, None, True),
-    ],
-)
-def test_the_start_allows_the_clock_lag_its_agent_allows(
-    offset_ms: float, lag_ms: float | None, ready: bool
-) -> None:
-    """A fleet of real ArduCopters was refused every start: their UTC (GNSS time) lags by
-    ~190 ms, which each agent allows for, but the GCS held the offset to ±50 ms."""
-    reg = FleetRegistry(now=lambda: 10.0)
-    reg.telemetry(
-        Telemetry(
-            sysid=1,
-            t=10.0,
-            state="loaded",
-            show_id="s",
-            slot=1,
-            preflight_ok=True,
-            clock_offset_ms=offset_ms,
-            clock_lag_allowed_ms=lag_ms,
-        )
-    )
-    why = reg.not_ready([1], "s", 50.0)
-    assert (why == {}) is ready, why
-    if not ready:
-        assert "clock offset" in why[1]

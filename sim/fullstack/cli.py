@@ -293,7 +293,7 @@ def _links(nb: dict[str, Any]) -> str:
 
 
 def format_wire(r: dict[str, Any]) -> str:
-    from sim.rehearsal.report import format_report
+    from sim.rehearsal.text import format_report
 
     lines = [format_report(r).replace("Skyform rehearsal", "Skyform rehearsal (--wire)", 1)]
     ld, lp, nb, cl = r["landed"], r["loop_deadline_misses"], r["neighbour_packets"], r["cpu"]

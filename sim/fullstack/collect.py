@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sim.fullstack.record import FlightRecord, Scored
-from sim.fullstack.report import Track, airborne_errors, path_errors, score_track, scored_mask
+from sim.fullstack.scoring import Track, airborne_errors, path_errors, score_track, scored_mask
 from sim.fullstack.summary import FullStackReport
 
 if TYPE_CHECKING:

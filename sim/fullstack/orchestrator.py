@@ -133,7 +133,7 @@ async def _fly(run: _Run) -> Scored:
         ]
         await gcs.start()
         stack.push_async_callback(gcs.stop)
-        from sim.fullstack.report import footprint
+        from sim.fullstack.scoring import footprint
 
         await sitl.send(
             {

@@ -1,6 +1,6 @@
 """The fast rehearsal: the whole fleet flown in simulated time (:mod:`sim.rehearsal.engine`),
 scored (:mod:`~sim.rehearsal.metrics`), judged (:mod:`~sim.rehearsal.verdict`), reported
-(:mod:`~sim.rehearsal.report`) and drawn (:mod:`~sim.rehearsal.plots`)."""
+(:mod:`~sim.rehearsal.text`) and drawn (:mod:`~sim.rehearsal.plots`)."""
 
 from sim.rehearsal.engine import RehearsalConfig, RehearsalResult, rehearse
 from sim.rehearsal.observer import observer_channel

@@ -17,7 +17,7 @@ from shared.show.files import check_output_file, import_path, write_output
 from sim.physics.sensors import SENSORS, SPEC_KEYS, sensor_spec
 from sim.physics.wind import check_seed, parse_wind
 from sim.rehearsal import RehearsalConfig, RehearsalResult, planned_separation, rehearse
-from sim.rehearsal.report import format_comparison, format_report
+from sim.rehearsal.text import format_comparison, format_report
 from sim.rehearsal.verdict import judge
 
 __all__ = ["register"]

@@ -107,7 +107,7 @@ def test_no_package_imports_a_private_name_of_another() -> None:
 
 def test_modules_stay_small() -> None:
     big = {}
-    for pkg in PACKAGES:
+    for pkg in (*PACKAGES, "tests", "bench", "docs"):
         for path in (ROOT / pkg).rglob("*.py"):
             n = len(path.read_text().splitlines())
             limit = MAX_CORE_LINES if _module(path) == "companion.core" else MAX_LINES

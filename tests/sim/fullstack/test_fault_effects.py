@@ -18,7 +18,7 @@ from shared.show.evaluate import CompiledShow, compile_show
 from shared.show.files import load_show
 from sim.fullstack.collect import collect, realtime_factor
 from sim.fullstack.config import WireConfig
-from sim.fullstack.report import AIR_FLOOR_M
+from sim.fullstack.scoring import AIR_FLOOR_M
 from tests.support.shows import SHORT_5
 
 SHOW = SHORT_5

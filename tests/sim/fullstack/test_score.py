@@ -10,7 +10,7 @@ import pytest
 
 from shared.show.evaluate import compile_show
 from shared.show.load import parse_show
-from sim.fullstack.report import Track, score_track
+from sim.fullstack.scoring import Track, score_track
 from tests.support.shows import short_show
 
 

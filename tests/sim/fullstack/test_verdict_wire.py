@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.fullstack.cli import judge_wire
-from sim.fullstack.report import Track
+from sim.fullstack.scoring import Track
 from tests.sim.rehearsal.test_verdict_edges import _show, _track, _wire_report
 
 

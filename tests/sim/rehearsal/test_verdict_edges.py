@@ -14,7 +14,7 @@ import sim.rehearsal.stats as stats_mod
 from shared.show import parse_show
 from shared.show.evaluate import compile_show
 from shared.show.model import Show
-from sim.fullstack.report import Track, score_track
+from sim.fullstack.scoring import Track, score_track
 from sim.rehearsal import RehearsalConfig, rehearse
 from sim.rehearsal.metrics import SeparationTracker, round_down, round_up
 from sim.rehearsal.verdict import judge
@@ -129,7 +129,7 @@ def test_wire_numbers_just_past_their_limits_fail() -> None:
 def test_one_drone_report_says_there_is_no_pair() -> None:
     """A one-drone show (a single CSV) printed 'n/a flown (slots 0-0 at t=0.0 s)' and a
     verdict 'separation ok: None m flown, None m planned'."""
-    from sim.rehearsal.report import format_report
+    from sim.rehearsal.text import format_report
 
     raw = _show().model_dump(mode="json")
     raw["drones"] = 1

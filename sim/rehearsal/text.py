@@ -1,4 +1,5 @@
-"""Human-readable rehearsal reports (the JSON report is the dict itself)."""
+"""The rehearsal report as text for the terminal (the data: ``RehearsalReport``, whose
+``to_json()`` is the JSON report)."""
 
 from __future__ import annotations
 

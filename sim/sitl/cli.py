@@ -7,6 +7,7 @@ import asyncio
 import contextlib
 import errno
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -318,6 +319,9 @@ def run(args: argparse.Namespace) -> int:
     notes = limit_notes(args)
     if args.duration is not None and (not math.isfinite(args.duration) or args.duration <= 0):
         raise ConfigError(f"bad duration {args.duration}", where="--duration", why="must be > 0 s")
+    # Ctrl-C stops it even where its parent started it with SIGINT ignored (a shell does
+    # for a background job): the dispatcher turns the KeyboardInterrupt into one line.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     asyncio.run(_serve(config, args.duration, notes))
     print("skyform sim: stopped", file=sys.stderr)
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import signal
 import socket
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 from shared.errors import Refusal
 from sim.sitl.cli import build_config
 from skyform.cli import build_parser, main
+from tests.support.ports import free_udp_ports
 from tests.support.sitl_client import Client
 from tests.support.timing import slow
 
@@ -105,6 +107,30 @@ async def test_cli_process_serves_its_ports() -> None:
     finally:
         proc.terminate()
         await asyncio.wait_for(proc.wait(), slow(10))
+
+
+async def test_ctrl_c_stops_it_when_started_as_a_background_job() -> None:
+    """A shell starts a background job (``skyform sim … &``) with SIGINT ignored; the
+    simulator still stops on Ctrl-C / SIGINT, as the agents and the GCS do."""
+    base = free_udp_ports(2)
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "skyform.cli", "sim", "--ideal", "-n", "1",
+        "--base-port", str(base[0]), "--gcs-base-port", str(base[1]),
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        assert proc.stderr is not None
+        banner = await asyncio.wait_for(proc.stdout.readline(), slow(15))
+        assert b"1 px4 vehicle(s)" in banner
+        proc.send_signal(signal.SIGINT)
+        assert await asyncio.wait_for(proc.wait(), slow(10)) in (0, 130)
+        assert b"interrupted" in await proc.stderr.read()
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
 
 
 SHOW = Path(__file__).resolve().parents[3] / "shows" / "default.json"

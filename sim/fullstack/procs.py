@@ -13,8 +13,9 @@ import contextlib
 import json
 import os
 import sys
-from types import TracebackType
 from typing import Any
+
+from shared.aio import AsyncResource
 
 __all__ = ["Child", "ChildError"]
 
@@ -23,7 +24,7 @@ class ChildError(RuntimeError):
     """A child process died or answered something unexpected (what, which child, why)."""
 
 
-class Child:
+class Child(AsyncResource):
     """``async with Child("sim.fullstack.sitl_worker", "sitl") as c: await c.send({...})``."""
 
     def __init__(self, module: str, name: str) -> None:
@@ -37,7 +38,7 @@ class Child:
         self.status: dict[str, Any] = {}  # the newest {"status": ...} the child sent
         self._err_reader: asyncio.Task[None] | None = None
 
-    async def __aenter__(self) -> Child:
+    async def aopen(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable,
@@ -52,14 +53,8 @@ class Child:
         )
         self._reader = asyncio.create_task(self._read(), name=f"{self.name}-stdout")
         self._err_reader = asyncio.create_task(self._read_err(), name=f"{self.name}-stderr")
-        return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def aclose(self) -> None:
         await self.close()
 
     @property
